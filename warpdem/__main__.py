@@ -1,0 +1,5 @@
+import sys
+
+from warpdem.cli import main
+
+sys.exit(main())

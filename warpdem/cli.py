@@ -1,0 +1,48 @@
+"""The ``warpdem`` command line: one subcommand per job.
+
+Each subcommand lives in its own module exposing ``add_parser(subparsers)`` that
+registers the parser and sets ``func`` (called with the parsed namespace, returns
+an exit status). Modules are imported lazily so ``warpdem model`` never imports Warp.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand name -> module providing ``add_parser``
+SUBCOMMANDS: dict[str, str] = {
+    "model": "model.cli",
+}
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="warpdem",
+        description="DEM of granular flow through an aperture (Warp, CPU/CUDA) and the free-fall arch model.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    wanted = None
+    if argv:
+        wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, modname in SUBCOMMANDS.items():
+        if wanted in SUBCOMMANDS and name != wanted:
+            sub.add_parser(name, help=f"(see warpdem {name} --help)")
+            continue
+        importlib.import_module(modname).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
