@@ -1,0 +1,113 @@
+"""Host-side description of walls (static geometry), shared by scene builders and the engine.
+
+All lengths in metres, times in seconds. A wall belongs to a named wall material
+(stiffness, damping, friction come from the material, see the contact config).
+
+2D scenes use :class:`Segment` (a line segment with rounded ends: a particle may touch
+its interior or either end point, which is how a sharp slot edge is modelled).
+3D scenes use :class:`Plane` (infinite, one-sided: particles live on the side the normal
+points to) and :class:`Rect` (a finite two-sided rectangle with rounded edges).
+
+``open_at``: the wall is switched off (removed) at that simulation time [s]; ``None`` keeps
+it for the whole run. A gate that opens the orifice is a wall with ``open_at`` set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def _vec(v, dim: int, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (dim,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be {dim} finite numbers, got {v!r}")
+    return a
+
+
+@dataclass(frozen=True)
+class Segment:
+    """2D line segment from ``p0`` to ``p1`` [m], two-sided, rounded ends."""
+
+    p0: np.ndarray
+    p1: np.ndarray
+    material: str = "wall"
+    open_at: float | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "p0", _vec(self.p0, 2, "Segment.p0"))
+        object.__setattr__(self, "p1", _vec(self.p1, 2, "Segment.p1"))
+
+
+@dataclass(frozen=True)
+class Plane:
+    """3D infinite plane through ``point`` [m] with unit ``normal`` pointing into the domain."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    material: str = "wall"
+    open_at: float | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point", _vec(self.point, 3, "Plane.point"))
+        n = _vec(self.normal, 3, "Plane.normal")
+        norm = float(np.linalg.norm(n))
+        if norm == 0.0:
+            raise ValueError("Plane.normal must be non-zero")
+        object.__setattr__(self, "normal", n / norm)
+
+
+@dataclass(frozen=True)
+class Rect:
+    """3D finite rectangle: centre ``center`` [m], half-edge vectors ``half_u`` and ``half_v`` [m]
+    (orthogonal). Two-sided; contact with its edges and corners works like a rounded rectangle."""
+
+    center: np.ndarray
+    half_u: np.ndarray
+    half_v: np.ndarray
+    material: str = "wall"
+    open_at: float | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", _vec(self.center, 3, "Rect.center"))
+        u = _vec(self.half_u, 3, "Rect.half_u")
+        v = _vec(self.half_v, 3, "Rect.half_v")
+        if abs(float(np.dot(u, v))) > 1e-9 * float(np.linalg.norm(u) * np.linalg.norm(v)):
+            raise ValueError("Rect.half_u and Rect.half_v must be orthogonal")
+        object.__setattr__(self, "half_u", u)
+        object.__setattr__(self, "half_v", v)
+
+
+Wall = Segment | Plane | Rect
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Axis-aligned simulation box [m]. Along a periodic axis positions wrap; along other axes a
+    particle leaving the box is removed and counted (see the engine's ``lost`` books)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    periodic: tuple[bool, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        lo = np.asarray(self.lo, dtype=np.float64)
+        hi = np.asarray(self.hi, dtype=np.float64)
+        if lo.shape != hi.shape or lo.ndim != 1 or lo.shape[0] not in (2, 3):
+            raise ValueError(f"Domain.lo/hi must be 2 or 3 numbers each, got {self.lo!r}, {self.hi!r}")
+        if not np.all(hi > lo):
+            raise ValueError(f"Domain.hi must exceed Domain.lo on every axis, got lo={lo}, hi={hi}")
+        per = tuple(bool(p) for p in self.periodic) if self.periodic else (False,) * lo.shape[0]
+        if len(per) != lo.shape[0]:
+            raise ValueError(f"Domain.periodic needs {lo.shape[0]} flags, got {self.periodic!r}")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+        object.__setattr__(self, "periodic", per)
+
+    @property
+    def dim(self) -> int:
+        return int(self.lo.shape[0])
