@@ -30,7 +30,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..frame import ALL_FIELDS, CONTACT_FIELDS, PARTICLE_FIELDS, Frame
+from warpdem.frame import ALL_FIELDS, CONTACT_FIELDS, PARTICLE_FIELDS, Frame
+
 from .options import _CommonOptions
 
 
@@ -228,7 +229,9 @@ class ScheduledWriter:
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
         if self.options.roi_lo_m is not None and len(self.options.roi_lo_m) != dim:
-            raise ValueError(f"region of interest has {len(self.options.roi_lo_m)} coordinates, the run is {dim}D")
+            raise ValueError(
+                f"region of interest has {len(self.options.roi_lo_m)} coordinates, the run is {dim}D"
+            )
         self._schedule = Schedule(self.options, dt)
         self.dt = float(dt)
         self.dim = int(dim)

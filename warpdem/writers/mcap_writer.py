@@ -41,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from ..frame import Frame
+from warpdem.frame import Frame
+
 from .base import ScheduledWriter, thin_frame
 from .options import McapOptions
 
@@ -194,7 +195,9 @@ def encode_soa(stream: str, frame: Frame, float_dtype: np.dtype) -> bytes | None
         present |= 1 << bit
     if count is None:
         return None
-    header = HEADER.pack(MAGIC[stream], LAYOUT_VERSION, present, int(frame.step), float(frame.time), count, dim)
+    header = HEADER.pack(
+        MAGIC[stream], LAYOUT_VERSION, present, int(frame.step), float(frame.time), count, dim
+    )
     return b"".join([header, *parts])
 
 
@@ -257,7 +260,7 @@ def _finite_or_none(v: Any) -> float | None:
 def _versions() -> dict[str, str]:
     from importlib import metadata
 
-    from .. import __version__
+    from warpdem import __version__
 
     out = {"warpdem": __version__, "numpy": np.__version__, "python": sys.version.split()[0]}
     for dist, key in (("warp-lang", "warp"), ("mcap", "mcap"), ("foxglove-sdk", "foxglove-sdk")):
@@ -311,7 +314,9 @@ class McapWriter(ScheduledWriter):
         # the chunk being filled
         self._fh = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in _close
         try:
-            self._w = _McapWriter(self._fh, chunk_size=opts.chunk_size_bytes, compression=comp[opts.compression])
+            self._w = _McapWriter(
+                self._fh, chunk_size=opts.chunk_size_bytes, compression=comp[opts.compression]
+            )
             self._w.start(profile="", library=f"warpdem {_versions()['warpdem']}")
             self._write_metadata(meta, dt, dim)
             if opts.foxglove:
@@ -339,7 +344,11 @@ class McapWriter(ScheduledWriter):
         self._w.add_metadata("warpdem.units", dict(UNITS))
         if meta.get("config") is not None:
             self._w.add_metadata("warpdem.config", {"json": to_json(meta["config"])})
-        scene = {k: to_json(meta[k]) for k in ("orifice", "arch_params", "walls", "domain") if meta.get(k) is not None}
+        scene = {
+            k: to_json(meta[k])
+            for k in ("orifice", "arch_params", "walls", "domain")
+            if meta.get(k) is not None
+        }
         if scene:
             self._w.add_metadata("warpdem.scene", scene)
 
@@ -348,7 +357,9 @@ class McapWriter(ScheduledWriter):
         if ch is not None:
             return ch
         if stream == "scalars":
-            sid = self._w.register_schema("warpdem.Scalars", "jsonschema", json.dumps(SCALARS_JSONSCHEMA).encode())
+            sid = self._w.register_schema(
+                "warpdem.Scalars", "jsonschema", json.dumps(SCALARS_JSONSCHEMA).encode()
+            )
             ch = self._w.register_channel(TOPIC_SCALARS, "json", sid)
         else:
             assert self._float is not None
@@ -367,8 +378,10 @@ class McapWriter(ScheduledWriter):
                 for n in ("position", "velocity", "radius", "spin", "point", "normal", "fn", "ft")
                 if getattr(frame, n) is not None and np.asarray(getattr(frame, n)).dtype.kind == "f"
             ]
-            self._float = np.dtype(np.float64) if any(k == np.float64 for k in kinds) or not kinds else (
-                np.dtype(np.float32)
+            self._float = (
+                np.dtype(np.float64)
+                if any(k == np.float64 for k in kinds) or not kinds
+                else (np.dtype(np.float32))
             )
         return self._float
 
@@ -387,7 +400,9 @@ class McapWriter(ScheduledWriter):
             data = encode_soa(stream, fr, fd)
             if data is None:
                 continue
-            self._w.add_message(self._channel(stream), log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
+            self._w.add_message(
+                self._channel(stream), log_time=t_ns, publish_time=t_ns, data=data, sequence=seq
+            )
             self.bytes_written += len(data)
             wrote = True
         if "scalars" in self.options.streams:
@@ -397,7 +412,9 @@ class McapWriter(ScheduledWriter):
                 "scalars": {str(k): _finite_or_none(v) for k, v in frame.scalars.items()},
             }
             data = json.dumps(payload).encode()
-            self._w.add_message(self._channel("scalars"), log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
+            self._w.add_message(
+                self._channel("scalars"), log_time=t_ns, publish_time=t_ns, data=data, sequence=seq
+            )
             self.bytes_written += len(data)
             wrote = True
         if self._fox is not None:
@@ -469,8 +486,13 @@ class _FoxgloveChannels:
         rec["rgba"] = speed_colors(fr.velocity) if fr.velocity is not None else (150, 150, 150, 255)
         T = m.PackedElementFieldNumericType
         flds = [m.PackedElementField(name=c, offset=4 * k, type=T.Float32) for k, c in enumerate("xyz")]
-        flds += [m.PackedElementField(name=c, offset=12 + k, type=T.Uint8) for k, c in enumerate(("red", "green", "blue", "alpha"))]
-        msg = m.PointCloud(timestamp=ts, frame_id="world", pose=pose, point_stride=16, fields=flds, data=rec.tobytes())
+        flds += [
+            m.PackedElementField(name=c, offset=12 + k, type=T.Uint8)
+            for k, c in enumerate(("red", "green", "blue", "alpha"))
+        ]
+        msg = m.PointCloud(
+            timestamp=ts, frame_id="world", pose=pose, point_stride=16, fields=flds, data=rec.tobytes()
+        )
         self.w.add_message(self.ch_pc, log_time=t_ns, publish_time=t_ns, data=msg.encode())
         if fr.fn is None or fr.i is None or fr.j is None or fr.id is None:
             return
@@ -635,7 +657,9 @@ class McapRun:
         except (KeyError, ValueError) as e:
             raise RecordingError(f"damaged warpdem.recording metadata ({e})") from None
         if version > FORMAT_VERSION:
-            raise RecordingError(f"recording format version {version} is newer than this warpdem reads ({FORMAT_VERSION})")
+            raise RecordingError(
+                f"recording format version {version} is newer than this warpdem reads ({FORMAT_VERSION})"
+            )
         self.run_id = rec.get("run_id", "")
         self.versions = dict(self.meta.get("warpdem.versions", {}))
         self.units = dict(self.meta.get("warpdem.units", {}))
@@ -676,7 +700,9 @@ class McapRun:
         return self.frames()
 
     # -- reading ------------------------------------------------------------------------------
-    def _messages(self, topics: set[str], lo_ns: int | None, hi_ns: int | None) -> Iterator[tuple[str, Any, bytes]]:
+    def _messages(
+        self, topics: set[str], lo_ns: int | None, hi_ns: int | None
+    ) -> Iterator[tuple[str, Any, bytes]]:
         """(topic, schema, data) of the wanted messages in file order; stops at the first damage
         with a warning (what was read before stays valid)."""
         from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
@@ -695,7 +721,9 @@ class McapRun:
                 ch = channels.get(rec.channel_id)
                 if ch is None or ch.topic not in topics:
                     return
-                if (lo_ns is not None and rec.log_time < lo_ns) or (hi_ns is not None and rec.log_time > hi_ns):
+                if (lo_ns is not None and rec.log_time < lo_ns) or (
+                    hi_ns is not None and rec.log_time > hi_ns
+                ):
                     return
                 yield ch.topic, schemas.get(ch.schema_id), rec.data
 
@@ -796,7 +824,9 @@ class McapRun:
                     d = json.loads(data)
                     step, time = int(d["step"]), float(d["time_s"])
                     arrays: dict[str, Any] = {
-                        "scalars": {k: (float("nan") if v is None else float(v)) for k, v in d["scalars"].items()}
+                        "scalars": {
+                            k: (float("nan") if v is None else float(v)) for k, v in d["scalars"].items()
+                        }
                     }
                 else:
                     if schema is None or schema.encoding != LAYOUT_ENCODING:

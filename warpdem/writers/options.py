@@ -67,7 +67,8 @@ class _CommonOptions:
         bad = [s for s in streams if s not in STREAMS]
         if not streams or bad or len(set(streams)) != len(streams):
             raise ValueError(
-                f"streams must be a non-empty list of distinct names from {list(STREAMS)}, got {self.streams!r}"
+                f"streams must be a non-empty list of distinct names from {list(STREAMS)}, "
+                f"got {self.streams!r}"
             )
         _set(self, "streams", tuple(s for s in STREAMS if s in streams))  # canonical order
 
@@ -113,7 +114,9 @@ class _CommonOptions:
             try:
                 lo_t, hi_t = tuple(lo), tuple(hi)
             except TypeError:
-                raise ValueError(f"roi_lo_m/roi_hi_m must be lists of 2 or 3 numbers, got {lo!r}, {hi!r}") from None
+                raise ValueError(
+                    f"roi_lo_m/roi_hi_m must be lists of 2 or 3 numbers, got {lo!r}, {hi!r}"
+                ) from None
             if (
                 len(lo_t) not in (2, 3)
                 or len(lo_t) != len(hi_t)
@@ -178,7 +181,8 @@ class McapOptions(_CommonOptions):
             raise ValueError(f"compression must be one of {list(COMPRESSIONS)}, got {self.compression!r}")
         if not (_is_int(self.chunk_size_bytes) and 1024 <= self.chunk_size_bytes <= 1 << 30):
             raise ValueError(
-                f"chunk_size_bytes must be an integer between 1024 and {1 << 30}, got {self.chunk_size_bytes!r}"
+                f"chunk_size_bytes must be an integer between 1024 and {1 << 30}, "
+                f"got {self.chunk_size_bytes!r}"
             )
         if not isinstance(self.foxglove, bool):
             raise ValueError(f"foxglove must be true or false, got {self.foxglove!r}")
