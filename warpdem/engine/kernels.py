@@ -1,0 +1,797 @@
+"""Warp kernels of the DEM step, built per feature set.
+
+:func:`build_kernels` is a factory keyed by :class:`~warpdem.engine.scene.Features`: every
+discrete switch (dimension, precision, friction, walls present, periodic axes, ...) is
+resolved at codegen with ``wp.static`` and each variant gets its own module
+(``module="unique"``), so a scene compiles only the terms it uses. Continuous numbers
+(stiffness, dt, ...) are kernel arguments, never captured constants.
+
+Kernels only gather inputs, call the laws of :mod:`warpdem.engine.laws` and scatter.
+Arrays a variant does not use are passed as empty arrays and never touched.
+
+Layout (structure of arrays, particles sorted by cell at every neighbour rebuild):
+particle arrays have length >= n; the pair list is a half list in CSR form: row i
+(``pair_start[i]:pair_start[i+1]``) holds the partners j that particle i *owns*
+(r_j < r_i, or r_j == r_i and j > i), so each pair is stored and computed once, and the
+owner is the larger particle (this keeps the cell search cheap for a 1:10 size ratio:
+a particle searches only the range 2 r_i + skin). Wall candidates have their own CSR.
+"""
+
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from warpdem.engine.laws import make_laws
+from warpdem.engine.scene import Features
+
+_OPTS = {"enable_backward": False}
+
+
+def _kernel(fn, name: str):
+    return wp.kernel(fn, module="unique", module_options=_OPTS)
+
+
+@functools.lru_cache(maxsize=None)
+def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factory, read top to bottom)
+    dim = feat.dim
+    scalar = wp.float64 if feat.precision == "float64" else wp.float32
+    laws = make_laws(dim, scalar, feat.clip_normal)
+    vec = laws.vec
+    spin_t = scalar if dim == 2 else vec
+    per = tuple(feat.periodic) + (False,) * (3 - dim)
+    friction = feat.friction
+    tdamp = feat.tangential_damping
+    energy = feat.track_energy
+    has_seg, has_pl, has_rc = feat.segments, feat.planes, feat.rects
+    has_walls = feat.walls
+    gauge = feat.gauge
+    vec3 = wp.types.vector(3, scalar)
+
+    # ------------------------------------------------------------------ geometry funcs
+    if dim == 2:
+
+        @wp.func
+        def zero_spin():
+            return scalar(0.0)
+
+    else:
+
+        @wp.func
+        def zero_spin():
+            return vec()
+
+    @wp.func
+    def min_image(d: vec, box: vec):
+        """Minimum-image displacement along the periodic axes (box: domain lengths [m])."""
+        out = d
+        if wp.static(per[0]):
+            out[0] = d[0] - box[0] * wp.round(d[0] / box[0])
+        if wp.static(per[1]):
+            out[1] = d[1] - box[1] * wp.round(d[1] / box[1])
+        if wp.static(dim == 3 and per[2]):
+            out[2] = d[2] - box[2] * wp.round(d[2] / box[2])
+        return out
+
+    @wp.func
+    def cell_coord(x: scalar, lo: scalar, inv_cell: scalar, n: int):
+        c = int(wp.floor((x - lo) * inv_cell))
+        return wp.clamp(c, 0, n - 1)
+
+    @wp.func
+    def cell_of(x: vec, lo: vec, inv_cell: vec, dims: wp.vec3i):
+        cx = cell_coord(x[0], lo[0], inv_cell[0], dims[0])
+        cy = cell_coord(x[1], lo[1], inv_cell[1], dims[1])
+        cz = int(0)
+        if wp.static(dim == 3):
+            cz = cell_coord(x[2], lo[2], inv_cell[2], dims[2])
+        return wp.vec3i(cx, cy, cz)
+
+    @wp.func
+    def wrap_cell(c: int, n: int, periodic: int):
+        """Neighbour cell index along one axis; -1 when outside a non-periodic grid."""
+        out = c
+        if periodic != 0:
+            out = ((c % n) + n) % n
+        elif c < 0 or c >= n:
+            out = -1
+        return out
+
+    @wp.func
+    def span(k: int, n: int, periodic: int):
+        """Number of neighbour cells visited along an axis: 2k + 1, at most n if periodic."""
+        out = 2 * k + 1
+        if periodic != 0:
+            out = wp.min(out, n)
+        return out
+
+    @wp.func
+    def segment_closest(a: vec, b: vec, x: vec):
+        """Closest point to x on the segment [a, b] (its end points included: rounded ends)."""
+        ab = b - a
+        t = wp.dot(x - a, ab) / wp.max(wp.dot(ab, ab), scalar(1e-30))
+        t = wp.clamp(t, scalar(0.0), scalar(1.0))
+        return a + t * ab
+
+    @wp.func
+    def rect_closest(c: vec, u: vec, v: vec, x: vec):
+        """Closest point to x on the rectangle c + s u + t v, |s|, |t| <= 1."""
+        d = x - c
+        s = wp.clamp(wp.dot(d, u) / wp.dot(u, u), scalar(-1.0), scalar(1.0))
+        t = wp.clamp(wp.dot(d, v) / wp.dot(v, v), scalar(-1.0), scalar(1.0))
+        return c + s * u + t * v
+
+    @wp.func
+    def wall_gap(
+        code: int,
+        x: vec,
+        r: scalar,
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        n_seg: int,
+        n_pl: int,
+    ):
+        """Unit normal (wall -> particle) and overlap delta [m] of particle (x, r) with wall
+        ``code`` (segments first, then planes, then rectangles). delta <= 0: no contact."""
+        nrm = vec()
+        delta = scalar(-1.0)
+        if wp.static(has_seg):
+            if code < n_seg:
+                p = segment_closest(seg_a[code], seg_b[code], x)
+                d = x - p
+                dist = wp.length(d)
+                if dist > scalar(0.0):
+                    nrm = d / dist
+                    delta = r - dist
+        if wp.static(has_pl):
+            k = code - n_seg
+            if k >= 0 and k < n_pl:
+                nrm = pl_n[k]
+                delta = r - wp.dot(x - pl_p[k], nrm)
+        if wp.static(has_rc):
+            k = code - n_seg - n_pl
+            if k >= 0:
+                p = rect_closest(rc_c[k], rc_u[k], rc_v[k], x)
+                d = x - p
+                dist = wp.length(d)
+                if dist > scalar(0.0):
+                    nrm = d / dist
+                    delta = r - dist
+        return nrm, delta
+
+    # ------------------------------------------------------------------ integration
+    def integrate(
+        n: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=spin_t),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        dead: wp.array(dtype=wp.int32),
+        x_ref: wp.array(dtype=vec),
+        pid: wp.array(dtype=wp.int32),
+        gravity: vec,
+        dt: scalar,
+        lo: vec,
+        hi: vec,
+        half_skin_sq: scalar,
+        flags: wp.array(dtype=wp.int32),
+        step: int,
+        g_axis: int,
+        g_level: scalar,
+        g_lo: vec,
+        g_hi: vec,
+        ev_pid: wp.array(dtype=wp.int32),
+        ev_step: wp.array(dtype=wp.int32),
+        ev_count: wp.array(dtype=wp.int32),
+    ):
+        """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
+        x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. Zeroes f (and torque) for the next
+        force pass, flags a rebuild when a particle moved more than skin/2 since the last
+        one, removes particles that leave the domain along a non-periodic axis."""
+        i = wp.tid()
+        if i >= n or dead[i] != 0:
+            return
+        vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        x_old = x[i]
+        xi = x_old + dt * vi
+        v[i] = vi
+        x[i] = xi
+        f[i] = vec()
+        if wp.static(friction):
+            w[i] = w[i] + dt * inv_i[i] * tq[i]
+            tq[i] = zero_spin()
+        out = int(0)
+        if wp.static(not per[0]):
+            if xi[0] < lo[0] or xi[0] > hi[0]:
+                out = 1
+        if wp.static(not per[1]):
+            if xi[1] < lo[1] or xi[1] > hi[1]:
+                out = 1
+        if wp.static(dim == 3 and not per[2]):
+            if xi[2] < lo[2] or xi[2] > hi[2]:
+                out = 1
+        if out != 0:
+            dead[i] = 1
+            flags[0] = 1
+            flags[1] = 1
+        d = xi - x_ref[i]
+        if wp.dot(d, d) > half_skin_sq:
+            flags[0] = 1
+        if wp.static(gauge):
+            if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
+                inside = int(1)
+                for a in range(wp.static(dim)):
+                    if a != g_axis and (xi[a] < g_lo[a] or xi[a] > g_hi[a]):
+                        inside = 0
+                if inside != 0:
+                    slot = wp.atomic_add(ev_count, 0, 1)
+                    if slot < ev_pid.shape[0]:
+                        ev_pid[slot] = pid[i]
+                        ev_step[slot] = step
+
+    def kick(
+        n: int,
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=spin_t),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        gravity: vec,
+        h: scalar,
+    ):
+        """v += h a (used once with h = -dt/2 to turn v_0 into the leapfrog's v_{-1/2})."""
+        i = wp.tid()
+        if i >= n:
+            return
+        v[i] = v[i] + h * (f[i] * inv_m[i] + gravity)
+        if wp.static(friction):
+            w[i] = w[i] + h * inv_i[i] * tq[i]
+
+    def wrap_periodic(n: int, x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), lo: vec, box: vec):
+        """Wrap positions into [lo, lo + box) along periodic axes (and shift x_ref along)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        s = vec()
+        if wp.static(per[0]):
+            s[0] = -box[0] * wp.floor((xi[0] - lo[0]) / box[0])
+        if wp.static(per[1]):
+            s[1] = -box[1] * wp.floor((xi[1] - lo[1]) / box[1])
+        if wp.static(dim == 3 and per[2]):
+            s[2] = -box[2] * wp.floor((xi[2] - lo[2]) / box[2])
+        x[i] = xi + s
+        x_ref[i] = x_ref[i] + s
+
+    # ------------------------------------------------------------------ neighbour grid
+    def cell_keys(
+        n: int,
+        x: wp.array(dtype=vec),
+        dead: wp.array(dtype=wp.int32),
+        lo: vec,
+        inv_cell: vec,
+        dims: wp.vec3i,
+        keys: wp.array(dtype=wp.int32),
+        vals: wp.array(dtype=wp.int32),
+    ):
+        """Sort key = linear cell index; removed particles get n_cells (sorted last)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        key = dims[0] * dims[1] * dims[2]
+        if dead[i] == 0:
+            c = cell_of(x[i], lo, inv_cell, dims)
+            key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
+        keys[i] = key
+        vals[i] = i
+
+    def cell_bounds(
+        n: int,
+        keys: wp.array(dtype=wp.int32),
+        n_cells: int,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        alive: wp.array(dtype=wp.int32),
+    ):
+        """First/one-past-last sorted index of each occupied cell; alive[0] = live count."""
+        k = wp.tid()
+        if k >= n:
+            return
+        key = keys[k]
+        if key >= n_cells:
+            if k == 0 or keys[k - 1] < n_cells:
+                alive[0] = k
+            return
+        if k == 0 or keys[k - 1] != key:
+            cell_start[key] = k
+        if k == n - 1 or keys[k + 1] != key:
+            cell_end[key] = k + 1
+            if k == n - 1:
+                alive[0] = n
+
+    def reorder(
+        n: int,
+        perm: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        rad: wp.array(dtype=scalar),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        pid: wp.array(dtype=wp.int32),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        x2: wp.array(dtype=vec),
+        v2: wp.array(dtype=vec),
+        w2: wp.array(dtype=spin_t),
+        rad2: wp.array(dtype=scalar),
+        inv_m2: wp.array(dtype=scalar),
+        inv_i2: wp.array(dtype=scalar),
+        pid2: wp.array(dtype=wp.int32),
+        e_damp2: wp.array(dtype=wp.float64),
+        e_fric2: wp.array(dtype=wp.float64),
+        x_ref: wp.array(dtype=vec),
+        dead: wp.array(dtype=wp.int32),
+    ):
+        """Gather every per-particle array into cell order (new k <- old perm[k])."""
+        k = wp.tid()
+        if k >= n:
+            return
+        o = perm[k]
+        x2[k] = x[o]
+        x_ref[k] = x[o]
+        v2[k] = v[o]
+        rad2[k] = rad[o]
+        inv_m2[k] = inv_m[o]
+        pid2[k] = pid[o]
+        dead[k] = 0
+        if wp.static(friction):
+            w2[k] = w[o]
+            inv_i2[k] = inv_i[o]
+        if wp.static(energy):
+            e_damp2[k] = e_damp[o]
+            if wp.static(friction):
+                e_fric2[k] = e_fric[o]
+
+    def pair_search(
+        n: int,
+        x: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        lo: vec,
+        box: vec,
+        inv_cell: vec,
+        dims: wp.vec3i,
+        skin: scalar,
+        cell_start: wp.array(dtype=wp.int32),
+        cell_end: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        # fill mode only:
+        start: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        hist: wp.array(dtype=vec),
+        perm: wp.array(dtype=wp.int32),
+        old_start: wp.array(dtype=wp.int32),
+        old_j: wp.array(dtype=wp.int32),
+        old_hist: wp.array(dtype=vec),
+        n_old: int,
+        fill: int,
+    ):
+        """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
+        r_i + r_j + skin. In fill mode the tangential history of a pair that existed
+        before the rebuild is looked up in the old list (either owner) and carried over."""
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        ri = rad[i]
+        c = cell_of(xi, lo, inv_cell, dims)
+        reach = scalar(2.0) * ri + skin
+        kx = int(wp.ceil(reach * inv_cell[0]))
+        ky = int(wp.ceil(reach * inv_cell[1]))
+        kz = int(0)
+        if wp.static(dim == 3):
+            kz = int(wp.ceil(reach * inv_cell[2]))
+        # along a periodic axis visit each cell once even when the grid is short
+        nx = span(kx, dims[0], int(wp.static(per[0])))
+        ny = span(ky, dims[1], int(wp.static(per[1])))
+        nz = span(kz, dims[2], int(wp.static(per[2])))
+        cnt = int(0)
+        base = int(0)
+        if fill != 0:
+            base = start[i]
+        oi = int(0)
+        if wp.static(friction):
+            if fill != 0:
+                oi = perm[i]
+        for dz in range(-kz, -kz + nz):
+            cz = wrap_cell(c[2] + dz, dims[2], int(wp.static(per[2])))
+            if cz < 0:
+                continue
+            for dy in range(-ky, -ky + ny):
+                cy = wrap_cell(c[1] + dy, dims[1], int(wp.static(per[1])))
+                if cy < 0:
+                    continue
+                for dx in range(-kx, -kx + nx):
+                    cx = wrap_cell(c[0] + dx, dims[0], int(wp.static(per[0])))
+                    if cx < 0:
+                        continue
+                    cell = cx + dims[0] * (cy + dims[1] * cz)
+                    s = cell_start[cell]
+                    if s < 0:
+                        continue
+                    e = cell_end[cell]
+                    for j in range(s, e):
+                        if j == i:
+                            continue
+                        rj = rad[j]
+                        if rj > ri or (rj == ri and j < i):
+                            continue
+                        d = min_image(xi - x[j], box)
+                        cut = ri + rj + skin
+                        if wp.dot(d, d) < cut * cut:
+                            if fill != 0:
+                                slot = base + cnt
+                                if slot < pj.shape[0]:
+                                    pj[slot] = j
+                                    if wp.static(friction):
+                                        h = vec()
+                                        if n_old > 0:
+                                            oj = perm[j]
+                                            found = int(0)
+                                            for q in range(old_start[oi], old_start[oi + 1]):
+                                                if old_j[q] == oj:
+                                                    h = old_hist[q]
+                                                    found = 1
+                                            if found == 0:
+                                                for q in range(old_start[oj], old_start[oj + 1]):
+                                                    if old_j[q] == oi:
+                                                        h = -old_hist[q]
+                                        hist[slot] = h
+                            cnt += 1
+        if fill == 0:
+            counts[i] = cnt
+
+    def wall_search(
+        n: int,
+        x: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        skin: scalar,
+        active: wp.array(dtype=wp.int32),
+        n_walls: int,
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        n_seg: int,
+        n_pl: int,
+        counts: wp.array(dtype=wp.int32),
+        start: wp.array(dtype=wp.int32),
+        cw: wp.array(dtype=wp.int32),
+        hist: wp.array(dtype=vec),
+        perm: wp.array(dtype=wp.int32),
+        old_start: wp.array(dtype=wp.int32),
+        old_w: wp.array(dtype=wp.int32),
+        old_hist: wp.array(dtype=vec),
+        n_old: int,
+        fill: int,
+    ):
+        """Count or write the active walls within skin of particle i (history carried over)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        ri = rad[i]
+        cnt = int(0)
+        base = int(0)
+        if fill != 0:
+            base = start[i]
+        for code in range(n_walls):
+            if active[code] == 0:
+                continue
+            nrm, delta = wall_gap(code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, n_seg, n_pl)
+            if delta > -skin:
+                if fill != 0:
+                    slot = base + cnt
+                    if slot < cw.shape[0]:
+                        cw[slot] = code
+                        if wp.static(friction):
+                            h = vec()
+                            if n_old > 0:
+                                oi = perm[i]
+                                for q in range(old_start[oi], old_start[oi + 1]):
+                                    if old_w[q] == code:
+                                        h = old_hist[q]
+                            hist[slot] = h
+                cnt += 1
+        if fill == 0:
+            counts[i] = cnt
+
+    # ------------------------------------------------------------------ forces
+    def make_forces(store: bool):
+        def forces(
+            n: int,
+            x: wp.array(dtype=vec),
+            v: wp.array(dtype=vec),
+            w: wp.array(dtype=spin_t),
+            rad: wp.array(dtype=scalar),
+            inv_m: wp.array(dtype=scalar),
+            f: wp.array(dtype=vec),
+            tq: wp.array(dtype=spin_t),
+            box: vec,
+            dt: scalar,
+            kn: scalar,
+            kt: scalar,
+            zn: scalar,
+            zt: scalar,
+            mu: scalar,
+            start: wp.array(dtype=wp.int32),
+            pj: wp.array(dtype=wp.int32),
+            hist: wp.array(dtype=vec),
+            # walls
+            wstart: wp.array(dtype=wp.int32),
+            cw: wp.array(dtype=wp.int32),
+            whist: wp.array(dtype=vec),
+            active: wp.array(dtype=wp.int32),
+            w_kn: wp.array(dtype=scalar),
+            w_kt: wp.array(dtype=scalar),
+            w_zn: wp.array(dtype=scalar),
+            w_zt: wp.array(dtype=scalar),
+            w_mu: wp.array(dtype=scalar),
+            seg_a: wp.array(dtype=vec),
+            seg_b: wp.array(dtype=vec),
+            pl_p: wp.array(dtype=vec),
+            pl_n: wp.array(dtype=vec),
+            rc_c: wp.array(dtype=vec),
+            rc_u: wp.array(dtype=vec),
+            rc_v: wp.array(dtype=vec),
+            n_seg: int,
+            n_pl: int,
+            # energy books (track_energy)
+            e_damp: wp.array(dtype=wp.float64),
+            e_fric: wp.array(dtype=wp.float64),
+            # output-step stores (store variant)
+            c_delta: wp.array(dtype=scalar),
+            c_fn: wp.array(dtype=scalar),
+            c_ft: wp.array(dtype=vec),
+            c_nrm: wp.array(dtype=vec),
+            cw_delta: wp.array(dtype=scalar),
+            cw_fn: wp.array(dtype=scalar),
+            cw_ft: wp.array(dtype=vec),
+            cw_nrm: wp.array(dtype=vec),
+            wall_force: wp.array(dtype=vec),
+            diag: wp.array(dtype=wp.float64),
+        ):
+            """Contact forces of the pairs particle i owns and of its wall contacts.
+
+            Pair (i, j): n from j to i, delta = r_i + r_j - |d|, branch vectors
+            c_i = -(r_i - delta/2) n, c_j = (r_j - delta/2) n, m_eff = m_i m_j/(m_i + m_j).
+            Wall: the wall is a rigid body of zero radius (m_eff = m_i).
+            Dissipation books: normal -(F_n - kn delta) vn dt (dashpot work, and the
+            spring energy lost when the force is clipped), tangential
+            -F_t . v_t dt - d(kt |xi|^2 / 2) (sliding and tangential dashpot).
+            """
+            i = wp.tid()
+            if i >= n:
+                return
+            xi = x[i]
+            vi = v[i]
+            ri = rad[i]
+            mi_inv = inv_m[i]
+            wi = zero_spin()
+            if wp.static(friction):
+                wi = w[i]
+            fi = vec()
+            ti = zero_spin()
+            ed = wp.float64(0.0)
+            ef = wp.float64(0.0)
+            for c in range(start[i], start[i + 1]):
+                j = pj[c]
+                d = min_image(xi - x[j], box)
+                rj = rad[j]
+                rsum = ri + rj
+                dist2 = wp.dot(d, d)
+                if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                    if wp.static(friction):
+                        h0 = hist[c]
+                        if wp.static(energy):
+                            ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                        hist[c] = vec()
+                    if wp.static(store):
+                        c_delta[c] = scalar(0.0)
+                        c_fn[c] = scalar(0.0)
+                    continue
+                dist = wp.sqrt(dist2)
+                nrm = d / dist
+                delta = rsum - dist
+                m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                cn = laws.damping_coefficient(zn, kn, m_eff)
+                vrel = vi - v[j]
+                ci = -(ri - scalar(0.5) * delta) * nrm
+                cj = (rj - scalar(0.5) * delta) * nrm
+                if wp.static(friction):
+                    vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
+                vn = wp.dot(vrel, nrm)
+                fn = laws.linear_normal(delta, vn, kn, cn)
+                if wp.static(energy):
+                    ed += wp.float64(-(fn - kn * delta) * vn * dt)
+                force = fn * nrm
+                ft = vec()
+                if wp.static(friction):
+                    vt = vrel - vn * nrm
+                    h_old = hist[c]
+                    h = laws.rotate_history(h_old, nrm) + vt * dt
+                    ct = scalar(0.0)
+                    if wp.static(tdamp):
+                        ct = laws.damping_coefficient(zt, kt, m_eff)
+                    ft, h = laws.linear_tangential(h, vt, kt, ct, mu, fn)
+                    hist[c] = h
+                    if wp.static(energy):
+                        ef += wp.float64(
+                            -wp.dot(ft, vt) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(h_old, h_old))
+                        )
+                    force = force + ft
+                    ti += laws.moment(ci, ft)
+                    wp.atomic_add(tq, j, laws.moment(cj, -ft))
+                fi += force
+                wp.atomic_sub(f, j, force)
+                if wp.static(store):
+                    c_delta[c] = delta
+                    c_fn[c] = fn
+                    c_ft[c] = ft
+                    c_nrm[c] = nrm
+                    e_el = scalar(0.5) * kn * delta * delta
+                    if wp.static(friction):
+                        e_el += scalar(0.5) * kt * wp.dot(hist[c], hist[c])
+                    wp.atomic_add(diag, 0, wp.float64(e_el))
+                    wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
+                    wp.atomic_add(diag, 2, wp.float64(1.0))
+            if wp.static(has_walls):
+                for c in range(wstart[i], wstart[i + 1]):
+                    code = cw[c]
+                    nrm, delta = wall_gap(code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, n_seg, n_pl)
+                    if active[code] == 0 or delta <= scalar(0.0):
+                        if wp.static(friction):
+                            h0 = whist[c]
+                            if wp.static(energy):
+                                ef += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
+                            whist[c] = vec()
+                        if wp.static(store):
+                            cw_delta[c] = scalar(0.0)
+                            cw_fn[c] = scalar(0.0)
+                        continue
+                    m_eff = scalar(1.0) / mi_inv
+                    knw = w_kn[code]
+                    cn = laws.damping_coefficient(w_zn[code], knw, m_eff)
+                    ci = -(ri - scalar(0.5) * delta) * nrm
+                    vrel = vi
+                    if wp.static(friction):
+                        vrel = vrel + laws.spin_velocity(wi, ci)
+                    vn = wp.dot(vrel, nrm)
+                    fn = laws.linear_normal(delta, vn, knw, cn)
+                    if wp.static(energy):
+                        ed += wp.float64(-(fn - knw * delta) * vn * dt)
+                    force = fn * nrm
+                    ft = vec()
+                    if wp.static(friction):
+                        ktw = w_kt[code]
+                        vt = vrel - vn * nrm
+                        h_old = whist[c]
+                        h = laws.rotate_history(h_old, nrm) + vt * dt
+                        ct = scalar(0.0)
+                        if wp.static(tdamp):
+                            ct = laws.damping_coefficient(w_zt[code], ktw, m_eff)
+                        ft, h = laws.linear_tangential(h, vt, ktw, ct, w_mu[code], fn)
+                        whist[c] = h
+                        if wp.static(energy):
+                            ef += wp.float64(
+                                -wp.dot(ft, vt) * dt - scalar(0.5) * ktw * (wp.dot(h, h) - wp.dot(h_old, h_old))
+                            )
+                        force = force + ft
+                        ti += laws.moment(ci, ft)
+                    fi += force
+                    if wp.static(store):
+                        cw_delta[c] = delta
+                        cw_fn[c] = fn
+                        cw_ft[c] = ft
+                        cw_nrm[c] = nrm
+                        wp.atomic_sub(wall_force, code, force)
+                        e_el = scalar(0.5) * knw * delta * delta
+                        if wp.static(friction):
+                            e_el += scalar(0.5) * w_kt[code] * wp.dot(whist[c], whist[c])
+                        wp.atomic_add(diag, 0, wp.float64(e_el))
+                        wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * ri)))
+                        wp.atomic_add(diag, 2, wp.float64(1.0))
+            wp.atomic_add(f, i, fi)
+            if wp.static(friction):
+                wp.atomic_add(tq, i, ti)
+            if wp.static(energy):
+                e_damp[i] = e_damp[i] + ed
+                if wp.static(friction):
+                    e_fric[i] = e_fric[i] + ef
+
+        return forces
+
+    # ------------------------------------------------------------------ diagnostics
+    def particle_energy(
+        n: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=spin_t),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        gravity: vec,
+        dt: scalar,
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        v_sync: wp.array(dtype=vec),
+        w_sync: wp.array(dtype=spin_t),
+        diag: wp.array(dtype=wp.float64),
+    ):
+        """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and the energy sums
+        diag[3] kinetic (translation), [4] kinetic (rotation), [5] gravity potential
+        -m g.x, [6] damping dissipated, [7] friction dissipated [J]."""
+        i = wp.tid()
+        if i >= n:
+            return
+        m = scalar(1.0) / inv_m[i]
+        vs = v[i] + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)
+        v_sync[i] = vs
+        wp.atomic_add(diag, 3, wp.float64(scalar(0.5) * m * wp.dot(vs, vs)))
+        wp.atomic_add(diag, 5, wp.float64(-m * wp.dot(gravity, x[i])))
+        if wp.static(friction):
+            ws = w[i] + scalar(0.5) * dt * inv_i[i] * tq[i]
+            w_sync[i] = ws
+            if wp.static(dim == 2):
+                wp.atomic_add(diag, 4, wp.float64(scalar(0.5) / inv_i[i] * ws * ws))
+            else:
+                wp.atomic_add(diag, 4, wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws)))
+        if wp.static(energy):
+            wp.atomic_add(diag, 6, e_damp[i])
+            if wp.static(friction):
+                wp.atomic_add(diag, 7, e_fric[i])
+
+    def first_nonfinite(n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), out: wp.array(dtype=wp.int32)):
+        """out[0] = smallest index whose position or velocity is NaN/inf (n if none)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        bad = int(0)
+        for a in range(wp.static(dim)):
+            if not (wp.isfinite(x[i][a]) and wp.isfinite(v[i][a])):
+                bad = 1
+        if bad != 0:
+            wp.atomic_min(out, 0, i)
+
+    return SimpleNamespace(
+        scalar=scalar,
+        vec=vec,
+        spin_t=spin_t,
+        vec3=vec3,
+        integrate=_kernel(integrate, "integrate"),
+        wrap_periodic=_kernel(wrap_periodic, "wrap_periodic"),
+        kick=_kernel(kick, "kick"),
+        cell_keys=_kernel(cell_keys, "cell_keys"),
+        cell_bounds=_kernel(cell_bounds, "cell_bounds"),
+        reorder=_kernel(reorder, "reorder"),
+        pair_search=_kernel(pair_search, "pair_search"),
+        wall_search=_kernel(wall_search, "wall_search"),
+        forces=_kernel(make_forces(False), "forces"),
+        forces_store=_kernel(make_forces(True), "forces_store"),
+        particle_energy=_kernel(particle_energy, "particle_energy"),
+        first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),
+    )

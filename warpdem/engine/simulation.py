@@ -1,0 +1,741 @@
+"""The Simulation: owns the device state, the contact lists and the step schedule.
+
+One step (``advance``), in order:
+
+1. switch off walls whose ``open_at`` has passed (and force a neighbour rebuild);
+2. ``integrate``: leapfrog kick-drift with the forces of the previous step
+   (v_{n+1/2} = v_{n-1/2} + dt a_n, x_{n+1} = x_n + dt v_{n+1/2}); flags particles that
+   left the domain and displacements beyond skin/2; counts gauge crossings;
+3. if flagged: neighbour rebuild (wrap periodic axes, sort particles by cell, compact out
+   removed particles into the books, rebuild the pair and wall lists by count - scan -
+   fill, carrying tangential history over);
+4. ``forces``: contact forces at x_{n+1} (the ``store`` variant on output steps also
+   writes per-contact overlap/forces/normals, wall reactions and elastic energy).
+
+The integrator is second-order for conservative forces; the dashpots see v_{n+1/2}
+(first-order in their dt error, as in LIGGGHTS' velocity Verlet). Velocities reported by
+:meth:`velocities`, frames and diagnostics are synchronised: v_n = v_{n-1/2} + dt/2 a_n.
+
+Arrays returned to the host are numpy, SI units; see :class:`warpdem.frame.Frame`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from warpdem.engine.kernels import build_kernels
+from warpdem.engine.scene import Features, Scene, SceneError
+from warpdem.frame import Frame
+from warpdem.walls import Plane, Rect, Segment
+
+
+class SimulationError(RuntimeError):
+    """The run cannot continue (NaN/inf, buffer overflow that cannot be grown, ...)."""
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """Counts particles crossing the plane x[axis] = level downwards (from >= level to
+    < level) while inside [lo, hi] along the other axes [m]. Used for discharge rates."""
+
+    axis: int
+    level: float
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+
+
+def _np_scalar(precision: str):
+    return np.float64 if precision == "float64" else np.float32
+
+
+class Simulation:
+    """A DEM run on one Warp device.
+
+    Parameters
+    ----------
+    scene: the static description (radii, materials, walls, domain, gravity).
+    positions: initial centres [m], shape (n, dim).
+    velocities: initial velocities [m/s], shape (n, dim); default zero.
+    spins: initial angular velocities [rad/s], shape (n,) in 2D, (n, 3) in 3D.
+    device: Warp device, ``"cpu"`` or ``"cuda:0"``.
+    precision: ``"float32"`` (default) or ``"float64"`` for positions, velocities, forces.
+    dt: time step [s]; default ``dt_fraction * scene.critical_time_step()``. A dt above the
+        critical step is refused (``SceneError`` naming the limit) unless
+        ``allow_unstable_dt`` is set (stability studies).
+    skin: Verlet skin [m]; default a quarter of the smallest diameter.
+    ids: particle ids, shape (n,) int; default 0..n-1.
+    gauge: optional :class:`Gauge` for crossing counts.
+    track_energy: book the energy dissipated by damping and friction (every step).
+    max_overlap_warn: warn when the largest overlap exceeds this fraction of the smaller
+        diameter at a diagnostics step (too soft, or dt too large).
+    state_dir: where the last good state is written when a NaN/inf stops the run.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        positions: np.ndarray,
+        velocities: np.ndarray | None = None,
+        spins: np.ndarray | None = None,
+        *,
+        device: str = "cpu",
+        precision: str = "float32",
+        dt: float | None = None,
+        dt_fraction: float = 0.05,
+        skin: float | None = None,
+        ids: np.ndarray | None = None,
+        gauge: Gauge | None = None,
+        track_energy: bool = True,
+        max_overlap_warn: float = 0.05,
+        state_dir: str | os.PathLike | None = None,
+        allow_unstable_dt: bool = False,
+    ) -> None:
+        self.scene = scene
+        self.dim = d = scene.dim
+        n = scene.count
+        x0 = np.asarray(positions, dtype=np.float64).reshape(n, d) if n else np.zeros((0, d))
+        if not np.all(np.isfinite(x0)):
+            raise SceneError("positions must be finite")
+        self.features = Features.of(scene, precision, gauge=gauge is not None, track_energy=track_energy)
+        self.k = build_kernels(self.features)
+        self.device = wp.get_device(device)
+        self.precision = precision
+        self._np = _np_scalar(precision)
+        self.launched: Counter[str] = Counter()
+        self.max_overlap_warn = float(max_overlap_warn)
+        self.state_dir = state_dir
+
+        # ---- time step
+        self.dt_critical = scene.critical_time_step()
+        if dt is None:
+            if not (0.0 < dt_fraction <= 1.0):
+                raise SceneError(f"dt_fraction must be in (0, 1], got {dt_fraction!r}")
+            dt = dt_fraction * self.dt_critical if math.isfinite(self.dt_critical) else 1e-4
+        if not (math.isfinite(dt) and dt > 0):
+            raise SceneError(f"dt must be a positive time in s, got {dt!r}")
+        if dt > self.dt_critical and not allow_unstable_dt:
+            raise SceneError(
+                f"dt = {dt:.4g} s exceeds the stability limit {self.dt_critical:.4g} s "
+                f"(2/omega_max of the stiffest contact on the lightest particle); use dt <= that"
+            )
+        self.dt = float(dt)
+
+        # ---- neighbour grid
+        dom = scene.domain
+        rmin = float(scene.radius.min()) if n else 1.0
+        rmax = float(scene.radius.max()) if n else 1.0
+        self.skin = float(skin) if skin is not None else 0.5 * rmin
+        if not (math.isfinite(self.skin) and self.skin > 0):
+            raise SceneError(f"skin must be a positive length in m, got {skin!r}")
+        box = dom.hi - dom.lo
+        cell = 2.0 * rmin + self.skin
+        dims = np.ones(3, dtype=np.int64)
+        csize = np.empty(d)
+        for a in range(d):
+            if dom.periodic[a]:
+                reach = 2.0 * (2.0 * rmax + self.skin)
+                if box[a] <= reach:
+                    raise SceneError(
+                        f"periodic axis {a}: domain length {box[a]:.4g} m must exceed twice the "
+                        f"interaction reach 2*(2 r_max + skin) = {reach:.4g} m"
+                    )
+                dims[a] = max(1, int(box[a] // cell))
+                csize[a] = box[a] / dims[a]
+            else:
+                dims[a] = max(1, int(math.ceil(box[a] / cell)))
+                csize[a] = cell
+        n_cells = int(np.prod(dims))
+        if n_cells > 2**31 - 2:
+            raise SceneError(f"neighbour grid of {n_cells} cells is too large for int32 indices")
+        self._dims = wp.vec3i(*[int(v) for v in dims])
+        self._n_cells = n_cells
+        self._inv_cell = self.k.vec(*(1.0 / csize))
+        self._lo = self.k.vec(*dom.lo)
+        self._hi = self.k.vec(*dom.hi)
+        self._box = self.k.vec(*box)
+        self._gravity = self.k.vec(*scene.gravity)
+
+        # ---- books
+        self.time = 0.0
+        self.step_count = 0
+        self.rebuild_count = 0
+        self.removed_ids: list[np.ndarray] = []
+        self.removed_steps: list[np.ndarray] = []
+        self.removed_count = 0
+        self.removed_mass = 0.0
+        self.removed_energy = 0.0  # kinetic + gravitational energy carried out [J]
+        self._removed_dissipation = np.zeros(2)  # damping, friction books of removed particles
+        self._events_pid: list[np.ndarray] = []
+        self._events_step: list[np.ndarray] = []
+        self._stored_step = -1
+        self._last_good: dict[str, np.ndarray] | None = None
+
+        with wp.ScopedDevice(self.device):
+            self._alloc_particles(scene, x0, velocities, spins, ids)
+            self._alloc_walls(scene)
+            self._alloc_gauge(gauge)
+            self._alloc_contacts()
+            self._rebuild()
+            self._forces(store=True)
+            # leapfrog start: v_{-1/2} = v_0 - dt/2 a_0
+            self._launch(
+                "kick",
+                [self.n, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self._gravity,
+                 self.k.scalar(-0.5 * self.dt)],
+            )
+
+    # ================================================================== allocation
+    def _arr(self, data, dtype):
+        return wp.array(data, dtype=dtype, device=self.device)
+
+    def _empty(self, dtype):
+        return wp.empty(0, dtype=dtype, device=self.device)
+
+    def _alloc_particles(self, scene: Scene, x0, velocities, spins, ids) -> None:
+        k, n, d = self.k, scene.count, self.dim
+        self.n = n
+        f = self.features
+        cap = max(n, 1)
+        vel = np.zeros((n, d)) if velocities is None else np.asarray(velocities, dtype=np.float64).reshape(n, d)
+        pid = np.arange(n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32).reshape(n)
+        m = scene.mass
+        inertia = scene.inertia
+
+        def two(data, dtype):
+            a = self._arr(data, dtype) if n else wp.zeros(cap, dtype=dtype)
+            return a, wp.empty_like(a)
+
+        self.x, self.x2 = two(x0.astype(self._np), k.vec)
+        self.v, self.v2 = two(vel.astype(self._np), k.vec)
+        self.rad, self.rad2 = two(scene.radius.astype(self._np), k.scalar)
+        self.inv_m, self.inv_m2 = two((1.0 / m).astype(self._np), k.scalar)
+        self.pid, self.pid2 = two(pid, wp.int32)
+        self.f = wp.zeros(cap, dtype=k.vec)
+        self.x_ref = wp.zeros(cap, dtype=k.vec)
+        self.dead = wp.zeros(cap, dtype=wp.int32)
+        if f.spin:
+            if spins is None:
+                w0 = np.zeros(n) if d == 2 else np.zeros((n, 3))
+            else:
+                w0 = np.asarray(spins, dtype=np.float64).reshape((n,) if d == 2 else (n, 3))
+            self.w, self.w2 = two(w0.astype(self._np), k.spin_t)
+            self.tq = wp.zeros(cap, dtype=k.spin_t)
+            self.inv_i, self.inv_i2 = two((1.0 / inertia).astype(self._np), k.scalar)
+            self.w_sync = wp.zeros(cap, dtype=k.spin_t)
+        else:
+            self.w = self.w2 = self.tq = self.w_sync = self._empty(k.spin_t)
+            self.inv_i = self.inv_i2 = self._empty(k.scalar)
+        if f.track_energy:
+            self.e_damp, self.e_damp2 = two(np.zeros(n), wp.float64)
+            if f.friction:
+                self.e_fric, self.e_fric2 = two(np.zeros(n), wp.float64)
+            else:
+                self.e_fric = self.e_fric2 = self._empty(wp.float64)
+        else:
+            self.e_damp = self.e_damp2 = self.e_fric = self.e_fric2 = self._empty(wp.float64)
+        self.v_sync = wp.zeros(cap, dtype=k.vec)
+        self._keys = wp.zeros(2 * cap, dtype=wp.int32)
+        self._vals = wp.zeros(2 * cap, dtype=wp.int32)
+        self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
+        self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
+        self._flags = wp.zeros(2, dtype=wp.int32)
+        self._alive = wp.zeros(1, dtype=wp.int32)
+        self._bad = wp.zeros(1, dtype=wp.int32)
+        self._diag = wp.zeros(8, dtype=wp.float64)
+        self._counts = wp.zeros(cap + 1, dtype=wp.int32)
+
+    def _alloc_walls(self, scene: Scene) -> None:
+        k = self.k
+        segs = [w for w in scene.walls if isinstance(w, Segment)]
+        pls = [w for w in scene.walls if isinstance(w, Plane)]
+        rcs = [w for w in scene.walls if isinstance(w, Rect)]
+        self.walls = segs + pls + rcs  # wall code = index in this list
+        self.n_seg, self.n_pl = len(segs), len(pls)
+        nw = len(self.walls)
+
+        def varr(rows):
+            return self._arr(np.asarray(rows, dtype=self._np).reshape(-1, self.dim), k.vec) if rows else self._empty(k.vec)
+
+        self.seg_a = varr([w.p0 for w in segs])
+        self.seg_b = varr([w.p1 for w in segs])
+        self.pl_p = varr([w.point for w in pls])
+        self.pl_n = varr([w.normal for w in pls])
+        self.rc_c = varr([w.center for w in rcs])
+        self.rc_u = varr([w.half_u for w in rcs])
+        self.rc_v = varr([w.half_v for w in rcs])
+        laws = [scene.wall_contact(w) for w in self.walls]
+
+        def sarr(vals):
+            return self._arr(np.asarray(vals, dtype=self._np), k.scalar) if vals else self._empty(k.scalar)
+
+        self.w_kn = sarr([c.kn for c in laws])
+        self.w_kt = sarr([c.kt for c in laws])
+        self.w_zn = sarr([c.damping_ratio for c in laws])
+        self.w_zt = sarr([c.tangential_damping_ratio for c in laws])
+        self.w_mu = sarr([c.friction for c in laws])
+        self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
+        self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
+        self.wall_force = wp.zeros(nw, dtype=k.vec) if nw else self._empty(k.vec)
+
+    def _alloc_gauge(self, gauge: Gauge | None) -> None:
+        k, d = self.k, self.dim
+        self.gauge = gauge
+        if gauge is None:
+            self._g = (0, k.scalar(0.0), k.vec(), k.vec())
+            self.ev_pid = self.ev_step = self.ev_count = self._empty(wp.int32)
+            return
+        lo = np.full(d, -np.inf)
+        hi = np.full(d, np.inf)
+        lo[: len(gauge.lo)] = gauge.lo
+        hi[: len(gauge.hi)] = gauge.hi
+        big = np.finfo(self._np).max
+        self._g = (int(gauge.axis), k.scalar(gauge.level), k.vec(*np.clip(lo, -big, big)), k.vec(*np.clip(hi, -big, big)))
+        cap = max(1024, self.n)
+        self.ev_pid = wp.zeros(cap, dtype=wp.int32)
+        self.ev_step = wp.zeros(cap, dtype=wp.int32)
+        self.ev_count = wp.zeros(1, dtype=wp.int32)
+
+    def _alloc_contacts(self) -> None:
+        k = self.k
+        cap = max(self.n + 1, 1)
+        self.pair_start = wp.zeros(cap, dtype=wp.int32)
+        self.old_pair_start = wp.zeros(cap, dtype=wp.int32)
+        self.pj = wp.zeros(0, dtype=wp.int32)
+        self.old_pj = wp.zeros(0, dtype=wp.int32)
+        fr = self.features.friction
+        self.hist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
+        self.old_hist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
+        self.n_pairs = 0
+        self._n_old = 0
+        self.wall_start = wp.zeros(cap, dtype=wp.int32)
+        self.old_wall_start = wp.zeros(cap, dtype=wp.int32)
+        self.cw = wp.zeros(0, dtype=wp.int32)
+        self.old_cw = wp.zeros(0, dtype=wp.int32)
+        self.whist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
+        self.old_whist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
+        self.n_wall_contacts = 0
+        self._store: dict[str, wp.array] | None = None
+
+    # ================================================================== launching
+    def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
+        n = self.n if dim is None else dim
+        if n <= 0:
+            return
+        wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
+        self.launched[name] += 1
+
+    # ================================================================== neighbour rebuild
+    def _rebuild(self) -> None:
+        k, f = self.k, self.features
+        n = self.n
+        if n > 0 and any(f.periodic):
+            self._launch("wrap_periodic", [n, self.x, self.x_ref, self._lo, self._box])
+        self._check_finite("neighbour rebuild")
+        self._launch("cell_keys", [n, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys, self._vals])
+        if n > 0:
+            wp.utils.radix_sort_pairs(self._keys, self._vals, n)
+        self._cell_start.fill_(-1)
+        self._alive.fill_(n)
+        self._launch("cell_bounds", [n, self._keys, self._n_cells, self._cell_start, self._cell_end, self._alive])
+        n_alive = int(self._alive.numpy()[0]) if n > 0 else 0
+        if n_alive < n:
+            self._book_removed(self._vals.numpy()[n_alive:n])
+        # reorder into cell order (and compact out the removed)
+        self._launch(
+            "reorder",
+            [n_alive, self._vals, self.x, self.v, self.w, self.rad, self.inv_m, self.inv_i, self.pid,
+             self.e_damp, self.e_fric, self.x2, self.v2, self.w2, self.rad2, self.inv_m2, self.inv_i2,
+             self.pid2, self.e_damp2, self.e_fric2, self.x_ref, self.dead],
+            dim=n_alive,
+        )
+        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric"):
+            cur, alt = getattr(self, a), getattr(self, a + "2")
+            setattr(self, a, alt)
+            setattr(self, a + "2", cur)
+        perm = self._vals
+        self.n = n = n_alive
+        self._flags.zero_()
+        # pair list: count, scan, fill (history carried over from the old list)
+        self.old_pair_start, self.pair_start = self.pair_start, self.old_pair_start
+        self.old_pj, self.pj = self.pj, self.old_pj
+        self.old_hist, self.hist = self.hist, self.old_hist
+        sargs = [n, self.x, self.rad, self._lo, self._box, self._inv_cell, self._dims, k.scalar(self.skin),
+                 self._cell_start, self._cell_end, self._counts]
+        self._counts.zero_()
+        self._launch("pair_search", sargs + [self.pair_start, self.pj, self.hist, perm, self.old_pair_start,
+                                             self.old_pj, self.old_hist, self._n_old, 0])
+        total = self._scan(self.pair_start)
+        if self.pj.shape[0] < total:
+            grow = int(total * 1.25) + 16
+            self.pj = wp.zeros(grow, dtype=wp.int32, device=self.device)
+            if f.friction:
+                self.hist = wp.zeros(grow, dtype=k.vec, device=self.device)
+            self._store = None
+        self._launch("pair_search", sargs + [self.pair_start, self.pj, self.hist, perm, self.old_pair_start,
+                                             self.old_pj, self.old_hist, self._n_old, 1])
+        self.n_pairs = total
+        # wall list
+        if f.walls:
+            self.old_wall_start, self.wall_start = self.wall_start, self.old_wall_start
+            self.old_cw, self.cw = self.cw, self.old_cw
+            self.old_whist, self.whist = self.whist, self.old_whist
+            wargs = [n, self.x, self.rad, k.scalar(self.skin), self.w_active, len(self.walls), self.seg_a,
+                     self.seg_b, self.pl_p, self.pl_n, self.rc_c, self.rc_u, self.rc_v, self.n_seg, self.n_pl,
+                     self._counts]
+            self._counts.zero_()
+            self._launch("wall_search", wargs + [self.wall_start, self.cw, self.whist, perm, self.old_wall_start,
+                                                 self.old_cw, self.old_whist, self._n_old, 0])
+            wtotal = self._scan(self.wall_start)
+            if self.cw.shape[0] < wtotal:
+                grow = int(wtotal * 1.25) + 16
+                self.cw = wp.zeros(grow, dtype=wp.int32, device=self.device)
+                if f.friction:
+                    self.whist = wp.zeros(grow, dtype=k.vec, device=self.device)
+                self._store = None
+            self._launch("wall_search", wargs + [self.wall_start, self.cw, self.whist, perm, self.old_wall_start,
+                                                 self.old_cw, self.old_whist, self._n_old, 1])
+            self.n_wall_contacts = wtotal
+        self._n_old = 1 if n > 0 else 0
+        self.rebuild_count += 1
+
+    def _scan(self, start: wp.array) -> int:
+        """Exclusive scan of counts[0:n+1] into start; returns the total (host sync)."""
+        n = self.n
+        if n == 0:
+            return 0
+        wp.utils.array_scan(self._counts[: n + 1], start[: n + 1], inclusive=False)
+        return int(start[n : n + 1].numpy()[0])
+
+    def _book_removed(self, old_rows: np.ndarray) -> None:
+        """Account for particles removed from the domain (rows in the pre-sort order)."""
+        pid = self.pid.numpy()[old_rows]
+        m = 1.0 / self.inv_m.numpy()[old_rows].astype(np.float64)
+        v = self.v.numpy()[old_rows].astype(np.float64)
+        x = self.x.numpy()[old_rows].astype(np.float64)
+        self.removed_ids.append(pid)
+        self.removed_steps.append(np.full(pid.shape, self.step_count, dtype=np.int64))
+        self.removed_count += int(pid.size)
+        self.removed_mass += float(m.sum())
+        self.removed_energy += float((0.5 * m * (v * v).sum(1) - m * (x @ self.scene.gravity)).sum())
+        if self.features.track_energy:
+            self._removed_dissipation[0] += float(self.e_damp.numpy()[old_rows].sum())
+            if self.features.friction:
+                self._removed_dissipation[1] += float(self.e_fric.numpy()[old_rows].sum())
+
+    # ================================================================== forces
+    def _ensure_store(self) -> dict[str, wp.array]:
+        k = self.k
+        cap_p = max(self.pj.shape[0], 1)
+        cap_w = max(self.cw.shape[0], 1)
+        s = self._store
+        if s is None or s["c_delta"].shape[0] < cap_p or s["cw_delta"].shape[0] < cap_w:
+            s = {
+                "c_delta": wp.zeros(cap_p, dtype=k.scalar, device=self.device),
+                "c_fn": wp.zeros(cap_p, dtype=k.scalar, device=self.device),
+                "c_ft": wp.zeros(cap_p, dtype=k.vec, device=self.device),
+                "c_nrm": wp.zeros(cap_p, dtype=k.vec, device=self.device),
+                "cw_delta": wp.zeros(cap_w, dtype=k.scalar, device=self.device),
+                "cw_fn": wp.zeros(cap_w, dtype=k.scalar, device=self.device),
+                "cw_ft": wp.zeros(cap_w, dtype=k.vec, device=self.device),
+                "cw_nrm": wp.zeros(cap_w, dtype=k.vec, device=self.device),
+            }
+            self._store = s
+        return s
+
+    def _forces(self, store: bool = False) -> None:
+        k, c = self.k, self.scene.contact
+        if store:
+            s = self._ensure_store()
+            self._diag.zero_()
+            if self.walls:
+                self.wall_force.zero_()
+            name = "forces_store"
+        else:
+            e = self._empty
+            s = {
+                "c_delta": e(k.scalar), "c_fn": e(k.scalar), "c_ft": e(k.vec), "c_nrm": e(k.vec),
+                "cw_delta": e(k.scalar), "cw_fn": e(k.scalar), "cw_ft": e(k.vec), "cw_nrm": e(k.vec),
+            }
+            name = "forces"
+        self._launch(
+            name,
+            [self.n, self.x, self.v, self.w, self.rad, self.inv_m, self.f, self.tq, self._box, k.scalar(self.dt),
+             k.scalar(c.kn), k.scalar(c.kt), k.scalar(c.damping_ratio), k.scalar(c.tangential_damping_ratio),
+             k.scalar(c.friction), self.pair_start, self.pj, self.hist,
+             self.wall_start, self.cw, self.whist, self.w_active, self.w_kn, self.w_kt, self.w_zn, self.w_zt,
+             self.w_mu, self.seg_a, self.seg_b, self.pl_p, self.pl_n, self.rc_c, self.rc_u, self.rc_v,
+             self.n_seg, self.n_pl, self.e_damp, self.e_fric,
+             s["c_delta"], s["c_fn"], s["c_ft"], s["c_nrm"], s["cw_delta"], s["cw_fn"], s["cw_ft"], s["cw_nrm"],
+             self.wall_force, self._diag],
+        )
+        if store:
+            self._stored_step = self.step_count
+
+    # ================================================================== stepping
+    def advance(self, steps: int = 1, *, store: bool = False) -> None:
+        """Advance ``steps`` time steps. With ``store`` the last step keeps per-contact
+        forces, wall reactions and the elastic energy for :meth:`frame`/:meth:`diagnostics`."""
+        if steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps}")
+        k = self.k
+        g_axis, g_level, g_lo, g_hi = self._g
+        with wp.ScopedDevice(self.device):
+            for s in range(steps):
+                self._open_due_walls()
+                self._launch(
+                    "integrate",
+                    [self.n, self.x, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self.dead, self.x_ref,
+                     self.pid, self._gravity, k.scalar(self.dt), self._lo, self._hi,
+                     k.scalar(0.25 * self.skin * self.skin), self._flags, self.step_count + 1, g_axis, g_level,
+                     g_lo, g_hi, self.ev_pid, self.ev_step, self.ev_count],
+                )
+                self.step_count += 1
+                self.time = self.step_count * self.dt
+                if self.n > 0 and int(self._flags.numpy()[0]) != 0:
+                    self._drain_events()
+                    self._rebuild()
+                self._forces(store=store and s == steps - 1)
+            if store and steps == 0 and self._stored_step != self.step_count:
+                raise SimulationError("store needs at least one step (the forces of a step are stored as computed)")
+            self._drain_events()
+            if store:
+                self._check_finite("output step")
+
+    def run_until(self, t_end: float, *, store: bool = False) -> None:
+        """Advance to the first step at or after ``t_end`` [s]."""
+        steps = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
+        self.advance(steps, store=store)
+
+    def _open_due_walls(self) -> None:
+        changed = False
+        for code, w in enumerate(self.walls):
+            if w.open_at is not None and self._wall_active_host[code] and self.time >= w.open_at:
+                self._wall_active_host[code] = 0
+                changed = True
+        if changed:
+            self.w_active.assign(self._wall_active_host)
+            self._flags.fill_(1)
+
+    def set_wall_active(self, name: str, active: bool) -> None:
+        """Switch the walls called ``name`` on or off now (a gate opening an orifice)."""
+        codes = [c for c, w in enumerate(self.walls) if w.name == name]
+        if not codes:
+            raise KeyError(f"no wall named {name!r}; walls: {sorted({w.name for w in self.walls})}")
+        for c in codes:
+            self._wall_active_host[c] = int(active)
+        self.w_active.assign(self._wall_active_host)
+        self._flags.fill_(1)
+
+    def _drain_events(self) -> None:
+        if self.gauge is None:
+            return
+        cnt = int(self.ev_count.numpy()[0])
+        if cnt == 0:
+            return
+        if cnt > self.ev_pid.shape[0]:
+            raise SimulationError(f"gauge event buffer overflow: {cnt} crossings > capacity {self.ev_pid.shape[0]}")
+        self._events_pid.append(self.ev_pid.numpy()[:cnt].copy())
+        self._events_step.append(self.ev_step.numpy()[:cnt].copy())
+        self.ev_count.zero_()
+
+    def crossings(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gauge crossings so far: (particle ids, times [s]) in the order recorded."""
+        self._drain_events()
+        if not self._events_pid:
+            return np.zeros(0, dtype=np.int32), np.zeros(0)
+        pid = np.concatenate(self._events_pid)
+        steps = np.concatenate(self._events_step).astype(np.float64)
+        return pid, steps * self.dt
+
+    # ================================================================== guards
+    def _check_finite(self, where: str) -> None:
+        if self.n == 0:
+            return
+        self._bad.fill_(self.n)
+        self._launch("first_nonfinite", [self.n, self.x, self.v, self._bad])
+        bad = int(self._bad.numpy()[0])
+        if bad < self.n:
+            pid = int(self.pid.numpy()[bad])
+            path = self._write_last_good()
+            raise SimulationError(
+                f"non-finite position or velocity of particle id {pid} at step {self.step_count} "
+                f"(t = {self.time:.6g} s, {where}); last good state "
+                + (f"written to {path}" if path else "not available (no output step passed yet)")
+            )
+        if where == "output step":
+            self._last_good = {
+                "step": np.array(self.step_count),
+                "time": np.array(self.time),
+                "id": self.pid.numpy()[: self.n].copy(),
+                "position": self.x.numpy()[: self.n].copy(),
+                "velocity": self.v.numpy()[: self.n].copy(),
+                "radius": self.rad.numpy()[: self.n].copy(),
+            }
+
+    def _write_last_good(self) -> str | None:
+        if self._last_good is None:
+            return None
+        d = os.fspath(self.state_dir) if self.state_dir is not None else os.getcwd()
+        os.makedirs(d, exist_ok=True)
+        path = os.path.join(d, "last_good_state.npz")
+        np.savez(path, **self._last_good)
+        return path
+
+    # ================================================================== host views
+    def _require_store(self, what: str) -> None:
+        if self._stored_step != self.step_count:
+            raise SimulationError(f"{what} needs the last step run with store=True (advance(..., store=True))")
+
+    def ids(self) -> np.ndarray:
+        """Particle ids, shape (n,) int32, in the current (cell-sorted) order."""
+        return self.pid.numpy()[: self.n].copy()
+
+    def positions(self) -> np.ndarray:
+        """Positions [m], shape (n, dim), float64 copy."""
+        return self.x.numpy()[: self.n].astype(np.float64)
+
+    def radii(self) -> np.ndarray:
+        return self.rad.numpy()[: self.n].astype(np.float64)
+
+    def masses(self) -> np.ndarray:
+        return 1.0 / self.inv_m.numpy()[: self.n].astype(np.float64)
+
+    def _sync(self) -> None:
+        d = self._diag.numpy()
+        d[3:] = 0.0
+        self._diag.assign(d)
+        self._launch(
+            "particle_energy",
+            [self.n, self.x, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self._gravity,
+             self.k.scalar(self.dt), self.e_damp, self.e_fric, self.v_sync, self.w_sync, self._diag],
+        )
+
+    def velocities(self) -> np.ndarray:
+        """Synchronised velocities v_n [m/s], shape (n, dim)."""
+        self._sync()
+        return self.v_sync.numpy()[: self.n].astype(np.float64)
+
+    def spins(self) -> np.ndarray:
+        """Synchronised angular velocities [rad/s]: (n,) in 2D, (n, 3) in 3D (zeros if frictionless)."""
+        if not self.features.spin:
+            return np.zeros(self.n) if self.dim == 2 else np.zeros((self.n, 3))
+        self._sync()
+        return self.w_sync.numpy()[: self.n].astype(np.float64)
+
+    def wall_forces(self) -> np.ndarray:
+        """Force exerted by the particles on each wall [N], shape (n_walls, dim), from the
+        last stored step; walls in :attr:`walls` order."""
+        self._require_store("wall_forces")
+        return self.wall_force.numpy().astype(np.float64).reshape(-1, self.dim)
+
+    def diagnostics(self) -> dict[str, float]:
+        """Energies [J] and contact statistics at the current (stored) step.
+
+        ``energy_total`` = kinetic + rotational + gravitational + elastic + dissipated
+        (damping, friction) + carried out by removed particles; constant up to the
+        integrator's error for static walls.
+        """
+        self._require_store("diagnostics")
+        self._sync()
+        d = self._diag.numpy().astype(np.float64)
+        e_damp = d[6] + self._removed_dissipation[0]
+        e_fric = d[7] + self._removed_dissipation[1]
+        out = {
+            "time_s": self.time,
+            "step": float(self.step_count),
+            "particles": float(self.n),
+            "removed": float(self.removed_count),
+            "contacts": d[2],
+            "max_overlap_over_d": d[1],
+            "kinetic_energy_J": d[3],
+            "rotational_energy_J": d[4],
+            "gravity_energy_J": d[5],
+            "elastic_energy_J": d[0],
+            "damping_dissipated_J": e_damp,
+            "friction_dissipated_J": e_fric,
+            "removed_energy_J": self.removed_energy,
+        }
+        out["energy_total_J"] = d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy
+        if d[1] > self.max_overlap_warn:
+            warnings.warn(
+                f"max overlap {d[1]:.3g} d exceeds {self.max_overlap_warn:g} d at t = {self.time:.4g} s: "
+                "contacts too soft or dt too large",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return out
+
+    def contacts(self) -> dict[str, np.ndarray]:
+        """Active contacts (overlap > 0) of the last stored step, particle-particle and
+        particle-wall; see :class:`warpdem.frame.Frame` for the fields (j = -1 - wall code)."""
+        self._require_store("contacts")
+        s = self._store
+        n, d = self.n, self.dim
+        pid = self.pid.numpy()[:n]
+        x = self.x.numpy()[:n].astype(np.float64)
+        r = self.rad.numpy()[:n].astype(np.float64)
+        parts = []
+        if self.n_pairs:
+            start = self.pair_start.numpy()[: n + 1]
+            row = np.repeat(np.arange(n), np.diff(start))
+            delta = s["c_delta"].numpy()[: self.n_pairs].astype(np.float64)
+            m = delta > 0
+            row = row[m]
+            nrm = s["c_nrm"].numpy()[: self.n_pairs][m].astype(np.float64).reshape(-1, d)
+            parts.append((pid[row], pid[self.pj.numpy()[: self.n_pairs][m]], x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
+                          nrm, s["c_fn"].numpy()[: self.n_pairs][m], s["c_ft"].numpy()[: self.n_pairs][m].reshape(-1, d)))
+        if self.n_wall_contacts:
+            start = self.wall_start.numpy()[: n + 1]
+            row = np.repeat(np.arange(n), np.diff(start))
+            nc = self.n_wall_contacts
+            delta = s["cw_delta"].numpy()[:nc].astype(np.float64)
+            m = delta > 0
+            row = row[m]
+            nrm = s["cw_nrm"].numpy()[:nc][m].astype(np.float64).reshape(-1, d)
+            parts.append((pid[row], -1 - self.cw.numpy()[:nc][m], x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
+                          nrm, s["cw_fn"].numpy()[:nc][m], s["cw_ft"].numpy()[:nc][m].reshape(-1, d)))
+        if not parts:
+            z = np.zeros(0)
+            return {"i": z.astype(np.int32), "j": z.astype(np.int32), "point": np.zeros((0, d)),
+                    "normal": np.zeros((0, d)), "fn": z, "ft": np.zeros((0, d))}
+        cols = list(zip(*parts, strict=True))
+        return {
+            "i": np.concatenate(cols[0]).astype(np.int32),
+            "j": np.concatenate(cols[1]).astype(np.int32),
+            "point": np.concatenate(cols[2]),
+            "normal": np.concatenate(cols[3]),
+            "fn": np.concatenate(cols[4]).astype(np.float64),
+            "ft": np.concatenate(cols[5]).astype(np.float64),
+        }
+
+    def frame(self, fields: frozenset[str] | set[str] | None = None) -> Frame:
+        """A host snapshot with the requested fields (default: all)."""
+        from warpdem.frame import ALL_FIELDS, CONTACT_FIELDS
+
+        fields = ALL_FIELDS if fields is None else frozenset(fields)
+        fr = Frame(step=self.step_count, time=self.time, dim=self.dim)
+        if "id" in fields:
+            fr.id = self.ids().astype(np.int64)
+        if "position" in fields:
+            fr.position = self.positions()
+        if "velocity" in fields:
+            fr.velocity = self.velocities()
+        if "radius" in fields:
+            fr.radius = self.radii()
+        if "spin" in fields:
+            fr.spin = self.spins()
+        if fields & set(CONTACT_FIELDS):
+            c = self.contacts()
+            for key in CONTACT_FIELDS:
+                if key in fields:
+                    setattr(fr, key, c[key])
+        if "scalars" in fields:
+            fr.scalars = {k: float(v) for k, v in self.diagnostics().items()}
+        return fr
