@@ -150,18 +150,36 @@ class Closure:
 CLOSURES: dict[str, Closure] = {
     c.name: c
     for c in (
-        Closure("A", "floor", 1.0, "printed", 0.0,
-                "M = floor(pi D / (2 d)), alpha = (M-1) da/2, R0 = d / (2 sin(da/2)) (default)"),
+        Closure(
+            "A",
+            "floor",
+            1.0,
+            "printed",
+            0.0,
+            "M = floor(pi D / (2 d)), alpha = (M-1) da/2, R0 = d / (2 sin(da/2)) (default)",
+        ),
         Closure("A-real", "real", 1.0, "printed", 0.0, "as A with M = pi D / (2 d) not rounded"),
-        Closure("A-round", "round", 1.0, "printed", 0.0,
-                "as A with M = round(pi D / (2 d)) (halves round up)"),
+        Closure(
+            "A-round", "round", 1.0, "printed", 0.0, "as A with M = round(pi D / (2 d)) (halves round up)"
+        ),
         Closure("A2", "floor", 0.0, "printed", 0.0, "as A with alpha = M da / 2"),
-        Closure("span", "span", 1.0, "printed", 0.0,
-                "M real, solved with da from R0 sin(alpha) = D0/2 (end centres above the edges)"),
-        Closure("span-inner", "span", 1.0, "printed", 1.0,
-                "as span with R0 sin(alpha) = (D0 + d)/2"),
-        Closure("derived", "floor", 2.0, "derived", 0.0,
-                "2 cot(da+phi)/(M-2) = cot(alpha+phi), alpha = (M-2) da/2, M as in A"),
+        Closure(
+            "span",
+            "span",
+            1.0,
+            "printed",
+            0.0,
+            "M real, solved with da from R0 sin(alpha) = D0/2 (end centres above the edges)",
+        ),
+        Closure("span-inner", "span", 1.0, "printed", 1.0, "as span with R0 sin(alpha) = (D0 + d)/2"),
+        Closure(
+            "derived",
+            "floor",
+            2.0,
+            "derived",
+            0.0,
+            "2 cot(da+phi)/(M-2) = cot(alpha+phi), alpha = (M-2) da/2, M as in A",
+        ),
     )
 }
 
@@ -199,8 +217,10 @@ def particle_count(d: float, D: float, closure: str = DEFAULT_CLOSURE) -> float 
 def eq1_printed(delta_alpha: float, alpha: float, M: float, phi: float) -> tuple[float, float]:
     """(LHS, RHS) of Eq. 1 exactly as printed, with tan(phi): angles in rad."""
     t = math.tan(phi)
-    lhs = _SQRT2 * (math.cos(delta_alpha) + t * math.sin(delta_alpha)) / (
-        (M - 2.0) * (math.sin(delta_alpha) + t * math.cos(delta_alpha))
+    lhs = (
+        _SQRT2
+        * (math.cos(delta_alpha) + t * math.sin(delta_alpha))
+        / ((M - 2.0) * (math.sin(delta_alpha) + t * math.cos(delta_alpha)))
     )
     rhs = (math.cos(alpha) - t * math.sin(alpha)) / (math.sin(alpha) + t * math.cos(alpha))
     return lhs, rhs
@@ -216,8 +236,10 @@ def eq1_rewritten(delta_alpha: float, alpha: float, M: float, phi: float) -> tup
 def derived_equation(delta_alpha: float, alpha: float, M: float, phi: float) -> tuple[float, float]:
     """(LHS, RHS) of the 'derived' closure: 2 cot(da+phi)/(M-2) = cot(alpha+phi), tan form."""
     t = math.tan(phi)
-    lhs = 2.0 * (math.cos(delta_alpha) - t * math.sin(delta_alpha)) / (
-        (M - 2.0) * (math.sin(delta_alpha) + t * math.cos(delta_alpha))
+    lhs = (
+        2.0
+        * (math.cos(delta_alpha) - t * math.sin(delta_alpha))
+        / ((M - 2.0) * (math.sin(delta_alpha) + t * math.cos(delta_alpha)))
     )
     rhs = (math.cos(alpha) - t * math.sin(alpha)) / (math.sin(alpha) + t * math.cos(alpha))
     return lhs, rhs
@@ -480,35 +502,54 @@ def predict(
         M_fixed = particle_count(d, D, cl.name)
         assert M_fixed is not None
         if M_fixed < 4.0:
-            return ArchResult(**base, status=Reason.TOO_FEW_PARTICLES, D0=D0, M=M_fixed,
-                              detail=f"M = {M_fixed:.6g}")
+            return ArchResult(
+                **base, status=Reason.TOO_FEW_PARTICLES, D0=D0, M=M_fixed, detail=f"M = {M_fixed:.6g}"
+            )
         k = 0.5 * (M_fixed - cl.m_offset)
         if cl.equation == "derived" and M_fixed - 2.0 <= 2.0:
-            return ArchResult(**base, status=Reason.NO_ROOT, D0=D0, M=M_fixed,
-                              detail="derived closure is an identity at M = 4")
+            return ArchResult(
+                **base,
+                status=Reason.NO_ROOT,
+                D0=D0,
+                M=M_fixed,
+                detail="derived closure is an identity at M = 4",
+            )
         f = _fixed_residual(phi, M_fixed, k, cl.equation == "derived")
         hi = (_HALF_PI - phi) / k
 
     da, n_changes = find_first_root_scalar(f, 0.0, hi, n_scan=n_scan)
     if da is None:
-        return ArchResult(**base, status=Reason.NO_ROOT, D0=D0, M=M_fixed,
-                          detail="no sign change in the bracket scan")
+        return ArchResult(
+            **base, status=Reason.NO_ROOT, D0=D0, M=M_fixed, detail="no sign change in the bracket scan"
+        )
     if M_fixed is None:
         alpha, M = span_alpha_m(da, q)
         if M < 4.0:
-            return ArchResult(**base, status=Reason.TOO_FEW_PARTICLES, D0=D0, M=M, sign_changes=n_changes,
-                              detail=f"M = {M:.6g} at the root")
+            return ArchResult(
+                **base,
+                status=Reason.TOO_FEW_PARTICLES,
+                D0=D0,
+                M=M,
+                sign_changes=n_changes,
+                detail=f"M = {M:.6g} at the root",
+            )
     else:
         M = M_fixed
         alpha = 0.5 * (M - cl.m_offset) * da
     R0 = d / (2.0 * math.sin(0.5 * da))
     S0 = R0 - 0.5 * D0 / math.tan(alpha)
     residual = arch_equation_residual(da, alpha, M, phi, cl.name)
-    common = dict(D0=D0, M=M, delta_alpha=da, alpha=alpha, R0=R0, eq1_residual=residual,
-                  sign_changes=n_changes)
+    common = dict(
+        D0=D0, M=M, delta_alpha=da, alpha=alpha, R0=R0, eq1_residual=residual, sign_changes=n_changes
+    )
     if not S0 > 0.0:
-        return ArchResult(**base, status=Reason.NONPOSITIVE_HEIGHT, S0=S0 if math.isfinite(S0) else None,
-                          detail=f"S0 = {S0:.4g} m", **common)
+        return ArchResult(
+            **base,
+            status=Reason.NONPOSITIVE_HEIGHT,
+            S0=S0 if math.isfinite(S0) else None,
+            detail=f"S0 = {S0:.4g} m",
+            **common,
+        )
     c, xstar, theta_b, clipped = eq5_limits(D0, R0, alpha)
     Q5 = 2.0 * (1.0 - eps) * math.sqrt(2.0 * g) * float(eq5_integral(c, xstar, theta_b))
     Q6 = eq6_flow(D0, S0, eps, g)

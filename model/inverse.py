@@ -50,7 +50,10 @@ def fit_slot_length(
     *,
     weighting: str = "relative",
 ) -> SlotFit:
-    """Least-squares slot length L [m] for model flows Q_model [m^2/s], measured W [kg/s], density rho [kg/m^3]."""
+    """Least-squares slot length L [m] from model flows Q_model [m^2/s] and measured W [kg/s].
+
+    ``rho`` is the particle density [kg/m^3] (scalar or per row).
+    """
     q = np.asarray(Q_model, dtype=float)
     w = np.asarray(W_measured, dtype=float)
     r = np.broadcast_to(np.asarray(rho, dtype=float), q.shape)
@@ -106,8 +109,14 @@ def fit_slot_length_to_rows(
     weighting: str = "relative",
 ) -> SlotFit:
     """Fit L [m] to measured mass flows W [kg/s] of rows (d, D [m], phi [deg], eps, rho [kg/m^3])."""
-    q, ok = model_flow(np.asarray(d, float), np.asarray(D, float), np.asarray(phi_deg, float),
-                       np.asarray(eps, float), flow=flow, closure=closure)
+    q, ok = model_flow(
+        np.asarray(d, float),
+        np.asarray(D, float),
+        np.asarray(phi_deg, float),
+        np.asarray(eps, float),
+        flow=flow,
+        closure=closure,
+    )
     if not np.all(ok):
         raise ValueError(f"the model ({flow}, closure {closure}) has no flow for rows {np.flatnonzero(~ok)}")
     return fit_slot_length(q, W_measured, rho, weighting=weighting)
@@ -192,8 +201,11 @@ def invert_d(
     jumps = m_jumps(D, d_min, d_max, closure)
     edges = [d_min, *jumps, d_max]
     rel = 1e-10  # nudge off the jumps so a piece's points all have its M
-    n_pts = points_per_segment if jumps or get_closure(closure).m_rule in ("floor", "round") else (
-        points_if_continuous)
+    n_pts = (
+        points_per_segment
+        if jumps or get_closure(closure).m_rule in ("floor", "round")
+        else (points_if_continuous)
+    )
     pieces = []
     for lo, hi in zip(edges[:-1], edges[1:], strict=True):
         a = lo * (1.0 + rel) if lo != d_min else lo
@@ -234,8 +246,19 @@ def invert_d(
         if ok[s, -1] and ok[s + 1, 0] and min(q_small, q_large) < Q_target < max(q_small, q_large):
             gaps.append((x, float(q_small), float(q_large)))
     solutions.sort(key=lambda z: z.d)
-    return DInversion(Q_target=Q_target, D=D, phi_deg=phi_deg, eps=eps, closure=closure, flow=flow,
-                      d_min=d_min, d_max=d_max, segments=grid.shape[0], solutions=solutions, gaps=gaps)
+    return DInversion(
+        Q_target=Q_target,
+        D=D,
+        phi_deg=phi_deg,
+        eps=eps,
+        closure=closure,
+        flow=flow,
+        d_min=d_min,
+        d_max=d_max,
+        segments=grid.shape[0],
+        solutions=solutions,
+        gaps=gaps,
+    )
 
 
 class _OutOfModel(Exception):

@@ -97,13 +97,30 @@ class ArchArrays:
         if status == Reason.NO_ROOT and get_closure(self.closure).m_rule == "span":
             defined = set()  # the span closures get M from the root
         vals = {}
-        for name in ("M", "delta_alpha", "alpha", "R0", "S0", "Q_eq5", "Q_eq6", "clipped_fraction",
-                     "eq1_residual"):
+        for name in (
+            "M",
+            "delta_alpha",
+            "alpha",
+            "R0",
+            "S0",
+            "Q_eq5",
+            "Q_eq6",
+            "clipped_fraction",
+            "eq1_residual",
+        ):
             vals[name] = float(getattr(self, name)[index]) if name in defined else None
         return ArchResult(
-            d=float(self.d[index]), D=float(self.D[index]), phi_deg=float(self.phi_deg[index]),
-            eps=float(self.eps[index]), closure=self.closure, kp=self.kp, g=self.g, status=status,
-            D0=float(self.D0[index]), sign_changes=int(self.sign_changes[index]), **vals,
+            d=float(self.d[index]),
+            D=float(self.D[index]),
+            phi_deg=float(self.phi_deg[index]),
+            eps=float(self.eps[index]),
+            closure=self.closure,
+            kp=self.kp,
+            g=self.g,
+            status=status,
+            D0=float(self.D0[index]),
+            sign_changes=int(self.sign_changes[index]),
+            **vals,
         )
 
 
@@ -158,8 +175,21 @@ def predict_array(
     dd, DD, pd, ee = (np.ascontiguousarray(a).ravel() for a in (bd, bD, bphi, beps))
     n = dd.shape[0]
     status = np.zeros(n, dtype=np.int8)
-    out = {name: np.zeros(n) for name in ("D0", "M", "delta_alpha", "alpha", "R0", "S0", "Q_eq5", "Q_eq6",
-                                          "clipped_fraction", "eq1_residual")}
+    out = {
+        name: np.zeros(n)
+        for name in (
+            "D0",
+            "M",
+            "delta_alpha",
+            "alpha",
+            "R0",
+            "S0",
+            "Q_eq5",
+            "Q_eq6",
+            "clipped_fraction",
+            "eq1_residual",
+        )
+    }
     sign_changes = np.zeros(n, dtype=np.int64)
 
     with np.errstate(all="ignore"):
@@ -203,7 +233,9 @@ def predict_array(
             def f(x, i):
                 ph, qq = phi_s[i], q_s[i]
                 al, mm = _span_alpha_m(x, qq)
-                return _SQRT2 * np.cos(x - ph) * np.sin(al + ph) - (mm - 2.0) * np.sin(x + ph) * np.cos(al + ph)
+                return _SQRT2 * np.cos(x - ph) * np.sin(al + ph) - (mm - 2.0) * np.sin(x + ph) * np.cos(
+                    al + ph
+                )
         else:
             m2_s = M[idx] - 2.0
             k_s = k[idx]
@@ -277,8 +309,16 @@ def predict_array(
 
     kw = {name: arr.reshape(shape) for name, arr in out.items()}
     return ArchArrays(
-        closure=cl.name, kp=float(kp), g=float(g), d=bd.copy(), D=bD.copy(), phi_deg=bphi.copy(),
-        eps=beps.copy(), status=status.reshape(shape), sign_changes=sign_changes.reshape(shape), **kw,
+        closure=cl.name,
+        kp=float(kp),
+        g=float(g),
+        d=bd.copy(),
+        D=bD.copy(),
+        phi_deg=bphi.copy(),
+        eps=beps.copy(),
+        status=status.reshape(shape),
+        sign_changes=sign_changes.reshape(shape),
+        **kw,
     )
 
 
