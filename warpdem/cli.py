@@ -14,6 +14,7 @@ import sys
 #: subcommand name -> module providing ``add_parser``
 SUBCOMMANDS: dict[str, str] = {
     "model": "model.cli",
+    "bench": "warpdem.bench",
 }
 
 

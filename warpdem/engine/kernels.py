@@ -17,7 +17,6 @@ owner is the larger particle (this keeps the cell search cheap for a 1:10 size r
 a particle searches only the range 2 r_i + skin). Wall candidates have their own CSR.
 """
 
-
 import functools
 from types import SimpleNamespace
 
@@ -33,7 +32,7 @@ def _kernel(fn, name: str):
     return wp.kernel(fn, module="unique", module_options=_OPTS)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
@@ -83,7 +82,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     def cell_of(x: vec, lo: vec, inv_cell: vec, dims: wp.vec3i):
         cx = cell_coord(x[0], lo[0], inv_cell[0], dims[0])
         cy = cell_coord(x[1], lo[1], inv_cell[1], dims[1])
-        cz = int(0)
+        cz = 0
         if wp.static(dim == 3):
             cz = cell_coord(x[2], lo[2], inv_cell[2], dims[2])
         return wp.vec3i(cx, cy, cz)
@@ -209,7 +208,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if wp.static(friction):
             w[i] = w[i] + dt * inv_i[i] * tq[i]
             tq[i] = zero_spin()
-        out = int(0)
+        out = 0
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
                 out = 1
@@ -228,7 +227,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             flags[0] = 1
         if wp.static(gauge):
             if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
-                inside = int(1)
+                inside = 1
                 for a in range(wp.static(dim)):
                     if a != g_axis and (xi[a] < g_lo[a] or xi[a] > g_hi[a]):
                         inside = 0
@@ -398,18 +397,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         reach = scalar(2.0) * ri + skin
         kx = int(wp.ceil(reach * inv_cell[0]))
         ky = int(wp.ceil(reach * inv_cell[1]))
-        kz = int(0)
+        kz = 0
         if wp.static(dim == 3):
             kz = int(wp.ceil(reach * inv_cell[2]))
         # along a periodic axis visit each cell once even when the grid is short
         nx = span(kx, dims[0], int(wp.static(per[0])))
         ny = span(ky, dims[1], int(wp.static(per[1])))
         nz = span(kz, dims[2], int(wp.static(per[2])))
-        cnt = int(0)
-        base = int(0)
+        cnt = 0
+        base = 0
         if fill != 0:
             base = start[i]
-        oi = int(0)
+        oi = 0
         if wp.static(friction):
             if fill != 0:
                 oi = perm[i]
@@ -447,7 +446,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                         h = vec()
                                         if n_old > 0:
                                             oj = perm[j]
-                                            found = int(0)
+                                            found = 0
                                             for q in range(old_start[oi], old_start[oi + 1]):
                                                 if old_j[q] == oj:
                                                     h = old_hist[q]
@@ -494,8 +493,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             return
         xi = x[i]
         ri = rad[i]
-        cnt = int(0)
-        base = int(0)
+        cnt = 0
+        base = 0
         if fill != 0:
             base = start[i]
         for code in range(n_walls):
@@ -770,7 +769,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         i = wp.tid()
         if i >= n:
             return
-        bad = int(0)
+        bad = 0
         for a in range(wp.static(dim)):
             if not (wp.isfinite(x[i][a]) and wp.isfinite(v[i][a])):
                 bad = 1

@@ -12,14 +12,13 @@ body i; ``delta > 0`` is the overlap [m]; ``vn = dot(v_rel, n)`` with
 forces ON body i [N].
 """
 
-
 import functools
 from types import SimpleNamespace
 
 import warp as wp
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def make_laws(dim: int, scalar: type, clip_normal: bool) -> SimpleNamespace:
     """Build the contact-law functions for one dimension and scalar type.
 

@@ -187,8 +187,17 @@ class Simulation:
             # leapfrog start: v_{-1/2} = v_0 - dt/2 a_0
             self._launch(
                 "kick",
-                [self.n, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self._gravity,
-                 self.k.scalar(-0.5 * self.dt)],
+                [
+                    self.n,
+                    self.v,
+                    self.w,
+                    self.f,
+                    self.tq,
+                    self.inv_m,
+                    self.inv_i,
+                    self._gravity,
+                    self.k.scalar(-0.5 * self.dt),
+                ],
             )
 
     # ================================================================== allocation
@@ -261,7 +270,9 @@ class Simulation:
         nw = len(self.walls)
 
         def varr(rows):
-            return self._arr(np.asarray(rows, dtype=self._np).reshape(-1, self.dim), k.vec) if rows else self._empty(k.vec)
+            return (
+                self._arr(np.asarray(rows, dtype=self._np).reshape(-1, self.dim), k.vec) if rows else self._empty(k.vec)
+            )
 
         self.seg_a = varr([w.p0 for w in segs])
         self.seg_b = varr([w.p1 for w in segs])
@@ -296,7 +307,12 @@ class Simulation:
         lo[: len(gauge.lo)] = gauge.lo
         hi[: len(gauge.hi)] = gauge.hi
         big = np.finfo(self._np).max
-        self._g = (int(gauge.axis), k.scalar(gauge.level), k.vec(*np.clip(lo, -big, big)), k.vec(*np.clip(hi, -big, big)))
+        self._g = (
+            int(gauge.axis),
+            k.scalar(gauge.level),
+            k.vec(*np.clip(lo, -big, big)),
+            k.vec(*np.clip(hi, -big, big)),
+        )
         cap = max(1024, self.n)
         self.ev_pid = wp.zeros(cap, dtype=wp.int32)
         self.ev_step = wp.zeros(cap, dtype=wp.int32)
@@ -350,9 +366,30 @@ class Simulation:
         # reorder into cell order (and compact out the removed)
         self._launch(
             "reorder",
-            [n_alive, self._vals, self.x, self.v, self.w, self.rad, self.inv_m, self.inv_i, self.pid,
-             self.e_damp, self.e_fric, self.x2, self.v2, self.w2, self.rad2, self.inv_m2, self.inv_i2,
-             self.pid2, self.e_damp2, self.e_fric2, self.x_ref, self.dead],
+            [
+                n_alive,
+                self._vals,
+                self.x,
+                self.v,
+                self.w,
+                self.rad,
+                self.inv_m,
+                self.inv_i,
+                self.pid,
+                self.e_damp,
+                self.e_fric,
+                self.x2,
+                self.v2,
+                self.w2,
+                self.rad2,
+                self.inv_m2,
+                self.inv_i2,
+                self.pid2,
+                self.e_damp2,
+                self.e_fric2,
+                self.x_ref,
+                self.dead,
+            ],
             dim=n_alive,
         )
         for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric"):
@@ -366,11 +403,35 @@ class Simulation:
         self.old_pair_start, self.pair_start = self.pair_start, self.old_pair_start
         self.old_pj, self.pj = self.pj, self.old_pj
         self.old_hist, self.hist = self.hist, self.old_hist
-        sargs = [n, self.x, self.rad, self._lo, self._box, self._inv_cell, self._dims, k.scalar(self.skin),
-                 self._cell_start, self._cell_end, self._counts]
+        sargs = [
+            n,
+            self.x,
+            self.rad,
+            self._lo,
+            self._box,
+            self._inv_cell,
+            self._dims,
+            k.scalar(self.skin),
+            self._cell_start,
+            self._cell_end,
+            self._counts,
+        ]
         self._counts.zero_()
-        self._launch("pair_search", sargs + [self.pair_start, self.pj, self.hist, perm, self.old_pair_start,
-                                             self.old_pj, self.old_hist, self._n_old, 0])
+        self._launch(
+            "pair_search",
+            sargs
+            + [
+                self.pair_start,
+                self.pj,
+                self.hist,
+                perm,
+                self.old_pair_start,
+                self.old_pj,
+                self.old_hist,
+                self._n_old,
+                0,
+            ],
+        )
         total = self._scan(self.pair_start)
         if self.pj.shape[0] < total:
             grow = int(total * 1.25) + 16
@@ -378,20 +439,61 @@ class Simulation:
             if f.friction:
                 self.hist = wp.zeros(grow, dtype=k.vec, device=self.device)
             self._store = None
-        self._launch("pair_search", sargs + [self.pair_start, self.pj, self.hist, perm, self.old_pair_start,
-                                             self.old_pj, self.old_hist, self._n_old, 1])
+        self._launch(
+            "pair_search",
+            sargs
+            + [
+                self.pair_start,
+                self.pj,
+                self.hist,
+                perm,
+                self.old_pair_start,
+                self.old_pj,
+                self.old_hist,
+                self._n_old,
+                1,
+            ],
+        )
         self.n_pairs = total
         # wall list
         if f.walls:
             self.old_wall_start, self.wall_start = self.wall_start, self.old_wall_start
             self.old_cw, self.cw = self.cw, self.old_cw
             self.old_whist, self.whist = self.whist, self.old_whist
-            wargs = [n, self.x, self.rad, k.scalar(self.skin), self.w_active, len(self.walls), self.seg_a,
-                     self.seg_b, self.pl_p, self.pl_n, self.rc_c, self.rc_u, self.rc_v, self.n_seg, self.n_pl,
-                     self._counts]
+            wargs = [
+                n,
+                self.x,
+                self.rad,
+                k.scalar(self.skin),
+                self.w_active,
+                len(self.walls),
+                self.seg_a,
+                self.seg_b,
+                self.pl_p,
+                self.pl_n,
+                self.rc_c,
+                self.rc_u,
+                self.rc_v,
+                self.n_seg,
+                self.n_pl,
+                self._counts,
+            ]
             self._counts.zero_()
-            self._launch("wall_search", wargs + [self.wall_start, self.cw, self.whist, perm, self.old_wall_start,
-                                                 self.old_cw, self.old_whist, self._n_old, 0])
+            self._launch(
+                "wall_search",
+                wargs
+                + [
+                    self.wall_start,
+                    self.cw,
+                    self.whist,
+                    perm,
+                    self.old_wall_start,
+                    self.old_cw,
+                    self.old_whist,
+                    self._n_old,
+                    0,
+                ],
+            )
             wtotal = self._scan(self.wall_start)
             if self.cw.shape[0] < wtotal:
                 grow = int(wtotal * 1.25) + 16
@@ -399,8 +501,21 @@ class Simulation:
                 if f.friction:
                     self.whist = wp.zeros(grow, dtype=k.vec, device=self.device)
                 self._store = None
-            self._launch("wall_search", wargs + [self.wall_start, self.cw, self.whist, perm, self.old_wall_start,
-                                                 self.old_cw, self.old_whist, self._n_old, 1])
+            self._launch(
+                "wall_search",
+                wargs
+                + [
+                    self.wall_start,
+                    self.cw,
+                    self.whist,
+                    perm,
+                    self.old_wall_start,
+                    self.old_cw,
+                    self.old_whist,
+                    self._n_old,
+                    1,
+                ],
+            )
             self.n_wall_contacts = wtotal
         self._n_old = 1 if n > 0 else 0
         self.rebuild_count += 1
@@ -460,20 +575,68 @@ class Simulation:
         else:
             e = self._empty
             s = {
-                "c_delta": e(k.scalar), "c_fn": e(k.scalar), "c_ft": e(k.vec), "c_nrm": e(k.vec),
-                "cw_delta": e(k.scalar), "cw_fn": e(k.scalar), "cw_ft": e(k.vec), "cw_nrm": e(k.vec),
+                "c_delta": e(k.scalar),
+                "c_fn": e(k.scalar),
+                "c_ft": e(k.vec),
+                "c_nrm": e(k.vec),
+                "cw_delta": e(k.scalar),
+                "cw_fn": e(k.scalar),
+                "cw_ft": e(k.vec),
+                "cw_nrm": e(k.vec),
             }
             name = "forces"
         self._launch(
             name,
-            [self.n, self.x, self.v, self.w, self.rad, self.inv_m, self.f, self.tq, self._box, k.scalar(self.dt),
-             k.scalar(c.kn), k.scalar(c.kt), k.scalar(c.damping_ratio), k.scalar(c.tangential_damping_ratio),
-             k.scalar(c.friction), self.pair_start, self.pj, self.hist,
-             self.wall_start, self.cw, self.whist, self.w_active, self.w_kn, self.w_kt, self.w_zn, self.w_zt,
-             self.w_mu, self.seg_a, self.seg_b, self.pl_p, self.pl_n, self.rc_c, self.rc_u, self.rc_v,
-             self.n_seg, self.n_pl, self.e_damp, self.e_fric,
-             s["c_delta"], s["c_fn"], s["c_ft"], s["c_nrm"], s["cw_delta"], s["cw_fn"], s["cw_ft"], s["cw_nrm"],
-             self.wall_force, self._diag],
+            [
+                self.n,
+                self.x,
+                self.v,
+                self.w,
+                self.rad,
+                self.inv_m,
+                self.f,
+                self.tq,
+                self._box,
+                k.scalar(self.dt),
+                k.scalar(c.kn),
+                k.scalar(c.kt),
+                k.scalar(c.damping_ratio),
+                k.scalar(c.tangential_damping_ratio),
+                k.scalar(c.friction),
+                self.pair_start,
+                self.pj,
+                self.hist,
+                self.wall_start,
+                self.cw,
+                self.whist,
+                self.w_active,
+                self.w_kn,
+                self.w_kt,
+                self.w_zn,
+                self.w_zt,
+                self.w_mu,
+                self.seg_a,
+                self.seg_b,
+                self.pl_p,
+                self.pl_n,
+                self.rc_c,
+                self.rc_u,
+                self.rc_v,
+                self.n_seg,
+                self.n_pl,
+                self.e_damp,
+                self.e_fric,
+                s["c_delta"],
+                s["c_fn"],
+                s["c_ft"],
+                s["c_nrm"],
+                s["cw_delta"],
+                s["cw_fn"],
+                s["cw_ft"],
+                s["cw_nrm"],
+                self.wall_force,
+                self._diag,
+            ],
         )
         if store:
             self._stored_step = self.step_count
@@ -491,10 +654,33 @@ class Simulation:
                 self._open_due_walls()
                 self._launch(
                     "integrate",
-                    [self.n, self.x, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self.dead, self.x_ref,
-                     self.pid, self._gravity, k.scalar(self.dt), self._lo, self._hi,
-                     k.scalar(0.25 * self.skin * self.skin), self._flags, self.step_count + 1, g_axis, g_level,
-                     g_lo, g_hi, self.ev_pid, self.ev_step, self.ev_count],
+                    [
+                        self.n,
+                        self.x,
+                        self.v,
+                        self.w,
+                        self.f,
+                        self.tq,
+                        self.inv_m,
+                        self.inv_i,
+                        self.dead,
+                        self.x_ref,
+                        self.pid,
+                        self._gravity,
+                        k.scalar(self.dt),
+                        self._lo,
+                        self._hi,
+                        k.scalar(0.25 * self.skin * self.skin),
+                        self._flags,
+                        self.step_count + 1,
+                        g_axis,
+                        g_level,
+                        g_lo,
+                        g_hi,
+                        self.ev_pid,
+                        self.ev_step,
+                        self.ev_count,
+                    ],
                 )
                 self.step_count += 1
                 self.time = self.step_count * self.dt
@@ -613,8 +799,23 @@ class Simulation:
         self._diag.assign(d)
         self._launch(
             "particle_energy",
-            [self.n, self.x, self.v, self.w, self.f, self.tq, self.inv_m, self.inv_i, self._gravity,
-             self.k.scalar(self.dt), self.e_damp, self.e_fric, self.v_sync, self.w_sync, self._diag],
+            [
+                self.n,
+                self.x,
+                self.v,
+                self.w,
+                self.f,
+                self.tq,
+                self.inv_m,
+                self.inv_i,
+                self._gravity,
+                self.k.scalar(self.dt),
+                self.e_damp,
+                self.e_fric,
+                self.v_sync,
+                self.w_sync,
+                self._diag,
+            ],
         )
 
     def velocities(self) -> np.ndarray:
@@ -689,8 +890,16 @@ class Simulation:
             m = delta > 0
             row = row[m]
             nrm = s["c_nrm"].numpy()[: self.n_pairs][m].astype(np.float64).reshape(-1, d)
-            parts.append((pid[row], pid[self.pj.numpy()[: self.n_pairs][m]], x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
-                          nrm, s["c_fn"].numpy()[: self.n_pairs][m], s["c_ft"].numpy()[: self.n_pairs][m].reshape(-1, d)))
+            parts.append(
+                (
+                    pid[row],
+                    pid[self.pj.numpy()[: self.n_pairs][m]],
+                    x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
+                    nrm,
+                    s["c_fn"].numpy()[: self.n_pairs][m],
+                    s["c_ft"].numpy()[: self.n_pairs][m].reshape(-1, d),
+                )
+            )
         if self.n_wall_contacts:
             start = self.wall_start.numpy()[: n + 1]
             row = np.repeat(np.arange(n), np.diff(start))
@@ -699,12 +908,26 @@ class Simulation:
             m = delta > 0
             row = row[m]
             nrm = s["cw_nrm"].numpy()[:nc][m].astype(np.float64).reshape(-1, d)
-            parts.append((pid[row], -1 - self.cw.numpy()[:nc][m], x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
-                          nrm, s["cw_fn"].numpy()[:nc][m], s["cw_ft"].numpy()[:nc][m].reshape(-1, d)))
+            parts.append(
+                (
+                    pid[row],
+                    -1 - self.cw.numpy()[:nc][m],
+                    x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
+                    nrm,
+                    s["cw_fn"].numpy()[:nc][m],
+                    s["cw_ft"].numpy()[:nc][m].reshape(-1, d),
+                )
+            )
         if not parts:
             z = np.zeros(0)
-            return {"i": z.astype(np.int32), "j": z.astype(np.int32), "point": np.zeros((0, d)),
-                    "normal": np.zeros((0, d)), "fn": z, "ft": np.zeros((0, d))}
+            return {
+                "i": z.astype(np.int32),
+                "j": z.astype(np.int32),
+                "point": np.zeros((0, d)),
+                "normal": np.zeros((0, d)),
+                "fn": z,
+                "ft": np.zeros((0, d)),
+            }
         cols = list(zip(*parts, strict=True))
         return {
             "i": np.concatenate(cols[0]).astype(np.int32),

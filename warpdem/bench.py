@@ -1,0 +1,167 @@
+"""Benchmark of the DEM step alone on a dense, settled-like packing (2D discs or 3D spheres).
+
+The packing is a lattice (hexagonal in 2D, FCC in 3D) with 0.1 % overlap, resting on a
+floor wall under gravity, periodic in the horizontal axes, with the seed scene's contact
+law (linear, kn = kt = 1e5 N/m, zeta = 0.1, mu = 0.5, tangential history). Neighbour
+rebuilds are forced every ``--rebuild-every`` steps (a discharging hopper rebuilds about
+that often) and diagnostics are stored every ``--output-every`` steps, as a hopper run
+does. Prints a table; ``--json FILE`` writes one object per N.
+
+    warpdem bench --dim 2 --n 1000 10000 100000 --device cpu --steps 200
+    python tools/bench_step.py ...        (the same)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+
+import numpy as np
+
+
+def lattice(dim: int, n: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions (n, dim) of a near-cubic lattice block of spacing 2 r (1 - 1e-3), and the
+    periodic box [lo, hi) in the horizontal axes."""
+    a = 2.0 * r * (1.0 - 1e-3)
+    if dim == 2:
+        nx = max(4, int(round(math.sqrt(n * math.sqrt(3) / 2))))
+        nx += nx % 2
+        ny = math.ceil(n / nx)
+        j, i = np.divmod(np.arange(nx * ny), nx)
+        x = (i + 0.5 * (j % 2)) * a
+        y = r + j * a * math.sqrt(3) / 2
+        pos = np.stack([x, y], 1)[:n]
+        lo = np.array([-0.25 * a, -10 * r])
+        hi = np.array([nx * a - 0.25 * a, (ny + 10) * a])
+    else:
+        m = max(3, int(round((n / 4) ** (1 / 3))))
+        cells = np.stack(np.meshgrid(np.arange(m), np.arange(m), np.arange(4 * m), indexing="ij"), -1).reshape(-1, 3)
+        basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+        c = a * math.sqrt(2)
+        pts = ((cells[:, None, :] + basis[None]) * c).reshape(-1, 3)
+        pts = pts[np.lexsort((pts[:, 1], pts[:, 0], pts[:, 2]))][:n]
+        pts[:, 2] += r
+        pos = pts
+        lo = np.array([-0.25 * c, -0.25 * c, -10 * r])
+        hi = np.array([m * c - 0.25 * c, m * c - 0.25 * c, pts[:, 2].max() + 10 * r])
+    return pos, lo, hi
+
+
+def build(dim: int, n: int, device: str, precision: str):
+    from warpdem.engine import LinearContact, Scene, Simulation
+    from warpdem.walls import Domain, Plane, Segment
+
+    r = 0.001135
+    pos, lo, hi = lattice(dim, n, r)
+    n = len(pos)
+    if dim == 2:
+        walls = (Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor"),)
+        periodic = (True, False)
+    else:
+        walls = (Plane([0, 0, 0], [0, 0, 1], name="floor"),)
+        periodic = (True, True, False)
+    scene = Scene(
+        dim=dim,
+        radius=np.full(n, r),
+        density=2580.0,
+        contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.1, friction=0.5),
+        domain=Domain(lo=lo, hi=hi, periodic=periodic),
+        walls=walls,
+    )
+    rng = np.random.default_rng(1)
+    vel = rng.normal(0, 1e-3, pos.shape)
+    return Simulation(scene, pos, vel, device=device, precision=precision)
+
+
+def bench_one(dim: int, n: int, device: str, steps: int, rebuild_every: int, output_every: int, precision: str) -> dict:
+    import warp as wp
+
+    t0 = time.perf_counter()
+    sim = build(dim, n, device, precision)
+    sim.advance(2, store=True)
+    wp.synchronize_device(device)
+    setup_s = time.perf_counter() - t0
+    contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
+    r0 = sim.rebuild_count
+    t0 = time.perf_counter()
+    done = 0
+    while done < steps:
+        block = min(rebuild_every, steps - done)
+        store = (done + block) % output_every == 0
+        sim.advance(block, store=store)
+        if store:
+            sim.diagnostics()
+        done += block
+        sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
+    wp.synchronize_device(device)
+    wall = time.perf_counter() - t0
+    return {
+        "dim": dim,
+        "n": sim.n,
+        "device": str(device),
+        "precision": precision,
+        "steps": steps,
+        "wall_s": wall,
+        "particle_steps_per_s": sim.n * steps / wall,
+        "steps_per_s": steps / wall,
+        "contacts_per_particle": contacts,
+        "rebuilds": sim.rebuild_count - r0,
+        "setup_and_compile_s": setup_s,
+    }
+
+
+def _options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dim", type=int, choices=(2, 3), nargs="+", default=[2])
+    p.add_argument("--n", type=int, nargs="+", default=[1000, 10000, 100000])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--rebuild-every", type=int, default=20)
+    p.add_argument("--output-every", type=int, default=100)
+    p.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("bench", help="time the DEM step on a dense packing", description=__doc__.split("\n\n")[0])
+    _options(p)
+    p.set_defaults(func=run)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    _options(p)
+    return run(p.parse_args(argv))
+
+
+def run(a: argparse.Namespace) -> int:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    rows = []
+    print(
+        f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
+        f"{'contacts/p':>10} {'rebuilds':>8}"
+    )
+    for dim in a.dim:
+        for n in a.n:
+            row = bench_one(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision)
+            rows.append(row)
+            print(
+                f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
+                f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8}",
+                flush=True,
+            )
+    if a.json:
+        meta = {"python": sys.version.split()[0], "platform": platform.platform(), "warp": wp.__version__}
+        with open(a.json, "w") as fh:
+            json.dump({"meta": meta, "results": rows}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
