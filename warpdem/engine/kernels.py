@@ -82,7 +82,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     def cell_of(x: vec, lo: vec, inv_cell: vec, dims: wp.vec3i):
         cx = cell_coord(x[0], lo[0], inv_cell[0], dims[0])
         cy = cell_coord(x[1], lo[1], inv_cell[1], dims[1])
-        cz = 0
+        cz = int(0)
         if wp.static(dim == 3):
             cz = cell_coord(x[2], lo[2], inv_cell[2], dims[2])
         return wp.vec3i(cx, cy, cz)
@@ -208,16 +208,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if wp.static(friction):
             w[i] = w[i] + dt * inv_i[i] * tq[i]
             tq[i] = zero_spin()
-        out = 0
+        out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
-                out = 1
+                out = int(1)
         if wp.static(not per[1]):
             if xi[1] < lo[1] or xi[1] > hi[1]:
-                out = 1
+                out = int(1)
         if wp.static(dim == 3 and not per[2]):
             if xi[2] < lo[2] or xi[2] > hi[2]:
-                out = 1
+                out = int(1)
         if out != 0:
             dead[i] = 1
             flags[0] = 1
@@ -227,10 +227,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             flags[0] = 1
         if wp.static(gauge):
             if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
-                inside = 1
+                inside = int(1)
                 for a in range(wp.static(dim)):
                     if a != g_axis and (xi[a] < g_lo[a] or xi[a] > g_hi[a]):
-                        inside = 0
+                        inside = int(0)
                 if inside != 0:
                     slot = wp.atomic_add(ev_count, 0, 1)
                     if slot < ev_pid.shape[0]:
@@ -397,18 +397,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         reach = scalar(2.0) * ri + skin
         kx = int(wp.ceil(reach * inv_cell[0]))
         ky = int(wp.ceil(reach * inv_cell[1]))
-        kz = 0
+        kz = int(0)
         if wp.static(dim == 3):
             kz = int(wp.ceil(reach * inv_cell[2]))
         # along a periodic axis visit each cell once even when the grid is short
         nx = span(kx, dims[0], int(wp.static(per[0])))
         ny = span(ky, dims[1], int(wp.static(per[1])))
         nz = span(kz, dims[2], int(wp.static(per[2])))
-        cnt = 0
-        base = 0
+        cnt = int(0)
+        base = int(0)
         if fill != 0:
             base = start[i]
-        oi = 0
+        oi = int(0)
         if wp.static(friction):
             if fill != 0:
                 oi = perm[i]
@@ -446,11 +446,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                         h = vec()
                                         if n_old > 0:
                                             oj = perm[j]
-                                            found = 0
+                                            found = int(0)
                                             for q in range(old_start[oi], old_start[oi + 1]):
                                                 if old_j[q] == oj:
                                                     h = old_hist[q]
-                                                    found = 1
+                                                    found = int(1)
                                             if found == 0:
                                                 for q in range(old_start[oj], old_start[oj + 1]):
                                                     if old_j[q] == oi:
@@ -493,8 +493,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             return
         xi = x[i]
         ri = rad[i]
-        cnt = 0
-        base = 0
+        cnt = int(0)
+        base = int(0)
         if fill != 0:
             base = start[i]
         for code in range(n_walls):
@@ -769,10 +769,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         i = wp.tid()
         if i >= n:
             return
-        bad = 0
+        bad = int(0)
         for a in range(wp.static(dim)):
             if not (wp.isfinite(x[i][a]) and wp.isfinite(v[i][a])):
-                bad = 1
+                bad = int(1)
         if bad != 0:
             wp.atomic_min(out, 0, i)
 
