@@ -15,6 +15,7 @@ import sys
 SUBCOMMANDS: dict[str, str] = {
     "model": "model.cli",
     "bench": "warpdem.bench",
+    "replay": "warpdem.replay",
 }
 
 

@@ -370,3 +370,36 @@ def speed_colors(velocity: np.ndarray) -> np.ndarray:
     v = np.linalg.norm(np.asarray(velocity, dtype=float).reshape(velocity.shape[0], -1), axis=1)
     ref = float(np.percentile(v, 99)) if v.size else 0.0
     return ramp_colors(v / ref if ref > 0 else np.zeros_like(v))
+
+
+def chain_segments(frame: Frame) -> np.ndarray | None:
+    """End points of the force-chain segments, shape (m, 2, dim): particle centre to particle centre,
+    or to the contact point for wall contacts and for partners missing from the frame (thinned away).
+    ``None`` when the frame lacks the contact list."""
+    if frame.i is None or frame.j is None:
+        return None
+    m = frame.i.shape[0]
+    if frame.position is None or frame.id is None:
+        if frame.point is None:
+            return None
+        p = frame.point
+        return np.stack([p, p], axis=1)
+    order = np.argsort(frame.id, kind="stable")
+    sid = frame.id[order]
+    n = sid.shape[0]
+
+    def rows(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = np.clip(np.searchsorted(sid, ids), 0, max(n - 1, 0))
+        ok = (sid[k] == ids) if n else np.zeros(ids.shape, dtype=bool)
+        return order[k] if n else k, ok
+
+    ri, oki = rows(frame.i)
+    rj, okj = rows(frame.j)
+    okj &= frame.j >= 0
+    seg = np.empty((m, 2, frame.dim), dtype=frame.position.dtype)
+    fallback = (
+        frame.point if frame.point is not None else np.zeros((m, frame.dim), dtype=frame.position.dtype)
+    )
+    seg[:, 0] = np.where(oki[:, None], frame.position[ri] if n else 0.0, fallback)
+    seg[:, 1] = np.where(okj[:, None], frame.position[rj] if n else 0.0, fallback)
+    return seg

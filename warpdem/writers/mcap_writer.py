@@ -762,8 +762,21 @@ class McapRun:
         t_end: float | None = None,
         streams: tuple[str, ...] | None = None,
     ) -> Iterator[Frame]:
-        """Frames in file order. ``frames``: ``"A:B"`` (or a slice) of frame numbers (0-based, end
-        excluded, Python slice semantics for negative numbers when the file has an index);
+        """Frames in file order; the arguments are those of :meth:`iter_indexed`."""
+        for _k, fr in self.iter_indexed(frames, every, t_start, t_end, streams):
+            yield fr
+
+    def iter_indexed(
+        self,
+        frames: slice | str | None = None,
+        every: int = 1,
+        t_start: float | None = None,
+        t_end: float | None = None,
+        streams: tuple[str, ...] | None = None,
+    ) -> Iterator[tuple[int, Frame]]:
+        """``(frame number, Frame)`` in file order. ``frames``: ``"A:B"`` (or a slice) of frame
+        numbers (0-based, end excluded, Python slice semantics for negative numbers when the file has
+        an index);
         ``t_start``/``t_end``: simulation-time window [s], inclusive; ``every``: every N-th of the
         frames selected so far; ``streams``: which recorded streams to decode (default all)."""
         if not (isinstance(every, int) and every >= 1):
@@ -803,7 +816,7 @@ class McapRun:
         cur: dict[str, Any] = {}
         have: set[str] = set()
 
-        def emit() -> Iterator[Frame]:
+        def emit() -> Iterator[tuple[int, Frame]]:
             nonlocal counter, selected
             if cur_step is None:
                 return
@@ -814,7 +827,7 @@ class McapRun:
                 return
             selected += 1
             if (selected - 1) % every == 0:
-                yield build(cur_step, cur)
+                yield counter, build(cur_step, cur)
 
         damaged = False
         try:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from warpdem.frame import Frame
-from warpdem.writers.base import ScheduledWriter, ramp_colors, speed_colors, thin_frame
+from warpdem.writers.base import ScheduledWriter, chain_segments, ramp_colors, speed_colors, thin_frame
 from warpdem.writers.options import RerunOptions
 
 SCALAR_FLUSH_ROWS = 1000
@@ -47,39 +47,6 @@ def _to3(x: np.ndarray) -> np.ndarray:
     out = np.zeros(x.shape[:-1] + (3,), dtype=np.float32)
     out[..., : x.shape[-1]] = x
     return out
-
-
-def chain_segments(frame: Frame) -> np.ndarray | None:
-    """End points of the force-chain segments, shape (m, 2, dim): particle centre to particle centre,
-    or to the contact point for wall contacts and for partners missing from the frame (thinned away).
-    ``None`` when the frame lacks the contact list."""
-    if frame.i is None or frame.j is None:
-        return None
-    m = frame.i.shape[0]
-    if frame.position is None or frame.id is None:
-        if frame.point is None:
-            return None
-        p = frame.point
-        return np.stack([p, p], axis=1)
-    order = np.argsort(frame.id, kind="stable")
-    sid = frame.id[order]
-    n = sid.shape[0]
-
-    def rows(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k = np.clip(np.searchsorted(sid, ids), 0, max(n - 1, 0))
-        ok = (sid[k] == ids) if n else np.zeros(ids.shape, dtype=bool)
-        return order[k] if n else k, ok
-
-    ri, oki = rows(frame.i)
-    rj, okj = rows(frame.j)
-    okj &= frame.j >= 0
-    seg = np.empty((m, 2, frame.dim), dtype=frame.position.dtype)
-    fallback = (
-        frame.point if frame.point is not None else np.zeros((m, frame.dim), dtype=frame.position.dtype)
-    )
-    seg[:, 0] = np.where(oki[:, None], frame.position[ri] if n else 0.0, fallback)
-    seg[:, 1] = np.where(okj[:, None], frame.position[rj] if n else 0.0, fallback)
-    return seg
 
 
 class RerunWriter(ScheduledWriter):
@@ -110,23 +77,24 @@ class RerunWriter(ScheduledWriter):
         self.rec = rr.RecordingStream("warpdem", recording_id=run_id)
         if hasattr(self.rec, "set_log_time_enabled"):
             self.rec.set_log_time_enabled(False)
-        path = (
-            Path(opts.path) if opts.path is not None else Path(meta.get("run_dir") or ".") / "recording.rrd"
-        )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        sinks: list[Any] = [rr.FileSink(os.fspath(path))]
+        sinks: list[Any] = []
+        if opts.path is not None or not opts.spawn or meta.get("run_dir"):
+            default = Path(meta.get("run_dir") or ".") / "recording.rrd"
+            path = Path(opts.path) if opts.path is not None else default
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.path = path
+            sinks.append(rr.FileSink(os.fspath(path)))
         if opts.spawn:
             if shutil.which("rerun") is None:
-                warnings.warn(
-                    "output.rerun.spawn: no rerun viewer on PATH; recording to file only", stacklevel=3
-                )
+                warnings.warn("output.rerun.spawn: no rerun viewer on PATH; not shown live", stacklevel=3)
             else:
                 try:
                     self.rec.spawn(connect=False)
                     sinks.append(rr.GrpcSink())
                 except Exception as e:  # noqa: BLE001 - a viewer is a convenience, never fatal
                     warnings.warn(f"output.rerun.spawn: could not start the viewer ({e})", stacklevel=3)
+        if not sinks:
+            raise RuntimeError("rerun writer: no viewer could be started and no output path was given")
         self.rec.set_sinks(*sinks)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
         self._log_scene(meta, dim)
@@ -136,11 +104,11 @@ class RerunWriter(ScheduledWriter):
 
         strips = []
         for w in meta.get("walls") or ():
-            p0 = getattr(w, "p0", None)
-            if p0 is not None:
-                strips.append(np.stack([w.p0, w.p1]))
-            elif getattr(w, "half_u", None) is not None:
-                c, u, v = w.center, w.half_u, w.half_v
+            get = w.get if isinstance(w, Mapping) else (lambda k, w=w: getattr(w, k, None))
+            if get("p0") is not None:
+                strips.append(np.stack([np.asarray(get("p0"), float), np.asarray(get("p1"), float)]))
+            elif get("half_u") is not None:
+                c, u, v = (np.asarray(get(k), float) for k in ("center", "half_u", "half_v"))
                 strips.append(np.stack([c - u - v, c + u - v, c + u + v, c - u + v, c - u - v]))
         if strips:
             self.rec.log(
@@ -202,6 +170,26 @@ class RerunWriter(ScheduledWriter):
             self._rows += 1
             if self._rows >= SCALAR_FLUSH_ROWS:
                 self._flush_scalars()
+
+    def log_arch(self, frame: Frame, arch: Any) -> None:
+        """Log an arch measurement (:class:`warpdem.measure.arch.ArchResult`) at the frame's time:
+        ``world/arch`` (the arch's particles joined, orange) and ``scalars/arch_height_m``."""
+        import rerun as rr
+
+        if self.rec is None or self.closed:
+            return
+        self.rec.set_time("step", sequence=int(frame.step))
+        self.rec.set_time("sim_time", duration=float(frame.time))
+        if arch.found and frame.position is not None and frame.id is not None:
+            order = np.argsort(frame.id, kind="stable")
+            k = order[np.searchsorted(frame.id[order], np.asarray(arch.particle_ids, dtype=np.int64))]
+            strip = rr.LineStrips3D(
+                [_to3(frame.position[k])], colors=[[255, 140, 0]], radii=rr.Radius.ui_points(4.0)
+            )
+            self.rec.log("world/arch", strip)
+            self.rec.log("scalars/arch_height_m", rr.Scalars(float(arch.height_m)))
+        else:
+            self.rec.log("world/arch", rr.Clear(recursive=False))
 
     def _flush_scalars(self) -> None:
         import rerun as rr
