@@ -37,8 +37,12 @@ KP_DEFAULT = 1.5
 DEFAULT_CLOSURE = "A"
 #: Gauss-Legendre nodes of the Eq. 5 quadrature (see :func:`eq5_integral`)
 EQ5_NODES = 32
-#: clipped fractions below this are rounding of an exact 0 and are reported as 0 [-]
+#: clipped fractions below max(CLIP_SNAP, CLIP_SNAP_ULPS * eps_machine * R0 / S0) are rounding of an
+#: exact 0 (the span closures end the arch exactly on the edge) and are reported as 0 [-]; S0 = R0 - c
+#: carries an absolute rounding error ~ eps_machine R0, so xstar/(D0/2) is only good to ~ eps R0 / S0
 CLIP_SNAP = 1e-12
+CLIP_SNAP_ULPS = 16.0
+_EPS_M = float(np.finfo(np.float64).eps)
 
 _SQRT2 = math.sqrt(2.0)
 _HALF_PI = 0.5 * math.pi
@@ -294,8 +298,8 @@ def eq5_limits(D0: float, R0: float, alpha: float) -> tuple[float, float, float,
     half = 0.5 * D0
     if xstar <= half:
         clipped = 1.0 - xstar / half
-        # closures whose arch ends exactly on the edge (span) give S(D0/2) = 0 up to rounding
-        return c, xstar, _HALF_PI, clipped if clipped > CLIP_SNAP else 0.0
+        snap = max(CLIP_SNAP, CLIP_SNAP_ULPS * _EPS_M * R0 / (R0 - c))
+        return c, xstar, _HALF_PI, clipped if clipped > snap else 0.0
     return c, xstar, math.asin(half / xstar), 0.0
 
 
@@ -537,7 +541,12 @@ def predict(
         M = M_fixed
         alpha = 0.5 * (M - cl.m_offset) * da
     R0 = d / (2.0 * math.sin(0.5 * da))
-    S0 = R0 - 0.5 * D0 / math.tan(alpha)
+    if cl.m_rule == "span":
+        # Eq. 2 with the closure's R0 sin(alpha) = (D0 + extra d)/2 substituted, free of the
+        # cancellation R0 - R0 cos(alpha) that loses all digits as alpha -> 0 (phi -> 90 deg)
+        S0 = 2.0 * R0 * math.sin(0.5 * alpha) ** 2 + 0.5 * cl.span_extra * d / math.tan(alpha)
+    else:
+        S0 = R0 - 0.5 * D0 / math.tan(alpha)
     residual = arch_equation_residual(da, alpha, M, phi, cl.name)
     common = dict(
         D0=D0, M=M, delta_alpha=da, alpha=alpha, R0=R0, eq1_residual=residual, sign_changes=n_changes

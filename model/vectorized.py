@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from model.arch import CLIP_SNAP as _CLIP_SNAP
+from model.arch import CLIP_SNAP_ULPS as _CLIP_SNAP_ULPS
 from model.arch import (
     DEFAULT_CLOSURE,
     G_DEFAULT,
@@ -29,7 +31,6 @@ from model.solver import N_SCAN, find_first_root_vector
 
 _SQRT2 = np.sqrt(2.0)
 _HALF_PI = 0.5 * np.pi
-_CLIP_SNAP = 1e-12
 
 
 @dataclass(frozen=True)
@@ -263,7 +264,10 @@ def predict_array(
         dloc, D0loc, ph = dd[idx], D0[idx], phi[idx]
         R0 = dloc / (2.0 * np.sin(0.5 * da))
         c = 0.5 * D0loc / np.tan(alpha)
-        S0 = R0 - c
+        if cl.m_rule == "span":  # Eq. 2 in the cancellation-free form of model.arch.predict
+            S0 = 2.0 * R0 * np.sin(0.5 * alpha) ** 2 + 0.5 * cl.span_extra * dloc / np.tan(alpha)
+        else:
+            S0 = R0 - c
         resid = _residual_printed_tan(da, alpha, Mr, ph, cl.equation == "derived")
         for name, val in (("delta_alpha", da), ("alpha", alpha), ("R0", R0), ("eq1_residual", resid)):
             out[name][idx] = val
@@ -277,7 +281,8 @@ def predict_array(
         clipped_case = xstar <= half
         theta_b = np.where(clipped_case, _HALF_PI, np.arcsin(np.minimum(1.0, half / xstar)))
         clipped = np.where(clipped_case, 1.0 - xstar / half, 0.0)
-        clipped = np.where(clipped > _CLIP_SNAP, clipped, 0.0)
+        snap = np.maximum(_CLIP_SNAP, _CLIP_SNAP_ULPS * np.finfo(np.float64).eps * R0 / S0)
+        clipped = np.where(clipped > snap, clipped, 0.0)
         e_s = ee[idx]
         Q5 = 2.0 * (1.0 - e_s) * np.sqrt(2.0 * g) * eq5_integral(c, xstar, theta_b)
         Q6 = (1.0 - e_s) * D0loc * np.sqrt(2.0 * g * S0)
