@@ -291,14 +291,21 @@ def eq5_integral(c: np.ndarray | float, xstar: np.ndarray | float, theta_b: np.n
     return (f * _W_2U).sum(axis=-1) * tb[..., 0]
 
 
-def eq5_limits(D0: float, R0: float, alpha: float) -> tuple[float, float, float, float]:
-    """(c, xstar, theta_b, clipped_fraction) of Eq. 5 for one arch (requires S0 = R0 - c > 0)."""
+def eq5_limits(
+    D0: float, R0: float, alpha: float, S0: float | None = None
+) -> tuple[float, float, float, float]:
+    """(c, xstar, theta_b, clipped_fraction) of Eq. 5 for one arch (requires S0 = R0 - c > 0).
+
+    ``S0`` [m] may be passed in a cancellation-free form (the span closures); default R0 - c.
+    """
     c = 0.5 * D0 / math.tan(alpha)
-    xstar = math.sqrt((R0 - c) * (R0 + c))
+    if S0 is None:
+        S0 = R0 - c
+    xstar = math.sqrt(S0 * (R0 + c))
     half = 0.5 * D0
     if xstar <= half:
         clipped = 1.0 - xstar / half
-        snap = max(CLIP_SNAP, CLIP_SNAP_ULPS * _EPS_M * R0 / (R0 - c))
+        snap = max(CLIP_SNAP, CLIP_SNAP_ULPS * _EPS_M * R0 / S0)
         return c, xstar, _HALF_PI, clipped if clipped > snap else 0.0
     return c, xstar, math.asin(half / xstar), 0.0
 
@@ -559,7 +566,7 @@ def predict(
             detail=f"S0 = {S0:.4g} m",
             **common,
         )
-    c, xstar, theta_b, clipped = eq5_limits(D0, R0, alpha)
+    c, xstar, theta_b, clipped = eq5_limits(D0, R0, alpha, S0)
     Q5 = 2.0 * (1.0 - eps) * math.sqrt(2.0 * g) * float(eq5_integral(c, xstar, theta_b))
     Q6 = eq6_flow(D0, S0, eps, g)
     values = (da, alpha, R0, S0, Q5, Q6, clipped, residual)

@@ -42,7 +42,7 @@ def test_row1_closure_a_matches_the_issue(row1: ArchResult) -> None:
 
 
 def test_row1_geometry_matches_the_reference_note(row1: ArchResult) -> None:
-    # arch-model.md prints da = 6.90 deg, alpha = 55.2 deg, R0 = 18.9 mm: half a unit of the last printed digit
+    # arch-model.md prints da = 6.90 deg, alpha = 55.2 deg, R0 = 18.9 mm: half a unit of the last digit
     assert row1.delta_alpha_deg == pytest.approx(6.90, abs=0.005)
     assert row1.alpha_deg == pytest.approx(55.2, abs=0.05)
     assert row1.R0 == pytest.approx(18.9e-3, abs=0.05e-3)

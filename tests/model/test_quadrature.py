@@ -51,8 +51,9 @@ def test_eq5_integral_random_physical_arches() -> None:
         c, xstar, theta_b, _ = eq5_limits(D0, R0, alpha)
         b = xstar * math.sin(theta_b)
         got = float(eq5_integral(c, xstar, theta_b))
-        # c/x* >= 0.03 here (alpha <= 1.4 rad): the 1e-14 bound, doubled for the (R0, alpha) -> (c, x*) rounding
-        assert got == pytest.approx(reference(c, xstar, b), rel=2e-14)
+        # the documented bound for this c/x*, doubled for the rounding of (R0, alpha) -> (c, x*)
+        tol = 2e-14 if c / xstar >= 0.03 else 4e-12
+        assert got == pytest.approx(reference(c, xstar, b), rel=tol)
 
 
 def test_fewer_nodes_would_be_worse() -> None:
