@@ -310,9 +310,9 @@ class McapWriter(ScheduledWriter):
             if self._float not in (np.dtype(np.float32), np.dtype(np.float64)):
                 raise ValueError(f"precision must be float32 or float64, got {prec!r}")
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
-        # unbuffered: each finished chunk goes to the OS at once, so a killed process loses only
-        # the chunk being filled
-        self._fh = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in _close
+        # buffered, flushed after every frame: each finished chunk reaches the OS at once, so a
+        # killed process loses only the chunk being filled (held in mcap's chunk builder)
+        self._fh = open(path, "wb")  # noqa: SIM115 - closed in _close
         try:
             self._w = _McapWriter(
                 self._fh, chunk_size=opts.chunk_size_bytes, compression=comp[opts.compression]
@@ -419,6 +419,7 @@ class McapWriter(ScheduledWriter):
             wrote = True
         if self._fox is not None:
             self._fox.write(fr, t_ns)
+        self._fh.flush()
         if wrote:
             self._steps.append(int(frame.step))
             self._times.append(float(frame.time))
@@ -435,9 +436,13 @@ class McapWriter(ScheduledWriter):
                 self._w.finish()
         finally:
             self._w = None
+            self._fox = None
             if self._fh is not None:
-                self._fh.close()
-                self._fh = None
+                try:
+                    self._fh.flush()
+                finally:
+                    self._fh.close()
+                    self._fh = None
 
 
 class _FoxgloveChannels:
@@ -750,8 +755,11 @@ class McapRun:
             except GeneratorExit:
                 raise
             except Exception as e:  # noqa: BLE001 - damage: keep what was read
-                why = type(e).__name__ if not str(e) else f"{type(e).__name__}: {e}"
-                self._warn(f"unreadable after the {pos} ({why}); later frames are lost")
+                if type(e).__name__ == "EndOfFile":
+                    self._warn(f"file ends inside a record after the {pos}; later frames are lost")
+                else:
+                    why = type(e).__name__ if not str(e) else f"{type(e).__name__}: {e}"
+                    self._warn(f"unreadable after the {pos} ({why}); later frames are lost")
                 raise _Damaged() from None
 
     def frames(

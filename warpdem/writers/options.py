@@ -151,6 +151,15 @@ class _CommonOptions:
         return out
 
     @classmethod
+    def from_config(cls, cfg: Any) -> _CommonOptions:
+        """Build from any object (e.g. the config's recorder dataclass) with attributes of these
+        names; attributes it lacks take the defaults. ``every_steps`` wins over ``every_s``."""
+        kw = {f.name: getattr(cfg, f.name) for f in fields(cls) if hasattr(cfg, f.name)}
+        if kw.get("every_steps") is not None:
+            kw["every_s"] = None
+        return cls(**kw)
+
+    @classmethod
     def from_table(cls, table: Mapping[str, Any], where: str = "output") -> _CommonOptions:
         """Build from a TOML table; errors say ``where.key: problem``."""
         names = {f.name for f in fields(cls)}
@@ -161,9 +170,9 @@ class _CommonOptions:
             return cls(**dict(table))
         except ValueError as e:
             msg = str(e)
-            key = msg.split(" ", 1)[0]
+            key, _, rest = msg.partition(" ")
             if key in names:
-                raise ValueError(f"{where}.{msg}") from None
+                raise ValueError(f"{where}.{key}: {rest}") from None
             raise ValueError(f"{where}: {msg}") from None
 
 
@@ -172,7 +181,7 @@ class McapOptions(_CommonOptions):
     """Options of the MCAP recorder (``[output.mcap]``)."""
 
     compression: str = "zstd"
-    chunk_size_bytes: int = 4 << 20
+    chunk_size_bytes: int = 1 << 20
     foxglove: bool = False
 
     def __post_init__(self) -> None:
