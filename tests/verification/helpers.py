@@ -1,0 +1,144 @@
+"""Closed forms and small scene builders shared by the verification tests.
+
+Units SI. All builders return plain numpy data; the tests own the Simulation objects.
+Particles are reordered by cell at every neighbour rebuild, so every per-particle readout
+goes through :func:`by_id` (rows sorted by particle id; ids are 0..n-1 and nothing is
+removed in these scenes unless a test says so).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from warpdem.engine import LinearContact, Scene, Simulation
+from warpdem.walls import Domain, Plane, Segment
+
+EPS64 = float(np.finfo(np.float64).eps)
+EPS32 = float(np.finfo(np.float32).eps)
+
+
+# ----------------------------------------------------------------------------- closed forms
+def unclipped_impact(zeta: float, omega0: float) -> tuple[float, float]:
+    """Linear spring-dashpot, contact ends at zero overlap (tensile dashpot allowed):
+    e = exp(-pi zeta / sqrt(1 - zeta^2)), t_c = pi / (omega0 sqrt(1 - zeta^2))."""
+    s = math.sqrt(1.0 - zeta * zeta)
+    return math.exp(-math.pi * zeta / s), math.pi / (omega0 * s)
+
+
+def clipped_impact(zeta: float, omega0: float) -> tuple[float, float, float]:
+    """Linear spring-dashpot with the normal force clipped at zero.
+
+    Overlap ODE delta'' + 2 beta delta' + omega0^2 delta = 0, delta(0) = 0, delta'(0) = v0:
+    delta = (v0/omega) e^{-beta t} sin(omega t), beta = zeta omega0, omega = omega0 sqrt(1 - zeta^2).
+    The force m (omega0^2 delta + 2 beta delta') vanishes at tan(omega t_e) = -2 beta omega /
+    (omega^2 - beta^2), i.e. omega t_e = pi - atan2(2 beta omega, omega^2 - beta^2) (atan2 keeps
+    the branch right for zeta > 1/sqrt 2); then e = -delta'(t_e)/v0 =
+    -e^{-beta t_e} (cos omega t_e - (beta/omega) sin omega t_e). After t_e the particles separate
+    force-free at e v0 with the overlap delta(t_e) left, so the overlap lasts
+    t_o = t_e + delta(t_e) / (e v0).
+
+    Returns (e, t_e [s], t_o [s]).
+    """
+    beta = zeta * omega0
+    om = omega0 * math.sqrt(1.0 - zeta * zeta)
+    phase = math.pi - math.atan2(2.0 * beta * om, om * om - beta * beta)
+    t_e = phase / om
+    decay = math.exp(-beta * t_e)
+    e = -decay * (math.cos(phase) - (beta / om) * math.sin(phase))
+    delta_e_over_v0 = decay * math.sin(phase) / om
+    return e, t_e, t_e + delta_e_over_v0 / e
+
+
+# ----------------------------------------------------------------------------- readouts
+def by_id(sim: Simulation, *arrays: np.ndarray) -> list[np.ndarray]:
+    """Rows of ``arrays`` (in the simulation's current order) sorted by particle id."""
+    order = np.argsort(sim.ids(), kind="stable")
+    return [a[order] for a in arrays]
+
+
+def state(sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(positions, synchronised velocities, spins) sorted by id."""
+    return by_id(sim, sim.positions(), sim.velocities(), sim.spins())
+
+
+def kinetic_by_id(sim: Simulation) -> np.ndarray:
+    """Translational + rotational kinetic energy of every particle [J], sorted by id."""
+    x, v, w = state(sim)
+    sc = sim.scene
+    ids = np.sort(sim.ids())
+    m, inertia = sc.mass[ids], sc.inertia[ids]
+    rot = w * w if sc.dim == 2 else (w * w).sum(1)
+    return 0.5 * m * (v * v).sum(1) + 0.5 * inertia * rot
+
+
+# ----------------------------------------------------------------------------- builders
+def box_2d(lo, hi) -> tuple[Segment, ...]:
+    """Four segments along the edges of the rectangle [lo, hi]: floor, right, top, left."""
+    (x0, y0), (x1, y1) = lo, hi
+    return (
+        Segment((x0, y0), (x1, y0), name="floor"),
+        Segment((x1, y0), (x1, y1), name="right"),
+        Segment((x1, y1), (x0, y1), name="top"),
+        Segment((x0, y1), (x0, y0), name="left"),
+    )
+
+
+def box_3d_planes(lo, hi) -> tuple[Plane, ...]:
+    """Six inward planes bounding [lo, hi]: floor z = lo[2] first, then the lid and the
+    side walls x = lo[0], x = hi[0], y = lo[1], y = hi[1]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    out = []
+    for axis in (2, 0, 1):
+        for side, p in ((1.0, lo), (-1.0, hi)):
+            nrm = np.zeros(3)
+            nrm[axis] = side
+            out.append(Plane(p.copy(), nrm, name=f"axis{axis}{'lo' if side > 0 else 'hi'}"))
+    return tuple(out)
+
+
+def lattice_polydisperse(
+    dim: int, n: int, lo, hi, rmin: float, rmax: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` radii uniform in [rmin, rmax] on the lowest sites of a square lattice of pitch
+    2.04 rmax inside [lo, hi] (vertical axis = last), jittered without initial overlap."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    pitch = 2.04 * rmax
+    counts = np.floor((hi - lo - 2 * rmax) / pitch).astype(int) + 1
+    if int(np.prod(counts)) < n:
+        raise ValueError(f"box too small for {n} particles on pitch {pitch}")
+    grids = np.meshgrid(*[lo[a] + rmax + pitch * np.arange(counts[a]) for a in range(dim)], indexing="ij")
+    sites = np.stack([g.reshape(-1) for g in grids], 1)
+    pos = sites[np.argsort(sites[:, dim - 1], kind="stable")][:n]
+    rad = rng.uniform(rmin, rmax, n)
+    jitter = 0.5 * (pitch - 2 * rmax)
+    pos = pos + rng.uniform(-jitter, jitter, pos.shape)
+    return pos, rad
+
+
+def linear(kn: float, zeta: float = 0.0, mu: float = 0.0, kt: float | None = None, zeta_t: float = 0.0):
+    return LinearContact(kn=kn, kt=kt, damping_ratio=zeta, tangential_damping_ratio=zeta_t, friction=mu)
+
+
+def domain(lo, hi, periodic=()) -> Domain:
+    return Domain(lo=np.asarray(lo, float), hi=np.asarray(hi, float), periodic=tuple(periodic))
+
+
+__all__ = [
+    "EPS32",
+    "EPS64",
+    "Scene",
+    "Simulation",
+    "box_2d",
+    "box_3d_planes",
+    "by_id",
+    "clipped_impact",
+    "domain",
+    "kinetic_by_id",
+    "lattice_polydisperse",
+    "linear",
+    "state",
+    "unclipped_impact",
+]

@@ -1,0 +1,224 @@
+"""Issue 3, item 1: normal impact with the linear spring-dashpot, particle-particle and
+particle-wall (2D disc on a Segment, 3D sphere on a Plane), gravity off, both normal-force
+conventions (unclipped: tensile dashpot allowed; clipped: F_n >= 0, the default).
+
+Measurement. Each simulation holds K pairs (equal discs/spheres, m_eff = m/2) and K particles
+hitting the wall (m_eff = m). The K initial gaps are chosen so that the contacts begin at the
+phases (k + 1/2)/K of a time step. Before and after contact a particle flies force-free, and
+the leapfrog reproduces a force-free line exactly (to rounding), so:
+  t_start = gap_0 / v_0 (exact), e = separation speed / v_0 from two post-contact steps, and
+  t_end = the zero of the post-contact overlap line (sub-step resolution, unlike counting steps,
+  whose +-dt quantisation is 2 % at dt = t_c/50).
+The measured duration t_end - t_start is the overlap duration: t_c for the unclipped law, and
+t_o = t_e + delta(t_e)/(e v_0) for the clipped law (closed forms in helpers.py).
+
+Method. Leapfrog is second order for the spring, but (i) the dashpot sees v_{n+1/2} at
+x_{n+1} (half a step old) and (ii) the dashpot force jumps from 0 to c v_0 when the contact
+starts between two steps; both are O(zeta omega0 dt) errors. (ii) depends on the onset phase
+phi as (phi - 1/2) and cancels in the mean over the K equispaced phases; (i) does not and makes
+the phase-mean error first order in dt. So:
+  * the issue's target, every single impact within 0.5 % at dt = t_c/50, holds for zeta = 0 and
+    is not met for zeta > 0 (xfail, strict, with the measured numbers);
+  * the phase-mean errors converge at first order (zeta > 0) or second order (zeta = 0), and the
+    Richardson extrapolation 2 q(dt/2) - q(dt) (which removes the O(dt) term, leaving
+    O((zeta omega0 dt)^2) <= 2e-3 at t_c/50 for zeta <= 0.8) is within the 0.5 % target.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import (
+    Scene,
+    Simulation,
+    by_id,
+    clipped_impact,
+    domain,
+    linear,
+    unclipped_impact,
+)
+from warpdem.walls import Plane, Segment
+
+R = 0.01  # radius [m]
+RHO = 1000.0  # density [kg/m^3]
+KN = 1e5  # normal stiffness [N/m]
+V0 = 0.5  # approach speed [m/s]
+K = 16  # onset phases per simulation
+FLOOR = -0.5  # wall position along the vertical axis [m]
+
+ZETAS_UNCLIPPED = (0.0, 0.1, 0.3, 0.5, 0.7)
+ZETAS_CLIPPED = (0.0, 0.1, 0.3, 0.5, 0.7, 0.8)  # 0.8 > 1/sqrt 2: the atan2 branch of t_e
+
+
+def _scene(dim: int, clip: bool, zeta: float) -> Scene:
+    if dim == 2:
+        walls, lo, hi = (Segment((-0.95, FLOOR), (0.95, FLOOR)),), (-1.0, -1.0), (1.0, 1.0)
+    else:
+        walls, lo, hi = (Plane((0.0, 0.0, FLOOR), (0.0, 0.0, 1.0)),), (-1.0,) * 3, (1.0,) * 3
+    return Scene(
+        dim=dim, radius=np.full(3 * K, R), density=RHO, contact=linear(KN, zeta),
+        domain=domain(lo, hi), walls=walls, gravity=np.zeros(dim), clip_normal=clip,
+    )
+
+
+def _closed_form(clip: bool, zeta: float, omega0: float) -> tuple[float, float]:
+    """(e, overlap duration) of the convention."""
+    if clip:
+        e, _t_e, t_o = clipped_impact(zeta, omega0)
+        return e, t_o
+    return unclipped_impact(zeta, omega0)
+
+
+def _initial(dim: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows 2k, 2k+1: pair k approaching along x at +-V0/2; row 2K+k: particle k falling on the wall."""
+    n, up = 3 * K, dim - 1
+    x, v = np.zeros((n, dim)), np.zeros((n, dim))
+    gaps = V0 * dt * (3.0 + (np.arange(K) + 0.5) / K)  # contact starts between steps 3 and 4
+    for k in range(K):
+        a, b, c = 2 * k, 2 * k + 1, 2 * K + k
+        x[a, 0] = -0.8 + 0.1 * k
+        x[a, up] = 0.2
+        x[b] = x[a]
+        x[b, 0] += 2 * R + gaps[k]
+        v[a, 0], v[b, 0] = V0 / 2, -V0 / 2
+        x[c, 0] = -0.8 + 0.1 * k
+        x[c, up] = FLOOR + R + gaps[k]
+        v[c, up] = -V0
+    return x, v, gaps
+
+
+@functools.cache
+def impact_errors(device: str, dim: int, clip: bool, zeta: float, per_tc: int) -> dict[str, np.ndarray]:
+    """Relative errors (measured/closed form - 1) of e and of the overlap duration, per impact,
+    for pairs and wall impacts, at dt = t_c(pair)/per_tc (t_c: the overlap duration)."""
+    sc = _scene(dim, clip, zeta)
+    m = float(sc.mass[0])
+    w_pair, w_wall = math.sqrt(KN / (m / 2)), math.sqrt(KN / m)
+    cf_pair, cf_wall = _closed_form(clip, zeta, w_pair), _closed_form(clip, zeta, w_wall)
+    dt = cf_pair[1] / per_tc  # the wall's t_c is sqrt 2 longer: dt <= t_c/50 for both
+    x0, v0, gaps = _initial(dim, dt)
+    sim = Simulation(sc, x0, v0, device=device, precision="float64", dt=dt)
+    t_after = gaps.max() / V0 + 1.2 * cf_wall[1] + 3 * dt
+    sim.advance(int(math.ceil(t_after / dt)))
+    t1 = sim.time
+    (x1,) = by_id(sim, sim.positions())
+    sim.advance(1)
+    (x2,) = by_id(sim, sim.positions())
+    up = dim - 1
+
+    def gap_pair(x):
+        return np.linalg.norm(x[1 : 2 * K : 2] - x[0 : 2 * K : 2], axis=1) - 2 * R
+
+    def gap_wall(x):
+        return x[2 * K :, up] - FLOOR - R
+
+    out = {}
+    for name, gap, cf in (("pair", gap_pair, cf_pair), ("wall", gap_wall, cf_wall)):
+        g1, g2 = gap(x1), gap(x2)
+        assert np.all(g1 > 0), f"{name}: contact not over at the measuring step"
+        v_sep = (g2 - g1) / dt
+        t_end = t1 - g1 / v_sep
+        out[name + "_e"] = (v_sep / V0) / cf[0] - 1.0
+        out[name + "_tc"] = (t_end - gaps / V0) / cf[1] - 1.0
+    return out
+
+
+def _cases():
+    for dim in (2, 3):
+        for clip, zetas in ((False, ZETAS_UNCLIPPED), (True, ZETAS_CLIPPED)):
+            for z in zetas:
+                yield dim, clip, z
+
+
+# measured worst single-impact error at dt = t_c/50 (CPU, float64; identical in 2D and 3D)
+_TC50_MEASURED = {
+    (False, 0.1): "e 9.9e-3", (False, 0.3): "e 2.9e-2", (False, 0.5): "e 8.9e-2", (False, 0.7): "e 1.9e-1",
+    (True, 0.1): "e 6.1e-3", (True, 0.3): "e 2.0e-2, t_o 7.7e-3", (True, 0.5): "e 3.4e-2, t_o 1.1e-2",
+    (True, 0.7): "e 4.7e-2, t_o 1.3e-2", (True, 0.8): "e 5.3e-2, t_o 1.3e-2",
+}
+
+
+def _tc50_params():
+    for dim, clip, z in _cases():
+        marks = ()
+        if z > 0:
+            marks = pytest.mark.xfail(
+                strict=True,
+                reason=f"target not met: worst single impact {_TC50_MEASURED[(clip, z)]} at t_c/50. "
+                "Dashpot sees v_{n+1/2} (first order, effective zeta ~ zeta (1 + beta dt/2)) and the "
+                "dashpot force jumps on at contact onset (error ~ beta dt (phi - 1/2)).",
+            )
+        yield pytest.param(dim, clip, z, marks=marks, id=f"{dim}d-{'clip' if clip else 'noclip'}-z{z}")
+
+
+@pytest.mark.parametrize("dim,clip,zeta", list(_tc50_params()))
+def test_normal_impact_within_half_percent_at_tc_over_50(device, dim, clip, zeta):
+    err = impact_errors(device, dim, clip, zeta, 50)
+    for key, rel in err.items():
+        # issue target: every impact's e and contact duration within 0.5 % at dt = t_c/50
+        assert np.max(np.abs(rel)) <= 5e-3, f"{key}: worst relative error {np.max(np.abs(rel)):.3g}"
+
+
+@pytest.mark.parametrize(
+    "dim,clip,zeta",
+    [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c[2]}") for c in _cases()],
+)
+def test_normal_impact_converges_to_closed_form(device, dim, clip, zeta):
+    coarse = impact_errors(device, dim, clip, zeta, 50)
+    fine = impact_errors(device, dim, clip, zeta, 100)
+    for key in coarse:
+        e1, e2 = float(np.mean(coarse[key])), float(np.mean(fine[key]))
+        # Richardson: 2 q(dt/2) - q(dt) cancels the O(zeta omega0 dt) term; the rest is
+        # O((zeta omega0 dt)^2) <= 2e-3 at t_c/50, so the closed form must hold to the 0.5 % target
+        assert abs(2 * e2 - e1) <= 5e-3, f"{key}: extrapolated error {2 * e2 - e1:.3g} (dt: {e1:.3g}, dt/2: {e2:.3g})"
+        # order: where the error is well above the O(dt^2) floor (<= 2e-4 measured at zeta = 0),
+        # halving dt halves it (first order: ratio 1/2 + O(dt)); zeta = 0 is second order (1/4)
+        if abs(e1) >= 1e-3:
+            assert 0.35 <= e2 / e1 <= 0.65, f"{key}: not first order: {e1:.3g} -> {e2:.3g}"
+        if zeta == 0.0 and abs(e1) >= 2e-5:
+            assert 0.15 <= e2 / e1 <= 0.35, f"{key}: not second order: {e1:.3g} -> {e2:.3g}"
+
+
+@pytest.mark.parametrize("clip", [False, True], ids=["noclip", "clip"])
+def test_normal_force_convention_from_contacts(device, clip):
+    """Per-step contacts (sim.contacts()) of a zeta = 0.5 wall impact in 2D: clipped, the force
+    stays >= 0 and stops t_o - t_e before the overlap ends; unclipped, the force goes tensile
+    and lasts as long as the overlap."""
+    zeta, per_tc = 0.5, 50
+    sc = Scene(
+        dim=2, radius=np.array([R]), density=RHO, contact=linear(KN, zeta),
+        domain=domain((-1.0, -1.0), (1.0, 1.0)), walls=(Segment((-0.95, FLOOR), (0.95, FLOOR)),),
+        gravity=np.zeros(2), clip_normal=clip,
+    )
+    omega0 = math.sqrt(KN / float(sc.mass[0]))
+    if clip:
+        e, t_force, t_overlap = clipped_impact(zeta, omega0)
+    else:
+        e, t_force = unclipped_impact(zeta, omega0)
+        t_overlap = t_force
+    dt = t_force / per_tc
+    sim = Simulation(sc, [[0.0, FLOOR + R + 0.5 * V0 * dt]], [[0.0, -V0]], device=device, precision="float64", dt=dt)
+    n_force = n_overlap = 0
+    fn_min = math.inf
+    for _ in range(int(1.5 * t_overlap / dt) + 4):
+        sim.advance(1, store=True)
+        c = sim.contacts()
+        if c["fn"].size:
+            assert c["j"][0] == -1  # wall code 0
+            n_overlap += 1
+            n_force += int(c["fn"][0] > 0)
+            fn_min = min(fn_min, float(c["fn"][0]))
+    # step counts resolve durations to +-1 step, plus the first-order error (<= 1.1 % = 0.6 step)
+    assert abs(n_overlap - t_overlap / dt) <= 2, (n_overlap, t_overlap / dt)
+    if clip:
+        assert fn_min >= 0.0
+        assert abs(n_force - t_force / dt) <= 2, (n_force, t_force / dt)
+        assert t_overlap / dt - n_force >= 0.1 * per_tc  # force-free tail of the overlap: 0.41 t_e here
+    else:
+        # the tensile dashpot at the end of contact: F_n = -c v at zero overlap, c v = 2 zeta omega0 m e v0
+        assert fn_min < -0.5 * 2 * zeta * omega0 * float(sc.mass[0]) * e * V0
+        assert n_force < n_overlap
