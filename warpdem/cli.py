@@ -14,6 +14,7 @@ import sys
 #: subcommand name -> module providing ``add_parser``
 SUBCOMMANDS: dict[str, str] = {
     "model": "model.cli",
+    "run": "warpdem.run",
     "bench": "warpdem.bench",
     "replay": "warpdem.replay",
 }

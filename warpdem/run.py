@@ -1,0 +1,636 @@
+"""The hopper run: fill, settle, open the gate, discharge; measure the flow rate with an
+error bar and the free-fall arch; the arch model and Beverloo beside it.
+
+``warpdem run [SCENE.toml] [--set key=value ...] [--device D] [--out DIR] [--quiet]``
+(no scene: ``configs/hopper2d_seed.toml``, the seed paper's DEM).
+
+The loop owns the schedule: it advances the simulation exactly to the next step somebody
+needs (a series sample, a recorder's frame, a progress refresh, a stop check) and copies
+off the device only the fields the consumers due at that step asked for.
+
+Run directory (``output.dir``): ``config.toml`` (resolved scene), ``result.json``,
+``series.csv`` (time series), ``crossings.csv`` (discharge events), ``flow.png``
+(cumulative discharged mass with the fitted rate), plus recorder files if configured.
+Written at the end and also when the run fails or is interrupted (status says which).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from warpdem.config import Config, ConfigError, config_to_toml, default_config_path, load_config
+
+
+# ------------------------------------------------------------------ scene from config
+def resolve_device(name: str) -> str:
+    """``auto`` -> ``cuda:0`` when a GPU is present, else ``cpu``; ``cuda`` -> ``cuda:0``."""
+    import warp as wp
+
+    if name == "auto":
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    if name == "cuda":
+        name = "cuda:0"
+    if name.startswith("cuda") and not wp.is_cuda_available():
+        raise ConfigError("no CUDA device is available here", key="numerics.device", value=name, allowed="auto | cpu")
+    return name
+
+
+def build_simulation(cfg: Config, *, device: str | None = None):
+    """(Simulation, HopperGeometry) for a validated hopper config, gate closed."""
+    from warpdem.engine import Gauge, LinearContact, Scene, Simulation
+    from warpdem.fill import initial_particles
+    from warpdem.hopper import HoledPlane, build_hopper
+
+    geom = build_hopper(cfg)
+    if any(isinstance(w, HoledPlane) for w in geom.walls):
+        raise ConfigError(
+            "a circular orifice (floor with a hole) is not supported by the engine yet",
+            source=cfg.source,
+            key="geometry.orifice",
+            value="circle",
+            allowed="slot",
+        )
+    pos, radii = initial_particles(cfg, geom)
+    c = cfg.contact
+
+    def law(w) -> LinearContact:
+        return LinearContact(
+            kn=w.kn_N_m,
+            kt=w.kt_N_m,
+            damping_ratio=w.damping_ratio,
+            tangential_damping_ratio=w.tangential_damping_ratio,
+            friction=w.friction,
+        )
+
+    wall_laws = {"wall": law(c.wall)} | {name: law(m) for name, m in cfg.material.walls.items()}
+    scene = Scene(
+        dim=cfg.dim,
+        radius=radii,
+        density=cfg.particles.density_kg_m3,
+        contact=LinearContact(
+            kn=c.kn_N_m,
+            kt=c.kt_N_m,
+            damping_ratio=c.damping_ratio,
+            tangential_damping_ratio=c.tangential_damping_ratio,
+            friction=cfg.material.friction,
+        ),
+        domain=geom.domain,
+        walls=tuple(geom.walls),
+        wall_contacts=wall_laws,
+        gravity=geom.gravity,
+        thickness=cfg.particles.thickness_m or 1.0,
+        clip_normal=c.clip_normal,
+    )
+    o = geom.orifice
+    ax = o.axis
+    lo = [o.center[a] - 0.5 * o.width_m if a == 0 else -math.inf for a in range(cfg.dim)]
+    hi = [o.center[a] + 0.5 * o.width_m if a == 0 else math.inf for a in range(cfg.dim)]
+    gauge = Gauge(axis=ax, level=o.height_m, lo=tuple(lo), hi=tuple(hi))
+    n = cfg.numerics
+    dev = device or resolve_device(n.device)
+    sim = Simulation(
+        scene,
+        pos,
+        device=dev,
+        precision=n.precision,
+        dt=n.dt_s,
+        dt_fraction=n.dt_fraction or 0.05,
+        skin=n.skin_fraction * cfg.particles.size.d_max_m,
+        gauge=gauge,
+        state_dir=cfg.output.dir,
+    )
+    return sim, geom
+
+
+# ------------------------------------------------------------------ result
+@dataclass
+class RunResult:
+    status: str
+    config: Config
+    device: str
+    dt_s: float
+    wall_s: float
+    t_settle_s: float | None = None
+    t_open_s: float | None = None
+    t_end_s: float | None = None
+    flow: Any = None
+    arch: dict[str, Any] = field(default_factory=dict)
+    model: dict[str, Any] = field(default_factory=dict)
+    particles: int = 0
+    steps: int = 0
+    note: str = ""
+    out_dir: Path | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        from warpdem import __version__
+
+        return {
+            "status": self.status,
+            "scene": self.config.scene.name,
+            "device": self.device,
+            "dt_s": self.dt_s,
+            "wall_s": self.wall_s,
+            "particles": self.particles,
+            "steps": self.steps,
+            "t_settle_s": self.t_settle_s,
+            "t_open_s": self.t_open_s,
+            "t_end_s": self.t_end_s,
+            "flow": self.flow.to_dict() if self.flow is not None else None,
+            "flow_rate": self.flow.results_flow_rate(self.config.dim) if self.flow is not None else None,
+            "arch": self.arch,
+            "model": self.model,
+            "note": self.note,
+            "version": __version__,
+        }
+
+
+def model_predictions(cfg: Config, porosity: float) -> dict[str, Any]:
+    """The arch model (closure A, Eq. 5 and 6) and Beverloo for the scene's grains and slot."""
+    from model import arch as am
+    from model import beverloo
+
+    d = cfg.particles.size.mean_m(cfg.dim)
+    D = cfg.geometry.aperture_m
+    phi = math.degrees(math.atan(cfg.material.friction))
+    out: dict[str, Any] = {"d_m": d, "D_m": D, "friction_angle_deg": phi, "porosity": porosity}
+    r = am.predict(d, D, phi, porosity)  # failures are flagged in r.status, never raised
+    out.update(
+        {
+            "status": r.status.name,
+            "reason": r.reason,
+            "M": r.M,
+            "S0_m": r.S0,
+            "R0_m": r.R0,
+            "Q_eq5_m2_s": r.Q_eq5,
+            "Q_eq6_m2_s": r.Q_eq6,
+            "closure": r.closure,
+        }
+    )
+    out["Q_beverloo_m2_s"] = float(beverloo.beverloo_slot(d, D, porosity))
+    return out
+
+
+# ------------------------------------------------------------------ the run loop
+class _Interrupted(Exception):
+    pass
+
+
+def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) -> RunResult:
+    """Run a hopper scene to the end (drained, clogged or time limit); writes the run dir."""
+    from warpdem.measure.flow import DischargeMonitor, SteadyWindowRule, analyze_discharge
+
+    quiet = cfg.output.quiet if quiet is None else quiet
+    show = cfg.output.show_progress and not quiet
+    out_dir = Path(cfg.output.dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.toml").write_text(config_to_toml(cfg))
+    t_wall0 = time.perf_counter()
+    sim, geom = build_simulation(cfg, device=device)
+    res = RunResult(
+        status="running", config=cfg, device=str(sim.device), dt_s=sim.dt, wall_s=0.0, particles=sim.n, out_dir=out_dir
+    )
+    pid_mass = dict(zip(sim.ids().tolist(), sim.masses().tolist(), strict=True))
+    series: list[dict[str, float]] = []
+    arch_samples: list[dict[str, Any]] = []
+    writers = _make_writers(cfg, sim)
+    interrupted = {"flag": False}
+
+    def on_sigint(signum, frame):  # finish the current step, then close files cleanly
+        interrupted["flag"] = True
+
+    old = signal.signal(signal.SIGINT, on_sigint) if _main_thread() else None
+    prog = _Progress(show, cfg)
+    try:
+        if writers is not None:
+            writers.open(_meta(cfg, sim), sim.dt, sim.dim)
+        # ---------------- settle
+        ke_limit = _settle_limit(cfg, sim)
+        sample = max(1, int(round(cfg.output.series_every_s / sim.dt)))
+        prog.start("settling", cfg.run.settle_max_s)
+        while True:
+            _advance_to(sim, sim.step_count + sample, writers, interrupted)
+            diag = sim.diagnostics()
+            series.append(_row("settle", diag, 0))
+            prog.update(sim, 0, None)
+            ke = diag["kinetic_energy_J"] + diag["rotational_energy_J"]
+            if ke < ke_limit or sim.time >= cfg.run.settle_max_s:
+                break
+        res.t_settle_s = sim.time
+        res.note += f"settled to KE = {ke:.3g} J (limit {ke_limit:.3g} J) at t = {sim.time:.4g} s. "
+        porosity = _bed_porosity(sim, geom)
+        porosity_source = "measured settled bed above the orifice"
+        if not math.isfinite(porosity):
+            porosity, porosity_source = 1.0 - cfg.geometry.packing_fraction, "1 - geometry.packing_fraction"
+        # ---------------- discharge
+        sim.set_wall_active("gate", False)
+        res.t_open_s = t_open = sim.time
+        mon = DischargeMonitor(
+            t_open_s=t_open, clog_timeout_s=cfg.run.clog_timeout_s, time_limit_s=cfg.run.discharge_max_s
+        )
+        prog.start("discharge", cfg.run.discharge_max_s)
+        n_seen = 0
+        status = None
+        while status is None:
+            _advance_to(sim, sim.step_count + sample, writers, interrupted)
+            pid, times = sim.crossings()
+            for t in times[n_seen:]:
+                mon.record(float(t), 1)
+            n_seen = times.size
+            frame = sim.frame({"id", "position", "radius", "i", "j", "point", "normal", "fn", "ft"})
+            diag = sim.diagnostics()
+            row = _row("discharge", diag, n_seen)
+            arch = _arch(frame, geom)
+            row["arch_height_m"] = arch.get("height_m", float("nan"))
+            series.append(row)
+            arch_samples.append(arch)
+            pos = frame.position
+            prog.update(sim, n_seen, _recent_rate(times, pid, pid_mass, sim.time))
+            status = mon.check(
+                sim.time,
+                particles_above_orifice=int(geom.above_orifice(pos).sum()),
+                particles_in_silo=int(geom.in_silo(pos).sum()),
+            )
+        res.t_end_s = sim.time
+        pid, times = sim.crossings()
+        masses = np.array([pid_mass[int(p)] for p in pid])
+        pos = sim.positions()
+        rule = SteadyWindowRule.from_run_config(cfg.run)
+        res.flow = analyze_discharge(
+            times,
+            masses,
+            t_open_s=t_open,
+            t_end_s=sim.time,
+            density_kg_m3=cfg.particles.density_kg_m3,
+            length_m=geom.orifice.length_m,
+            clog_timeout_s=cfg.run.clog_timeout_s,
+            particles_above_orifice=int(geom.above_orifice(pos).sum()),
+            particles_in_silo=int(geom.in_silo(pos).sum()),
+            mass_initial_kg=float(sum(pid_mass.values())),
+            rule=rule,
+        )
+        res.status = res.flow.status
+        res.arch = _arch_summary(arch_samples, series, res.flow)
+        res.model = model_predictions(cfg, porosity)
+        res.model["porosity_source"] = porosity_source
+    except _Interrupted:
+        res.status = "interrupted"
+        res.note += f"interrupted by SIGINT at t = {sim.time:.4g} s. "
+    except Exception as exc:
+        res.status = "failed"
+        res.note += f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+        prog.stop()
+        if writers is not None:
+            writers.close()
+        res.steps = sim.step_count
+        res.wall_s = time.perf_counter() - t_wall0
+        _write_outputs(res, series, sim)
+    return res
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _settle_limit(cfg: Config, sim) -> float:
+    if cfg.run.settle_ke_J is not None:
+        return cfg.run.settle_ke_J
+    d = cfg.particles.size.mean_m(cfg.dim)
+    return cfg.run.settle_ke_ratio * sim.n * float(sim.masses().mean()) * cfg.scene.gravity_m_s2 * d
+
+
+def _advance_to(sim, target: int, writers, interrupted) -> None:
+    """Advance to step ``target`` exactly, stopping at every step a recorder wants."""
+    while sim.step_count < target:
+        stop = target
+        nxt = writers.next_step if writers is not None else None
+        if nxt is not None and sim.step_count < nxt < stop:
+            stop = nxt
+        sim.advance(stop - sim.step_count, store=True)
+        if writers is not None and writers.due(sim.step_count):
+            writers.write(sim.frame(writers.fields(sim.step_count)))
+        if interrupted["flag"]:
+            raise _Interrupted
+
+
+def _row(phase: str, diag: dict[str, float], crossed: int) -> dict[str, float]:
+    keys = (
+        "time_s",
+        "particles",
+        "removed",
+        "contacts",
+        "kinetic_energy_J",
+        "rotational_energy_J",
+        "elastic_energy_J",
+        "energy_total_J",
+        "max_overlap_over_d",
+    )
+    row: dict[str, Any] = {"phase": phase}
+    row.update({k: float(diag[k]) for k in keys})
+    row["crossed"] = crossed
+    return row
+
+
+def _recent_rate(times, pid, pid_mass, t_now, span=0.25) -> float | None:
+    sel = times > t_now - span
+    if not sel.any():
+        return 0.0
+    return float(sum(pid_mass[int(p)] for p in pid[sel]) / span)
+
+
+def _bed_porosity(sim, geom) -> float:
+    """Porosity of the settled bed above the orifice: 1 - solid fraction of the particles
+    whose centres lie in a box 4 D wide (at most the silo width), from one mean diameter
+    above the floor up to two diameters below the bed surface (at most 4 D high). Grains are
+    counted whole, so the estimate is good to about d / (box size)."""
+    o = geom.orifice
+    x = sim.positions()
+    r = sim.radii()
+    ax = o.axis
+    D = o.width_m
+    d = 2 * float(r.mean())
+    lo_dom, hi_dom = sim.scene.domain.lo, sim.scene.domain.hi
+    half_w = min(2 * D, 0.5 * (hi_dom[0] - lo_dom[0]) - d)
+    near = np.abs(x[:, 0] - o.center[0]) < half_w
+    top = float(np.quantile(x[near, ax], 0.98)) if near.any() else o.height_m
+    y0 = o.height_m + d
+    y1 = min(y0 + 4 * D, top - 2 * d)
+    if y1 <= y0 + d:
+        return float("nan")
+    inside = near & (x[:, ax] > y0) & (x[:, ax] < y1)
+    if sim.dim == 2:
+        solid = np.pi * (r[inside] ** 2).sum()
+        box = 2 * half_w * (y1 - y0)
+    else:
+        solid = 4.0 / 3.0 * np.pi * (r[inside] ** 3).sum()
+        box = 2 * half_w * (y1 - y0) * (hi_dom[1] - lo_dom[1])
+    return float(min(max(1.0 - solid / box, 0.0), 0.99))
+
+
+def _arch(frame, geom) -> dict[str, Any]:
+    from warpdem.measure.arch import find_arch
+
+    if frame.dim != 2:
+        return {"found": False, "reason": "arch rule is 2D only for now"}
+    o = geom.orifice
+    try:
+        a = find_arch(frame, {"x0": float(o.center[0]), "y0": float(o.height_m), "width": float(o.width_m)})
+    except ValueError as exc:
+        return {"found": False, "reason": str(exc)}
+    return a.to_dict()
+
+
+def _arch_summary(samples, series, flow) -> dict[str, Any]:
+    """Arch height S over the steady window: mean, standard error (batch means of 10), and
+    the fraction of samples with a spanning arch."""
+    if flow is None or flow.window_s is None:
+        return {"samples": len(samples)}
+    a, b = flow.window_s
+    rows = [(s, r) for s, r in zip(samples, [r for r in series if r["phase"] == "discharge"], strict=False)]
+    h = np.array([s.get("height_m", np.nan) for s, r in rows if a <= r["time_s"] < b and s.get("found")])
+    n_all = sum(1 for s, r in rows if a <= r["time_s"] < b)
+    out: dict[str, Any] = {"samples": n_all, "found_fraction": (h.size / n_all) if n_all else 0.0}
+    if h.size >= 2:
+        nb = min(10, h.size)
+        batches = [x.mean() for x in np.array_split(h, nb)]
+        out.update(
+            {
+                "height_mean_m": float(h.mean()),
+                "height_std_m": float(h.std(ddof=1)),
+                "height_stderr_m": float(np.std(batches, ddof=1) / math.sqrt(nb)) if nb > 1 else None,
+            }
+        )
+    return out
+
+
+def _make_writers(cfg: Config, sim):
+    if cfg.output.mcap is None and cfg.output.rerun is None:
+        return None
+    from warpdem.writers import make_writers
+    from warpdem.writers.base import WriterSet
+
+    return WriterSet(make_writers(cfg.output.mcap, cfg.output.rerun, run_dir=cfg.output.dir))
+
+
+def _meta(cfg: Config, sim) -> dict[str, Any]:
+    import warp as wp
+
+    from warpdem import __version__
+    from warpdem.config import config_to_dict
+
+    return {
+        "config": config_to_dict(cfg),
+        "versions": {"warpdem": __version__, "warp": wp.__version__, "numpy": np.__version__},
+        "units": "SI",
+        "device": str(sim.device),
+        "precision": sim.precision,
+        "dt_s": sim.dt,
+    }
+
+
+def _write_outputs(res: RunResult, series: list[dict[str, Any]], sim) -> None:
+    out = res.out_dir
+    assert out is not None
+    (out / "result.json").write_text(json.dumps(res.to_dict(), indent=1, default=_json_default))
+    if series:
+        with open(out / "series.csv", "w", newline="") as fh:
+            keys = sorted({k for r in series for k in r}, key=lambda k: (k != "phase", k != "time_s", k))
+            w = csv.DictWriter(fh, fieldnames=keys)
+            w.writeheader()
+            w.writerows(series)
+    pid, times = sim.crossings()
+    with open(out / "crossings.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "time_s"])
+        w.writerows(zip(pid.tolist(), times.tolist(), strict=True))
+    try:
+        _plot_flow(res, times, out / "flow.png")
+    except ImportError:
+        pass
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _plot_flow(res: RunResult, times: np.ndarray, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if times.size == 0:
+        return
+    t = np.sort(times)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.step(t, np.arange(1, t.size + 1), where="post", label="DEM: grains through the orifice")
+    fl = res.flow
+    if fl is not None and fl.window_s is not None and fl.particles_per_s:
+        a, b = fl.window_s
+        n_a = np.searchsorted(t, a)
+        xs = np.array([a, b])
+        ax.plot(
+            xs,
+            n_a + fl.particles_per_s * (xs - a),
+            "r--",
+            label=f"steady rate {fl.particles_per_s:.4g} ± {fl.particles_per_s_err:.2g} grains/s",
+        )
+        ax.axvspan(a, b, color="0.9", zorder=0, label="steady window")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("grains discharged")
+    ax.set_title(f"{res.config.scene.name}: {res.status}")
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------ progress
+class _Progress:
+    """A rich progress bar: sim time, grains out, flow rate so far, steps per second."""
+
+    def __init__(self, show: bool, cfg: Config) -> None:
+        self.show = show
+        self.bar = None
+        self.task = None
+        self.t0 = time.perf_counter()
+        self.s0 = 0
+
+    def start(self, phase: str, t_max: float) -> None:
+        if not self.show:
+            return
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        if self.bar is None:
+            self.bar = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeElapsedColumn(),
+                transient=False,
+            )
+            self.bar.start()
+        self.task = self.bar.add_task(phase, total=t_max, info="")
+        self.t_phase = None
+
+    def update(self, sim, n_out: int, rate: float | None) -> None:
+        if not self.show or self.bar is None:
+            return
+        now = time.perf_counter()
+        sps = (sim.step_count - self.s0) / max(now - self.t0, 1e-9)
+        self.t0, self.s0 = now, sim.step_count
+        if self.t_phase is None:
+            self.t_phase = sim.time
+        info = f"t = {sim.time:.3f} s  out = {n_out}"
+        if rate is not None:
+            info += f"  W = {rate:.4g} kg/s"
+        info += f"  {sps:,.0f} steps/s"
+        self.bar.update(self.task, completed=sim.time - self.t_phase, info=info)
+
+    def stop(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+# ------------------------------------------------------------------ CLI
+def summary_table(res: RunResult) -> str:
+    d = res.to_dict()
+    lines = [
+        f"scene {d['scene']} on {d['device']}: {d['status']}  ({d['particles']} grains, dt = {d['dt_s']:.3g} s, "
+        f"{d['steps']} steps, {d['wall_s']:.1f} s wall)"
+    ]
+    fl = res.flow
+    if fl is not None and fl.has_rate:
+        lines.append(
+            f"  DEM flow rate   Q = {fl.q_m2_s:.4g} ± {fl.q_err_m2_s:.2g} m^2/s   "
+            f"W = {fl.mass_rate_kg_s:.4g} ± {fl.mass_rate_err_kg_s:.2g} kg/s  (window {fl.window_s[0]:.3g}-"
+            f"{fl.window_s[1]:.3g} s, {fl.window_events} grains)"
+        )
+    elif fl is not None:
+        lines.append(
+            f"  DEM flow rate: none ({fl.note or fl.status})"
+            + (f"; clogged at t = {fl.clog_time_s:.4g} s" if fl.clog_time_s is not None else "")
+        )
+    a = res.arch
+    if a.get("height_mean_m") is not None:
+        lines.append(
+            f"  DEM arch height S = {a['height_mean_m'] * 1e3:.2f} ± {a.get('height_stderr_m', 0) * 1e3:.2f} mm "
+            f"(arch found in {a['found_fraction']:.0%} of samples)"
+        )
+    m = res.model
+    if m:
+        if m.get("Q_eq5_m2_s") is not None:
+            lines.append(
+                f"  arch model (closure A, porosity {m['porosity']:.3f}): S0 = {m['S0_m'] * 1e3:.2f} mm, "
+                f"Q_eq5 = {m['Q_eq5_m2_s']:.4g}, Q_eq6 = {m['Q_eq6_m2_s']:.4g} m^2/s"
+            )
+        lines.append(f"  Beverloo (C = 1.03, k = 1.5): Q = {m['Q_beverloo_m2_s']:.4g} m^2/s")
+    lines.append(f"  results in {res.out_dir}")
+    return "\n".join(lines)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run a hopper scene (default: the seed paper's DEM)", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("scene", nargs="?", help="scene TOML (default: configs/hopper2d_seed.toml)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. --set numerics.dt_s=1e-5 (repeatable)",
+    )
+    p.add_argument("--device", help="cpu | cuda:0 | auto (overrides numerics.device)")
+    p.add_argument("--out", help="run directory (overrides output.dir)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    path = args.scene or default_config_path()
+    overrides = list(args.overrides)
+    if args.device:
+        overrides.append(f"numerics.device={json.dumps(args.device)}")
+    if args.out:
+        overrides.append(f"output.dir={json.dumps(args.out)}")
+    if args.quiet:
+        overrides.append("output.quiet=true")
+    try:
+        cfg = load_config(path, overrides)
+        res = run(cfg)
+    except (ConfigError, FileNotFoundError) as exc:
+        print(f"warpdem run: {exc}", file=sys.stderr)
+        return 2
+    if not cfg.output.quiet:
+        print(summary_table(res))
+    return 0 if res.status in ("drained", "clogged", "time_limit") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(argparse.Namespace(scene=os.environ.get("SCENE"), overrides=[], device=None, out=None, quiet=False)))
