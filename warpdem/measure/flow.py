@@ -1,0 +1,304 @@
+"""Discharge flow rate from crossing events: steady window, error bar, clog detection.
+
+Input: the discharge events of a run, i.e. the times [s] at which grains crossed the orifice
+plane (see :meth:`warpdem.hopper.HopperGeometry.crossed_orifice`) and their masses [kg], plus the
+gate-opening time ``t_open_s`` and the end of the run ``t_end_s``.
+
+Status (:func:`analyze_discharge`; :class:`DischargeMonitor` applies the same rule online):
+
+* ``"clogged"``: the first gap of at least ``clog_timeout_s`` without a crossing (counting from
+  ``t_open_s``, between events, and up to ``t_end_s``) that either ends with the flow resuming or
+  reaches ``t_end_s`` with grains still above the orifice. The clog time is the last crossing
+  before the gap (``t_open_s`` if none); later events are ignored. A clogged run reports the flow
+  rate it had before the clog when that window is long enough, else no rate: never a rate of 0.
+* ``"drained"``: no grain left above the opening and the flow stopped (a final gap of at least
+  ``clog_timeout_s``, or nothing left in the silo).
+* ``"time_limit"``: otherwise (the run was stopped while grains still flowed).
+
+Steady window ``[a, b]`` (the rule): ``a = t_open_s + skip_start_s`` skips the start transient;
+``b`` is the earliest of the end of the flow (the clog time, or ``t_end_s``) and the event at
+which the mass still in the silo falls below ``end_mass_fraction`` of the mass at opening
+(``mass_initial_kg``), which cuts the final drain when the fill gets low. With
+``mass_initial_kg=None`` (e.g. a run with reinjection, whose inventory is constant) there is no
+drain cut, except for a drained run, where the total discharged mass stands in for it. A window
+with fewer than ``min_events`` events gives no rate (``note`` says why).
+
+Rate and uncertainty: ``W = (mass crossing in [a, b)) / (b - a)`` [kg/s]. Its standard error is
+from **batch means**: the window is cut into ``batches`` equal intervals, the rate of each is
+taken and ``stderr = sd(batch rates) / sqrt(batches)`` (1 sigma), combined in quadrature with the
+count resolution ``0.5 * mean event mass / (b - a)`` (a window edge cuts at most one event, which
+matters only for very regular streams). Batch means make no Poisson assumption: they stay valid
+for correlated (bursty) flow as long as a batch is much longer than the correlation time of the
+flow (for the seed scene, arch breaking at D/v ~ 10 ms vs batches of ~0.3 s). With 10 batches the
+error of W lies within 1 stderr about 66 % of the time (Student t, 9 dof), within 2 about 92 %.
+
+Per unit length (``length_m``): 2D rates are per disc thickness, 3D slot rates per slot length
+(the depth): ``Q = W / (rho_s * length)`` [m^2/s] is the solid area flux through the slot;
+a circular orifice has no length and reports the solid volume flux ``W / rho_s`` [m^3/s].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "STATUSES",
+    "SteadyWindowRule",
+    "FlowResult",
+    "analyze_discharge",
+    "find_clog",
+    "DischargeMonitor",
+    "recent_rate",
+]
+
+STATUSES = ("drained", "clogged", "time_limit")
+
+
+@dataclass(frozen=True)
+class SteadyWindowRule:
+    """The steady-window and batch settings (module doc); ``from_run_config`` reads ``[run]``."""
+
+    skip_start_s: float = 0.25
+    end_mass_fraction: float = 0.3
+    batches: int = 10
+    min_events: int = 50
+
+    def __post_init__(self) -> None:
+        if self.skip_start_s < 0 or not 0 <= self.end_mass_fraction < 1:
+            raise ValueError("need skip_start_s >= 0 and 0 <= end_mass_fraction < 1")
+        if self.batches < 2 or self.min_events < self.batches:
+            raise ValueError("need batches >= 2 and min_events >= batches")
+
+    @classmethod
+    def from_run_config(cls, run: Any) -> SteadyWindowRule:
+        return cls(run.steady_skip_start_s, run.steady_end_mass_fraction, run.steady_batches,
+                   run.steady_min_events)
+
+
+@dataclass(frozen=True)
+class FlowResult:
+    """Outcome of :func:`analyze_discharge`. Rates are None when no steady window was found.
+
+    ``mass_rate_kg_s``, ``solid_rate_m3_s`` and ``particles_per_s`` are through the simulated
+    orifice (2D: for the disc thickness); ``q_m2_s`` is ``solid_rate_m3_s / length_m`` (2D: solid
+    area flux per unit thickness; 3D slot: per unit slot length; None for a circle). ``*_err``:
+    1-sigma batch-means standard errors. ``batch_mass_rates_kg_s``: the batch rates."""
+
+    status: str
+    t_open_s: float
+    t_end_s: float
+    events: int
+    mass_out_kg: float
+    clog_time_s: float | None
+    window_s: tuple[float, float] | None
+    window_events: int
+    particles_per_s: float | None
+    particles_per_s_err: float | None
+    mass_rate_kg_s: float | None
+    mass_rate_err_kg_s: float | None
+    solid_rate_m3_s: float | None
+    solid_rate_err_m3_s: float | None
+    length_m: float | None
+    q_m2_s: float | None
+    q_err_m2_s: float | None
+    batch_mass_rates_kg_s: tuple[float, ...] = ()
+    method: str = "batch_means"
+    note: str = ""
+
+    @property
+    def has_rate(self) -> bool:
+        return self.mass_rate_kg_s is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["window_s"] = list(self.window_s) if self.window_s else None
+        d["batch_mass_rates_kg_s"] = list(self.batch_mass_rates_kg_s)
+        return d
+
+    def results_flow_rate(self, dim: int) -> dict[str, Any]:
+        """The ``flow_rate`` block of ``results.json`` (issue 4 keys): ``particles_per_s``,
+        ``solid_rate`` (2D: m^2/s per unit thickness; 3D: m^3/s), ``mass_rate`` (2D: kg/s per metre
+        of thickness; 3D: kg/s), ``stderr`` (same sub-keys), ``window_s``; plus
+        ``solid_rate_per_length_m2_s`` for a 3D slot."""
+        per = self.length_m if (dim == 2 and self.length_m) else 1.0
+
+        def div(v: float | None, k: float) -> float | None:
+            return None if v is None else v / k
+
+        solid = self.q_m2_s if dim == 2 else self.solid_rate_m3_s
+        solid_err = self.q_err_m2_s if dim == 2 else self.solid_rate_err_m3_s
+        out: dict[str, Any] = {
+            "particles_per_s": self.particles_per_s,
+            "solid_rate": solid,
+            "mass_rate": div(self.mass_rate_kg_s, per),
+            "stderr": {
+                "particles_per_s": self.particles_per_s_err,
+                "solid_rate": solid_err,
+                "mass_rate": div(self.mass_rate_err_kg_s, per),
+            },
+            "window_s": list(self.window_s) if self.window_s else None,
+            "method": self.method,
+            "window_events": self.window_events,
+        }
+        if dim == 3 and self.length_m:
+            out["solid_rate_per_length_m2_s"] = self.q_m2_s
+            out["stderr"]["solid_rate_per_length_m2_s"] = self.q_err_m2_s
+        return out
+
+
+def find_clog(times_s: np.ndarray, t_open_s: float, t_end_s: float, clog_timeout_s: float,
+              particles_above_orifice: int) -> float | None:
+    """Clog time [s] by the module rule, or None. ``times_s`` sorted."""
+    edges = np.concatenate([[t_open_s], times_s[times_s >= t_open_s], [t_end_s]])
+    gaps = np.diff(edges)
+    long = np.flatnonzero(gaps >= clog_timeout_s)
+    for k in long:
+        final = k == gaps.size - 1
+        if not final or particles_above_orifice > 0:  # the flow resumed, or grains remain stuck
+            return float(edges[k])
+    return None
+
+
+def analyze_discharge(
+    times_s: ArrayLike,
+    masses_kg: ArrayLike,
+    *,
+    t_open_s: float,
+    t_end_s: float,
+    density_kg_m3: float,
+    length_m: float | None,
+    clog_timeout_s: float,
+    particles_above_orifice: int,
+    particles_in_silo: int | None = None,
+    mass_initial_kg: float | None = None,
+    rule: SteadyWindowRule | None = None,
+) -> FlowResult:
+    """Status, steady window and flow rate with its standard error (module doc for the rules).
+
+    ``times_s``, ``masses_kg``: (n,) crossing times [s] and masses [kg] (any order);
+    ``particles_above_orifice`` / ``particles_in_silo``: counts at ``t_end_s``;
+    ``mass_initial_kg``: mass in the silo when the gate opened (None: no drain cut);
+    ``length_m``: per-length normalisation (2D thickness, 3D slot depth; None for a circle)."""
+    rule = rule or SteadyWindowRule()
+    t = np.asarray(times_s, dtype=np.float64).reshape(-1)
+    m = np.asarray(masses_kg, dtype=np.float64).reshape(-1)
+    if t.shape != m.shape:
+        raise ValueError(f"times_s {t.shape} and masses_kg {m.shape} differ")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(m)) and np.all(m > 0)):
+        raise ValueError("times must be finite and masses finite and > 0")
+    if not t_end_s >= t_open_s or not clog_timeout_s > 0 or not density_kg_m3 > 0:
+        raise ValueError("need t_end_s >= t_open_s, clog_timeout_s > 0, density_kg_m3 > 0")
+    order = np.argsort(t, kind="stable")
+    t, m = t[order], m[order]
+    keep = t >= t_open_s
+    t, m = t[keep], m[keep]
+
+    clog = find_clog(t, t_open_s, t_end_s, clog_timeout_s, particles_above_orifice)
+    if clog is not None:
+        status = "clogged"
+        keep = t <= clog
+        t, m = t[keep], m[keep]
+        t_stop = clog
+    else:
+        final_gap = t_end_s - (t[-1] if t.size else t_open_s)
+        flow_stopped = final_gap >= clog_timeout_s or particles_in_silo == 0
+        status = "drained" if (particles_above_orifice == 0 and flow_stopped) else "time_limit"
+        t_stop = t_end_s
+
+    a = t_open_s + rule.skip_start_s
+    b = t_stop
+    m0 = mass_initial_kg if mass_initial_kg is not None else (float(m.sum()) if status == "drained" else None)
+    if m0 is not None and t.size:
+        cum = np.cumsum(m)
+        hit = np.flatnonzero(m0 - cum < rule.end_mass_fraction * m0)
+        if hit.size:
+            b = min(b, float(t[hit[0]]))
+
+    base = dict(status=status, t_open_s=float(t_open_s), t_end_s=float(t_end_s), events=int(t.size),
+                mass_out_kg=float(m.sum()), clog_time_s=clog, length_m=length_m)
+    none = dict(particles_per_s=None, particles_per_s_err=None, mass_rate_kg_s=None,
+                mass_rate_err_kg_s=None, solid_rate_m3_s=None, solid_rate_err_m3_s=None, q_m2_s=None,
+                q_err_m2_s=None)
+    if not b > a:
+        return FlowResult(**base, window_s=None, window_events=0, **none,
+                          note=f"no steady window: it would end at {b:.6g} s, before its start {a:.6g} s")
+    sel = (t >= a) & (t < b)
+    n_w = int(sel.sum())
+    if n_w < rule.min_events:
+        return FlowResult(**base, window_s=(a, b), window_events=n_w, **none,
+                          note=f"only {n_w} events in the steady window (< min_events = {rule.min_events})")
+    tw, mw = t[sel], m[sel]
+    span = b - a
+    nb = rule.batches
+    dt_b = span / nb
+    idx = np.minimum(((tw - a) / dt_b).astype(np.int64), nb - 1)
+    mass_b = np.bincount(idx, weights=mw, minlength=nb) / dt_b
+    count_b = np.bincount(idx, minlength=nb) / dt_b
+    m_mean = float(mw.mean())
+    w = float(mw.sum() / span)
+    n_rate = n_w / span
+    w_err = math.hypot(float(mass_b.std(ddof=1)) / math.sqrt(nb), 0.5 * m_mean / span)
+    n_err = math.hypot(float(count_b.std(ddof=1)) / math.sqrt(nb), 0.5 / span)
+    vol, vol_err = w / density_kg_m3, w_err / density_kg_m3
+    q = q_err = None
+    if length_m:
+        q, q_err = vol / length_m, vol_err / length_m
+    return FlowResult(
+        **base, window_s=(a, b), window_events=n_w, particles_per_s=n_rate, particles_per_s_err=n_err,
+        mass_rate_kg_s=w, mass_rate_err_kg_s=w_err, solid_rate_m3_s=vol, solid_rate_err_m3_s=vol_err,
+        q_m2_s=q, q_err_m2_s=q_err, batch_mass_rates_kg_s=tuple(float(x) for x in mass_b),
+    )
+
+
+class DischargeMonitor:
+    """Online stop rule for the run loop (same rule as :func:`analyze_discharge`).
+
+    Call :meth:`record` with the crossings of each step and :meth:`check` whenever convenient;
+    ``check`` returns a status when the run should stop, else None."""
+
+    def __init__(self, *, t_open_s: float, clog_timeout_s: float, time_limit_s: float) -> None:
+        self.t_open_s = float(t_open_s)
+        self.clog_timeout_s = float(clog_timeout_s)
+        self.time_limit_s = float(time_limit_s)
+        self.last_crossing_s: float | None = None
+        self.crossings = 0
+
+    def record(self, t_s: float, n_crossed: int) -> None:
+        """``n_crossed`` grains crossed the orifice at time ``t_s`` [s]."""
+        if n_crossed > 0:
+            self.crossings += int(n_crossed)
+            self.last_crossing_s = float(t_s)
+
+    @property
+    def quiet_since_s(self) -> float:
+        """Time of the last crossing, or the opening time if none yet [s]."""
+        return self.last_crossing_s if self.last_crossing_s is not None else self.t_open_s
+
+    def check(self, t_s: float, *, particles_above_orifice: int, particles_in_silo: int) -> str | None:
+        if particles_in_silo == 0:
+            return "drained"
+        if t_s - self.quiet_since_s >= self.clog_timeout_s:
+            return "clogged" if particles_above_orifice > 0 else "drained"
+        if t_s - self.t_open_s >= self.time_limit_s:
+            return "time_limit"
+        return None
+
+    @property
+    def clog_time_s(self) -> float:
+        """The clog time to report when ``check`` returned "clogged" [s]."""
+        return self.quiet_since_s
+
+
+def recent_rate(times_s: ArrayLike, masses_kg: ArrayLike, t_now_s: float, span_s: float) -> float:
+    """Mass rate over the last ``span_s`` seconds [kg/s] (for progress display, no error bar)."""
+    t = np.asarray(times_s, dtype=np.float64)
+    m = np.asarray(masses_kg, dtype=np.float64)
+    if span_s <= 0:
+        raise ValueError("span_s must be > 0")
+    sel = (t > t_now_s - span_s) & (t <= t_now_s)
+    return float(m[sel].sum() / span_s)
