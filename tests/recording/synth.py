@@ -183,3 +183,85 @@ def hopper_frame(
         scalars={"kinetic_energy_J": 1e-6 * (1 + seed), "contact_count": float(m)},
     )
     return fr, {"x0": x0, "y0": 0.0, "width": D}
+
+
+def semicircle(
+    n: int, radius: float, *, cx: float = 0.0, base: float | None = None
+) -> tuple[np.ndarray, float]:
+    """Centres of ``n`` touching discs of radius ``radius`` on a semicircle whose ends rest on the
+    floor y = 0 (centres at height ``radius``), centred at ``cx``. Returns (centres, arch radius R):
+    neighbours are 2 r apart, so R = r / sin(pi / (2 (n - 1))) and the apex centre is at r + R."""
+    R = radius / np.sin(np.pi / (2 * (n - 1)))
+    th = np.linspace(np.pi, 0.0, n)
+    y0 = radius if base is None else base
+    return np.stack([cx + R * np.cos(th), y0 + R * np.sin(th)], axis=1), R
+
+
+def arch_frame(
+    n: int = 9,
+    radius: float = 1.0e-3,
+    *,
+    fn: float = 1.0,
+    higher: float | None = None,
+    floor_rows: int = 3,
+    dtype: type = np.float64,
+) -> tuple[Frame, dict, dict]:
+    """A hand-built arch: ``n`` discs on a semicircle over a slot of width D = 2 (R - r) centred
+    at x = 0 (the end discs sit on the floor at the slot edges), neighbours in contact with normal
+    force ``fn``; ``floor_rows`` discs on the floor beyond each end (contacts fn). With ``higher``
+    set, a second concentric semicircle of radius R + 2r whose contacts carry ``higher`` N lies on
+    the first (contacts between the two layers carry ``higher`` too). Returns the frame, the
+    orifice dict and facts: ``{"S": apex centre height (r + R for odd n), "ids": arch ids left to
+    right, "D": width}``."""
+    c, R = semicircle(n, radius)
+    D = 2 * (R - radius)
+    pos = [c]
+    ids = [np.arange(n) + 100]
+    pairs = [(ids[0][k], ids[0][k + 1], fn) for k in range(n - 1)]
+    floor = []
+    for side in (-1, 1):
+        for k in range(1, floor_rows + 1):
+            floor.append((side * (R + 2 * radius * k), radius))
+    fid = np.arange(len(floor)) + 500
+    pos.append(np.asarray(floor))
+    ids.append(fid)
+    for s, start in ((-1, 0), (1, floor_rows)):
+        end = ids[0][0] if s < 0 else ids[0][-1]
+        chain = [end] + [fid[start + k] for k in range(floor_rows)]
+        pairs += [(chain[k], chain[k + 1], fn) for k in range(floor_rows)]
+    if higher is not None:
+        m = n + 2
+        c2, R2 = semicircle(m, radius)
+        scale = (R + 2 * radius) / R2
+        c2 = np.stack([c2[:, 0] * scale, radius + (c2[:, 1] - radius) * scale], axis=1)
+        hid = np.arange(m) + 300
+        pos.append(c2)
+        ids.append(hid)
+        pairs += [(hid[k], hid[k + 1], higher) for k in range(m - 1)]
+        for k in range(n):  # each lower disc touches the nearest upper one
+            q = int(np.argmin(np.linalg.norm(c2 - c[k], axis=1)))
+            pairs.append((ids[0][k], hid[q], higher))
+    pos = np.concatenate(pos)
+    ids = np.concatenate(ids).astype(np.int64)
+    i, j, f = (np.asarray(v) for v in zip(*pairs, strict=True))
+    row = {int(v): k for k, v in enumerate(ids)}
+    pi, pj = pos[[row[int(v)] for v in i]], pos[[row[int(v)] for v in j]]
+    nrm = (pi - pj) / np.linalg.norm(pi - pj, axis=1, keepdims=True)
+    fr = Frame(
+        step=0,
+        time=0.0,
+        dim=2,
+        id=ids,
+        position=pos.astype(dtype),
+        velocity=np.zeros_like(pos, dtype=dtype),
+        radius=np.full(ids.size, radius, dtype=dtype),
+        spin=np.zeros(ids.size, dtype=dtype),
+        i=i.astype(np.int32),
+        j=j.astype(np.int32),
+        point=(0.5 * (pi + pj)).astype(dtype),
+        normal=nrm.astype(dtype),
+        fn=f.astype(dtype),
+        ft=np.zeros_like(pi, dtype=dtype),
+    )
+    facts = {"S": float(c[:, 1].max()), "ids": tuple(int(v) for v in ids[:n]), "D": D}
+    return fr, {"x0": 0.0, "y0": 0.0, "width": D}, facts
