@@ -56,7 +56,7 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  contact_min_force_N [0.0], contact_top_fraction [1.0, in (0, 1]],
                  roi_lo_m / roi_hi_m [none; dim numbers each, given together], path [none:
                  inside the run dir]; mcap only: compression ["zstd" | "lz4" | "none"],
-                 chunk_size_bytes [1048576], foxglove [false]; rerun only: spawn [false]
+                 chunk_size_bytes [1048576, 1024..2**30], foxglove [false]; rerun only: spawn [false]
 
 Overrides (``--set``): ``load_config(path, overrides=["numerics.dt_s=1e-5"])`` applies dotted
 ``key.path=value`` assignments (value parsed as a TOML literal, else taken as a bare string)
@@ -112,7 +112,12 @@ class ConfigError(ValueError):
     path, ``value`` the offending value (absent for a missing key), ``allowed`` what is allowed."""
 
     def __init__(
-        self, problem: str, *, source: str = "<config>", key: str = "", value: Any = _NO_VALUE,
+        self,
+        problem: str,
+        *,
+        source: str = "<config>",
+        key: str = "",
+        value: Any = _NO_VALUE,
         allowed: str = "",
     ) -> None:
         self.source = source
@@ -471,32 +476,71 @@ def _height_for_count(g: GeometryConfig, p: ParticlesConfig, dim: int, n: int) -
 
 _WALL_KEYS = ("kn_N_m", "kt_N_m", "damping_ratio", "tangential_damping_ratio", "friction")
 _REC_KEYS = (
-    "streams", "every_steps", "every_s", "t_start_s", "t_end_s", "contact_min_force_N",
-    "contact_top_fraction", "roi_lo_m", "roi_hi_m", "path",
+    "streams",
+    "every_steps",
+    "every_s",
+    "t_start_s",
+    "t_end_s",
+    "contact_min_force_N",
+    "contact_top_fraction",
+    "roi_lo_m",
+    "roi_hi_m",
+    "path",
 )
 SCHEMA: dict[str, tuple[str, ...]] = {
     "": ("scene", "particles", "material", "contact", "geometry", "numerics", "run", "output"),
     "scene": ("name", "dim", "seed", "gravity_m_s2"),
     "particles": ("count", "density_kg_m3", "diameter_m", "distribution", "thickness_m"),
     "particles.distribution": (
-        "kind", "d_min_m", "d_max_m", "median_m", "sigma", "diameters_m", "fractions", "basis",
+        "kind",
+        "d_min_m",
+        "d_max_m",
+        "median_m",
+        "sigma",
+        "diameters_m",
+        "fractions",
+        "basis",
     ),
     "material": ("friction", "walls"),
     "material.walls": ("*",),
     "material.walls.*": _WALL_KEYS,
     "contact": (
-        "model", "kn_N_m", "kt_N_m", "damping_ratio", "tangential_damping_ratio", "clip_normal", "wall",
+        "model",
+        "kn_N_m",
+        "kt_N_m",
+        "damping_ratio",
+        "tangential_damping_ratio",
+        "clip_normal",
+        "wall",
     ),
     "contact.wall": _WALL_KEYS,
     "geometry": (
-        "kind", "width_m", "aperture_m", "orifice_offset_m", "fill_height_m", "packing_fraction",
-        "half_angle_deg", "orifice", "depth_m", "depth_periodic", "drop_height_m", "headroom_m",
-        "wall_material", "gate_material",
+        "kind",
+        "width_m",
+        "aperture_m",
+        "orifice_offset_m",
+        "fill_height_m",
+        "packing_fraction",
+        "half_angle_deg",
+        "orifice",
+        "depth_m",
+        "depth_periodic",
+        "drop_height_m",
+        "headroom_m",
+        "wall_material",
+        "gate_material",
     ),
     "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "device"),
     "run": (
-        "settle_ke_ratio", "settle_ke_J", "settle_max_s", "discharge_max_s", "clog_timeout_s",
-        "reinject", "steady_skip_start_s", "steady_end_mass_fraction", "steady_batches",
+        "settle_ke_ratio",
+        "settle_ke_J",
+        "settle_max_s",
+        "discharge_max_s",
+        "clog_timeout_s",
+        "reinject",
+        "steady_skip_start_s",
+        "steady_end_mass_fraction",
+        "steady_batches",
         "steady_min_events",
     ),
     "output": ("dir", "progress", "quiet", "series_every_s", "mcap", "rerun"),
@@ -542,16 +586,26 @@ class _Tab:
     def __init__(self, data: Any, path: str, source: str, *, allowed: Sequence[str] | None = None):
         self.path, self.source = path, source
         if not isinstance(data, dict):
-            raise ConfigError("must be a table", source=source, key=path or "<top level>", value=data,
-                              allowed="a TOML table [" + path + "]")
+            raise ConfigError(
+                "must be a table",
+                source=source,
+                key=path or "<top level>",
+                value=data,
+                allowed="a TOML table [" + path + "]",
+            )
         self.data: dict[str, Any] = data
         keys = tuple(allowed) if allowed is not None else (_schema_table(path) or ())
         if "*" not in keys:
             for k in self.data:
                 if k not in keys:
                     where = f"[{path}]" if path else "the top level"
-                    raise ConfigError("unknown key", source=source, key=self.key(k), value=self.data[k],
-                                      allowed=f"keys in {where}: " + ", ".join(keys))
+                    raise ConfigError(
+                        "unknown key",
+                        source=source,
+                        key=self.key(k),
+                        value=self.data[k],
+                        allowed=f"keys in {where}: " + ", ".join(keys),
+                    )
 
     def key(self, k: str) -> str:
         return f"{self.path}.{k}" if self.path else k
@@ -571,8 +625,17 @@ class _Tab:
             raise ConfigError("missing required key", source=self.source, key=self.key(k), allowed=allowed)
         return default
 
-    def float(self, k: str, default: Any = _NO_VALUE, *, gt: float | None = None, ge: float | None = None,
-              lt: float | None = None, le: float | None = None, allowed: str = "") -> Any:
+    def float(
+        self,
+        k: str,
+        default: Any = _NO_VALUE,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        lt: float | None = None,
+        le: float | None = None,
+        allowed: str = "",
+    ) -> Any:
         rng = allowed or _range_text(gt, ge, lt, le) or "a finite number"
         v = self._get(k, default, rng)
         if v is None or (k not in self.data):
@@ -582,21 +645,37 @@ class _Tab:
         v = float(v)
         if not math.isfinite(v):
             raise self.err(k, "must be finite", rng)
-        if (gt is not None and not v > gt) or (ge is not None and not v >= ge) or \
-           (lt is not None and not v < lt) or (le is not None and not v <= le):
+        if (
+            (gt is not None and not v > gt)
+            or (ge is not None and not v >= ge)
+            or (lt is not None and not v < lt)
+            or (le is not None and not v <= le)
+        ):
             raise self.err(k, "out of range", rng)
         return v
 
-    def int(self, k: str, default: Any = _NO_VALUE, *, ge: int | None = None, choices: Sequence[int] = (),
-            allowed: str = "") -> Any:
-        rng = allowed or (" | ".join(map(str, choices)) if choices else
-                          (f"an integer >= {ge}" if ge is not None else "an integer"))
+    def int(
+        self,
+        k: str,
+        default: Any = _NO_VALUE,
+        *,
+        ge: int | None = None,
+        le: int | None = None,
+        choices: Sequence[int] = (),
+        allowed: str = "",
+    ) -> Any:
+        rng = allowed or (
+            " | ".join(map(str, choices))
+            if choices
+            else (f"an integer >= {ge}" if ge is not None else "an integer")
+            + (f" and <= {le}" if le is not None else "")
+        )
         v = self._get(k, default, rng)
         if v is None or (k not in self.data):
             return v
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.err(k, f"wrong type {type(v).__name__}, expected an integer", rng)
-        if (choices and v not in choices) or (ge is not None and v < ge):
+        if (choices and v not in choices) or (ge is not None and v < ge) or (le is not None and v > le):
             raise self.err(k, "out of range", rng)
         return v
 
@@ -606,8 +685,9 @@ class _Tab:
             raise self.err(k, f"wrong type {type(v).__name__}, expected a boolean", "true | false")
         return v
 
-    def str(self, k: str, default: Any = _NO_VALUE, *, choices: Sequence[str] = (), pattern: str = "",
-            allowed: str = "") -> Any:
+    def str(
+        self, k: str, default: Any = _NO_VALUE, *, choices: Sequence[str] = (), pattern: str = "", allowed: str = ""
+    ) -> Any:
         al = allowed or (" | ".join(f'"{c}"' for c in choices) if choices else "a string")
         v = self._get(k, default, al)
         if k not in self.data:
@@ -622,8 +702,9 @@ class _Tab:
             raise self.err(k, "must not be empty", al)
         return v
 
-    def float_list(self, k: str, default: Any = _NO_VALUE, *, length: int | None = None,
-                   gt: float | None = None, allowed: str = "") -> Any:
+    def float_list(
+        self, k: str, default: Any = _NO_VALUE, *, length: int | None = None, gt: float | None = None, allowed: str = ""
+    ) -> Any:
         al = allowed or (f"a list of {length} numbers" if length else "a non-empty list of numbers")
         if gt is not None:
             al += f", each > {gt:g}"
@@ -657,8 +738,9 @@ def _range_text(gt: float | None, ge: float | None, lt: float | None, le: float 
 
 def _exclusive(t: _Tab, a: str, b: str, note: str = "") -> None:
     if t.has(a) and t.has(b):
-        raise t.err(b, f"given together with {t.key(a)} = {t.data[a]!r}{note}",
-                    f"exactly one of {t.key(a)} | {t.key(b)}")
+        raise t.err(
+            b, f"given together with {t.key(a)} = {t.data[a]!r}{note}", f"exactly one of {t.key(a)} | {t.key(b)}"
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -689,11 +771,15 @@ def _distribution(t: _Tab, dim: int) -> SizeDistribution:
         ds = t.float_list("diameters_m", gt=0.0)
         fr = t.float_list("fractions", allowed="a list of numbers >= 0 summing to 1, one per diameter")
         if len(fr) != len(ds):
-            raise t.err("fractions", f"has {len(fr)} entries for {len(ds)} diameters",
-                        "one fraction per entry of diameters_m")
+            raise t.err(
+                "fractions", f"has {len(fr)} entries for {len(ds)} diameters", "one fraction per entry of diameters_m"
+            )
         if any(f < 0 for f in fr) or abs(sum(fr) - 1.0) > 1e-6:
-            raise t.err("fractions", f"must be >= 0 and sum to 1 (sum {sum(fr):.9g})",
-                        "a list of numbers >= 0 summing to 1 within 1e-6")
+            raise t.err(
+                "fractions",
+                f"must be >= 0 and sum to 1 (sum {sum(fr):.9g})",
+                "a list of numbers >= 0 summing to 1 within 1e-6",
+            )
         if len(set(ds)) != len(ds):
             raise t.err("diameters_m", "has repeated diameters", "distinct diameters")
         basis = t.str("basis", "number", choices=("number", "volume"))
@@ -712,8 +798,11 @@ def _distribution(t: _Tab, dim: int) -> SizeDistribution:
     dist = SizeDistribution(kind, dmin, dmax, median_m=med, sigma=sig)
     z = _phi((math.log(dmax) - math.log(med)) / sig) - _phi((math.log(dmin) - math.log(med)) / sig)
     if z < 1e-3:
-        raise t.err("sigma", f"truncation to [d_min_m, d_max_m] keeps only {z:.2e} of the distribution",
-                    "a truncation keeping >= 1e-3 of the probability")
+        raise t.err(
+            "sigma",
+            f"truncation to [d_min_m, d_max_m] keeps only {z:.2e} of the distribution",
+            "a truncation keeping >= 1e-3 of the probability",
+        )
     return dist
 
 
@@ -726,9 +815,12 @@ def _particles(t: _Tab, dim: int) -> ParticlesConfig:
         d = t.float("diameter_m", gt=0.0)
         size = SizeDistribution("monodisperse", d, d)
     else:
-        raise ConfigError("missing: give diameter_m (monodisperse) or a [particles.distribution] table",
-                          source=t.source, key=t.key("diameter_m"),
-                          allowed="exactly one of particles.diameter_m | particles.distribution")
+        raise ConfigError(
+            "missing: give diameter_m (monodisperse) or a [particles.distribution] table",
+            source=t.source,
+            key=t.key("diameter_m"),
+            allowed="exactly one of particles.diameter_m | particles.distribution",
+        )
     count = t.int("count", None, ge=1)
     if dim == 2:
         thick = t.float("thickness_m", 1.0, gt=0.0)
@@ -743,8 +835,7 @@ def _wall_material(t: _Tab, base: WallMaterial) -> WallMaterial:
         kn_N_m=t.float("kn_N_m", base.kn_N_m, gt=0.0),
         kt_N_m=t.float("kt_N_m", base.kt_N_m, ge=0.0),
         damping_ratio=t.float("damping_ratio", base.damping_ratio, ge=0.0, lt=1.0),
-        tangential_damping_ratio=t.float("tangential_damping_ratio", base.tangential_damping_ratio, ge=0.0,
-                                         lt=1.0),
+        tangential_damping_ratio=t.float("tangential_damping_ratio", base.tangential_damping_ratio, ge=0.0, lt=1.0),
         friction=t.float("friction", base.friction, ge=0.0),
     )
 
@@ -766,17 +857,22 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
     kind = t.str("kind", choices=kinds2 + kinds3)
     allowed_kinds = kinds2 if dim == 2 else kinds3
     if kind not in allowed_kinds:
-        raise t.err("kind", f"not a {dim}D geometry (scene.dim = {dim})",
-                    " | ".join(f'"{k}"' for k in allowed_kinds))
+        raise t.err("kind", f"not a {dim}D geometry (scene.dim = {dim})", " | ".join(f'"{k}"' for k in allowed_kinds))
     d_min, d_max = particles.size.d_min_m, particles.size.d_max_m
     width = t.float("width_m", gt=0.0)
     ap = t.float("aperture_m", gt=0.0)
     if not ap > d_min:
-        raise t.err("aperture_m", f"no particle fits through it (d_min = {d_min:g} m)",
-                    f"aperture_m > the smallest diameter {d_min:g}")
+        raise t.err(
+            "aperture_m",
+            f"no particle fits through it (d_min = {d_min:g} m)",
+            f"aperture_m > the smallest diameter {d_min:g}",
+        )
     if not width >= ap + 2 * d_max:
-        raise t.err("width_m", f"too narrow for aperture_m = {ap:g} and d_max = {d_max:g}",
-                    f"width_m >= aperture_m + 2 d_max = {ap + 2 * d_max:g}")
+        raise t.err(
+            "width_m",
+            f"too narrow for aperture_m = {ap:g} and d_max = {d_max:g}",
+            f"width_m >= aperture_m + 2 d_max = {ap + 2 * d_max:g}",
+        )
     if kind == "wedge2d":
         half = t.float("half_angle_deg", gt=0.0, lt=90.0)
         offset = t.float("orifice_offset_m", 0.0)
@@ -787,8 +883,11 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
         half = None
         offset = t.float("orifice_offset_m", 0.0)
         if not abs(offset) + ap / 2 <= width / 2 - d_max:
-            raise t.err("orifice_offset_m", "puts the orifice too close to a side wall",
-                        f"|orifice_offset_m| <= {width / 2 - d_max - ap / 2:g}")
+            raise t.err(
+                "orifice_offset_m",
+                "puts the orifice too close to a side wall",
+                f"|orifice_offset_m| <= {width / 2 - d_max - ap / 2:g}",
+            )
     if kind == "silo3d":
         orifice = t.str("orifice", "slot", choices=("slot", "circle"))
         depth = t.float("depth_m", gt=0.0)
@@ -796,8 +895,11 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
             raise t.err("depth_m", "too shallow", f"depth_m >= 2 d_max = {2 * d_max:g}")
         periodic = t.bool("depth_periodic", orifice == "slot")
         if orifice == "circle" and not (ap <= depth - 2 * d_max):
-            raise t.err("aperture_m", f"circular orifice does not fit in depth_m = {depth:g}",
-                        f"aperture_m <= depth_m - 2 d_max = {depth - 2 * d_max:g}")
+            raise t.err(
+                "aperture_m",
+                f"circular orifice does not fit in depth_m = {depth:g}",
+                f"aperture_m <= depth_m - 2 d_max = {depth - 2 * d_max:g}",
+            )
     else:
         t.forbid(["orifice", "depth_m", "depth_periodic"], f"by kind = {kind!r}", "only for silo3d")
         orifice, depth, periodic = None, None, None
@@ -813,9 +915,20 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
     if gmat not in walls:
         raise t.err("gate_material", "no such wall material", names)
     return GeometryConfig(
-        kind=kind, width_m=width, aperture_m=ap, packing_fraction=packing, drop_height_m=drop,
-        headroom_m=head, fill_height_m=fill_h, orifice_offset_m=offset, half_angle_deg=half,
-        orifice=orifice, depth_m=depth, depth_periodic=periodic, wall_material=wmat, gate_material=gmat,
+        kind=kind,
+        width_m=width,
+        aperture_m=ap,
+        packing_fraction=packing,
+        drop_height_m=drop,
+        headroom_m=head,
+        fill_height_m=fill_h,
+        orifice_offset_m=offset,
+        half_angle_deg=half,
+        orifice=orifice,
+        depth_m=depth,
+        depth_periodic=periodic,
+        wall_material=wmat,
+        gate_material=gmat,
     )
 
 
@@ -828,8 +941,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         dt_fraction=frac,
         precision=t.str("precision", "float32", choices=("float32", "float64")),
         skin_fraction=t.float("skin_fraction", 0.2, gt=0.0, le=1.0),
-        device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?",
-                     allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
+        device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
     )
 
 
@@ -849,11 +961,17 @@ def _run(t: _Tab) -> RunConfig:
         steady_min_events=t.int("steady_min_events", 50, ge=1),
     )
     if r.steady_skip_start_s >= r.discharge_max_s:
-        raise t.err("steady_skip_start_s", f"leaves no steady window before discharge_max_s = "
-                    f"{r.discharge_max_s:g}", "steady_skip_start_s < run.discharge_max_s")
+        raise t.err(
+            "steady_skip_start_s",
+            f"leaves no steady window before discharge_max_s = {r.discharge_max_s:g}",
+            "steady_skip_start_s < run.discharge_max_s",
+        )
     if r.steady_min_events < r.steady_batches:
-        raise t.err("steady_min_events", f"fewer than steady_batches = {r.steady_batches}",
-                    "steady_min_events >= steady_batches")
+        raise t.err(
+            "steady_min_events",
+            f"fewer than steady_batches = {r.steady_batches}",
+            "steady_min_events >= steady_batches",
+        )
     return r
 
 
@@ -861,37 +979,62 @@ def _recorder(raw: Any, path: str, source: str, dim: int, cls: type) -> Recorder
     if isinstance(raw, bool):
         return cls() if raw else None
     if not isinstance(raw, dict):
-        raise ConfigError("must be a boolean or a table", source=source, key=path, value=raw,
-                          allowed=f"true | false | a [{path}] table")
+        raise ConfigError(
+            "must be a boolean or a table",
+            source=source,
+            key=path,
+            value=raw,
+            allowed=f"true | false | a [{path}] table",
+        )
     t = _Tab(raw, path, source)
     streams = t._get("streams", list(STREAMS), "a non-empty list from " + ", ".join(f'"{s}"' for s in STREAMS))
     al = "a non-empty list, without repeats, from " + ", ".join(f'"{s}"' for s in STREAMS)
-    if not isinstance(streams, list) or not streams or len(set(map(str, streams))) != len(streams) or \
-       any(not isinstance(s, str) or s not in STREAMS for s in streams):
+    if (
+        not isinstance(streams, list)
+        or not streams
+        or len(set(map(str, streams))) != len(streams)
+        or any(not isinstance(s, str) or s not in STREAMS for s in streams)
+    ):
         raise t.err("streams", "not an allowed list of streams", al, value=streams)
     _exclusive(t, "every_steps", "every_s")
     every_steps = t.int("every_steps", None, ge=1)
     every_s = t.float("every_s", None if every_steps is not None else 0.01, gt=0.0)
     t0 = t.float("t_start_s", 0.0, ge=0.0)
-    t1 = t.float("t_end_s", None, gt=t0)
+    t1 = t.float("t_end_s", None, ge=t0)
     fmin = t.float("contact_min_force_N", 0.0, ge=0.0)
     top = t.float("contact_top_fraction", 1.0, gt=0.0, le=1.0)
     lo = t.float_list("roi_lo_m", None, length=dim)
     hi = t.float_list("roi_hi_m", None, length=dim)
     if (lo is None) != (hi is None):
         k = "roi_hi_m" if lo is not None else "roi_lo_m"
-        raise ConfigError("missing: roi_lo_m and roi_hi_m go together", source=source,
-                          key=f"{path}.{k}", allowed="both roi_lo_m and roi_hi_m, or neither")
+        raise ConfigError(
+            "missing: roi_lo_m and roi_hi_m go together",
+            source=source,
+            key=f"{path}.{k}",
+            allowed="both roi_lo_m and roi_hi_m, or neither",
+        )
     if lo is not None and not all(b > a for a, b in zip(lo, hi, strict=True)):
         raise t.err("roi_hi_m", f"must exceed roi_lo_m = {list(lo)!r} on every axis", "roi_hi_m > roi_lo_m")
     path_v = t.str("path", None)
-    common = dict(streams=tuple(streams), every_steps=every_steps, every_s=every_s, t_start_s=t0,
-                  t_end_s=t1, contact_min_force_N=fmin, contact_top_fraction=top, roi_lo_m=lo,
-                  roi_hi_m=hi, path=path_v)
+    common = dict(
+        streams=tuple(streams),
+        every_steps=every_steps,
+        every_s=every_s,
+        t_start_s=t0,
+        t_end_s=t1,
+        contact_min_force_N=fmin,
+        contact_top_fraction=top,
+        roi_lo_m=lo,
+        roi_hi_m=hi,
+        path=path_v,
+    )
     if cls is McapConfig:
-        return McapConfig(**common, compression=t.str("compression", "zstd", choices=("zstd", "lz4", "none")),
-                          chunk_size_bytes=t.int("chunk_size_bytes", 1 << 20, ge=1024),
-                          foxglove=t.bool("foxglove", False))
+        return McapConfig(
+            **common,
+            compression=t.str("compression", "zstd", choices=("zstd", "lz4", "none")),
+            chunk_size_bytes=t.int("chunk_size_bytes", 1 << 20, ge=1024, le=1 << 30),
+            foxglove=t.bool("foxglove", False),
+        )
     return RerunConfig(**common, spawn=t.bool("spawn", False))
 
 
@@ -912,8 +1055,7 @@ def _required_table(top: _Tab, name: str) -> _Tab:
     return _Tab(top.data[name], name, top.source)
 
 
-def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
-                     overrides: Sequence[str] = ()) -> Config:
+def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>", overrides: Sequence[str] = ()) -> Config:
     """Validate raw TOML-like tables (after applying ``overrides``) into a :class:`Config`."""
     raw = apply_overrides(data, overrides, source=source) if overrides else copy.deepcopy(dict(data))
     top = _Tab(raw, "", source)
@@ -927,19 +1069,31 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
     walls_t = _Tab(mat_t.data.get("walls", {}), "material.walls", source)
     for name, sub in walls_t.data.items():
         if name == "wall" or not re.fullmatch(r"[A-Za-z0-9_\-]+", name):
-            raise ConfigError("invalid wall material name", source=source, key=f"material.walls.{name}",
-                              allowed='names of letters, digits, _ -, other than "wall" (that is [contact.wall])')
+            raise ConfigError(
+                "invalid wall material name",
+                source=source,
+                key=f"material.walls.{name}",
+                allowed='names of letters, digits, _ -, other than "wall" (that is [contact.wall])',
+            )
         named[name] = _wall_material(_Tab(sub, f"material.walls.{name}", source), contact.wall)
     material = MaterialConfig(friction=friction, walls=named)
     geom_t = _required_table(top, "geometry")
     geometry = _geometry(geom_t, scene.dim, particles, {"wall": contact.wall, **named})
     if particles.count is not None and geometry.fill_height_m is not None:
-        raise ConfigError(f"given together with particles.count = {particles.count!r}", source=source,
-                          key="geometry.fill_height_m", value=geometry.fill_height_m,
-                          allowed="exactly one of particles.count | geometry.fill_height_m")
+        raise ConfigError(
+            f"given together with particles.count = {particles.count!r}",
+            source=source,
+            key="geometry.fill_height_m",
+            value=geometry.fill_height_m,
+            allowed="exactly one of particles.count | geometry.fill_height_m",
+        )
     if particles.count is None and geometry.fill_height_m is None:
-        raise ConfigError("missing: give particles.count or geometry.fill_height_m", source=source,
-                          key="particles.count", allowed="exactly one of particles.count | geometry.fill_height_m")
+        raise ConfigError(
+            "missing: give particles.count or geometry.fill_height_m",
+            source=source,
+            key="particles.count",
+            allowed="exactly one of particles.count | geometry.fill_height_m",
+        )
     numerics = _numerics(_Tab(raw.get("numerics", {}), "numerics", source))
     run = _run(_Tab(raw.get("run", {}), "run", source))
     output = _output(_Tab(raw.get("output", {}), "output", source), scene)
@@ -948,8 +1102,11 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
         raise ConfigError(
             "above the critical time step 2*sqrt(m_min/k_max) = "
             f"{cfg.critical_dt_s:.4g} s (m_min = {cfg.mass_min_kg:.4g} kg, k_max = {cfg.k_max_N_m:.4g} N/m)",
-            source=source, key="numerics.dt_s", value=numerics.dt_s,
-            allowed=f"0 < dt_s <= {cfg.critical_dt_s:.4g}, or numerics.dt_fraction")
+            source=source,
+            key="numerics.dt_s",
+            value=numerics.dt_s,
+            allowed=f"0 < dt_s <= {cfg.critical_dt_s:.4g}, or numerics.dt_fraction",
+        )
     if cfg.particle_count < 1:  # pragma: no cover - guarded by count >= 1 and max(1, ...)
         raise ConfigError("no particles", source=source, key="particles.count")
     return cfg
@@ -985,13 +1142,18 @@ def parse_override(text: str) -> tuple[str, Any]:
     """``"numerics.dt_s=1e-5"`` -> ``("numerics.dt_s", 1e-05)``. The value is parsed as a TOML
     literal (number, bool, string in quotes, list, inline table); otherwise kept as a bare string."""
     if "=" not in text:
-        raise ConfigError("an override must look like key.path=value", source="--set", value=text,
-                          allowed="key.path=value, e.g. numerics.dt_s=1e-5")
+        raise ConfigError(
+            "an override must look like key.path=value",
+            source="--set",
+            value=text,
+            allowed="key.path=value, e.g. numerics.dt_s=1e-5",
+        )
     key, _, val = text.partition("=")
     key, val = key.strip(), val.strip()
     if not key or not all(re.fullmatch(r"[A-Za-z0-9_\-]+", p) for p in key.split(".")):
-        raise ConfigError("invalid key path", source="--set", key=key, value=text,
-                          allowed="dotted names, e.g. geometry.aperture_m")
+        raise ConfigError(
+            "invalid key path", source="--set", key=key, value=text, allowed="dotted names, e.g. geometry.aperture_m"
+        )
     try:
         value = tomllib.loads(f"v = {val}")["v"]
     except tomllib.TOMLDecodeError:
@@ -1006,21 +1168,30 @@ def _check_override_path(key: str, value: Any, text: str, source: str) -> None:
     for i, p in enumerate(parts):
         keys = _schema_table(table)
         if keys is None:
-            raise ConfigError(f"override {text!r}: {table} is not a table", source=where, key=key,
-                              allowed=f"a value of {table}, not a sub-key")
+            raise ConfigError(
+                f"override {text!r}: {table} is not a table",
+                source=where,
+                key=key,
+                allowed=f"a value of {table}, not a sub-key",
+            )
         if "*" not in keys and p not in keys:
             where = f"[{table}]" if table else "the top level"
-            raise ConfigError(f"override {text!r}: unknown key", source=where, key=key,
-                              allowed=f"keys in {where}: " + ", ".join(keys))
+            raise ConfigError(
+                f"override {text!r}: unknown key", source=where, key=key, allowed=f"keys in {where}: " + ", ".join(keys)
+            )
         table = f"{table}.{p}" if table else p
         if i < len(parts) - 1 and not _schema_is_table(table):
-            raise ConfigError(f"override {text!r}: {table} is a value, not a table", source=where,
-                              key=key, allowed=f"{table}=value")
-    if _schema_is_table(key) and not isinstance(value, dict) and not (
-        key in _BOOL_TABLES and isinstance(value, bool)
-    ):
-        raise ConfigError(f"override {text!r}: {key} is a table", source=where, key=key, value=value,
-                          allowed=f"{key}.KEY=value, or an inline table {key}={{...}}")
+            raise ConfigError(
+                f"override {text!r}: {table} is a value, not a table", source=where, key=key, allowed=f"{table}=value"
+            )
+    if _schema_is_table(key) and not isinstance(value, dict) and not (key in _BOOL_TABLES and isinstance(value, bool)):
+        raise ConfigError(
+            f"override {text!r}: {key} is a table",
+            source=where,
+            key=key,
+            value=value,
+            allowed=f"{key}.KEY=value, or an inline table {key}={{...}}",
+        )
 
 
 def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str], *, source: str = "<config>") -> dict:
@@ -1046,8 +1217,9 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str], *, source
             if nxt is None or (isinstance(nxt, bool) and path in _BOOL_TABLES):
                 nxt = node[p] = {}
             if not isinstance(nxt, dict):
-                raise ConfigError(f"override {text!r}: {path} is not a table in {source}", source="--set",
-                                  key=key, value=nxt)
+                raise ConfigError(
+                    f"override {text!r}: {path} is not a table in {source}", source="--set", key=key, value=nxt
+                )
             node = nxt
         node[parts[-1]] = value
     return out
@@ -1101,8 +1273,12 @@ def config_to_dict(cfg: Config) -> dict[str, Any]:
     if s.kind == "monodisperse":
         particles["diameter_m"] = s.d_min_m
     elif s.kind == "discrete":
-        particles["distribution"] = {"kind": "discrete", "diameters_m": list(s.diameters_m),
-                                     "fractions": list(s.fractions), "basis": s.basis}
+        particles["distribution"] = {
+            "kind": "discrete",
+            "diameters_m": list(s.diameters_m),
+            "fractions": list(s.fractions),
+            "basis": s.basis,
+        }
     else:
         dist = {"kind": s.kind, "d_min_m": s.d_min_m, "d_max_m": s.d_max_m}
         if s.kind == "lognormal":

@@ -132,8 +132,9 @@ class FillRegion:
         return lo, hi
 
 
-def _place_row(r: np.ndarray, lo: np.ndarray, hi: np.ndarray, gap: float,
-               rng: np.random.Generator) -> tuple[int, np.ndarray]:
+def _place_row(
+    r: np.ndarray, lo: np.ndarray, hi: np.ndarray, gap: float, rng: np.random.Generator
+) -> tuple[int, np.ndarray]:
     """Greedy row: how many of ``r`` (in order) fit between their limits, and their x [m]."""
     m = r.shape[0]
     adv = np.zeros(m)

@@ -189,16 +189,26 @@ def _fill_region(cfg: Config, top_m: float, gap: float) -> FillRegion:
     g = cfg.geometry
     d_max = cfg.particles.size.d_max_m
     half_w = 0.5 * g.width_m
-    common = dict(dim=cfg.dim, x_lo_m=-half_w, x_hi_m=half_w, floor_m=0.0, top_m=top_m, gap_m=gap,
-                  d_max_m=d_max, target_height_m=cfg.fill_height_m, center_x_m=g.orifice_offset_m,
-                  aperture_m=g.aperture_m)
+    common = dict(
+        dim=cfg.dim,
+        x_lo_m=-half_w,
+        x_hi_m=half_w,
+        floor_m=0.0,
+        top_m=top_m,
+        gap_m=gap,
+        d_max_m=d_max,
+        target_height_m=cfg.fill_height_m,
+        center_x_m=g.orifice_offset_m,
+        aperture_m=g.aperture_m,
+    )
     if g.kind == "wedge2d":
         assert g.half_angle_deg is not None
         return FillRegion(**common, wedge_half_angle_rad=math.radians(g.half_angle_deg))
     if cfg.dim == 3:
         assert g.depth_m is not None
-        return FillRegion(**common, y_lo_m=-0.5 * g.depth_m, y_hi_m=0.5 * g.depth_m,
-                          depth_periodic=bool(g.depth_periodic))
+        return FillRegion(
+            **common, y_lo_m=-0.5 * g.depth_m, y_hi_m=0.5 * g.depth_m, depth_periodic=bool(g.depth_periodic)
+        )
     return FillRegion(**common)
 
 
@@ -243,11 +253,21 @@ def _walls_3d(cfg: Config, gap: float) -> list[Wall | HoledPlane]:
     if g.orifice == "slot":
         left, right = xc - a, xc + a
         walls += [
-            Rect((0.5 * (-hw + left), 0.0, 0.0), (0.5 * (left + hw), 0.0, 0.0), (0.0, hd, 0.0),
-                 material=wm, name="floor_left"),
+            Rect(
+                (0.5 * (-hw + left), 0.0, 0.0),
+                (0.5 * (left + hw), 0.0, 0.0),
+                (0.0, hd, 0.0),
+                material=wm,
+                name="floor_left",
+            ),
             Rect((xc, 0.0, 0.0), (a, 0.0, 0.0), (0.0, hd, 0.0), material=gm, name=GATE_NAME),
-            Rect((0.5 * (right + hw), 0.0, 0.0), (0.5 * (hw - right), 0.0, 0.0), (0.0, hd, 0.0),
-                 material=wm, name="floor_right"),
+            Rect(
+                (0.5 * (right + hw), 0.0, 0.0),
+                (0.5 * (hw - right), 0.0, 0.0),
+                (0.0, hd, 0.0),
+                material=wm,
+                name="floor_right",
+            ),
         ]
     else:
         walls += [
@@ -288,8 +308,7 @@ def build_hopper(cfg: Config) -> HopperGeometry:
         assert g.depth_m is not None and g.orifice is not None
         hd = 0.5 * g.depth_m
         if g.depth_periodic:
-            domain = Domain((-hw - d_max, -hd, -g.drop_height_m), (hw + d_max, hd, top),
-                            periodic=(False, True, False))
+            domain = Domain((-hw - d_max, -hd, -g.drop_height_m), (hw + d_max, hd, top), periodic=(False, True, False))
         else:
             domain = Domain((-hw - d_max, -hd - d_max, -g.drop_height_m), (hw + d_max, hd + d_max, top))
         walls = _walls_3d(cfg, gap)
@@ -297,9 +316,25 @@ def build_hopper(cfg: Config) -> HopperGeometry:
         periods = np.array([0.0, g.depth_m if g.depth_periodic else 0.0, 0.0])
         center = np.array([g.orifice_offset_m, 0.0, 0.0])
         kind = g.orifice
-    orifice = Orifice(kind=kind, dim=dim, axis=dim - 1, height_m=0.0, center=center, width_m=g.aperture_m,
-                      length_m=length, periods=periods)
+    orifice = Orifice(
+        kind=kind,
+        dim=dim,
+        axis=dim - 1,
+        height_m=0.0,
+        center=center,
+        width_m=g.aperture_m,
+        length_m=length,
+        periods=periods,
+    )
     gravity = np.zeros(dim)
     gravity[dim - 1] = -cfg.scene.gravity_m_s2
-    return HopperGeometry(dim=dim, kind=g.kind, domain=domain, walls=walls, orifice=orifice,
-                          fill=_fill_region(cfg, top, gap), gravity=gravity, initial_top_m=initial_top)
+    return HopperGeometry(
+        dim=dim,
+        kind=g.kind,
+        domain=domain,
+        walls=walls,
+        orifice=orifice,
+        fill=_fill_region(cfg, top, gap),
+        gravity=gravity,
+        initial_top_m=initial_top,
+    )

@@ -71,8 +71,13 @@ def test_shipped_config_validates_and_round_trips(path: Path):
 
 def test_shipped_configs_present():
     names = {p.name for p in CONFIGS}
-    assert {"hopper2d_seed.toml", "hopper2d_ci.toml", "wedge2d.toml", "hopper3d_slot.toml",
-            "hopper3d_orifice.toml"} <= names
+    assert {
+        "hopper2d_seed.toml",
+        "hopper2d_ci.toml",
+        "wedge2d.toml",
+        "hopper3d_slot.toml",
+        "hopper3d_orifice.toml",
+    } <= names
     assert default_config_path().name == "hopper2d_seed.toml" and default_config_path().exists()
 
 
@@ -122,21 +127,49 @@ BAD = [
     ({"geometry__depth_m": 0.05}, "geometry.depth_m", "0.05"),
     ({"geometry__fill_height_m": 0.1}, "geometry.fill_height_m", "0.1"),  # with count
     ({"particles__count": ...}, "particles.count", "missing"),
-    ({"particles__distribution": {"kind": "uniform", "d_min_m": 0.001, "d_max_m": 0.002}},
-     "particles.distribution", "{'kind'"),
-    ({"particles__diameter_m": ..., "particles__distribution": {"kind": "uniform", "d_min_m": 0.003,
-                                                                "d_max_m": 0.002}},
-     "particles.distribution.d_max_m", "0.002"),
-    ({"particles__diameter_m": ..., "particles__distribution": {"kind": "discrete", "diameters_m": [0.002, 0.003],
-                                                                "fractions": [0.5, 0.6]}},
-     "particles.distribution.fractions", "[0.5, 0.6]"),
-    ({"particles__diameter_m": ..., "particles__distribution": {"kind": "lognormal", "d_min_m": 0.002,
-                                                                "d_max_m": 0.003, "median_m": 0.004,
-                                                                "sigma": 0.2}},
-     "particles.distribution.median_m", "0.004"),
-    ({"particles__diameter_m": ..., "particles__distribution": {"kind": "uniform", "d_min_m": 0.002,
-                                                                "d_max_m": 0.003, "sigma": 0.2}},
-     "particles.distribution.sigma", "0.2"),
+    (
+        {"particles__distribution": {"kind": "uniform", "d_min_m": 0.001, "d_max_m": 0.002}},
+        "particles.distribution",
+        "{'kind'",
+    ),
+    (
+        {
+            "particles__diameter_m": ...,
+            "particles__distribution": {"kind": "uniform", "d_min_m": 0.003, "d_max_m": 0.002},
+        },
+        "particles.distribution.d_max_m",
+        "0.002",
+    ),
+    (
+        {
+            "particles__diameter_m": ...,
+            "particles__distribution": {"kind": "discrete", "diameters_m": [0.002, 0.003], "fractions": [0.5, 0.6]},
+        },
+        "particles.distribution.fractions",
+        "[0.5, 0.6]",
+    ),
+    (
+        {
+            "particles__diameter_m": ...,
+            "particles__distribution": {
+                "kind": "lognormal",
+                "d_min_m": 0.002,
+                "d_max_m": 0.003,
+                "median_m": 0.004,
+                "sigma": 0.2,
+            },
+        },
+        "particles.distribution.median_m",
+        "0.004",
+    ),
+    (
+        {
+            "particles__diameter_m": ...,
+            "particles__distribution": {"kind": "uniform", "d_min_m": 0.002, "d_max_m": 0.003, "sigma": 0.2},
+        },
+        "particles.distribution.sigma",
+        "0.2",
+    ),
     ({"geometry__wall_material": "steel"}, "geometry.wall_material", "'steel'"),
     ({"material__walls": {"steel": {"frction": 0.2}}}, "material.walls.steel.frction", "0.2"),
     ({"contact__wall": {"kn_N_m": 0.0}}, "contact.wall.kn_N_m", "0.0"),
@@ -149,10 +182,14 @@ BAD = [
     ({"output__mcap": {"compression": "gzip"}}, "output.mcap.compression", "'gzip'"),
     ({"output__mcap": {"spawn": True}}, "output.mcap.spawn", "True"),  # rerun-only key
     ({"output__rerun": {"contact_top_fraction": 0.0}}, "output.rerun.contact_top_fraction", "0.0"),
-    ({"output__rerun": {"roi_lo_m": [0.0, 0.0, 0.0], "roi_hi_m": [1.0, 1.0, 1.0]}},
-     "output.rerun.roi_lo_m", "[0.0, 0.0, 0.0]"),  # 3 numbers in a 2D scene
+    (
+        {"output__rerun": {"roi_lo_m": [0.0, 0.0, 0.0], "roi_hi_m": [1.0, 1.0, 1.0]}},
+        "output.rerun.roi_lo_m",
+        "[0.0, 0.0, 0.0]",
+    ),  # 3 numbers in a 2D scene
     ({"output__rerun": {"roi_lo_m": [0.0, 0.0]}}, "output.rerun.roi_hi_m", "missing"),
     ({"output__rerun": {"t_start_s": 1.0, "t_end_s": 0.5}}, "output.rerun.t_end_s", "0.5"),
+    ({"output__mcap": {"chunk_size_bytes": 100}}, "output.mcap.chunk_size_bytes", "100"),
     ({"output__mcap": "yes"}, "output.mcap", "'yes'"),
 ]
 
@@ -218,8 +255,9 @@ def test_parse_override(text, key, value):
 def test_overrides_applied_before_validation(tmp_path: Path):
     p = tmp_path / "s.toml"
     p.write_text(Path(CONFIGS[0]).read_text())
-    cfg = load_config(default_config_path(), overrides=["geometry.aperture_m=0.03", "scene.seed=9",
-                                                        "output.mcap.every_steps=100"])
+    cfg = load_config(
+        default_config_path(), overrides=["geometry.aperture_m=0.03", "scene.seed=9", "output.mcap.every_steps=100"]
+    )
     assert cfg.geometry.aperture_m == 0.03 and cfg.scene.seed == 9
     assert isinstance(cfg.output.mcap, McapConfig) and cfg.output.mcap.every_steps == 100
     assert cfg.output.mcap.every_s is None  # the default every_s gives way to every_steps
@@ -270,8 +308,17 @@ def test_recorder_switches():
     assert m.streams == ("particles", "contacts", "scalars") and m.every_s == 0.01 and m.every_steps is None
     assert (m.t_start_s, m.t_end_s, m.contact_min_force_N, m.contact_top_fraction) == (0.0, None, 0.0, 1.0)
     assert (m.compression, m.chunk_size_bytes, m.foxglove, m.path) == ("zstd", 1 << 20, False, None)
-    cfg = config_from_dict(make(output__rerun={"streams": ["scalars"], "every_steps": 5, "spawn": True,
-                                               "roi_lo_m": [-0.05, 0], "roi_hi_m": [0.05, 0.1]}))
+    cfg = config_from_dict(
+        make(
+            output__rerun={
+                "streams": ["scalars"],
+                "every_steps": 5,
+                "spawn": True,
+                "roi_lo_m": [-0.05, 0],
+                "roi_hi_m": [0.05, 0.1],
+            }
+        )
+    )
     r = cfg.output.rerun
     assert r.streams == ("scalars",) and r.every_steps == 5 and r.every_s is None and r.spawn
     assert r.roi_lo_m == (-0.05, 0.0) and r.roi_hi_m == (0.05, 0.1)
@@ -302,8 +349,17 @@ def test_distribution_moments_match_sampling(dist):
 
 
 def test_volume_fractions_convert_to_number_fractions():
-    cfg = config_from_dict(make(particles__diameter_m=..., particles__distribution={
-        "kind": "discrete", "diameters_m": [1e-3, 2e-3], "fractions": [0.5, 0.5], "basis": "volume"}))
+    cfg = config_from_dict(
+        make(
+            particles__diameter_m=...,
+            particles__distribution={
+                "kind": "discrete",
+                "diameters_m": [1e-3, 2e-3],
+                "fractions": [0.5, 0.5],
+                "basis": "volume",
+            },
+        )
+    )
     nf = np.array(cfg.particles.size.number_fractions(2))
     # equal areas of d and 2d discs: 4 small ones per large one
     assert nf == pytest.approx([0.8, 0.2], rel=1e-12)
@@ -314,3 +370,18 @@ def test_count_from_fill_height():
     # N = phi * W * H / (pi d^2 / 4) with the default 2D phi = 0.8
     assert cfg.particle_count == round(0.8 * 0.1 * 0.05 / (math.pi * 0.004**2 / 4))
     assert cfg.geometry.packing_fraction == 0.8
+
+
+def test_recorder_configs_build_the_writers_options():
+    """Contract with warpdem.writers.options: the recorder dataclasses carry its field names."""
+    options = pytest.importorskip("warpdem.writers.options")
+    cfg = config_from_dict(
+        make(
+            output__mcap={"every_steps": 7, "compression": "lz4", "foxglove": True},
+            output__rerun={"streams": ["contacts"], "spawn": True, "t_end_s": 2.0},
+        )
+    )
+    m = options.McapOptions.from_config(cfg.output.mcap)
+    r = options.RerunOptions.from_config(cfg.output.rerun)
+    assert (m.every_steps, m.compression, m.foxglove) == (7, "lz4", True)
+    assert (r.streams, r.spawn, r.t_end_s, r.every_s) == (("contacts",), True, 2.0, 0.01)

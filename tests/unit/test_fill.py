@@ -111,8 +111,9 @@ def test_polydisperse_1_to_10_2d():
 
 @pytest.mark.parametrize("periodic", [True, False])
 def test_polydisperse_1_to_10_3d(periodic):
-    cfg = scene(dim=3, n=2000, dist=POLY, kind="silo3d", width_m=0.03, depth_m=0.012, aperture_m=0.01,
-                depth_periodic=periodic)
+    cfg = scene(
+        dim=3, n=2000, dist=POLY, kind="silo3d", width_m=0.03, depth_m=0.012, aperture_m=0.01, depth_periodic=periodic
+    )
     g = build_hopper(cfg)
     pos, r = initial_particles(cfg, g)
     L = cfg.geometry.depth_m

@@ -29,8 +29,17 @@ def bursty(rng, burst_rate, t0, t1, mean_size=4):
 
 def run(times, *, t_end, above=100, **kw):
     kw.setdefault("rule", SteadyWindowRule(skip_start_s=0.25, end_mass_fraction=0.3, batches=10, min_events=50))
-    return analyze_discharge(times, np.full(len(times), M), t_open_s=0.0, t_end_s=t_end, density_kg_m3=RHO,
-                             length_m=1.0, clog_timeout_s=0.5, particles_above_orifice=above, **kw)
+    return analyze_discharge(
+        times,
+        np.full(len(times), M),
+        t_open_s=0.0,
+        t_end_s=t_end,
+        density_kg_m3=RHO,
+        length_m=1.0,
+        clog_timeout_s=0.5,
+        particles_above_orifice=above,
+        **kw,
+    )
 
 
 def test_poisson_rate_recovered():

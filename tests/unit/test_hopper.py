@@ -35,8 +35,14 @@ def cfg3(**geom):
     d = copy.deepcopy(BASE2)
     d["scene"]["dim"] = 3
     del d["particles"]["count"]
-    d["geometry"] = {"kind": "silo3d", "width_m": 0.04, "depth_m": 0.02, "aperture_m": 0.012,
-                     "fill_height_m": 0.02, **geom}
+    d["geometry"] = {
+        "kind": "silo3d",
+        "width_m": 0.04,
+        "depth_m": 0.02,
+        "aperture_m": 0.012,
+        "fill_height_m": 0.02,
+        **geom,
+    }
     return config_from_dict(d)
 
 

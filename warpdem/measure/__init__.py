@@ -1,4 +1,5 @@
-"""Measurements on simulation output (numpy only; no Warp): flow rate from discharge events."""
+"""Measurements on simulation output (numpy only; no Warp): flow rate from discharge events
+(:mod:`.flow`), force-chain statistics (:mod:`.forcechain`) and the arch rule (:mod:`.arch`)."""
 
 from warpdem.measure.flow import (
     STATUSES,

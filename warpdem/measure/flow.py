@@ -76,8 +76,7 @@ class SteadyWindowRule:
 
     @classmethod
     def from_run_config(cls, run: Any) -> SteadyWindowRule:
-        return cls(run.steady_skip_start_s, run.steady_end_mass_fraction, run.steady_batches,
-                   run.steady_min_events)
+        return cls(run.steady_skip_start_s, run.steady_end_mass_fraction, run.steady_batches, run.steady_min_events)
 
 
 @dataclass(frozen=True)
@@ -151,8 +150,9 @@ class FlowResult:
         return out
 
 
-def find_clog(times_s: np.ndarray, t_open_s: float, t_end_s: float, clog_timeout_s: float,
-              particles_above_orifice: int) -> float | None:
+def find_clog(
+    times_s: np.ndarray, t_open_s: float, t_end_s: float, clog_timeout_s: float, particles_above_orifice: int
+) -> float | None:
     """Clog time [s] by the module rule, or None. ``times_s`` sorted."""
     edges = np.concatenate([[t_open_s], times_s[times_s >= t_open_s], [t_end_s]])
     gaps = np.diff(edges)
@@ -219,19 +219,43 @@ def analyze_discharge(
         if hit.size:
             b = min(b, float(t[hit[0]]))
 
-    base = dict(status=status, t_open_s=float(t_open_s), t_end_s=float(t_end_s), events=int(t.size),
-                mass_out_kg=float(m.sum()), clog_time_s=clog, length_m=length_m)
-    none = dict(particles_per_s=None, particles_per_s_err=None, mass_rate_kg_s=None,
-                mass_rate_err_kg_s=None, solid_rate_m3_s=None, solid_rate_err_m3_s=None, q_m2_s=None,
-                q_err_m2_s=None)
+    base = dict(
+        status=status,
+        t_open_s=float(t_open_s),
+        t_end_s=float(t_end_s),
+        events=int(t.size),
+        mass_out_kg=float(m.sum()),
+        clog_time_s=clog,
+        length_m=length_m,
+    )
+    none = dict(
+        particles_per_s=None,
+        particles_per_s_err=None,
+        mass_rate_kg_s=None,
+        mass_rate_err_kg_s=None,
+        solid_rate_m3_s=None,
+        solid_rate_err_m3_s=None,
+        q_m2_s=None,
+        q_err_m2_s=None,
+    )
     if not b > a:
-        return FlowResult(**base, window_s=None, window_events=0, **none,
-                          note=f"no steady window: it would end at {b:.6g} s, before its start {a:.6g} s")
+        return FlowResult(
+            **base,
+            window_s=None,
+            window_events=0,
+            **none,
+            note=f"no steady window: it would end at {b:.6g} s, before its start {a:.6g} s",
+        )
     sel = (t >= a) & (t < b)
     n_w = int(sel.sum())
     if n_w < rule.min_events:
-        return FlowResult(**base, window_s=(a, b), window_events=n_w, **none,
-                          note=f"only {n_w} events in the steady window (< min_events = {rule.min_events})")
+        return FlowResult(
+            **base,
+            window_s=(a, b),
+            window_events=n_w,
+            **none,
+            note=f"only {n_w} events in the steady window (< min_events = {rule.min_events})",
+        )
     tw, mw = t[sel], m[sel]
     span = b - a
     nb = rule.batches
@@ -249,9 +273,18 @@ def analyze_discharge(
     if length_m:
         q, q_err = vol / length_m, vol_err / length_m
     return FlowResult(
-        **base, window_s=(a, b), window_events=n_w, particles_per_s=n_rate, particles_per_s_err=n_err,
-        mass_rate_kg_s=w, mass_rate_err_kg_s=w_err, solid_rate_m3_s=vol, solid_rate_err_m3_s=vol_err,
-        q_m2_s=q, q_err_m2_s=q_err, batch_mass_rates_kg_s=tuple(float(x) for x in mass_b),
+        **base,
+        window_s=(a, b),
+        window_events=n_w,
+        particles_per_s=n_rate,
+        particles_per_s_err=n_err,
+        mass_rate_kg_s=w,
+        mass_rate_err_kg_s=w_err,
+        solid_rate_m3_s=vol,
+        solid_rate_err_m3_s=vol_err,
+        q_m2_s=q,
+        q_err_m2_s=q_err,
+        batch_mass_rates_kg_s=tuple(float(x) for x in mass_b),
     )
 
 
