@@ -175,6 +175,8 @@ def render_png(
         hi = (xy + r[:, None]).max(axis=0)
     else:
         lo, hi = np.zeros(2), np.ones(2)
+    if r.size:
+        lo, hi = lo - r.mean(), hi + r.mean()
     if zoom and orifice is not None:
         D = orifice.width
         lo = np.array([orifice.x0 - 2 * D, orifice.y0 - D])
