@@ -158,6 +158,7 @@ def test_frame_and_time_selection(tmp_path: Path) -> None:
     assert [f.step for f in run.frames(t_start=0.003, t_end=0.005)] == [30, 40, 50]  # inclusive
     assert [k for k, _f in run.iter_indexed("3:5")] == [3, 4]
     only = next(run.frames("4:5", streams=("scalars",)))
+    assert "arch_height_m" not in only.scalars
     assert only.position is None and only.scalars == frames[4].scalars
     with pytest.raises(ValueError, match="A:B"):
         list(run.frames("x:y"))
@@ -337,6 +338,15 @@ def test_close_from_a_signal_handler_inside_write(tmp_path: Path) -> None:
     w.write(packing_frame(50, step=2, time=2e-3))  # after the close: ignored
     run = McapRun(p)
     assert run.complete and [f.step for f in run.frames()] == [0, 1]
+
+
+def test_scalars_none_and_nan_read_back_as_nan(tmp_path: Path) -> None:
+    p = tmp_path / "s.mcap"
+    fr = packing_frame(20)
+    fr.scalars = {"arch_height_m": None, "x": float("nan"), "y": 1.5}  # no arch this frame
+    record(p, [fr])
+    back = next(McapRun(p).frames()).scalars
+    assert np.isnan(back["arch_height_m"]) and np.isnan(back["x"]) and back["y"] == 1.5
 
 
 def test_float_dtype_from_meta_and_casting(tmp_path: Path) -> None:

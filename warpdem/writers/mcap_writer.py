@@ -253,6 +253,8 @@ def to_json(o: Any) -> str:
 
 
 def _finite_or_none(v: Any) -> float | None:
+    if v is None:
+        return None
     f = float(v)
     return f if math.isfinite(f) else None
 

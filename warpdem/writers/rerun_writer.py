@@ -166,7 +166,7 @@ class RerunWriter(ScheduledWriter):
                 steps, times, vals = self._scalars.setdefault(str(name), ([], [], []))
                 steps.append(int(frame.step))
                 times.append(float(frame.time))
-                vals.append(float(v))
+                vals.append(float("nan") if v is None else float(v))
             self._rows += 1
             if self._rows >= SCALAR_FLUSH_ROWS:
                 self._flush_scalars()
