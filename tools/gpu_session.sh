@@ -14,3 +14,12 @@ else
   python3 tools/bench_step.py --device cuda:0 --dim 2 --n 10000 100000 1000000 10000000 --steps 400 --json "$OUT/bench2d.json"
   python3 tools/bench_step.py --device cuda:0 --dim 3 --n 10000 100000 1000000 4000000 --steps 400 --json "$OUT/bench3d.json"
 fi
+# the seed hopper (12,000 discs, full discharge) on the GPU: wall time to result
+timeout 300 python3 -m warpdem run --device cuda:0 --out "$OUT/seed" --quiet; echo "seed run rc=$?"
+python3 - "$OUT/seed/result.json" <<'PY'
+import json, sys
+d = json.load(open(sys.argv[1]))
+print({k: d[k] for k in ("status", "device", "particles", "steps", "wall_s", "t_open_s", "t_end_s")})
+print("flow", d["flow_rate"]); print("arch", d["arch"]); print("model", d["model"])
+PY
+rm -f "$OUT/seed/crossings.csv"
