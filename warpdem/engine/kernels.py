@@ -61,6 +61,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         def zero_spin():
             return vec()
 
+    if dim == 2:
+
+        @wp.func
+        def spin_dot(a: scalar, b: scalar):
+            return a * b
+
+    else:
+
+        @wp.func
+        def spin_dot(a: vec, b: vec):
+            return wp.dot(a, b)
+
     @wp.func
     def min_image(d: vec, box: vec):
         """Minimum-image displacement along the periodic axes (box: domain lengths [m])."""
@@ -191,11 +203,20 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         ev_pid: wp.array(dtype=wp.int32),
         ev_step: wp.array(dtype=wp.int32),
         ev_count: wp.array(dtype=wp.int32),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
+        tdt: wp.array(dtype=spin_t),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. Zeroes f (and torque) for the next
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
-        one, removes particles that leave the domain along a non-periodic axis."""
+        one, removes particles that leave the domain along a non-periodic axis.
+        Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
+        so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
+        kernel adds the other half with v_{n+1/2} (fd, fdt, tdt: the dissipative normal force,
+        tangential force and its torque on the particle, accumulated by the force pass)."""
         i = wp.tid()
         if i >= n or dead[i] != 0:
             return
@@ -206,8 +227,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         x[i] = xi
         f[i] = vec()
         if wp.static(friction):
-            w[i] = w[i] + dt * inv_i[i] * tq[i]
+            wi = w[i] + dt * inv_i[i] * tq[i]
+            w[i] = wi
             tq[i] = zero_spin()
+            if wp.static(energy):
+                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tdt[i], wi)))
+                fdt[i] = vec()
+                tdt[i] = zero_spin()
+        if wp.static(energy):
+            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi))
+            fd[i] = vec()
         out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
@@ -572,6 +601,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             cw_nrm: wp.array(dtype=vec),
             wall_force: wp.array(dtype=vec),
             diag: wp.array(dtype=wp.float64),
+            # dissipative forces for the second half of the books (track_energy, see integrate)
+            fd: wp.array(dtype=vec),
+            fdt: wp.array(dtype=vec),
+            tdt: wp.array(dtype=spin_t),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -580,7 +613,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             Wall: the wall is a rigid body of zero radius (m_eff = m_i).
             Dissipation books: normal -(F_n - kn delta) vn dt (dashpot work, and the
             spring energy lost when the force is clipped), tangential
-            -F_t . v_t dt - d(kt |xi|^2 / 2) (sliding and tangential dashpot).
+            -F_t . v_t dt - d(kt |xi|^2 / 2) (sliding and tangential dashpot), with the work
+            terms taken at the step-centred velocity: half here with v_{n-1/2}, half in the
+            next ``integrate`` with v_{n+1/2} (fd, fdt, tdt carry the forces there).
             """
             i = wp.tid()
             if i >= n:
@@ -596,6 +631,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             ti = zero_spin()
             ed = wp.float64(0.0)
             ef = wp.float64(0.0)
+            fdi = vec()
+            fdti = vec()
+            tdti = zero_spin()
             for c in range(start[i], start[i + 1]):
                 j = pj[c]
                 d = min_image(xi - x[j], box)
@@ -625,7 +663,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 vn = wp.dot(vrel, nrm)
                 fn = laws.linear_normal(delta, vn, kn, cn)
                 if wp.static(energy):
-                    ed += wp.float64(-(fn - kn * delta) * vn * dt)
+                    ed += wp.float64(-(fn - kn * delta) * vn * scalar(0.5) * dt)
+                    fdn = (fn - kn * delta) * nrm
+                    fdi += fdn
+                    wp.atomic_sub(fd, j, fdn)
                 force = fn * nrm
                 ft = vec()
                 if wp.static(friction):
@@ -639,8 +680,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     hist[c] = h
                     if wp.static(energy):
                         ef += wp.float64(
-                            -wp.dot(ft, vt) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(h_old, h_old))
+                            -wp.dot(ft, vt) * scalar(0.5) * dt
+                            - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(h_old, h_old))
                         )
+                        fdti += ft
+                        wp.atomic_sub(fdt, j, ft)
+                        tdti += laws.moment(ci, ft)
+                        wp.atomic_add(tdt, j, laws.moment(cj, -ft))
                     force = force + ft
                     ti += laws.moment(ci, ft)
                     wp.atomic_add(tq, j, laws.moment(cj, -ft))
@@ -681,7 +727,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     vn = wp.dot(vrel, nrm)
                     fn = laws.linear_normal(delta, vn, knw, cn)
                     if wp.static(energy):
-                        ed += wp.float64(-(fn - knw * delta) * vn * dt)
+                        ed += wp.float64(-(fn - knw * delta) * vn * scalar(0.5) * dt)
+                        fdi += (fn - knw * delta) * nrm
                     force = fn * nrm
                     ft = vec()
                     if wp.static(friction):
@@ -696,8 +743,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         whist[c] = h
                         if wp.static(energy):
                             ef += wp.float64(
-                                -wp.dot(ft, vt) * dt - scalar(0.5) * ktw * (wp.dot(h, h) - wp.dot(h_old, h_old))
+                                -wp.dot(ft, vt) * scalar(0.5) * dt
+                                - scalar(0.5) * ktw * (wp.dot(h, h) - wp.dot(h_old, h_old))
                             )
+                            fdti += ft
+                            tdti += laws.moment(ci, ft)
                         force = force + ft
                         ti += laws.moment(ci, ft)
                     fi += force
@@ -718,8 +768,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 wp.atomic_add(tq, i, ti)
             if wp.static(energy):
                 e_damp[i] = e_damp[i] + ed
+                wp.atomic_add(fd, i, fdi)
                 if wp.static(friction):
                     e_fric[i] = e_fric[i] + ef
+                    wp.atomic_add(fdt, i, fdti)
+                    wp.atomic_add(tdt, i, tdti)
 
         return forces
 

@@ -243,12 +243,18 @@ class Simulation:
             self.inv_i = self.inv_i2 = self._empty(k.scalar)
         if f.track_energy:
             self.e_damp, self.e_damp2 = two(np.zeros(n), wp.float64)
+            self.fd = wp.zeros(cap, dtype=k.vec)  # dissipative forces booked at the next integrate
             if f.friction:
                 self.e_fric, self.e_fric2 = two(np.zeros(n), wp.float64)
+                self.fdt = wp.zeros(cap, dtype=k.vec)
+                self.tdt = wp.zeros(cap, dtype=k.spin_t)
             else:
                 self.e_fric = self.e_fric2 = self._empty(wp.float64)
+                self.fdt, self.tdt = self._empty(k.vec), self._empty(k.spin_t)
         else:
             self.e_damp = self.e_damp2 = self.e_fric = self.e_fric2 = self._empty(wp.float64)
+            self.fd = self.fdt = self._empty(k.vec)
+            self.tdt = self._empty(k.spin_t)
         self.v_sync = wp.zeros(cap, dtype=k.vec)
         self._keys = wp.zeros(2 * cap, dtype=wp.int32)
         self._vals = wp.zeros(2 * cap, dtype=wp.int32)
@@ -636,6 +642,9 @@ class Simulation:
                 s["cw_nrm"],
                 self.wall_force,
                 self._diag,
+                self.fd,
+                self.fdt,
+                self.tdt,
             ],
         )
         if store:
@@ -680,6 +689,11 @@ class Simulation:
                         self.ev_pid,
                         self.ev_step,
                         self.ev_count,
+                        self.fd,
+                        self.fdt,
+                        self.tdt,
+                        self.e_damp,
+                        self.e_fric,
                     ],
                 )
                 self.step_count += 1
