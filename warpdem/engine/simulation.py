@@ -261,6 +261,10 @@ class Simulation:
         self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
         self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
         self._flags = wp.zeros(2, dtype=wp.int32)
+        self._flags_host = (
+            wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
+        )
+        self._hot: dict[str, wp.Launch] = {}
         self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(1, dtype=wp.int32)
         self._diag = wp.zeros(8, dtype=wp.float64)
@@ -344,6 +348,11 @@ class Simulation:
         self.old_whist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
         self.n_wall_contacts = 0
         self._store: dict[str, wp.array] | None = None
+        e = self._empty
+        self._no_store = {
+            key: e(k.vec if key.endswith(("_ft", "_nrm")) else k.scalar)
+            for key in ("c_delta", "c_fn", "c_ft", "c_nrm", "cw_delta", "cw_fn", "cw_ft", "cw_nrm")
+        }
 
     # ================================================================== launching
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
@@ -352,6 +361,29 @@ class Simulation:
             return
         wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
         self.launched[name] += 1
+
+    def _launch_hot(self, name: str, make_inputs, **params) -> None:
+        """Launch a per-step kernel from a recorded command (argument packing done once per
+        neighbour rebuild instead of every step); ``params`` are updated by name."""
+        if self.n <= 0:
+            return
+        cmd = self._hot.get(name)
+        if cmd is None:
+            cmd = wp.launch(getattr(self.k, name), dim=self.n, inputs=make_inputs(), device=self.device,
+                            record_cmd=True)
+            self._hot[name] = cmd
+        for key, value in params.items():
+            cmd.set_param_by_name(key, value)
+        cmd.launch()
+        self.launched[name] += 1
+
+    def _read_flag(self) -> int:
+        """flags[0] (rebuild needed) on the host: a view on CPU, a pinned copy on CUDA."""
+        if self._flags_host is None:
+            return int(self._flags.numpy()[0])
+        wp.copy(self._flags_host, self._flags, count=1)
+        wp.synchronize_device(self.device)
+        return int(self._flags_host.numpy()[0])
 
     # ================================================================== neighbour rebuild
     def _rebuild(self) -> None:
@@ -525,6 +557,7 @@ class Simulation:
             self.n_wall_contacts = wtotal
         self._n_old = 1 if n > 0 else 0
         self.rebuild_count += 1
+        self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
 
     def _scan(self, start: wp.array) -> int:
         """Exclusive scan of counts[0:n+1] into start; returns the total (host sync)."""
@@ -568,6 +601,7 @@ class Simulation:
                 "cw_nrm": wp.zeros(cap_w, dtype=k.vec, device=self.device),
             }
             self._store = s
+            self._hot.pop("forces_store", None)
         return s
 
     def _forces(self, store: bool = False) -> None:
@@ -579,21 +613,11 @@ class Simulation:
                 self.wall_force.zero_()
             name = "forces_store"
         else:
-            e = self._empty
-            s = {
-                "c_delta": e(k.scalar),
-                "c_fn": e(k.scalar),
-                "c_ft": e(k.vec),
-                "c_nrm": e(k.vec),
-                "cw_delta": e(k.scalar),
-                "cw_fn": e(k.scalar),
-                "cw_ft": e(k.vec),
-                "cw_nrm": e(k.vec),
-            }
+            s = self._no_store
             name = "forces"
-        self._launch(
+        self._launch_hot(
             name,
-            [
+            lambda: [
                 self.n,
                 self.x,
                 self.v,
@@ -661,9 +685,9 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             for s in range(steps):
                 self._open_due_walls()
-                self._launch(
+                self._launch_hot(
                     "integrate",
-                    [
+                    lambda: [
                         self.n,
                         self.x,
                         self.v,
@@ -695,10 +719,11 @@ class Simulation:
                         self.e_damp,
                         self.e_fric,
                     ],
+                    step=self.step_count + 1,
                 )
                 self.step_count += 1
                 self.time = self.step_count * self.dt
-                if self.n > 0 and int(self._flags.numpy()[0]) != 0:
+                if self.n > 0 and self._read_flag() != 0:
                     self._drain_events()
                     self._rebuild()
                 self._forces(store=store and s == steps - 1)
