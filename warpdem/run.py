@@ -210,11 +210,12 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
     def on_sigint(signum, frame):  # finish the current step, then close files cleanly
         interrupted["flag"] = True
 
-    old = signal.signal(signal.SIGINT, on_sigint) if _main_thread() else None
+    handlers = (signal.SIGINT, signal.SIGTERM)
+    old = {sig: signal.signal(sig, on_sigint) for sig in handlers} if _main_thread() else None
     prog = _Progress(show, cfg)
     try:
         if writers is not None:
-            writers.open(_meta(cfg, sim), sim.dt, sim.dim)
+            writers.open(_meta(cfg, sim, geom), sim.dt, sim.dim)
         # ---------------- settle
         ke_limit = _settle_limit(cfg, sim)
         sample = max(1, int(round(cfg.output.series_every_s / sim.dt)))
@@ -286,14 +287,15 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         res.model["porosity_source"] = porosity_source
     except _Interrupted:
         res.status = "interrupted"
-        res.note += f"interrupted by SIGINT at t = {sim.time:.4g} s. "
+        res.note += f"interrupted (SIGINT/SIGTERM) at t = {sim.time:.4g} s. "
     except Exception as exc:
         res.status = "failed"
         res.note += f"{type(exc).__name__}: {exc}"
         raise
     finally:
         if old is not None:
-            signal.signal(signal.SIGINT, old)
+            for sig, h in old.items():
+                signal.signal(sig, h)
         prog.stop()
         if writers is not None:
             writers.close()
@@ -389,9 +391,8 @@ def _arch(frame, geom) -> dict[str, Any]:
 
     if frame.dim != 2:
         return {"found": False, "reason": "arch rule is 2D only for now"}
-    o = geom.orifice
     try:
-        a = find_arch(frame, {"x0": float(o.center[0]), "y0": float(o.height_m), "width": float(o.width_m)})
+        a = find_arch(frame, _arch_orifice(geom))
     except ValueError as exc:
         return {"found": False, "reason": str(exc)}
     return a.to_dict()
@@ -424,12 +425,21 @@ def _make_writers(cfg: Config, sim):
     if cfg.output.mcap is None and cfg.output.rerun is None:
         return None
     from warpdem.writers import make_writers
-    from warpdem.writers.base import WriterSet
+    from warpdem.writers.options import McapOptions, RerunOptions
 
-    return WriterSet(make_writers(cfg.output.mcap, cfg.output.rerun, run_dir=cfg.output.dir))
+    m, r = cfg.output.mcap, cfg.output.rerun
+    return make_writers(
+        mcap=McapOptions.from_config(m) if m is not None else None,
+        rerun=RerunOptions.from_config(r) if r is not None else None,
+    )
 
 
-def _meta(cfg: Config, sim) -> dict[str, Any]:
+def _arch_orifice(geom) -> dict[str, Any]:
+    o = geom.orifice
+    return {"x0": float(o.center[0]), "y0": float(o.height_m), "width": float(o.width_m)}
+
+
+def _meta(cfg: Config, sim, geom) -> dict[str, Any]:
     import warp as wp
 
     from warpdem import __version__
@@ -442,6 +452,8 @@ def _meta(cfg: Config, sim) -> dict[str, Any]:
         "device": str(sim.device),
         "precision": sim.precision,
         "dt_s": sim.dt,
+        "run_dir": cfg.output.dir,
+        "orifice": _arch_orifice(geom),
     }
 
 
