@@ -571,13 +571,18 @@ class Simulation:
         """Account for particles removed from the domain (rows in the pre-sort order)."""
         pid = self.pid.numpy()[old_rows]
         m = 1.0 / self.inv_m.numpy()[old_rows].astype(np.float64)
-        v = self.v.numpy()[old_rows].astype(np.float64)
+        # v holds v_{n+1/2}; the books use synchronised v_{n+1} (a leaving particle is free: gravity only)
+        v = self.v.numpy()[old_rows].astype(np.float64) + 0.5 * self.dt * self.scene.gravity
         x = self.x.numpy()[old_rows].astype(np.float64)
         self.removed_ids.append(pid)
         self.removed_steps.append(np.full(pid.shape, self.step_count, dtype=np.int64))
         self.removed_count += int(pid.size)
         self.removed_mass += float(m.sum())
         self.removed_energy += float((0.5 * m * (v * v).sum(1) - m * (x @ self.scene.gravity)).sum())
+        if self.features.spin:  # rotational kinetic energy leaves too
+            w = self.w.numpy()[old_rows].astype(np.float64).reshape(old_rows.size, -1)
+            inertia = 1.0 / self.inv_i.numpy()[old_rows].astype(np.float64)
+            self.removed_energy += float((0.5 * inertia * (w * w).sum(1)).sum())
         if self.features.track_energy:
             self._removed_dissipation[0] += float(self.e_damp.numpy()[old_rows].sum())
             if self.features.friction:
