@@ -1,0 +1,249 @@
+"""Issue 3, item 10 (and the numerics list): feature pruning, the time-step guard, removal of
+particles that leave the domain, the neighbour list against brute force (1:10 sizes), history
+carried across neighbour rebuilds, the NaN guard.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import (
+    Scene,
+    Simulation,
+    box_2d,
+    box_3d_planes,
+    domain,
+    lattice_polydisperse,
+    linear,
+)
+from warpdem.engine import SceneError, SimulationError
+
+
+def _pile(dim: int, n: int, mu: float, walls: bool, seed: int = 1):
+    """n polydisperse particles (r in [0.8, 1.2] mm) on a loose lattice in a 20 mm wide box, gravity."""
+    lo = np.zeros(dim)
+    hi = np.full(dim, 0.02)
+    hi[-1] = 0.08
+    x, r = lattice_polydisperse(dim, n, lo, hi, 0.8e-3, 1.2e-3, seed)
+    w = (box_2d(lo, hi) if dim == 2 else box_3d_planes(lo, hi)) if walls else ()
+    kn = 2.5e5 if dim == 2 else 333.0
+    sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(kn, 0.3, mu), domain=domain(lo - 0.01, hi + 0.01),
+               walls=w)
+    return sc, x
+
+
+# ----------------------------------------------------------------------------- feature pruning
+@pytest.mark.parametrize("dim", [2, 3])
+def test_frictionless_allocates_no_history_and_no_spin(device, dim):
+    sc, x = _pile(dim, 60, 0.0, True)
+    v = np.random.default_rng(2).normal(size=x.shape) * 0.3  # collisions from the start
+    sim = Simulation(sc, x, v, device=device)
+    sim.advance(400)
+    assert not sim.features.friction and not sim.features.spin
+    assert sim.n_pairs > 0 and sim.n_wall_contacts > 0, "candidate pairs exist"
+    for name in ("hist", "old_hist", "whist", "old_whist", "w", "tq", "inv_i", "w_sync", "e_fric", "fdt", "tdt"):
+        assert getattr(sim, name).shape[0] == 0, name
+    assert np.all(sim.spins() == 0.0)
+    # control: the same scene with friction does allocate them
+    sc_f, _ = _pile(dim, 60, 0.5, True)
+    sim_f = Simulation(sc_f, x, v, device=device)
+    sim_f.advance(400)
+    assert sim_f.hist.shape[0] >= sim_f.n_pairs > 0 and sim_f.whist.shape[0] >= sim_f.n_wall_contacts > 0
+    assert sim_f.w.shape[0] >= sim_f.n and np.any(sim_f.spins() != 0.0)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_no_walls_launches_no_wall_kernel(device, dim):
+    sc, x = _pile(dim, 60, 0.5, False)
+    sim = Simulation(sc, x, device=device, precision="float64")
+    sim.advance(2000)  # falls out of the open box: rebuilds and removals happen
+    assert sim.rebuild_count >= 3
+    assert not sim.features.walls
+    assert "wall_search" not in sim.launched
+    assert sim.cw.shape[0] == 0 and sim.wall_force.shape[0] == 0
+    sc_w, _ = _pile(dim, 60, 0.5, True)
+    sim_w = Simulation(sc_w, x, device=device)
+    sim_w.advance(10)
+    assert sim_w.launched["wall_search"] >= 2  # control (count + fill at every rebuild)
+
+
+# ----------------------------------------------------------------------------- time step guard
+def test_time_step_above_stability_limit_is_refused(device):
+    sc, x = _pile(2, 20, 0.4, True)
+    m = sc.mass.min()
+    k = int(np.argmin(sc.mass))
+    r, inertia = sc.radius[k], sc.inertia[k]
+    c = sc.contact
+    # 2/omega_max over the modes of the lightest particle: pair and wall, normal and tangential
+    # (tangential drives spin too: kt (1/m + r^2/I))
+    w2 = max(2 * c.kn / m, c.kn / m, 2 * c.kt * (1 / m + r * r / inertia), c.kt * (1 / m + r * r / inertia))
+    limit = 2.0 / math.sqrt(w2)
+    assert math.isclose(sc.critical_time_step(), limit, rel_tol=1e-12)
+    with pytest.raises(SceneError, match=f"{limit:.4g}"):
+        Simulation(sc, x, device=device, dt=1.01 * limit)
+    ok = Simulation(sc, x, device=device, dt=0.99 * limit)
+    assert ok.dt == 0.99 * limit and ok.dt_critical == pytest.approx(limit, rel=1e-12)
+    assert Simulation(sc, x, device=device, dt=1.01 * limit, allow_unstable_dt=True).dt == 1.01 * limit
+
+
+# ----------------------------------------------------------------------------- removal
+def test_particles_leaving_the_domain_are_counted_and_removed(device):
+    """Ten spinning discs in free flight (gravity on, no walls, paths that never cross); four
+    leave through four different faces (one by falling through the floor); a periodic axis
+    never removes."""
+    n = 10
+    sc = Scene(
+        dim=2, radius=np.full(n, 1e-3), density=2500.0, contact=linear(1e4, 0.0, 0.5),
+        domain=domain((0.0, 0.0), (0.1, 0.1), (False, False)),
+    )
+    x = np.column_stack([np.linspace(0.01, 0.09, n), np.full(n, 0.05)])
+    v = np.zeros((n, 2))
+    v[0] = (-1.0, 0.0)  # out at x = 0 after 0.01 s
+    v[3] = (2.0, 1.2)  # out at x = 0.1 after 0.03 s, rising clear of the row
+    v[6] = (0.0, 1.5)  # out at the top after 0.04 s
+    v[9] = (0.0, -2.0)  # out at the floor after 0.02 s
+    v[[1, 2, 4, 5, 7, 8]] = (0.0, 0.05)  # the rest stay inside for 0.06 s (g = 9.81 m/s^2)
+    spins = np.linspace(-50.0, 50.0, n)  # [rad/s]: rotational energy must leave with them
+    sim = Simulation(sc, x, v, spins, device=device, precision="float64")
+    e0 = sim.diagnostics()["energy_total_J"]
+    sim.run_until(0.06, store=True)
+    gone = np.sort(np.concatenate(sim.removed_ids))
+    assert sim.removed_count == 4 and list(gone) == [0, 3, 6, 9]
+    assert sim.n == 6 and sorted(sim.ids()) == [1, 2, 4, 5, 7, 8]
+    assert sim.removed_mass == pytest.approx(4 * float(sc.mass[0]), rel=1e-12)
+    assert sim.diagnostics()["removed"] == 4.0
+    # the books keep what left: total energy (incl. kinetic, rotational and potential energy
+    # carried out) is conserved to rounding, since leapfrog is exact for constant gravity (the
+    # half-step velocity booked instead of the synchronised one would be off by m v.g dt/2: 4e-5)
+    assert sim.diagnostics()["energy_total_J"] == pytest.approx(e0, rel=1e-12)
+    # periodic along x: nothing is removed there
+    sc_p = Scene(
+        dim=2, radius=np.full(n, 1e-3), density=2500.0, contact=linear(1e4),
+        domain=domain((0.0, 0.0), (0.1, 0.1), (True, False)), gravity=np.zeros(2),
+    )
+    vp = np.zeros((n, 2))
+    vp[:, 0] = np.linspace(-3.0, 3.0, n)
+    sim_p = Simulation(sc_p, x, vp, device=device)
+    sim_p.run_until(0.05)
+    assert sim_p.removed_count == 0 and sim_p.n == n
+    assert np.all((sim_p.positions()[:, 0] >= 0.0) & (sim_p.positions()[:, 0] < 0.1))
+
+
+# ----------------------------------------------------------------------------- neighbour list
+def _brute_pairs(x: np.ndarray, r: np.ndarray, ids: np.ndarray, box: np.ndarray, periodic) -> set:
+    d = x[:, None, :] - x[None, :, :]
+    for a, p in enumerate(periodic):
+        if p:
+            d[..., a] -= box[a] * np.round(d[..., a] / box[a])
+    dist = np.sqrt((d * d).sum(-1))
+    over = dist < r[:, None] + r[None, :]
+    i, j = np.nonzero(np.triu(over, 1))
+    return {(min(a, b), max(a, b)) for a, b in zip(ids[i].tolist(), ids[j].tolist(), strict=True)}
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
+    """Radii log-uniform over 1:10 (the extremes included), random overlapping placement; 2D fully
+    periodic, 3D periodic along x and y between two Planes (one-sided: nothing escapes). The pairs
+    and wall contacts in sim.contacts() are exactly the overlaps found by an O(n^2) numpy search,
+    after one step and after the particles moved through several neighbour rebuilds."""
+    rng = np.random.default_rng(21 + dim)
+    n, size = (500, 0.05) if dim == 2 else (1000, 0.03)
+    r = 0.2e-3 * 10 ** rng.uniform(0.0, 1.0, n)
+    r[0], r[1] = 0.2e-3, 2e-3  # ratio 10
+    box = np.full(dim, size)
+    x = rng.uniform(0.0, 1.0, (n, dim)) * box
+    if dim == 2:
+        periodic, walls, planes = (True, True), (), []
+    else:
+        periodic = (True, True, False)
+        walls = tuple(w for w in box_3d_planes(np.zeros(3), box) if abs(w.normal[2]) > 0.5)
+        planes = [(2, float(w.point[2]), float(w.normal[2])) for w in walls]  # (axis, position, inward sign)
+        x[:, 2] = np.clip(x[:, 2], 0.5 * r, size - 0.5 * r)  # some start overlapping a wall
+    pad_hi = np.array([0.0] * (dim - 1) + [0.0 if dim == 2 else 0.01])  # domain beyond the planes
+    pad_lo = -pad_hi
+    sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(50.0 if dim == 3 else 5e3, 0.5, 0.3),
+               domain=domain(pad_lo, box + pad_hi, periodic), walls=walls, gravity=np.zeros(dim))
+    v = rng.normal(size=(n, dim)) * 0.3
+    sim = Simulation(sc, x, v, device=device, precision="float64")
+    n_wall = 0
+    for steps in (1, 400):
+        sim.advance(steps, store=True)
+        c = sim.contacts()
+        xs, rs, ids = sim.positions(), sim.radii(), sim.ids()
+        pair = c["j"] >= 0
+        got = {(min(a, b), max(a, b)) for a, b in zip(c["i"][pair].tolist(), c["j"][pair].tolist(), strict=True)}
+        want = _brute_pairs(xs, rs, ids, box, periodic)
+        assert len(want) > 100
+        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+        got_w = set(zip(c["i"][~pair].tolist(), (-1 - c["j"][~pair]).tolist(), strict=True))
+        want_w = {(int(ids[k]), code) for code, (axis, pos, sign) in enumerate(planes)
+                  for k in np.flatnonzero(rs - sign * (xs[:, axis] - pos) > 0)}
+        assert got_w == want_w
+        n_wall += len(want_w)
+    assert sim.rebuild_count >= 3 and sim.removed_count == 0
+    assert dim == 2 or n_wall > 10, "wall contacts were checked"
+    assert any(1 in p for p in got), "the largest particle has contacts"
+
+
+# ----------------------------------------------------------------------------- history carry-over
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rebuilds_carry_tangential_history(device, dim):
+    """The same collapsing frictional pile run twice: a thin skin (neighbour rebuilds every few
+    steps, particles reordered) and a skin so large that the list is never rebuilt. Per-contact
+    tangential forces agree at every step; a history lost or mismatched at a rebuild would reset a
+    loaded spring (a jump of order mu F_n)."""
+    sc, x = _pile(dim, 40, 0.5, True, seed=3)
+    v = np.random.default_rng(8).normal(size=x.shape) * 0.3  # collide from the start
+    runs = [Simulation(sc, x, v, device=device, precision="float64", skin=2e-5),  # rebuild every 10 um
+            Simulation(sc, x, v, device=device, precision="float64", skin=0.05)]
+    worst = 0.0
+    loaded = 0
+    for _ in range(60):
+        for s in runs:
+            s.advance(25, store=True)
+        ca, cb = (s.contacts() for s in runs)
+        key = [{(i, j): k for k, (i, j) in enumerate(zip(c["i"].tolist(), c["j"].tolist(), strict=True))}
+               for c in (ca, cb)]
+        assert set(key[0]) == set(key[1])
+        scale = max(float(np.max(ca["fn"], initial=0.0)), 1e-30)
+        for p, ka in key[0].items():
+            kb = key[1][p]
+            worst = max(worst, float(np.max(np.abs(ca["ft"][ka] - cb["ft"][kb]))) / scale)
+            loaded += int(np.linalg.norm(ca["ft"][ka]) > 0.05 * scale)
+    assert runs[0].rebuild_count >= 10 and runs[1].rebuild_count == 1
+    assert not np.array_equal(runs[0].ids(), np.arange(sc.count)), "particles were reordered"
+    assert loaded >= 50, "sheared (loaded) tangential springs were present"
+    # the two runs can differ only in summation order (rounding 1e-16, amplified by the pile's
+    # dynamics over 1500 steps; measured 0: bit-identical on CPU); a spring reset at a rebuild
+    # is a jump of order mu = 0.5 (measured 3.2 in 2D, 1.4 in 3D with the carry-over disabled)
+    assert worst <= 1e-6, f"tangential force mismatch {worst:.3g} of max F_n"
+
+
+# ----------------------------------------------------------------------------- NaN guard
+def test_nan_guard_names_step_and_particle(device, tmp_path):
+    sc, x = _pile(2, 30, 0.5, True)
+    v = np.zeros_like(x)
+    v[7, 1] = np.nan
+    with pytest.raises(SimulationError, match=r"particle id 7 at step 0"):
+        Simulation(sc, x, v, device=device, state_dir=tmp_path)
+    # mid-run: poison one particle's velocity after an output step. inf moves the particle by inf,
+    # which triggers a neighbour rebuild at the very next step (checked there); NaN compares false
+    # against the skin, so it is caught at the next output step
+    for value, pid, expect_step, where in ((np.inf, 12, 101, "neighbour rebuild"), (np.nan, 5, 150, "output step")):
+        sim = Simulation(sc, x, device=device, state_dir=tmp_path)
+        sim.advance(100, store=True)
+        row = int(np.flatnonzero(sim.ids() == pid)[0])
+        vel = sim.v.numpy()
+        vel[row, 0] = value
+        sim.v.assign(vel)
+        with pytest.raises(SimulationError, match=rf"particle id {pid} at step {expect_step} .*{where}") as err:
+            sim.advance(50, store=True)
+        assert sim.step_count == expect_step
+        assert "last_good_state.npz" in str(err.value)
+        saved = np.load(tmp_path / "last_good_state.npz")
+        assert int(saved["step"]) == 100 and np.all(np.isfinite(saved["position"]))
+        assert sorted(saved["id"].tolist()) == list(range(30))
