@@ -10,7 +10,9 @@ the leapfrog reproduces a force-free line exactly (to rounding), so:
   t_end = the zero of the post-contact overlap line (sub-step resolution, unlike counting steps,
   whose +-dt quantisation is 2 % at dt = t_c/50).
 The measured duration t_end - t_start is the overlap duration: t_c for the unclipped law, and
-t_o = t_e + delta(t_e)/(e v_0) for the clipped law (closed forms in helpers.py).
+t_o = t_e + delta(t_e)/(e v_0) for the clipped law (closed forms in helpers.py). The time step
+resolves the force-carrying time of the pair: dt = t_c/N unclipped, t_e/N clipped (t_e < t_o);
+the wall impacts (m_eff = m) last sqrt 2 longer.
 
 Method. Leapfrog is second order for the spring, but (i) the dashpot sees v_{n+1/2} at
 x_{n+1} (half a step old) and (ii) the dashpot force jumps from 0 to c v_0 when the contact
@@ -94,12 +96,14 @@ def _initial(dim: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @functools.cache
 def impact_errors(device: str, dim: int, clip: bool, zeta: float, per_tc: int) -> dict[str, np.ndarray]:
     """Relative errors (measured/closed form - 1) of e and of the overlap duration, per impact,
-    for pairs and wall impacts, at dt = t_c(pair)/per_tc (t_c: the overlap duration)."""
+    for pairs and wall impacts, at dt = (pair force duration: t_c or t_e)/per_tc."""
     sc = _scene(dim, clip, zeta)
     m = float(sc.mass[0])
     w_pair, w_wall = math.sqrt(KN / (m / 2)), math.sqrt(KN / m)
     cf_pair, cf_wall = _closed_form(clip, zeta, w_pair), _closed_form(clip, zeta, w_wall)
-    dt = cf_pair[1] / per_tc  # the wall's t_c is sqrt 2 longer: dt <= t_c/50 for both
+    # resolve the force-carrying time: t_c unclipped, t_e (< t_o) clipped; the wall's is sqrt 2 longer
+    t_force = clipped_impact(zeta, w_pair)[1] if clip else cf_pair[1]
+    dt = t_force / per_tc
     x0, v0, gaps = _initial(dim, dt)
     sim = Simulation(sc, x0, v0, device=device, precision="float64", dt=dt)
     t_after = gaps.max() / V0 + 1.2 * cf_wall[1] + 3 * dt
@@ -222,3 +226,16 @@ def test_normal_force_convention_from_contacts(device, clip):
         # the tensile dashpot at the end of contact: F_n = -c v at zero overlap, c v = 2 zeta omega0 m e v0
         assert fn_min < -0.5 * 2 * zeta * omega0 * float(sc.mass[0]) * e * V0
         assert n_force < n_overlap
+
+
+@pytest.mark.validation
+@pytest.mark.parametrize(
+    "dim,clip,zeta",
+    [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c[2]}") for c in _cases()],
+)
+def test_normal_impact_within_half_percent_at_fine_dt(device, dim, clip, zeta):
+    """Where the single-impact target is met: the worst error at t_c/50 is ~0.19 zeta (unclipped)
+    and ~0.07 zeta (clipped), first order in dt, so dt = t_c/3200 brings every case under 0.5 %."""
+    err = impact_errors(device, dim, clip, zeta, 3200)
+    for key, rel in err.items():
+        assert np.max(np.abs(rel)) <= 5e-3, f"{key}: worst relative error {np.max(np.abs(rel)):.3g}"

@@ -32,10 +32,10 @@ RMIN, RMAX = 0.8e-3, 1.2e-3
 
 
 @functools.cache
-def settled_packing(device: str, dim: int):
+def settled_packing(device: str, dim: int, n2d: int = 2000):
     """Settle the packing; returns (sim, samples) with samples = [(time, diagnostics)]."""
     if dim == 2:
-        n, width, kn = 2000, 0.2, 2.5e5
+        n, width, kn = n2d, 0.1 * n2d / 1000, 2.5e5  # 25 rows whatever n
         ncol = int((width - 2 * RMAX) // (2.04 * RMAX)) + 1
         height = (n // ncol + 2) * 2.04 * RMAX
         lo, hi = np.zeros(2), np.array([width, height])
@@ -56,7 +56,7 @@ def settled_packing(device: str, dim: int):
     weight = float(sc.mass.sum()) * G
     settled = (1e-7 if dim == 2 else 1e-4) * weight * (RMIN + RMAX)
     samples = [(sim.time, sim.diagnostics())]
-    for _ in range(40):
+    for _ in range(60 if n > 2000 else 40):
         sim.advance(1000, store=True)
         samples.append((sim.time, sim.diagnostics()))
         if samples[-1][1]["kinetic_energy_J"] < settled:
@@ -64,8 +64,9 @@ def settled_packing(device: str, dim: int):
     return sim, samples
 
 
-def test_static_packing_walls_carry_its_weight(device):
-    sim, samples = settled_packing(device, 2)
+@pytest.mark.parametrize("n", [2000, pytest.param(6000, marks=pytest.mark.validation)])
+def test_static_packing_walls_carry_its_weight(device, n):
+    sim, samples = settled_packing(device, 2, n)
     sc = sim.scene
     weight = float(sc.mass.sum()) * G
     d = samples[-1][1]
@@ -83,6 +84,7 @@ def test_static_packing_walls_carry_its_weight(device):
     assert right[0] > 0 and left[0] < 0
     assert np.all(top == 0.0)
     # cross-check with the contact list: the wall contacts' forces sum to the same reactions
+    # (same float64 numbers summed in another order: rounding ~1e-16 x the number of contacts)
     c = sim.contacts()
     wall = c["j"] < 0
     f_on_particles = c["fn"][wall, None] * c["normal"][wall] + c["ft"][wall]
