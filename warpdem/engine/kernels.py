@@ -473,8 +473,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     pj[slot] = j
                                     if wp.static(friction):
                                         h = vec()
-                                        if n_old > 0:
-                                            oj = perm[j]
+                                        oj = perm[j]
+                                        # old rows exist only for particles of the old list
+                                        # (added particles have indices >= n_old and no history)
+                                        if oi < n_old and oj < n_old:
                                             found = int(0)
                                             for q in range(old_start[oi], old_start[oi + 1]):
                                                 if old_j[q] == oj:
@@ -537,8 +539,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         cw[slot] = code
                         if wp.static(friction):
                             h = vec()
-                            if n_old > 0:
-                                oi = perm[i]
+                            oi = perm[i]
+                            if oi < n_old:
                                 for q in range(old_start[oi], old_start[oi + 1]):
                                     if old_w[q] == code:
                                         h = old_hist[q]

@@ -171,6 +171,8 @@ class Simulation:
         self.removed_count = 0
         self.removed_mass = 0.0
         self.removed_energy = 0.0  # kinetic + gravitational energy carried out [J]
+        self.injected_energy = 0.0  # kinetic + gravitational energy brought in by add_particles [J]
+        self.injected_count = 0
         self._removed_dissipation = np.zeros(2)  # damping, friction books of removed particles
         self._events_pid: list[np.ndarray] = []
         self._events_step: list[np.ndarray] = []
@@ -555,7 +557,7 @@ class Simulation:
                 ],
             )
             self.n_wall_contacts = wtotal
-        self._n_old = 1 if n > 0 else 0
+        self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
 
@@ -753,6 +755,63 @@ class Simulation:
             self.w_active.assign(self._wall_active_host)
             self._flags.fill_(1)
 
+    def add_particles(
+        self,
+        positions: np.ndarray,
+        radii: np.ndarray,
+        ids: np.ndarray,
+        velocities: np.ndarray | None = None,
+    ) -> None:
+        """Insert particles (e.g. reinjection at the top of a hopper) [m, m, -, m/s].
+
+        They take free rows at the end of the arrays (rows of removed particles), at rest
+        unless ``velocities`` is given, without spin or contact history, and join the
+        neighbour lists at the rebuild of the next step. Their kinetic and gravitational
+        energy is booked as ``injected_energy`` so the energy balance still closes. The
+        arrays hold at most the initial particle count.
+        """
+        d, n = self.dim, self.n
+        r = np.asarray(radii, dtype=np.float64).reshape(-1)
+        m = r.size
+        if m == 0:
+            return
+        x = np.asarray(positions, dtype=np.float64).reshape(m, d)
+        v = np.zeros((m, d)) if velocities is None else np.asarray(velocities, dtype=np.float64).reshape(m, d)
+        pid = np.asarray(ids, dtype=np.int32).reshape(m)
+        if n + m > self.x.shape[0]:
+            raise SimulationError(f"cannot add {m} particles: {n} live, capacity {self.x.shape[0]}")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(r > 0)):
+            raise SimulationError("added particles need finite positions/velocities and positive radii")
+        sc = self.scene
+        mass = sc.density * np.pi * r**2 * sc.thickness if d == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
+        sl = slice(n, n + m)
+        self.x[sl].assign(x.astype(self._np))
+        self.x_ref[sl].assign(x.astype(self._np))
+        self.v[sl].assign(v.astype(self._np))
+        self.f[sl].zero_()
+        self.rad[sl].assign(r.astype(self._np))
+        self.inv_m[sl].assign((1.0 / mass).astype(self._np))
+        self.pid[sl].assign(pid)
+        self.dead[sl].zero_()
+        if self.features.spin:
+            inertia = (0.5 if d == 2 else 0.4) * mass * r**2
+            self.w[sl].zero_()
+            self.tq[sl].zero_()
+            self.inv_i[sl].assign((1.0 / inertia).astype(self._np))
+        if self.features.track_energy:
+            self.e_damp[sl].zero_()
+            if self.features.friction:
+                self.e_fric[sl].zero_()
+            self.fd[sl].zero_()
+            if self.fdt.shape[0]:
+                self.fdt[sl].zero_()
+                self.tdt[sl].zero_()
+        self.injected_energy += float((0.5 * mass * (v * v).sum(1) - mass * (x @ sc.gravity)).sum())
+        self.injected_count += m
+        self.n = n + m
+        self._hot.clear()
+        self._flags.fill_(1)
+
     def set_wall_active(self, name: str, active: bool) -> None:
         """Switch the walls called ``name`` on or off now (a gate opening an orifice)."""
         codes = [c for c, w in enumerate(self.walls) if w.name == name]
@@ -906,8 +965,11 @@ class Simulation:
             "damping_dissipated_J": e_damp,
             "friction_dissipated_J": e_fric,
             "removed_energy_J": self.removed_energy,
+            "injected_energy_J": self.injected_energy,
         }
-        out["energy_total_J"] = d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy
+        out["energy_total_J"] = (
+            d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
+        )
         if d[1] > self.max_overlap_warn:
             warnings.warn(
                 f"max overlap {d[1]:.3g} d exceeds {self.max_overlap_warn:g} d at t = {self.time:.4g} s: "
