@@ -37,8 +37,9 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  between count and fill height], drop_height_m [max(3 D, 10 d_max): drop zone
                  below the floor], headroom_m [4 d_max: space above the initial loose fill],
                  wall_material ["wall"], gate_material [= wall_material]
-    [numerics]   one of dt_s | dt_fraction [0.05] (fraction of the critical step
-                 2*sqrt(m_min/k_max); a dt_s above the critical step is refused);
+    [numerics]   one of dt_s | dt_fraction [0.05] (fraction of the critical step 2/omega_max
+                 of the stiffest contact mode on the lightest particle, see
+                 Config.critical_dt_s; a dt_s above the critical step is refused);
                  precision ["float32" | "float64"], skin_fraction [0.2, Verlet skin / d_max],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"]
     [run]        one of settle_ke_ratio [1e-4] | settle_ke_J: settling ends when the kinetic
@@ -365,8 +366,22 @@ class Config:
 
     @property
     def critical_dt_s(self) -> float:
-        """2*sqrt(m_min/k_max) [s]: the stability limit dt_fraction refers to."""
-        return 2.0 * math.sqrt(self.mass_min_kg / self.k_max_N_m)
+        """Stability limit 2/omega_max [s] that dt_fraction refers to, the same rule as the
+        engine's ``Scene.critical_time_step``: for the lightest particle (mass m),
+        omega_max^2 = max(2 kn/m, kn_w/m, 2 kt R/m, kt_w R/m) with R = 1 + m r^2/I = 3 for discs,
+        3.5 for spheres (the tangential spring also drives spin), tangential terms only where
+        that contact has friction. For equal masses and no friction: 2 sqrt(m_eff/k)."""
+        m = self.mass_min_kg
+        rot = 3.0 if self.dim == 2 else 3.5
+        c = self.contact
+        w2 = [2.0 * c.kn_N_m / m]
+        if self.material.friction > 0:
+            w2.append(2.0 * c.kt_N_m * rot / m)
+        for wm in self.wall_materials.values():
+            w2.append(wm.kn_N_m / m)
+            if wm.friction > 0:
+                w2.append(wm.kt_N_m * rot / m)
+        return 2.0 / math.sqrt(max(w2))
 
     @property
     def dt_s(self) -> float:
@@ -1100,7 +1115,7 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>", overrid
     cfg = Config(scene, particles, material, contact, geometry, numerics, run, output, source=source)
     if numerics.dt_s is not None and numerics.dt_s > cfg.critical_dt_s:
         raise ConfigError(
-            "above the critical time step 2*sqrt(m_min/k_max) = "
+            "above the critical time step 2/omega_max = "
             f"{cfg.critical_dt_s:.4g} s (m_min = {cfg.mass_min_kg:.4g} kg, k_max = {cfg.k_max_N_m:.4g} N/m)",
             source=source,
             key="numerics.dt_s",

@@ -92,9 +92,10 @@ def test_seed_config_values():
     assert cfg.particle_count == 12000
     # "about 0.28 m": the estimate from packing_fraction 0.85 (tolerance: "about", +-5 %)
     assert cfg.fill_height_m == pytest.approx(0.28, rel=0.05)
-    # critical step 2 sqrt(m/k), m = rho pi r^2 t (computed here independently)
+    # critical step: the frictional pair's tangential mode is the stiffest, omega^2 = 2 kt * 3/m for
+    # discs (spin coupling, I = m r^2/2), so dt_crit = 2 sqrt(m/(6 kt)), m = rho pi r^2 t (computed here)
     m = 2580.0 * math.pi * (2.27e-3 / 2) ** 2 * 1.0
-    assert cfg.critical_dt_s == pytest.approx(2 * math.sqrt(m / 1e5), rel=1e-12)
+    assert cfg.critical_dt_s == pytest.approx(2 * math.sqrt(m / (6 * 1e5)), rel=1e-12)
 
 
 # ---- error table: (patch, key path expected in the message, value text expected) -------------
