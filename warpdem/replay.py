@@ -54,7 +54,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--every", metavar="N", type=int, default=1, help="every N-th selected frame")
     p.add_argument("--t-start", type=float, metavar="S", help="first simulation time [s]")
     p.add_argument("--t-end", type=float, metavar="S", help="last simulation time [s]")
-    p.add_argument("--orifice", metavar="X0,Y0,D", help="aperture centre x, floor height y, width [m]")
+    p.add_argument(
+        "--orifice", metavar="X0,Y0,D", help="centre x, y (2D: floor height; 3D: depth, floor z = 0), width [m]"
+    )
     p.add_argument("--force-fraction", type=float, help="arch rule: fn threshold / mean fn near the orifice")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
@@ -148,8 +150,8 @@ def render_png(
 ) -> None:
     """One force-chain figure in the style of the seed's Fig. 4: particles as thin circles,
     contacts as black lines whose width is proportional to fn (the frame's strongest at the widest
-    line), the aperture in red, the arch (if given) in orange. 3D frames show the slab
-    ``|z - z0| <= slab_d * d / 2`` through the orifice centre, projected on x-y."""
+    line), the aperture in red, the arch (if given) in orange. 3D frames (vertical z, depth y) show
+    the slab ``|y - y0| <= slab_d * d / 2`` through the orifice centre, projected on x-z."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import EllipseCollection, LineCollection
     from matplotlib.figure import Figure
@@ -161,14 +163,16 @@ def render_png(
     keep_p = np.ones(pos.shape[0], dtype=bool)
     seg = chain_segments(frame) if frame.fn is not None else None
     fn = None if seg is None else np.asarray(frame.fn, dtype=np.float64)
+    cols = [0, 1] if frame.dim == 2 else [0, 2]  # (horizontal x, vertical)
     if frame.dim == 3:
-        z0 = orifice.z0 if orifice is not None else float(np.median(pos[:, 2]))
+        y0 = orifice.y0 if orifice is not None else float(np.median(pos[:, 1]))
         half = 0.5 * slab_d * 2 * float(rad.mean()) if rad.size else 0.0
-        keep_p = np.abs(pos[:, 2] - z0) <= half
+        keep_p = np.abs(pos[:, 1] - y0) <= half
         if seg is not None:
-            ks = np.all(np.abs(seg[:, :, 2] - z0) <= half, axis=1)
+            ks = np.all(np.abs(seg[:, :, 1] - y0) <= half, axis=1)
             seg, fn = seg[ks], fn[ks]
-    xy = pos[keep_p, :2]
+    h0 = None if orifice is None else (orifice.y0 if frame.dim == 2 else orifice.z0)  # floor height
+    xy = pos[keep_p][:, cols]
     r = rad[keep_p]
     if xy.shape[0]:
         lo = (xy - r[:, None]).min(axis=0)
@@ -179,8 +183,8 @@ def render_png(
         lo, hi = lo - r.mean(), hi + r.mean()
     if zoom and orifice is not None:
         D = orifice.width
-        lo = np.array([orifice.x0 - 2 * D, orifice.y0 - D])
-        hi = np.array([orifice.x0 + 2 * D, orifice.y0 + 4 * D])
+        lo = np.array([orifice.x0 - 2 * D, h0 - D])
+        hi = np.array([orifice.x0 + 2 * D, h0 + 4 * D])
     span = np.maximum(hi - lo, 1e-12)
     width_in = 7.0
     height_in = float(np.clip(width_in * span[1] / span[0], 2.0, 14.0))
@@ -215,7 +219,7 @@ def render_png(
             vis = fn > 0
             ax.add_collection(
                 LineCollection(
-                    seg[vis, :, :2], linewidths=lw_max * fn[vis] / fmax, colors="k", capstyle="round"
+                    seg[vis][:, :, cols], linewidths=lw_max * fn[vis] / fmax, colors="k", capstyle="round"
                 )
             )
     for w in walls or ():
@@ -224,11 +228,11 @@ def render_png(
             ax.plot([p0[0], p1[0]], [p0[1], p1[1]], color="0.3", lw=1.5, solid_capstyle="round")
     if orifice is not None:
         D = orifice.width
-        ax.plot([orifice.x0 - D / 2, orifice.x0 + D / 2], [orifice.y0, orifice.y0], color="red", lw=2.5)
+        ax.plot([orifice.x0 - D / 2, orifice.x0 + D / 2], [h0, h0], color="red", lw=2.5)
         for s in (-1, 1):
             ax.plot(
                 [orifice.x0 + s * D / 2] * 2,
-                [orifice.y0 - 0.15 * D, orifice.y0 + 0.15 * D],
+                [h0 - 0.15 * D, h0 + 0.15 * D],
                 color="red",
                 lw=1.5,
             )
@@ -237,7 +241,7 @@ def render_png(
         if arch.found and frame.id is not None:
             order = np.argsort(frame.id, kind="stable")
             k = order[np.searchsorted(frame.id[order], np.asarray(arch.particle_ids, dtype=np.int64))]
-            ax.plot(pos[k, 0], pos[k, 1], color="darkorange", lw=1.2, alpha=0.9)
+            ax.plot(pos[k, 0], pos[k, cols[1]], color="darkorange", lw=1.2, alpha=0.9)
             title += f"\narch S = {1e3 * arch.height_m:.1f} mm above the orifice"
         else:
             title += f"\nno arch: {arch.reason}"

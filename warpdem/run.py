@@ -389,8 +389,6 @@ def _bed_porosity(sim, geom) -> float:
 def _arch(frame, geom) -> dict[str, Any]:
     from warpdem.measure.arch import find_arch
 
-    if frame.dim != 2:
-        return {"found": False, "reason": "arch rule is 2D only for now"}
     try:
         a = find_arch(frame, _arch_orifice(geom))
     except ValueError as exc:
@@ -435,8 +433,19 @@ def _make_writers(cfg: Config, sim):
 
 
 def _arch_orifice(geom) -> dict[str, Any]:
+    """The arch rule's orifice (warpdem.measure.arch.Orifice) in the hopper frame: 2D floor
+    y = y0; 3D floor z = z0, slot along the depth y (periodic: ``depth_period``)."""
     o = geom.orifice
-    return {"x0": float(o.center[0]), "y0": float(o.height_m), "width": float(o.width_m)}
+    if o.dim == 2:
+        return {"x0": float(o.center[0]), "y0": float(o.height_m), "width": float(o.width_m)}
+    return {
+        "x0": float(o.center[0]),
+        "y0": float(o.center[1]),
+        "z0": float(o.height_m),
+        "width": float(o.width_m),
+        "shape": o.kind,
+        "depth_period": float(o.periods[1]),
+    }
 
 
 def _meta(cfg: Config, sim, geom) -> dict[str, Any]:

@@ -118,14 +118,15 @@ def test_no_arch_reasons() -> None:
         ArchParams(force_fraction=-1)
 
 
-def _extrude(fr: Frame, zs: list[float], broken: set[int]) -> Frame:
-    """Copies of a 2D frame at depths ``zs`` (3D); copy k loses its apex contact if k in broken."""
+def _extrude(fr: Frame, ys: list[float], broken: set[int], z0: float = 0.0) -> Frame:
+    """Copies of a 2D (x, height) frame at depths ``ys`` of a 3D hopper frame (x, depth y,
+    vertical z; floor at z = z0); copy k loses its apex contact if k in broken."""
     n = fr.id.size
     parts: dict[str, list] = {k: [] for k in ("id", "position", "radius", "i", "j", "fn")}
-    for k, z in enumerate(zs):
+    for k, y in enumerate(ys):
         off = 10_000 * (k + 1)
         parts["id"].append(fr.id + off)
-        parts["position"].append(np.column_stack([fr.position, np.full(n, z)]))
+        parts["position"].append(np.column_stack([fr.position[:, 0], np.full(n, y), fr.position[:, 1] + z0]))
         parts["radius"].append(fr.radius)
         keep = np.ones(fr.fn.size, bool) if k not in broken else ~((fr.i == 104) & (fr.j == 105))
         parts["i"].append(fr.i[keep] + off)
@@ -135,20 +136,47 @@ def _extrude(fr: Frame, zs: list[float], broken: set[int]) -> Frame:
 
 
 def test_3d_slot_by_slabs_and_circle() -> None:
+    # 3D hopper frame: vertical z, slot along the depth y, slabs along y
     fr2, o, facts = arch_frame(9)
     t = 3 * 2 * R_DISC  # slab thickness (slab_d = 3 diameters)
-    fr = _extrude(fr2, [-t, 0.0, t], broken={2})
-    a = find_arch(fr, o)
+    z0 = 0.05  # the floor plane z = z0
+    fr = _extrude(fr2, [-t, 0.0, t], broken={2}, z0=z0)
+    o3 = {"x0": o["x0"], "y0": 0.0, "z0": z0, "width": o["width"]}
+    a = find_arch(fr, o3)
     assert a.found and len(a.slabs) == 3 and a.slab_fraction == pytest.approx(2 / 3)
     assert [s.found for s in a.slabs] == [True, True, False]
-    assert a.height_m == pytest.approx(facts["S"], rel=1e-12)
+    assert a.height_m == pytest.approx(facts["S"], rel=1e-12)  # above the floor z0, not above y = 0
     assert a.reason == "2 of 3 slabs hold an arch"
-    circ = find_arch(fr, dict(o, shape="circle", z0=t))  # only the slab through z0 = t: broken
+    circ = find_arch(fr, dict(o3, shape="circle", y0=t))  # only the slab through y0 = t: broken
     assert not circ.found and len(circ.slabs) == 1
-    circ = find_arch(fr, dict(o, shape="circle", z0=0.0))
+    circ = find_arch(fr, dict(o3, shape="circle", y0=0.0))
     assert circ.found and circ.slab_fraction == 1.0
     with pytest.raises(ValueError, match="3D"):
         find_arch(fr2, dict(o, shape="circle"))
+    # the old convention (vertical y in 3D) finds nothing: the floor is at z = z0
+    assert not find_arch(fr, dict(o3, z0=z0 + 1.0)).found
+
+
+def test_3d_slot_periodic_depth() -> None:
+    """A periodic depth L is cut into round(L / t) slabs, indices modulo that count: a copy just
+    past the box edge (positions are wrapped only at neighbour-list rebuilds) joins slab 0."""
+    fr2, o, facts = arch_frame(9)
+    t = 3 * 2 * R_DISC
+    L = 3 * t
+    o3 = {"x0": o["x0"], "y0": 0.0, "z0": 0.0, "width": o["width"], "depth_period": L}
+    fr = _extrude(fr2, [0.0, t, -t], broken={1, 2})
+    a = find_arch(fr, o3)
+    assert len(a.slabs) == 3 and [s.found for s in a.slabs] == [True, False, False]
+    # the intact copy shifted by one period lands in the same slab, same answer
+    shifted = replace(fr, position=fr.position + np.where(fr.id[:, None] < 20_000, [0.0, L, 0.0], 0.0))
+    b = find_arch(shifted, o3)
+    assert [s.found for s in b.slabs] == [True, False, False] and b.height_m == a.height_m
+    assert a.height_m == pytest.approx(facts["S"], rel=1e-12)
+    # a period of 3.4 slab thicknesses: 3 slabs of L / 3
+    c = find_arch(fr, dict(o3, depth_period=3.4 * t))
+    assert len(c.slabs) == 3
+    with pytest.raises(ValueError, match="depth_period"):
+        find_arch(fr, dict(o3, depth_period=-1.0))
 
 
 def test_force_chain_stats_by_hand() -> None:
@@ -167,3 +195,19 @@ def test_force_chain_stats_by_hand() -> None:
     assert empty.contact_count == 0 and empty.fn_mean_N is None and empty.coordination == 0.0
     d = empty.to_dict()
     assert not any(isinstance(v, float) and math.isnan(v) for v in d.values())
+
+
+def test_3d_frame_renders_the_depth_slab(tmp_path) -> None:
+    """``render_png`` on a 3D hopper frame: the slab through y0, drawn in x-z (no error, a file)."""
+    pytest.importorskip("matplotlib")
+    from warpdem.measure.arch import Orifice as ArchOrifice
+    from warpdem.replay import render_png
+
+    fr2, o, _ = arch_frame(9)
+    t = 3 * 2 * R_DISC
+    fr = _extrude(fr2, [-t, 0.0, t], broken=set(), z0=0.05)
+    orifice = ArchOrifice(o["x0"], 0.0, o["width"], z0=0.05)
+    a = find_arch(fr, orifice)
+    path = tmp_path / "f.png"
+    render_png(fr, path, orifice=orifice, arch=a, zoom=True)
+    assert a.found and path.stat().st_size > 1000

@@ -2,9 +2,12 @@
 
 Rule (a pure, deterministic function of one Frame; numpy and the standard library only):
 
-1. Geometry. Gravity is along -y; the floor is the plane ``y = y0``; the aperture is the slot
-   ``|x - x0| < D/2`` (2D, or 3D slot spanning z), or a circle of diameter D centred at
-   ``(x0, z0)`` (3D). Heights are particle-centre heights ``h = y - y0``.
+1. Geometry (the hopper frame). The vertical is the last axis: ``y`` in 2D, ``z`` in 3D;
+   gravity points down it. The orifice centre is ``(x0, y0)`` in 2D, ``(x0, y0, z0)`` in 3D, and
+   the floor is the plane through it normal to the vertical (``y = y0`` in 2D, ``z = z0`` in 3D).
+   The aperture is the slot ``|x - x0| < D/2`` (2D, or a 3D slot spanning the depth ``y``), or a
+   circle of diameter D centred at ``(x0, y0)`` (3D). Heights are particle-centre heights above
+   the floor, ``h = y - y0`` (2D) or ``h = z - z0`` (3D).
 2. Window. Only particles with ``|x - x0| <= max(window_half_width_D * D, D/2 + (support_reach_d
    + 1) d)`` and ``-D <= h <= window_height_D * D`` take part, where ``d`` is the mean diameter of
    the particles with ``|x - x0| <= window_half_width_D * D`` and ``-D <= h <= window_height_D * D``.
@@ -15,18 +18,21 @@ Rule (a pure, deterministic function of one Frame; numpy and the standard librar
 4. Supports (one set per side of the aperture): a window particle touching the floor next to the
    edge (``0 <= |x - x0| - D/2 <= support_reach_d * d`` and ``h <= r (1 + support_gap_r)``) or
    touching the edge itself from the gap side (centre within ``r (1 + support_gap_r)`` of the edge
-   point ``(x0 -+ D/2, y0)``).
+   ``(x = x0 -+ D/2, h = 0)``).
 5. The arch is the left-support-to-right-support path through force-transmitting contacts that
    minimises the maximum height of its particles (bottleneck path). It is found by adding the
    window particles in order of (height, id) to a union-find until one component holds a left
    and a right support; the last particle added is the apex and ``S = h(apex)``. The reported
    particles are the fewest-hop path between the two sides among the particles added so far
    (breadth-first, neighbours in id order), so its highest particle is the apex.
-6. 3D: the window is cut into slabs of thickness ``slab_d * d`` along z, slab k covering
-   ``z0 + (k - 1/2, k + 1/2) * thickness``; the rule runs in the x-y plane of each slab (particles
-   whose centre is in the slab, contacts with both particles in it). A slot uses every slab, a
-   circle only slab 0 (the plane through its centre). ``height_m`` is the mean over the slabs that
-   hold an arch; apex and particles are those of the lowest one.
+6. 3D: the window is cut into slabs of thickness ``t = slab_d * d`` along the depth ``y``, slab
+   k covering ``y0 + (k - 1/2, k + 1/2) * t``; the rule runs in the x-z plane of each slab
+   (particles whose centre is in the slab, contacts with both particles in it). On a periodic
+   depth (``depth_period`` L > 0) the period is cut into ``n = max(1, round(L / t))`` slabs of
+   thickness ``L / n`` the same way, slab indices taken modulo n (so ``y`` needs no wrapping and a
+   slab may straddle the box edge). A slot uses every slab, a circle only slab 0 (the plane
+   through its centre). ``height_m`` is the mean over the slabs that hold an arch; apex and
+   particles are those of the lowest one.
 
 Without a spanning arch (free flow, a broken arch) the result has ``found=False``, ``None``
 heights and a ``reason``; it never holds NaN.
@@ -54,15 +60,21 @@ def _finite(v: Any) -> bool:
 
 @dataclass(frozen=True)
 class Orifice:
-    """The aperture in the floor ``y = y0`` [m]: centre ``x0`` (and ``z0`` in 3D), width/diameter D."""
+    """The aperture [m]: centre ``(x0, y0)`` in 2D (floor ``y = y0``), ``(x0, y0, z0)`` in 3D
+    (floor ``z = z0``; ``y0`` is the centre along the depth), width/diameter D; ``depth_period``:
+    the period of a periodic 3D depth (0: walled depth, or 2D)."""
 
     x0: float
     y0: float
     width: float
     z0: float = 0.0
-    shape: str = "slot"  #: "slot" (2D, or 3D slot across x spanning z) or "circle" (3D)
+    shape: str = "slot"  #: "slot" (2D, or 3D slot across x spanning the depth y) or "circle" (3D)
+    depth_period: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (_finite(self.depth_period) and self.depth_period >= 0):
+            raise ValueError(f"Orifice.depth_period must be a length >= 0 [m], got {self.depth_period!r}")
+        object.__setattr__(self, "depth_period", float(self.depth_period))
         for name in ("x0", "y0", "width", "z0"):
             if not _finite(getattr(self, name)):
                 raise ValueError(f"Orifice.{name} must be a finite number [m], got {getattr(self, name)!r}")
@@ -76,7 +88,7 @@ class Orifice:
     def from_any(cls, o: Orifice | Mapping[str, Any]) -> Orifice:
         if isinstance(o, Orifice):
             return o
-        keys = ("x0", "y0", "width", "z0", "shape")
+        keys = ("x0", "y0", "width", "z0", "shape", "depth_period")
         return cls(**{k: o[k] for k in keys if k in o})
 
     def to_dict(self) -> dict[str, Any]:
@@ -120,16 +132,16 @@ class ArchParams:
 
 @dataclass(frozen=True)
 class ArchResult:
-    """Outcome of :func:`find_arch`. Heights are particle-centre heights above the floor y0 [m]."""
+    """Outcome of :func:`find_arch`. Heights are particle-centre heights above the floor [m]."""
 
     found: bool
-    height_m: float | None = None  #: S: apex height above y0 (3D: mean over slabs with an arch)
+    height_m: float | None = None  #: S: apex height above the floor (3D: mean over slabs with an arch)
     apex_x_m: float | None = None
     apex_id: int | None = None
     particle_ids: tuple[int, ...] = ()  #: the arch, from the left support to the right one
     threshold_N: float | None = None  #: fn threshold of force-transmitting contacts
     reason: str = ""  #: why no arch was found (or, in 3D, how many slabs have one)
-    slabs: tuple[ArchResult, ...] = field(default=())  #: 3D: per slab, in z order
+    slabs: tuple[ArchResult, ...] = field(default=())  #: 3D: per slab, in y order
     slab_fraction: float | None = None  #: 3D: fraction of the slabs with an arch
 
     def to_dict(self) -> dict[str, Any]:
@@ -265,7 +277,7 @@ def find_arch(
     ids = np.asarray(frame.id, dtype=np.int64)
     D = o.width
     x = pos[:, 0]
-    h = pos[:, 1] - o.y0
+    h = pos[:, dim - 1] - (o.y0 if dim == 2 else o.z0)
     ax = np.abs(x - o.x0)
     in_h = (h >= -D) & (h <= p.window_height_D * D)
     pre = in_h & (ax <= p.window_half_width_D * D)
@@ -327,10 +339,15 @@ def find_arch(
     if dim == 2:
         return solve(rows, ci, cj)
 
-    # 3D: slabs along z
+    # 3D: slabs along the depth y
     thick = p.slab_d * d
-    z = pos[:, 2]
-    slab = np.floor((z - o.z0) / thick + 0.5).astype(np.int64)
+    n_slabs = 0
+    if o.depth_period > 0:
+        n_slabs = max(1, round(o.depth_period / thick))
+        thick = o.depth_period / n_slabs
+    slab = np.floor((pos[:, 1] - o.y0) / thick + 0.5).astype(np.int64)
+    if n_slabs:
+        slab %= n_slabs
     ks = [0] if o.shape == "circle" else sorted(set(slab[rows].tolist()))
     results = []
     same = slab[ci] == slab[cj]
@@ -353,7 +370,7 @@ def find_arch(
             slabs=tuple(results),
             slab_fraction=0.0,
         )
-    low = min(found, key=lambda r: r.height_m)  # first of the lowest, in z order
+    low = min(found, key=lambda r: r.height_m)  # first of the lowest, in y order
     mean = float(sum(r.height_m for r in found) / len(found))
     return ArchResult(
         True,
