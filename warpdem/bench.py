@@ -90,13 +90,14 @@ def bench_one(dim: int, n: int, device: str, steps: int, rebuild_every: int, out
     t0 = time.perf_counter()
     done = 0
     while done < steps:
-        block = min(rebuild_every, steps - done)
+        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
         store = (done + block) % output_every == 0
         sim.advance(block, store=store)
         if store:
             sim.diagnostics()
         done += block
-        sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
+        if rebuild_every > 0:
+            sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     return {
@@ -119,7 +120,9 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, nargs="+", default=[1000, 10000, 100000])
     p.add_argument("--device", default="cpu")
     p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--rebuild-every", type=int, default=20)
+    p.add_argument(
+        "--rebuild-every", type=int, default=20, help="force a neighbour rebuild every K steps (0: only when needed)"
+    )
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
