@@ -171,6 +171,8 @@ class Simulation:
         self.removed_count = 0
         self.removed_mass = 0.0
         self.removed_energy = 0.0  # kinetic + gravitational energy carried out [J]
+        self.max_overlap_seen = 0.0  # largest max-overlap / d seen at a diagnostics step
+        self._overlap_warned = False
         self.injected_energy = 0.0  # kinetic + gravitational energy brought in by add_particles [J]
         self.injected_count = 0
         self._removed_dissipation = np.zeros(2)  # damping, friction books of removed particles
@@ -970,10 +972,12 @@ class Simulation:
         out["energy_total_J"] = (
             d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
         )
-        if d[1] > self.max_overlap_warn:
+        self.max_overlap_seen = max(self.max_overlap_seen, float(d[1]))
+        if d[1] > self.max_overlap_warn and not self._overlap_warned:
+            self._overlap_warned = True  # once per run; the largest value is in max_overlap_seen
             warnings.warn(
                 f"max overlap {d[1]:.3g} d exceeds {self.max_overlap_warn:g} d at t = {self.time:.4g} s: "
-                "contacts too soft or dt too large",
+                "contacts too soft or dt too large (warned once; see Simulation.max_overlap_seen)",
                 RuntimeWarning,
                 stacklevel=2,
             )
