@@ -7,6 +7,11 @@ resolved at codegen with ``wp.static`` and each variant gets its own module
 (stiffness, dt, ...) are kernel arguments, never captured constants.
 
 Kernels only gather inputs, call the laws of :mod:`warpdem.engine.laws` and scatter.
+The force kernel calls one whole-contact law function (``response``, today
+``laws.linear_response``) for particle-particle and particle-wall contacts alike: it
+returns the normal and tangential force, the new tangential history, the dissipative
+part and the books' terms; the kernel only does the geometry (normal, overlap, branch
+vectors, m_eff) before it and the scatter (forces, torques, books, stores) after it.
 Arrays a variant does not use are passed as empty arrays and never touched.
 
 Layout (structure of arrays, particles sorted by cell at every neighbour rebuild):
@@ -36,7 +41,8 @@ def _kernel(fn, name: str):
 def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
-    laws = make_laws(dim, scalar, feat.clip_normal)
+    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping)
+    response = laws.linear_response  # the contact law of every pair and wall contact
     vec = laws.vec
     spin_t = scalar if dim == 2 else vec
     per = tuple(feat.periodic) + (False,) * (3 - dim)
@@ -656,35 +662,26 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 nrm = d / dist
                 delta = rsum - dist
                 m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-                cn = laws.damping_coefficient(zn, kn, m_eff)
                 vrel = vi - v[j]
                 ci = -(ri - scalar(0.5) * delta) * nrm
                 cj = (rj - scalar(0.5) * delta) * nrm
+                h_old = vec()
                 if wp.static(friction):
                     vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
-                vn = wp.dot(vrel, nrm)
-                fn = laws.linear_normal(delta, vn, kn, cn)
+                    h_old = hist[c]
+                fn, ft, h, fnd, ed_c, ef_c, e_el = response(
+                    delta, nrm, vrel, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
+                )
+                force = fn * nrm
                 if wp.static(energy):
-                    ed += wp.float64(-(fn - kn * delta) * vn * scalar(0.5) * dt)
-                    fdn = (fn - kn * delta) * nrm
+                    ed += ed_c
+                    fdn = fnd * nrm
                     fdi += fdn
                     wp.atomic_sub(fd, j, fdn)
-                force = fn * nrm
-                ft = vec()
                 if wp.static(friction):
-                    vt = vrel - vn * nrm
-                    h_old = hist[c]
-                    h = laws.rotate_history(h_old, nrm) + vt * dt
-                    ct = scalar(0.0)
-                    if wp.static(tdamp):
-                        ct = laws.damping_coefficient(zt, kt, m_eff)
-                    ft, h = laws.linear_tangential(h, vt, kt, ct, mu, fn)
                     hist[c] = h
                     if wp.static(energy):
-                        ef += wp.float64(
-                            -wp.dot(ft, vt) * scalar(0.5) * dt
-                            - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(h_old, h_old))
-                        )
+                        ef += ef_c
                         fdti += ft
                         wp.atomic_sub(fdt, j, ft)
                         tdti += laws.moment(ci, ft)
@@ -699,9 +696,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     c_fn[c] = fn
                     c_ft[c] = ft
                     c_nrm[c] = nrm
-                    e_el = scalar(0.5) * kn * delta * delta
-                    if wp.static(friction):
-                        e_el += scalar(0.5) * kt * wp.dot(hist[c], hist[c])
                     wp.atomic_add(diag, 0, wp.float64(e_el))
                     wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
                     wp.atomic_add(diag, 2, wp.float64(1.0))
@@ -719,35 +713,32 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             cw_delta[c] = scalar(0.0)
                             cw_fn[c] = scalar(0.0)
                         continue
+                    # the wall: a rigid body of zero radius and infinite mass
                     m_eff = scalar(1.0) / mi_inv
-                    knw = w_kn[code]
-                    cn = laws.damping_coefficient(w_zn[code], knw, m_eff)
                     ci = -(ri - scalar(0.5) * delta) * nrm
                     vrel = vi
+                    h_old = vec()
+                    ktw = scalar(0.0)
+                    ztw = scalar(0.0)
+                    muw = scalar(0.0)
                     if wp.static(friction):
                         vrel = vrel + laws.spin_velocity(wi, ci)
-                    vn = wp.dot(vrel, nrm)
-                    fn = laws.linear_normal(delta, vn, knw, cn)
-                    if wp.static(energy):
-                        ed += wp.float64(-(fn - knw * delta) * vn * scalar(0.5) * dt)
-                        fdi += (fn - knw * delta) * nrm
-                    force = fn * nrm
-                    ft = vec()
-                    if wp.static(friction):
-                        ktw = w_kt[code]
-                        vt = vrel - vn * nrm
                         h_old = whist[c]
-                        h = laws.rotate_history(h_old, nrm) + vt * dt
-                        ct = scalar(0.0)
+                        ktw = w_kt[code]
+                        muw = w_mu[code]
                         if wp.static(tdamp):
-                            ct = laws.damping_coefficient(w_zt[code], ktw, m_eff)
-                        ft, h = laws.linear_tangential(h, vt, ktw, ct, w_mu[code], fn)
+                            ztw = w_zt[code]
+                    fn, ft, h, fnd, ed_c, ef_c, e_el = response(
+                        delta, nrm, vrel, h_old, w_kn[code], ktw, w_zn[code], ztw, muw, m_eff, ri, dt
+                    )
+                    force = fn * nrm
+                    if wp.static(energy):
+                        ed += ed_c
+                        fdi += fnd * nrm
+                    if wp.static(friction):
                         whist[c] = h
                         if wp.static(energy):
-                            ef += wp.float64(
-                                -wp.dot(ft, vt) * scalar(0.5) * dt
-                                - scalar(0.5) * ktw * (wp.dot(h, h) - wp.dot(h_old, h_old))
-                            )
+                            ef += ef_c
                             fdti += ft
                             tdti += laws.moment(ci, ft)
                         force = force + ft
@@ -759,9 +750,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         cw_ft[c] = ft
                         cw_nrm[c] = nrm
                         wp.atomic_sub(wall_force, code, force)
-                        e_el = scalar(0.5) * knw * delta * delta
-                        if wp.static(friction):
-                            e_el += scalar(0.5) * w_kt[code] * wp.dot(whist[c], whist[c])
                         wp.atomic_add(diag, 0, wp.float64(e_el))
                         wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * ri)))
                         wp.atomic_add(diag, 2, wp.float64(1.0))

@@ -19,12 +19,16 @@ import warp as wp
 
 
 @functools.cache
-def make_laws(dim: int, scalar: type, clip_normal: bool) -> SimpleNamespace:
-    """Build the contact-law functions for one dimension and scalar type.
+def make_laws(
+    dim: int, scalar: type, clip_normal: bool, friction: bool = False, tangential_damping: bool = False
+) -> SimpleNamespace:
+    """Build the contact-law functions for one dimension, scalar type and feature set.
 
     Returns a namespace with ``damping_coefficient``, ``linear_normal``,
-    ``rotate_history``, ``linear_tangential`` and the dimension-specific kinematics
-    ``spin_velocity`` (omega x r) and ``moment`` (r x F).
+    ``rotate_history``, ``linear_tangential``, the whole-contact law ``linear_response``
+    (what the force kernel calls for pair and wall contacts alike) and the
+    dimension-specific kinematics ``spin_velocity`` (omega x r) and ``moment`` (r x F).
+    ``friction``/``tangential_damping`` compile the tangential terms in or out.
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -100,8 +104,59 @@ def make_laws(dim: int, scalar: type, clip_normal: bool) -> SimpleNamespace:
             """Moment r x F [N m]."""
             return wp.cross(r, f)
 
+    @wp.func
+    def linear_response(
+        delta: scalar,
+        nrm: vec,
+        vrel: vec,
+        hist: vec,
+        kn: scalar,
+        kt: scalar,
+        zn: scalar,
+        zt: scalar,
+        mu: scalar,
+        m_eff: scalar,
+        r_eff: scalar,
+        dt: scalar,
+    ):
+        """The linear spring-dashpot contact (normal, tangential history, Coulomb cap) and
+        its dissipation books, for one contact with overlap ``delta > 0`` [m].
+
+        Inputs: unit normal ``nrm`` (from the other body to this one); ``vrel``: relative
+        contact-point velocity at the half step v_{n+1/2} [m/s] (spin included with
+        friction); ``hist``: tangential spring before this step [m]; law parameters kn, kt
+        [N/m], zn, zt (damping ratios), mu; ``m_eff`` [kg]; ``r_eff`` [m] (effective radius,
+        unused by the linear law; curvature-dependent laws such as Hertz need it); ``dt`` [s].
+
+        Returns ``(fn, ft, hist_new, fnd, ed, ef, e_el)``: normal force magnitude along
+        ``nrm`` [N], tangential force [N], new tangential spring [m], the dissipative part of
+        fn (fn - kn delta: dashpot and clipped spring) [N], this contact's halves of the
+        damping and friction books at v_{n+1/2} (-fnd vn dt/2; -ft.vt dt/2 minus the change
+        of the tangential spring energy) [J, float64] and its elastic energy [J].
+        """
+        vn = wp.dot(vrel, nrm)
+        cn = damping_coefficient(zn, kn, m_eff)
+        fn = linear_normal(delta, vn, kn, cn)
+        fnd = fn - kn * delta
+        ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
+        ft = vec()
+        h = hist
+        ef = wp.float64(0.0)
+        e_el = scalar(0.5) * kn * delta * delta
+        if wp.static(friction):
+            vt = vrel - vn * nrm
+            h = rotate_history(hist, nrm) + vt * dt
+            ct = scalar(0.0)
+            if wp.static(tangential_damping):
+                ct = damping_coefficient(zt, kt, m_eff)
+            ft, h = linear_tangential(h, vt, kt, ct, mu, fn)
+            ef = wp.float64(-wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(hist, hist)))
+            e_el += scalar(0.5) * kt * wp.dot(h, h)
+        return fn, ft, h, fnd, ed, ef, e_el
+
     return SimpleNamespace(
         vec=vec,
+        linear_response=linear_response,
         damping_coefficient=damping_coefficient,
         linear_normal=linear_normal,
         rotate_history=rotate_history,
