@@ -19,11 +19,15 @@ built with ``open_at = None`` and the run loop switches it off after settling
 
 Walls (3D): side planes at ``x = -+width/2`` (and at ``y = -+depth/2`` when the depth is walled),
 the floor and the gate. A slot floor is two :class:`~warpdem.walls.Rect` strips spanning the
-depth (exactly one period when periodic) with edges at ``x = xc -+ D/2``, the gate a Rect across
-the slot. A circular orifice needs a floor with a circular hole, which ``warpdem.walls`` does not
-have yet: it is described by :class:`HoledPlane` (to be moved into ``walls.py`` once the engine
-handles it); its gate is a square Rect under the hole, ``gap`` below the floor plane so that a
-particle resting on the floor never touches both.
+depth with edges at ``x = xc -+ D/2``, the gate a Rect across the slot. On a periodic depth the
+floor and gate Rects reach ``d_max`` beyond the period on each side (``y`` in
+``[-depth/2 - d_max, depth/2 + d_max]``): positions are wrapped only at neighbour-list rebuilds,
+so a particle may sit slightly past the box edge between rebuilds and would otherwise meet the
+Rect's edge (a spurious rounded-edge contact, or a fall through). Walls are not imaged
+periodically, so the overhang adds no contacts. A circular orifice needs a floor with a circular
+hole, which ``warpdem.walls`` does not have yet: it is described by :class:`HoledPlane` (to be
+moved into ``walls.py`` once the engine handles it); its gate is a square Rect under the hole,
+``gap`` below the floor plane so that a particle resting on the floor never touches both.
 """
 
 from __future__ import annotations
@@ -241,6 +245,8 @@ def _walls_3d(cfg: Config, gap: float) -> list[Wall | HoledPlane]:
     assert g.depth_m is not None
     hw, hd, xc, a = 0.5 * g.width_m, 0.5 * g.depth_m, g.orifice_offset_m, 0.5 * g.aperture_m
     wm, gm = g.wall_material, g.gate_material
+    # floor/gate half-extent along the depth: a d_max overhang on a periodic depth (module doc)
+    hdf = hd + cfg.particles.size.d_max_m if g.depth_periodic else hd
     walls: list[Wall | HoledPlane] = [
         Plane((-hw, 0.0, 0.0), (1.0, 0.0, 0.0), material=wm, name="side_left"),
         Plane((hw, 0.0, 0.0), (-1.0, 0.0, 0.0), material=wm, name="side_right"),
@@ -256,15 +262,15 @@ def _walls_3d(cfg: Config, gap: float) -> list[Wall | HoledPlane]:
             Rect(
                 (0.5 * (-hw + left), 0.0, 0.0),
                 (0.5 * (left + hw), 0.0, 0.0),
-                (0.0, hd, 0.0),
+                (0.0, hdf, 0.0),
                 material=wm,
                 name="floor_left",
             ),
-            Rect((xc, 0.0, 0.0), (a, 0.0, 0.0), (0.0, hd, 0.0), material=gm, name=GATE_NAME),
+            Rect((xc, 0.0, 0.0), (a, 0.0, 0.0), (0.0, hdf, 0.0), material=gm, name=GATE_NAME),
             Rect(
                 (0.5 * (right + hw), 0.0, 0.0),
                 (0.5 * (hw - right), 0.0, 0.0),
-                (0.0, hd, 0.0),
+                (0.0, hdf, 0.0),
                 material=wm,
                 name="floor_right",
             ),

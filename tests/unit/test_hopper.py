@@ -115,11 +115,14 @@ def test_silo3d_slot_periodic():
     assert "side_front" not in w and isinstance(w["side_left"], Plane)
     fl, fr, gate = w["floor_left"], w["floor_right"], w[GATE_NAME]
     assert all(isinstance(x, Rect) for x in (fl, fr, gate))
-    # slot edges at -+D/2, floor spans the side walls, strips span the depth
+    # slot edges at -+D/2, floor spans the side walls, strips span the depth and overhang the
+    # period by d_max on each side (positions wrap only at rebuilds)
     assert fl.center[0] + fl.half_u[0] == pytest.approx(-D / 2, abs=1e-15)
     assert fr.center[0] - fr.half_u[0] == pytest.approx(D / 2, abs=1e-15)
     assert fl.center[0] - fl.half_u[0] == pytest.approx(-cfg.geometry.width_m / 2, abs=1e-15)
-    assert gate.half_u[0] == D / 2 and gate.half_v[1] == L / 2 and fl.half_v[1] == L / 2
+    d_max = cfg.particles.size.d_max_m
+    assert gate.half_u[0] == D / 2
+    assert gate.half_v[1] == fl.half_v[1] == fr.half_v[1] == pytest.approx(L / 2 + d_max, rel=1e-15)
     assert g.orifice.kind == "slot" and g.orifice.length_m == L
     assert np.array_equal(g.gravity, [0.0, 0.0, -9.81])
 
