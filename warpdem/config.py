@@ -46,9 +46,11 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  energy falls below settle_ke_J, or below settle_ke_ratio * N * m_mean * g *
                  d_mean; settle_max_s [2.0]; discharge_max_s [10.0, after the gate opens];
                  clog_timeout_s [1.0: no grain through the orifice for this long while grains
-                 remain above it = clog]; reinject [false]; steady-window rule (see
-                 warpdem.measure.flow): steady_skip_start_s [0.25], steady_end_mass_fraction
-                 [0.3], steady_batches [10], steady_min_events [50]
+                 remain above it = clog]; reinject [false; true: grains that leave the domain
+                 are put back at the top without overlap after each series sample, the run
+                 stops on discharge_max_s or a clog, the steady window has no drain cut];
+                 steady-window rule (see warpdem.measure.flow): steady_skip_start_s [0.25],
+                 steady_end_mass_fraction [0.3], steady_batches [10], steady_min_events [50]
     [output]     dir ["runs/<scene.name>", the run directory], progress [true], quiet [false,
                  no console output at all], series_every_s [0.01, time-series CSV],
                  mcap = true | [output.mcap], rerun = true | [output.rerun] (absent/false: off)

@@ -130,6 +130,7 @@ class RunResult:
     model: dict[str, Any] = field(default_factory=dict)
     particles: int = 0
     steps: int = 0
+    books: dict[str, int] = field(default_factory=dict)
     note: str = ""
     out_dir: Path | None = None
 
@@ -143,6 +144,7 @@ class RunResult:
             "dt_s": self.dt_s,
             "wall_s": self.wall_s,
             "particles": self.particles,
+            "books": self.books,
             "steps": self.steps,
             "t_settle_s": self.t_settle_s,
             "t_open_s": self.t_open_s,
@@ -241,6 +243,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             t_open_s=t_open, clog_timeout_s=cfg.run.clog_timeout_s, time_limit_s=cfg.run.discharge_max_s
         )
         prog.start("discharge", cfg.run.discharge_max_s)
+        reinjector = _Reinjector(cfg, sim, geom) if cfg.run.reinject else None
         n_seen = 0
         status = None
         while status is None:
@@ -252,6 +255,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             frame = sim.frame({"id", "position", "radius", "i", "j", "point", "normal", "fn", "ft"})
             diag = sim.diagnostics()
             row = _row("discharge", diag, n_seen)
+            row["injected"] = sim.injected_count
             arch = _arch(frame, geom)
             row["arch_height_m"] = arch.get("height_m", float("nan"))
             series.append(row)
@@ -263,6 +267,8 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
                 particles_above_orifice=int(geom.above_orifice(pos).sum()),
                 particles_in_silo=int(geom.in_silo(pos).sum()),
             )
+            if reinjector is not None and status is None:
+                reinjector.step(frame.position, frame.radius)
         res.t_end_s = sim.time
         pid, times = sim.crossings()
         masses = np.array([pid_mass[int(p)] for p in pid])
@@ -278,7 +284,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             clog_timeout_s=cfg.run.clog_timeout_s,
             particles_above_orifice=int(geom.above_orifice(pos).sum()),
             particles_in_silo=int(geom.in_silo(pos).sum()),
-            mass_initial_kg=float(sum(pid_mass.values())),
+            mass_initial_kg=None if reinjector is not None else float(sum(pid_mass.values())),
             rule=rule,
         )
         res.status = res.flow.status
@@ -300,9 +306,55 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         if writers is not None:
             writers.close()
         res.steps = sim.step_count
+        res.books = {
+            "initial": res.particles,
+            "live": int(sim.n),
+            "removed": int(sim.removed_count),
+            "injected": int(sim.injected_count),
+            "pending_reinjection": reinjector.due if reinjector is not None else 0,
+        }
         res.wall_s = time.perf_counter() - t_wall0
         _write_outputs(res, series, sim)
     return res
+
+
+class _Reinjector:
+    """``run.reinject``: grains removed from the domain since the last sample (the engine's
+    ``removed_ids`` books) go back in at the top, at rest and clear of every particle
+    (:func:`warpdem.fill.reinject_positions`, random stream "reinject" of the scene seed), with
+    their id and radius; those without a free spot wait for the next sample."""
+
+    def __init__(self, cfg: Config, sim, geom) -> None:
+        from warpdem.fill import make_rng
+
+        self.sim, self.geom = sim, geom
+        self.rng = make_rng(cfg.scene.seed, "reinject")
+        self.radius = dict(zip(sim.ids().tolist(), sim.radii().tolist(), strict=True))
+        self.seen = len(sim.removed_ids)  # grains lost before the gate opened stay out
+        self.pending: list[int] = []
+
+    def step(self, positions: np.ndarray, radii: np.ndarray) -> int:
+        """Reinject what is due; ``positions``/``radii``: all particles now. Returns how many."""
+        from warpdem.fill import reinject_positions
+
+        books = self.sim.removed_ids
+        for a in books[self.seen :]:
+            self.pending.extend(int(i) for i in a)
+        self.seen = len(books)
+        if not self.pending:
+            return 0
+        ids = np.array(self.pending, dtype=np.int64)
+        r = np.array([self.radius[i] for i in self.pending])
+        pos, placed = reinject_positions(self.geom, r, positions, radii, self.rng)
+        if placed.any():
+            self.sim.add_particles(pos[placed], r[placed], ids[placed])
+        self.pending = ids[~placed].tolist()
+        return int(placed.sum())
+
+    @property
+    def due(self) -> int:
+        """Grains removed since the gate opened and not reinjected yet."""
+        return len(self.pending) + sum(a.size for a in self.sim.removed_ids[self.seen :])
 
 
 def _main_thread() -> bool:
@@ -359,30 +411,47 @@ def _recent_rate(times, pid, pid_mass, t_now, span=0.25) -> float | None:
 
 def _bed_porosity(sim, geom) -> float:
     """Porosity of the settled bed above the orifice: 1 - solid fraction of the particles
-    whose centres lie in a box 4 D wide (at most the silo width), from one mean diameter
-    above the floor up to two diameters below the bed surface (at most 4 D high). Grains are
-    counted whole, so the estimate is good to about d / (box size)."""
+    whose centres lie in a box 4 D wide (cut to the container: the side walls, and a wedge's
+    walls), from one mean diameter above the floor up to two diameters below the bed surface (at
+    most 4 D high), over the whole depth in 3D. Grains are counted whole, so the estimate is
+    good to about d / (box size)."""
     o = geom.orifice
+    reg = geom.fill
     x = sim.positions()
     r = sim.radii()
     ax = o.axis
     D = o.width_m
     d = 2 * float(r.mean())
-    lo_dom, hi_dom = sim.scene.domain.lo, sim.scene.domain.hi
-    half_w = min(2 * D, 0.5 * (hi_dom[0] - lo_dom[0]) - d)
-    near = np.abs(x[:, 0] - o.center[0]) < half_w
+    xc = float(o.center[0])
+    lo_x, hi_x = max(xc - 2 * D, reg.x_lo_m), min(xc + 2 * D, reg.x_hi_m)
+
+    def limits(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # the box's x range at height h
+        lo, hi = np.full_like(h, lo_x), np.full_like(h, hi_x)
+        if reg.wedge_half_angle_rad is not None:
+            half = 0.5 * reg.aperture_m + np.maximum(h - reg.floor_m, 0.0) * math.tan(reg.wedge_half_angle_rad)
+            lo, hi = np.maximum(lo, reg.center_x_m - half), np.minimum(hi, reg.center_x_m + half)
+        return lo, hi
+
+    lo_c, hi_c = limits(x[:, ax])
+    near = (x[:, 0] > lo_c) & (x[:, 0] < hi_c)
     top = float(np.quantile(x[near, ax], 0.98)) if near.any() else o.height_m
     y0 = o.height_m + d
     y1 = min(y0 + 4 * D, top - 2 * d)
     if y1 <= y0 + d:
         return float("nan")
     inside = near & (x[:, ax] > y0) & (x[:, ax] < y1)
+    hs = np.linspace(y0, y1, 401)  # the box area: the width integrated over height (trapezoids)
+    lo_h, hi_h = limits(hs)
+    wid = np.maximum(hi_h - lo_h, 0.0)
+    box = float(np.sum(0.5 * (wid[1:] + wid[:-1]) * np.diff(hs)))
     if sim.dim == 2:
         solid = np.pi * (r[inside] ** 2).sum()
-        box = 2 * half_w * (y1 - y0)
     else:
+        assert reg.y_lo_m is not None and reg.y_hi_m is not None
         solid = 4.0 / 3.0 * np.pi * (r[inside] ** 3).sum()
-        box = 2 * half_w * (y1 - y0) * (hi_dom[1] - lo_dom[1])
+        box *= reg.y_hi_m - reg.y_lo_m
+    if not box > 0:
+        return float("nan")
     return float(min(max(1.0 - solid / box, 0.0), 0.99))
 
 
