@@ -46,9 +46,12 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  energy falls below settle_ke_J, or below settle_ke_ratio * N * m_mean * g *
                  d_mean; settle_max_s [2.0]; discharge_max_s [10.0, after the gate opens];
                  clog_timeout_s [1.0: no grain through the orifice for this long while grains
-                 remain above it = clog]; reinject [false; true: grains that leave the domain
-                 are put back at the top without overlap after each series sample, the run
-                 stops on discharge_max_s or a clog, the steady window has no drain cut];
+                 remain above it = clog]; drained_rate_fraction [0.01, in [0, 1): with no grain
+                 above the opening, a discharge rate over the last clog_timeout_s below this
+                 fraction of the steady (peak) rate = drained; 0 = off]; reinject [false; true:
+                 grains that leave the domain are put back at the top without overlap after
+                 each series sample, the run stops on discharge_max_s or a clog, the steady
+                 window has no drain cut];
                  steady-window rule (see warpdem.measure.flow): steady_skip_start_s [0.25],
                  steady_end_mass_fraction [0.3], steady_batches [10], steady_min_events [50]
     [output]     dir ["runs/<scene.name>", the run directory], progress [true], quiet [false,
@@ -270,6 +273,7 @@ class RunConfig:
     settle_max_s: float = 2.0
     discharge_max_s: float = 10.0
     clog_timeout_s: float = 1.0
+    drained_rate_fraction: float = 0.01
     reinject: bool = False
     steady_skip_start_s: float = 0.25
     steady_end_mass_fraction: float = 0.3
@@ -554,6 +558,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "settle_max_s",
         "discharge_max_s",
         "clog_timeout_s",
+        "drained_rate_fraction",
         "reinject",
         "steady_skip_start_s",
         "steady_end_mass_fraction",
@@ -971,6 +976,7 @@ def _run(t: _Tab) -> RunConfig:
         settle_max_s=t.float("settle_max_s", 2.0, gt=0.0),
         discharge_max_s=t.float("discharge_max_s", 10.0, gt=0.0),
         clog_timeout_s=t.float("clog_timeout_s", 1.0, gt=0.0),
+        drained_rate_fraction=t.float("drained_rate_fraction", 0.01, ge=0.0, lt=1.0),
         reinject=t.bool("reinject", False),
         steady_skip_start_s=t.float("steady_skip_start_s", 0.25, ge=0.0),
         steady_end_mass_fraction=t.float("steady_end_mass_fraction", 0.3, ge=0.0, lt=1.0),

@@ -240,7 +240,10 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         sim.set_wall_active("gate", False)
         res.t_open_s = t_open = sim.time
         mon = DischargeMonitor(
-            t_open_s=t_open, clog_timeout_s=cfg.run.clog_timeout_s, time_limit_s=cfg.run.discharge_max_s
+            t_open_s=t_open,
+            clog_timeout_s=cfg.run.clog_timeout_s,
+            time_limit_s=cfg.run.discharge_max_s,
+            drained_rate_fraction=cfg.run.drained_rate_fraction,
         )
         prog.start("discharge", cfg.run.discharge_max_s)
         reinjector = _Reinjector(cfg, sim, geom) if cfg.run.reinject else None
@@ -286,6 +289,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             particles_in_silo=int(geom.in_silo(pos).sum()),
             mass_initial_kg=None if reinjector is not None else float(sum(pid_mass.values())),
             rule=rule,
+            drained_rate_fraction=cfg.run.drained_rate_fraction,
         )
         res.status = res.flow.status
         res.arch = _arch_summary(arch_samples, series, res.flow)

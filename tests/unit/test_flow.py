@@ -199,3 +199,76 @@ def test_monitor_matches_rule():
 def test_recent_rate():
     t = np.linspace(0, 1, 101)
     assert recent_rate(t, np.full(101, 2.0), 1.0, 0.5) == pytest.approx(100 * 2.0, rel=0.03)
+
+
+# ---- the trickle rule of "drained" ----------------------------------------------------------
+def _shoulder_stream(rng, t_end=6.0):
+    """A flat silo: steady 1000/s to 2 s, then ~2 % of the grains trickle off the floor
+    shoulders at 5/s (0.5 % of the steady rate) until t_end, with nothing left above the slot."""
+    return np.concatenate([poisson(rng, 1000, 0.0, 2.0), np.arange(2.1, t_end, 0.2)])
+
+
+def _monitor_stop(t, *, above_after, fraction=0.01, every=0.01, t_max=10.0, timeout=0.5):
+    """Drive a DischargeMonitor the way the run loop does (samples every ``every`` s): the
+    status and time it stops at. ``above_after``: grains above the slot are gone from then on."""
+    mon = DischargeMonitor(t_open_s=0.0, clog_timeout_s=timeout, time_limit_s=t_max, drained_rate_fraction=fraction)
+    k = 0
+    for i in range(1, int(round(t_max / every)) + 1):
+        now = i * every
+        while k < t.size and t[k] <= now:
+            mon.record(float(t[k]), 1)
+            k += 1
+        st = mon.check(now, particles_above_orifice=0 if now >= above_after else 5, particles_in_silo=40)
+        if st is not None:
+            return st, now
+    raise AssertionError("the monitor never stopped")
+
+
+def test_trickle_after_the_drain_is_drained():
+    rng = np.random.default_rng(11)
+    t = _shoulder_stream(rng)
+    # gaps of 0.2 s < clog_timeout_s: by the old rule this would run on to the time limit
+    assert run(t, t_end=6.0, above=0, drained_rate_fraction=0.0).status == "time_limit"
+    res = run(t, t_end=6.0, above=0)
+    assert res.status == "drained" and res.clog_time_s is None and res.has_rate
+    assert abs(res.particles_per_s - 1000) < 4 * res.particles_per_s_err
+    # with grains still above the slot it is not drained (the trickle may be a partial clog)
+    assert run(t, t_end=6.0, above=3).status == "time_limit"
+    # the online monitor stops as soon as the last clog_timeout_s holds < 1 % of the peak rate,
+    # and analyze_discharge at that time gives the same status
+    st, when = _monitor_stop(t, above_after=2.0)
+    assert st == "drained" and 2.0 < when < 2.6
+    assert run(t[t <= when], t_end=when, above=0).status == "drained"
+    # one sample earlier the same stream is still flowing by both rules
+    assert run(t[t <= when - 0.01], t_end=when - 0.01, above=0).status == "time_limit"
+
+
+def test_trickle_rule_threshold_and_rates():
+    from warpdem.measure.flow import trickle_rates
+
+    # ~909 grains/s to 1 s (spacing 1.1 ms: no event on a window edge), then three stragglers
+    t = np.concatenate([0.0011 * np.arange(1, 910), [1.2, 1.4, 1.6]])
+    peak, recent = trickle_rates(t, 1.85, 0.5)
+    assert peak == 455 / 0.5 and recent == 2 / 0.5  # 455 events span 0.4994 s; (1.35, 1.85]: 1.4, 1.6
+    assert trickle_rates(t, 0.1005, 0.5) == (91 / 0.5, 91 / 0.5)  # only events up to t_now count
+    # 4 grains/s vs a peak of 910/s: 0.44 %: drained at 1 %, not at 0.1 %
+    assert run(t, t_end=1.85, above=0).status == "drained"
+    assert run(t, t_end=1.85, above=0, drained_rate_fraction=0.001).status == "time_limit"
+    st, _ = _monitor_stop(t, above_after=1.0, fraction=0.001, t_max=3.0)
+    assert st == "drained"  # only once the 0.5 s gap after 1.6 s has passed (the gap rule)
+    # a steady stream with nothing above the slot (a transient) is not a trickle
+    rng = np.random.default_rng(12)
+    t2 = poisson(rng, 1000, 0.0, 3.0)
+    assert run(t2, t_end=2.5, above=0).status == "time_limit"
+
+
+def test_monitor_and_rule_agree_on_random_streams():
+    """Online and offline stop rules give the same status at the monitor's stop time."""
+    for seed in range(20):
+        rng = np.random.default_rng(100 + seed)
+        t_flow = rng.uniform(0.8, 3.0)
+        trickle = rng.uniform(0.5, 30.0)  # grains/s after the drain (0.05-3 % of 1000/s)
+        t = np.concatenate([poisson(rng, 1000, 0.0, t_flow), poisson(rng, trickle, t_flow, 8.0)])
+        st, when = _monitor_stop(t, above_after=t_flow, t_max=8.0)
+        res = run(t[t <= when], t_end=when, above=0 if when >= t_flow else 5)
+        assert res.status == st, (seed, st, when)

@@ -11,8 +11,15 @@ Status (:func:`analyze_discharge`; :class:`DischargeMonitor` applies the same ru
   reaches ``t_end_s`` with grains still above the orifice. The clog time is the last crossing
   before the gap (``t_open_s`` if none); later events are ignored. A clogged run reports the flow
   rate it had before the clog when that window is long enough, else no rate: never a rate of 0.
-* ``"drained"``: no grain left above the opening and the flow stopped (a final gap of at least
-  ``clog_timeout_s``, or nothing left in the silo).
+* ``"drained"``: no grain left above the opening and the flow stopped or dwindled to a trickle:
+  a final gap of at least ``clog_timeout_s``, or nothing left in the silo, or (the trickle rule)
+  the discharge rate over the last ``clog_timeout_s`` (grains crossing in ``(t - T, t]``, a full
+  window after ``t_open_s``) below ``drained_rate_fraction`` (default 0.01) times the steady
+  rate. The steady rate here is the peak rate over the same window length: the largest number of
+  grains that crossed in any ``(t_k - T, t_k]`` ending at an event ``t_k``, over ``T``. A
+  flat-bottomed silo keeps a few per cent of its grains on the floor shoulders beside the opening;
+  they roll off slowly, so without the trickle rule such a run would only end on the time limit.
+  ``drained_rate_fraction = 0`` switches the trickle rule off.
 * ``"time_limit"``: otherwise (the run was stopped while grains still flowed).
 
 Steady window ``[a, b]`` (the rule): ``a = t_open_s + skip_start_s`` skips the start transient;
@@ -40,6 +47,7 @@ a circular orifice has no length and reports the solid volume flux ``W / rho_s``
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -54,6 +62,7 @@ __all__ = [
     "find_clog",
     "DischargeMonitor",
     "recent_rate",
+    "trickle_rates",
 ]
 
 STATUSES = ("drained", "clogged", "time_limit")
@@ -164,6 +173,23 @@ def find_clog(
     return None
 
 
+def trickle_rates(times_s: np.ndarray, t_now_s: float, window_s: float) -> tuple[float, float]:
+    """``(peak, recent)`` rates [grains/s] for the trickle rule (module doc): ``peak`` = the
+    largest count of events in ``(t_k - T, t_k]`` over events ``t_k <= t_now_s``, ``recent`` =
+    the count in ``(t_now_s - T, t_now_s]``, both over ``T = window_s``. ``times_s`` sorted."""
+    t = times_s[times_s <= t_now_s]
+    if t.size == 0:
+        return 0.0, 0.0
+    k = np.arange(t.size)
+    peak = int(np.max(k - np.searchsorted(t, t - window_s, side="right") + 1))
+    recent = int(t.size - np.searchsorted(t, t_now_s - window_s, side="right"))
+    return peak / window_s, recent / window_s
+
+
+def _trickle(peak: float, recent: float, fraction: float) -> bool:
+    return peak > 0 and recent < fraction * peak
+
+
 def analyze_discharge(
     times_s: ArrayLike,
     masses_kg: ArrayLike,
@@ -177,13 +203,15 @@ def analyze_discharge(
     particles_in_silo: int | None = None,
     mass_initial_kg: float | None = None,
     rule: SteadyWindowRule | None = None,
+    drained_rate_fraction: float = 0.01,
 ) -> FlowResult:
     """Status, steady window and flow rate with its standard error (module doc for the rules).
 
     ``times_s``, ``masses_kg``: (n,) crossing times [s] and masses [kg] (any order);
     ``particles_above_orifice`` / ``particles_in_silo``: counts at ``t_end_s``;
     ``mass_initial_kg``: mass in the silo when the gate opened (None: no drain cut);
-    ``length_m``: per-length normalisation (2D thickness, 3D slot depth; None for a circle)."""
+    ``length_m``: per-length normalisation (2D thickness, 3D slot depth; None for a circle);
+    ``drained_rate_fraction``: the trickle rule's fraction of the steady rate (0: off)."""
     rule = rule or SteadyWindowRule()
     t = np.asarray(times_s, dtype=np.float64).reshape(-1)
     m = np.asarray(masses_kg, dtype=np.float64).reshape(-1)
@@ -207,6 +235,8 @@ def analyze_discharge(
     else:
         final_gap = t_end_s - (t[-1] if t.size else t_open_s)
         flow_stopped = final_gap >= clog_timeout_s or particles_in_silo == 0
+        if not flow_stopped and t_end_s - t_open_s >= clog_timeout_s:
+            flow_stopped = _trickle(*trickle_rates(t, t_end_s, clog_timeout_s), drained_rate_fraction)
         status = "drained" if (particles_above_orifice == 0 and flow_stopped) else "time_limit"
         t_stop = t_end_s
 
@@ -294,18 +324,35 @@ class DischargeMonitor:
     Call :meth:`record` with the crossings of each step and :meth:`check` whenever convenient;
     ``check`` returns a status when the run should stop, else None."""
 
-    def __init__(self, *, t_open_s: float, clog_timeout_s: float, time_limit_s: float) -> None:
+    def __init__(
+        self, *, t_open_s: float, clog_timeout_s: float, time_limit_s: float, drained_rate_fraction: float = 0.01
+    ) -> None:
         self.t_open_s = float(t_open_s)
         self.clog_timeout_s = float(clog_timeout_s)
         self.time_limit_s = float(time_limit_s)
+        self.drained_rate_fraction = float(drained_rate_fraction)
         self.last_crossing_s: float | None = None
         self.crossings = 0
+        self._window: deque[float] = deque()  # crossing times in (last - T, last]
+        self.peak_count = 0  #: the most crossings in any (t_k - T, t_k] so far
 
     def record(self, t_s: float, n_crossed: int) -> None:
-        """``n_crossed`` grains crossed the orifice at time ``t_s`` [s]."""
+        """``n_crossed`` grains crossed the orifice at time ``t_s`` [s] (calls in time order)."""
         if n_crossed > 0:
+            t = float(t_s)
             self.crossings += int(n_crossed)
-            self.last_crossing_s = float(t_s)
+            self.last_crossing_s = t
+            w = self._window
+            w.extend([t] * int(n_crossed))
+            while w[0] <= t - self.clog_timeout_s:
+                w.popleft()
+            self.peak_count = max(self.peak_count, len(w))
+
+    def rates(self, t_s: float) -> tuple[float, float]:
+        """``(peak, recent)`` rates [grains/s] of the trickle rule at ``t_s`` (:func:`trickle_rates`)."""
+        T = self.clog_timeout_s
+        recent = sum(1 for x in self._window if x > t_s - T)
+        return self.peak_count / T, recent / T
 
     @property
     def quiet_since_s(self) -> float:
@@ -317,6 +364,12 @@ class DischargeMonitor:
             return "drained"
         if t_s - self.quiet_since_s >= self.clog_timeout_s:
             return "clogged" if particles_above_orifice > 0 else "drained"
+        if (
+            particles_above_orifice == 0
+            and t_s - self.t_open_s >= self.clog_timeout_s
+            and _trickle(*self.rates(t_s), self.drained_rate_fraction)
+        ):
+            return "drained"
         if t_s - self.t_open_s >= self.time_limit_s:
             return "time_limit"
         return None
