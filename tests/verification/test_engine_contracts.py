@@ -22,7 +22,7 @@ from tests.verification.helpers import (
 from warpdem.engine import SceneError, SimulationError
 
 
-def _pile(dim: int, n: int, mu: float, walls: bool, seed: int = 1):
+def _pile(dim: int, n: int, mu: float, walls: bool, seed: int = 1, zeta: float = 0.3, zeta_t: float = 0.0):
     """n polydisperse particles (r in [0.8, 1.2] mm) on a loose lattice in a 20 mm wide box, gravity."""
     lo = np.zeros(dim)
     hi = np.full(dim, 0.02)
@@ -30,7 +30,8 @@ def _pile(dim: int, n: int, mu: float, walls: bool, seed: int = 1):
     x, r = lattice_polydisperse(dim, n, lo, hi, 0.8e-3, 1.2e-3, seed)
     w = (box_2d(lo, hi) if dim == 2 else box_3d_planes(lo, hi)) if walls else ()
     kn = 2.5e5 if dim == 2 else 333.0
-    sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(kn, 0.3, mu), domain=domain(lo - 0.01, hi + 0.01),
+    sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(kn, zeta, mu, zeta_t=zeta_t),
+               domain=domain(lo - 0.01, hi + 0.01),
                walls=w)
     return sc, x
 
@@ -72,7 +73,7 @@ def test_no_walls_launches_no_wall_kernel(device, dim):
 
 # ----------------------------------------------------------------------------- time step guard
 def test_time_step_above_stability_limit_is_refused(device):
-    sc, x = _pile(2, 20, 0.4, True)
+    sc, x = _pile(2, 20, 0.4, True, zeta=0.0)
     m = sc.mass.min()
     k = int(np.argmin(sc.mass))
     r, inertia = sc.radius[k], sc.inertia[k]
@@ -87,6 +88,28 @@ def test_time_step_above_stability_limit_is_refused(device):
     ok = Simulation(sc, x, device=device, dt=0.99 * limit)
     assert ok.dt == 0.99 * limit and ok.dt_critical == pytest.approx(limit, rel=1e-12)
     assert Simulation(sc, x, device=device, dt=1.01 * limit, allow_unstable_dt=True).dt == 1.01 * limit
+
+
+def test_time_step_above_damped_stability_limit_is_refused(device):
+    """Dashpots lower the stable step (explicit velocity estimate, warpdem.engine.laws): the limit is
+    min over the damped modes of stable_omega_dt(zeta)/omega; the tangential mode's ratio carries
+    the spin factor sqrt(m (1/m + r^2/I))."""
+    from warpdem.engine.laws import stable_omega_dt
+
+    sc, x = _pile(2, 20, 0.4, True, zeta=0.3, zeta_t=0.5)
+    m = sc.mass.min()
+    k = int(np.argmin(sc.mass))
+    rot = 1 / m + sc.radius[k] ** 2 / sc.inertia[k]
+    c = sc.contact
+    zt = 0.5 * math.sqrt(rot * m)
+    modes = [(2 * c.kn / m, 0.3), (c.kn / m, 0.3), (2 * c.kt * rot, zt), (c.kt * rot, zt)]
+    limit = min(stable_omega_dt(z) / math.sqrt(w2) for w2, z in modes)
+    assert math.isclose(sc.damped_time_step_limit(), limit, rel_tol=1e-12)
+    assert limit < sc.critical_time_step()
+    assert stable_omega_dt(0.0) == 2.0 and stable_omega_dt(0.7) == pytest.approx(0.641, abs=2e-3)
+    with pytest.raises(SceneError, match=f"{limit:.4g}"):
+        Simulation(sc, x, device=device, dt=1.01 * limit)
+    assert Simulation(sc, x, device=device, dt=0.99 * limit).dt_damped_limit == pytest.approx(limit, rel=1e-12)
 
 
 # ----------------------------------------------------------------------------- removal

@@ -14,16 +14,16 @@ t_o = t_e + delta(t_e)/(e v_0) for the clipped law (closed forms in helpers.py).
 resolves the force-carrying time of the pair: dt = t_c/N unclipped, t_e/N clipped (t_e < t_o);
 the wall impacts (m_eff = m) last sqrt 2 longer.
 
-Method. Leapfrog is second order for the spring, but (i) the dashpot sees v_{n+1/2} at
-x_{n+1} (half a step old) and (ii) the dashpot force jumps from 0 to c v_0 when the contact
-starts between two steps; both are O(zeta omega0 dt) errors. (ii) depends on the onset phase
-phi as (phi - 1/2) and cancels in the mean over the K equispaced phases; (i) does not and makes
-the phase-mean error first order in dt. So:
-  * the issue's target, every single impact within 0.5 % at dt = t_c/50, holds for zeta = 0 and
-    is not met for zeta > 0 (xfail, strict, with the measured numbers);
-  * the phase-mean errors converge at first order (zeta > 0) or second order (zeta = 0), and the
-    Richardson extrapolation 2 q(dt/2) - q(dt) (which removes the O(dt) term, leaving
-    O((zeta omega0 dt)^2) <= 2e-3 at t_c/50 for zeta <= 0.8) is within the 0.5 % target.
+Method. Leapfrog is second order for the spring. A naive dashpot adds two first-order errors,
+O(zeta omega0 dt): it sees v_{n+1/2} at x_{n+1} (half a step old), and its force jumps from 0 to
+c v_0 when the contact starts between two steps (and off when an unclipped contact ends). The
+engine removes both (warpdem.engine.laws: the estimate v_{n+1/2} + dt/2 a_n of v_{n+1} for the
+dashpot, and the dashpot scaled by the fraction of the kick window during which the overlap
+exists), so every impact's error converges at second order (halving dt divides it by ~4), and
+the issue's target, every single impact within 0.5 % at dt = t_c/50, holds for every case but the
+unclipped zeta = 0.7 (e 7.5e-3: strict xfail). Measured worst at t_c/50 (CPU float64, 2D = 3D),
+before -> after: unclipped e 9.9e-3 -> 6.2e-4 (zeta 0.1), 8.9e-2 -> 4.9e-3 (0.5), 0.19 -> 7.5e-3
+(0.7), t_c <= 1.3e-2 -> 3.5e-3; clipped e 5.3e-2 -> 1.9e-3, t_o 1.3e-2 -> 1.0e-3 (zeta <= 0.8).
 """
 
 from __future__ import annotations
@@ -138,23 +138,18 @@ def _cases():
                 yield dim, clip, z
 
 
-# measured worst single-impact error at dt = t_c/50 (CPU, float64; identical in 2D and 3D)
-_TC50_MEASURED = {
-    (False, 0.1): "e 9.9e-3", (False, 0.3): "e 2.9e-2", (False, 0.5): "e 8.9e-2", (False, 0.7): "e 1.9e-1",
-    (True, 0.1): "e 6.1e-3", (True, 0.3): "e 2.0e-2, t_o 7.7e-3", (True, 0.5): "e 3.4e-2, t_o 1.1e-2",
-    (True, 0.7): "e 4.7e-2, t_o 1.3e-2", (True, 0.8): "e 5.3e-2, t_o 1.3e-2",
-}
+_CASE_PARAMS = [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c[2]}") for c in _cases()]
 
 
 def _tc50_params():
     for dim, clip, z in _cases():
         marks = ()
-        if z > 0:
+        if not clip and z >= 0.7:
             marks = pytest.mark.xfail(
                 strict=True,
-                reason=f"target not met: worst single impact {_TC50_MEASURED[(clip, z)]} at t_c/50. "
-                "Dashpot sees v_{n+1/2} (first order, effective zeta ~ zeta (1 + beta dt/2)) and the "
-                "dashpot force jumps on at contact onset (error ~ beta dt (phi - 1/2)).",
+                reason="target not met: worst single impact e 7.5e-3 (t_c 3.5e-3) at t_c/50: the O(dt^2) "
+                "error of the dashpot's velocity estimate v_{n+1/2} + dt/2 a_n (dt^2/2 da/dt; a third-order "
+                "estimate gives 1.3e-3 but lowers the damped stable step by 40 %, see warpdem.engine.laws)",
             )
         yield pytest.param(dim, clip, z, marks=marks, id=f"{dim}d-{'clip' if clip else 'noclip'}-z{z}")
 
@@ -164,27 +159,22 @@ def test_normal_impact_within_half_percent_at_tc_over_50(device, dim, clip, zeta
     err = impact_errors(device, dim, clip, zeta, 50)
     for key, rel in err.items():
         # issue target: every impact's e and contact duration within 0.5 % at dt = t_c/50
+        # (measured worst, CPU float64, 2D = 3D: unclipped 4.9e-3 at zeta = 0.5; clipped 1.9e-3)
         assert np.max(np.abs(rel)) <= 5e-3, f"{key}: worst relative error {np.max(np.abs(rel)):.3g}"
 
 
-@pytest.mark.parametrize(
-    "dim,clip,zeta",
-    [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c[2]}") for c in _cases()],
-)
-def test_normal_impact_converges_to_closed_form(device, dim, clip, zeta):
+@pytest.mark.parametrize("dim,clip,zeta", _CASE_PARAMS)
+def test_normal_impact_converges_at_second_order(device, dim, clip, zeta):
     coarse = impact_errors(device, dim, clip, zeta, 50)
     fine = impact_errors(device, dim, clip, zeta, 100)
     for key in coarse:
-        e1, e2 = float(np.mean(coarse[key])), float(np.mean(fine[key]))
-        # Richardson: 2 q(dt/2) - q(dt) cancels the O(zeta omega0 dt) term; the rest is
-        # O((zeta omega0 dt)^2) <= 2e-3 at t_c/50, so the closed form must hold to the 0.5 % target
-        assert abs(2 * e2 - e1) <= 5e-3, f"{key}: extrapolated error {2 * e2 - e1:.3g} (dt: {e1:.3g}, dt/2: {e2:.3g})"
-        # order: where the error is well above the O(dt^2) floor (<= 2e-4 measured at zeta = 0),
-        # halving dt halves it (first order: ratio 1/2 + O(dt)); zeta = 0 is second order (1/4)
-        if abs(e1) >= 1e-3:
-            assert 0.35 <= e2 / e1 <= 0.65, f"{key}: not first order: {e1:.3g} -> {e2:.3g}"
-        if zeta == 0.0 and abs(e1) >= 2e-5:
-            assert 0.15 <= e2 / e1 <= 0.35, f"{key}: not second order: {e1:.3g} -> {e2:.3g}"
+        e1, e2 = float(np.max(np.abs(coarse[key]))), float(np.max(np.abs(fine[key])))
+        # second order for every zeta (dashpot scheme of warpdem.engine.laws): halving dt divides the
+        # worst error by ~4 (first order would be ~0.5) where the leading term dominates; below
+        # ~1.5e-4 the O(dt^2) and O(dt^3) terms of either sign mix
+        if e1 >= 1.5e-4:
+            assert e2 <= 0.4 * e1, f"{key}: not second order: {e1:.3g} -> {e2:.3g}"
+        assert e2 <= 2.5e-3, f"{key}: worst error {e2:.3g} at t_c/100"
 
 
 @pytest.mark.parametrize("clip", [False, True], ids=["noclip", "clip"])
@@ -216,7 +206,7 @@ def test_normal_force_convention_from_contacts(device, clip):
             n_overlap += 1
             n_force += int(c["fn"][0] > 0)
             fn_min = min(fn_min, float(c["fn"][0]))
-    # step counts resolve durations to +-1 step, plus the first-order error (<= 1.1 % = 0.6 step)
+    # step counts resolve durations to +-1 step (the integration error is < 0.1 % = 0.05 step)
     assert abs(n_overlap - t_overlap / dt) <= 2, (n_overlap, t_overlap / dt)
     if clip:
         assert fn_min >= 0.0
@@ -234,8 +224,7 @@ def test_normal_force_convention_from_contacts(device, clip):
     [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c[2]}") for c in _cases()],
 )
 def test_normal_impact_within_half_percent_at_fine_dt(device, dim, clip, zeta):
-    """Where the single-impact target is met: the worst error at t_c/50 is ~0.19 zeta (unclipped)
-    and ~0.07 zeta (clipped), first order in dt, so dt = t_c/3200 brings every case under 0.5 %."""
+    """Converged: at dt = t_c/3200 the second-order error is ~1e-6, far under the 0.5 % target."""
     err = impact_errors(device, dim, clip, zeta, 3200)
     for key, rel in err.items():
         assert np.max(np.abs(rel)) <= 5e-3, f"{key}: worst relative error {np.max(np.abs(rel)):.3g}"

@@ -12,6 +12,10 @@ The force kernel calls one whole-contact law function (``response``, today
 returns the normal and tangential force, the new tangential history, the dissipative
 part and the books' terms; the kernel only does the geometry (normal, overlap, branch
 vectors, m_eff) before it and the scatter (forces, torques, books, stores) after it.
+With damping (``Features.damping``, else compiled out) ``integrate`` also writes the
+dashpots' velocity estimate (vd, wd), and the force kernel gives contacts within
+|vn| dt/2 of touching their share of the dashpot (``laws.linear_window``); the scheme
+and its order are in :mod:`warpdem.engine.laws`.
 Arrays a variant does not use are passed as empty arrays and never touched.
 
 Layout (structure of arrays, particles sorted by cell at every neighbour rebuild):
@@ -41,7 +45,8 @@ def _kernel(fn, name: str):
 def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
-    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping)
+    damped = feat.damping
+    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped)
     response = laws.linear_response  # the contact law of every pair and wall contact
     vec = laws.vec
     spin_t = scalar if dim == 2 else vec
@@ -214,9 +219,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         tdt: wp.array(dtype=spin_t),
         e_damp: wp.array(dtype=wp.float64),
         e_fric: wp.array(dtype=wp.float64),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
-        x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. Zeroes f (and torque) for the next
+        x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
+        dashpots' velocity estimate vd = v~_{n+1} (and wd for the spin when the tangential
+        dashpot is on; error O(dt^2), see laws). Zeroes f (and torque) for the next
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
         one, removes particles that leave the domain along a non-periodic axis.
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
@@ -229,11 +238,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
         x_old = x[i]
         xi = x_old + dt * vi
+        if wp.static(damped):
+            vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
         f[i] = vec()
         if wp.static(friction):
             wi = w[i] + dt * inv_i[i] * tq[i]
+            if wp.static(tdamp):
+                wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
             w[i] = wi
             tq[i] = zero_spin()
             if wp.static(energy):
@@ -376,6 +389,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         e_fric2: wp.array(dtype=wp.float64),
         x_ref: wp.array(dtype=vec),
         dead: wp.array(dtype=wp.int32),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
+        vd2: wp.array(dtype=vec),
+        wd2: wp.array(dtype=spin_t),
     ):
         """Gather every per-particle array into cell order (new k <- old perm[k])."""
         k = wp.tid()
@@ -396,6 +413,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             e_damp2[k] = e_damp[o]
             if wp.static(friction):
                 e_fric2[k] = e_fric[o]
+        if wp.static(damped):
+            vd2[k] = vd[o]
+            if wp.static(tdamp):
+                wd2[k] = wd[o]
 
     def pair_search(
         n: int,
@@ -613,6 +634,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             fd: wp.array(dtype=vec),
             fdt: wp.array(dtype=vec),
             tdt: wp.array(dtype=spin_t),
+            # dashpot velocity estimates v~_{n+1} (damping; see laws)
+            vd: wp.array(dtype=vec),
+            wd: wp.array(dtype=spin_t),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -624,6 +648,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             -F_t . v_t dt - d(kt |xi|^2 / 2) (sliding and tangential dashpot), with the work
             terms taken at the step-centred velocity: half here with v_{n-1/2}, half in the
             next ``integrate`` with v_{n+1/2} (fd, fdt, tdt carry the forces there).
+            With damping the dashpots see v~_{n+1} (vd, wd), and a contact whose overlap
+            forms or ends within the kick window (|delta| < |vn| dt/2) gets the window's
+            share of the dashpot, also on the non-overlapping side (``laws.linear_window``).
             """
             i = wp.tid()
             if i >= n:
@@ -635,6 +662,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             wi = zero_spin()
             if wp.static(friction):
                 wi = w[i]
+            vdi = vec()
+            wdi = zero_spin()
+            if wp.static(damped):
+                vdi = vd[i]
+                if wp.static(tdamp):
+                    wdi = wd[i]
             fi = vec()
             ti = zero_spin()
             ed = wp.float64(0.0)
@@ -657,6 +690,23 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(store):
                         c_delta[c] = scalar(0.0)
                         c_fn[c] = scalar(0.0)
+                    if wp.static(damped):
+                        if dist2 > scalar(0.0):
+                            # overlap forming or just ended within the kick window: its dashpot share
+                            dist = wp.sqrt(dist2)
+                            nrm = d / dist
+                            m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                            fn, ed_c = laws.linear_window(
+                                rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
+                            )
+                            if fn != scalar(0.0):
+                                force = fn * nrm
+                                fi += force
+                                wp.atomic_sub(f, j, force)
+                                if wp.static(energy):
+                                    ed += ed_c
+                                    fdi += force
+                                    wp.atomic_sub(fd, j, force)
                     continue
                 dist = wp.sqrt(dist2)
                 nrm = d / dist
@@ -669,8 +719,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 if wp.static(friction):
                     vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
                     h_old = hist[c]
+                vrel_d = vrel
+                if wp.static(damped):
+                    vrel_d = vdi - vd[j]
+                    if wp.static(tdamp):
+                        vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
                 fn, ft, h, fnd, ed_c, ef_c, e_el = response(
-                    delta, nrm, vrel, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
+                    delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
                 )
                 force = fn * nrm
                 if wp.static(energy):
@@ -712,11 +767,30 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if wp.static(store):
                             cw_delta[c] = scalar(0.0)
                             cw_fn[c] = scalar(0.0)
+                        if wp.static(damped):
+                            if active[code] != 0:
+                                fn, ed_c = laws.linear_window(
+                                    delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
+                                    scalar(1.0) / mi_inv, dt,
+                                )
+                                if fn != scalar(0.0):
+                                    force = fn * nrm
+                                    fi += force
+                                    if wp.static(energy):
+                                        ed += ed_c
+                                        fdi += force
+                                    if wp.static(store):
+                                        wp.atomic_sub(wall_force, code, force)
                         continue
                     # the wall: a rigid body of zero radius and infinite mass
                     m_eff = scalar(1.0) / mi_inv
                     ci = -(ri - scalar(0.5) * delta) * nrm
                     vrel = vi
+                    vrel_d = vi
+                    if wp.static(damped):
+                        vrel_d = vdi
+                        if wp.static(tdamp):
+                            vrel_d = vrel_d + laws.spin_velocity(wdi, ci)
                     h_old = vec()
                     ktw = scalar(0.0)
                     ztw = scalar(0.0)
@@ -729,7 +803,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if wp.static(tdamp):
                             ztw = w_zt[code]
                     fn, ft, h, fnd, ed_c, ef_c, e_el = response(
-                        delta, nrm, vrel, h_old, w_kn[code], ktw, w_zn[code], ztw, muw, m_eff, ri, dt
+                        delta, nrm, vrel, vrel_d, h_old, w_kn[code], ktw, w_zn[code], ztw, muw, m_eff, ri, dt
                     )
                     force = fn * nrm
                     if wp.static(energy):

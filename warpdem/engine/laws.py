@@ -6,6 +6,42 @@ compiles for float32 and float64). Kernels only gather inputs, call these laws a
 scatter the results; a new law (Hertz-Mindlin, rolling resistance) is a new function
 selected at codegen by ``wp.static``, not a rewrite of the kernels.
 
+Dashpot time discretisation (compiled in only when a scene has damping, ``damping``).
+The integrator is a leapfrog: the force at x_{n+1} is applied over the kick window
+[t_{n+1/2}, t_{n+3/2}]. Two first-order errors of a naive dashpot (both O(zeta omega0 dt)
+in the restitution and the contact duration) are removed:
+
+(a) velocity: the dashpot sees an estimate of v_{n+1}, not the half-step v_{n+1/2}:
+    v~_{n+1} = v_{n+1/2} + dt/2 a_n (spin likewise where the tangential dashpot needs it),
+    computed by ``integrate`` from the acceleration it already reads, stored in one
+    per-particle array. Its error is dt/2 (a_{n+1} - a_n) = O(dt^2), so the dashpot force
+    is second-order accurate. (A third-order estimate, + 3/8 dt (a_n - a_{n-1}), brings e
+    at zeta = 0.7, t_c/50 from 0.75 % to 0.13 % but cuts the damped stable step by another
+    40 % (0.39 vs 0.64 at zeta = 0.7): a dense packing at zeta = 0.9, dt_fraction 0.2 then
+    no longer settles; not used.)
+    (``vrel_d`` below; ``vrel`` stays v_{n+1/2}: it drives the tangential spring, which
+    must move with the drift x_{n+1} - x_n = dt v_{n+1/2}, and it books the work.)
+    Being explicit, the estimate lowers the stable step of a damped mode:
+    omega0 dt <= :func:`stable_omega_dt` (zeta) (2 undamped, 0.64 at zeta = 0.7; the dashpot
+    at v_{n+1/2} had 1.04), checked by
+    the Simulation (``Scene.damped_time_step_limit``); the default omega0 dt is 0.1.
+(b) onset and separation: the dashpot force jumps (0 <-> c |vn|) where the overlap
+    crosses zero, at a random phase inside the step. With the overlap extrapolated
+    linearly over the window, delta(t) = delta - vn_d (t - t_{n+1}), the contact exists
+    for the fraction f = clamp((delta / |vn_d| + dt/2) / dt, 0, 1) of it; the dashpot
+    (normal and tangential) is scaled by f. f < 1 only where |delta| < |vn_d| dt/2: the
+    last step before an overlap forms or first one after it ends (``linear_window``:
+    dashpot only, no spring, no history) and the first/last step with overlap. The
+    window's dashpot impulse is then exact to O(dt^2) per event instead of O(dt).
+The spring needs neither (its force is continuous at onset; leapfrog is second order for
+it), nor does the clipped force at t_e (it goes to zero continuously). Net effect: the
+whole scheme is second order in dt for every zeta; measured at dt = t_c/50 (worst single
+impact, tests/verification/test_normal_impact.py): clipped e within 1.9e-3 and t_o within
+1.0e-3 for zeta <= 0.8 (were 5.3e-2, 1.3e-2); unclipped e within 4.9e-3 for zeta <= 0.5 and
+7.5e-3 at zeta = 0.7 (were 8.9e-2, 0.19), t_c within 3.5e-3.
+The energy books are unaffected by the choice: they take the work of the force actually
+applied at the step-centred velocity.
+
 Sign conventions (all laws): ``n`` is the unit contact normal pointing from body j to
 body i; ``delta > 0`` is the overlap [m]; ``vn = dot(v_rel, n)`` with
 ``v_rel = v_contact_i - v_contact_j`` (so ``vn < 0`` while approaching); forces are the
@@ -15,12 +51,52 @@ forces ON body i [N].
 import functools
 from types import SimpleNamespace
 
+import numpy as np
 import warp as wp
+
+
+@functools.lru_cache(maxsize=256)
+def stable_omega_dt(zeta: float) -> float:
+    """Largest omega0 dt for which the leapfrog with this module's dashpot scheme is stable on
+    one spring-dashpot mode of damping ratio ``zeta`` (omega0 = sqrt(k/m_eff)): the spectral
+    radius of the step's amplification matrix on (x, v_{n-1/2}, a_n) stays <= 1.
+    2 for zeta = 0 (the undamped leapfrog); 1.64, 1.13, 0.83, 0.64, 0.52 at zeta = 0.1, 0.3,
+    0.5, 0.7, 0.9 (the price of the explicit velocity estimate; the default
+    dt = 0.05 * 2/omega_max is omega0 dt <= 0.1)."""
+    if zeta <= 0.0:
+        return 2.0
+
+    def radius(w: float) -> float:
+        k, c = w * w, 2.0 * zeta * w
+        a = np.zeros((3, 3))  # units dt = 1; rows: x_{n+1}, v_{n+1/2}, a_{n+1}
+        a[1] = (0.0, 1.0, 1.0)  # v_{n+1/2} = v_{n-1/2} + dt a_n
+        a[0] = (1.0, 1.0, 1.0)  # x_{n+1} = x_n + dt v_{n+1/2}
+        vd = np.array((0.0, 1.0, 1.5))  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+        a[2] = -k * a[0] - c * vd  # a_{n+1} = -omega0^2 x_{n+1} - 2 zeta omega0 v~_{n+1}
+        return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+    lo, hi = 0.0, 2.0
+    for w in np.linspace(0.01, 2.0, 200):  # first unstable point on a grid, then bisect
+        if radius(float(w)) > 1.0 + 1e-9:
+            hi = float(w)
+            break
+        lo = float(w)
+    else:
+        return 2.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if radius(mid) <= 1.0 + 1e-9 else (lo, mid)
+    return lo
 
 
 @functools.cache
 def make_laws(
-    dim: int, scalar: type, clip_normal: bool, friction: bool = False, tangential_damping: bool = False
+    dim: int,
+    scalar: type,
+    clip_normal: bool,
+    friction: bool = False,
+    tangential_damping: bool = False,
+    damping: bool = False,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -28,7 +104,9 @@ def make_laws(
     ``rotate_history``, ``linear_tangential``, the whole-contact law ``linear_response``
     (what the force kernel calls for pair and wall contacts alike) and the
     dimension-specific kinematics ``spin_velocity`` (omega x r) and ``moment`` (r x F).
-    ``friction``/``tangential_damping`` compile the tangential terms in or out.
+    ``friction``/``tangential_damping`` compile the tangential terms in or out;
+    ``damping`` (any dashpot in the scene) compiles in the dashpot scheme of the module
+    doc (``window_fraction``, ``linear_window``, the v~_{n+1} input of the response).
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -105,10 +183,37 @@ def make_laws(
             return wp.cross(r, f)
 
     @wp.func
+    def window_fraction(delta: scalar, vn_d: scalar, dt: scalar):
+        """Fraction of the kick window [t - dt/2, t + dt/2] during which the linearly
+        extrapolated overlap delta - vn_d (t' - t) is positive:
+        clamp((delta/|vn_d| + dt/2)/dt, 0, 1) (1 unless |delta| < |vn_d| dt/2)."""
+        s = wp.abs(vn_d) * dt * scalar(0.5)
+        frac = scalar(1.0)
+        if delta < s:
+            frac = scalar(0.0)
+            if delta > -s:
+                frac = (delta + s) / (scalar(2.0) * s)
+        return frac
+
+    @wp.func
+    def linear_window(delta: scalar, vn: scalar, vn_d: scalar, kn: scalar, zn: scalar, m_eff: scalar, dt: scalar):
+        """Dashpot of a contact that is not overlapping at this step (``delta <= 0``) but
+        whose overlap forms or ends inside the kick window (scheme (b) of the module doc):
+        F_n = -f c_n vn_d (clipped at zero: only the approach side pushes), no spring, no
+        tangential force. ``vn``: v_{n+1/2} normal velocity (books), ``vn_d``: v~_{n+1}.
+        Returns (F_n [N] along n, its half of the damping book [J, float64])."""
+        frac = window_fraction(delta, vn_d, dt)
+        fn = scalar(0.0)
+        if frac > scalar(0.0):
+            fn = linear_normal(scalar(0.0), vn_d, kn, frac * damping_coefficient(zn, kn, m_eff))
+        return fn, wp.float64(-fn * vn * scalar(0.5) * dt)
+
+    @wp.func
     def linear_response(
         delta: scalar,
         nrm: vec,
         vrel: vec,
+        vrel_d: vec,
         hist: vec,
         kn: scalar,
         kt: scalar,
@@ -124,7 +229,9 @@ def make_laws(
 
         Inputs: unit normal ``nrm`` (from the other body to this one); ``vrel``: relative
         contact-point velocity at the half step v_{n+1/2} [m/s] (spin included with
-        friction); ``hist``: tangential spring before this step [m]; law parameters kn, kt
+        friction): tangential spring increment and books; ``vrel_d``: the same at the
+        estimate v~_{n+1} (with ``damping``; read only by the dashpots); ``hist``:
+        tangential spring before this step [m]; law parameters kn, kt
         [N/m], zn, zt (damping ratios), mu; ``m_eff`` [kg]; ``r_eff`` [m] (effective radius,
         unused by the linear law; curvature-dependent laws such as Hertz need it); ``dt`` [s].
 
@@ -136,7 +243,13 @@ def make_laws(
         """
         vn = wp.dot(vrel, nrm)
         cn = damping_coefficient(zn, kn, m_eff)
-        fn = linear_normal(delta, vn, kn, cn)
+        vn_d = vn
+        frac = scalar(1.0)
+        if wp.static(damping):
+            vn_d = wp.dot(vrel_d, nrm)
+            frac = window_fraction(delta, vn_d, dt)
+            cn = frac * cn
+        fn = linear_normal(delta, vn_d, kn, cn)
         fnd = fn - kn * delta
         ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
         ft = vec()
@@ -147,9 +260,11 @@ def make_laws(
             vt = vrel - vn * nrm
             h = rotate_history(hist, nrm) + vt * dt
             ct = scalar(0.0)
+            vt_d = vt
             if wp.static(tangential_damping):
-                ct = damping_coefficient(zt, kt, m_eff)
-            ft, h = linear_tangential(h, vt, kt, ct, mu, fn)
+                ct = frac * damping_coefficient(zt, kt, m_eff)
+                vt_d = vrel_d - vn_d * nrm
+            ft, h = linear_tangential(h, vt_d, kt, ct, mu, fn)
             ef = wp.float64(-wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(hist, hist)))
             e_el += scalar(0.5) * kt * wp.dot(h, h)
         return fn, ft, h, fnd, ed, ef, e_el
@@ -157,6 +272,8 @@ def make_laws(
     return SimpleNamespace(
         vec=vec,
         linear_response=linear_response,
+        linear_window=linear_window,
+        window_fraction=window_fraction,
         damping_coefficient=damping_coefficient,
         linear_normal=linear_normal,
         rotate_history=rotate_history,

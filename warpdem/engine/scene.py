@@ -134,6 +134,13 @@ class Scene:
         laws = [self.contact] + [self.wall_contact(w) for w in self.walls]
         return self.friction and any(c.tangential_damping_ratio > 0 for c in laws)
 
+    @property
+    def damping(self) -> bool:
+        """True when any contact law has a dashpot (normal, or tangential with friction):
+        then the dashpot scheme (velocity estimate, onset window) is compiled in."""
+        laws = [self.contact] + [self.wall_contact(w) for w in self.walls]
+        return any(c.damping_ratio > 0 for c in laws) or self.tangential_damping
+
     def critical_time_step(self) -> float:
         """Stability limit 2/omega_max [s] of the explicit (leapfrog) integrator.
 
@@ -160,6 +167,28 @@ class Scene:
                 w2.append(cw.kt * rot)
         return 2.0 / math.sqrt(max(w2))
 
+    def damped_time_step_limit(self) -> float:
+        """Stability limit [s] of the integrator with the dashpot scheme (see
+        :mod:`warpdem.engine.laws`): min over the damped modes of the lightest particle of
+        ``stable_omega_dt(zeta_mode) / omega_mode`` (inf without dashpots). Modes as in
+        :meth:`critical_time_step`; the tangential mode's damping ratio is
+        zeta_t sqrt(m (1/m + r^2/I)) (the spin makes the mode lighter). Below
+        :meth:`critical_time_step` only for strong damping or dt near the undamped limit."""
+        from warpdem.engine.laws import stable_omega_dt
+
+        if self.count == 0 or not self.damping:
+            return math.inf
+        m = self.mass
+        k = int(np.argmin(m))
+        m0, r0, i0 = float(m[k]), float(self.radius[k]), float(self.inertia[k])
+        rot = 1.0 / m0 + r0 * r0 / i0
+        modes = []  # (omega^2, zeta)
+        for c, pair in [(self.contact, True)] + [(self.wall_contact(w), False) for w in self.walls]:
+            modes.append(((2.0 if pair else 1.0) * c.kn / m0, c.damping_ratio))
+            if c.friction > 0 and c.tangential_damping_ratio > 0:
+                modes.append(((2.0 if pair else 1.0) * c.kt * rot, c.tangential_damping_ratio * math.sqrt(rot * m0)))
+        return min(stable_omega_dt(z) / math.sqrt(w2) for w2, z in modes if z > 0)
+
 
 @dataclass(frozen=True)
 class Features:
@@ -170,6 +199,7 @@ class Features:
     precision: str  # "float32" | "float64"
     friction: bool
     tangential_damping: bool
+    damping: bool
     clip_normal: bool
     segments: bool
     planes: bool
@@ -195,6 +225,7 @@ class Features:
             precision=precision,
             friction=scene.friction,
             tangential_damping=scene.tangential_damping,
+            damping=scene.damping,
             clip_normal=bool(scene.clip_normal),
             segments=any(isinstance(w, Segment) for w in scene.walls),
             planes=any(isinstance(w, Plane) for w in scene.walls),

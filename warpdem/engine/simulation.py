@@ -12,8 +12,11 @@ One step (``advance``), in order:
 4. ``forces``: contact forces at x_{n+1} (the ``store`` variant on output steps also
    writes per-contact overlap/forces/normals, wall reactions and elastic energy).
 
-The integrator is second-order for conservative forces; the dashpots see v_{n+1/2}
-(first-order in their dt error, as in LIGGGHTS' velocity Verlet). Velocities reported by
+The integrator is second order in dt, dashpots included: they see an O(dt^2) estimate of
+v_{n+1} (v_{n+1/2} + dt/2 a_n) instead of v_{n+1/2}, and a contact whose overlap starts or
+ends inside a step gets the dashpot impulse of the part of the step it exists (see
+:mod:`warpdem.engine.laws`; the explicit estimate lowers the stable dt of strongly damped
+contacts, ``dt_damped_limit``, checked like the undamped limit). Velocities reported by
 :meth:`velocities`, frames and diagnostics are synchronised: v_n = v_{n-1/2} + dt/2 a_n.
 
 Arrays returned to the host are numpy, SI units; see :class:`warpdem.frame.Frame`.
@@ -124,6 +127,13 @@ class Simulation:
             raise SceneError(
                 f"dt = {dt:.4g} s exceeds the stability limit {self.dt_critical:.4g} s "
                 f"(2/omega_max of the stiffest contact on the lightest particle); use dt <= that"
+            )
+        self.dt_damped_limit = scene.damped_time_step_limit()
+        if dt > self.dt_damped_limit and not allow_unstable_dt:
+            raise SceneError(
+                f"dt = {dt:.4g} s exceeds the stability limit {self.dt_damped_limit:.4g} s of the damped "
+                f"contacts (leapfrog with the dashpot scheme: omega0 dt <= stable_omega_dt(zeta), "
+                f"warpdem.engine.laws); use dt <= that"
             )
         self.dt = float(dt)
 
@@ -259,6 +269,15 @@ class Simulation:
             self.e_damp = self.e_damp2 = self.e_fric = self.e_fric2 = self._empty(wp.float64)
             self.fd = self.fdt = self._empty(k.vec)
             self.tdt = self._empty(k.spin_t)
+        # dashpot velocity estimates v~_{n+1} (written by integrate; v_0 for the first forces)
+        if f.damping:
+            self.vd, self.vd2 = two(vel.astype(self._np), k.vec)
+        else:
+            self.vd = self.vd2 = self._empty(k.vec)
+        if f.damping and f.tangential_damping:
+            self.wd, self.wd2 = two(w0.astype(self._np), k.spin_t)
+        else:
+            self.wd = self.wd2 = self._empty(k.spin_t)
         self.v_sync = wp.zeros(cap, dtype=k.vec)
         self._keys = wp.zeros(2 * cap, dtype=wp.int32)
         self._vals = wp.zeros(2 * cap, dtype=wp.int32)
@@ -431,10 +450,14 @@ class Simulation:
                 self.e_fric2,
                 self.x_ref,
                 self.dead,
+                self.vd,
+                self.wd,
+                self.vd2,
+                self.wd2,
             ],
             dim=n_alive,
         )
-        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric"):
+        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd"):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
             setattr(self, a + "2", cur)
@@ -678,6 +701,8 @@ class Simulation:
                 self.fd,
                 self.fdt,
                 self.tdt,
+                self.vd,
+                self.wd,
             ],
         )
         if store:
@@ -727,6 +752,8 @@ class Simulation:
                         self.tdt,
                         self.e_damp,
                         self.e_fric,
+                        self.vd,
+                        self.wd,
                     ],
                     step=self.step_count + 1,
                 )
@@ -795,6 +822,10 @@ class Simulation:
         self.inv_m[sl].assign((1.0 / mass).astype(self._np))
         self.pid[sl].assign(pid)
         self.dead[sl].zero_()
+        if self.vd.shape[0]:  # (integrate rewrites them before the next forces)
+            self.vd[sl].assign(v.astype(self._np))
+        if self.wd.shape[0]:
+            self.wd[sl].zero_()
         if self.features.spin:
             inertia = (0.5 if d == 2 else 0.4) * mass * r**2
             self.w[sl].zero_()
