@@ -1080,7 +1080,9 @@ class Simulation:
         }
 
     def frame(self, fields: frozenset[str] | set[str] | None = None) -> Frame:
-        """A host snapshot with the requested fields (default: all)."""
+        """A host snapshot with the requested fields (default: all). Float arrays are in the
+        run's precision (float32 or float64), exactly what a recorder stores, so a quantity
+        measured live on a frame equals the same measurement on its replay."""
         from warpdem.frame import ALL_FIELDS, CONTACT_FIELDS
 
         fields = ALL_FIELDS if fields is None else frozenset(fields)
@@ -1102,4 +1104,8 @@ class Simulation:
                     setattr(fr, key, c[key])
         if "scalars" in fields:
             fr.scalars = {k: float(v) for k, v in self.diagnostics().items()}
+        for key in ("position", "velocity", "radius", "spin", "point", "normal", "fn", "ft"):
+            a = getattr(fr, key)
+            if a is not None:
+                setattr(fr, key, a.astype(self._np, copy=False))
         return fr
