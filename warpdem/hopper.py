@@ -24,9 +24,8 @@ floor and gate Rects reach ``d_max`` beyond the period on each side (``y`` in
 ``[-depth/2 - d_max, depth/2 + d_max]``): positions are wrapped only at neighbour-list rebuilds,
 so a particle may sit slightly past the box edge between rebuilds and would otherwise meet the
 Rect's edge (a spurious rounded-edge contact, or a fall through). Walls are not imaged
-periodically, so the overhang adds no contacts. A circular orifice needs a floor with a circular
-hole, which ``warpdem.walls`` does not have yet: it is described by :class:`HoledPlane` (to be
-moved into ``walls.py`` once the engine handles it); its gate is a square Rect under the hole,
+periodically, so the overhang adds no contacts. A circular orifice is a floor with a circular
+hole, a :class:`~warpdem.walls.HoledPlane` (re-exported here); its gate is a square Rect under the hole,
 ``gap`` below the floor plane so that a particle resting on the floor never touches both.
 """
 
@@ -40,36 +39,13 @@ import numpy as np
 
 from warpdem.config import Config
 from warpdem.fill import FillRegion, layout, make_rng, sample_radii
-from warpdem.walls import Domain, Plane, Rect, Segment, Wall
+from warpdem.walls import Domain, HoledPlane, Plane, Rect, Segment, Wall
 
 __all__ = ["GATE_NAME", "HoledPlane", "Orifice", "HopperGeometry", "build_hopper"]
 
 GATE_NAME = "gate"
 #: clearance kept between initial particles, as a fraction of the mean diameter
 GAP_FRACTION = 0.05
-
-
-@dataclass(frozen=True, eq=False)
-class HoledPlane:
-    """3D one-sided plane through ``point`` [m] with unit ``normal`` into the domain, with a
-    circular hole of radius ``hole_radius_m`` [m] centred at ``point``. The rim is a sharp circular
-    edge (contact with the rim = contact with the nearest rim point). Not yet in
-    :mod:`warpdem.walls` nor in the engine."""
-
-    point: np.ndarray
-    normal: np.ndarray
-    hole_radius_m: float
-    material: str = "wall"
-    open_at: float | None = None
-    name: str = ""
-
-    def __post_init__(self) -> None:
-        p = np.asarray(self.point, dtype=np.float64)
-        n = np.asarray(self.normal, dtype=np.float64)
-        if p.shape != (3,) or n.shape != (3,) or not np.linalg.norm(n) > 0:
-            raise ValueError("HoledPlane.point and normal must be 3 numbers, normal non-zero")
-        object.__setattr__(self, "point", p)
-        object.__setattr__(self, "normal", n / np.linalg.norm(n))
 
 
 @dataclass(frozen=True, eq=False)

@@ -6,7 +6,8 @@ All lengths in metres, times in seconds. A wall belongs to a named wall material
 2D scenes use :class:`Segment` (a line segment with rounded ends: a particle may touch
 its interior or either end point, which is how a sharp slot edge is modelled).
 3D scenes use :class:`Plane` (infinite, one-sided: particles live on the side the normal
-points to) and :class:`Rect` (a finite two-sided rectangle with rounded edges).
+points to), :class:`Rect` (a finite two-sided rectangle with rounded edges) and
+:class:`HoledPlane` (a one-sided plane with a circular hole and a sharp circular rim).
 
 ``open_at``: the wall is switched off (removed) at that simulation time [s]; ``None`` keeps
 it for the whole run. A gate that opens the orifice is a wall with ``open_at`` set.
@@ -82,7 +83,46 @@ class Rect:
         object.__setattr__(self, "half_v", v)
 
 
-Wall = Segment | Plane | Rect
+@dataclass(frozen=True, eq=False)
+class HoledPlane:
+    """3D one-sided plane through ``point`` [m] with unit ``normal`` into the domain, with a
+    circular hole of radius ``hole_radius_m`` [m] > 0 centred at ``point``; the rim is a sharp
+    circular edge.
+
+    Contact rule for a particle of radius r at x (a = ``hole_radius_m``, p = ``point``,
+    n = ``normal``): let s = dot(x - p, n) (height above the plane) and q the in-plane distance
+    of x from the hole axis.
+
+    * q >= a: contact with the plane, normal n, overlap r - s (one-sided, like :class:`Plane`);
+    * q < a: contact with the nearest rim point c = p + a e_q (e_q the in-plane unit vector
+      from the axis towards x; any in-plane direction when q == 0), normal (x - c)/|x - c|,
+      overlap r - |x - c|.
+
+    A particle whose centre is inside the hole cylinder (q < a) never gets the plane's face
+    normal, so it cannot be pushed back up through the hole; a particle smaller than the hole
+    falls through its centre without contact."""
+
+    point: np.ndarray
+    normal: np.ndarray
+    hole_radius_m: float
+    material: str = "wall"
+    open_at: float | None = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point", _vec(self.point, 3, "HoledPlane.point"))
+        n = _vec(self.normal, 3, "HoledPlane.normal")
+        norm = float(np.linalg.norm(n))
+        if norm == 0.0:
+            raise ValueError("HoledPlane.normal must be non-zero")
+        object.__setattr__(self, "normal", n / norm)
+        a = float(self.hole_radius_m)
+        if not (np.isfinite(a) and a > 0):
+            raise ValueError(f"HoledPlane.hole_radius_m must be a finite length > 0 m, got {self.hole_radius_m!r}")
+        object.__setattr__(self, "hole_radius_m", a)
+
+
+Wall = Segment | Plane | Rect | HoledPlane
 
 
 @dataclass(frozen=True)

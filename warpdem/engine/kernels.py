@@ -54,7 +54,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     friction = feat.friction
     tdamp = feat.tangential_damping
     energy = feat.track_energy
-    has_seg, has_pl, has_rc = feat.segments, feat.planes, feat.rects
+    has_seg, has_pl, has_rc, has_hp = feat.segments, feat.planes, feat.rects, feat.holed
     has_walls = feat.walls
     gauge = feat.gauge
     vec3 = wp.types.vector(3, scalar)
@@ -156,11 +156,20 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         rc_c: wp.array(dtype=vec),
         rc_u: wp.array(dtype=vec),
         rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
         n_seg: int,
         n_pl: int,
+        n_rc: int,
     ):
         """Unit normal (wall -> particle) and overlap delta [m] of particle (x, r) with wall
-        ``code`` (segments first, then planes, then rectangles). delta <= 0: no contact."""
+        ``code`` (segments first, then planes, then rectangles, then holed planes).
+        delta <= 0: no contact. Holed plane (point p, normal n, hole radius a): with
+        s = (x - p).n and q the in-plane distance from the hole axis, q >= a touches the face
+        (normal n, delta = r - s, one-sided); q < a touches the nearest rim point
+        c = p + a e_q (normal (x - c)/|x - c|, delta = r - |x - c|), so a centre inside the
+        hole cylinder is never pushed back up by the face."""
         nrm = vec()
         delta = scalar(-1.0)
         if wp.static(has_seg):
@@ -178,13 +187,40 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 delta = r - wp.dot(x - pl_p[k], nrm)
         if wp.static(has_rc):
             k = code - n_seg - n_pl
-            if k >= 0:
+            if k >= 0 and k < n_rc:
                 p = rect_closest(rc_c[k], rc_u[k], rc_v[k], x)
                 d = x - p
                 dist = wp.length(d)
                 if dist > scalar(0.0):
                     nrm = d / dist
                     delta = r - dist
+        if wp.static(has_hp):
+            k = code - n_seg - n_pl - n_rc
+            if k >= 0:
+                pn = hp_n[k]
+                a = hp_a[k]
+                d = x - hp_p[k]
+                s = wp.dot(d, pn)
+                dq = d - s * pn
+                q = wp.length(dq)
+                if q >= a:
+                    nrm = pn
+                    delta = r - s
+                else:
+                    eq = vec()
+                    if q > scalar(0.0):
+                        eq = dq / q
+                    else:
+                        # any in-plane direction: n x (the axis least aligned with n)
+                        t = vec(scalar(1.0), scalar(0.0), scalar(0.0))
+                        if wp.abs(pn[0]) > scalar(0.9):
+                            t = vec(scalar(0.0), scalar(1.0), scalar(0.0))
+                        eq = wp.normalize(wp.cross(pn, t))
+                    dr = d - a * eq
+                    dist = wp.length(dr)
+                    if dist > scalar(0.0):
+                        nrm = dr / dist
+                        delta = r - dist
         return nrm, delta
 
     # ------------------------------------------------------------------ integration
@@ -211,6 +247,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         g_level: scalar,
         g_lo: vec,
         g_hi: vec,
+        g_c: vec,
+        g_r2: scalar,
         ev_pid: wp.array(dtype=wp.int32),
         ev_step: wp.array(dtype=wp.int32),
         ev_count: wp.array(dtype=wp.int32),
@@ -276,9 +314,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if wp.static(gauge):
             if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
                 inside = int(1)
+                q2 = scalar(0.0)
                 for a in range(wp.static(dim)):
-                    if a != g_axis and (xi[a] < g_lo[a] or xi[a] > g_hi[a]):
-                        inside = int(0)
+                    if a != g_axis:
+                        if xi[a] < g_lo[a] or xi[a] > g_hi[a]:
+                            inside = int(0)
+                        q2 += (xi[a] - g_c[a]) * (xi[a] - g_c[a])
+                if g_r2 >= scalar(0.0) and q2 > g_r2:
+                    inside = int(0)
                 if inside != 0:
                     slot = wp.atomic_add(ev_count, 0, 1)
                     if slot < ev_pid.shape[0]:
@@ -532,8 +575,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         rc_c: wp.array(dtype=vec),
         rc_u: wp.array(dtype=vec),
         rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
         n_seg: int,
         n_pl: int,
+        n_rc: int,
         counts: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
         cw: wp.array(dtype=wp.int32),
@@ -558,7 +605,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         for code in range(n_walls):
             if active[code] == 0:
                 continue
-            nrm, delta = wall_gap(code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, n_seg, n_pl)
+            nrm, delta = wall_gap(
+                code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+            )
             if delta > -skin:
                 if fill != 0:
                     slot = base + cnt
@@ -614,8 +663,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rc_c: wp.array(dtype=vec),
             rc_u: wp.array(dtype=vec),
             rc_v: wp.array(dtype=vec),
+            hp_p: wp.array(dtype=vec),
+            hp_n: wp.array(dtype=vec),
+            hp_a: wp.array(dtype=scalar),
             n_seg: int,
             n_pl: int,
+            n_rc: int,
             # energy books (track_energy)
             e_damp: wp.array(dtype=wp.float64),
             e_fric: wp.array(dtype=wp.float64),
@@ -757,7 +810,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             if wp.static(has_walls):
                 for c in range(wstart[i], wstart[i + 1]):
                     code = cw[c]
-                    nrm, delta = wall_gap(code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, n_seg, n_pl)
+                    nrm, delta = wall_gap(
+                        code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+                    )
                     if active[code] == 0 or delta <= scalar(0.0):
                         if wp.static(friction):
                             h0 = whist[c]

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from warpdem.walls import Domain, Plane, Rect, Segment, Wall
+from warpdem.walls import Domain, HoledPlane, Plane, Rect, Segment, Wall
 
 
 class SceneError(ValueError):
@@ -98,7 +98,7 @@ class Scene:
         object.__setattr__(self, "gravity", g)
         walls = tuple(self.walls)
         for k, w in enumerate(walls):
-            ok = isinstance(w, Segment) if self.dim == 2 else isinstance(w, Plane | Rect)
+            ok = isinstance(w, Segment) if self.dim == 2 else isinstance(w, Plane | Rect | HoledPlane)
             if not ok:
                 raise SceneError(f"walls[{k}] ({type(w).__name__}) is not a {self.dim}D wall type")
         object.__setattr__(self, "walls", walls)
@@ -204,13 +204,14 @@ class Features:
     segments: bool
     planes: bool
     rects: bool
+    holed: bool
     periodic: tuple[bool, ...]
     gauge: bool
     track_energy: bool
 
     @property
     def walls(self) -> bool:
-        return self.segments or self.planes or self.rects
+        return self.segments or self.planes or self.rects or self.holed
 
     @property
     def spin(self) -> bool:
@@ -230,6 +231,7 @@ class Features:
             segments=any(isinstance(w, Segment) for w in scene.walls),
             planes=any(isinstance(w, Plane) for w in scene.walls),
             rects=any(isinstance(w, Rect) for w in scene.walls),
+            holed=any(isinstance(w, HoledPlane) for w in scene.walls),
             periodic=tuple(scene.domain.periodic),
             gauge=gauge,
             track_energy=track_energy,

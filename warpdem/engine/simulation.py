@@ -36,7 +36,7 @@ import warp as wp
 from warpdem.engine.kernels import build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError
 from warpdem.frame import Frame
-from warpdem.walls import Plane, Rect, Segment
+from warpdem.walls import HoledPlane, Plane, Rect, Segment
 
 
 class SimulationError(RuntimeError):
@@ -46,12 +46,25 @@ class SimulationError(RuntimeError):
 @dataclass(frozen=True)
 class Gauge:
     """Counts particles crossing the plane x[axis] = level downwards (from >= level to
-    < level) while inside [lo, hi] along the other axes [m]. Used for discharge rates."""
+    < level) while inside [lo, hi] along the other axes [m]. Used for discharge rates.
+
+    ``radius`` [m] (optional, a circular opening): a crossing also needs the distance from
+    ``center`` [m] (a point, ``dim`` numbers; its ``axis`` entry is ignored) over the axes other
+    than ``axis`` to be <= radius (a runtime check, no extra kernel variant)."""
 
     axis: int
     level: float
     lo: tuple[float, ...]
     hi: tuple[float, ...]
+    radius: float | None = None
+    center: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.radius is not None:
+            if not (math.isfinite(self.radius) and self.radius >= 0):
+                raise ValueError(f"Gauge.radius must be a finite length >= 0 m, got {self.radius!r}")
+            if self.center is None:
+                raise ValueError("Gauge.radius needs Gauge.center")
 
 
 def _np_scalar(precision: str):
@@ -298,8 +311,9 @@ class Simulation:
         segs = [w for w in scene.walls if isinstance(w, Segment)]
         pls = [w for w in scene.walls if isinstance(w, Plane)]
         rcs = [w for w in scene.walls if isinstance(w, Rect)]
-        self.walls = segs + pls + rcs  # wall code = index in this list
-        self.n_seg, self.n_pl = len(segs), len(pls)
+        hps = [w for w in scene.walls if isinstance(w, HoledPlane)]
+        self.walls = segs + pls + rcs + hps  # wall code = index in this list
+        self.n_seg, self.n_pl, self.n_rc = len(segs), len(pls), len(rcs)
         nw = len(self.walls)
 
         def varr(rows):
@@ -314,6 +328,10 @@ class Simulation:
         self.rc_c = varr([w.center for w in rcs])
         self.rc_u = varr([w.half_u for w in rcs])
         self.rc_v = varr([w.half_v for w in rcs])
+        self.hp_p = varr([w.point for w in hps])
+        self.hp_n = varr([w.normal for w in hps])
+        a = [w.hole_radius_m for w in hps]
+        self.hp_a = self._arr(np.asarray(a, dtype=self._np), k.scalar) if a else self._empty(k.scalar)
         laws = [scene.wall_contact(w) for w in self.walls]
 
         def sarr(vals):
@@ -332,7 +350,7 @@ class Simulation:
         k, d = self.k, self.dim
         self.gauge = gauge
         if gauge is None:
-            self._g = (0, k.scalar(0.0), k.vec(), k.vec())
+            self._g = (0, k.scalar(0.0), k.vec(), k.vec(), k.vec(), k.scalar(-1.0))
             self.ev_pid = self.ev_step = self.ev_count = self._empty(wp.int32)
             return
         lo = np.full(d, -np.inf)
@@ -345,6 +363,8 @@ class Simulation:
             k.scalar(gauge.level),
             k.vec(*np.clip(lo, -big, big)),
             k.vec(*np.clip(hi, -big, big)),
+            k.vec(*(np.zeros(d) if gauge.center is None else np.asarray(gauge.center, dtype=np.float64)[:d])),
+            k.scalar(-1.0 if gauge.radius is None else float(gauge.radius) ** 2),
         )
         cap = max(1024, self.n)
         self.ev_pid = wp.zeros(cap, dtype=wp.int32)
@@ -539,8 +559,12 @@ class Simulation:
                 self.rc_c,
                 self.rc_u,
                 self.rc_v,
+                self.hp_p,
+                self.hp_n,
+                self.hp_a,
                 self.n_seg,
                 self.n_pl,
+                self.n_rc,
                 self._counts,
             ]
             self._counts.zero_()
@@ -684,8 +708,12 @@ class Simulation:
                 self.rc_c,
                 self.rc_u,
                 self.rc_v,
+                self.hp_p,
+                self.hp_n,
+                self.hp_a,
                 self.n_seg,
                 self.n_pl,
+                self.n_rc,
                 self.e_damp,
                 self.e_fric,
                 s["c_delta"],
@@ -715,7 +743,7 @@ class Simulation:
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
         k = self.k
-        g_axis, g_level, g_lo, g_hi = self._g
+        g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         with wp.ScopedDevice(self.device):
             for s in range(steps):
                 self._open_due_walls()
@@ -744,6 +772,8 @@ class Simulation:
                         g_level,
                         g_lo,
                         g_hi,
+                        g_c,
+                        g_r2,
                         self.ev_pid,
                         self.ev_step,
                         self.ev_count,
