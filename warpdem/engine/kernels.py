@@ -936,8 +936,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             if wp.static(friction):
                 wp.atomic_add(diag, 7, e_fric[i])
 
-    def first_nonfinite(n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), out: wp.array(dtype=wp.int32)):
-        """out[0] = smallest index whose position or velocity is NaN/inf (n if none)."""
+    def first_nonfinite(
+        n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32)
+    ):
+        """out[0] = smallest index whose position or velocity is NaN/inf; out[1] = smallest index
+        moving faster than sqrt(vmax2) (more than half the skin per step: the Verlet list could
+        miss a contact); n where none."""
         i = wp.tid()
         if i >= n:
             return
@@ -947,6 +951,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 bad = int(1)
         if bad != 0:
             wp.atomic_min(out, 0, i)
+        elif wp.dot(v[i], v[i]) > vmax2:
+            wp.atomic_min(out, 1, i)
 
     return SimpleNamespace(
         scalar=scalar,

@@ -211,6 +211,7 @@ class Simulation:
             self._alloc_contacts()
             self._rebuild()
             self._forces(store=True)
+            self._check_finite("start")  # also keeps the initial state as the last good one
             # leapfrog start: v_{-1/2} = v_0 - dt/2 a_0
             self._launch(
                 "kick",
@@ -302,7 +303,7 @@ class Simulation:
         )
         self._hot: dict[str, wp.Launch] = {}
         self._alive = wp.zeros(1, dtype=wp.int32)
-        self._bad = wp.zeros(1, dtype=wp.int32)
+        self._bad = wp.zeros(2, dtype=wp.int32)
         self._diag = wp.zeros(8, dtype=wp.float64)
         self._counts = wp.zeros(cap + 1, dtype=wp.int32)
 
@@ -911,17 +912,27 @@ class Simulation:
         if self.n == 0:
             return
         self._bad.fill_(self.n)
-        self._launch("first_nonfinite", [self.n, self.x, self.v, self._bad])
-        bad = int(self._bad.numpy()[0])
-        if bad < self.n:
-            pid = int(self.pid.numpy()[bad])
+        vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
+        self._launch("first_nonfinite", [self.n, self.x, self.v, self.k.scalar(vmax * vmax), self._bad])
+        bad, fast = (int(b) for b in self._bad.numpy()[:2])
+        if bad < self.n or fast < self.n:
+            row = bad if bad < self.n else fast
+            pid = int(self.pid.numpy()[row])
             path = self._write_last_good()
+            if bad < self.n:
+                what = f"non-finite position or velocity of particle id {pid}"
+            else:
+                speed = float(np.linalg.norm(self.v.numpy()[row]))
+                what = (
+                    f"particle id {pid} moves {speed * self.dt:.3g} m per step ({speed:.4g} m/s), more than half "
+                    f"the neighbour skin {self.skin:.3g} m: contacts could be missed (unstable run, or dt too "
+                    "large for this speed; reduce dt or enlarge the skin)"
+                )
             raise SimulationError(
-                f"non-finite position or velocity of particle id {pid} at step {self.step_count} "
-                f"(t = {self.time:.6g} s, {where}); last good state "
+                f"{what} at step {self.step_count} (t = {self.time:.6g} s, {where}); last good state "
                 + (f"written to {path}" if path else "not available (no output step passed yet)")
             )
-        if where == "output step":
+        if where in ("output step", "start"):
             self._last_good = {
                 "step": np.array(self.step_count),
                 "time": np.array(self.time),
