@@ -151,8 +151,16 @@ class RunResult:
             "t_end_s": self.t_end_s,
             "flow": self.flow.to_dict() if self.flow is not None else None,
             "flow_rate": self.flow.results_flow_rate(self.config.dim) if self.flow is not None else None,
-            "arch": self.arch,
+            "arch": self.arch | (
+                {"force_chain_height_m": self.arch["height_mean_m"]} if "height_mean_m" in self.arch else {}
+            ),
             "model": self.model,
+            "perf": {
+                "wall_s": self.wall_s,
+                "device": self.device,
+                # initial particle count x steps / wall time (an upper bound once grains leave)
+                "particle_steps_per_s": self.particles * self.steps / self.wall_s if self.wall_s > 0 else None,
+            },
             "note": self.note,
             "version": __version__,
         }
