@@ -93,7 +93,12 @@ class HoledPlane:
     n = ``normal``): let s = dot(x - p, n) (height above the plane) and q the in-plane distance
     of x from the hole axis.
 
-    * q >= a: contact with the plane, normal n, overlap r - s (one-sided, like :class:`Plane`);
+    * q >= a, s >= 0: contact with the plane, normal n, overlap r - s (one-sided, like
+      :class:`Plane`);
+    * q >= a, s < 0 (a particle that came through the hole and moved under the floor): the
+      underside, normal -n, overlap r + s. This is continuous with the rim contact at q = a
+      (there |x - c| = -s); the plain one-sided rule would jump to an overlap r - s > r there
+      and shoot the particle back up through the floor;
     * q < a: contact with the nearest rim point c = p + a e_q (e_q the in-plane unit vector
       from the axis towards x; any in-plane direction when q == 0), normal (x - c)/|x - c|,
       overlap r - |x - c|.

@@ -167,3 +167,17 @@ def test_oblique_frictional_rim_impact_never_gains_energy(device, alpha):
         assert gain < -2 * tol, "friction did no work on an oblique impact"
     _, v, _ = state(sim)
     assert v[0, 2] > 0, "no rebound off the rim"
+
+
+def test_sphere_under_the_floor_is_pushed_down_not_up(device):
+    # came through the hole, now drifting outwards just under the floor (q > a, s = -r/2): the
+    # underside pushes it down; the face rule would give an overlap 1.5 r and shoot it up
+    r = 0.004
+    x0 = [[A + 0.5 * r, 0.0, -0.5 * r]]
+    sim = _sim(device, [r], x0, [[0.2, 0.0, 0.0]], gravity=False)
+    for _ in range(200):
+        sim.advance(5, store=True)
+        x, v, _ = state(sim)
+        assert x[0, 2] < 0.0
+        assert sim.diagnostics()["max_overlap_over_d"] <= 0.5 * r / (2 * r) + 1e-9
+    assert v[0, 2] < 0.0 and sim.diagnostics()["contacts"] == 0

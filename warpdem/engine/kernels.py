@@ -169,7 +169,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         s = (x - p).n and q the in-plane distance from the hole axis, q >= a touches the face
         (normal n, delta = r - s, one-sided); q < a touches the nearest rim point
         c = p + a e_q (normal (x - c)/|x - c|, delta = r - |x - c|), so a centre inside the
-        hole cylinder is never pushed back up by the face."""
+        hole cylinder is never pushed back up by the face; a centre below the plane outside the
+        cylinder touches the underside (normal -n, delta = r + s: continuous with the rim)."""
         nrm = vec()
         delta = scalar(-1.0)
         if wp.static(has_seg):
@@ -204,8 +205,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 dq = d - s * pn
                 q = wp.length(dq)
                 if q >= a:
-                    nrm = pn
-                    delta = r - s
+                    if s >= scalar(0.0):
+                        nrm = pn
+                        delta = r - s
+                    else:
+                        # under the floor (came through the hole): the sheet's underside
+                        nrm = -pn
+                        delta = r + s
                 else:
                     eq = vec()
                     if q > scalar(0.0):
