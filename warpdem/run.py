@@ -51,17 +51,9 @@ def build_simulation(cfg: Config, *, device: str | None = None):
     """(Simulation, HopperGeometry) for a validated hopper config, gate closed."""
     from warpdem.engine import Gauge, LinearContact, Scene, Simulation
     from warpdem.fill import initial_particles
-    from warpdem.hopper import HoledPlane, build_hopper
+    from warpdem.hopper import build_hopper
 
     geom = build_hopper(cfg)
-    if any(isinstance(w, HoledPlane) for w in geom.walls):
-        raise ConfigError(
-            "a circular orifice (floor with a hole) is not supported by the engine yet",
-            source=cfg.source,
-            key="geometry.orifice",
-            value="circle",
-            allowed="slot",
-        )
     pos, radii = initial_particles(cfg, geom)
     c = cfg.contact
 
@@ -97,7 +89,20 @@ def build_simulation(cfg: Config, *, device: str | None = None):
     ax = o.axis
     lo = [o.center[a] - 0.5 * o.width_m if a == 0 else -math.inf for a in range(cfg.dim)]
     hi = [o.center[a] + 0.5 * o.width_m if a == 0 else math.inf for a in range(cfg.dim)]
-    gauge = Gauge(axis=ax, level=o.height_m, lo=tuple(lo), hi=tuple(hi))
+    if o.kind == "circle":
+        # crossings counted inside the circle: the bounding square, then the radius
+        lo = [o.center[a] - o.radius_m if a != ax else -math.inf for a in range(cfg.dim)]
+        hi = [o.center[a] + o.radius_m if a != ax else math.inf for a in range(cfg.dim)]
+        gauge = Gauge(
+            axis=ax,
+            level=o.height_m,
+            lo=tuple(lo),
+            hi=tuple(hi),
+            radius=o.radius_m,
+            center=tuple(float(c) for c in o.center),
+        )
+    else:
+        gauge = Gauge(axis=ax, level=o.height_m, lo=tuple(lo), hi=tuple(hi))
     n = cfg.numerics
     dev = device or resolve_device(n.device)
     sim = Simulation(
