@@ -156,9 +156,7 @@ class RunResult:
             "t_end_s": self.t_end_s,
             "flow": self.flow.to_dict() if self.flow is not None else None,
             "flow_rate": self.flow.results_flow_rate(self.config.dim) if self.flow is not None else None,
-            "arch": self.arch | (
-                {"force_chain_height_m": self.arch["height_mean_m"]} if "height_mean_m" in self.arch else {}
-            ),
+            "arch": self.arch | _force_chain_keys(self.arch),
             "model": self.model,
             "perf": {
                 "wall_s": self.wall_s,
@@ -259,6 +257,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             drained_rate_fraction=cfg.run.drained_rate_fraction,
         )
         prog.start("discharge", cfg.run.discharge_max_s)
+        profile = _profile(cfg, geom)
         reinjector = _Reinjector(cfg, sim, geom) if cfg.run.reinject else None
         n_seen = 0
         status = None
@@ -268,7 +267,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             for t in times[n_seen:]:
                 mon.record(float(t), 1)
             n_seen = times.size
-            frame = sim.frame({"id", "position", "radius", "i", "j", "point", "normal", "fn", "ft"})
+            frame = sim.frame({"id", "position", "velocity", "radius", "i", "j", "point", "normal", "fn", "ft"})
             diag = sim.diagnostics()
             row = _row("discharge", diag, n_seen)
             row["injected"] = sim.injected_count
@@ -276,6 +275,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             row["arch_height_m"] = arch.get("height_m", float("nan"))
             series.append(row)
             arch_samples.append(arch)
+            profile.add(sim.time, frame)
             pos = frame.position
             prog.update(sim, n_seen, _recent_rate(times, pid, pid_mass, sim.time))
             status = mon.check(
@@ -306,6 +306,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         )
         res.status = res.flow.status
         res.arch = _arch_summary(arch_samples, series, res.flow)
+        res.arch.update(profile.summary(res.flow.window_s if res.flow is not None else None))
         res.model = model_predictions(cfg, porosity)
         res.model["porosity_source"] = porosity_source
     except _Interrupted:
@@ -480,6 +481,27 @@ def _arch(frame, geom) -> dict[str, Any]:
     except ValueError as exc:
         return {"found": False, "reason": str(exc)}
     return a.to_dict()
+
+
+def _profile(cfg: Config, geom):
+    """The centreline velocity profile accumulator (warpdem.measure.profile) for this scene."""
+    from warpdem.measure.profile import CentrelineProfile
+
+    g = float(np.linalg.norm(geom.gravity))
+    return CentrelineProfile(_arch_orifice(geom), cfg.particles.size.mean_m(cfg.dim), g)
+
+
+def _force_chain_keys(arch: dict[str, Any]) -> dict[str, Any]:
+    """``force_chain_height_m`` (+ stderr) from the arch summary; None with a reason if missing."""
+    if arch.get("height_mean_m") is not None:
+        return {
+            "force_chain_height_m": arch["height_mean_m"],
+            "force_chain_height_stderr_m": arch.get("height_stderr_m"),
+        }
+    why = "no spanning force-chain arch in two or more steady-window samples"
+    if not arch:
+        why = "no arch measurement (the run did not reach the discharge analysis)"
+    return {"force_chain_height_m": None, "force_chain_height_reason": why, "force_chain_height_stderr_m": None}
 
 
 def _arch_summary(samples, series, flow) -> dict[str, Any]:

@@ -52,3 +52,11 @@ def test_flow_rate_has_an_error_bar_and_a_physical_size(ci_run):
     q_bev = res.model["Q_beverloo_m2_s"]
     assert 0.5 < fl.q_m2_s / q_bev < 2.0
     assert math.isfinite(res.model["porosity"]) and 0.1 < res.model["porosity"] < 0.3  # 2D disc packings: 0.15-0.25
+
+
+def test_result_has_the_three_arch_heights(ci_run):
+    _, out = ci_run
+    a = json.loads((out / "result.json").read_text())["arch"]
+    for k in ("accel_height_m", "velocity_min_height_m", "force_chain_height_m"):
+        v = a[k]
+        assert (isinstance(v, float) and math.isfinite(v)) or (v is None and a[k[:-2] + "_reason"]), k
