@@ -20,7 +20,6 @@ import argparse
 import csv
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -760,6 +759,3 @@ def main(args: argparse.Namespace) -> int:
         print(summary_table(res))
     return 0 if res.status in ("drained", "clogged", "time_limit") else 1
 
-
-if __name__ == "__main__":
-    sys.exit(main(argparse.Namespace(scene=os.environ.get("SCENE"), overrides=[], device=None, out=None, quiet=False)))
