@@ -298,9 +298,7 @@ class Simulation:
         self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
         self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
         self._flags = wp.zeros(2, dtype=wp.int32)
-        self._flags_host = (
-            wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
-        )
+        self._flags_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
         self._hot: dict[str, wp.Launch] = {}
         self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(2, dtype=wp.int32)
@@ -413,8 +411,9 @@ class Simulation:
             return
         cmd = self._hot.get(name)
         if cmd is None:
-            cmd = wp.launch(getattr(self.k, name), dim=self.n, inputs=make_inputs(), device=self.device,
-                            record_cmd=True)
+            cmd = wp.launch(
+                getattr(self.k, name), dim=self.n, inputs=make_inputs(), device=self.device, record_cmd=True
+            )
             self._hot[name] = cmd
         for key, value in params.items():
             cmd.set_param_by_name(key, value)
@@ -485,10 +484,7 @@ class Simulation:
         perm = self._vals
         self.n = n = n_alive
         self._flags.zero_()
-        # pair list: count, scan, fill (history carried over from the old list)
-        self.old_pair_start, self.pair_start = self.pair_start, self.old_pair_start
-        self.old_pj, self.pj = self.pj, self.old_pj
-        self.old_hist, self.hist = self.hist, self.old_hist
+        # pair list and wall-candidate list: count, scan, fill (history carried over)
         sargs = [
             n,
             self.x,
@@ -502,50 +498,8 @@ class Simulation:
             self._cell_end,
             self._counts,
         ]
-        self._counts.zero_()
-        self._launch(
-            "pair_search",
-            sargs
-            + [
-                self.pair_start,
-                self.pj,
-                self.hist,
-                perm,
-                self.old_pair_start,
-                self.old_pj,
-                self.old_hist,
-                self._n_old,
-                0,
-            ],
-        )
-        total = self._scan(self.pair_start)
-        if self.pj.shape[0] < total:
-            grow = int(total * 1.25) + 16
-            self.pj = wp.zeros(grow, dtype=wp.int32, device=self.device)
-            if f.friction:
-                self.hist = wp.zeros(grow, dtype=k.vec, device=self.device)
-            self._store = None
-        self._launch(
-            "pair_search",
-            sargs
-            + [
-                self.pair_start,
-                self.pj,
-                self.hist,
-                perm,
-                self.old_pair_start,
-                self.old_pj,
-                self.old_hist,
-                self._n_old,
-                1,
-            ],
-        )
-        self.n_pairs = total
-        # wall list
+        self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm)
         if f.walls:
-            self.old_wall_start, self.wall_start = self.wall_start, self.old_wall_start
-            self.old_cw, self.cw = self.cw, self.old_cw
-            self.old_whist, self.whist = self.whist, self.old_whist
             wargs = [
                 n,
                 self.x,
@@ -568,48 +522,37 @@ class Simulation:
                 self.n_rc,
                 self._counts,
             ]
-            self._counts.zero_()
-            self._launch(
-                "wall_search",
-                wargs
-                + [
-                    self.wall_start,
-                    self.cw,
-                    self.whist,
-                    perm,
-                    self.old_wall_start,
-                    self.old_cw,
-                    self.old_whist,
-                    self._n_old,
-                    0,
-                ],
-            )
-            wtotal = self._scan(self.wall_start)
-            if self.cw.shape[0] < wtotal:
-                grow = int(wtotal * 1.25) + 16
-                self.cw = wp.zeros(grow, dtype=wp.int32, device=self.device)
-                if f.friction:
-                    self.whist = wp.zeros(grow, dtype=k.vec, device=self.device)
-                self._store = None
-            self._launch(
-                "wall_search",
-                wargs
-                + [
-                    self.wall_start,
-                    self.cw,
-                    self.whist,
-                    perm,
-                    self.old_wall_start,
-                    self.old_cw,
-                    self.old_whist,
-                    self._n_old,
-                    1,
-                ],
-            )
-            self.n_wall_contacts = wtotal
+            self.n_wall_contacts = self._build_list("wall_search", wargs, ("wall_start", "cw", "whist"), perm)
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
+
+    def _build_list(self, kernel: str, args: list, names: tuple[str, str, str], perm: wp.array) -> int:
+        """Count - scan - fill one CSR list (``names`` = its start, index and history arrays):
+        the previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
+        contact's tangential history over; the index/history arrays grow when too small."""
+        for name in names:
+            cur, old = getattr(self, name), getattr(self, "old_" + name)
+            setattr(self, name, old)
+            setattr(self, "old_" + name, cur)
+        start, idx, hist = names
+
+        def launch(fill: int) -> None:
+            bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
+            olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
+            self._launch(kernel, args + bufs + olds + [self._n_old, fill])
+
+        self._counts.zero_()
+        launch(0)
+        total = self._scan(getattr(self, start))
+        if getattr(self, idx).shape[0] < total:
+            grow = int(total * 1.25) + 16
+            setattr(self, idx, wp.zeros(grow, dtype=wp.int32, device=self.device))
+            if self.features.friction:
+                setattr(self, hist, wp.zeros(grow, dtype=self.k.vec, device=self.device))
+            self._store = None
+        launch(1)
+        return total
 
     def _scan(self, start: wp.array) -> int:
         """Exclusive scan of counts[0:n+1] into start; returns the total (host sync)."""
@@ -1041,9 +984,7 @@ class Simulation:
             "removed_energy_J": self.removed_energy,
             "injected_energy_J": self.injected_energy,
         }
-        out["energy_total_J"] = (
-            d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
-        )
+        out["energy_total_J"] = d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
         self.max_overlap_seen = max(self.max_overlap_seen, float(d[1]))
         if d[1] > self.max_overlap_warn and not self._overlap_warned:
             self._overlap_warned = True  # once per run; the largest value is in max_overlap_seen
