@@ -688,7 +688,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             cw_ft: wp.array(dtype=vec),
             cw_nrm: wp.array(dtype=vec),
             wall_force: wp.array(dtype=vec),
-            diag: wp.array(dtype=wp.float64),
+            pdiag: wp.array2d(dtype=wp.float64),
             # dissipative forces for the second half of the books (track_energy, see integrate)
             fd: wp.array(dtype=vec),
             fdt: wp.array(dtype=vec),
@@ -734,6 +734,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             fdi = vec()
             fdti = vec()
             tdti = zero_spin()
+            el_i = wp.float64(0.0)  # store: this particle's share of the elastic energy, overlap, contacts
+            ov_i = wp.float64(0.0)
+            nc_i = wp.float64(0.0)
             for c in range(start[i], start[i + 1]):
                 j = pj[c]
                 d = min_image(xi - x[j], box)
@@ -810,9 +813,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     c_fn[c] = fn
                     c_ft[c] = ft
                     c_nrm[c] = nrm
-                    wp.atomic_add(diag, 0, wp.float64(e_el))
-                    wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
-                    wp.atomic_add(diag, 2, wp.float64(1.0))
+                    el_i += wp.float64(e_el)
+                    ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
+                    nc_i += wp.float64(1.0)
             if wp.static(has_walls):
                 for c in range(wstart[i], wstart[i + 1]):
                     code = cw[c]
@@ -885,9 +888,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         cw_ft[c] = ft
                         cw_nrm[c] = nrm
                         wp.atomic_sub(wall_force, code, force)
-                        wp.atomic_add(diag, 0, wp.float64(e_el))
-                        wp.atomic_max(diag, 1, wp.float64(delta / (scalar(2.0) * ri)))
-                        wp.atomic_add(diag, 2, wp.float64(1.0))
+                        el_i += wp.float64(e_el)
+                        ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * ri)))
+                        nc_i += wp.float64(1.0)
+            if wp.static(store):  # per-particle rows, summed by reduce_rows (no contended atomics)
+                pdiag[i, 0] = el_i
+                pdiag[i, 1] = ov_i
+                pdiag[i, 2] = nc_i
             wp.atomic_add(f, i, fi)
             if wp.static(friction):
                 wp.atomic_add(tq, i, ti)
@@ -917,30 +924,50 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         e_fric: wp.array(dtype=wp.float64),
         v_sync: wp.array(dtype=vec),
         w_sync: wp.array(dtype=spin_t),
-        diag: wp.array(dtype=wp.float64),
+        pdiag: wp.array2d(dtype=wp.float64),
     ):
-        """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and the energy sums
-        diag[3] kinetic (translation), [4] kinetic (rotation), [5] gravity potential
-        -m g.x, [6] damping dissipated, [7] friction dissipated [J]."""
+        """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and particle i's energies in
+        row i of pdiag: [3] kinetic (translation), [4] kinetic (rotation), [5] gravity
+        potential -m g.x, [6] damping dissipated, [7] friction dissipated [J] (columns 0-2 are
+        the force pass's; ``reduce_rows`` sums the rows)."""
         i = wp.tid()
         if i >= n:
             return
         m = scalar(1.0) / inv_m[i]
         vs = v[i] + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)
         v_sync[i] = vs
-        wp.atomic_add(diag, 3, wp.float64(scalar(0.5) * m * wp.dot(vs, vs)))
-        wp.atomic_add(diag, 5, wp.float64(-m * wp.dot(gravity, x[i])))
+        pdiag[i, 3] = wp.float64(scalar(0.5) * m * wp.dot(vs, vs))
+        pdiag[i, 5] = wp.float64(-m * wp.dot(gravity, x[i]))
+        pdiag[i, 4] = wp.float64(0.0)
+        pdiag[i, 6] = wp.float64(0.0)
+        pdiag[i, 7] = wp.float64(0.0)
         if wp.static(friction):
             ws = w[i] + scalar(0.5) * dt * inv_i[i] * tq[i]
             w_sync[i] = ws
             if wp.static(dim == 2):
-                wp.atomic_add(diag, 4, wp.float64(scalar(0.5) / inv_i[i] * ws * ws))
+                pdiag[i, 4] = wp.float64(scalar(0.5) / inv_i[i] * ws * ws)
             else:
-                wp.atomic_add(diag, 4, wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws)))
+                pdiag[i, 4] = wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws))
         if wp.static(energy):
-            wp.atomic_add(diag, 6, e_damp[i])
+            pdiag[i, 6] = e_damp[i]
             if wp.static(friction):
-                wp.atomic_add(diag, 7, e_fric[i])
+                pdiag[i, 7] = e_fric[i]
+
+    def reduce_rows(src: wp.array2d(dtype=wp.float64), n: int, chunk: int, dst: wp.array2d(dtype=wp.float64)):
+        """dst[t] = the reduction of src rows [t*chunk, (t+1)*chunk) ∩ [0, n): column 1 (the
+        largest overlap) by max, the others by sum. Repeated until one row is left: a fixed
+        summation order (the same result every run on every device, unlike float atomics)."""
+        t = wp.tid()
+        r0 = t * chunk
+        r1 = wp.min(r0 + chunk, n)
+        for col in range(src.shape[1]):
+            acc = wp.float64(0.0)
+            for r in range(r0, r1):
+                if col == 1:
+                    acc = wp.max(acc, src[r, col])
+                else:
+                    acc += src[r, col]
+            dst[t, col] = acc
 
     def first_nonfinite(
         n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32)
@@ -976,5 +1003,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         forces=_kernel(make_forces(False), "forces"),
         forces_store=_kernel(make_forces(True), "forces_store"),
         particle_energy=_kernel(particle_energy, "particle_energy"),
+        reduce_rows=_kernel(reduce_rows, "reduce_rows"),
         first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),
     )

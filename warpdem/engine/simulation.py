@@ -303,6 +303,9 @@ class Simulation:
         self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(2, dtype=wp.int32)
         self._diag = wp.zeros(8, dtype=wp.float64)
+        self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
+        self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
+        self._reduce_bufs: dict[int, list[wp.array]] = {}
         self._counts = wp.zeros(cap + 1, dtype=wp.int32)
 
     def _alloc_walls(self, scene: Scene) -> None:
@@ -331,16 +334,18 @@ class Simulation:
         self.hp_n = varr([w.normal for w in hps])
         a = [w.hole_radius_m for w in hps]
         self.hp_a = self._arr(np.asarray(a, dtype=self._np), k.scalar) if a else self._empty(k.scalar)
-        laws = [scene.wall_contact(w) for w in self.walls]
+        # per wall: linear (kn, kt, zeta_n, zeta_t, mu) or Hertz (E*, G*, gamma, zeta_t, mu), see Scene.wall_params
+        params = [scene.wall_params(w) for w in self.walls]
+        self._pair_params = scene.pair_params()  # the same five numbers for particle-particle contacts
 
         def sarr(vals):
             return self._arr(np.asarray(vals, dtype=self._np), k.scalar) if vals else self._empty(k.scalar)
 
-        self.w_kn = sarr([c.kn for c in laws])
-        self.w_kt = sarr([c.kt for c in laws])
-        self.w_zn = sarr([c.damping_ratio for c in laws])
-        self.w_zt = sarr([c.tangential_damping_ratio for c in laws])
-        self.w_mu = sarr([c.friction for c in laws])
+        self.w_kn = sarr([p[0] for p in params])
+        self.w_kt = sarr([p[1] for p in params])
+        self.w_zn = sarr([p[2] for p in params])
+        self.w_zt = sarr([p[3] for p in params])
+        self.w_mu = sarr([p[4] for p in params])
         self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
         self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
         self.wall_force = wp.zeros(nw, dtype=k.vec) if nw else self._empty(k.vec)
@@ -605,15 +610,17 @@ class Simulation:
         return s
 
     def _forces(self, store: bool = False) -> None:
-        k, c = self.k, self.scene.contact
+        k = self.k
+        kn, kt, zn, zt, mu = self._pair_params
         if store:
             s = self._ensure_store()
-            self._diag.zero_()
+            pdiag = self._ensure_pdiag()
             if self.walls:
                 self.wall_force.zero_()
             name = "forces_store"
         else:
             s = self._no_store
+            pdiag = self._pdiag_none
             name = "forces"
         self._launch_hot(
             name,
@@ -628,11 +635,11 @@ class Simulation:
                 self.tq,
                 self._box,
                 k.scalar(self.dt),
-                k.scalar(c.kn),
-                k.scalar(c.kt),
-                k.scalar(c.damping_ratio),
-                k.scalar(c.tangential_damping_ratio),
-                k.scalar(c.friction),
+                k.scalar(kn),
+                k.scalar(kt),
+                k.scalar(zn),
+                k.scalar(zt),
+                k.scalar(mu),
                 self.pair_start,
                 self.pj,
                 self.hist,
@@ -669,7 +676,7 @@ class Simulation:
                 s["cw_ft"],
                 s["cw_nrm"],
                 self.wall_force,
-                self._diag,
+                pdiag,
                 self.fd,
                 self.fdt,
                 self.tdt,
@@ -913,10 +920,33 @@ class Simulation:
     def masses(self) -> np.ndarray:
         return 1.0 / self.inv_m.numpy()[: self.n].astype(np.float64)
 
+    def _ensure_pdiag(self) -> wp.array:
+        if self._pdiag is None:
+            self._pdiag = wp.zeros((self.x.shape[0], 8), dtype=wp.float64, device=self.device)
+            self._hot.pop("forces_store", None)
+        return self._pdiag
+
+    def _reduce_diag(self) -> None:
+        """Sum rows [0, n) of the per-particle diagnostics into ``_diag`` (column 1 by max) in
+        passes of 64 rows per thread: a fixed order, no contended atomics."""
+        n, chunk = self.n, 64
+        if n == 0:
+            self._diag.zero_()
+            return
+        bufs = self._reduce_bufs.get(n)
+        if bufs is None:
+            bufs, m = [], n
+            while m > 1:
+                m = -(-m // chunk)
+                bufs.append(wp.zeros((m, 8), dtype=wp.float64, device=self.device))
+            self._reduce_bufs = {n: bufs}
+        src, m = self._pdiag, n
+        for dst in bufs:
+            self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0])
+            src, m = dst, dst.shape[0]
+        wp.copy(self._diag, src.flatten() if bufs else src[0])
+
     def _sync(self) -> None:
-        d = self._diag.numpy()
-        d[3:] = 0.0
-        self._diag.assign(d)
         self._launch(
             "particle_energy",
             [
@@ -934,9 +964,10 @@ class Simulation:
                 self.e_fric,
                 self.v_sync,
                 self.w_sync,
-                self._diag,
+                self._ensure_pdiag(),
             ],
         )
+        self._reduce_diag()
 
     def velocities(self) -> np.ndarray:
         """Synchronised velocities v_n [m/s], shape (n, dim)."""

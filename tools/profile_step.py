@@ -1,0 +1,105 @@
+"""Per-kernel GPU time of the DEM step on the benchmark packing (``warpdem bench``'s scene).
+
+Runs the benchmark loop (forced rebuild every ``--rebuild-every`` steps, diagnostics every
+``--output-every``) under Warp's CUDA activity timer and prints, per kernel / memcpy / memset,
+the number of calls, the total GPU time and its share of the wall time, so that the wall time
+not covered by GPU work (launch and host-sync overhead) is visible too. CUDA only.
+
+    python tools/profile_step.py --dim 2 --n 1000000 --steps 200 --json prof.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import defaultdict
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+
+def profile(dim: int, n: int, device: str, steps: int, rebuild_every: int, output_every: int, precision: str) -> dict:
+    import warp as wp
+
+    from warpdem.bench import build
+
+    sim = build(dim, n, device, precision)
+    sim.advance(50, store=True)
+    sim.diagnostics()
+    wp.synchronize_device(device)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    t0 = time.perf_counter()
+    done = 0
+    while done < steps:
+        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
+        store = (done + block) % output_every == 0
+        sim.advance(block, store=store)
+        if store:
+            sim.diagnostics()
+        done += block
+        if rebuild_every > 0:
+            sim._flags.fill_(1)
+    wp.synchronize_device(device)
+    wall = time.perf_counter() - t0
+    results = wp.timing_end()
+    agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
+    for r in results:
+        name = r.name.split("(")[0] if r.name else "?"
+        a = agg[f"{r.filter}:{name}"]
+        a[0] += 1
+        a[1] += r.elapsed
+    rows = sorted(({"name": k, "calls": c, "ms": ms} for k, (c, ms) in agg.items()), key=lambda d: -d["ms"])
+    gpu_ms = sum(r["ms"] for r in rows)
+    return {
+        "dim": dim,
+        "n": sim.n,
+        "steps": steps,
+        "wall_ms": wall * 1e3,
+        "gpu_ms": gpu_ms,
+        "particle_steps_per_s": sim.n * steps / wall,
+        "gpu_bound_particle_steps_per_s": sim.n * steps / max(gpu_ms * 1e-3, 1e-12),
+        "rows": rows,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--dim", type=int, nargs="+", default=[2])
+    p.add_argument("--n", type=int, nargs="+", default=[1_000_000])
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--rebuild-every", type=int, default=20)
+    p.add_argument("--output-every", type=int, default=100)
+    p.add_argument("--precision", default="float32")
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    out = []
+    for dim in a.dim:
+        for n in a.n:
+            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision)
+            out.append(r)
+            print(
+                f"\n== dim {dim}  n {r['n']}  steps {r['steps']}  wall {r['wall_ms']:.1f} ms  "
+                f"GPU busy {r['gpu_ms']:.1f} ms  {r['particle_steps_per_s']:.3g} p-steps/s "
+                f"(GPU-time bound {r['gpu_bound_particle_steps_per_s']:.3g})"
+            )
+            print(f"{'what':<48} {'calls':>6} {'ms':>9} {'us/call':>9} {'% wall':>7}")
+            for row in r["rows"][:25]:
+                print(
+                    f"{row['name'][:48]:<48} {row['calls']:>6} {row['ms']:>9.3f} "
+                    f"{1e3 * row['ms'] / row['calls']:>9.1f} {100 * row['ms'] / r['wall_ms']:>7.1f}"
+                )
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
