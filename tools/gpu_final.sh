@@ -6,7 +6,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 timeout 240 python3 -m pytest -q tests/verification -p no:cacheprovider -k "cuda" 2>&1 | tail -6 | tee "$OUT/pytest_cuda_final.txt"
 ( time timeout 280 python3 -m warpdem run --device cuda:0 --out "$OUT/seed" --quiet ) 2>&1 | grep -v "RuntimeWarning\|diag = sim" | tail -4
-python3 - "$OUT/seed/result.json" <<'PY'
+python3 - "$OUT/seed/results.json" <<'PY'
 import json, sys
 d = json.load(open(sys.argv[1]))
 print({k: d[k] for k in ("status", "device", "particles", "steps", "wall_s", "t_open_s", "t_end_s")})

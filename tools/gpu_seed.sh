@@ -4,7 +4,7 @@ set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 ( time timeout 420 python3 -m warpdem run --device cuda:0 --out "$OUT/seed" --quiet ) 2>&1 | grep -v "RuntimeWarning\|diag = sim" | tail -5
-python3 - "$OUT/seed/result.json" <<'PY'
+python3 - "$OUT/seed/results.json" <<'PY'
 import json, sys
 d = json.load(open(sys.argv[1]))
 print({k: d[k] for k in ("status", "device", "particles", "steps", "wall_s", "t_open_s", "t_end_s", "note")})

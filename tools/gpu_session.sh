@@ -16,7 +16,7 @@ else
 fi
 # the seed hopper (12,000 discs, full discharge) on the GPU: wall time to result
 timeout 300 python3 -m warpdem run --device cuda:0 --out "$OUT/seed" --quiet; echo "seed run rc=$?"
-python3 - "$OUT/seed/result.json" <<'PY'
+python3 - "$OUT/seed/results.json" <<'PY'
 import json, sys
 d = json.load(open(sys.argv[1]))
 print({k: d[k] for k in ("status", "device", "particles", "steps", "wall_s", "t_open_s", "t_end_s")})

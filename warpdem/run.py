@@ -8,10 +8,15 @@ The loop owns the schedule: it advances the simulation exactly to the next step 
 needs (a series sample, a recorder's frame, a progress refresh, a stop check) and copies
 off the device only the fields the consumers due at that step asked for.
 
-Run directory (``output.dir``): ``config.toml`` (resolved scene), ``result.json``,
+Run directory (``output.dir``): ``config.toml`` (resolved scene), ``results.json`` (every
+key documented in ``docs/result.schema.json``, a JSON Schema, draft 2020-12),
 ``series.csv`` (time series), ``crossings.csv`` (discharge events), ``flow.png``
-(cumulative discharged mass with the fitted rate), plus recorder files if configured.
-Written at the end and also when the run fails or is interrupted (status says which).
+(cumulative discharged grains with the fitted rate), ``profile.png`` (centreline velocity and
+acceleration vs height with g and the three arch heights, the seed's Fig. 3) and
+``forcechains.png`` (the force network near the orifice during steady discharge with the
+detected arch, the seed's Fig. 4), plus recorder files if configured. Written at the end and
+also when the run fails or is interrupted (status says which). Without matplotlib the PNGs are
+skipped and ``results.json`` says so (``plots``).
 """
 
 from __future__ import annotations
@@ -30,6 +35,9 @@ from typing import Any
 import numpy as np
 
 from warpdem.config import Config, ConfigError, config_to_toml, default_config_path, load_config
+
+#: the results file of a run directory (its keys: the JSON Schema ``docs/result.schema.json``)
+RESULTS_NAME = "results.json"
 
 
 # ------------------------------------------------------------------ scene from config
@@ -135,6 +143,8 @@ class RunResult:
     particles: int = 0
     steps: int = 0
     books: dict[str, int] = field(default_factory=dict)
+    energy: dict[str, Any] = field(default_factory=dict)
+    plots: dict[str, str] = field(default_factory=dict)
     note: str = ""
     out_dir: Path | None = None
 
@@ -155,8 +165,11 @@ class RunResult:
             "t_end_s": self.t_end_s,
             "flow": self.flow.to_dict() if self.flow is not None else None,
             "flow_rate": self.flow.results_flow_rate(self.config.dim) if self.flow is not None else None,
-            "arch": self.arch | _force_chain_keys(self.arch),
-            "model": self.model,
+            "arch": _arch_keys(self.arch),
+            "model": _model_keys(self.model),
+            "comparison": comparison(self),
+            "energy": self.energy,
+            "plots": self.plots,
             "perf": {
                 "wall_s": self.wall_s,
                 "device": self.device,
@@ -168,8 +181,62 @@ class RunResult:
         }
 
 
-def model_predictions(cfg: Config, porosity: float) -> dict[str, Any]:
-    """The arch model (closure A, Eq. 5 and 6) and Beverloo for the scene's grains and slot."""
+_ARCH_HEIGHTS = ("force_chain_height", "accel_height", "velocity_min_height")
+_MODEL_Q = ("Q_eq5", "Q_eq6", "Q_beverloo")
+
+
+def _arch_keys(arch: dict[str, Any]) -> dict[str, Any]:
+    """The arch block with the three heights always present (None + ``*_reason`` if missing)."""
+    out = arch | _force_chain_keys(arch)
+    for k in _ARCH_HEIGHTS[1:]:
+        if f"{k}_m" not in out:
+            out[f"{k}_m"] = None
+            out[f"{k}_stderr_m"] = None
+            out[f"{k}_reason"] = "no profile (the run did not reach the discharge analysis)"
+    return out
+
+
+def _model_keys(model: dict[str, Any]) -> dict[str, Any]:
+    """The model block with ``S0_m`` and the three rates always present (None if not computed)."""
+    out = dict(model)
+    for k in ("S0_m", *_MODEL_Q):
+        out.setdefault(k, None)
+    if not model:
+        out["reason"] = "no model prediction (the run did not reach the discharge analysis)"
+    return out
+
+
+def _rel(a: float | None, b: float | None) -> float | None:
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return None
+    return (a - b) / b
+
+
+def comparison(res: RunResult) -> dict[str, Any]:
+    """Relative differences ``(a - b) / b`` between the DEM, the arch model and Beverloo: flow
+    rates (``flow_rate.solid_rate`` against ``model.Q_*``, same units) and arch heights (against
+    the model's ``S0_m``). None where either side is missing."""
+    fr = res.flow.results_flow_rate(res.config.dim) if res.flow is not None else {}
+    q = fr.get("solid_rate")
+    m = _model_keys(res.model)
+    a = _arch_keys(res.arch)
+    out: dict[str, Any] = {"definition": "(a - b) / b, dimensionless"}
+    for k in _MODEL_Q:
+        out[f"dem_vs_{k[2:]}"] = _rel(q, m[k])
+    out["eq5_vs_beverloo"] = _rel(m["Q_eq5"], m["Q_beverloo"])
+    out["eq6_vs_beverloo"] = _rel(m["Q_eq6"], m["Q_beverloo"])
+    for k in _ARCH_HEIGHTS:
+        out[f"{k}_vs_S0"] = _rel(a[f"{k}_m"], m["S0_m"])
+    return out
+
+
+def model_predictions(cfg: Config, porosity: float, *, orifice=None) -> dict[str, Any]:
+    """The arch model (closure A, Eq. 5 and 6) and Beverloo for the scene's grains and slot.
+
+    ``*_m2_s``: the slot laws per unit length [m^2/s]. ``Q_eq5``, ``Q_eq6``, ``Q_beverloo``: the
+    same in the units of ``flow_rate.solid_rate`` (2D: m^2/s per unit thickness, equal to the
+    ``*_m2_s``; a 3D slot: times the slot length ``orifice.length_m``, m^3/s; a 3D circle: None,
+    the laws are for slots)."""
     from model import arch as am
     from model import beverloo
 
@@ -191,6 +258,16 @@ def model_predictions(cfg: Config, porosity: float) -> dict[str, Any]:
         }
     )
     out["Q_beverloo_m2_s"] = float(beverloo.beverloo_slot(d, D, porosity))
+    scale: float | None = 1.0
+    if cfg.dim == 3:
+        slot = orifice is not None and orifice.kind == "slot" and orifice.length_m
+        scale = float(orifice.length_m) if slot else None
+    for k in _MODEL_Q:
+        v = out[f"{k}_m2_s"]
+        out[k] = None if (v is None or scale is None) else float(v) * scale
+    out["Q_units"] = "m^2/s per unit thickness" if cfg.dim == 2 else ("m^3/s" if scale else None)
+    if scale is None:
+        out["Q_reason"] = "the arch model and Beverloo's law here are slot laws; the orifice is a circle"
     return out
 
 
@@ -214,6 +291,8 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         status="running", config=cfg, device=str(sim.device), dt_s=sim.dt, wall_s=0.0, particles=sim.n, out_dir=out_dir
     )
     pid_mass = dict(zip(sim.ids().tolist(), sim.masses().tolist(), strict=True))
+    sim.advance(0, store=True)  # the energy books at step 0, for the balance in results.json
+    energy0 = sim.diagnostics()
     series: list[dict[str, float]] = []
     arch_samples: list[dict[str, Any]] = []
     writers = _make_writers(cfg, sim)
@@ -225,6 +304,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
     handlers = (signal.SIGINT, signal.SIGTERM)
     old = {sig: signal.signal(sig, on_sigint) for sig in handlers} if _main_thread() else None
     prog = _Progress(show, cfg)
+    snapshot = None
     try:
         if writers is not None:
             writers.open(_meta(cfg, sim, geom), sim.dt, sim.dim)
@@ -258,6 +338,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         prog.start("discharge", cfg.run.discharge_max_s)
         profile = _profile(cfg, geom)
         reinjector = _Reinjector(cfg, sim, geom) if cfg.run.reinject else None
+        keeper = _FrameKeeper()
         n_seen = 0
         status = None
         while status is None:
@@ -275,6 +356,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             series.append(row)
             arch_samples.append(arch)
             profile.add(sim.time, frame)
+            keeper.add(frame)
             pos = frame.position
             prog.update(sim, n_seen, _recent_rate(times, pid, pid_mass, sim.time))
             status = mon.check(
@@ -306,8 +388,9 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         res.status = res.flow.status
         res.arch = _arch_summary(arch_samples, series, res.flow)
         res.arch.update(profile.summary(res.flow.window_s if res.flow is not None else None))
-        res.model = model_predictions(cfg, porosity)
+        res.model = model_predictions(cfg, porosity, orifice=geom.orifice)
         res.model["porosity_source"] = porosity_source
+        snapshot = keeper.pick(res.flow.window_s, geom)
     except _Interrupted:
         res.status = "interrupted"
         res.note += f"interrupted (SIGINT/SIGTERM) at t = {sim.time:.4g} s. "
@@ -323,16 +406,98 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         if writers is not None:
             writers.close()
         res.steps = sim.step_count
-        res.books = {
-            "initial": res.particles,
-            "live": int(sim.n),
-            "removed": int(sim.removed_count),
-            "injected": int(sim.injected_count),
-            "pending_reinjection": reinjector.due if reinjector is not None else 0,
-        }
+        res.books = _books(res, sim, geom, reinjector)
+        res.energy = _energy_balance(energy0, sim)
         res.wall_s = time.perf_counter() - t_wall0
-        _write_outputs(res, series, sim)
+        _write_outputs(res, series, sim, geom, snapshot)
     return res
+
+
+class _FrameKeeper:
+    """Discharge frames kept in memory for ``forcechains.png``: every ``stride``-th sample, the
+    stride doubling whenever more than ``2 * cap`` are held, so at most ``2 * cap`` frames evenly
+    spread over the discharge are kept, whatever its length."""
+
+    def __init__(self, cap: int = 12) -> None:
+        self.cap, self.stride, self.count = cap, 1, 0
+        self.frames: list[Any] = []
+
+    def add(self, frame) -> None:
+        if self.count % self.stride == 0:
+            self.frames.append(frame)
+            if len(self.frames) > 2 * self.cap:
+                self.frames = self.frames[::2]
+                self.stride *= 2
+        self.count += 1
+
+    def pick(self, window_s: tuple[float, float] | None, geom) -> tuple[Any, Any] | None:
+        """``(frame, ArchResult)``: the kept frame nearest the middle of the steady window (of
+        the discharge if none) among those with a spanning arch, else the nearest one."""
+        from warpdem.measure.arch import Orifice, find_arch
+
+        if not self.frames:
+            return None
+        a, b = window_s if window_s is not None else (self.frames[0].time, self.frames[-1].time)
+        inside = [f for f in self.frames if a <= f.time < b] or self.frames
+        inside.sort(key=lambda f: abs(f.time - 0.5 * (a + b)))
+        o = Orifice.from_any(_arch_orifice(geom))
+        first = None
+        for f in inside:
+            try:
+                arch = find_arch(f, o)
+            except ValueError:
+                continue
+            first = first or (f, arch)
+            if arch.found:
+                return f, arch
+        return first or (inside[0], None)
+
+
+def _books(res: RunResult, sim, geom, reinjector) -> dict[str, int]:
+    """Grain books: ``in`` (initial + injected) = ``live`` + ``removed``; ``out`` = grains that
+    crossed the orifice (crossing events); ``lost`` = grains that left the silo another way
+    (``removed`` + live grains below the orifice plane - ``out``: 0 unless one tunnelled through a
+    wall or left the domain sideways); ``unaccounted`` = ``in - live - removed`` (0)."""
+    pos = sim.positions()
+    below = int((~geom.in_silo(pos)).sum()) if pos.size else 0
+    out = int(sim.crossings()[1].size)
+    n_in = res.particles + int(sim.injected_count)
+    return {
+        "initial": res.particles,
+        "live": int(sim.n),
+        "removed": int(sim.removed_count),
+        "injected": int(sim.injected_count),
+        "pending_reinjection": reinjector.due if reinjector is not None else 0,
+        "in": n_in,
+        "out": out,
+        "lost": int(sim.removed_count) + below - out,
+        "in_silo": int(sim.n) - below,
+        "below_orifice": below,
+        "unaccounted": n_in - int(sim.n) - int(sim.removed_count),
+    }
+
+
+def _energy_balance(e0: dict[str, float], sim) -> dict[str, Any]:
+    """Energy books at step 0 and at the end [J]: ``residual_J`` = change of the total (kinetic +
+    rotational + gravitational + elastic + dissipated + carried out - injected, which the engine
+    conserves up to the integrator's error), ``residual_relative`` = that over the energy
+    dissipated (damping + friction) during the run."""
+    try:
+        e1 = sim.diagnostics()
+    except Exception as exc:  # the last step was not stored (a failure mid-advance)
+        return {"total_initial_J": e0["energy_total_J"], "reason": f"no final energy books: {exc}"}
+    diss = e1["damping_dissipated_J"] + e1["friction_dissipated_J"]
+    resid = e1["energy_total_J"] - e0["energy_total_J"]
+    keys = ("kinetic_energy_J", "rotational_energy_J", "gravity_energy_J", "elastic_energy_J")
+    keys += ("damping_dissipated_J", "friction_dissipated_J", "removed_energy_J", "injected_energy_J")
+    return {
+        "total_initial_J": e0["energy_total_J"],
+        "total_final_J": e1["energy_total_J"],
+        "residual_J": resid,
+        "dissipated_J": diss,
+        "residual_relative": resid / diss if diss > 0 else None,
+        "final": {k: e1[k] for k in keys},
+    }
 
 
 class _Reinjector:
@@ -573,25 +738,45 @@ def _meta(cfg: Config, sim, geom) -> dict[str, Any]:
     }
 
 
-def _write_outputs(res: RunResult, series: list[dict[str, Any]], sim) -> None:
+def _write_outputs(res: RunResult, series: list[dict[str, Any]], sim, geom=None, snapshot=None) -> None:
     out = res.out_dir
     assert out is not None
-    (out / "result.json").write_text(json.dumps(res.to_dict(), indent=1, default=_json_default))
+    pid, times = sim.crossings()
+    write_plots(res, times, geom, snapshot)
+    (out / RESULTS_NAME).write_text(json.dumps(res.to_dict(), indent=1, default=_json_default))
     if series:
         with open(out / "series.csv", "w", newline="") as fh:
             keys = sorted({k for r in series for k in r}, key=lambda k: (k != "phase", k != "time_s", k))
             w = csv.DictWriter(fh, fieldnames=keys)
             w.writeheader()
             w.writerows(series)
-    pid, times = sim.crossings()
     with open(out / "crossings.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", "time_s"])
         w.writerows(zip(pid.tolist(), times.tolist(), strict=True))
-    try:
-        _plot_flow(res, times, out / "flow.png")
-    except ImportError:
-        pass
+
+
+def write_plots(res: RunResult, times: np.ndarray, geom=None, snapshot=None) -> dict[str, str]:
+    """``flow.png``, ``profile.png`` and ``forcechains.png`` into the run directory; records in
+    ``res.plots`` (file -> "written" or why not) what happened. Without matplotlib every plot is
+    skipped (the run itself is unaffected) and ``res.note`` says so."""
+    out = res.out_dir
+    assert out is not None
+    jobs = {
+        "flow.png": lambda p: _plot_flow(res, times, p),
+        "profile.png": lambda p: plot_profile(res, p),
+        "forcechains.png": lambda p: _plot_forcechains(snapshot, geom, p),
+    }
+    for name, job in jobs.items():
+        try:
+            why = job(out / name)
+        except ImportError as exc:
+            res.plots[name] = f"skipped: {exc}"
+            continue
+        res.plots[name] = "written" if why is None else f"skipped: {why}"
+    if any(v.startswith("skipped: No module") for v in res.plots.values()):
+        res.note += "plots skipped (matplotlib is not installed). "
+    return res.plots
 
 
 def _json_default(o):
@@ -609,7 +794,7 @@ def _plot_flow(res: RunResult, times: np.ndarray, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     if times.size == 0:
-        return
+        return "no grain crossed the orifice"
     t = np.sort(times)
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.step(t, np.arange(1, t.size + 1), where="post", label="DEM: grains through the orifice")
@@ -632,6 +817,73 @@ def _plot_flow(res: RunResult, times: np.ndarray, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return None
+
+
+def plot_profile(res: RunResult, path: Path) -> str | None:
+    """The seed's Fig. 3 from ``results.json``'s binned profile: (A) centreline mean downward
+    velocity and (B) acceleration vs height above the orifice over the steady window, with g and
+    the three measured arch heights (and the model's S0) marked. Returns why not, if not drawn."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    a = _arch_keys(res.arch)
+    h = a.get("profile_height_m")
+    v, acc = a.get("profile_v_m_s"), a.get("profile_accel_m_s2")
+    if not h or v is None or acc is None or all(x is None for x in v):
+        return "no centreline profile (no steady window)"
+    h = 1e3 * np.asarray(h, dtype=float)
+    u = np.array([np.nan if x is None else -x for x in v], dtype=float)  # downward speed
+    acc = np.array([np.nan if x is None else x for x in acc], dtype=float)
+    g = float(res.config.scene.gravity_m_s2)
+    fig = Figure(figsize=(8, 5))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(1, 2, sharey=True)
+    ax1.plot(u, h, "o-", ms=3, color="C0")
+    ax1.set_xlabel("downward velocity -v [m/s]")
+    ax1.set_ylabel("height above the orifice h [mm]")
+    ax1.set_title("(A) centreline velocity", fontsize=9)
+    ax2.plot(acc, h, "o-", ms=3, color="C1")
+    ax2.axvline(g, color="k", ls=":", lw=1, label=f"g = {g:.3g} m/s$^2$")
+    ax2.set_xlabel("downward acceleration a [m/s$^2$]")
+    ax2.set_title("(B) centreline acceleration", fontsize=9)
+    marks = [
+        ("force_chain_height_m", "force-chain arch", "C3", "-"),
+        ("accel_height_m", "end of free fall (a < 0.8 g)", "C2", "--"),
+        ("velocity_min_height_m", "velocity minimum", "C4", "-."),
+    ]
+    for key, label, color, ls in marks:
+        if a.get(key) is not None:
+            for ax in (ax1, ax2):
+                ax.axhline(1e3 * a[key], color=color, ls=ls, lw=1.2, label=f"{label}: {1e3 * a[key]:.1f} mm")
+    s0 = res.model.get("S0_m")
+    if s0 is not None:
+        for ax in (ax1, ax2):
+            ax.axhline(1e3 * s0, color="0.4", ls=(0, (1, 3)), lw=1.2, label=f"model S0: {1e3 * s0:.1f} mm")
+    for ax in (ax1, ax2):
+        ax.axhline(0.0, color="red", lw=2)
+        ax.grid(alpha=0.3)
+    ax2.legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"{res.config.scene.name}: centreline profile over the steady window ({res.status})", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(str(path), dpi=110)
+    return None
+
+
+def _plot_forcechains(snapshot, geom, path: Path) -> str | None:
+    """The seed's Fig. 4: one kept steady-discharge frame, zoomed on the orifice, line width
+    proportional to |F_n|, the detected arch drawn (:func:`warpdem.replay.render_png`)."""
+    if snapshot is None or geom is None:
+        return "no discharge frame with contacts"
+    import matplotlib  # noqa: F401  (render_png needs it; ImportError = skipped)
+
+    from warpdem.measure.arch import Orifice
+    from warpdem.replay import render_png
+
+    frame, arch = snapshot
+    walls = [{"p0": w.p0, "p1": w.p1} for w in geom.walls if getattr(w, "p0", None) is not None and w.name != "gate"]
+    render_png(frame, path, orifice=Orifice.from_any(_arch_orifice(geom)), walls=walls, arch=arch, zoom=True, dpi=120)
+    return None
 
 
 # ------------------------------------------------------------------ progress

@@ -50,7 +50,7 @@ def test_flow_rate_error_bar_shrinks_with_run_length(reinject_run):
     assert fl.window_s == pytest.approx((res.t_open_s + res.config.run.steady_skip_start_s, res.t_end_s))
     assert fl.has_rate and 0 < fl.particles_per_s_err < 0.1 * fl.particles_per_s
     ev = np.loadtxt(out / "crossings.csv", delimiter=",", skiprows=1, ndmin=2)
-    d = json.loads((out / "result.json").read_text())
+    d = json.loads((out / "results.json").read_text())
     assert d["flow"]["events"] == ev.shape[0] > d["particles"]  # reinjected grains cross again
     rule = SteadyWindowRule.from_run_config(res.config.run)
     mass = np.full(ev.shape[0], fl.mass_out_kg / fl.events)  # monodisperse scene

@@ -53,7 +53,7 @@ def test_wedge_runs_and_conserves_grains(wedge):
     res, out = wedge
     assert res.status in ("drained", "time_limit")
     _check_books(res, out)
-    for name in ("config.toml", "result.json", "series.csv", "crossings.csv", "flow.png"):
+    for name in ("config.toml", "results.json", "series.csv", "crossings.csv", "flow.png"):
         assert (out / name).is_file(), name
     fl = res.flow
     assert fl.has_rate and 0 < fl.q_err_m2_s < 0.1 * fl.q_m2_s
