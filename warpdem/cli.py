@@ -17,6 +17,9 @@ SUBCOMMANDS: dict[str, str] = {
     "run": "warpdem.run",
     "bench": "warpdem.bench",
     "replay": "warpdem.replay",
+    "sweep": "warpdem.sweep.cli",
+    "sweep-report": "warpdem.sweep.report",
+    "study": "warpdem.study",
 }
 
 
