@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import json
 import math
 import tomllib
 from collections.abc import Mapping
@@ -154,12 +153,25 @@ def toml_literal(v: Any) -> str:
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _toml_string(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(toml_literal(x) for x in v) + "]"
     if isinstance(v, Mapping):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_literal(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{_toml_string(str(k))} = {toml_literal(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"no TOML literal for {type(v).__name__}")
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for c in text:
+        if c in '"\\':
+            out.append("\\" + c)
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04x}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
 
 
 def _tidy(v: float) -> float:
