@@ -20,13 +20,19 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  | "discrete" (diameters_m = [...], fractions = [...] summing to 1,
                    basis = "number" | "volume" [number])
     [material]   friction (particle-particle Coulomb mu);
-                 [material.walls.NAME] named wall materials: kn_N_m, kt_N_m, damping_ratio,
-                 tangential_damping_ratio, friction, each defaulting to [contact.wall]
-    [contact]    model ["linear"], kn_N_m, kt_N_m, damping_ratio (normal viscous ratio zeta:
-                 c_n = 2 zeta sqrt(kn m_eff)), tangential_damping_ratio [0.0],
-                 clip_normal [true: the normal force is clipped at 0, no attraction]
-    [contact.wall]  the default wall material "wall": kn_N_m, kt_N_m, damping_ratio,
-                 tangential_damping_ratio, friction, each defaulting to the particle values
+                 [material.walls.NAME] named wall materials: the keys of [contact.wall],
+                 each defaulting to [contact.wall]
+    [contact]    model ["linear" | "hertz"]; tangential_damping_ratio [0.0],
+                 clip_normal [true: the normal force is clipped at 0, no attraction];
+                 linear: kn_N_m, kt_N_m, damping_ratio (normal VISCOUS ratio zeta:
+                 c_n = 2 zeta sqrt(kn m_eff));
+                 hertz (3D only; docs/contact-models.md): youngs_modulus_Pa, poisson_ratio,
+                 restitution (e in (0, 1], the dashpot factor is derived from it),
+                 impact_speed_max_m_s (highest expected impact speed: sets the Hertz
+                 contact-time limit of the step, see Config.critical_dt_s)
+    [contact.wall]  the default wall material "wall": linear kn_N_m, kt_N_m, damping_ratio |
+                 hertz youngs_modulus_Pa (inf = rigid), poisson_ratio, restitution; and
+                 tangential_damping_ratio, friction; each defaulting to the particle values
     [geometry]   kind = "silo2d" (flat floor) | "wedge2d" (half_angle_deg from vertical, 0..90)
                  | "silo3d" (box; orifice = "slot" (along the depth, y) | "circle";
                  depth_m; depth_periodic [true for a slot, false for a circle]);
@@ -215,11 +221,18 @@ class ParticlesConfig:
 
 @dataclass(frozen=True)
 class WallMaterial:
-    kn_N_m: float
-    kt_N_m: float
-    damping_ratio: float
+    """A contact material. Linear model: kn_N_m, kt_N_m, damping_ratio (viscous zeta); Hertz
+    model (contact.model = "hertz"): youngs_modulus_Pa (inf = rigid), poisson_ratio, restitution,
+    and kn_N_m, kt_N_m, damping_ratio are None."""
+
+    kn_N_m: float | None
+    kt_N_m: float | None
+    damping_ratio: float | None
     tangential_damping_ratio: float
     friction: float
+    youngs_modulus_Pa: float | None = None
+    poisson_ratio: float | None = None
+    restitution: float | None = None
 
 
 @dataclass(frozen=True)
@@ -230,13 +243,20 @@ class MaterialConfig:
 
 @dataclass(frozen=True)
 class ContactConfig:
+    """Particle contact law. ``model`` "linear" (kn_N_m, kt_N_m, damping_ratio) or "hertz"
+    (youngs_modulus_Pa, poisson_ratio, restitution, impact_speed_max_m_s; the linear keys None)."""
+
     model: str
-    kn_N_m: float
-    kt_N_m: float
-    damping_ratio: float
+    kn_N_m: float | None
+    kt_N_m: float | None
+    damping_ratio: float | None
     tangential_damping_ratio: float
     clip_normal: bool
     wall: WallMaterial
+    youngs_modulus_Pa: float | None = None
+    poisson_ratio: float | None = None
+    restitution: float | None = None
+    impact_speed_max_m_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -364,7 +384,10 @@ class Config:
         return {"wall": self.contact.wall, **self.material.walls}
 
     @property
-    def k_max_N_m(self) -> float:
+    def k_max_N_m(self) -> float | None:
+        """Largest linear stiffness [N/m] (None for the Hertz model)."""
+        if self.contact.model == "hertz":
+            return None
         ks = [self.contact.kn_N_m, self.contact.kt_N_m]
         for m in self.wall_materials.values():
             ks += [m.kn_N_m, m.kt_N_m]
@@ -376,7 +399,12 @@ class Config:
         engine's ``Scene.critical_time_step``: for the lightest particle (mass m),
         omega_max^2 = max(2 kn/m, kn_w/m, 2 kt R/m, kt_w R/m) with R = 1 + m r^2/I = 3 for discs,
         3.5 for spheres (the tangential spring also drives spin), tangential terms only where
-        that contact has friction. For equal masses and no friction: 2 sqrt(m_eff/k)."""
+        that contact has friction. For equal masses and no friction: 2 sqrt(m_eff/k).
+        Hertz model: min(Rayleigh time, 2/omega_max at the largest overlap of an impact at
+        contact.impact_speed_max_m_s), as ``Scene.critical_time_step`` (over all wall materials)."""
+        if self.contact.model == "hertz":
+            t = self.hertz_time_steps()
+            return min(t["rayleigh_s"], t["stability_s"])
         m = self.mass_min_kg
         rot = 3.0 if self.dim == 2 else 3.5
         c = self.contact
@@ -388,6 +416,26 @@ class Config:
             if wm.friction > 0:
                 w2.append(wm.kt_N_m * rot / m)
         return 2.0 / math.sqrt(max(w2))
+
+    def hertz_time_steps(self) -> dict[str, float]:
+        """Hertz model: the time-step limits [s] of ``warpdem.engine.scene.hertz_time_steps``
+        (rayleigh_s, contact_s, stability_s) for the smallest sphere at contact.impact_speed_max_m_s,
+        over all wall materials (imports the engine, hence Warp)."""
+        from warpdem.engine.laws import hertz_damping_factor
+        from warpdem.engine.scene import effective_modulus, effective_shear_modulus, hertz_time_steps
+
+        c = self.contact
+        p = hertz_material(c, self.material.friction)
+        cases = []
+        for m, pair in [(p, True)] + [(hertz_material(w, w.friction), False) for w in self.wall_materials.values()]:
+            g = hertz_damping_factor(m.restitution, c.clip_normal)
+            mix = (effective_modulus(p, m), effective_shear_modulus(p, m))
+            cases.append(((*mix, g, m.tangential_damping_ratio, m.friction), pair))
+        r0 = 0.5 * self.particles.size.d_min_m
+        m0 = self.mass_min_kg
+        return hertz_time_steps(
+            m0, r0, 0.4 * m0 * r0 * r0, r0, self.particles.density_kg_m3, p, c.impact_speed_max_m_s, cases
+        )
 
     @property
     def dt_s(self) -> float:
@@ -440,6 +488,19 @@ class Config:
             "k_max_N_m": self.k_max_N_m,
             "settle_ke_threshold_J": self.settle_ke_threshold_J,
         }
+
+
+def hertz_material(m: ContactConfig | WallMaterial, friction: float):
+    """The engine's ``HertzContact`` of a Hertz-model material table (``friction``: its mu)."""
+    from warpdem.engine.scene import HertzContact
+
+    return HertzContact(
+        youngs_modulus_Pa=m.youngs_modulus_Pa,
+        poisson_ratio=m.poisson_ratio,
+        restitution=m.restitution,
+        friction=friction,
+        tangential_damping_ratio=m.tangential_damping_ratio,
+    )
 
 
 def particle_volume(d_m: float, dim: int, thickness_m: float | None = None) -> float:
@@ -495,7 +556,9 @@ def _height_for_count(g: GeometryConfig, p: ParticlesConfig, dim: int, n: int) -
 # schema: allowed keys per table ("*" = any name)
 # ---------------------------------------------------------------------------------------------
 
-_WALL_KEYS = ("kn_N_m", "kt_N_m", "damping_ratio", "tangential_damping_ratio", "friction")
+_LINEAR_KEYS = ("kn_N_m", "kt_N_m", "damping_ratio")
+_HERTZ_KEYS = ("youngs_modulus_Pa", "poisson_ratio", "restitution")
+_WALL_KEYS = _LINEAR_KEYS + ("tangential_damping_ratio", "friction") + _HERTZ_KEYS
 _REC_KEYS = (
     "streams",
     "every_steps",
@@ -533,6 +596,10 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "tangential_damping_ratio",
         "clip_normal",
         "wall",
+        "youngs_modulus_Pa",
+        "poisson_ratio",
+        "restitution",
+        "impact_speed_max_m_s",
     ),
     "contact.wall": _WALL_KEYS,
     "geometry": (
@@ -853,6 +920,19 @@ def _particles(t: _Tab, dim: int) -> ParticlesConfig:
 
 
 def _wall_material(t: _Tab, base: WallMaterial) -> WallMaterial:
+    if base.youngs_modulus_Pa is not None:  # Hertz model
+        t.forbid(_LINEAR_KEYS, 'with contact.model = "hertz"', "Hertz keys: " + ", ".join(_HERTZ_KEYS))
+        return WallMaterial(
+            kn_N_m=None,
+            kt_N_m=None,
+            damping_ratio=None,
+            tangential_damping_ratio=t.float("tangential_damping_ratio", base.tangential_damping_ratio, ge=0.0, lt=1.0),
+            friction=t.float("friction", base.friction, ge=0.0),
+            youngs_modulus_Pa=_modulus(t, base.youngs_modulus_Pa),
+            poisson_ratio=t.float("poisson_ratio", base.poisson_ratio, gt=-1.0, le=0.5),
+            restitution=t.float("restitution", base.restitution, gt=0.0, le=1.0),
+        )
+    t.forbid(_HERTZ_KEYS, 'with contact.model = "linear"', 'kn_N_m, kt_N_m, damping_ratio (or model = "hertz")')
     return WallMaterial(
         kn_N_m=t.float("kn_N_m", base.kn_N_m, gt=0.0),
         kt_N_m=t.float("kt_N_m", base.kt_N_m, ge=0.0),
@@ -862,8 +942,37 @@ def _wall_material(t: _Tab, base: WallMaterial) -> WallMaterial:
     )
 
 
-def _contact(t: _Tab, friction: float) -> ContactConfig:
-    model = t.str("model", "linear", choices=("linear",))
+def _modulus(t: _Tab, default: Any = _NO_VALUE) -> Any:
+    """Young's modulus [Pa]: > 0, or inf (a rigid material: TOML ``inf``)."""
+    if t.data.get("youngs_modulus_Pa") == math.inf:
+        return math.inf
+    return t.float("youngs_modulus_Pa", default, gt=0.0, allowed="a number > 0 (Pa), or inf for a rigid material")
+
+
+def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
+    model = t.str("model", "linear", choices=("linear", "hertz"))
+    if model == "hertz":
+        if dim != 3:
+            raise t.err(
+                "model",
+                "Hertz contact is for 3D spheres (2D discs are cylinders: no delta^(3/2) law)",
+                'model = "linear" when scene.dim = 2',
+            )
+        t.forbid(_LINEAR_KEYS, 'with contact.model = "hertz"', "Hertz keys: " + ", ".join(_HERTZ_KEYS))
+        e_mod = t.float("youngs_modulus_Pa", gt=0.0)
+        nu = t.float("poisson_ratio", gt=-1.0, le=0.5)
+        e = t.float("restitution", gt=0.0, le=1.0)
+        zeta_t = t.float("tangential_damping_ratio", 0.0, ge=0.0, lt=1.0)
+        v_max = t.float("impact_speed_max_m_s", gt=0.0)
+        clip = t.bool("clip_normal", True)
+        base = WallMaterial(None, None, None, zeta_t, friction, e_mod, nu, e)
+        wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
+        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max)
+    t.forbid(
+        _HERTZ_KEYS + ("impact_speed_max_m_s",),
+        'with contact.model = "linear"',
+        'linear keys: kn_N_m, kt_N_m, damping_ratio (or model = "hertz")',
+    )
     kn = t.float("kn_N_m", gt=0.0)
     kt = t.float("kt_N_m", ge=0.0)
     zeta = t.float("damping_ratio", ge=0.0, lt=1.0)
@@ -1087,7 +1196,7 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>", overrid
     particles = _particles(particles_t, scene.dim)
     mat_t = _required_table(top, "material")
     friction = mat_t.float("friction", ge=0.0)
-    contact = _contact(_required_table(top, "contact"), friction)
+    contact = _contact(_required_table(top, "contact"), friction, scene.dim)
     named: dict[str, WallMaterial] = {}
     walls_t = _Tab(mat_t.data.get("walls", {}), "material.walls", source)
     for name, sub in walls_t.data.items():
@@ -1122,9 +1231,13 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>", overrid
     output = _output(_Tab(raw.get("output", {}), "output", source), scene)
     cfg = Config(scene, particles, material, contact, geometry, numerics, run, output, source=source)
     if numerics.dt_s is not None and numerics.dt_s > cfg.critical_dt_s:
+        why = (
+            f"m_min = {cfg.mass_min_kg:.4g} kg, k_max = {cfg.k_max_N_m:.4g} N/m"
+            if cfg.k_max_N_m is not None
+            else "Hertz: min(Rayleigh time, 2/omega_max at contact.impact_speed_max_m_s)"
+        )
         raise ConfigError(
-            "above the critical time step 2/omega_max = "
-            f"{cfg.critical_dt_s:.4g} s (m_min = {cfg.mass_min_kg:.4g} kg, k_max = {cfg.k_max_N_m:.4g} N/m)",
+            f"above the critical time step 2/omega_max = {cfg.critical_dt_s:.4g} s ({why})",
             source=source,
             key="numerics.dt_s",
             value=numerics.dt_s,

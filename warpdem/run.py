@@ -63,34 +63,36 @@ def build_simulation(cfg: Config, *, device: str | None = None):
     geom = build_hopper(cfg)
     pos, radii = initial_particles(cfg, geom)
     c = cfg.contact
+    hertz = c.model == "hertz"
 
-    def law(w) -> LinearContact:
+    def law(w, friction: float):
+        if hertz:
+            from warpdem.config import hertz_material
+
+            return hertz_material(w, friction)
         return LinearContact(
             kn=w.kn_N_m,
             kt=w.kt_N_m,
             damping_ratio=w.damping_ratio,
             tangential_damping_ratio=w.tangential_damping_ratio,
-            friction=w.friction,
+            friction=friction,
         )
 
-    wall_laws = {"wall": law(c.wall)} | {name: law(m) for name, m in cfg.material.walls.items()}
+    wall_laws = {"wall": law(c.wall, c.wall.friction)} | {
+        name: law(m, m.friction) for name, m in cfg.material.walls.items()
+    }
     scene = Scene(
         dim=cfg.dim,
         radius=radii,
         density=cfg.particles.density_kg_m3,
-        contact=LinearContact(
-            kn=c.kn_N_m,
-            kt=c.kt_N_m,
-            damping_ratio=c.damping_ratio,
-            tangential_damping_ratio=c.tangential_damping_ratio,
-            friction=cfg.material.friction,
-        ),
+        contact=law(c, cfg.material.friction),
         domain=geom.domain,
         walls=tuple(geom.walls),
         wall_contacts=wall_laws,
         gravity=geom.gravity,
         thickness=cfg.particles.thickness_m or 1.0,
         clip_normal=c.clip_normal,
+        impact_speed_m_s=c.impact_speed_max_m_s,
     )
     o = geom.orifice
     ax = o.axis

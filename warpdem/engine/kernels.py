@@ -46,8 +46,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     dim = feat.dim
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
     damped = feat.damping
-    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped)
-    response = laws.linear_response  # the contact law of every pair and wall contact
+    hertz = feat.hertz
+    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz)
+    # the contact law of every pair and wall contact
+    response = laws.hertz_response if hertz else laws.linear_response
     vec = laws.vec
     spin_t = scalar if dim == 2 else vec
     per = tuple(feat.periodic) + (False,) * (3 - dim)
@@ -747,7 +749,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(friction):
                         h0 = hist[c]
                         if wp.static(energy):
-                            ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                            if wp.static(hertz):
+                                if dist2 > scalar(0.0):
+                                    dh = wp.sqrt(dist2)
+                                    ef += wp.float64(laws.hertz_release_energy(
+                                        h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                                    ))
+                            else:
+                                ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
                         hist[c] = vec()
                     if wp.static(store):
                         c_delta[c] = scalar(0.0)
@@ -758,9 +767,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             dist = wp.sqrt(dist2)
                             nrm = d / dist
                             m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-                            fn, ed_c = laws.linear_window(
-                                rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
-                            )
+                            if wp.static(hertz):
+                                fn, ed_c = laws.hertz_window(
+                                    rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff,
+                                    ri * rj / rsum, dt,
+                                )
+                            else:
+                                fn, ed_c = laws.linear_window(
+                                    rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
+                                )
                             if fn != scalar(0.0):
                                 force = fn * nrm
                                 fi += force
@@ -826,17 +841,28 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if wp.static(friction):
                             h0 = whist[c]
                             if wp.static(energy):
-                                ef += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
+                                if wp.static(hertz):
+                                    ef += wp.float64(
+                                        laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vi, nrm), ri, dt)
+                                    )
+                                else:
+                                    ef += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
                             whist[c] = vec()
                         if wp.static(store):
                             cw_delta[c] = scalar(0.0)
                             cw_fn[c] = scalar(0.0)
                         if wp.static(damped):
                             if active[code] != 0:
-                                fn, ed_c = laws.linear_window(
-                                    delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
-                                    scalar(1.0) / mi_inv, dt,
-                                )
+                                if wp.static(hertz):
+                                    fn, ed_c = laws.hertz_window(
+                                        delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
+                                        scalar(1.0) / mi_inv, ri, dt,
+                                    )
+                                else:
+                                    fn, ed_c = laws.linear_window(
+                                        delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
+                                        scalar(1.0) / mi_inv, dt,
+                                    )
                                 if fn != scalar(0.0):
                                     force = fn * nrm
                                     fi += force

@@ -49,6 +49,7 @@ forces ON body i [N].
 """
 
 import functools
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -89,6 +90,81 @@ def stable_omega_dt(zeta: float) -> float:
     return lo
 
 
+def _hertz_impact(gamma: float, clip: bool, h: float = 1e-3) -> tuple[float, float]:
+    """Restitution and duration of the dimensionless damped Hertz impact
+    x'' = -x^{3/2} - gamma x^{1/4} x', x(0) = 0, x'(0) = 1 (RK4, step h, the end interpolated
+    linearly inside the last step). The contact ends where the force x^{3/2} + gamma x^{1/4} x'
+    reaches zero (``clip``) or where the overlap x does. Returns (e, duration); the duration is in
+    units of T = (m* v0^2 / k)^{2/5} / v0 with k = 4/3 E* sqrt(R*) (undamped: 3.2181, i.e. Hertz's
+    t_c = 2.868 (m*^2 / (R* E*^2 v0))^{1/5}). Accuracy at h = 1e-3: e to ~1e-5 (h^2 convergence
+    measured against h = 2.5e-5)."""
+
+    def acc(x: float, v: float) -> float:
+        xp = x if x > 0.0 else 0.0
+        return -(xp * math.sqrt(xp)) - gamma * math.sqrt(math.sqrt(xp)) * v
+
+    x, v, t = 0.0, 1.0, 0.0
+    while t < 1e3:
+        k1v = acc(x, v)
+        k2x, k2v = v + 0.5 * h * k1v, acc(x + 0.5 * h * v, v + 0.5 * h * k1v)
+        k3x, k3v = v + 0.5 * h * k2v, acc(x + 0.5 * h * k2x, v + 0.5 * h * k2v)
+        k4x, k4v = v + h * k3v, acc(x + h * k3x, v + h * k3v)
+        xn = x + h / 6.0 * (v + 2.0 * k2x + 2.0 * k3x + k4x)
+        vn = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        g0, g1 = (-acc(x, v), -acc(xn, vn)) if clip else (x, xn)
+        if vn < 0.0 and g1 <= 0.0:
+            s = g0 / (g0 - g1) if g0 != g1 else 1.0
+            return -(v + s * (vn - v)), t + s * h
+        x, v, t = xn, vn, t + h
+    return 0.0, math.inf  # pragma: no cover - overdamped beyond any requested e
+
+
+@functools.lru_cache(maxsize=256)
+def hertz_damping_factor(restitution: float, clip: bool = True) -> float:
+    """The damping factor gamma of the Hertz normal law with the dashpot of Tsuji et al. (1992),
+    F_n = k delta^{3/2} - gamma sqrt(m* k) delta^{1/4} v_n (k = 4/3 E* sqrt(R*)), that delivers the
+    restitution coefficient ``restitution`` in (0, 1] (0 for e = 1).
+
+    With this form e depends on gamma only, not on the impact speed (Antypov & Elliott 2011,
+    EPL 93, 50004: scaling the overlap by (m* v0^2/k)^{2/5} removes v0, m*, k). Instead of the
+    approximate closed forms (e.g. gamma = -sqrt(5) ln e / sqrt(ln^2 e + pi^2) of the common
+    "2 sqrt(5/6) beta" dashpot, which borrows the linear model's beta and misses by several
+    per cent at e = 0.3), gamma is found by solving the dimensionless impact
+    (:func:`_hertz_impact`) for the given clipping convention: with ``clip`` the force is clipped
+    at zero and the contact ends there (the engine default), else it ends at zero overlap.
+    Bracketed regula falsi (Illinois) to |e(gamma) - e| < 1e-7."""
+    e = float(restitution)
+    if not (math.isfinite(e) and 0.0 < e <= 1.0):
+        raise ValueError(f"restitution must be in (0, 1], got {restitution!r}")
+    if e == 1.0:
+        return 0.0
+    lo, f_lo = 0.0, 1.0 - e
+    hi = 1.0
+    f_hi = _hertz_impact(hi, clip)[0] - e
+    while f_hi > 0.0:
+        lo, f_lo = hi, f_hi
+        hi *= 2.0
+        f_hi = _hertz_impact(hi, clip)[0] - e
+    side = 0
+    mid = hi
+    for _ in range(60):
+        mid = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f_mid = _hertz_impact(mid, clip)[0] - e
+        if abs(f_mid) < 1e-7:
+            break
+        if f_mid > 0.0:
+            lo, f_lo = mid, f_mid
+            if side == 1:
+                f_hi *= 0.5
+            side = 1
+        else:
+            hi, f_hi = mid, f_mid
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+    return mid
+
+
 @functools.cache
 def make_laws(
     dim: int,
@@ -97,6 +173,7 @@ def make_laws(
     friction: bool = False,
     tangential_damping: bool = False,
     damping: bool = False,
+    hertz: bool = False,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -107,6 +184,8 @@ def make_laws(
     ``friction``/``tangential_damping`` compile the tangential terms in or out;
     ``damping`` (any dashpot in the scene) compiles in the dashpot scheme of the module
     doc (``window_fraction``, ``linear_window``, the v~_{n+1} input of the response).
+    ``hertz`` adds the Hertz-Mindlin law ``hertz_response`` (same signature and returns as
+    ``linear_response``; the kernel then calls it instead) and ``hertz_release_energy``.
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -269,8 +348,123 @@ def make_laws(
             e_el += scalar(0.5) * kt * wp.dot(h, h)
         return fn, ft, h, fnd, ed, ef, e_el
 
+    hertz_response = hertz_release_energy = hertz_window = None
+    if hertz:
+
+        @wp.func
+        def quarter_mean(delta: scalar, vn_d: scalar, dt: scalar):
+            """Mean of max(delta(t), 0)^{1/4} over the kick window, delta(t) = delta - vn_d (t - t_{n+1})
+            (scheme (b) of the module doc for the Hertz dashpot, whose delta^{1/4} rises steeply at
+            onset: the point value there makes the restitution error first order in dt). With
+            u = |vn_d| dt/2: (hi^{5/4} - lo^{5/4}) / (2.5 u), hi = delta + u, lo = max(delta - u, 0),
+            near zero; delta^{1/4} (1 - (u/delta)^2/32) (its series, no cancellation) for delta > 5 u."""
+            u = wp.abs(vn_d) * dt * scalar(0.5)
+            out = scalar(0.0)
+            if delta > scalar(5.0) * u:
+                r = u / delta
+                out = wp.sqrt(wp.sqrt(delta)) * (scalar(1.0) - r * r / scalar(32.0))
+            elif delta + u > scalar(0.0):
+                hi = delta + u
+                lo = wp.max(delta - u, scalar(0.0))
+                out = (hi * wp.sqrt(wp.sqrt(hi)) - lo * wp.sqrt(wp.sqrt(lo))) / (scalar(2.5) * u)
+            return out
+
+        @wp.func
+        def hertz_window(
+            delta: scalar, vn: scalar, vn_d: scalar, es: scalar, gam: scalar, m_eff: scalar, r_eff: scalar,
+            dt: scalar
+        ):
+            """Dashpot share of a Hertz contact not overlapping at this step (``delta <= 0``) whose
+            overlap forms or ends inside the kick window: F_n = -gamma sqrt(m* 4/3 E* sqrt(R*))
+            <delta^{1/4}> vn_d, clipped at zero (as ``linear_window``). Returns (F_n [N], its half of
+            the damping book [J, float64])."""
+            fn = -gam * wp.sqrt(m_eff * scalar(4.0 / 3.0) * es * wp.sqrt(r_eff)) * quarter_mean(delta, vn_d, dt) * vn_d
+            fn = wp.max(fn, scalar(0.0))
+            return fn, wp.float64(-fn * vn * scalar(0.5) * dt)
+
+        @wp.func
+        def hertz_response(
+            delta: scalar,
+            nrm: vec,
+            vrel: vec,
+            vrel_d: vec,
+            hist: vec,
+            es: scalar,
+            gs: scalar,
+            gam: scalar,
+            zt: scalar,
+            mu: scalar,
+            m_eff: scalar,
+            r_eff: scalar,
+            dt: scalar,
+        ):
+            """Hertz-Mindlin contact (no-slip Mindlin stiffness with history and Coulomb cap) and its
+            books, for one contact with overlap ``delta > 0`` [m]; the arguments and returns are those
+            of ``linear_response`` with the stiffness slots holding material constants:
+
+            ``es`` = E* [Pa], ``gs`` = G* [Pa] (mixing rules in :class:`warpdem.engine.scene.HertzContact`),
+            ``gam`` = damping factor gamma (:func:`hertz_damping_factor` of the requested restitution),
+            ``zt`` = tangential damping ratio, ``r_eff`` = R* [m], ``m_eff`` = m* [kg].
+
+            Normal (Hertz 1882; dashpot of Tsuji, Tanaka & Ishida 1992):
+            F_n = k delta^{3/2} - gamma sqrt(m* k) delta^{1/4} v_n, k = 4/3 E* sqrt(R*)
+            (clipped at zero with ``clip_normal``); elastic energy 2/5 k delta^{5/2}. The dashpot
+            vanishes at zero overlap, so no onset window is needed; with damping it sees v~_{n+1}.
+            Tangential (Mindlin 1949, no-slip): k_t = 8 G* sqrt(R* delta), F_t = -k_t xi - c_t v_t,
+            c_t = 2 zt sqrt(k_t m*), capped at mu |F_n| (spring reset as in the linear law); spring
+            energy k_t |xi|^2 / 2. Because k_t changes with the overlap the spring energy changes at
+            constant xi too: the friction book takes the whole change,
+            k_t |xi|^2/2 - k_t,old |xi_old|^2/2 with k_t,old at delta_old = delta + v_n dt (the overlap
+            at the previous step; exact to O(dt^2)), so the energy balance closes (that term is the
+            known non-conservative part of the simple Mindlin model, small next to sliding)."""
+            vn = wp.dot(vrel, nrm)
+            vn_d = vn
+            if wp.static(damping):
+                vn_d = wp.dot(vrel_d, nrm)
+            sq = wp.sqrt(r_eff * delta)  # sqrt(R* delta)
+            fel = scalar(4.0 / 3.0) * es * sq * delta  # k delta^{3/2}
+            # gamma sqrt(m* k) delta^{1/4}; with damping delta^{1/4} is its mean over the kick window
+            cn = gam * wp.sqrt(m_eff * scalar(4.0 / 3.0) * es * sq)
+            if wp.static(damping):
+                cn = gam * wp.sqrt(m_eff * scalar(4.0 / 3.0) * es * wp.sqrt(r_eff)) * quarter_mean(delta, vn_d, dt)
+            fn = fel - cn * vn_d
+            if wp.static(clip_normal):
+                fn = wp.max(fn, scalar(0.0))
+            fnd = fn - fel
+            ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
+            ft = vec()
+            h = hist
+            ef = wp.float64(0.0)
+            e_el = scalar(0.4) * fel * delta
+            if wp.static(friction):
+                kt = scalar(8.0) * gs * sq
+                vt = vrel - vn * nrm
+                h = rotate_history(hist, nrm) + vt * dt
+                ct = scalar(0.0)
+                vt_d = vt
+                if wp.static(tangential_damping):
+                    ct = scalar(2.0) * zt * wp.sqrt(kt * m_eff)
+                    vt_d = vrel_d - vn_d * nrm
+                ft, h = linear_tangential(h, vt_d, kt, ct, mu, fn)
+                kt_old = scalar(8.0) * gs * wp.sqrt(r_eff * wp.max(delta + vn * dt, scalar(0.0)))
+                ef = wp.float64(
+                    -wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * (kt * wp.dot(h, h) - kt_old * wp.dot(hist, hist))
+                )
+                e_el += scalar(0.5) * kt * wp.dot(h, h)
+            return fn, ft, h, fnd, ed, ef, e_el
+
+        @wp.func
+        def hertz_release_energy(h0: vec, gs: scalar, delta: scalar, vn: scalar, r_eff: scalar, dt: scalar):
+            """Spring energy k_t |xi|^2 / 2 [J] of a Mindlin spring ``h0`` whose contact has just ended
+            (``delta <= 0`` now), with k_t at the previous step's overlap delta + v_n dt."""
+            kt = scalar(8.0) * gs * wp.sqrt(r_eff * wp.max(delta + vn * dt, scalar(0.0)))
+            return scalar(0.5) * kt * wp.dot(h0, h0)
+
     return SimpleNamespace(
         vec=vec,
+        hertz_response=hertz_response,
+        hertz_release_energy=hertz_release_energy,
+        hertz_window=hertz_window,
         linear_response=linear_response,
         linear_window=linear_window,
         window_fraction=window_fraction,

@@ -52,6 +52,128 @@ class LinearContact:
 
 
 @dataclass(frozen=True)
+class HertzContact:
+    """Hertz-Mindlin contact material (3D spheres only): Young's modulus ``youngs_modulus_Pa``
+    [Pa] (``math.inf`` = a rigid wall material), Poisson ratio ``poisson_ratio`` in (-1, 0.5],
+    ``restitution`` e in (0, 1] (delivered by the normal dashpot whatever the impact speed, see
+    :func:`warpdem.engine.laws.hertz_damping_factor`), Coulomb ``friction`` mu,
+    ``tangential_damping_ratio`` (c_t = 2 zeta_t sqrt(k_t m*), 0 = none).
+
+    Mixing rules of a contact between materials 1 and 2 (Johnson 1985, Mindlin 1949; as in
+    Di Renzo & Di Maio 2004): E* = 1/((1 - nu1^2)/E1 + (1 - nu2^2)/E2),
+    G* = 1/((2 - nu1)/G1 + (2 - nu2)/G2) with G = E/(2 (1 + nu)), R* = R1 R2/(R1 + R2) (R for a
+    wall), m* = m1 m2/(m1 + m2) (m for a wall). Restitution, friction and tangential damping of a
+    particle-wall contact are the wall material's (as for the linear law), of a pair the particles'.
+    Laws in :mod:`warpdem.engine.laws` (``hertz_response``); time step in
+    :meth:`Scene.critical_time_step`; docs/contact-models.md.
+    """
+
+    youngs_modulus_Pa: float
+    poisson_ratio: float
+    restitution: float = 1.0
+    friction: float = 0.0
+    tangential_damping_ratio: float = 0.0
+
+    def __post_init__(self) -> None:
+        e_mod = self.youngs_modulus_Pa
+        if not (e_mod > 0 and not math.isnan(e_mod)):
+            raise SceneError(f"contact youngs_modulus_Pa must be > 0 Pa (inf = rigid), got {e_mod!r}")
+        if not (math.isfinite(self.poisson_ratio) and -1.0 < self.poisson_ratio <= 0.5):
+            raise SceneError(f"contact poisson_ratio must be in (-1, 0.5], got {self.poisson_ratio!r}")
+        if not (math.isfinite(self.restitution) and 0.0 < self.restitution <= 1.0):
+            raise SceneError(f"contact restitution must be in (0, 1], got {self.restitution!r}")
+        if not (math.isfinite(self.friction) and self.friction >= 0):
+            raise SceneError(f"contact friction must be >= 0, got {self.friction!r}")
+        z = self.tangential_damping_ratio
+        if not (math.isfinite(z) and 0.0 <= z < 1.0):
+            raise SceneError(f"contact tangential_damping_ratio must be in [0, 1), got {z!r}")
+
+    @property
+    def shear_modulus_Pa(self) -> float:
+        """G = E / (2 (1 + nu)) [Pa]."""
+        return self.youngs_modulus_Pa / (2.0 * (1.0 + self.poisson_ratio))
+
+    @property
+    def damping_ratio(self) -> float:
+        """Not a viscous ratio: 1 - e, > 0 exactly when the normal dashpot is on (used as a flag)."""
+        return 1.0 - self.restitution
+
+
+def effective_modulus(a: HertzContact, b: HertzContact) -> float:
+    """E* = 1/((1 - nu_a^2)/E_a + (1 - nu_b^2)/E_b) [Pa] (a rigid material adds 0)."""
+    return 1.0 / sum((1.0 - m.poisson_ratio**2) / m.youngs_modulus_Pa for m in (a, b))
+
+
+def effective_shear_modulus(a: HertzContact, b: HertzContact) -> float:
+    """G* = 1/((2 - nu_a)/G_a + (2 - nu_b)/G_b) [Pa] (a rigid material adds 0)."""
+    return 1.0 / sum((2.0 - m.poisson_ratio) / m.shear_modulus_Pa for m in (a, b))
+
+
+def hertz_contact_time(e_star: float, r_star: float, m_star: float, speed: float) -> float:
+    """Duration of an undamped Hertz impact [s] at relative normal speed ``speed`` [m/s]:
+    t_c = 2.868 (m*^2 / (R* E*^2 v))^{1/5} (Johnson 1985, Sec. 11.4)."""
+    return 2.868 * (m_star * m_star / (r_star * e_star * e_star * speed)) ** 0.2
+
+
+def hertz_max_overlap(e_star: float, r_star: float, m_star: float, speed: float) -> float:
+    """Largest overlap [m] of an undamped Hertz impact: (15 m* v^2 / (16 E* sqrt(R*)))^{2/5}."""
+    return (15.0 * m_star * speed * speed / (16.0 * e_star * math.sqrt(r_star))) ** 0.4
+
+
+def rayleigh_time(radius: float, density: float, mat: HertzContact) -> float:
+    """Rayleigh time step T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] (the time a Rayleigh
+    wave takes across a sphere of radius R; Li, Xu & Thornton 2005)."""
+    nu = mat.poisson_ratio
+    return math.pi * radius * math.sqrt(density / mat.shear_modulus_Pa) / (0.1631 * nu + 0.8766)
+
+
+def hertz_modes(
+    m0: float, r0: float, i0: float, speed: float, cases: list[tuple[tuple[float, float, float, float, float], bool]]
+) -> list[tuple[float, float]]:
+    """(omega^2 [1/s^2], equivalent damping ratio) of the Hertz contact modes of a sphere (mass m0
+    [kg], radius r0 [m], inertia i0 [kg m^2]) at the largest overlap of a head-on impact at
+    ``speed`` [m/s], for each case ((E*, G*, gamma, zeta_t, mu), is_pair): the linear modes of
+    :meth:`Scene.critical_time_step` with the tangent stiffnesses dF_n/d delta = 2 E* sqrt(R* delta_max)
+    and k_t = 8 G* sqrt(R* delta_max); a pair partner is an equal sphere (R* = r/2, m* = m/2). The
+    dashpot's ratio c/(2 sqrt(k_tangent m*)) is gamma / (2 sqrt(1.5)) at every overlap."""
+    rot = 1.0 / m0 + r0 * r0 / i0
+    out = []
+    for (es, gs, gam, zt, mu), pair in cases:
+        rs, ms = (0.5 * r0, 0.5 * m0) if pair else (r0, m0)
+        sq = math.sqrt(rs * hertz_max_overlap(es, rs, ms, speed))
+        f = 2.0 if pair else 1.0
+        out.append((f * 2.0 * es * sq / m0, gam / (2.0 * math.sqrt(1.5))))
+        if mu > 0:
+            out.append((f * 8.0 * gs * sq * rot, zt * math.sqrt(rot * m0)))
+    return out
+
+
+def hertz_time_steps(
+    m0: float,
+    r0: float,
+    i0: float,
+    r_min: float,
+    density: float,
+    particle: HertzContact,
+    speed: float,
+    cases: list[tuple[tuple[float, float, float, float, float], bool]],
+) -> dict[str, float]:
+    """The Hertz time-step limits [s]: ``rayleigh_s`` (Rayleigh time of the smallest sphere, radius
+    ``r_min``), ``contact_s`` (undamped contact time of the lightest sphere hitting an equal one or
+    the stiffest wall at ``speed``), ``stability_s`` (2/omega_max of :func:`hertz_modes`; 0.496 t_c
+    for the normal pair mode). ``Scene.critical_time_step`` is min(rayleigh_s, stability_s)."""
+    tc = [hertz_contact_time(p[0], 0.5 * r0 if pair else r0, 0.5 * m0 if pair else m0, speed) for p, pair in cases]
+    return {
+        "rayleigh_s": rayleigh_time(r_min, density, particle),
+        "contact_s": min(tc),
+        "stability_s": 2.0 / math.sqrt(max(w2 for w2, _ in hertz_modes(m0, r0, i0, speed, cases))),
+    }
+
+
+ContactLaw = LinearContact | HertzContact
+
+
+@dataclass(frozen=True)
 class Scene:
     """Everything static about a run.
 
@@ -60,19 +182,22 @@ class Scene:
     gravity [m/s^2], shape (dim,) (default -9.81 along y in 2D, along z in 3D);
     clip_normal: the normal force is clipped at zero (no attraction at the end of a contact).
     ``wall_contacts`` maps a wall's material name to its contact law; a wall material not
-    listed uses ``contact``.
+    listed uses ``contact``. All laws of a scene are of one model: :class:`LinearContact` or
+    :class:`HertzContact` (3D only; then ``impact_speed_m_s``, the highest relative normal
+    impact speed expected [m/s], sets the Hertz contact-time limit of the time step).
     """
 
     dim: int
     radius: np.ndarray
     density: float
-    contact: LinearContact
+    contact: ContactLaw
     domain: Domain
     walls: tuple[Wall, ...] = ()
-    wall_contacts: dict[str, LinearContact] = field(default_factory=dict)
+    wall_contacts: dict[str, ContactLaw] = field(default_factory=dict)
     gravity: np.ndarray | None = None
     thickness: float = 1.0
     clip_normal: bool = True
+    impact_speed_m_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -102,6 +227,25 @@ class Scene:
             if not ok:
                 raise SceneError(f"walls[{k}] ({type(w).__name__}) is not a {self.dim}D wall type")
         object.__setattr__(self, "walls", walls)
+        kind = type(self.contact)
+        for name, law in self.wall_contacts.items():
+            if type(law) is not kind:
+                raise SceneError(
+                    f"wall_contacts[{name!r}] is a {type(law).__name__} but contact is a {kind.__name__}: "
+                    "one contact model per scene"
+                )
+        if self.hertz:
+            if self.dim == 2:
+                raise SceneError(
+                    "HertzContact is for 3D spheres: 2D discs are cylinders, whose Hertz line contact has no "
+                    "F ~ delta^(3/2) law (and a logarithmic, size-dependent one); use LinearContact in 2D"
+                )
+            v = self.impact_speed_m_s
+            if v is None or not (math.isfinite(v) and v > 0):
+                raise SceneError(
+                    f"impact_speed_m_s must be > 0 m/s with HertzContact (the highest expected impact speed, "
+                    f"for the Hertz contact time limit of dt), got {v!r}"
+                )
 
     # ---- derived quantities -------------------------------------------------------------
     @property
@@ -121,8 +265,53 @@ class Scene:
         f = 0.5 if self.dim == 2 else 0.4
         return f * self.mass * self.radius**2
 
-    def wall_contact(self, wall: Wall) -> LinearContact:
+    def wall_contact(self, wall: Wall) -> ContactLaw:
         return self.wall_contacts.get(wall.material, self.contact)
+
+    @property
+    def hertz(self) -> bool:
+        """True when the scene's contact model is Hertz-Mindlin."""
+        return isinstance(self.contact, HertzContact)
+
+    def pair_params(self) -> tuple[float, float, float, float, float]:
+        """The five numbers the force kernel takes for particle-particle contacts:
+        linear (kn [N/m], kt [N/m], zeta_n, zeta_t, mu); Hertz (E* [Pa], G* [Pa], gamma, zeta_t, mu)."""
+        c = self.contact
+        if isinstance(c, HertzContact):
+            from warpdem.engine.laws import hertz_damping_factor
+
+            g = hertz_damping_factor(c.restitution, bool(self.clip_normal))
+            return effective_modulus(c, c), effective_shear_modulus(c, c), g, c.tangential_damping_ratio, c.friction
+        return c.kn, c.kt, c.damping_ratio, c.tangential_damping_ratio, c.friction
+
+    def wall_params(self, wall: Wall) -> tuple[float, float, float, float, float]:
+        """As :meth:`pair_params` for particle-wall contacts with ``wall`` (its material's law;
+        Hertz: E*, G* of particle and wall material, the wall material's e, zeta_t, mu)."""
+        c = self.wall_contact(wall)
+        if isinstance(c, HertzContact):
+            from warpdem.engine.laws import hertz_damping_factor
+
+            p = self.contact
+            g = hertz_damping_factor(c.restitution, bool(self.clip_normal))
+            return effective_modulus(p, c), effective_shear_modulus(p, c), g, c.tangential_damping_ratio, c.friction
+        return c.kn, c.kt, c.damping_ratio, c.tangential_damping_ratio, c.friction
+
+    def _hertz_cases(self) -> list[tuple[tuple[float, float, float, float, float], bool]]:
+        return [(self.pair_params(), True)] + [(self.wall_params(w), False) for w in self.walls]
+
+    def _lightest(self) -> tuple[float, float, float]:
+        m = self.mass
+        k = int(np.argmin(m))
+        return float(m[k]), float(self.radius[k]), float(self.inertia[k])
+
+    def hertz_time_steps(self) -> dict[str, float]:
+        """The Hertz time-step limits [s] (:func:`hertz_time_steps`) of this scene's lightest and
+        smallest sphere at ``impact_speed_m_s``."""
+        m0, r0, i0 = self._lightest()
+        return hertz_time_steps(
+            m0, r0, i0, float(self.radius.min()), self.density, self.contact, float(self.impact_speed_m_s),
+            self._hertz_cases(),
+        )
 
     @property
     def friction(self) -> bool:
@@ -149,9 +338,16 @@ class Scene:
         tangential wall kt_w (1/m + r^2/I) (the tangential spring also drives spin, which
         makes it stiffer than the normal one by 3 for discs, 3.5 for spheres). For equal
         masses this is the classic 2 sqrt(m_eff/k) with m_eff the mode's effective mass.
+
+        Hertz-Mindlin: the smaller of the Rayleigh time and the stability limit 2/omega_max of the
+        contact modes at the largest overlap of an impact at ``impact_speed_m_s`` (the Hertz
+        contact-time rule: 0.496 t_c for the normal pair mode), see :meth:`hertz_time_steps`.
         """
         if self.count == 0:
             return math.inf
+        if self.hertz:
+            t = self.hertz_time_steps()
+            return min(t["rayleigh_s"], t["stability_s"])
         m = self.mass
         k = int(np.argmin(m))
         m0, r0, i0 = float(m[k]), float(self.radius[k]), float(self.inertia[k])
@@ -178,6 +374,10 @@ class Scene:
 
         if self.count == 0 or not self.damping:
             return math.inf
+        if self.hertz:
+            m0, r0, i0 = self._lightest()
+            modes = hertz_modes(m0, r0, i0, float(self.impact_speed_m_s), self._hertz_cases())
+            return min(stable_omega_dt(z) / math.sqrt(w2) for w2, z in modes if z > 0)
         m = self.mass
         k = int(np.argmin(m))
         m0, r0, i0 = float(m[k]), float(self.radius[k]), float(self.inertia[k])
@@ -208,6 +408,7 @@ class Features:
     periodic: tuple[bool, ...]
     gauge: bool
     track_energy: bool
+    hertz: bool = False
 
     @property
     def walls(self) -> bool:
@@ -235,4 +436,5 @@ class Features:
             periodic=tuple(scene.domain.periodic),
             gauge=gauge,
             track_energy=track_energy,
+            hertz=scene.hertz,
         )
