@@ -250,7 +250,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         hi: vec,
         half_skin_sq: scalar,
         flags: wp.array(dtype=wp.int32),
-        step: int,
+        step_dev: wp.array(dtype=wp.int32),
         g_axis: int,
         g_level: scalar,
         g_lo: vec,
@@ -267,6 +267,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         e_fric: wp.array(dtype=wp.float64),
         vd: wp.array(dtype=vec),
         wd: wp.array(dtype=spin_t),
+        alpha: scalar,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -277,22 +278,43 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt, tdt: the dissipative normal force,
-        tangential force and its torque on the particle, accumulated by the force pass)."""
+        tangential force and its torque on the particle, accumulated by the force pass).
+        With ``local_damping`` Cundall's local damping (coefficient ``alpha``, laws) adds
+        -alpha |F| sign(v_{n-1/2}) per component to the unbalanced force F = f + m g (and the
+        same for the moment), its work over the step booked whole here into the damping book:
+        -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
+        not carry its half kick either, so the balance closes at every step)."""
         i = wp.tid()
         if i >= n or dead[i] != 0:
             return
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        if wp.static(local):
+            fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
+            vi = vi + dt * inv_m[i] * fl
+            if wp.static(energy):
+                e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
         x_old = x[i]
         xi = x_old + dt * vi
         if wp.static(damped):
-            vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+            if wp.static(local):
+                vd[i] = vi + scalar(0.5) * dt * ((f[i] + fl) * inv_m[i] + gravity)
+            else:
+                vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
         f[i] = vec()
         if wp.static(friction):
             wi = w[i] + dt * inv_i[i] * tq[i]
+            if wp.static(local):
+                tl = laws.local_damping_torque(tq[i], w[i], alpha)
+                wi = wi + dt * inv_i[i] * tl
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
-                wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
+                if wp.static(local):
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
+                else:
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
             w[i] = wi
             tq[i] = zero_spin()
             if wp.static(energy):
@@ -334,7 +356,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     slot = wp.atomic_add(ev_count, 0, 1)
                     if slot < ev_pid.shape[0]:
                         ev_pid[slot] = pid[i]
-                        ev_step[slot] = step
+                        ev_step[slot] = step_dev[0] + 1  # the step being taken (tick counts it next)
+
+    def tick(step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), go: wp.array(dtype=wp.int32)):
+        """After ``integrate``: count the step on the device and, when the step needs a
+        neighbour rebuild, clear ``go`` so a captured block of steps skips the rest (the host
+        rebuilds and runs that step's force pass)."""
+        step_dev[0] = step_dev[0] + 1
+        if flags[0] != 0:
+            go[0] = 0
 
     def kick(
         n: int,
@@ -1019,6 +1049,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         spin_t=spin_t,
         vec3=vec3,
         integrate=_kernel(integrate, "integrate"),
+        tick=_kernel(tick, "tick"),
         wrap_periodic=_kernel(wrap_periodic, "wrap_periodic"),
         kick=_kernel(kick, "kick"),
         cell_keys=_kernel(cell_keys, "cell_keys"),

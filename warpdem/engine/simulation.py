@@ -29,6 +29,7 @@ import os
 import warnings
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -92,6 +93,9 @@ class Simulation:
     max_overlap_warn: warn when the largest overlap exceeds this fraction of the smaller
         diameter at a diagnostics step (too soft, or dt too large).
     state_dir: where the last good state is written when a NaN/inf stops the run.
+    graphs: run steps between neighbour rebuilds as captured graphs of ``graph_block``
+        steps with a device-side rebuild test (default: on for CUDA, off on CPU, where it
+        gains nothing); the same launches in the same order as one by one.
     """
 
     def __init__(
@@ -112,6 +116,8 @@ class Simulation:
         max_overlap_warn: float = 0.05,
         state_dir: str | os.PathLike | None = None,
         allow_unstable_dt: bool = False,
+        graphs: bool | None = None,
+        graph_block: int = 32,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -127,6 +133,10 @@ class Simulation:
         self.launched: Counter[str] = Counter()
         self.max_overlap_warn = float(max_overlap_warn)
         self.state_dir = state_dir
+        self.graphs = self.device.is_cuda if graphs is None else bool(graphs)
+        if int(graph_block) < 1:
+            raise SceneError(f"graph_block must be >= 1, got {graph_block!r}")
+        self.graph_block = int(graph_block)
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -299,6 +309,12 @@ class Simulation:
         self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
         self._flags = wp.zeros(2, dtype=wp.int32)
         self._flags_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
+        self._step_dev = wp.zeros(1, dtype=wp.int32)  # device copy of step_count (gauge stamps, blocks)
+        self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
+        self._status_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._graphs: dict[tuple, Any] = {}
+        self._capturing = False
+        self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(2, dtype=wp.int32)
@@ -407,7 +423,7 @@ class Simulation:
         wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
         self.launched[name] += 1
 
-    def _launch_hot(self, name: str, make_inputs, **params) -> None:
+    def _launch_hot(self, name: str, make_inputs, dim: int | None = None, **params) -> None:
         """Launch a per-step kernel from a recorded command (argument packing done once per
         neighbour rebuild instead of every step); ``params`` are updated by name."""
         if self.n <= 0:
@@ -415,7 +431,11 @@ class Simulation:
         cmd = self._hot.get(name)
         if cmd is None:
             cmd = wp.launch(
-                getattr(self.k, name), dim=self.n, inputs=make_inputs(), device=self.device, record_cmd=True
+                getattr(self.k, name),
+                dim=self.n if dim is None else dim,
+                inputs=make_inputs(),
+                device=self.device,
+                record_cmd=True,
             )
             self._hot[name] = cmd
         for key, value in params.items():
@@ -687,65 +707,147 @@ class Simulation:
     # ================================================================== stepping
     def advance(self, steps: int = 1, *, store: bool = False) -> None:
         """Advance ``steps`` time steps. With ``store`` the last step keeps per-contact
-        forces, wall reactions and the elastic energy for :meth:`frame`/:meth:`diagnostics`."""
+        forces, wall reactions and the elastic energy for :meth:`frame`/:meth:`diagnostics`.
+
+        With ``graphs`` on (CUDA default) runs of steps between neighbour rebuilds go in
+        captured blocks of :attr:`graph_block` steps (see :meth:`_run_block`); the results are
+        the same as stepping one by one (the same launches in the same order)."""
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
-        k = self.k
-        g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         with wp.ScopedDevice(self.device):
-            for s in range(steps):
+            s = 0
+            while s < steps:
                 self._open_due_walls()
-                self._launch_hot(
-                    "integrate",
-                    lambda: [
-                        self.n,
-                        self.x,
-                        self.v,
-                        self.w,
-                        self.f,
-                        self.tq,
-                        self.inv_m,
-                        self.inv_i,
-                        self.dead,
-                        self.x_ref,
-                        self.pid,
-                        self._gravity,
-                        k.scalar(self.dt),
-                        self._lo,
-                        self._hi,
-                        k.scalar(0.25 * self.skin * self.skin),
-                        self._flags,
-                        self.step_count + 1,
-                        g_axis,
-                        g_level,
-                        g_lo,
-                        g_hi,
-                        g_c,
-                        g_r2,
-                        self.ev_pid,
-                        self.ev_step,
-                        self.ev_count,
-                        self.fd,
-                        self.fdt,
-                        self.tdt,
-                        self.e_damp,
-                        self.e_fric,
-                        self.vd,
-                        self.wd,
-                    ],
-                    step=self.step_count + 1,
-                )
+                last = s == steps - 1
+                if self.graphs and self.n > 0:
+                    block = min(self.graph_block, steps - s - (1 if store else 0), self._steps_to_next_opening())
+                    if block >= self.graph_block:
+                        s += self._run_block(block)
+                        continue
+                self._integrate()
                 self.step_count += 1
                 self.time = self.step_count * self.dt
                 if self.n > 0 and self._read_flag() != 0:
                     self._drain_events()
                     self._rebuild()
-                self._forces(store=store and s == steps - 1)
+                self._forces(store=store and last)
+                s += 1
             if store and steps == 0 and self._stored_step != self.step_count:
                 raise SimulationError("store needs at least one step (the forces of a step are stored as computed)")
             self._drain_events()
             if store:
                 self._check_finite("output step")
+
+    def _integrate(self) -> None:
+        k = self.k
+        g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
+        if self.features.gauge and not self._capturing:
+            self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
+        self._launch_hot(
+            "integrate",
+            lambda: [
+                self.n,
+                self.x,
+                self.v,
+                self.w,
+                self.f,
+                self.tq,
+                self.inv_m,
+                self.inv_i,
+                self.dead,
+                self.x_ref,
+                self.pid,
+                self._gravity,
+                k.scalar(self.dt),
+                self._lo,
+                self._hi,
+                k.scalar(0.25 * self.skin * self.skin),
+                self._flags,
+                self._step_dev,
+                g_axis,
+                g_level,
+                g_lo,
+                g_hi,
+                g_c,
+                g_r2,
+                self.ev_pid,
+                self.ev_step,
+                self.ev_count,
+                self.fd,
+                self.fdt,
+                self.tdt,
+                self.e_damp,
+                self.e_fric,
+                self.vd,
+                self.wd,
+                k.scalar(self.scene.local_damping),
+            ],
+        )
+
+    # ================================================================== captured blocks
+    def _steps_to_next_opening(self) -> int:
+        """Steps that can run before a scheduled wall opening is due (a large number if none)."""
+        out = 1 << 30
+        for code, w in enumerate(self.walls):
+            if w.open_at is not None and self._wall_active_host[code]:
+                s0 = self.step_count  # the first later step s whose start time s dt is due
+                s_open = max(s0 + 1, math.ceil(w.open_at / self.dt))
+                while s_open - 1 > s0 and (s_open - 1) * self.dt >= w.open_at:
+                    s_open -= 1
+                while s_open * self.dt < w.open_at:
+                    s_open += 1
+                out = min(out, s_open - s0)
+        return out
+
+    def _graph_step(self) -> None:
+        wp.capture_if(self._go, on_true=self._graph_integrate)
+        wp.capture_if(self._go, on_true=self._graph_forces)
+
+    def _graph_integrate(self) -> None:
+        self._integrate()
+        self._launch_hot("tick", lambda: [self._step_dev, self._flags, self._go], dim=1)
+
+    def _graph_forces(self) -> None:
+        self._forces(store=False)
+
+    def _run_block(self, block: int) -> int:
+        """Run up to ``block`` steps as one captured graph: each step is integrate + tick and
+        the force pass, each under a device-side condition ``go`` that ``tick`` clears when
+        the step needs a neighbour rebuild. The host then reads the step counter and the flag
+        back once (one sync per block instead of per step), rebuilds if needed and runs that
+        step's force pass. Graphs are cached by the identity of every device array the
+        simulation holds (the rebuild swaps double buffers, so two graphs alternate).
+        Returns the number of steps taken."""
+        key = (block, self.n, tuple(a.ptr for a in vars(self).values() if isinstance(a, wp.array)))
+        graph = self._graphs.get(key)
+        if graph is None:
+            self._capturing = True
+            try:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    for _ in range(block):
+                        self._graph_step()
+            finally:
+                self._capturing = False
+            graph = cap.graph
+            self.graph_captures += 1
+            if len(self._graphs) >= 4:
+                self._graphs.pop(next(iter(self._graphs)))
+            self._graphs[key] = graph
+        self._step_dev.fill_(self.step_count)
+        self._go.fill_(1)
+        wp.capture_launch(graph)
+        wp.copy(self._status_host, self._step_dev, count=1)
+        wp.copy(self._status_host, self._flags, dest_offset=1, count=1)
+        wp.synchronize_device(self.device)
+        st = self._status_host.numpy()
+        taken = int(st[0]) - self.step_count
+        self.step_count += taken
+        self.time = self.step_count * self.dt
+        if st[1] != 0:
+            self._drain_events()
+            self._rebuild()
+            self._forces(store=False)
+        return taken
 
     def run_until(self, t_end: float, *, store: bool = False) -> None:
         """Advance to the first step at or after ``t_end`` [s]."""

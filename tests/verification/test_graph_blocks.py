@@ -1,0 +1,103 @@
+"""Captured step blocks (``Simulation(graphs=True)``) against stepping one by one.
+
+A block is the same launches in the same order, so on CPU (serial, deterministic) the two
+schedules must agree bit for bit through everything a hopper run does: neighbour rebuilds
+triggered on the device, a gate that opens at a scheduled time inside what would be a block,
+gauge crossings stamped with their step, and particles removed when they leave the domain.
+On CUDA float atomics sum in any order, so there the trajectories agree to rounding growth
+only; the books (crossings, removals) are compared with a tolerance there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warpdem.engine import Gauge, LinearContact, Scene, Simulation
+from warpdem.walls import Domain, Segment
+
+R = 1.0e-3
+DT = 1.0e-5
+
+
+def _silo(device: str, graphs: bool, block: int) -> Simulation:
+    """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms."""
+    nx, ny = 10, 6
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    pos = np.stack([(i.ravel() - (nx - 1) / 2) * 2.2 * R, 2.0 * R + j.ravel() * 2.2 * R], 1)
+    rng = np.random.default_rng(3)
+    pos += rng.uniform(-0.05 * R, 0.05 * R, pos.shape)
+    half, slot = 12 * R, 2.5 * R
+    walls = (
+        Segment([-half, 0.0], [-slot, 0.0], name="floor"),
+        Segment([slot, 0.0], [half, 0.0], name="floor"),
+        Segment([-slot, 0.0], [slot, 0.0], name="gate", open_at=2.0e-3),
+        Segment([-half, 0.0], [-half, 0.05], name="side"),
+        Segment([half, 0.0], [half, 0.05], name="side"),
+    )
+    scene = Scene(
+        dim=2,
+        radius=np.full(len(pos), R),
+        density=2500.0,
+        contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4),
+        domain=Domain(lo=[-half - 4 * R, -6 * R], hi=[half + 4 * R, 0.06], periodic=(False, False)),
+        walls=walls,
+    )
+    vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
+    gauge = Gauge(axis=1, level=-2 * R, lo=(-slot, 0.0), hi=(slot, 0.0))
+    return Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block)
+
+
+def _trace(sim: Simulation) -> dict:
+    for _ in range(6):
+        sim.advance(1000, store=True)
+        sim.diagnostics()
+    order = np.argsort(sim.ids())
+    pid, t = sim.crossings()
+    return {
+        "x": sim.positions()[order],
+        "v": sim.velocities()[order],
+        "ids": sim.ids()[order],
+        "crossed": (pid, t),
+        "removed": sim.removed_count,
+        "rebuilds": sim.rebuild_count,
+        "steps": sim.step_count,
+        "energy": sim.diagnostics()["energy_total_J"],
+    }
+
+
+@pytest.mark.parametrize("block", [7, 32])
+def test_blocks_equal_single_steps(device, block):
+    eager = _trace(_silo(device, graphs=False, block=block))
+    sim = _silo(device, graphs=True, block=block)
+    graph = _trace(sim)
+    assert sim.graph_captures >= 1, "no block was captured: the test would not test blocks"
+    # the scene does what it should: the gate opened, grains crossed the gauge and left the domain
+    assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
+    assert eager["steps"] == graph["steps"] == 6000
+    if device == "cpu":  # serial execution: bit-identical
+        assert graph["rebuilds"] == eager["rebuilds"]
+        assert graph["removed"] == eager["removed"]
+        np.testing.assert_array_equal(graph["crossed"][0], eager["crossed"][0])
+        np.testing.assert_array_equal(graph["crossed"][1], eager["crossed"][1])
+        np.testing.assert_array_equal(graph["ids"], eager["ids"])
+        np.testing.assert_array_equal(graph["x"], eager["x"])
+        np.testing.assert_array_equal(graph["v"], eager["v"])
+        assert graph["energy"] == eager["energy"]
+    else:  # atomics in any order: a granular flow amplifies rounding, so compare the books loosely
+        assert abs(graph["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
+        assert abs(graph["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+
+
+def test_block_stops_at_scheduled_opening():
+    """A block never runs past a wall opening: from step s0, the K steps a block may take
+    all start before open_at (s dt < open_at for s in s0+1 .. s0+K-1) and step s0+K is due,
+    so the opening happens at the start of that step, as when stepping one by one."""
+    sim = _silo("cpu", graphs=True, block=64)
+    open_at = 2.0e-3
+    for s0 in (0, 1, 150, 198, 199, 200):
+        sim.step_count = s0
+        k = sim._steps_to_next_opening()
+        assert k >= 1
+        assert all(s * DT < open_at for s in range(s0 + 1, s0 + k)), (s0, k)
+        assert (s0 + k) * DT >= open_at, (s0, k)
