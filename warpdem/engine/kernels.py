@@ -47,7 +47,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
     damped = feat.damping
     hertz = feat.hertz
-    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz)
+    local = feat.local_damping
+    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local)
     # the contact law of every pair and wall contact
     response = laws.hertz_response if hertz else laws.linear_response
     vec = laws.vec

@@ -174,6 +174,7 @@ def make_laws(
     tangential_damping: bool = False,
     damping: bool = False,
     hertz: bool = False,
+    local_damping: bool = False,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -186,6 +187,7 @@ def make_laws(
     doc (``window_fraction``, ``linear_window``, the v~_{n+1} input of the response).
     ``hertz`` adds the Hertz-Mindlin law ``hertz_response`` (same signature and returns as
     ``linear_response``; the kernel then calls it instead) and ``hertz_release_energy``.
+    ``local_damping`` adds Cundall's local damping ``local_damping_force``/``local_damping_torque``.
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -460,8 +462,53 @@ def make_laws(
             kt = scalar(8.0) * gs * wp.sqrt(r_eff * wp.max(delta + vn * dt, scalar(0.0)))
             return scalar(0.5) * kt * wp.dot(h0, h0)
 
+    local_damping_force = local_damping_torque = None
+    if local_damping:
+
+        @wp.func
+        def sign0(x: scalar):
+            """-1, 0, 1 (zero at rest: no damping force on a particle that does not move)."""
+            out = scalar(0.0)
+            if x > scalar(0.0):
+                out = scalar(1.0)
+            elif x < scalar(0.0):
+                out = scalar(-1.0)
+            return out
+
+        @wp.func
+        def local_damping_force(f: vec, v: vec, alpha: scalar):
+            """Cundall's local non-viscous damping (Cundall 1987; PFC "damp local"):
+            F_d[a] = -alpha |F[a]| sign(v[a]) per component a, F the particle's unbalanced force
+            (contacts + gravity) [N], v its velocity v_{n-1/2} [m/s], alpha in [0, 1). Returns F_d [N].
+            For a linear oscillator it removes the fraction 1 - ((1 - alpha)/(1 + alpha))^2 of the
+            energy per cycle: the amplitude ratio per half cycle is sqrt((1 - alpha)/(1 + alpha))
+            (the force is (1 - alpha) F while |v| grows, (1 + alpha) F while it falls)."""
+            out = vec()
+            for a in range(wp.static(dim)):
+                out[a] = -alpha * wp.abs(f[a]) * sign0(v[a])
+            return out
+
+        if dim == 2:
+
+            @wp.func
+            def local_damping_torque(t: scalar, w: scalar, alpha: scalar):
+                """As ``local_damping_force`` for the moment about z [N m] and the spin [rad/s]."""
+                return -alpha * wp.abs(t) * sign0(w)
+
+        else:
+
+            @wp.func
+            def local_damping_torque(t: vec, w: vec, alpha: scalar):
+                """As ``local_damping_force`` per component of the moment [N m] and the spin [rad/s]."""
+                out = vec()
+                for a in range(3):
+                    out[a] = -alpha * wp.abs(t[a]) * sign0(w[a])
+                return out
+
     return SimpleNamespace(
         vec=vec,
+        local_damping_force=local_damping_force,
+        local_damping_torque=local_damping_torque,
         hertz_response=hertz_response,
         hertz_release_energy=hertz_release_energy,
         hertz_window=hertz_window,

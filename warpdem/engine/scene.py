@@ -185,6 +185,9 @@ class Scene:
     listed uses ``contact``. All laws of a scene are of one model: :class:`LinearContact` or
     :class:`HertzContact` (3D only; then ``impact_speed_m_s``, the highest relative normal
     impact speed expected [m/s], sets the Hertz contact-time limit of the time step).
+    ``local_damping``: Cundall's local non-viscous damping coefficient alpha in [0, 1) on every
+    particle's unbalanced force and moment (0 = off; :mod:`warpdem.engine.laws`); independent of
+    (and combinable with) the contact dashpots (``LinearContact.damping_ratio``).
     """
 
     dim: int
@@ -198,6 +201,7 @@ class Scene:
     thickness: float = 1.0
     clip_normal: bool = True
     impact_speed_m_s: float | None = None
+    local_damping: float = 0.0
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -227,6 +231,9 @@ class Scene:
             if not ok:
                 raise SceneError(f"walls[{k}] ({type(w).__name__}) is not a {self.dim}D wall type")
         object.__setattr__(self, "walls", walls)
+        a = self.local_damping
+        if not (math.isfinite(a) and 0.0 <= a < 1.0):
+            raise SceneError(f"local_damping (Cundall's alpha) must be in [0, 1), got {a!r}")
         kind = type(self.contact)
         for name, law in self.wall_contacts.items():
             if type(law) is not kind:
@@ -409,6 +416,7 @@ class Features:
     gauge: bool
     track_energy: bool
     hertz: bool = False
+    local_damping: bool = False
 
     @property
     def walls(self) -> bool:
@@ -437,4 +445,5 @@ class Features:
             gauge=gauge,
             track_energy=track_energy,
             hertz=scene.hertz,
+            local_damping=scene.local_damping > 0,
         )
