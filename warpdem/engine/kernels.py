@@ -47,7 +47,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
     damped = feat.damping
     hertz = feat.hertz
-    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz)
+    local = feat.local_damping
+    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local)
     # the contact law of every pair and wall contact
     response = laws.hertz_response if hertz else laws.linear_response
     vec = laws.vec
@@ -267,6 +268,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         e_fric: wp.array(dtype=wp.float64),
         vd: wp.array(dtype=vec),
         wd: wp.array(dtype=spin_t),
+        alpha: scalar,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -277,22 +279,43 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt, tdt: the dissipative normal force,
-        tangential force and its torque on the particle, accumulated by the force pass)."""
+        tangential force and its torque on the particle, accumulated by the force pass).
+        With ``local_damping`` Cundall's local damping (coefficient ``alpha``, laws) adds
+        -alpha |F| sign(v_{n-1/2}) per component to the unbalanced force F = f + m g (and the
+        same for the moment), its work over the step booked whole here into the damping book:
+        -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
+        not carry its half kick either, so the balance closes at every step)."""
         i = wp.tid()
         if i >= n or dead[i] != 0:
             return
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        if wp.static(local):
+            fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
+            vi = vi + dt * inv_m[i] * fl
+            if wp.static(energy):
+                e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
         x_old = x[i]
         xi = x_old + dt * vi
         if wp.static(damped):
-            vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+            if wp.static(local):
+                vd[i] = vi + scalar(0.5) * dt * ((f[i] + fl) * inv_m[i] + gravity)
+            else:
+                vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
         f[i] = vec()
         if wp.static(friction):
             wi = w[i] + dt * inv_i[i] * tq[i]
+            if wp.static(local):
+                tl = laws.local_damping_torque(tq[i], w[i], alpha)
+                wi = wi + dt * inv_i[i] * tl
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
-                wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
+                if wp.static(local):
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
+                else:
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
             w[i] = wi
             tq[i] = zero_spin()
             if wp.static(energy):

@@ -350,16 +350,18 @@ class Simulation:
         self.hp_n = varr([w.normal for w in hps])
         a = [w.hole_radius_m for w in hps]
         self.hp_a = self._arr(np.asarray(a, dtype=self._np), k.scalar) if a else self._empty(k.scalar)
-        laws = [scene.wall_contact(w) for w in self.walls]
+        # per wall: linear (kn, kt, zeta_n, zeta_t, mu) or Hertz (E*, G*, gamma, zeta_t, mu), see Scene.wall_params
+        params = [scene.wall_params(w) for w in self.walls]
+        self._pair_params = scene.pair_params()  # the same five numbers for particle-particle contacts
 
         def sarr(vals):
             return self._arr(np.asarray(vals, dtype=self._np), k.scalar) if vals else self._empty(k.scalar)
 
-        self.w_kn = sarr([c.kn for c in laws])
-        self.w_kt = sarr([c.kt for c in laws])
-        self.w_zn = sarr([c.damping_ratio for c in laws])
-        self.w_zt = sarr([c.tangential_damping_ratio for c in laws])
-        self.w_mu = sarr([c.friction for c in laws])
+        self.w_kn = sarr([p[0] for p in params])
+        self.w_kt = sarr([p[1] for p in params])
+        self.w_zn = sarr([p[2] for p in params])
+        self.w_zt = sarr([p[3] for p in params])
+        self.w_mu = sarr([p[4] for p in params])
         self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
         self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
         self.wall_force = wp.zeros(nw, dtype=k.vec) if nw else self._empty(k.vec)
@@ -628,7 +630,8 @@ class Simulation:
         return s
 
     def _forces(self, store: bool = False) -> None:
-        k, c = self.k, self.scene.contact
+        k = self.k
+        kn, kt, zn, zt, mu = self._pair_params
         if store:
             s = self._ensure_store()
             pdiag = self._ensure_pdiag()
@@ -652,11 +655,11 @@ class Simulation:
                 self.tq,
                 self._box,
                 k.scalar(self.dt),
-                k.scalar(c.kn),
-                k.scalar(c.kt),
-                k.scalar(c.damping_ratio),
-                k.scalar(c.tangential_damping_ratio),
-                k.scalar(c.friction),
+                k.scalar(kn),
+                k.scalar(kt),
+                k.scalar(zn),
+                k.scalar(zt),
+                k.scalar(mu),
                 self.pair_start,
                 self.pj,
                 self.hist,
@@ -780,6 +783,7 @@ class Simulation:
                 self.e_fric,
                 self.vd,
                 self.wd,
+                k.scalar(self.scene.local_damping),
             ],
         )
 
