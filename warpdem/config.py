@@ -29,7 +29,11 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  hertz (3D only; docs/contact-models.md): youngs_modulus_Pa, poisson_ratio,
                  restitution (e in (0, 1], the dashpot factor is derived from it),
                  impact_speed_max_m_s (highest expected impact speed: sets the Hertz
-                 contact-time limit of the step, see Config.critical_dt_s)
+                 contact-time limit of the step, see Config.critical_dt_s);
+                 local_damping [0.0]: Cundall's LOCAL (non-viscous) damping coefficient alpha
+                 in [0, 1), -alpha |F| sign(v) per component on each particle's unbalanced force
+                 and moment (PFC "damp local"); a damping number means the viscous ratio only
+                 under damping_ratio and the local alpha only under local_damping
     [contact.wall]  the default wall material "wall": linear kn_N_m, kt_N_m, damping_ratio |
                  hertz youngs_modulus_Pa (inf = rigid), poisson_ratio, restitution; and
                  tangential_damping_ratio, friction; each defaulting to the particle values
@@ -257,6 +261,7 @@ class ContactConfig:
     poisson_ratio: float | None = None
     restitution: float | None = None
     impact_speed_max_m_s: float | None = None
+    local_damping: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -600,6 +605,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "poisson_ratio",
         "restitution",
         "impact_speed_max_m_s",
+        "local_damping",
     ),
     "contact.wall": _WALL_KEYS,
     "geometry": (
@@ -967,7 +973,8 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
         clip = t.bool("clip_normal", True)
         base = WallMaterial(None, None, None, zeta_t, friction, e_mod, nu, e)
         wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
-        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max)
+        alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
+        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max, alpha)
     t.forbid(
         _HERTZ_KEYS + ("impact_speed_max_m_s",),
         'with contact.model = "linear"',
@@ -980,7 +987,8 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
     clip = t.bool("clip_normal", True)
     base = WallMaterial(kn, kt, zeta, zeta_t, friction)
     wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
-    return ContactConfig(model, kn, kt, zeta, zeta_t, clip, wall)
+    alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
+    return ContactConfig(model, kn, kt, zeta, zeta_t, clip, wall, local_damping=alpha)
 
 
 def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str, WallMaterial]) -> GeometryConfig:

@@ -93,6 +93,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         thickness=cfg.particles.thickness_m or 1.0,
         clip_normal=c.clip_normal,
         impact_speed_m_s=c.impact_speed_max_m_s,
+        local_damping=c.local_damping,
     )
     o = geom.orifice
     ax = o.axis

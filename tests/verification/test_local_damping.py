@@ -9,14 +9,14 @@ are opposite and the net force is (1 + alpha) F. Energy from a turning point u =
 u = -B: (1 - alpha) k A^2 / 2 = (1 + alpha) k B^2 / 2, so every half cycle multiplies the amplitude
 by r = sqrt((1 - alpha)/(1 + alpha)) and a full cycle by (1 - alpha)/(1 + alpha) (the per-cycle
 amplitude ratio of PFC's local damping), independent of the amplitude: the decay is geometric,
-not exponential in time at a fixed rate like a dashpot's, and the half period stays
-pi sqrt(m/k) sqrt(1 -+ alpha) per quarter... (each quarter is a harmonic arc of stiffness
-(1 -+ alpha) k).
+not exponential in time at a fixed rate like a dashpot's; each quarter cycle is a harmonic arc
+of stiffness (1 -+ alpha) k, so a full cycle lasts pi sqrt(m/k) (1/sqrt(1 - alpha) + 1/sqrt(1 + alpha)).
 
 Measurement: 2D disc on a Segment and 3D sphere on a Plane, float64, dt = 0.01 (2/omega) (314 steps
 per period); turning points located by a parabola through the three samples around each extremum.
 Tolerance 2e-3 on each half-cycle ratio: the force direction switches where v crosses zero,
-inside a step, an O(omega dt) = 0.02 event error times alpha/2 per switch (measured below 1e-3).
+inside a step, an O(omega dt) = 0.02 event error times alpha/2 per switch (measured 6.5e-6,
+3.7e-5, 2.4e-4 at alpha = 0.05, 0.2, 0.5, CPU, 2D and 3D alike).
 """
 
 from __future__ import annotations
@@ -100,3 +100,20 @@ def test_local_damping_books_close(device, combined):
     assert sim.features.local_damping and sim.features.damping == combined
     samples = books(sim, 12, 500)
     assert_balance_closes(samples)
+
+
+def test_local_damping_config_key():
+    """contact.local_damping is Cundall's alpha (distinct from the viscous contact.damping_ratio):
+    validated by name, wired to the scene, off (no kernel code) by default."""
+    from warpdem.config import ConfigError, load_config
+    from warpdem.run import build_simulation
+
+    cfg = load_config("configs/hopper2d_ci.toml", overrides=["contact.local_damping=0.3"])
+    assert cfg.contact.local_damping == 0.3
+    sim, _ = build_simulation(cfg, device="cpu")
+    assert sim.scene.local_damping == 0.3 and sim.features.local_damping
+    base = load_config("configs/hopper2d_ci.toml")
+    assert base.contact.local_damping == 0.0
+    assert not build_simulation(base, device="cpu")[0].features.local_damping
+    with pytest.raises(ConfigError, match=r"contact\.local_damping = 1\.0: out of range"):
+        load_config("configs/hopper2d_ci.toml", overrides=["contact.local_damping=1.0"])
