@@ -51,7 +51,7 @@ def lattice(dim: int, n: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndar
     return pos, lo, hi
 
 
-def build(dim: int, n: int, device: str, precision: str):
+def build(dim: int, n: int, device: str, precision: str, graphs: bool | None = None, graph_block: int = 32):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
 
@@ -74,14 +74,24 @@ def build(dim: int, n: int, device: str, precision: str):
     )
     rng = np.random.default_rng(1)
     vel = rng.normal(0, 1e-3, pos.shape)
-    return Simulation(scene, pos, vel, device=device, precision=precision)
+    return Simulation(scene, pos, vel, device=device, precision=precision, graphs=graphs, graph_block=graph_block)
 
 
-def bench_one(dim: int, n: int, device: str, steps: int, rebuild_every: int, output_every: int, precision: str) -> dict:
+def bench_one(
+    dim: int,
+    n: int,
+    device: str,
+    steps: int,
+    rebuild_every: int,
+    output_every: int,
+    precision: str,
+    graphs: bool | None = None,
+    graph_block: int = 32,
+) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
-    sim = build(dim, n, device, precision)
+    sim = build(dim, n, device, precision, graphs, graph_block)
     sim.advance(2, store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
@@ -111,6 +121,8 @@ def bench_one(dim: int, n: int, device: str, steps: int, rebuild_every: int, out
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
         "rebuilds": sim.rebuild_count - r0,
+        "graphs": sim.graphs,
+        "graph_block": sim.graph_block,
         "setup_and_compile_s": setup_s,
     }
 
@@ -125,6 +137,10 @@ def _options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    p.add_argument(
+        "--graphs", choices=("auto", "on", "off"), default="auto", help="captured step blocks (auto: on for CUDA)"
+    )
+    p.add_argument("--graph-block", type=int, default=32, help="steps per captured block")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
 
@@ -148,15 +164,19 @@ def run(a: argparse.Namespace) -> int:
     rows = []
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
-        f"{'contacts/p':>10} {'rebuilds':>8}"
+        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6}"
     )
     for dim in a.dim:
         for n in a.n:
-            row = bench_one(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision)
+            graphs = None if a.graphs == "auto" else a.graphs == "on"
+            row = bench_one(
+                dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, graphs, a.graph_block
+            )
             rows.append(row)
             print(
                 f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
-                f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8}",
+                f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
+                f"{row['graph_block'] if row['graphs'] else 'off':>6}",
                 flush=True,
             )
     if a.json:
