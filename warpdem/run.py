@@ -362,10 +362,13 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             keeper.add(frame)
             pos = frame.position
             prog.update(sim, n_seen, _recent_rate(times, pid, pid_mass, sim.time))
+            row["above_orifice"] = n_above = int(geom.above_orifice(pos).sum())
+            row["reaching_opening"] = n_reach = _reaching(geom, pos, frame.radius, cfg.material.friction)
             status = mon.check(
                 sim.time,
-                particles_above_orifice=int(geom.above_orifice(pos).sum()),
+                particles_above_orifice=n_above,
                 particles_in_silo=int(geom.in_silo(pos).sum()),
+                particles_reaching_opening=n_reach,
             )
             if reinjector is not None and status is None:
                 reinjector.step(frame.position, frame.radius)
@@ -387,6 +390,8 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             mass_initial_kg=None if reinjector is not None else float(sum(pid_mass.values())),
             rule=rule,
             drained_rate_fraction=cfg.run.drained_rate_fraction,
+            # the repose rule's window mean, once a full window has passed (as the monitor uses it)
+            reaching_opening_mean=mon.reaching_mean if sim.time - t_open >= cfg.run.clog_timeout_s else None,
         )
         res.status = res.flow.status
         res.arch = _arch_summary(arch_samples, series, res.flow)
@@ -540,6 +545,25 @@ class _Reinjector:
     def due(self) -> int:
         """Grains removed since the gate opened and not reinjected yet."""
         return len(self.pending) + sum(a.size for a in self.sim.removed_ids[self.seen :])
+
+
+def _reaching(geom, pos: np.ndarray, radii: np.ndarray, tan_repose: float) -> int:
+    """Grains in the silo that gravity can still bring to the opening: the repose rule of
+    :mod:`warpdem.measure.flow` (angle of repose atan(mu) from the edges of the opening)."""
+    from warpdem.measure.flow import reachable_by_gravity
+
+    o = geom.orifice
+    pos = np.asarray(pos, dtype=np.float64).reshape(-1, o.dim)
+    dx = pos[:, 0] - o.center[0]
+    if o.kind == "slot":
+        s = np.abs(dx) - 0.5 * o.width_m
+    else:
+        dy = pos[:, 1] - o.center[1]
+        if o.periods[1] > 0:
+            dy = dy - o.periods[1] * np.round(dy / o.periods[1])
+        s = np.hypot(dx, dy) - o.radius_m
+    h = pos[:, o.axis] - o.height_m
+    return int(reachable_by_gravity(h, s, radii, float(tan_repose)).sum())
 
 
 def _main_thread() -> bool:
@@ -969,7 +993,10 @@ def summary_table(res: RunResult) -> str:
                 f"Q_eq5 = {m['Q_eq5_m2_s']:.4g}, Q_eq6 = {m['Q_eq6_m2_s']:.4g} m^2/s"
             )
         lines.append(f"  Beverloo (C = 1.03, k = 1.5): Q = {m['Q_beverloo_m2_s']:.4g} m^2/s")
-    lines.append(f"  results in {res.out_dir}")
+    skipped = [k for k, v in res.plots.items() if v.startswith("skipped")]
+    if skipped:
+        lines.append(f"  plots skipped: {', '.join(f'{k} ({res.plots[k][9:]})' for k in skipped)}")
+    lines.append(f"  results in {res.out_dir / RESULTS_NAME if res.out_dir else None}")
     return "\n".join(lines)
 
 

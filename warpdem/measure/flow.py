@@ -11,15 +11,30 @@ Status (:func:`analyze_discharge`; :class:`DischargeMonitor` applies the same ru
   reaches ``t_end_s`` with grains still above the orifice. The clog time is the last crossing
   before the gap (``t_open_s`` if none); later events are ignored. A clogged run reports the flow
   rate it had before the clog when that window is long enough, else no rate: never a rate of 0.
-* ``"drained"``: no grain left above the opening and the flow stopped or dwindled to a trickle:
-  a final gap of at least ``clog_timeout_s``, or nothing left in the silo, or (the trickle rule)
-  the discharge rate over the last ``clog_timeout_s`` (grains crossing in ``(t - T, t]``, a full
-  window after ``t_open_s``) below ``drained_rate_fraction`` (default 0.01) times the steady
-  rate. The steady rate here is the peak rate over the same window length: the largest number of
-  grains that crossed in any ``(t_k - T, t_k]`` ending at an event ``t_k``, over ``T``. A
-  flat-bottomed silo keeps a few per cent of its grains on the floor shoulders beside the opening;
-  they roll off slowly, so without the trickle rule such a run would only end on the time limit.
-  ``drained_rate_fraction = 0`` switches the trickle rule off.
+* ``"drained"``: the silo has emptied down to its dead zone. Either no grain is left above the
+  opening (the bed over it is gone) and the flow stopped or dwindled to a trickle: a final gap of
+  at least ``clog_timeout_s``, or nothing left in the silo, or (the trickle rule) the discharge
+  rate over the last ``clog_timeout_s`` (grains crossing in ``(t - T, t]``, a full window after
+  ``t_open_s``) below ``drained_rate_fraction`` (default 0.01) times the steady rate, the peak
+  rate over the same window length (the largest number of grains that crossed in any
+  ``(t_k - T, t_k]`` ending at an event ``t_k``, over ``T``; ``drained_rate_fraction = 0``
+  switches the trickle rule off). Or (the repose rule) over the last ``clog_timeout_s`` (a full
+  window after ``t_open_s``) fewer than one grain on average could still be brought to the
+  opening by gravity.
+
+  The repose rule (:func:`reachable_by_gravity`): a flat-bottomed silo keeps a dead zone on the
+  floor shoulders beside the opening. A grain there can reach the opening under gravity only if
+  it lies above the opening or above the line that rises from the nearer edge of the opening at
+  the angle of repose ``theta``, ``tan(theta) = mu`` (the friction angle, the angle the arch
+  model uses): ``bottom > s tan(theta)``, ``bottom`` the height of the grain's lowest point above
+  the orifice plane, ``s`` the horizontal distance of its centre from the edge. Grains below that
+  line rest on a slope no steeper than the angle of repose, or on the floor, where gravity does no
+  work along the way to the opening. The count is averaged over the samples of the window
+  (:class:`DischargeMonitor`) because discs without rolling resistance keep creeping off such
+  heaps: a grain now and then rises over the line and rolls off. That creep is the trickle that
+  kept the seed scene from ever meeting the trickle rule (~200 grains after the silo emptied, a
+  few per cent of the peak rate for seconds); "fewer than one grain on average" is the point at
+  which only single grains are left on the move.
 * ``"time_limit"``: otherwise (the run was stopped while grains still flowed).
 
 Steady window ``[a, b]`` (the rule): ``a = t_open_s + skip_start_s`` skips the start transient;
@@ -63,6 +78,7 @@ __all__ = [
     "DischargeMonitor",
     "recent_rate",
     "trickle_rates",
+    "reachable_by_gravity",
 ]
 
 STATUSES = ("drained", "clogged", "time_limit")
@@ -190,6 +206,23 @@ def _trickle(peak: float, recent: float, fraction: float) -> bool:
     return peak > 0 and recent < fraction * peak
 
 
+def reachable_by_gravity(
+    height_m: ArrayLike, edge_distance_m: ArrayLike, radius_m: ArrayLike, tan_repose: float
+) -> np.ndarray:
+    """(n,) bool: grains that gravity can still bring to the opening (the repose rule, module doc).
+
+    ``height_m``: centre heights above the orifice plane [m]; ``edge_distance_m``: horizontal
+    distance of the centre from the nearer edge of the opening [m], <= 0 over the opening;
+    ``radius_m``: radii [m]; ``tan_repose``: tangent of the angle of repose (>= 0). Grains below
+    the plane (already out) are never reachable."""
+    h = np.asarray(height_m, dtype=np.float64)
+    s = np.asarray(edge_distance_m, dtype=np.float64)
+    r = np.asarray(radius_m, dtype=np.float64)
+    if not (math.isfinite(tan_repose) and tan_repose >= 0):
+        raise ValueError(f"tan_repose must be finite and >= 0, got {tan_repose!r}")
+    return (h >= 0) & ((s <= 0) | (h - r > s * tan_repose))
+
+
 def analyze_discharge(
     times_s: ArrayLike,
     masses_kg: ArrayLike,
@@ -204,6 +237,7 @@ def analyze_discharge(
     mass_initial_kg: float | None = None,
     rule: SteadyWindowRule | None = None,
     drained_rate_fraction: float = 0.01,
+    reaching_opening_mean: float | None = None,
 ) -> FlowResult:
     """Status, steady window and flow rate with its standard error (module doc for the rules).
 
@@ -211,7 +245,10 @@ def analyze_discharge(
     ``particles_above_orifice`` / ``particles_in_silo``: counts at ``t_end_s``;
     ``mass_initial_kg``: mass in the silo when the gate opened (None: no drain cut);
     ``length_m``: per-length normalisation (2D thickness, 3D slot depth; None for a circle);
-    ``drained_rate_fraction``: the trickle rule's fraction of the steady rate (0: off)."""
+    ``drained_rate_fraction``: the trickle rule's fraction of the steady rate (0: off);
+    ``reaching_opening_mean``: the mean count, over the last ``clog_timeout_s``, of grains that
+    gravity can bring to the opening (:func:`reachable_by_gravity`,
+    :attr:`DischargeMonitor.reaching_mean`; None: the repose rule is off)."""
     rule = rule or SteadyWindowRule()
     t = np.asarray(times_s, dtype=np.float64).reshape(-1)
     m = np.asarray(masses_kg, dtype=np.float64).reshape(-1)
@@ -237,7 +274,8 @@ def analyze_discharge(
         flow_stopped = final_gap >= clog_timeout_s or particles_in_silo == 0
         if not flow_stopped and t_end_s - t_open_s >= clog_timeout_s:
             flow_stopped = _trickle(*trickle_rates(t, t_end_s, clog_timeout_s), drained_rate_fraction)
-        status = "drained" if (particles_above_orifice == 0 and flow_stopped) else "time_limit"
+        reposed = reaching_opening_mean is not None and reaching_opening_mean < 1.0
+        status = "drained" if (particles_above_orifice == 0 and flow_stopped) or reposed else "time_limit"
         t_stop = t_end_s
 
     a = t_open_s + rule.skip_start_s
@@ -335,6 +373,7 @@ class DischargeMonitor:
         self.crossings = 0
         self._window: deque[float] = deque()  # crossing times in (last - T, last]
         self.peak_count = 0  #: the most crossings in any (t_k - T, t_k] so far
+        self._reach: deque[tuple[float, int]] = deque()  # (t, grains gravity can bring) in (t - T, t]
 
     def record(self, t_s: float, n_crossed: int) -> None:
         """``n_crossed`` grains crossed the orifice at time ``t_s`` [s] (calls in time order)."""
@@ -359,11 +398,27 @@ class DischargeMonitor:
         """Time of the last crossing, or the opening time if none yet [s]."""
         return self.last_crossing_s if self.last_crossing_s is not None else self.t_open_s
 
-    def check(self, t_s: float, *, particles_above_orifice: int, particles_in_silo: int) -> str | None:
+    def check(
+        self,
+        t_s: float,
+        *,
+        particles_above_orifice: int,
+        particles_in_silo: int,
+        particles_reaching_opening: int | None = None,
+    ) -> str | None:
+        """The status to stop with, or None. ``particles_reaching_opening``: the repose rule's
+        count at ``t_s`` (:func:`reachable_by_gravity`; None: rule off)."""
+        if particles_reaching_opening is not None:
+            self._reach.append((float(t_s), int(particles_reaching_opening)))
+            while self._reach[0][0] <= t_s - self.clog_timeout_s:
+                self._reach.popleft()
         if particles_in_silo == 0:
             return "drained"
         if t_s - self.quiet_since_s >= self.clog_timeout_s:
             return "clogged" if particles_above_orifice > 0 else "drained"
+        m = self.reaching_mean
+        if m is not None and t_s - self.t_open_s >= self.clog_timeout_s and m < 1.0:
+            return "drained"
         if (
             particles_above_orifice == 0
             and t_s - self.t_open_s >= self.clog_timeout_s
@@ -373,6 +428,13 @@ class DischargeMonitor:
         if t_s - self.t_open_s >= self.time_limit_s:
             return "time_limit"
         return None
+
+    @property
+    def reaching_mean(self) -> float | None:
+        """Mean repose-rule count over the samples in the last ``clog_timeout_s`` (None: none)."""
+        if not self._reach:
+            return None
+        return sum(n for _, n in self._reach) / len(self._reach)
 
     @property
     def clog_time_s(self) -> float:
