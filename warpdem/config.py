@@ -33,7 +33,9 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  local_damping [0.0]: Cundall's LOCAL (non-viscous) damping coefficient alpha
                  in [0, 1), -alpha |F| sign(v) per component on each particle's unbalanced force
                  and moment (PFC "damp local"); a damping number means the viscous ratio only
-                 under damping_ratio and the local alpha only under local_damping
+                 under damping_ratio and the local alpha only under local_damping;
+                 rolling_friction [0.0]: rolling resistance mu_r, constant directional torque
+                 mu_r R* |F_n| (Ai et al. 2011 model A; needs some friction > 0)
     [contact.wall]  the default wall material "wall": linear kn_N_m, kt_N_m, damping_ratio |
                  hertz youngs_modulus_Pa (inf = rigid), poisson_ratio, restitution; and
                  tangential_damping_ratio, friction; each defaulting to the particle values
@@ -237,6 +239,7 @@ class WallMaterial:
     youngs_modulus_Pa: float | None = None
     poisson_ratio: float | None = None
     restitution: float | None = None
+    rolling_friction: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -262,6 +265,7 @@ class ContactConfig:
     restitution: float | None = None
     impact_speed_max_m_s: float | None = None
     local_damping: float = 0.0
+    rolling_friction: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -505,6 +509,7 @@ def hertz_material(m: ContactConfig | WallMaterial, friction: float):
         restitution=m.restitution,
         friction=friction,
         tangential_damping_ratio=m.tangential_damping_ratio,
+        rolling_friction=m.rolling_friction,
     )
 
 
@@ -563,7 +568,7 @@ def _height_for_count(g: GeometryConfig, p: ParticlesConfig, dim: int, n: int) -
 
 _LINEAR_KEYS = ("kn_N_m", "kt_N_m", "damping_ratio")
 _HERTZ_KEYS = ("youngs_modulus_Pa", "poisson_ratio", "restitution")
-_WALL_KEYS = _LINEAR_KEYS + ("tangential_damping_ratio", "friction") + _HERTZ_KEYS
+_WALL_KEYS = _LINEAR_KEYS + ("tangential_damping_ratio", "friction", "rolling_friction") + _HERTZ_KEYS
 _REC_KEYS = (
     "streams",
     "every_steps",
@@ -606,6 +611,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "restitution",
         "impact_speed_max_m_s",
         "local_damping",
+        "rolling_friction",
     ),
     "contact.wall": _WALL_KEYS,
     "geometry": (
@@ -934,6 +940,7 @@ def _wall_material(t: _Tab, base: WallMaterial) -> WallMaterial:
             damping_ratio=None,
             tangential_damping_ratio=t.float("tangential_damping_ratio", base.tangential_damping_ratio, ge=0.0, lt=1.0),
             friction=t.float("friction", base.friction, ge=0.0),
+            rolling_friction=t.float("rolling_friction", base.rolling_friction, ge=0.0),
             youngs_modulus_Pa=_modulus(t, base.youngs_modulus_Pa),
             poisson_ratio=t.float("poisson_ratio", base.poisson_ratio, gt=-1.0, le=0.5),
             restitution=t.float("restitution", base.restitution, gt=0.0, le=1.0),
@@ -945,6 +952,7 @@ def _wall_material(t: _Tab, base: WallMaterial) -> WallMaterial:
         damping_ratio=t.float("damping_ratio", base.damping_ratio, ge=0.0, lt=1.0),
         tangential_damping_ratio=t.float("tangential_damping_ratio", base.tangential_damping_ratio, ge=0.0, lt=1.0),
         friction=t.float("friction", base.friction, ge=0.0),
+        rolling_friction=t.float("rolling_friction", base.rolling_friction, ge=0.0),
     )
 
 
@@ -971,10 +979,11 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
         zeta_t = t.float("tangential_damping_ratio", 0.0, ge=0.0, lt=1.0)
         v_max = t.float("impact_speed_max_m_s", gt=0.0)
         clip = t.bool("clip_normal", True)
-        base = WallMaterial(None, None, None, zeta_t, friction, e_mod, nu, e)
+        mur = t.float("rolling_friction", 0.0, ge=0.0)
+        base = WallMaterial(None, None, None, zeta_t, friction, e_mod, nu, e, mur)
         wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
         alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
-        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max, alpha)
+        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max, alpha, mur)
     t.forbid(
         _HERTZ_KEYS + ("impact_speed_max_m_s",),
         'with contact.model = "linear"',
@@ -985,10 +994,11 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
     zeta = t.float("damping_ratio", ge=0.0, lt=1.0)
     zeta_t = t.float("tangential_damping_ratio", 0.0, ge=0.0, lt=1.0)
     clip = t.bool("clip_normal", True)
-    base = WallMaterial(kn, kt, zeta, zeta_t, friction)
+    mur = t.float("rolling_friction", 0.0, ge=0.0)
+    base = WallMaterial(kn, kt, zeta, zeta_t, friction, rolling_friction=mur)
     wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
     alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
-    return ContactConfig(model, kn, kt, zeta, zeta_t, clip, wall, local_damping=alpha)
+    return ContactConfig(model, kn, kt, zeta, zeta_t, clip, wall, local_damping=alpha, rolling_friction=mur)
 
 
 def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str, WallMaterial]) -> GeometryConfig:
@@ -1217,6 +1227,17 @@ def config_from_dict(data: Mapping[str, Any], *, source: str = "<dict>", overrid
             )
         named[name] = _wall_material(_Tab(sub, f"material.walls.{name}", source), contact.wall)
     material = MaterialConfig(friction=friction, walls=named)
+    mats = [contact.wall, *named.values()]
+    if (contact.rolling_friction > 0 or any(m.rolling_friction > 0 for m in mats)) and not (
+        friction > 0 or any(m.friction > 0 for m in mats)
+    ):
+        raise ConfigError(
+            "rolling resistance needs Coulomb friction (no spin is integrated without it)",
+            source=source,
+            key="contact.rolling_friction",
+            value=contact.rolling_friction,
+            allowed="material.friction > 0 (or a wall friction > 0), or rolling_friction = 0",
+        )
     geom_t = _required_table(top, "geometry")
     geometry = _geometry(geom_t, scene.dim, particles, {"wall": contact.wall, **named})
     if particles.count is not None and geometry.fill_height_m is not None:

@@ -76,6 +76,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
             damping_ratio=w.damping_ratio,
             tangential_damping_ratio=w.tangential_damping_ratio,
             friction=friction,
+            rolling_friction=w.rolling_friction,
         )
 
     wall_laws = {"wall": law(c.wall, c.wall.friction)} | {

@@ -48,7 +48,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     damped = feat.damping
     hertz = feat.hertz
     local = feat.local_damping
-    laws = make_laws(dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local)
+    rolling = feat.rolling
+    laws = make_laws(
+        dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling
+    )
     # the contact law of every pair and wall contact
     response = laws.hertz_response if hertz else laws.linear_response
     vec = laws.vec
@@ -729,6 +732,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             # dashpot velocity estimates v~_{n+1} (damping; see laws)
             vd: wp.array(dtype=vec),
             wd: wp.array(dtype=spin_t),
+            # rolling resistance (rolling): inverse inertia [1/(kg m^2)], pair and per-wall mu_r
+            inv_i: wp.array(dtype=scalar),
+            mur: scalar,
+            w_mur: wp.array(dtype=scalar),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -852,6 +859,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     force = force + ft
                     ti += laws.moment(ci, ft)
                     wp.atomic_add(tq, j, laws.moment(cj, -ft))
+                if wp.static(rolling):
+                    # rolling resistance: torque on i, the opposite on j; work in the friction book
+                    w_rel = wi - w[j]
+                    i_r = scalar(1.0) / (inv_i[i] + inv_i[j])
+                    mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                    ti += mr
+                    wp.atomic_sub(tq, j, mr)
+                    if wp.static(energy):
+                        ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
+                        tdti += mr
+                        wp.atomic_sub(tdt, j, mr)
                 fi += force
                 wp.atomic_sub(f, j, force)
                 if wp.static(store):
@@ -938,6 +956,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             tdti += laws.moment(ci, ft)
                         force = force + ft
                         ti += laws.moment(ci, ft)
+                    if wp.static(rolling):
+                        mr = laws.rolling_torque(wi, nrm, fn, w_mur[code], ri, scalar(1.0) / inv_i[i], dt)
+                        ti += mr
+                        if wp.static(energy):
+                            ef += wp.float64(-spin_dot(mr, wi) * scalar(0.5) * dt)
+                            tdti += mr
                     fi += force
                     if wp.static(store):
                         cw_delta[c] = delta

@@ -175,6 +175,7 @@ def make_laws(
     damping: bool = False,
     hertz: bool = False,
     local_damping: bool = False,
+    rolling: bool = False,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -187,7 +188,8 @@ def make_laws(
     doc (``window_fraction``, ``linear_window``, the v~_{n+1} input of the response).
     ``hertz`` adds the Hertz-Mindlin law ``hertz_response`` (same signature and returns as
     ``linear_response``; the kernel then calls it instead) and ``hertz_release_energy``.
-    ``local_damping`` adds Cundall's local damping ``local_damping_force``/``local_damping_torque``.
+    ``local_damping`` adds Cundall's local damping ``local_damping_force``/``local_damping_torque``;
+    ``rolling`` the constant-torque rolling resistance ``rolling_torque``.
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -505,8 +507,46 @@ def make_laws(
                     out[a] = -alpha * wp.abs(t[a]) * sign0(w[a])
                 return out
 
+    rolling_torque = None
+    if rolling and dim == 2:
+
+        @wp.func
+        def rolling_torque(w_rel: scalar, nrm: vec, fn: scalar, mur: scalar, r_eff: scalar, i_r: scalar, dt: scalar):
+            """Constant directional rolling-resistance torque (Zhou et al. 1999, Powder Technol. 102,
+            54; Ai et al. 2011, Powder Technol. 206, 269, model A) on body i [N m]:
+            M_r = -mu_r R* |F_n| w_rel/|w_rel|, w_rel = w_i - w_j [rad/s] (body j gets -M_r),
+            R* = R_i R_j/(R_i + R_j) (R_i for a wall), mu_r the rolling friction coefficient. Its
+            magnitude is capped at I_r |w_rel| / dt, I_r = 1/(1/I_i + 1/I_j) (I_i for a wall), the
+            torque that stops the relative rolling within one step: without the cap the torque
+            flips sign every step around w_rel = 0 (the model's known chatter). A particle at rest
+            on a slope below the critical angle (tan theta_c = mu_r for a sphere or disc on a
+            plane) then creeps at the O(dt) spin dt T/I_r (T the driving moment) instead of
+            chattering (measured: exactly that creep, tests/verification/test_rolling_resistance.py)."""
+            cap = wp.min(mur * r_eff * wp.abs(fn), i_r * wp.abs(w_rel) / dt)
+            out = scalar(0.0)
+            if w_rel > scalar(0.0):
+                out = -cap
+            elif w_rel < scalar(0.0):
+                out = cap
+            return out
+
+    elif rolling:
+
+        @wp.func
+        def rolling_torque(w_rel: vec, nrm: vec, fn: scalar, mur: scalar, r_eff: scalar, i_r: scalar, dt: scalar):
+            """As the 2D form with the rolling part of the relative spin, w_r = w_rel - (w_rel.n) n
+            (spin about the normal is twisting, not rolling, and is not resisted):
+            M_r = -min(mu_r R* |F_n|, I_r |w_r| / dt) w_r/|w_r| [N m]."""
+            wr = w_rel - wp.dot(w_rel, nrm) * nrm
+            lw = wp.length(wr)
+            out = vec()
+            if lw > scalar(0.0):
+                out = -wp.min(mur * r_eff * wp.abs(fn), i_r * lw / dt) / lw * wr
+            return out
+
     return SimpleNamespace(
         vec=vec,
+        rolling_torque=rolling_torque,
         local_damping_force=local_damping_force,
         local_damping_torque=local_damping_torque,
         hertz_response=hertz_response,

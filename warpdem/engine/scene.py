@@ -18,6 +18,11 @@ class SceneError(ValueError):
     """A scene that cannot be simulated as described (the message names the field)."""
 
 
+def _check_rolling(mur: float) -> None:
+    if not (math.isfinite(mur) and mur >= 0):
+        raise SceneError(f"contact rolling_friction must be >= 0, got {mur!r}")
+
+
 @dataclass(frozen=True)
 class LinearContact:
     """Linear spring-dashpot contact with a tangential spring and Coulomb cap.
@@ -25,7 +30,9 @@ class LinearContact:
     kn, kt: normal and tangential stiffness [N/m]; damping_ratio: normal viscous ratio zeta
     (c_n = 2 zeta sqrt(kn m_eff)); tangential_damping_ratio: same for the tangential dashpot
     (0 = none); friction: Coulomb coefficient mu (0 = frictionless: no tangential force,
-    no history, no spin).
+    no history, no spin); rolling_friction: rolling resistance coefficient mu_r (0 = none;
+    the torque mu_r R* |F_n| opposes the relative rolling, see ``laws.rolling_torque``; needs
+    friction > 0 somewhere in the scene, since spin is integrated only then).
     """
 
     kn: float
@@ -33,8 +40,10 @@ class LinearContact:
     damping_ratio: float = 0.0
     tangential_damping_ratio: float = 0.0
     friction: float = 0.0
+    rolling_friction: float = 0.0
 
     def __post_init__(self) -> None:
+        _check_rolling(self.rolling_friction)
         if not (math.isfinite(self.kn) and self.kn > 0):
             raise SceneError(f"contact kn must be > 0 N/m, got {self.kn!r}")
         if self.kt is None:
@@ -57,7 +66,8 @@ class HertzContact:
     [Pa] (``math.inf`` = a rigid wall material), Poisson ratio ``poisson_ratio`` in (-1, 0.5],
     ``restitution`` e in (0, 1] (delivered by the normal dashpot whatever the impact speed, see
     :func:`warpdem.engine.laws.hertz_damping_factor`), Coulomb ``friction`` mu,
-    ``tangential_damping_ratio`` (c_t = 2 zeta_t sqrt(k_t m*), 0 = none).
+    ``tangential_damping_ratio`` (c_t = 2 zeta_t sqrt(k_t m*), 0 = none), ``rolling_friction``
+    mu_r (as :class:`LinearContact`).
 
     Mixing rules of a contact between materials 1 and 2 (Johnson 1985, Mindlin 1949; as in
     Di Renzo & Di Maio 2004): E* = 1/((1 - nu1^2)/E1 + (1 - nu2^2)/E2),
@@ -73,8 +83,10 @@ class HertzContact:
     restitution: float = 1.0
     friction: float = 0.0
     tangential_damping_ratio: float = 0.0
+    rolling_friction: float = 0.0
 
     def __post_init__(self) -> None:
+        _check_rolling(self.rolling_friction)
         e_mod = self.youngs_modulus_Pa
         if not (e_mod > 0 and not math.isnan(e_mod)):
             raise SceneError(f"contact youngs_modulus_Pa must be > 0 Pa (inf = rigid), got {e_mod!r}")
@@ -241,6 +253,11 @@ class Scene:
                     f"wall_contacts[{name!r}] is a {type(law).__name__} but contact is a {kind.__name__}: "
                     "one contact model per scene"
                 )
+        if self.rolling and not self.friction:
+            raise SceneError(
+                "rolling_friction > 0 needs Coulomb friction > 0 in some contact law (without friction the "
+                "scene integrates no spin, so there is no rolling to resist)"
+            )
         if self.hertz:
             if self.dim == 2:
                 raise SceneError(
@@ -274,6 +291,12 @@ class Scene:
 
     def wall_contact(self, wall: Wall) -> ContactLaw:
         return self.wall_contacts.get(wall.material, self.contact)
+
+    @property
+    def rolling(self) -> bool:
+        """True when any contact law of the scene has rolling resistance."""
+        laws = [self.contact] + [self.wall_contact(w) for w in self.walls]
+        return any(c.rolling_friction > 0 for c in laws)
 
     @property
     def hertz(self) -> bool:
@@ -417,6 +440,7 @@ class Features:
     track_energy: bool
     hertz: bool = False
     local_damping: bool = False
+    rolling: bool = False
 
     @property
     def walls(self) -> bool:
@@ -446,4 +470,5 @@ class Features:
             track_energy=track_energy,
             hertz=scene.hertz,
             local_damping=scene.local_damping > 0,
+            rolling=scene.rolling,
         )

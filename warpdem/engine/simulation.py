@@ -362,6 +362,9 @@ class Simulation:
         self.w_zn = sarr([p[2] for p in params])
         self.w_zt = sarr([p[3] for p in params])
         self.w_mu = sarr([p[4] for p in params])
+        self.w_mur = sarr([scene.wall_contact(w).rolling_friction for w in self.walls]) if scene.rolling else (
+            self._empty(k.scalar)
+        )
         self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
         self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
         self.wall_force = wp.zeros(nw, dtype=k.vec) if nw else self._empty(k.vec)
@@ -702,6 +705,9 @@ class Simulation:
                 self.tdt,
                 self.vd,
                 self.wd,
+                self.inv_i,
+                k.scalar(self.scene.contact.rolling_friction),
+                self.w_mur,
             ],
         )
         if store:

@@ -1,0 +1,154 @@
+"""Issue 7, item 2: rolling resistance, constant directional torque model (Zhou et al. 1999; Ai et
+al. 2011 model A): a disc (2D, on a Segment) and a sphere (3D, on a Plane) rolling on a floor.
+
+Closed form. Particle of mass m, radius R, inertia I = c m R^2 (c = 1/2 disc, 2/5 sphere) on a
+floor inclined at theta (gravity tilted instead of the floor), normal force F_n = m g cos(theta),
+overlap delta = F_n / kn, rolling radius R' = R - delta/2 (the branch vector to the contact
+point), rolling without slip (v = omega R'), resisting torque mu_r R |F_n| (R* = R for a wall):
+    m a = m g sin(theta) + F_t,   I a / R' = -R' F_t - mu_r R F_n
+=>  a = g (sin(theta) - mu_r (R/R') cos(theta)) / (1 + c R^2/R'^2);
+flat floor: a constant deceleration mu_r g R R'/(R'^2 + c R^2) until the particle stops at
+t = v0/|a| and stays; an incline rolls the particle down only above the critical angle
+tan(theta_c) = mu_r R/R'. Below it the torque cap (|M_r| <= I |omega| / dt, laws.rolling_torque)
+leaves a creep spin omega = dt T / I (T = R' m g sin(theta), the friction moment that holds the
+particle): a speed dt g sin(theta) R'^2 / (c R^2), O(dt) (here ~1e-5 m/s, vs 0.3 m/s^2 of
+acceleration just above the critical angle).
+
+Measurement: float64, damped normal and tangential springs (zeta 0.3: the contact transients die
+within ~10 ms), friction 0.5 (never slides: |F_t| < mu F_n), mu_r = 0.05. Deceleration from a
+least-squares line through v(t) over the rolling phase. Once the contact transients have died the
+forces are constant, which the leapfrog integrates exactly: measured deceleration and incline
+acceleration within 1e-10 of the closed forms (tolerance 1e-6), distance to the stop within 7e-6
+(the stop falls inside a step; tolerance 1e-4), creep speed equal to the cap's dt g sin(theta)
+R'^2/(c R^2) to 1e-5 (tolerance 1 %).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.verification.energy_books import assert_balance_closes, books
+from tests.verification.helpers import Scene, Simulation, box_3d_planes, domain, lattice_polydisperse
+from warpdem.engine import LinearContact, SceneError
+from warpdem.walls import Plane, Segment
+
+R, RHO, G, MU, MUR, V0 = 5e-3, 2500.0, 9.81, 0.5, 0.05, 0.2
+
+
+def _roller(device, dim: int, theta: float, v0: float):
+    """Particle resting on the floor y = 0 (z = 0) at its equilibrium overlap, moving along +x at
+    v0 and rolling; gravity tilted by theta towards +x. Returns (sim, R', c)."""
+    kn = 1e5 if dim == 2 else 1e3
+    law = LinearContact(kn=kn, damping_ratio=0.3, tangential_damping_ratio=0.3, friction=MU, rolling_friction=MUR)
+    floor = Segment((-0.2, 0.0), (0.5, 0.0)) if dim == 2 else Plane((0, 0, 0), (0, 0, 1))
+    g = np.zeros(dim)
+    g[0], g[-1] = G * math.sin(theta), -G * math.cos(theta)
+    sc = Scene(dim=dim, radius=np.array([R]), density=RHO, contact=law, walls=(floor,),
+               domain=domain((-0.2,) + (-0.05,) * (dim - 1), (0.5,) + (0.05,) * (dim - 1)), gravity=g)
+    m = float(sc.mass[0])
+    delta = m * G * math.cos(theta) / kn
+    rp = R - 0.5 * delta
+    x = np.zeros((1, dim))
+    x[0, -1] = R - delta
+    v = np.zeros((1, dim))
+    v[0, 0] = v0
+    spin = np.array([-v0 / rp]) if dim == 2 else np.array([[0.0, v0 / rp, 0.0]])
+    sim = Simulation(sc, x, v, spin, device=device, precision="float64")
+    return sim, rp, (0.5 if dim == 2 else 0.4)
+
+
+def _speed_series(sim, t_end: float, samples: int):
+    t, vx = [], []
+    for k in range(1, samples + 1):
+        sim.run_until(t_end * k / samples)
+        t.append(sim.time)
+        vx.append(sim.velocities()[0, 0])
+    return np.array(t), np.array(vx)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rolling_on_a_flat_floor_decelerates_and_stops(device, dim):
+    sim, rp, c = _roller(device, dim, 0.0, V0)
+    assert sim.features.rolling
+    a = MUR * G * R * rp / (rp * rp + c * R * R)
+    t_stop = V0 / a
+    t, vx = _speed_series(sim, 0.9 * t_stop, 45)
+    keep = t > 0.02  # after the contact transients
+    slope, icpt = np.polyfit(t[keep], vx[keep], 1)
+    assert -slope == pytest.approx(a, rel=1e-6), f"deceleration {-slope:.5g} vs closed form {a:.5g}"
+    assert icpt == pytest.approx(V0, rel=1e-6)
+    # still rolling without slip: v = -omega R' (2D), omega_y R' (3D)
+    w = sim.spins()[0]
+    roll = -w * rp if dim == 2 else w[1] * rp
+    assert roll == pytest.approx(sim.velocities()[0, 0], rel=1e-6)
+    # it stops and stays stopped (no chatter): speed below 1e-4 v0 from 1.2 t_stop to 1.5 t_stop
+    sim.run_until(1.2 * t_stop)
+    x_stop = sim.positions()[0, 0]
+    _t, v_after = _speed_series(sim, 1.5 * t_stop, 10)
+    assert np.all(np.abs(v_after[-8:]) < 1e-4 * V0)
+    assert abs(sim.positions()[0, 0] - x_stop) < 1e-5 * R
+    # distance rolled: v0^2 / (2 a)
+    assert x_stop == pytest.approx(V0 * V0 / (2 * a), rel=1e-4)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rolling_on_an_incline_only_above_the_critical_angle(device, dim):
+    sim0, rp, c = _roller(device, dim, 0.0, 0.0)
+    theta_c = math.atan(MUR * R / rp)
+    # below: creeps at the O(dt) cap speed at most
+    theta = math.atan(0.5 * math.tan(theta_c))
+    sim, rp, c = _roller(device, dim, theta, 0.0)
+    _t, vx = _speed_series(sim, 0.3, 30)
+    creep = sim.dt * G * math.sin(theta) * rp * rp / (c * R * R)
+    assert np.all(np.abs(vx[5:]) <= 1.01 * creep), f"max speed {np.abs(vx[5:]).max():.3g} vs creep {creep:.3g}"
+    assert creep < 1e-4  # the creep is an O(dt) artefact, negligible against rolling
+    # above: accelerates as the closed form says
+    theta = math.atan(2.0 * math.tan(theta_c))
+    sim, rp, c = _roller(device, dim, theta, 0.0)
+    t, vx = _speed_series(sim, 0.3, 30)
+    a = G * (math.sin(theta) - MUR * (R / rp) * math.cos(theta)) / (1 + c * R * R / (rp * rp))
+    slope = np.polyfit(t[t > 0.05], vx[t > 0.05], 1)[0]
+    assert slope == pytest.approx(a, rel=1e-6)
+
+
+def test_rolling_resistance_needs_friction_and_books_close(device):
+    """mu_r without any Coulomb friction is refused (no spin is integrated); a frictional pile of
+    spheres with rolling resistance (pair and wall) closes the energy balance (the rolling torque's
+    work is in the friction book)."""
+    with pytest.raises(SceneError, match="rolling_friction > 0 needs Coulomb friction"):
+        Scene(dim=2, radius=np.full(2, R), density=RHO, domain=domain((-1, -1), (1, 1)),
+              contact=LinearContact(kn=1e3, rolling_friction=0.1))
+    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
+    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.1)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
+               domain=domain(lo - 0.01, hi + 0.01))
+    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2)
+    assert sim.features.rolling
+    assert_balance_closes(books(sim, 12, 500))
+
+
+def test_rolling_friction_config_keys():
+    """contact.rolling_friction (mu_r) reaches the scene, walls default to it, a wall table can
+    override it; rolling without any Coulomb friction is refused naming the key."""
+    from warpdem.config import ConfigError, load_config
+    from warpdem.run import build_simulation
+
+    cfg = load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=0.1"])
+    assert cfg.contact.rolling_friction == 0.1 and cfg.contact.wall.rolling_friction == 0.1
+    sim, _ = build_simulation(cfg, device="cpu")
+    assert sim.features.rolling and sim.scene.contact.rolling_friction == 0.1
+    assert np.all(sim.w_mur.numpy() == np.float32(0.1))
+    cfg = load_config("configs/hopper2d_ci.toml",
+                      overrides=["contact.rolling_friction=0.1", "contact.wall.rolling_friction=0.0"])
+    assert cfg.contact.wall.rolling_friction == 0.0
+    assert not build_simulation(load_config("configs/hopper2d_ci.toml"), device="cpu")[0].features.rolling
+    with pytest.raises(ConfigError, match=r"contact\.rolling_friction = 0\.1: rolling resistance needs Coulomb"):
+        load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=0.1", "material.friction=0.0",
+                                                            "contact.wall.friction=0.0"])
+    with pytest.raises(ConfigError, match=r"contact\.rolling_friction = -1\.0: out of range"):
+        load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=-1.0"])
