@@ -9,6 +9,7 @@ combined table goes to ``DIR/sweep.csv`` (and ``.parquet``); ``--report`` render
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -29,6 +30,12 @@ def add_parser(sub) -> None:
         help="embedded GPU cluster: workers sharing each GPU (small scenes leave a GPU mostly idle) [1]",
     )
     p.add_argument("--device", help="cpu | cuda:N | auto: the device of every run (default: per worker / scene)")
+    p.add_argument(
+        "--time-limit-s",
+        type=float,
+        metavar="S",
+        help="stop cleanly after S seconds (finished runs kept, table written; rerun to resume)",
+    )
     p.add_argument("--dry-run", action="store_true", help="validate and list the runs (done or to do); run nothing")
     p.add_argument("--report", action="store_true", help="render the plots and report.md after the sweep")
     p.add_argument("--quiet", action="store_true", help="no progress display or summary")
@@ -54,6 +61,11 @@ def main(args: argparse.Namespace) -> int:
             vals = "  ".join(f"{k:>{width}} = {v!r}" for k, v in p.params.items())
             print(f"  {p.name}  {state:5}  {vals}")
         return 0
+
+    def on_term(signum, frame):  # SIGTERM (e.g. from timeout) stops like Ctrl-C: the table is written
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     try:
         summary = run_sweep(
             sweep,
@@ -63,6 +75,7 @@ def main(args: argparse.Namespace) -> int:
             workers_per_gpu=args.workers_per_gpu,
             device=args.device,
             quiet=args.quiet,
+            time_limit_s=args.time_limit_s,
         )
     except (ValueError, OSError) as exc:
         print(f"warpdem sweep: {exc}", file=sys.stderr)
@@ -71,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
         print(
             f"{sweep.name}: {summary.total} run(s): {summary.skipped} already done, {summary.done} finished now, "
             f"{summary.failed} failed ({summary.wall_s:.1f} s)"
-            + ("; INTERRUPTED: rerun the same command to resume" if summary.interrupted else "")
+            + ("; STOPPED before the end: rerun the same command to resume" if summary.interrupted else "")
         )
         for kind, path in summary.tables.items():
             print(f"  table ({kind}): {path}")

@@ -28,6 +28,7 @@ pinned to its GPU through ``WARPDEM_SWEEP_DEVICE=cuda:N``; without, a ``LocalClu
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import socket
@@ -67,6 +68,7 @@ class SweepSummary:
     done: int = 0
     failed: int = 0
     interrupted: bool = False
+    """Stopped before the end (Ctrl-C, SIGTERM in the CLI, or ``time_limit_s``): rerun to resume."""
     records: list[dict[str, Any]] = field(default_factory=list)
     tables: dict[str, Path] = field(default_factory=dict)
     wall_s: float = 0.0
@@ -235,11 +237,14 @@ def run_sweep(
     quiet: bool = False,
     on_update: Callable[[dict[str, int]], None] | None = None,
     poll_s: float = 0.25,
+    time_limit_s: float | None = None,
 ) -> SweepSummary:
     """Run every point of ``sweep`` that is not done yet into ``out_dir``; write the combined
     table. ``client``: an existing ``distributed.Client`` (else ``scheduler`` or an embedded
     cluster). ``on_update(counts)`` is called at each poll with done/failed/running/total counts
-    (a KeyboardInterrupt raised there, as from Ctrl-C, stops the sweep cleanly)."""
+    (a KeyboardInterrupt raised there, as from Ctrl-C, stops the sweep cleanly). ``time_limit_s``:
+    stop the same way once the sweep has run this long (wall clock, cluster start included); the
+    runs in flight are lost, everything finished is kept, and a rerun resumes."""
     from warpdem.sweep.table import write_table
 
     t0 = time.perf_counter()
@@ -264,23 +269,23 @@ def run_sweep(
     return summary
 
 
-def _execute(sweep, todo, runs, summary, scheduler, client, workers, workers_per_gpu, device, quiet, on_update, poll_s):
+def _execute(
+    sweep, todo, runs, summary, scheduler, client, workers, workers_per_gpu, device, quiet, on_update, poll_s, deadline
+):
     from distributed import Client
 
-    own_client = own_cluster = None
-    desc = ""
-    if client is None:
-        if scheduler:
-            client = own_client = Client(scheduler)
-            desc = f"scheduler {scheduler}"
-        else:
-            own_cluster, desc = start_cluster(workers=workers, workers_per_gpu=workers_per_gpu, device=device)
-            client = own_client = Client(own_cluster)
-    else:
-        desc = f"client {client.scheduler.address}"
-    prog = _SweepProgress(not quiet, len(todo), summary.skipped, desc)
+    own_client = own_cluster = prog = None
     futures = {}
     try:
+        if client is None and scheduler:
+            client = own_client = Client(scheduler)
+            desc = f"scheduler {scheduler}"
+        elif client is None:
+            own_cluster, desc = start_cluster(workers=workers, workers_per_gpu=workers_per_gpu, device=device)
+            client = own_client = Client(own_cluster)
+        else:
+            desc = f"client {client.scheduler.address}"
+        prog = _SweepProgress(not quiet, len(todo), summary.skipped, desc)
         # repeat-major order: the first seed of every point first, so a cut-short sweep spans the plane
         order = sorted(todo, key=lambda p: (p.repeat, p.index))
         for p in order:
@@ -312,6 +317,8 @@ def _execute(sweep, todo, runs, summary, scheduler, client, workers, workers_per
             prog.update(counts)
             if on_update is not None:
                 on_update(counts)
+            if pending and deadline is not None and time.perf_counter() > deadline:
+                raise KeyboardInterrupt("time limit")
             if pending:
                 time.sleep(poll_s)
     except KeyboardInterrupt:
@@ -319,7 +326,8 @@ def _execute(sweep, todo, runs, summary, scheduler, client, workers, workers_per
         for f in futures:
             f.cancel()
     finally:
-        prog.stop()
+        if prog is not None:
+            prog.stop()
         if own_client is not None:
             own_client.close()
         if own_cluster is not None:
@@ -352,7 +360,10 @@ def _running(client, keys: set[str]) -> int:
 
 
 class _SweepProgress:
-    """A rich progress bar over the whole sweep: done / running / failed, elapsed and ETA."""
+    """A rich progress bar over the whole sweep: done / running / failed, elapsed and ETA (on a
+    terminal; otherwise a line every ``log_every_s``)."""
+
+    log_every_s = 30.0
 
     def __init__(self, show: bool, total: int, skipped: int, desc: str) -> None:
         self.bar = None
@@ -368,7 +379,15 @@ class _SweepProgress:
             TimeRemainingColumn,
         )
 
-        Console(stderr=True).print(f"sweep: {total} run(s) to do, {skipped} already done; {desc}")
+        console = Console(stderr=True)
+        console.print(f"sweep: {total} run(s) to do, {skipped} already done; {desc}")
+        self.t0 = time.perf_counter()
+        self.total = total
+        self.last_log = -math.inf
+        self.live = console.is_terminal
+        if not self.live:  # a log file: one line every log_every_s instead of a live bar
+            self.bar = console
+            return
         self.bar = Progress(
             TextColumn("sweep"),
             BarColumn(),
@@ -377,7 +396,7 @@ class _SweepProgress:
             TimeElapsedColumn(),
             TextColumn("ETA"),
             TimeRemainingColumn(),
-            console=Console(stderr=True),
+            console=console,
         )
         self.bar.start()
         self.task = self.bar.add_task("sweep", total=total, info="")
@@ -385,9 +404,20 @@ class _SweepProgress:
     def update(self, c: dict[str, int]) -> None:
         if self.bar is None:
             return
+        if not self.live:
+            now = time.perf_counter() - self.t0
+            finished = c["done"] + c["failed"]
+            if now - self.last_log >= self.log_every_s or finished == self.total:
+                self.last_log = now
+                eta = f"{now / finished * (self.total - finished):.0f} s" if finished else "-"
+                self.bar.print(
+                    f"sweep: {finished}/{self.total}  done {c['done']}  running {c['running']}  failed {c['failed']}"
+                    f"  elapsed {now:.0f} s  ETA {eta}"
+                )
+            return
         info = f"done {c['done']}  running {c['running']}  failed {c['failed']}"
         self.bar.update(self.task, completed=c["done"] + c["failed"], info=info)
 
     def stop(self) -> None:
-        if self.bar is not None:
+        if self.bar is not None and self.live:
             self.bar.stop()

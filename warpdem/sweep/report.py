@@ -171,7 +171,7 @@ def _plot_heights(groups, path: Path) -> None:
 
 
 def _plot_errors(groups, path: Path) -> None:
-    """A heat map on the (D/d, mu) grid when the points form a full grid, else a scatter."""
+    """A heat map on the (D/d, mu) grid when the points fill at least half of it, else a scatter."""
     import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.colors import TwoSlopeNorm
@@ -182,7 +182,7 @@ def _plot_errors(groups, path: Path) -> None:
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-lim, vmax=lim)
     xs = sorted({g["D_over_d"] for g in groups})
     ys = sorted({g["mu"] for g in groups})
-    full_grid = len(groups) == len(xs) * len(ys)
+    full_grid = len(groups) >= 0.5 * len(xs) * len(ys)  # a grid, perhaps with holes (blank cells)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.9), sharey=True)
     im = None
     for ax, (key, label, _) in zip(axes, PREDICTIONS, strict=True):
@@ -196,7 +196,8 @@ def _plot_errors(groups, path: Path) -> None:
         else:
             pts = [(x, y, v) for (x, y), v in e.items() if v is not None]
             if pts:
-                im = ax.scatter(*zip(*pts, strict=True), cmap="RdBu_r", norm=norm, s=200, marker="s", edgecolors="k")
+                px, py, pc = zip(*pts, strict=True)
+                im = ax.scatter(px, py, c=pc, cmap="RdBu_r", norm=norm, s=200, marker="s", edgecolors="k")
             ax.margins(0.1)
             cells = pts
         if len(cells) <= 80:
