@@ -60,7 +60,13 @@ def settled_packing(device: str, dim: int, n2d: int = 2000):
         sim.advance(1000, store=True)
         samples.append((sim.time, sim.diagnostics()))
         if samples[-1][1]["kinetic_energy_J"] < settled:
-            break
+            # settled also means static: the walls' net force balances the weight to half the
+            # tested tolerance (a slow rocking mode can hold little kinetic energy but a net
+            # force; on CUDA the float-atomic order settles the pile into another such mode)
+            res = sim.wall_forces().sum(0) / weight
+            res[-1] += 1.0
+            if np.abs(res).max() <= 5e-4:
+                break
     return sim, samples
 
 
@@ -93,7 +99,7 @@ def test_static_packing_walls_carry_its_weight(device, n):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_energy_balance_closes_over_damped_settling(device, dim):
-    sim, samples = settled_packing(device, dim)
+    sim, samples = settled_packing(device, dim, 2000)
     e0 = samples[0][1]["energy_total_J"]
     last = samples[-1][1]
     dissipated = last["damping_dissipated_J"] + last["friction_dissipated_J"]
