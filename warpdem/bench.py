@@ -7,6 +7,12 @@ rebuilds are forced every ``--rebuild-every`` steps (a discharging hopper rebuil
 that often) and diagnostics are stored every ``--output-every`` steps, as a hopper run
 does. Prints a table; ``--json FILE`` writes one object per N.
 
+Bandwidth bound: ``bytes_per_particle_step`` is the traffic a fully fused step cannot avoid
+(:func:`min_bytes_per_particle_step`: each particle's state read and written once, its
+constants and force accumulator, and per contact the partner index and the tangential
+history read and written); ``bound_fraction`` = measured rate / (copy bandwidth of the device,
+measured here by a large device-to-device copy / those bytes).
+
     warpdem bench --dim 2 --n 1000 10000 100000 --device cpu --steps 200
     python tools/bench_step.py ...        (the same)
 """
@@ -77,6 +83,36 @@ def build(dim: int, n: int, device: str, precision: str, graphs: bool | None = N
     return Simulation(scene, pos, vel, device=device, precision=precision, graphs=graphs, graph_block=graph_block)
 
 
+def min_bytes_per_particle_step(dim: int, precision: str, contacts_per_particle: float) -> float:
+    """Minimum memory traffic of one step per particle [bytes] (see the module docstring):
+    state x, v, spin read + written 2 (2 d + q) s; radius, 1/m, 1/I read 3 s; force and torque
+    accumulated and read back 2 (d + q) s; list offset 4; per contact (half list) index 4 and
+    history read + written 2 d s. s = 4 or 8 bytes, q = 1 spin component in 2D, 3 in 3D.
+    2D float32 with 3 contacts: 140 B; 3D float32 with 6 contacts: 304 B."""
+    s = 8 if precision == "float64" else 4
+    q = 1 if dim == 2 else 3
+    per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
+    return per_particle + contacts_per_particle * (4 + 2 * dim * s)
+
+
+def copy_bandwidth(device: str, nbytes: int = 1 << 28, repeats: int = 5) -> float:
+    """Device-to-device copy bandwidth [bytes/s] (bytes read + written), best of ``repeats``."""
+    import warp as wp
+
+    n = nbytes // 4
+    a = wp.zeros(n, dtype=wp.float32, device=device)
+    b = wp.zeros(n, dtype=wp.float32, device=device)
+    wp.copy(b, a)
+    wp.synchronize_device(device)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        wp.copy(b, a)
+        wp.synchronize_device(device)
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n * 4 / best
+
+
 def bench_one(
     dim: int,
     n: int,
@@ -118,12 +154,14 @@ def bench_one(
         "steps": steps,
         "wall_s": wall,
         "particle_steps_per_s": sim.n * steps / wall,
+        "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts),
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
         "rebuilds": sim.rebuild_count - r0,
         "graphs": sim.graphs,
         "graph_block": sim.graph_block,
         "setup_and_compile_s": setup_s,
+        "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
     }
 
 
@@ -162,9 +200,11 @@ def run(a: argparse.Namespace) -> int:
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     rows = []
+    bw = copy_bandwidth(a.device, nbytes=(1 << 28) if a.device != "cpu" else (1 << 26))
+    print(f"copy bandwidth on {a.device}: {bw / 1e9:.1f} GB/s (read + write)")
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
-        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6}"
+        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8}"
     )
     for dim in a.dim:
         for n in a.n:
@@ -172,11 +212,15 @@ def run(a: argparse.Namespace) -> int:
             row = bench_one(
                 dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, graphs, a.graph_block
             )
+            row["copy_bandwidth_B_s"] = bw
+            row["bound_particle_steps_per_s"] = bw / row["bytes_per_particle_step"]
+            row["bound_fraction"] = row["particle_steps_per_s"] / row["bound_particle_steps_per_s"]
             rows.append(row)
             print(
                 f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
                 f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
-                f"{row['graph_block'] if row['graphs'] else 'off':>6}",
+                f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
+                f"{row['bound_fraction']:>8.1%}",
                 flush=True,
             )
     if a.json:

@@ -1,0 +1,30 @@
+"""warpdem bench: the traffic model's documented values and the JSON keys the performance
+issue names (timings themselves are not asserted: speed is measured by tools, not tests)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from warpdem.bench import main, min_bytes_per_particle_step
+
+
+def test_min_bytes_model_documented_values():
+    # 2D float32, 3 contacts: 2*5*4 + 12 + 2*3*4 + 4 = 80, + 3*(4 + 16) = 140
+    assert min_bytes_per_particle_step(2, "float32", 3.0) == 140.0
+    # 3D float32, 6 contacts: 2*9*4 + 12 + 2*6*4 + 4 = 136, + 6*(4 + 24) = 304
+    assert min_bytes_per_particle_step(3, "float32", 6.0) == 304.0
+    # float64 doubles every float field, not the int32 index/offset
+    assert min_bytes_per_particle_step(2, "float64", 3.0) == 2 * 140.0 - 4 - 3 * 4
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
+    out = tmp_path / "b.json"
+    assert main(["--dim", str(dim), "--n", "400", "--steps", "20", "--device", device, "--json", str(out)]) == 0
+    row = json.loads(out.read_text())["results"][0]
+    for key in ("dim", "n", "device", "particle_steps_per_s", "bytes_per_particle_step", "bound_fraction", "compile_s"):
+        assert key in row, key
+    assert row["dim"] == dim and row["steps"] == 20
+    assert 0.0 < row["bound_fraction"] < 1.0  # a step cannot beat the copy bandwidth bound
