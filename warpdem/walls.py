@@ -11,6 +11,11 @@ points to), :class:`Rect` (a finite two-sided rectangle with rounded edges) and
 
 ``open_at``: the wall is switched off (removed) at that simulation time [s]; ``None`` keeps
 it for the whole run. A gate that opens the orifice is a wall with ``open_at`` set.
+
+``motion``: an optional prescribed rigid translation (:class:`Motion`: constant velocity plus a
+sinusoidal vibration), e.g. a translating gate or a vibrating floor; the geometry given is the
+wall at t = 0. The engine evaluates the contact in the wall's frame and books the work the wall
+does on the particles.
 """
 
 from __future__ import annotations
@@ -28,6 +33,45 @@ def _vec(v, dim: int, name: str) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Motion:
+    """Prescribed translation of a wall: displacement u(t) = velocity_m_s t + amplitude_m sin(w t),
+    velocity u'(t) = velocity_m_s + amplitude_m w cos(w t), w = 2 pi frequency_hz [m, m/s, Hz;
+    vectors of the scene's dimension]. A vibrating floor: amplitude_m = (0, A), frequency_hz = f
+    (v(t) = A w cos(w t)); a translating gate: velocity_m_s only."""
+
+    velocity_m_s: tuple[float, ...]
+    amplitude_m: tuple[float, ...] | None = None
+    frequency_hz: float = 0.0
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.velocity_m_s, dtype=np.float64)
+        if v.ndim != 1 or v.shape[0] not in (2, 3) or not np.all(np.isfinite(v)):
+            raise ValueError(f"Motion.velocity_m_s must be 2 or 3 finite numbers, got {self.velocity_m_s!r}")
+        a = np.zeros_like(v) if self.amplitude_m is None else np.asarray(self.amplitude_m, dtype=np.float64)
+        if a.shape != v.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"Motion.amplitude_m must be {v.shape[0]} finite numbers, got {self.amplitude_m!r}")
+        f = float(self.frequency_hz)
+        if not (np.isfinite(f) and f >= 0):
+            raise ValueError(f"Motion.frequency_hz must be >= 0, got {self.frequency_hz!r}")
+        object.__setattr__(self, "velocity_m_s", tuple(float(x) for x in v))
+        object.__setattr__(self, "amplitude_m", tuple(float(x) for x in a))
+        object.__setattr__(self, "frequency_hz", f)
+
+    @property
+    def omega(self) -> float:
+        """Angular frequency w = 2 pi f [rad/s]."""
+        return 2.0 * np.pi * self.frequency_hz
+
+    def displacement(self, t: float) -> np.ndarray:
+        """u(t) [m]."""
+        return np.asarray(self.velocity_m_s) * t + np.asarray(self.amplitude_m) * np.sin(self.omega * t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        """u'(t) [m/s]."""
+        return np.asarray(self.velocity_m_s) + np.asarray(self.amplitude_m) * self.omega * np.cos(self.omega * t)
+
+
+@dataclass(frozen=True)
 class Segment:
     """2D line segment from ``p0`` to ``p1`` [m], two-sided, rounded ends."""
 
@@ -36,6 +80,7 @@ class Segment:
     material: str = "wall"
     open_at: float | None = None
     name: str = ""
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "p0", _vec(self.p0, 2, "Segment.p0"))
@@ -51,6 +96,7 @@ class Plane:
     material: str = "wall"
     open_at: float | None = None
     name: str = ""
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, 3, "Plane.point"))
@@ -72,6 +118,7 @@ class Rect:
     material: str = "wall"
     open_at: float | None = None
     name: str = ""
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vec(self.center, 3, "Rect.center"))
@@ -113,6 +160,7 @@ class HoledPlane:
     material: str = "wall"
     open_at: float | None = None
     name: str = ""
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, 3, "HoledPlane.point"))

@@ -49,6 +49,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     hertz = feat.hertz
     local = feat.local_damping
     rolling = feat.rolling
+    moving = feat.moving_walls
     laws = make_laws(
         dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling
     )
@@ -234,6 +235,23 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         nrm = dr / dist
                         delta = r - dist
         return nrm, delta
+
+    if moving:
+
+        @wp.func
+        def wall_disp(
+            code: int, t: scalar, w_vel: wp.array(dtype=vec), w_amp: wp.array(dtype=vec), w_om: wp.array(dtype=scalar)
+        ):
+            """Displacement u(t) = v0 t + A sin(w t) [m] of wall ``code`` (walls.Motion; 0 if static)."""
+            return w_vel[code] * t + w_amp[code] * wp.sin(w_om[code] * t)
+
+        @wp.func
+        def wall_vel(
+            code: int, t: scalar, w_vel: wp.array(dtype=vec), w_amp: wp.array(dtype=vec), w_om: wp.array(dtype=scalar)
+        ):
+            """Velocity u'(t) = v0 + A w cos(w t) [m/s] of wall ``code``."""
+            om = w_om[code]
+            return w_vel[code] + w_amp[code] * (om * wp.cos(om * t))
 
     # ------------------------------------------------------------------ integration
     def integrate(
@@ -633,8 +651,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         old_hist: wp.array(dtype=vec),
         n_old: int,
         fill: int,
+        # moving walls: motion per wall and the time of the positions [s]
+        w_vel: wp.array(dtype=vec),
+        w_amp: wp.array(dtype=vec),
+        w_om: wp.array(dtype=scalar),
+        t_now: scalar,
     ):
-        """Count or write the active walls within skin of particle i (history carried over)."""
+        """Count or write the active walls within skin of particle i (history carried over).
+        A moving wall is tested in its own frame: the particle at x - u(t_now)."""
         i = wp.tid()
         if i >= n:
             return
@@ -647,8 +671,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         for code in range(n_walls):
             if active[code] == 0:
                 continue
+            xq = xi
+            if wp.static(moving):
+                xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
             nrm, delta = wall_gap(
-                code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
             )
             if delta > -skin:
                 if fill != 0:
@@ -736,6 +763,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             inv_i: wp.array(dtype=scalar),
             mur: scalar,
             w_mur: wp.array(dtype=scalar),
+            # moving walls: motion per wall, the time of the positions [s], the wall-work book [J]
+            w_vel: wp.array(dtype=vec),
+            w_amp: wp.array(dtype=vec),
+            w_om: wp.array(dtype=scalar),
+            t_now: scalar,
+            wall_work: wp.array(dtype=wp.float64),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -774,6 +807,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             fdi = vec()
             fdti = vec()
             tdti = zero_spin()
+            if wp.static(moving):
+                ww = wp.float64(0.0)  # wall work on this particle this step [J]
             el_i = wp.float64(0.0)  # store: this particle's share of the elastic energy, overlap, contacts
             ov_i = wp.float64(0.0)
             nc_i = wp.float64(0.0)
@@ -883,8 +918,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             if wp.static(has_walls):
                 for c in range(wstart[i], wstart[i + 1]):
                     code = cw[c]
+                    # a moving wall: geometry in its frame, velocities relative to it (v_{n+1/2} against the
+                    # wall at t - dt/2, the dashpot estimate v~_{n+1} against the wall at t)
+                    xq = xi
+                    vi_w = vi
+                    vdi_w = vdi
+                    if wp.static(moving):
+                        xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
+                        vw_t = wall_vel(code, t_now, w_vel, w_amp, w_om)
+                        vi_w = vi - wall_vel(code, t_now - scalar(0.5) * dt, w_vel, w_amp, w_om)
+                        vdi_w = vdi - vw_t
                     nrm, delta = wall_gap(
-                        code, xi, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+                        code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
                     )
                     if active[code] == 0 or delta <= scalar(0.0):
                         if wp.static(friction):
@@ -892,7 +937,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if wp.static(energy):
                                 if wp.static(hertz):
                                     ef += wp.float64(
-                                        laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vi, nrm), ri, dt)
+                                        laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vi_w, nrm), ri, dt)
                                     )
                                 else:
                                     ef += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
@@ -904,12 +949,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if active[code] != 0:
                                 if wp.static(hertz):
                                     fn, ed_c = laws.hertz_window(
-                                        delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
+                                        delta, wp.dot(vi_w, nrm), wp.dot(vdi_w, nrm), w_kn[code], w_zn[code],
                                         scalar(1.0) / mi_inv, ri, dt,
                                     )
                                 else:
                                     fn, ed_c = laws.linear_window(
-                                        delta, wp.dot(vi, nrm), wp.dot(vdi, nrm), w_kn[code], w_zn[code],
+                                        delta, wp.dot(vi_w, nrm), wp.dot(vdi_w, nrm), w_kn[code], w_zn[code],
                                         scalar(1.0) / mi_inv, dt,
                                     )
                                 if fn != scalar(0.0):
@@ -918,16 +963,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     if wp.static(energy):
                                         ed += ed_c
                                         fdi += force
+                                        if wp.static(moving):
+                                            ww += wp.float64(scalar(0.5) * dt * wp.dot(vw_t, force))
                                     if wp.static(store):
                                         wp.atomic_sub(wall_force, code, force)
                         continue
                     # the wall: a rigid body of zero radius and infinite mass
                     m_eff = scalar(1.0) / mi_inv
                     ci = -(ri - scalar(0.5) * delta) * nrm
-                    vrel = vi
-                    vrel_d = vi
+                    vrel = vi_w
+                    vrel_d = vi_w
                     if wp.static(damped):
-                        vrel_d = vdi
+                        vrel_d = vdi_w
                         if wp.static(tdamp):
                             vrel_d = vrel_d + laws.spin_velocity(wdi, ci)
                     h_old = vec()
@@ -963,6 +1010,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             ef += wp.float64(-spin_dot(mr, wi) * scalar(0.5) * dt)
                             tdti += mr
                     fi += force
+                    if wp.static(moving and energy):
+                        # work of the wall on the particle, less the part the dissipation books take
+                        # with absolute velocities in integrate (their true share is relative)
+                        ww += wp.float64(dt * wp.dot(vw_t, force - scalar(0.5) * (fnd * nrm + ft)))
                     if wp.static(store):
                         cw_delta[c] = delta
                         cw_fn[c] = fn
@@ -972,6 +1023,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         el_i += wp.float64(e_el)
                         ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * ri)))
                         nc_i += wp.float64(1.0)
+            if wp.static(moving and energy):
+                if ww != wp.float64(0.0):
+                    wp.atomic_add(wall_work, 0, ww)
             if wp.static(store):  # per-particle rows, summed by reduce_rows (no contended atomics)
                 pdiag[i, 0] = el_i
                 pdiag[i, 1] = ov_i

@@ -242,6 +242,9 @@ class Scene:
             ok = isinstance(w, Segment) if self.dim == 2 else isinstance(w, Plane | Rect | HoledPlane)
             if not ok:
                 raise SceneError(f"walls[{k}] ({type(w).__name__}) is not a {self.dim}D wall type")
+            if w.motion is not None and len(w.motion.velocity_m_s) != self.dim:
+                nc = len(w.motion.velocity_m_s)
+                raise SceneError(f"walls[{k}].motion has {nc} components, the scene is {self.dim}D")
         object.__setattr__(self, "walls", walls)
         a = self.local_damping
         if not (math.isfinite(a) and 0.0 <= a < 1.0):
@@ -441,6 +444,7 @@ class Features:
     hertz: bool = False
     local_damping: bool = False
     rolling: bool = False
+    moving_walls: bool = False
 
     @property
     def walls(self) -> bool:
@@ -471,4 +475,5 @@ class Features:
             hertz=scene.hertz,
             local_damping=scene.local_damping > 0,
             rolling=scene.rolling,
+            moving_walls=any(w.motion is not None for w in scene.walls),
         )

@@ -134,6 +134,8 @@ class Simulation:
         self.max_overlap_warn = float(max_overlap_warn)
         self.state_dir = state_dir
         self.graphs = self.device.is_cuda if graphs is None else bool(graphs)
+        if self.features.moving_walls:
+            self.graphs = False  # the force pass takes the time per step and walls trigger rebuilds (host)
         if int(graph_block) < 1:
             raise SceneError(f"graph_block must be >= 1, got {graph_block!r}")
         self.graph_block = int(graph_block)
@@ -365,6 +367,19 @@ class Simulation:
         self.w_mur = sarr([scene.wall_contact(w).rolling_friction for w in self.walls]) if scene.rolling else (
             self._empty(k.scalar)
         )
+        # moving walls (walls.Motion): velocity, amplitude, angular frequency per wall; the work book
+        self._motions = [w.motion for w in self.walls]
+        if self.features.moving_walls:
+            zero = (0.0,) * self.dim
+            self.w_vel = varr([m.velocity_m_s if m else zero for m in self._motions])
+            self.w_amp = varr([m.amplitude_m if m else zero for m in self._motions])
+            self.w_om = sarr([m.omega if m else 0.0 for m in self._motions])
+            self.wall_work = wp.zeros(1, dtype=wp.float64)
+        else:
+            self.w_vel = self.w_amp = self._empty(k.vec)
+            self.w_om = self._empty(k.scalar)
+            self.wall_work = self._empty(wp.float64)
+        self._wall_u_ref = np.zeros((nw, self.dim))  # wall displacements at the last neighbour rebuild [m]
         self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
         self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
         self.wall_force = wp.zeros(nw, dtype=k.vec) if nw else self._empty(k.vec)
@@ -550,12 +565,19 @@ class Simulation:
                 self.n_rc,
                 self._counts,
             ]
-            self.n_wall_contacts = self._build_list("wall_search", wargs, ("wall_start", "cw", "whist"), perm)
+            moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time)]
+            self.n_wall_contacts = self._build_list(
+                "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving
+            )
+            if f.moving_walls:
+                self._wall_u_ref = self._wall_displacements(self.time)
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
 
-    def _build_list(self, kernel: str, args: list, names: tuple[str, str, str], perm: wp.array) -> int:
+    def _build_list(
+        self, kernel: str, args: list, names: tuple[str, str, str], perm: wp.array, extra: list | tuple = ()
+    ) -> int:
         """Count - scan - fill one CSR list (``names`` = its start, index and history arrays):
         the previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
         contact's tangential history over; the index/history arrays grow when too small."""
@@ -568,7 +590,7 @@ class Simulation:
         def launch(fill: int) -> None:
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
-            self._launch(kernel, args + bufs + olds + [self._n_old, fill])
+            self._launch(kernel, args + bufs + olds + [self._n_old, fill] + list(extra))
 
         self._counts.zero_()
         launch(0)
@@ -708,7 +730,13 @@ class Simulation:
                 self.inv_i,
                 k.scalar(self.scene.contact.rolling_friction),
                 self.w_mur,
+                self.w_vel,
+                self.w_amp,
+                self.w_om,
+                k.scalar(self.time),
+                self.wall_work,
             ],
+            **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
         if store:
             self._stored_step = self.step_count
@@ -872,6 +900,20 @@ class Simulation:
         if changed:
             self.w_active.assign(self._wall_active_host)
             self._flags.fill_(1)
+        if self.features.moving_walls and self.n > 0:
+            # a wall that moved more than skin/2 since the last rebuild (by the positions of the next
+            # step) could miss contacts: rebuild (the particles' own skin/2 test covers the rest)
+            du = self._wall_displacements(self.time + self.dt) - self._wall_u_ref
+            if float(np.max(np.sum(du * du, axis=1), initial=0.0)) > 0.25 * self.skin * self.skin:
+                self._flags.fill_(1)
+
+    def _wall_displacements(self, t: float) -> np.ndarray:
+        """Displacement of every wall at time ``t`` [m], shape (n_walls, dim) (0 for static walls)."""
+        out = np.zeros((len(self.walls), self.dim))
+        for code, m in enumerate(self._motions):
+            if m is not None:
+                out[code] = m.displacement(t)
+        return out
 
     def add_particles(
         self,
@@ -1123,7 +1165,10 @@ class Simulation:
             "removed_energy_J": self.removed_energy,
             "injected_energy_J": self.injected_energy,
         }
+        if self.features.moving_walls:  # work done by moving walls on the particles (energy brought in)
+            out["wall_work_J"] = float(self.wall_work.numpy()[0])
         out["energy_total_J"] = d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
+        out["energy_total_J"] -= out.get("wall_work_J", 0.0)
         self.max_overlap_seen = max(self.max_overlap_seen, float(d[1]))
         if d[1] > self.max_overlap_warn and not self._overlap_warned:
             self._overlap_warned = True  # once per run; the largest value is in max_overlap_seen
