@@ -57,7 +57,15 @@ def lattice(dim: int, n: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndar
     return pos, lo, hi
 
 
-def build(dim: int, n: int, device: str, precision: str, graphs: bool | None = None, graph_block: int = 32):
+def build(
+    dim: int,
+    n: int,
+    device: str,
+    precision: str,
+    graphs: bool | None = None,
+    graph_block: int = 32,
+    track_energy: bool = True,
+):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
 
@@ -80,7 +88,16 @@ def build(dim: int, n: int, device: str, precision: str, graphs: bool | None = N
     )
     rng = np.random.default_rng(1)
     vel = rng.normal(0, 1e-3, pos.shape)
-    return Simulation(scene, pos, vel, device=device, precision=precision, graphs=graphs, graph_block=graph_block)
+    return Simulation(
+        scene,
+        pos,
+        vel,
+        device=device,
+        precision=precision,
+        graphs=graphs,
+        graph_block=graph_block,
+        track_energy=track_energy,
+    )
 
 
 def min_bytes_per_particle_step(dim: int, precision: str, contacts_per_particle: float) -> float:
@@ -123,11 +140,12 @@ def bench_one(
     precision: str,
     graphs: bool | None = None,
     graph_block: int = 32,
+    track_energy: bool = True,
 ) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
-    sim = build(dim, n, device, precision, graphs, graph_block)
+    sim = build(dim, n, device, precision, graphs, graph_block, track_energy)
     sim.advance(2, store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
@@ -159,6 +177,7 @@ def bench_one(
         "contacts_per_particle": contacts,
         "rebuilds": sim.rebuild_count - r0,
         "graphs": sim.graphs,
+        "track_energy": track_energy,
         "graph_block": sim.graph_block,
         "setup_and_compile_s": setup_s,
         "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
@@ -179,6 +198,9 @@ def _options(p: argparse.ArgumentParser) -> None:
         "--graphs", choices=("auto", "on", "off"), default="auto", help="captured step blocks (auto: on for CUDA)"
     )
     p.add_argument("--graph-block", type=int, default=32, help="steps per captured block")
+    p.add_argument(
+        "--energy", choices=("on", "off"), default="on", help="energy books (dissipation by damping and friction)"
+    )
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
 
@@ -210,7 +232,16 @@ def run(a: argparse.Namespace) -> int:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
             row = bench_one(
-                dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, graphs, a.graph_block
+                dim,
+                n,
+                a.device,
+                a.steps,
+                a.rebuild_every,
+                a.output_every,
+                a.precision,
+                graphs,
+                a.graph_block,
+                a.energy == "on",
             )
             row["copy_bandwidth_B_s"] = bw
             row["bound_particle_steps_per_s"] = bw / row["bytes_per_particle_step"]
