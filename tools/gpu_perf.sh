@@ -9,6 +9,8 @@ for g in off on; do
   $B --dim 2 --n 12000 100000 1000000 --steps 400 --rebuild-every 0 --output-every 400 --graphs $g --json "$OUT/b2n_$g.json" 2>&1 | tee -a "$OUT/bench.txt"
   $B --dim 2 --n 12000 1000000 --steps 400 --rebuild-every 20 --graphs $g --json "$OUT/b2f_$g.json" 2>&1 | tee -a "$OUT/bench.txt"
 done
+$B --dim 2 3 --n 1000000 --steps 400 --rebuild-every 0 --output-every 400 --energy off --json "$OUT/b_noenergy.json" 2>&1 | tee -a "$OUT/bench.txt"
+$B --dim 2 --n 12000 --steps 2000 --rebuild-every 0 --output-every 2000 --graph-block 64 --json "$OUT/b_blk64.json" 2>&1 | tee -a "$OUT/bench.txt"
 $B --dim 2 --n 10000000 --steps 200 --rebuild-every 0 --output-every 200 --json "$OUT/b2_1e7.json" 2>&1 | tee -a "$OUT/bench.txt"
 $B --dim 3 --n 12000 1000000 4000000 --steps 200 --rebuild-every 0 --output-every 200 --json "$OUT/b3n.json" 2>&1 | tee -a "$OUT/bench.txt"
 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --json "$OUT/prof_nat.json" 2>&1 | tee "$OUT/prof.txt"
