@@ -75,9 +75,10 @@ fi
 # compile the kernels once (the CI scene has the study's feature set) so the workers load them
 # from the cache instead of all compiling the same modules at start
 ( time python3 -m warpdem run configs/hopper2d_ci.toml --device cuda:0 --quiet \
-    --set run.discharge_max_s=0.05 --out /tmp/warpdem_warmup ) 2>&1 | tail -3 | tee -a "$log"
+    --set run.discharge_max_s=0.2 --out /tmp/warpdem_warmup ) 2>&1 | tail -5 | tee -a "$log"
 
-python3 -m warpdem sweep --dry-run "$SWEEP" --out "$dir" | head -3 | tee -a "$log"
+python3 -m warpdem sweep --dry-run "$SWEEP" --out "$dir" > "$work/dry_run.txt"
+{ head -1 "$work/dry_run.txt"; echo "runs to do: $(grep -c ' to do ' "$work/dry_run.txt")"; } | tee -a "$log"
 ( time python3 -m warpdem sweep "$SWEEP" --out "$dir" --workers-per-gpu "$WORKERS_PER_GPU" \
     --time-limit-s "$BUDGET_S" --report ) 2>&1 | grep -v "^Module \|RuntimeWarning\|diag = sim" | tee -a "$log"
 rc=${PIPESTATUS[0]}

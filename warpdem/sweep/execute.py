@@ -262,17 +262,28 @@ def run_sweep(
             todo.append(p)
     if todo:
         _execute(
-            sweep, todo, runs, summary, scheduler, client, workers, workers_per_gpu, device, quiet, on_update, poll_s
+            sweep,
+            todo,
+            runs,
+            summary,
+            cluster={"scheduler": scheduler, "workers": workers, "workers_per_gpu": workers_per_gpu},
+            client=client,
+            device=device,
+            quiet=quiet,
+            on_update=on_update,
+            poll_s=poll_s,
+            deadline=t0 + time_limit_s if time_limit_s is not None else None,
         )
     summary.tables = write_table(sweep, out)
     summary.wall_s = time.perf_counter() - t0
     return summary
 
 
-def _execute(
-    sweep, todo, runs, summary, scheduler, client, workers, workers_per_gpu, device, quiet, on_update, poll_s, deadline
-):
+def _execute(sweep, todo, runs, summary, *, cluster, client, device, quiet, on_update, poll_s, deadline) -> None:
+    """Submit ``todo`` (repeat-major), poll until every future is done, fill ``summary``."""
     from distributed import Client
+
+    scheduler = cluster["scheduler"]
 
     own_client = own_cluster = prog = None
     futures = {}
@@ -281,7 +292,9 @@ def _execute(
             client = own_client = Client(scheduler)
             desc = f"scheduler {scheduler}"
         elif client is None:
-            own_cluster, desc = start_cluster(workers=workers, workers_per_gpu=workers_per_gpu, device=device)
+            own_cluster, desc = start_cluster(
+                workers=cluster["workers"], workers_per_gpu=cluster["workers_per_gpu"], device=device
+            )
             client = own_client = Client(own_cluster)
         else:
             desc = f"client {client.scheduler.address}"
