@@ -179,3 +179,12 @@ def test_a_failing_run_is_recorded_not_raised(tmp_path):
     assert rec["status"] == "failed" and "cannot read" in rec["error"]
     on_disk = json.loads((tmp_path / "r" / "sweep_task.json").read_text())
     assert on_disk["status"] == "failed" and on_disk["error"] == rec["error"]
+
+
+def test_time_limit_stops_cleanly_and_writes_the_table(tmp_path):
+    sweep = load_sweep(CI_SWEEP)
+    s = run_sweep(sweep, tmp_path / "ci", workers=2, device="cpu", quiet=True, time_limit_s=0.0)
+    assert s.interrupted and s.done + s.failed < 4  # stopped at the first poll, before all finished
+    rows = read_table(tmp_path / "ci" / "sweep.csv")
+    assert [r["point"] for r in rows] == [p.name for p in sweep.points]
+    assert all(r["status"] in (*FINISHED, "missing") for r in rows)
