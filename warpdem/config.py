@@ -34,8 +34,10 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  in [0, 1), -alpha |F| sign(v) per component on each particle's unbalanced force
                  and moment (PFC "damp local"); a damping number means the viscous ratio only
                  under damping_ratio and the local alpha only under local_damping;
-                 rolling_friction [0.0]: rolling resistance mu_r, constant directional torque
-                 mu_r R* |F_n| (Ai et al. 2011 model A; needs some friction > 0)
+                 rolling_friction [0.0]: rolling resistance mu_r (needs some friction > 0),
+                 rolling_model ["constant": directional torque mu_r R* |F_n|, Ai et al. 2011
+                 model A | "epsd": elastic-plastic spring-dashpot, model C], rolling_damping_ratio
+                 [0.3, epsd's eta_r]
     [contact.wall]  the default wall material "wall": linear kn_N_m, kt_N_m, damping_ratio |
                  hertz youngs_modulus_Pa (inf = rigid), poisson_ratio, restitution; and
                  tangential_damping_ratio, friction; each defaulting to the particle values
@@ -266,6 +268,8 @@ class ContactConfig:
     impact_speed_max_m_s: float | None = None
     local_damping: float = 0.0
     rolling_friction: float = 0.0
+    rolling_model: str = "constant"
+    rolling_damping_ratio: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -612,6 +616,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "impact_speed_max_m_s",
         "local_damping",
         "rolling_friction",
+        "rolling_model",
+        "rolling_damping_ratio",
     ),
     "contact.wall": _WALL_KEYS,
     "geometry": (
@@ -983,7 +989,9 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
         base = WallMaterial(None, None, None, zeta_t, friction, e_mod, nu, e, mur)
         wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
         alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
-        return ContactConfig(model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max, alpha, mur)
+        return ContactConfig(
+            model, None, None, None, zeta_t, clip, wall, e_mod, nu, e, v_max, alpha, mur, *_rolling_keys(t)
+        )
     t.forbid(
         _HERTZ_KEYS + ("impact_speed_max_m_s",),
         'with contact.model = "linear"',
@@ -998,7 +1006,18 @@ def _contact(t: _Tab, friction: float, dim: int = 3) -> ContactConfig:
     base = WallMaterial(kn, kt, zeta, zeta_t, friction, rolling_friction=mur)
     wall = _wall_material(_Tab(t.data.get("wall", {}), t.key("wall"), t.source), base)
     alpha = t.float("local_damping", 0.0, ge=0.0, lt=1.0)
-    return ContactConfig(model, kn, kt, zeta, zeta_t, clip, wall, local_damping=alpha, rolling_friction=mur)
+    rm, eta = _rolling_keys(t)
+    return ContactConfig(
+        model, kn, kt, zeta, zeta_t, clip, wall, local_damping=alpha, rolling_friction=mur, rolling_model=rm,
+        rolling_damping_ratio=eta,
+    )
+
+
+def _rolling_keys(t: _Tab) -> tuple[str, float]:
+    return (
+        t.str("rolling_model", "constant", choices=("constant", "epsd")),
+        t.float("rolling_damping_ratio", 0.3, ge=0.0),
+    )
 
 
 def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str, WallMaterial]) -> GeometryConfig:

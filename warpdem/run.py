@@ -95,6 +95,8 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         clip_normal=c.clip_normal,
         impact_speed_m_s=c.impact_speed_max_m_s,
         local_damping=c.local_damping,
+        rolling_model=c.rolling_model,
+        rolling_damping_ratio=c.rolling_damping_ratio,
     )
     o = geom.orifice
     ax = o.axis

@@ -31,14 +31,14 @@ import numpy as np
 import pytest
 
 from tests.verification.energy_books import assert_balance_closes, books
-from tests.verification.helpers import Scene, Simulation, box_3d_planes, domain, lattice_polydisperse
+from tests.verification.helpers import Scene, Simulation, box_3d_planes, by_id, domain, lattice_polydisperse
 from warpdem.engine import LinearContact, SceneError
 from warpdem.walls import Plane, Segment
 
 R, RHO, G, MU, MUR, V0 = 5e-3, 2500.0, 9.81, 0.5, 0.05, 0.2
 
 
-def _roller(device, dim: int, theta: float, v0: float):
+def _roller(device, dim: int, theta: float, v0: float, model: str = "constant"):
     """Particle resting on the floor y = 0 (z = 0) at its equilibrium overlap, moving along +x at
     v0 and rolling; gravity tilted by theta towards +x. Returns (sim, R', c)."""
     kn = 1e5 if dim == 2 else 1e3
@@ -47,7 +47,8 @@ def _roller(device, dim: int, theta: float, v0: float):
     g = np.zeros(dim)
     g[0], g[-1] = G * math.sin(theta), -G * math.cos(theta)
     sc = Scene(dim=dim, radius=np.array([R]), density=RHO, contact=law, walls=(floor,),
-               domain=domain((-0.2,) + (-0.05,) * (dim - 1), (0.5,) + (0.05,) * (dim - 1)), gravity=g)
+               domain=domain((-0.2,) + (-0.05,) * (dim - 1), (0.5,) + (0.05,) * (dim - 1)), gravity=g,
+               rolling_model=model)
     m = float(sc.mass[0])
     delta = m * G * math.cos(theta) / kn
     rp = R - 0.5 * delta
@@ -147,8 +148,70 @@ def test_rolling_friction_config_keys():
                       overrides=["contact.rolling_friction=0.1", "contact.wall.rolling_friction=0.0"])
     assert cfg.contact.wall.rolling_friction == 0.0
     assert not build_simulation(load_config("configs/hopper2d_ci.toml"), device="cpu")[0].features.rolling
+    cfg = load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=0.1",
+                                                             "contact.rolling_model=epsd",
+                                                             "contact.rolling_damping_ratio=0.5"])
+    sim, _ = build_simulation(cfg, device="cpu")
+    assert sim.features.epsd and sim.scene.rolling_damping_ratio == 0.5
+    with pytest.raises(ConfigError, match=r"contact\.rolling_model = 'typeC': not an allowed value"):
+        load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_model=typeC"])
     with pytest.raises(ConfigError, match=r"contact\.rolling_friction = 0\.1: rolling resistance needs Coulomb"):
         load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=0.1", "material.friction=0.0",
                                                             "contact.wall.friction=0.0"])
     with pytest.raises(ConfigError, match=r"contact\.rolling_friction = -1\.0: out of range"):
         load_config("configs/hopper2d_ci.toml", overrides=["contact.rolling_friction=-1.0"])
+
+
+# ----------------------------------------------------------------------------- EPSD (model C)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_epsd_rolls_like_the_constant_torque_when_mobilised_and_holds_below_the_critical_angle(device, dim):
+    """Model C (elastic-plastic spring-dashpot, Ai et al. 2011): while rolling the spring is at full
+    mobilisation, so the torque is mu_r R |F_n| as in model A (same closed forms, tolerance 1e-6:
+    exact for constant forces); below the critical angle the rolling spring holds the particle
+    still: the start transient (the load step on the rolling spring, damped by eta_r = 0.3) decays
+    and after 1 s the speed stays below 1e-7 m/s (model A creeps at ~3e-5 m/s there) and the
+    particle within 1e-6 R of where it settled (model A: 1.4e-5 m in the same 0.5 s)."""
+    # rolling: above the critical angle it accelerates exactly as model A
+    sim, rp, c = _roller(device, dim, 0.0, 0.0, "epsd")
+    assert sim.features.epsd and sim.rhist.shape[0] == 0 and sim.wrhist.dtype == sim.k.spin_t
+    theta_c = math.atan(MUR * R / rp)
+    theta = math.atan(2.0 * math.tan(theta_c))
+    sim, rp, c = _roller(device, dim, theta, 0.0, "epsd")
+    t, vx = _speed_series(sim, 0.3, 30)
+    a = G * (math.sin(theta) - MUR * (R / rp) * math.cos(theta)) / (1 + c * R * R / (rp * rp))
+    assert np.polyfit(t[t > 0.05], vx[t > 0.05], 1)[0] == pytest.approx(a, rel=1e-6)
+    assert sim.wrhist.shape[0] >= 1
+    # below: held
+    theta = math.atan(0.5 * math.tan(theta_c))
+    sim, rp, c = _roller(device, dim, theta, 0.0, "epsd")
+    sim.run_until(1.0)  # the rolling mode (omega_r = sqrt(k_r/(I + m R^2)) ~ 44 rad/s) damps as exp(-0.3 omega_r t)
+    x_settled = sim.positions()[0, 0]
+    _t, vx = _speed_series(sim, 1.5, 10)
+    assert np.all(np.abs(vx) < 1e-7), f"speeds {vx}"
+    assert abs(sim.positions()[0, 0] - x_settled) < 1e-6 * R
+
+
+def test_epsd_rolling_springs_survive_rebuilds_and_books_close(device):
+    """A frictional pile with EPSD rolling resistance run twice: with a thin skin (rebuilds every few
+    steps, particles reordered: the rolling springs must be carried over like the tangential
+    history) and a skin so large the list is never rebuilt. The trajectories agree to rounding
+    (a rolling spring lost at a rebuild would change them at once); the energy balance closes,
+    the rolling spring's energy inside the elastic energy and its losses in the friction book."""
+    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
+    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.2)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
+               domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
+    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    thin = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=1e-4)
+    thick = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=0.05)
+    samples = books(thin, 12, 500)
+    thick.advance(12 * 500)
+    assert thin.rebuild_count > 20 and thick.rebuild_count == 1
+    (xa,) = by_id(thin, thin.positions())
+    (xb,) = by_id(thick, thick.positions())
+    # summation order differs between the two runs (rounding 1e-16 amplified by the pile's chaos over
+    # 6000 steps: measured 1.2e-8 m, and 4e-9 m for the same pile without rolling resistance); the
+    # rolling springs zeroed once (at step 1500) move particles by 9e-4 m
+    assert np.max(np.abs(xa - xb)) < 1e-6
+    assert_balance_closes(samples)

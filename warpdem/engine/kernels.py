@@ -50,8 +50,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     local = feat.local_damping
     rolling = feat.rolling
     moving = feat.moving_walls
+    epsd = feat.epsd
     laws = make_laws(
-        dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling
+        dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling, epsd
     )
     # the contact law of every pair and wall contact
     response = laws.hertz_response if hertz else laws.linear_response
@@ -252,6 +253,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             """Velocity u'(t) = v0 + A w cos(w t) [m/s] of wall ``code``."""
             om = w_om[code]
             return w_vel[code] + w_amp[code] * (om * wp.cos(om * t))
+
+    if epsd:
+
+        @wp.func
+        def rolling_stiffness(kn: scalar, delta: scalar, r_eff: scalar, mur: scalar):
+            """EPSD rolling stiffness k_r = 2.25 k_n mu_r^2 R*^2 [N m/rad] (Ai et al. 2011); k_n = kn
+            (linear) or the Hertz tangent stiffness 2 E* sqrt(R* delta) (the kn slot holds E*)."""
+            k = kn
+            if wp.static(hertz):
+                k = scalar(2.0) * kn * wp.sqrt(r_eff * wp.max(delta, scalar(0.0)))
+            return scalar(2.25) * k * mur * mur * r_eff * r_eff
 
     # ------------------------------------------------------------------ integration
     def integrate(
@@ -543,6 +555,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         old_hist: wp.array(dtype=vec),
         n_old: int,
         fill: int,
+        # EPSD rolling springs (epsd): carried over like the tangential history
+        rhist: wp.array(dtype=spin_t),
+        old_rhist: wp.array(dtype=spin_t),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -603,6 +618,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     pj[slot] = j
                                     if wp.static(friction):
                                         h = vec()
+                                        if wp.static(epsd):
+                                            rh = zero_spin()
                                         oj = perm[j]
                                         # old rows exist only for particles of the old list
                                         # (added particles have indices >= n_old and no history)
@@ -611,12 +628,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                             for q in range(old_start[oi], old_start[oi + 1]):
                                                 if old_j[q] == oj:
                                                     h = old_hist[q]
+                                                    if wp.static(epsd):
+                                                        rh = old_rhist[q]
                                                     found = int(1)
                                             if found == 0:
                                                 for q in range(old_start[oj], old_start[oj + 1]):
                                                     if old_j[q] == oi:
                                                         h = -old_hist[q]
+                                                        if wp.static(epsd):
+                                                            rh = -old_rhist[q]
                                         hist[slot] = h
+                                        if wp.static(epsd):
+                                            rhist[slot] = rh
                             cnt += 1
         if fill == 0:
             counts[i] = cnt
@@ -656,6 +679,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         w_amp: wp.array(dtype=vec),
         w_om: wp.array(dtype=scalar),
         t_now: scalar,
+        # EPSD rolling springs (epsd)
+        rhist: wp.array(dtype=spin_t),
+        old_rhist: wp.array(dtype=spin_t),
     ):
         """Count or write the active walls within skin of particle i (history carried over).
         A moving wall is tested in its own frame: the particle at x - u(t_now)."""
@@ -684,12 +710,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         cw[slot] = code
                         if wp.static(friction):
                             h = vec()
+                            if wp.static(epsd):
+                                rh = zero_spin()
                             oi = perm[i]
                             if oi < n_old:
                                 for q in range(old_start[oi], old_start[oi + 1]):
                                     if old_w[q] == code:
                                         h = old_hist[q]
+                                        if wp.static(epsd):
+                                            rh = old_rhist[q]
                             hist[slot] = h
+                            if wp.static(epsd):
+                                rhist[slot] = rh
                 cnt += 1
         if fill == 0:
             counts[i] = cnt
@@ -769,6 +801,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             w_om: wp.array(dtype=scalar),
             t_now: scalar,
             wall_work: wp.array(dtype=wp.float64),
+            # EPSD rolling springs per pair / wall contact [rad] and the rolling damping ratio
+            rhist: wp.array(dtype=spin_t),
+            wrhist: wp.array(dtype=spin_t),
+            eta_r: scalar,
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -831,6 +867,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             else:
                                 ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
                         hist[c] = vec()
+                    if wp.static(epsd):
+                        th0 = rhist[c]
+                        if wp.static(energy):
+                            if dist2 > scalar(0.0):
+                                dr = wp.sqrt(dist2)
+                                d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                                kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
+                                ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+                        rhist[c] = zero_spin()
                     if wp.static(store):
                         c_delta[c] = scalar(0.0)
                         c_fn[c] = scalar(0.0)
@@ -897,12 +942,36 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 if wp.static(rolling):
                     # rolling resistance: torque on i, the opposite on j; work in the friction book
                     w_rel = wi - w[j]
-                    i_r = scalar(1.0) / (inv_i[i] + inv_i[j])
-                    mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                    if wp.static(epsd):
+                        r_eff = ri * rj / rsum
+                        kr = rolling_stiffness(kn, delta, r_eff, mur)
+                        mj_inv = inv_m[j]
+                        # inertia of each body about the contact point, in series
+                        i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[i] + ri * ri / mi_inv)
+                                             + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
+                        th0 = rhist[c]
+                        mr = zero_spin()
+                        th = th0
+                        if mur > scalar(0.0):
+                            mr, th = laws.epsd_torque(
+                                th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                            )
+                        rhist[c] = th
+                        e_el += scalar(0.5) * kr * spin_dot(th, th)
+                        if wp.static(energy):
+                            kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
+                            ef += wp.float64(
+                                -spin_dot(mr, w_rel) * scalar(0.5) * dt
+                                - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
+                            )
+                    else:
+                        i_r = scalar(1.0) / (inv_i[i] + inv_i[j])
+                        mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                        if wp.static(energy):
+                            ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                     ti += mr
                     wp.atomic_sub(tq, j, mr)
                     if wp.static(energy):
-                        ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                         tdti += mr
                         wp.atomic_sub(tdt, j, mr)
                 fi += force
@@ -942,6 +1011,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                 else:
                                     ef += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
                             whist[c] = vec()
+                        if wp.static(epsd):
+                            th0 = wrhist[c]
+                            if wp.static(energy):
+                                kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vi_w, nrm) * dt, ri, w_mur[code])
+                                ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+                            wrhist[c] = zero_spin()
                         if wp.static(store):
                             cw_delta[c] = scalar(0.0)
                             cw_fn[c] = scalar(0.0)
@@ -1004,10 +1079,31 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         force = force + ft
                         ti += laws.moment(ci, ft)
                     if wp.static(rolling):
-                        mr = laws.rolling_torque(wi, nrm, fn, w_mur[code], ri, scalar(1.0) / inv_i[i], dt)
+                        murw = w_mur[code]
+                        if wp.static(epsd):
+                            kr = rolling_stiffness(w_kn[code], delta, ri, murw)
+                            i_c = scalar(1.0) / inv_i[i] + ri * ri / mi_inv  # about the contact point
+                            th0 = wrhist[c]
+                            mr = zero_spin()
+                            th = th0
+                            if murw > scalar(0.0):
+                                mr, th = laws.epsd_torque(
+                                    th0, wi, nrm, fn, murw, ri, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                                )
+                            wrhist[c] = th
+                            e_el += scalar(0.5) * kr * spin_dot(th, th)
+                            if wp.static(energy):
+                                kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vrel, nrm) * dt, ri, murw)
+                                ef += wp.float64(
+                                    -spin_dot(mr, wi) * scalar(0.5) * dt
+                                    - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
+                                )
+                        else:
+                            mr = laws.rolling_torque(wi, nrm, fn, murw, ri, scalar(1.0) / inv_i[i], dt)
+                            if wp.static(energy):
+                                ef += wp.float64(-spin_dot(mr, wi) * scalar(0.5) * dt)
                         ti += mr
                         if wp.static(energy):
-                            ef += wp.float64(-spin_dot(mr, wi) * scalar(0.5) * dt)
                             tdti += mr
                     fi += force
                     if wp.static(moving and energy):

@@ -176,6 +176,7 @@ def make_laws(
     hertz: bool = False,
     local_damping: bool = False,
     rolling: bool = False,
+    epsd: bool = False,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -189,7 +190,8 @@ def make_laws(
     ``hertz`` adds the Hertz-Mindlin law ``hertz_response`` (same signature and returns as
     ``linear_response``; the kernel then calls it instead) and ``hertz_release_energy``.
     ``local_damping`` adds Cundall's local damping ``local_damping_force``/``local_damping_torque``;
-    ``rolling`` the constant-torque rolling resistance ``rolling_torque``.
+    ``rolling`` the constant-torque rolling resistance ``rolling_torque``, with ``epsd`` the
+    elastic-plastic spring-dashpot one, ``epsd_torque``.
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -544,8 +546,49 @@ def make_laws(
                 out = -wp.min(mur * r_eff * wp.abs(fn), i_r * lw / dt) / lw * wr
             return out
 
+    epsd_torque = None
+    if epsd and dim == 2:
+
+        @wp.func
+        def epsd_torque(th: scalar, w_rel: scalar, nrm: vec, fn: scalar, mur: scalar, r_eff: scalar, kr: scalar,
+                        cr: scalar, dt: scalar):
+            """Elastic-plastic spring-dashpot rolling resistance (Iwashita & Oda 1998; Ai et al. 2011,
+            model C) on body i [N m] (body j gets the opposite): a rolling spring of stiffness k_r
+            [N m/rad] on the accumulated relative rolling angle theta (history, incremented by
+            w_rel dt) and a dashpot c_r: M = -k_r theta - c_r w_rel, capped at the full mobilisation
+            torque mu_r R* |F_n| (then theta is reset so that the capped torque is the spring's and
+            the dashpot's, as the Coulomb cap of the tangential spring; Ai's variant with f = 1).
+            Below the cap the contact holds a static moment: a sphere on a slope below the critical
+            angle stays at rest. Returns (M [N m], new theta [rad])."""
+            th_new = th + w_rel * dt
+            m = -kr * th_new - cr * w_rel
+            cap = mur * r_eff * wp.abs(fn)
+            if wp.abs(m) > cap:
+                m = wp.sign(m) * cap
+                th_new = -(m + cr * w_rel) / kr
+            return m, th_new
+
+    elif epsd:
+
+        @wp.func
+        def epsd_torque(th: vec, w_rel: vec, nrm: vec, fn: scalar, mur: scalar, r_eff: scalar, kr: scalar,
+                        cr: scalar, dt: scalar):
+            """As the 2D form on the rolling part w_r = w_rel - (w_rel.n) n of the relative spin, with
+            the rolling angle vector theta kept in the contact plane as the contact turns."""
+            wr = w_rel - wp.dot(w_rel, nrm) * nrm
+            th_new = rotate_history(th, nrm) + wr * dt
+            m = -kr * th_new - cr * wr
+            cap = mur * r_eff * wp.abs(fn)
+            lm = wp.length(m)
+            if lm > cap:
+                if lm > scalar(0.0):
+                    m = m * (cap / lm)
+                th_new = -(m + cr * wr) / kr
+            return m, th_new
+
     return SimpleNamespace(
         vec=vec,
+        epsd_torque=epsd_torque,
         rolling_torque=rolling_torque,
         local_damping_force=local_damping_force,
         local_damping_torque=local_damping_torque,

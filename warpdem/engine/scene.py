@@ -200,6 +200,12 @@ class Scene:
     ``local_damping``: Cundall's local non-viscous damping coefficient alpha in [0, 1) on every
     particle's unbalanced force and moment (0 = off; :mod:`warpdem.engine.laws`); independent of
     (and combinable with) the contact dashpots (``LinearContact.damping_ratio``).
+    ``rolling_model``: the rolling resistance of laws with ``rolling_friction`` > 0: "constant"
+    (constant directional torque, Ai et al. 2011 model A, ``laws.rolling_torque``) or "epsd"
+    (elastic-plastic spring-dashpot, model C, ``laws.epsd_torque``: rolling stiffness
+    k_r = 2.25 k_n mu_r^2 R*^2 with k_n the normal stiffness (Hertz: its tangent 2 E* sqrt(R* delta)),
+    dashpot c_r = ``rolling_damping_ratio`` * 2 sqrt(I_r k_r), I_r = 1/(1/(I_i + m_i r_i^2) +
+    1/(I_j + m_j r_j^2)) (I_i + m_i r_i^2 for a wall); Ai et al. 2011, Iwashita & Oda 1998).
     """
 
     dim: int
@@ -214,6 +220,8 @@ class Scene:
     clip_normal: bool = True
     impact_speed_m_s: float | None = None
     local_damping: float = 0.0
+    rolling_model: str = "constant"
+    rolling_damping_ratio: float = 0.3
 
     def __post_init__(self) -> None:
         if self.dim not in (2, 3):
@@ -246,6 +254,11 @@ class Scene:
                 nc = len(w.motion.velocity_m_s)
                 raise SceneError(f"walls[{k}].motion has {nc} components, the scene is {self.dim}D")
         object.__setattr__(self, "walls", walls)
+        if self.rolling_model not in ("constant", "epsd"):
+            raise SceneError(f"rolling_model must be 'constant' or 'epsd', got {self.rolling_model!r}")
+        eta = self.rolling_damping_ratio
+        if not (math.isfinite(eta) and eta >= 0.0):
+            raise SceneError(f"rolling_damping_ratio must be >= 0, got {eta!r}")
         a = self.local_damping
         if not (math.isfinite(a) and 0.0 <= a < 1.0):
             raise SceneError(f"local_damping (Cundall's alpha) must be in [0, 1), got {a!r}")
@@ -445,6 +458,7 @@ class Features:
     local_damping: bool = False
     rolling: bool = False
     moving_walls: bool = False
+    epsd: bool = False
 
     @property
     def walls(self) -> bool:
@@ -476,4 +490,5 @@ class Features:
             local_damping=scene.local_damping > 0,
             rolling=scene.rolling,
             moving_walls=any(w.motion is not None for w in scene.walls),
+            epsd=scene.rolling and scene.rolling_model == "epsd",
         )

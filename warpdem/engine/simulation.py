@@ -427,6 +427,10 @@ class Simulation:
         self.old_cw = wp.zeros(0, dtype=wp.int32)
         self.whist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
         self.old_whist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
+        # EPSD rolling springs [rad] per pair / wall contact (Features.epsd), carried like hist
+        ep = self.features.epsd
+        for name in ("rhist", "old_rhist", "wrhist", "old_wrhist"):
+            setattr(self, name, wp.zeros(0, dtype=k.spin_t) if ep else self._empty(k.spin_t))
         self.n_wall_contacts = 0
         self._store: dict[str, wp.array] | None = None
         e = self._empty
@@ -541,7 +545,7 @@ class Simulation:
             self._cell_end,
             self._counts,
         ]
-        self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm)
+        self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist")
         if f.walls:
             wargs = [
                 n,
@@ -567,7 +571,7 @@ class Simulation:
             ]
             moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time)]
             self.n_wall_contacts = self._build_list(
-                "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving
+                "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist"
             )
             if f.moving_walls:
                 self._wall_u_ref = self._wall_displacements(self.time)
@@ -576,12 +580,20 @@ class Simulation:
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
 
     def _build_list(
-        self, kernel: str, args: list, names: tuple[str, str, str], perm: wp.array, extra: list | tuple = ()
+        self,
+        kernel: str,
+        args: list,
+        names: tuple[str, str, str],
+        perm: wp.array,
+        extra: list | tuple = (),
+        rolling: str = "",
     ) -> int:
         """Count - scan - fill one CSR list (``names`` = its start, index and history arrays):
         the previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
-        contact's tangential history over; the index/history arrays grow when too small."""
-        for name in names:
+        contact's tangential history over; the index/history arrays grow when too small.
+        ``extra``: kernel arguments after ``fill``; ``rolling``: the list's EPSD rolling-spring
+        array (passed last with its old copy, carried over and grown like the history)."""
+        for name in names + ((rolling,) if rolling else ()):
             cur, old = getattr(self, name), getattr(self, "old_" + name)
             setattr(self, name, old)
             setattr(self, "old_" + name, cur)
@@ -590,7 +602,8 @@ class Simulation:
         def launch(fill: int) -> None:
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
-            self._launch(kernel, args + bufs + olds + [self._n_old, fill] + list(extra))
+            roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
+            self._launch(kernel, args + bufs + olds + [self._n_old, fill] + list(extra) + roll)
 
         self._counts.zero_()
         launch(0)
@@ -600,6 +613,8 @@ class Simulation:
             setattr(self, idx, wp.zeros(grow, dtype=wp.int32, device=self.device))
             if self.features.friction:
                 setattr(self, hist, wp.zeros(grow, dtype=self.k.vec, device=self.device))
+            if rolling and self.features.epsd:
+                setattr(self, rolling, wp.zeros(grow, dtype=self.k.spin_t, device=self.device))
             self._store = None
         launch(1)
         return total
@@ -735,6 +750,9 @@ class Simulation:
                 self.w_om,
                 k.scalar(self.time),
                 self.wall_work,
+                self.rhist,
+                self.wrhist,
+                k.scalar(self.scene.rolling_damping_ratio),
             ],
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
