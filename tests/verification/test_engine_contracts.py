@@ -270,3 +270,45 @@ def test_nan_guard_names_step_and_particle(device, tmp_path):
         saved = np.load(tmp_path / "last_good_state.npz")
         assert int(saved["step"]) == 100 and np.all(np.isfinite(saved["position"]))
         assert sorted(saved["id"].tolist()) == list(range(30))
+
+
+# ----------------------------------------------------------------------------- issue 7 features
+@pytest.mark.parametrize("dim", [2, 3])
+def test_contact_model_features_compile_out(device, dim):
+    """A linear scene without Hertz, local damping, rolling resistance or moving walls (the seed
+    scene's feature set) gets none of their code (their law functions are not even defined for
+    its kernels), arrays or arguments' data; each feature switched on alone turns on only itself."""
+    from dataclasses import replace
+
+    from warpdem.engine.laws import make_laws
+    from warpdem.engine.scene import HertzContact
+    from warpdem.walls import Motion
+
+    sc, x = _pile(dim, 60, 0.5, True)
+    sim = Simulation(sc, x, device=device)
+    sim.advance(50)
+    f = sim.features
+    new = ("hertz", "local_damping", "rolling", "epsd", "moving_walls")
+    assert not any(getattr(f, k) for k in new)
+    laws = make_laws(dim, sim.k.scalar, f.clip_normal, f.friction, f.tangential_damping, f.damping)
+    assert all(getattr(laws, k) is None for k in ("hertz_response", "hertz_window", "local_damping_force",
+                                                  "rolling_torque", "epsd_torque"))
+    for name in ("w_mur", "w_vel", "w_amp", "w_om", "wall_work", "rhist", "old_rhist", "wrhist", "old_wrhist"):
+        assert getattr(sim, name).shape[0] == 0, name
+    sim.advance(1, store=True)
+    assert "wall_work_J" not in sim.diagnostics()
+    # one feature at a time
+    c = sc.contact
+    cases = {
+        "local_damping": replace(sc, local_damping=0.2),
+        "rolling": replace(sc, contact=replace(c, rolling_friction=0.1)),
+        "epsd": replace(sc, contact=replace(c, rolling_friction=0.1), rolling_model="epsd"),
+        "moving_walls": replace(sc, walls=(replace(sc.walls[0], motion=Motion((0.0,) * dim)),) + sc.walls[1:]),
+    }
+    if dim == 3:
+        cases["hertz"] = replace(sc, contact=HertzContact(1e7, 0.3, 0.5, friction=0.5), wall_contacts={},
+                                 impact_speed_m_s=1.0)
+    for key, scene in cases.items():
+        feat = Simulation(scene, x, device=device).features
+        on = {k for k in new if getattr(feat, k)}
+        assert on == ({"rolling", "epsd"} if key == "epsd" else {key}), (key, on)

@@ -40,3 +40,26 @@ def test_hertz_mindlin_books_close(device):
     assert last["friction_dissipated_J"] > 0.01 * last["damping_dissipated_J"] > 0
     assert sim.removed_count == 0
     assert_balance_closes(samples)
+
+
+def test_all_new_features_together_books_close(device):
+    """Hertz-Mindlin with the dashpot, Cundall local damping, EPSD rolling resistance and a vertically
+    vibrating floor at once: every book (damping, friction incl. rolling, elastic incl. the rolling
+    springs, wall work) together still closes the balance."""
+    from warpdem.walls import Motion, Plane
+
+    mat = HertzContact(youngs_modulus_Pa=1e7, poisson_ratio=0.3, restitution=0.7, friction=0.5, rolling_friction=0.1)
+    wall = HertzContact(youngs_modulus_Pa=math.inf, poisson_ratio=0.3, restitution=0.7, friction=0.5,
+                        rolling_friction=0.1)
+    sc, x, v = _pile(mat, wall, impact_speed_m_s=1.0, local_damping=0.05, rolling_model="epsd")
+    w = list(sc.walls)
+    w[0] = Plane(w[0].point, w[0].normal, motion=Motion((0.0, 0.0, 0.0), (0.0, 0.0, 2e-4), 50.0))
+    from dataclasses import replace
+
+    sc = replace(sc, walls=tuple(w))
+    sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2)
+    f = sim.features
+    assert f.hertz and f.local_damping and f.epsd and f.moving_walls and f.damping
+    samples = books(sim, 12, 500)
+    assert samples[-1]["wall_work_J"] != 0.0
+    assert_balance_closes(samples)
