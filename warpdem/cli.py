@@ -19,6 +19,7 @@ SUBCOMMANDS: dict[str, str] = {
     "replay": "warpdem.replay",
     "sweep": "warpdem.sweep.cli",
     "sweep-report": "warpdem.sweep.report",
+    "study": "warpdem.study",
 }
 
 
