@@ -30,8 +30,9 @@ def _get(d, path):
 
 @pytest.fixture(scope="module")
 def killed_sweep(tmp_path_factory):
-    """The CI sweep on 2 workers; once the first run has finished, the worker process running
-    another run is killed with SIGKILL (the Nanny starts a new one). Returns what happened."""
+    """The CI sweep on an existing cluster of 2 workers (used unchanged, through its scheduler
+    address); once the first run has finished, the worker process holding another run is
+    killed with SIGKILL (the Nanny starts a new one). Returns what happened."""
     sweep = load_sweep(CI_SWEEP)
     out = tmp_path_factory.mktemp("sweep") / "ci"
     cluster = distributed.LocalCluster(
@@ -57,7 +58,10 @@ def killed_sweep(tmp_path_factory):
                 return
 
     try:
-        summary = run_sweep(sweep, out, client=client, quiet=True, on_update=on_update, poll_s=0.1)
+        # the sweep's own client to the running cluster (warpdem sweep --scheduler tcp://...)
+        summary = run_sweep(
+            sweep, out, scheduler=cluster.scheduler_address, quiet=True, on_update=on_update, poll_s=0.1
+        )
     finally:
         client.close()
         cluster.close()
@@ -188,3 +192,43 @@ def test_time_limit_stops_cleanly_and_writes_the_table(tmp_path):
     rows = read_table(tmp_path / "ci" / "sweep.csv")
     assert [r["point"] for r in rows] == [p.name for p in sweep.points]
     assert all(r["status"] in (*FINISHED, "missing") for r in rows)
+
+
+def test_gpu_cluster_pins_workers_to_gpus(monkeypatch):
+    """The embedded GPU cluster: K workers per GPU, each told its device (no GPU needed: the
+    GPU count is faked, the workers only report their environment)."""
+    from warpdem.sweep import execute
+
+    monkeypatch.setattr(execute, "gpu_count", lambda: 2)
+    cluster, desc = execute.start_cluster(workers_per_gpu=2)
+    try:
+        with distributed.Client(cluster) as client:
+            client.wait_for_workers(4, timeout=60)
+            env = client.run(lambda: os.environ.get(execute.DEVICE_ENV))
+            assert sorted(env.values()) == ["cuda:0", "cuda:0", "cuda:1", "cuda:1"]
+            assert set(client.nthreads().values()) == {1}
+    finally:
+        cluster.close()
+    assert "2 per GPU" in desc
+    cluster, desc = execute.start_cluster(workers=1, device="cpu")  # --device cpu: CPU workers
+    try:
+        assert len(cluster.workers) == 1 and "CPU" in desc
+    finally:
+        cluster.close()
+
+
+def test_a_recomputed_finished_task_does_not_run_again(killed_sweep, tmp_path):
+    """Dask recomputes a finished task whose result lived on a dead worker: run_point then
+    returns the stored record and leaves the results file alone."""
+    sweep, out, _, _ = killed_sweep
+    p = sweep.points[1]
+    d = tmp_path / p.name
+    shutil.copytree(out / "runs" / p.name, d)
+    before = results_path(d).stat().st_mtime_ns
+    rec = run_point({"base": str(sweep.base), "point": p.to_dict(), "run_dir": str(d), "device": "cpu"})
+    assert rec["reused"] is True and rec["status"] in FINISHED
+    assert results_path(d).stat().st_mtime_ns == before
+    (d / "sweep_task.json").unlink()  # died between the results file and the record
+    rec = run_point({"base": str(sweep.base), "point": p.to_dict(), "run_dir": str(d), "device": "cpu"})
+    assert rec["reused"] is True and rec["status"] == read_result(d)["status"]
+    assert results_path(d).stat().st_mtime_ns == before

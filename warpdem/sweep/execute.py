@@ -109,8 +109,12 @@ def read_result(run_dir: Path) -> dict[str, Any] | None:
 
 def is_done(run_dir: Path, point: Point) -> bool:
     """True when ``run_dir`` holds a finished, valid result of exactly this point's overrides."""
+    return _done(Path(run_dir), point.digest)
+
+
+def _done(run_dir: Path, digest: str) -> bool:
     meta = read_json(run_dir / "sweep_point.json")
-    if not isinstance(meta, dict) or meta.get("digest") != point.digest:
+    if not isinstance(meta, dict) or meta.get("digest") != digest:
         return False
     res = read_result(run_dir)
     return res is not None and res.get("status") in FINISHED
@@ -129,7 +133,17 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     """Run one point (a Dask task; also callable directly). Never raises for a failed run: the
     record says ``status = "failed"`` with the error, and the run directory keeps what it wrote.
 
-    ``task``: base (scene path), point (Point.to_dict()), run_dir, device (or None)."""
+    ``task``: base (scene path), point (Point.to_dict()), run_dir, device (or None).
+
+    Idempotent: when the run directory already holds a finished result of these overrides
+    (Dask recomputes a finished task whose small result lived on a worker that died), the
+    stored record is returned and nothing runs again."""
+    run_dir = Path(task["run_dir"])
+    if _done(run_dir, task["point"]["digest"]):
+        rec = read_json(run_dir / "sweep_task.json")
+        if not isinstance(rec, dict):  # the worker died between the results and its record
+            rec = {"point": task["point"]["name"], "status": read_result(run_dir)["status"], "error": None}
+        return rec | {"reused": True}
     import warp as wp
 
     from warpdem.config import load_config
@@ -139,7 +153,6 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     wp.config.log_level = wp.LOG_WARNING
     t0 = time.perf_counter()
     point = task["point"]
-    run_dir = Path(task["run_dir"])
     run_dir.mkdir(parents=True, exist_ok=True)
     results_path(run_dir).unlink(missing_ok=True)  # a stale (failed) result must not outlive this try
     (run_dir / "sweep_task.json").unlink(missing_ok=True)
@@ -315,6 +328,8 @@ def _execute(sweep, todo, runs, summary, *, cluster, client, device, quiet, on_u
             for f in [f for f in pending if f.done()]:
                 p = pending.pop(f)
                 rec = _record(f, p, runs / p.name)
+                del futures[f]
+                f.release()  # its result lives on disk: nothing for Dask to keep or recompute
                 summary.records.append(rec)
                 if rec["status"] in FINISHED:
                     summary.done += 1
