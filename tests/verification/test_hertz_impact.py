@@ -125,6 +125,14 @@ def test_damping_factor_inverts_the_dimensionless_impact():
             assert _hertz_impact(gam, clip)[0] == pytest.approx(e, abs=1e-6)
     # the clipped law needs more damping for the same e (no tensile dashpot at the end)
     assert hertz_damping_factor(0.5, True) > hertz_damping_factor(0.5, False)
+    # independent check: unclipped, the solver reproduces the literature closed form gamma = sqrt(5) beta,
+    # beta = -ln e / sqrt(ln^2 e + pi^2) (the EDEM/LIGGGHTS dashpot) to 1e-4 (measured 3e-6 relative);
+    # clipped, the same closed form would miss (e = 0.3 -> 0.397), the solver's gamma is larger
+    for e in es:
+        beta = -math.log(e) / math.sqrt(math.log(e) ** 2 + math.pi**2)
+        assert hertz_damping_factor(e, False) == pytest.approx(math.sqrt(5) * beta, rel=1e-4)
+    b03 = -math.log(0.3) / math.sqrt(math.log(0.3) ** 2 + math.pi**2)
+    assert _hertz_impact(math.sqrt(5) * b03, True)[0] == pytest.approx(0.397, abs=1e-3)
     with pytest.raises(ValueError, match="restitution"):
         hertz_damping_factor(0.0)
 

@@ -125,14 +125,17 @@ def hertz_damping_factor(restitution: float, clip: bool = True) -> float:
     F_n = k delta^{3/2} - gamma sqrt(m* k) delta^{1/4} v_n (k = 4/3 E* sqrt(R*)), that delivers the
     restitution coefficient ``restitution`` in (0, 1] (0 for e = 1).
 
-    With this form e depends on gamma only, not on the impact speed (Antypov & Elliott 2011,
-    EPL 93, 50004: scaling the overlap by (m* v0^2/k)^{2/5} removes v0, m*, k). Instead of the
-    approximate closed forms (e.g. gamma = -sqrt(5) ln e / sqrt(ln^2 e + pi^2) of the common
-    "2 sqrt(5/6) beta" dashpot, which borrows the linear model's beta and misses by several
-    per cent at e = 0.3), gamma is found by solving the dimensionless impact
-    (:func:`_hertz_impact`) for the given clipping convention: with ``clip`` the force is clipped
-    at zero and the contact ends there (the engine default), else it ends at zero overlap.
-    Bracketed regula falsi (Illinois) to |e(gamma) - e| < 1e-7."""
+    With this form e depends on gamma only, not on the impact speed (scaling the overlap by
+    (m* v0^2/k)^{2/5} removes v0, m*, k; Antypov & Elliott 2011, EPL). gamma is found
+    by solving the dimensionless impact (:func:`_hertz_impact`) for the given clipping
+    convention: with ``clip`` the force is clipped at zero and the contact ends there (the engine
+    default), else it ends at zero overlap. Bracketed regula falsi (Illinois) to
+    |e(gamma) - e| < 1e-7. For the unclipped law the exact result of Antypov & Elliott is
+    gamma = sqrt(5) beta, beta = -ln e / sqrt(ln^2 e + pi^2) (the "2 sqrt(5/6) beta sqrt(S_n m*)"
+    dashpot of EDEM/LIGGGHTS); the solver reproduces it to 3e-6 (an independent check, in
+    tests/verification/test_hertz_impact.py). With the force clipped at zero that closed form is
+    wrong (requested 0.3 delivers 0.397, 0.5 delivers 0.550): the clipped contact ends before
+    the overlap closes and needs more damping (gamma 1.112 vs 0.800 at e = 0.3)."""
     e = float(restitution)
     if not (math.isfinite(e) and 0.0 < e <= 1.0):
         raise ValueError(f"restitution must be in (0, 1], got {restitution!r}")
