@@ -117,3 +117,22 @@ def test_local_damping_config_key():
     assert not build_simulation(base, device="cpu")[0].features.local_damping
     with pytest.raises(ConfigError, match=r"contact\.local_damping = 1\.0: out of range"):
         load_config("configs/hopper2d_ci.toml", overrides=["contact.local_damping=1.0"])
+
+
+def test_local_damping_acts_in_free_flight(device):
+    """The unbalanced force of a grain in free flight is its weight, so local damping slows its fall:
+    falling it accelerates at (1 - alpha) g, rising it decelerates at (1 + alpha) g (exact for the
+    leapfrog: constant forces; tolerance 1e-9). The reason not to use it for discharge flows
+    (docs/contact-models.md)."""
+    alpha = 0.1
+    sc = Scene(dim=2, radius=np.array([R, R]), density=RHO, contact=linear(KN),
+               domain=domain((-10.0, -10.0), (10.0, 10.0)), local_damping=alpha)
+    x = np.array([[-1.0, 0.0], [1.0, 0.0]])
+    v = np.array([[0.0, -0.5], [0.0, 5.0]])  # falling; rising (stays rising for the 0.2 s)
+    sim = Simulation(sc, x, v, device=device, precision="float64", dt=1e-4)
+    sim.run_until(0.2)
+    (vel,) = (sim.velocities()[np.argsort(sim.ids())],)
+    t = sim.time
+    # the first step sees sign(v_{-1/2}), the same sign here: the laws hold from t = 0
+    assert vel[0, 1] == pytest.approx(-0.5 - (1 - alpha) * G * t, rel=1e-9)
+    assert vel[1, 1] == pytest.approx(5.0 - (1 + alpha) * G * t, rel=1e-9)
