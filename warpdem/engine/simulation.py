@@ -96,6 +96,10 @@ class Simulation:
     graphs: run steps between neighbour rebuilds as captured graphs of ``graph_block``
         steps with a device-side rebuild test (default: on for CUDA, off on CPU, where it
         gains nothing); the same launches in the same order as one by one.
+    deterministic: Warp's deterministic mode for the kernels (True = ``"run_to_run"``, or
+        ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
+        (CPU runs always are); costs time on CUDA, see docs/restart.md and
+        :mod:`warpdem.engine.checkpoint`.
     """
 
     def __init__(
@@ -118,6 +122,7 @@ class Simulation:
         allow_unstable_dt: bool = False,
         graphs: bool | None = None,
         graph_block: int = 32,
+        deterministic: bool | str = False,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -126,7 +131,7 @@ class Simulation:
         if not np.all(np.isfinite(x0)):
             raise SceneError("positions must be finite")
         self.features = Features.of(scene, precision, gauge=gauge is not None, track_energy=track_energy)
-        self.k = build_kernels(self.features)
+        self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
         self.precision = precision
         self._np = _np_scalar(precision)
@@ -1293,3 +1298,31 @@ class Simulation:
             if a is not None:
                 setattr(fr, key, a.astype(self._np, copy=False))
         return fr
+
+    # ================================================================== checkpoints, determinism
+    def _select_kernels(self, deterministic: Any) -> tuple[Any, Any]:
+        """(mode, kernels): the default kernels, or with a ``deterministic`` option the variant built
+        in Warp's deterministic mode (:func:`warpdem.engine.checkpoint.deterministic_kernels`)."""
+        from warpdem.engine import checkpoint
+
+        mode = checkpoint.deterministic_mode(deterministic)
+        if mode is None:
+            return None, build_kernels(self.features)
+        records = checkpoint.deterministic_max_records(self.dim)
+        return mode, checkpoint.deterministic_kernels(self.features, mode, records)
+
+    def checkpoint(self, path: str | os.PathLike, *, extra: dict[str, Any] | None = None) -> str:
+        """Write the whole state to ``path`` (one .npz, atomic rename; ``extra``: JSON the caller
+        wants back); see :func:`warpdem.engine.checkpoint.save`. Returns the path."""
+        from warpdem.engine import checkpoint
+
+        return checkpoint.save(self, path, extra=extra)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, *, device: str = "cpu", **options: Any) -> Simulation:
+        """A Simulation in the state saved by :meth:`checkpoint` (``options``: scene, graphs,
+        graph_block, deterministic, state_dir, max_overlap_warn); see
+        :func:`warpdem.engine.checkpoint.load`. On CPU its steps are bit-identical to the run's."""
+        from warpdem.engine import checkpoint
+
+        return checkpoint.load(path, device=device, **options)
