@@ -94,8 +94,9 @@ class Simulation:
         diameter at a diagnostics step (too soft, or dt too large).
     state_dir: where the last good state is written when a NaN/inf stops the run.
     graphs: run steps between neighbour rebuilds as captured graphs of ``graph_block``
-        steps with a device-side rebuild test (default: on for CUDA, off on CPU, where it
-        gains nothing); the same launches in the same order as one by one.
+        steps with a device-side rebuild test; the same launches in the same order as one by
+        one. Off by default: measured on the H100 it gained nothing at 1e6 discs and lost
+        badly at 12k (a capture per new particle count; see docs/performance.md).
     deterministic: Warp's deterministic mode for the kernels (True = ``"run_to_run"``, or
         ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
         (CPU runs always are); costs time on CUDA, see docs/restart.md and
@@ -138,7 +139,7 @@ class Simulation:
         self.launched: Counter[str] = Counter()
         self.max_overlap_warn = float(max_overlap_warn)
         self.state_dir = state_dir
-        self.graphs = self.device.is_cuda if graphs is None else bool(graphs)
+        self.graphs = False if graphs is None else bool(graphs)  # opt-in: see docs/performance.md
         if self.features.moving_walls:
             self.graphs = False  # the force pass takes the time per step and walls trigger rebuilds (host)
         if int(graph_block) < 1:
