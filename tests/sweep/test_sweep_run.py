@@ -36,7 +36,7 @@ def killed_sweep(tmp_path_factory):
     sweep = load_sweep(CI_SWEEP)
     out = tmp_path_factory.mktemp("sweep") / "ci"
     cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=50
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=50
     )
     client = distributed.Client(cluster)
     state: dict = {"killed": None}

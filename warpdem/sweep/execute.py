@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from warpdem.sweep.spec import Point, Sweep
+from warpdem.sweep.spec import Point, Sweep, toml_literal
 
 __all__ = [
     "FINISHED",
@@ -173,12 +173,12 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     except (ImportError, ValueError):
         rec["worker"] = None
     try:
-        cfg = load_config(task["base"], [*point["overrides"], f"output.dir={json.dumps(str(run_dir))}"])
+        cfg = load_config(task["base"], [*point["overrides"], f"output.dir={toml_literal(str(run_dir))}"])
         res = run(cfg, device=device, quiet=True)
         rec["status"] = res.status
         rec["device"] = res.device
         rec["wall_s"] = res.wall_s
-    except Exception as exc:  # the run dir keeps run()'s own failed result.json, if it got that far
+    except Exception as exc:  # the run dir keeps run()'s own failed results file, if it got that far
         rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["traceback"] = traceback.format_exc()
     rec["task_wall_s"] = time.perf_counter() - t0
@@ -225,16 +225,23 @@ def start_cluster(*, workers: int | None = None, workers_per_gpu: int = 1, devic
             for k in range(workers_per_gpu)
         }
         cluster = SpecCluster(
-            scheduler={"cls": Scheduler, "options": {"dashboard_address": None}}, workers=spec, silence_logs=40
+            scheduler={"cls": Scheduler, "options": {"dashboard_address": ":0"}}, workers=spec, silence_logs=40
         )
-        return cluster, f"{len(spec)} GPU worker(s): {workers_per_gpu} per GPU on cuda:{gpus_used}"
+        return cluster, f"{len(spec)} GPU worker(s): {workers_per_gpu} per GPU on cuda:{gpus_used}; {_link(cluster)}"
     n = workers or cpu_count()
     if n < 1:
         raise ValueError(f"workers = {n}: must be >= 1")
     cluster = LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40, memory_limit=0
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40, memory_limit=0
     )
-    return cluster, f"{n} CPU worker(s), one thread each"
+    return cluster, f"{n} CPU worker(s), one thread each; {_link(cluster)}"
+
+
+def _link(cluster) -> str:
+    try:
+        return f"dashboard {cluster.dashboard_link}"
+    except Exception:  # no HTTP server
+        return "no dashboard"
 
 
 # ------------------------------------------------------------------ the sweep
