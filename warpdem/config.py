@@ -1499,6 +1499,8 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, float):
+        if v == math.inf:  # a rigid wall material's youngs_modulus_Pa (TOML has inf)
+            return "inf"
         if not math.isfinite(v):
             raise ValueError(f"cannot write a non-finite float {v!r} to TOML")
         return repr(v)

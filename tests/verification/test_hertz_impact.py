@@ -212,6 +212,10 @@ def test_hertz_config_keys():
     assert (c.model, c.youngs_modulus_Pa, c.restitution, c.wall.youngs_modulus_Pa) == ("hertz", 1e7, 0.6, math.inf)
     assert c.wall.restitution == 0.6 and c.wall.poisson_ratio == 0.3  # wall defaults to the particle values
     assert c.kn_N_m is None and cfg.k_max_N_m is None
+    # the resolved config (run dirs write it) round-trips, the rigid wall's E = inf included
+    from warpdem.config import config_to_toml
+
+    assert config_from_dict(tomllib.loads(config_to_toml(cfg))) == cfg
     t = cfg.hertz_time_steps()
     assert cfg.critical_dt_s == min(t["rayleigh_s"], t["stability_s"])
     with pytest.raises(ConfigError, match=r"contact\.kn_N_m.*hertz"):
