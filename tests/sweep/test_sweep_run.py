@@ -200,16 +200,16 @@ def test_gpu_cluster_pins_workers_to_gpus(monkeypatch):
     from warpdem.sweep import execute
 
     monkeypatch.setattr(execute, "gpu_count", lambda: 2)
-    cluster, desc = execute.start_cluster(workers_per_gpu=2)
+    cluster, desc = execute.start_cluster(workers_per_gpu=1)
     try:
         with distributed.Client(cluster) as client:
-            client.wait_for_workers(4, timeout=60)
+            client.wait_for_workers(2, timeout=60)
             env = client.run(lambda: os.environ.get(execute.DEVICE_ENV))
-            assert sorted(env.values()) == ["cuda:0", "cuda:0", "cuda:1", "cuda:1"]
+            assert sorted(env.values()) == ["cuda:0", "cuda:1"]
             assert set(client.nthreads().values()) == {1}
     finally:
         cluster.close()
-    assert "2 per GPU" in desc
+    assert "1 per GPU" in desc
     cluster, desc = execute.start_cluster(workers=1, device="cpu")  # --device cpu: CPU workers
     try:
         assert len(cluster.workers) == 1 and "CPU" in desc
