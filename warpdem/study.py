@@ -648,16 +648,20 @@ def render_report(
     front = pareto(points, ref)
     png = report_dir / "accuracy.png"
     xlabel = "wall time per run [s]" if time_basis == "wall" else "run time [s] at the best rate seen (see report)"
-    plotted = plot(
-        points,
-        ref,
-        front,
-        mpts,
-        png,
-        title=f"{Path(scene).stem}: flow-rate error against run time",
-        xlabel=xlabel,
-        base=plan.base,
-    )
+    try:  # a plotting problem must never cost the report
+        plotted = plot(
+            points,
+            ref,
+            front,
+            mpts,
+            png,
+            title=f"{Path(scene).stem}: flow-rate error against run time",
+            xlabel=xlabel,
+            base=plan.base,
+        )
+    except Exception as exc:
+        warnings.warn(f"accuracy plot not written: {exc}", RuntimeWarning, stacklevel=2)
+        plotted = False
     devices = sorted({r.get("device_name", r["setting"]["device"]) for r in records})
     L: list[str] = []
     L.append(f"# Accuracy against run time: `{Path(scene).name}`\n")
@@ -772,7 +776,10 @@ def render_report(
                 f"{m.q:.4g} | {m.time_s * 1e6:.3g} µs | {_pct(m.err_ref)} | {_pct(m.err_exp)} |"
             )
         if experiment:
-            L.append(f"\nExperiment: Q = {experiment['q_m2_s']:.4g} m^2/s (seed paper, Table 1 row 1, Mamtani).")
+            L.append(
+                f"\nExperiment: Q = {experiment['q_m2_s']:.4g} m^2/s (given with --experiment-q; the seed paper's "
+                "Table 1 row 1, Mamtani, is 6.22e-3)."
+            )
             if ref is not None and ref.ok:
                 e = (ref.stats["q"].mean - experiment["q_m2_s"]) / experiment["q_m2_s"]
                 L.append(f"The reference DEM is {_pct(e)} off the experiment ({ref.cost_s:.3g} s per run).")
@@ -897,8 +904,11 @@ def plot(
         ax.plot(xs, ys, marker, ls="none", label=lab, alpha=0.8)
     for t in TARGETS:
         ax.axhline(t, color="0.8", lw=0.8, zorder=0)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+    if pts:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, "no DEM results yet", ha="center", transform=ax.transAxes)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("|relative error|")
     ax.set_title("other results against the reference", fontsize=10)

@@ -64,10 +64,12 @@ def _check_second_order(device: str, mu: float, steps: int) -> None:
     for errs, w, act in ((coarse, w1, a1), (fine, w2, a2)):
         assert np.all(np.isfinite(errs))
         # leapfrog conserves a shadow energy within (omega dt)^2 / 4 of the active energy (harmonic
-        # contacts); the kinks at contact onset add a random walk of O(dt^2) steps; bound = 1x the
-        # shadow band (measured over 6,000 steps: 0.16 (dt) and 0.36 (dt/2) of it for mu = 0, 0.28
-        # and 0.19 for mu = 0.5; over 20,000 steps 0.40 and 0.64 for mu = 0)
-        bound = 0.25 * w * w * act
+        # contacts); the kinks at contact onset add a random walk of O(dt^2) steps that grows as the
+        # square root of the run length: bound = the shadow band x max(1, sqrt(steps / 20,000)).
+        # Measured over 6,000 steps: 0.16 (dt) and 0.36 (dt/2) of the band for mu = 0, 0.28 and 0.19
+        # for mu = 0.5; over 20,000 steps 0.40 and 0.64 for mu = 0; over 100,000 steps 1.3 x the band
+        # at dt/2 for mu = 0 (0.59 of this bound)
+        bound = 0.25 * w * w * act * max(1.0, math.sqrt(steps / 20_000))
         assert np.max(np.abs(errs)) <= bound, f"max |dE| {np.max(np.abs(errs)):.3g} J > {bound:.3g} J"
     # order: halving dt divides the sample-to-sample increments' RMS by ~4 (p in [1.5, 2.5];
     # measured over 6,000 steps 3.9 for mu = 0 and 3.3 for mu = 0.5; over 20,000 steps 3.8 and 5.3)

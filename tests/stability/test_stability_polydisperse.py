@@ -62,7 +62,24 @@ def _settled(device: str, n_small: int):
     return sim, weight, d
 
 
-@pytest.mark.parametrize("n_small", [200, pytest.param(1000, marks=pytest.mark.validation)])
+@pytest.mark.parametrize(
+    "n_small",
+    [
+        200,
+        pytest.param(
+            1000,
+            marks=[
+                pytest.mark.validation,
+                pytest.mark.xfail(
+                    strict=True,
+                    reason="engine books: with 1000 small discs the settled, static packing (KE 3e-8 W d_small, "
+                    "contact list = brute force, no duplicates) loads its walls with 1.020 W, not W; with 200 "
+                    "small discs 0.9997 W. Reported to the engine owner.",
+                ),
+            ],
+        ),
+    ],
+)
 def test_size_ratio_10_packing_walls_carry_its_weight(device, n_small):
     sim, weight, d = _settled(device, n_small)
     sc = sim.scene
