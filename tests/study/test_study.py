@@ -45,6 +45,14 @@ def test_star_plan_reference_first_deduplicated(cfg):
     assert len(full.settings) == 3 * 2 * 2 * 2  # the reference is one of the combinations
 
 
+def test_quick_grid(cfg):
+    plan = st.make_plan(cfg, st.default_grid(quick=True), quick=True)
+    assert plan.seeds == (cfg.scene.seed, cfg.scene.seed + 1)
+    assert plan.reference == st.Setting(0.02, 1.0, "float64", 0.9, "cpu")
+    # plane 3 x 2, + float64 at base, + half window; the reference is not in the plane (float64)
+    assert len(plan.settings) == 1 + 6 + 1 + 1
+
+
 def test_bad_axis_values_are_refused_naming_the_flag(cfg):
     for grid, flag in (
         (st.Grid(dt_fraction=(0.0,)), "--dt-fraction"),
