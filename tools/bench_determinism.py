@@ -10,7 +10,11 @@ usually False without it on CUDA (float atomics), always True on CPU.
 Runs on a GPU machine without network (needs only warpdem, numpy, warp). Writes
 ``$OUT/bench_determinism.json`` when ``OUT`` is set, and ``--json FILE`` if given; prints a table.
 
-    python3 tools/bench_determinism.py --device cuda:0 --dim 2 3 --n 12000 1000000 --steps 200
+    python3 tools/bench_determinism.py --device cuda:0 --dim 2 --n 12000 100000 1000000 --steps 200
+    python3 tools/bench_determinism.py --device cuda:0 --dim 3 --n 12000 1000000 --steps 200
+
+(one call per dimension keeps each under 10 minutes: new kernel variants compile, and a 1e6-sphere
+checkpoint is about 0.8 GB, written twice per case.)
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 
-def build(dim: int, n: int, device: str, graphs: bool, deterministic: bool):
+def build(dim: int, n: int, device: str, graphs: bool, deterministic: bool, graph_block: int = 16):
     """The packing of :func:`warpdem.bench.build`, with the deterministic option."""
     from warpdem.bench import lattice
     from warpdem.engine import LinearContact, Scene, Simulation
@@ -50,7 +54,9 @@ def build(dim: int, n: int, device: str, graphs: bool, deterministic: bool):
         walls=walls,
     )
     vel = np.random.default_rng(1).normal(0, 1e-3, pos.shape)
-    return Simulation(scene, pos, vel, device=device, graphs=graphs, deterministic=deterministic)
+    return Simulation(
+        scene, pos, vel, device=device, graphs=graphs, graph_block=graph_block, deterministic=deterministic
+    )
 
 
 def _segment(sim, steps: int, rebuild_every: int, output_every: int) -> None:
@@ -86,7 +92,7 @@ def bench_case(dim: int, n: int, device: str, graphs: bool, det: bool, a: argpar
     row: dict = {"dim": dim, "n_requested": n, "device": device, "graphs": graphs, "deterministic": det}
     t0 = time.perf_counter()
     try:
-        sim = build(dim, n, device, graphs, det)
+        sim = build(dim, n, device, graphs, det, a.graph_block)
         _segment(sim, a.warmup, a.rebuild_every, a.output_every)  # compile, capture, first allocations
         wp.synchronize_device(device)
         row["setup_and_compile_s"] = time.perf_counter() - t0
@@ -97,7 +103,9 @@ def bench_case(dim: int, n: int, device: str, graphs: bool, det: bool, a: argpar
         wp.synchronize_device(device)
         wall = time.perf_counter() - t0
         first = _state_bytes(sim, start + ".end1.npz")
-        again = Simulation.from_checkpoint(start, device=device, graphs=graphs, deterministic=det)
+        again = Simulation.from_checkpoint(
+            start, device=device, graphs=graphs, graph_block=a.graph_block, deterministic=det
+        )
         _segment(again, a.steps, a.rebuild_every, a.output_every)
         second = _state_bytes(again, start + ".end2.npz")
         os.unlink(start)
@@ -129,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rebuild-every", type=int, default=20)
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--graphs", nargs="+", choices=("off", "on"), default=["off", "on"])
+    p.add_argument(
+        "--graph-block", type=int, default=16, help="steps per captured block (< --rebuild-every, or no block fills)"
+    )
     p.add_argument("--json", metavar="FILE", help="also write the results here")
     a = p.parse_args(argv)
 
