@@ -311,6 +311,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
     old = {sig: signal.signal(sig, on_sigint) for sig in handlers} if _main_thread() else None
     prog = _Progress(show, cfg)
     snapshot = None
+    reinjector = None  # set at discharge; the books in ``finally`` must not mask an earlier error
     try:
         if writers is not None:
             writers.open(_meta(cfg, sim, geom), sim.dt, sim.dim)
