@@ -20,10 +20,11 @@ c v_0 when the contact starts between two steps (and off when an unclipped conta
 engine removes both (warpdem.engine.laws: the estimate v_{n+1/2} + dt/2 a_n of v_{n+1} for the
 dashpot, and the dashpot scaled by the fraction of the kick window during which the overlap
 exists), so every impact's error converges at second order (halving dt divides it by ~4), and
-the issue's target, every single impact within 0.5 % at dt = t_c/50, holds for every case but the
-unclipped zeta = 0.7 (e 7.5e-3: strict xfail). Measured worst at t_c/50 (CPU float64, 2D = 3D),
-before -> after: unclipped e 9.9e-3 -> 6.2e-4 (zeta 0.1), 8.9e-2 -> 4.9e-3 (0.5), 0.19 -> 7.5e-3
-(0.7), t_c <= 1.3e-2 -> 3.5e-3; clipped e 5.3e-2 -> 1.9e-3, t_o 1.3e-2 -> 1.0e-3 (zeta <= 0.8).
+the issue's target, every single impact within 0.5 % at dt = t_c/50, holds for every case
+(unclipped contacts use a third-order velocity estimate, see laws). Measured worst at t_c/50
+(CPU float64, 2D), naive -> now: unclipped e 9.9e-3 -> 2.3e-4 (zeta 0.1), 8.9e-2 -> 2.8e-4
+(0.5), 0.19 -> 1.3e-3 (0.7), t_c <= 1.3e-2 -> 2.1e-4; clipped e 5.3e-2 -> 1.9e-3, t_o
+1.3e-2 -> 1.0e-3 (zeta <= 0.8).
 """
 
 from __future__ import annotations
@@ -143,15 +144,7 @@ _CASE_PARAMS = [pytest.param(*c, id=f"{c[0]}d-{'clip' if c[1] else 'noclip'}-z{c
 
 def _tc50_params():
     for dim, clip, z in _cases():
-        marks = ()
-        if not clip and z >= 0.7:
-            marks = pytest.mark.xfail(
-                strict=True,
-                reason="target not met: worst single impact e 7.5e-3 (t_c 3.5e-3) at t_c/50: the O(dt^2) "
-                "error of the dashpot's velocity estimate v_{n+1/2} + dt/2 a_n (dt^2/2 da/dt; a third-order "
-                "estimate gives 1.3e-3 but lowers the damped stable step by 40 %, see warpdem.engine.laws)",
-            )
-        yield pytest.param(dim, clip, z, marks=marks, id=f"{dim}d-{'clip' if clip else 'noclip'}-z{z}")
+        yield pytest.param(dim, clip, z, id=f"{dim}d-{'clip' if clip else 'noclip'}-z{z}")
 
 
 @pytest.mark.parametrize("dim,clip,zeta", list(_tc50_params()))
@@ -159,7 +152,7 @@ def test_normal_impact_within_half_percent_at_tc_over_50(device, dim, clip, zeta
     err = impact_errors(device, dim, clip, zeta, 50)
     for key, rel in err.items():
         # issue target: every impact's e and contact duration within 0.5 % at dt = t_c/50
-        # (measured worst, CPU float64, 2D = 3D: unclipped 4.9e-3 at zeta = 0.5; clipped 1.9e-3)
+        # (measured worst, CPU float64, 2D: unclipped 1.3e-3 at zeta = 0.7; clipped 1.9e-3 at 0.8)
         assert np.max(np.abs(rel)) <= 5e-3, f"{key}: worst relative error {np.max(np.abs(rel)):.3g}"
 
 

@@ -48,6 +48,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     damped = feat.damping
     hertz = feat.hertz
     local = feat.local_damping
+    dashpot3 = feat.dashpot3
     rolling = feat.rolling
     moving = feat.moving_walls
     epsd = feat.epsd
@@ -302,6 +303,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         vd: wp.array(dtype=vec),
         wd: wp.array(dtype=spin_t),
         alpha: scalar,
+        ap: wp.array(dtype=vec),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -331,9 +333,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         xi = x_old + dt * vi
         if wp.static(damped):
             if wp.static(local):
-                vd[i] = vi + scalar(0.5) * dt * ((f[i] + fl) * inv_m[i] + gravity)
+                a_n = (f[i] + fl) * inv_m[i] + gravity
             else:
-                vd[i] = vi + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+                a_n = f[i] * inv_m[i] + gravity
+            if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
+                vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
+                ap[i] = a_n
+            else:
+                vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
         f[i] = vec()
@@ -508,6 +515,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         wd: wp.array(dtype=spin_t),
         vd2: wp.array(dtype=vec),
         wd2: wp.array(dtype=spin_t),
+        ap: wp.array(dtype=vec),
+        ap2: wp.array(dtype=vec),
     ):
         """Gather every per-particle array into cell order (new k <- old perm[k])."""
         k = wp.tid()
@@ -532,6 +541,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             vd2[k] = vd[o]
             if wp.static(tdamp):
                 wd2[k] = wd[o]
+            if wp.static(dashpot3):
+                ap2[k] = ap[o]
 
     def pair_search(
         n: int,

@@ -15,10 +15,14 @@ in the restitution and the contact duration) are removed:
     v~_{n+1} = v_{n+1/2} + dt/2 a_n (spin likewise where the tangential dashpot needs it),
     computed by ``integrate`` from the acceleration it already reads, stored in one
     per-particle array. Its error is dt/2 (a_{n+1} - a_n) = O(dt^2), so the dashpot force
-    is second-order accurate. (A third-order estimate, + 3/8 dt (a_n - a_{n-1}), brings e
-    at zeta = 0.7, t_c/50 from 0.75 % to 0.13 % but cuts the damped stable step by another
-    40 % (0.39 vs 0.64 at zeta = 0.7): a dense packing at zeta = 0.9, dt_fraction 0.2 then
-    no longer settles; not used.)
+    is second-order accurate. Unclipped linear contacts (``Features.dashpot3``) use the
+    third-order estimate v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (a_{n-1}
+    kept per particle): there the tensile dashpot force at separation makes the restitution
+    sensitive to the estimate, and it brings e at zeta = 0.7, t_c/50 from 7.5e-3 to 1.3e-3.
+    It costs 40 % of the damped stable step (0.39 vs 0.64 at zeta = 0.7, checked by
+    ``Scene.damped_time_step_limit``), which is why clipped contacts (the default; errors
+    <= 1.9e-3 already, and a dense packing at zeta = 0.9, dt_fraction 0.2 would no longer
+    settle) keep the second-order estimate.
     (``vrel_d`` below; ``vrel`` stays v_{n+1/2}: it drives the tangential spring, which
     must move with the drift x_{n+1} - x_n = dt v_{n+1/2}, and it books the work.)
     Being explicit, the estimate lowers the stable step of a damped mode:
@@ -37,8 +41,9 @@ The spring needs neither (its force is continuous at onset; leapfrog is second o
 it), nor does the clipped force at t_e (it goes to zero continuously). Net effect: the
 whole scheme is second order in dt for every zeta; measured at dt = t_c/50 (worst single
 impact, tests/verification/test_normal_impact.py): clipped e within 1.9e-3 and t_o within
-1.0e-3 for zeta <= 0.8 (were 5.3e-2, 1.3e-2); unclipped e within 4.9e-3 for zeta <= 0.5 and
-7.5e-3 at zeta = 0.7 (were 8.9e-2, 0.19), t_c within 3.5e-3.
+1.0e-3 for zeta <= 0.8 (were 5.3e-2, 1.3e-2); unclipped (third-order estimate) e within
+2.8e-4 for zeta <= 0.5 and 1.3e-3 at zeta = 0.7 (were 8.9e-2, 0.19 with the naive dashpot),
+t_c within 2.1e-4.
 The energy books are unaffected by the choice: they take the work of the force actually
 applied at the step-centred velocity.
 
@@ -57,22 +62,30 @@ import warp as wp
 
 
 @functools.lru_cache(maxsize=256)
-def stable_omega_dt(zeta: float) -> float:
+def stable_omega_dt(zeta: float, order: int = 2) -> float:
     """Largest omega0 dt for which the leapfrog with this module's dashpot scheme is stable on
     one spring-dashpot mode of damping ratio ``zeta`` (omega0 = sqrt(k/m_eff)): the spectral
     radius of the step's amplification matrix on (x, v_{n-1/2}, a_n) stays <= 1.
     2 for zeta = 0 (the undamped leapfrog); 1.64, 1.13, 0.83, 0.64, 0.52 at zeta = 0.1, 0.3,
     0.5, 0.7, 0.9 (the price of the explicit velocity estimate; the default
-    dt = 0.05 * 2/omega_max is omega0 dt <= 0.1)."""
+    dt = 0.05 * 2/omega_max is omega0 dt <= 0.1).
+    ``order = 3``: the third-order estimate v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1})
+    used for unclipped linear contacts (state (x, v_{n-1/2}, a_n, a_{n-1})): 0.39 at zeta = 0.7."""
     if zeta <= 0.0:
         return 2.0
 
     def radius(w: float) -> float:
         k, c = w * w, 2.0 * zeta * w
-        a = np.zeros((3, 3))  # units dt = 1; rows: x_{n+1}, v_{n+1/2}, a_{n+1}
-        a[1] = (0.0, 1.0, 1.0)  # v_{n+1/2} = v_{n-1/2} + dt a_n
-        a[0] = (1.0, 1.0, 1.0)  # x_{n+1} = x_n + dt v_{n+1/2}
-        vd = np.array((0.0, 1.0, 1.5))  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+        m = 3 if order == 2 else 4
+        a = np.zeros((m, m))  # units dt = 1; rows: x_{n+1}, v_{n+1/2}, a_{n+1} (, a_n)
+        a[1, :3] = (0.0, 1.0, 1.0)  # v_{n+1/2} = v_{n-1/2} + dt a_n
+        a[0, :3] = (1.0, 1.0, 1.0)  # x_{n+1} = x_n + dt v_{n+1/2}
+        vd = np.zeros(m)
+        vd[:3] = (0.0, 1.0, 1.5)  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+        if order == 3:
+            vd[2] += 0.375  # + 3/8 dt (a_n - a_{n-1})
+            vd[3] = -0.375
+            a[3, 2] = 1.0  # a_{n-1} <- a_n
         a[2] = -k * a[0] - c * vd  # a_{n+1} = -omega0^2 x_{n+1} - 2 zeta omega0 v~_{n+1}
         return float(np.max(np.abs(np.linalg.eigvals(a))))
 

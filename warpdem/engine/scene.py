@@ -430,10 +430,11 @@ class Scene:
         rot = 1.0 / m0 + r0 * r0 / i0
         modes = []  # (omega^2, zeta)
         for c, pair in [(self.contact, True)] + [(self.wall_contact(w), False) for w in self.walls]:
-            modes.append(((2.0 if pair else 1.0) * c.kn / m0, c.damping_ratio))
+            modes.append(((2.0 if pair else 1.0) * c.kn / m0, c.damping_ratio, 2 if self.clip_normal else 3))
             if c.friction > 0 and c.tangential_damping_ratio > 0:
-                modes.append(((2.0 if pair else 1.0) * c.kt * rot, c.tangential_damping_ratio * math.sqrt(rot * m0)))
-        return min(stable_omega_dt(z) / math.sqrt(w2) for w2, z in modes if z > 0)
+                zt = c.tangential_damping_ratio * math.sqrt(rot * m0)
+                modes.append(((2.0 if pair else 1.0) * c.kt * rot, zt, 2))  # the spin estimate stays 2nd order
+        return min(stable_omega_dt(z, order) / math.sqrt(w2) for w2, z, order in modes if z > 0)
 
 
 @dataclass(frozen=True)
@@ -459,6 +460,7 @@ class Features:
     rolling: bool = False
     moving_walls: bool = False
     epsd: bool = False
+    dashpot3: bool = False  # third-order dashpot velocity estimate (linear, unclipped, damped: laws)
 
     @property
     def walls(self) -> bool:
@@ -491,4 +493,5 @@ class Features:
             rolling=scene.rolling,
             moving_walls=any(w.motion is not None for w in scene.walls),
             epsd=scene.rolling and scene.rolling_model == "epsd",
+            dashpot3=scene.damping and not scene.clip_normal and not scene.hertz,
         )

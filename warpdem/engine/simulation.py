@@ -306,6 +306,11 @@ class Simulation:
             self.vd, self.vd2 = two(vel.astype(self._np), k.vec)
         else:
             self.vd = self.vd2 = self._empty(k.vec)
+        if f.dashpot3:  # a_{n-1} for the third-order dashpot estimate; a free particle's at the start
+            a0 = np.broadcast_to(np.asarray(scene.gravity, dtype=self._np), vel.shape)
+            self.ap, self.ap2 = two(np.ascontiguousarray(a0), k.vec)
+        else:
+            self.ap = self.ap2 = self._empty(k.vec)
         if f.damping and f.tangential_damping:
             self.wd, self.wd2 = two(w0.astype(self._np), k.spin_t)
         else:
@@ -527,10 +532,12 @@ class Simulation:
                 self.wd,
                 self.vd2,
                 self.wd2,
+                self.ap,
+                self.ap2,
             ],
             dim=n_alive,
         )
-        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd"):
+        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap"):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
             setattr(self, a + "2", cur)
@@ -842,6 +849,7 @@ class Simulation:
                 self.vd,
                 self.wd,
                 k.scalar(self.scene.local_damping),
+                self.ap,
             ],
         )
 
@@ -979,6 +987,8 @@ class Simulation:
         self.dead[sl].zero_()
         if self.vd.shape[0]:  # (integrate rewrites them before the next forces)
             self.vd[sl].assign(v.astype(self._np))
+        if self.ap.shape[0]:
+            self.ap[sl].assign(np.broadcast_to(np.asarray(sc.gravity, dtype=self._np), (m, d)).copy())
         if self.wd.shape[0]:
             self.wd[sl].zero_()
         if self.features.spin:
