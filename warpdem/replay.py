@@ -2,6 +2,8 @@
 
     warpdem replay RUN.mcap                          # what the file holds
     warpdem replay RUN.mcap --rrd OUT.rrd [--spawn]  # convert to a rerun recording (--spawn: view it)
+    warpdem replay RUN.mcap --spawn                  # view it in a new rerun viewer (no file)
+    warpdem replay RUN.mcap --connect URL            # stream it to a running viewer/server
     warpdem replay RUN.mcap --png DIR [--zoom]       # force-chain figures like the seed's Fig. 4
     warpdem replay RUN.mcap --stats [--json]         # force-chain statistics and arch height per frame
 
@@ -9,7 +11,9 @@
 frames for every action. The arch rule (:func:`warpdem.measure.arch.find_arch`) uses the orifice
 and arch parameters stored in the recording; ``--orifice X0,Y0,D`` and ``--force-fraction`` override
 them. A missing, corrupt or foreign file is one line on stderr and exit status 2; a file cut short
-gives its readable frames and a warning.
+gives its readable frames and a warning. So does a viewer that cannot be had (no rerun-sdk, no
+``rerun`` executable on PATH, no display, nothing listening at the ``--connect`` URL): one line,
+status 2, checked before any frame is converted.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from warpdem.measure.arch import ArchParams, ArchResult, Orifice, find_arch
 from warpdem.measure.forcechain import force_chain_stats
 from warpdem.writers.base import chain_segments
 from warpdem.writers.mcap_writer import McapRun, RecordingError, RecordingWarning
+from warpdem.writers.rerun_writer import ViewerError
 
 PROG = "warpdem replay"
 
@@ -45,6 +50,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("recording", metavar="RUN.mcap", help="recording written by the MCAP recorder")
     p.add_argument("--rrd", metavar="OUT.rrd", help="write a rerun recording")
     p.add_argument("--spawn", action="store_true", help="open the rerun viewer on the converted frames")
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        help="stream the frames to a rerun viewer or server already listening (rerun+http://HOST:PORT/proxy)",
+    )
+    p.add_argument(
+        "--viewer-port", type=int, default=9876, metavar="PORT", help="--spawn: port of the new viewer (9876)"
+    )
     p.add_argument("--png", metavar="DIR", help="render force-chain figures into DIR")
     p.add_argument("--zoom", action="store_true", help="--png: show only the region around the orifice")
     p.add_argument("--dpi", type=int, default=150, help="--png: resolution (default 150)")
@@ -289,7 +302,20 @@ def _do_rrd(run: McapRun, args: argparse.Namespace, orifice: Orifice | None, par
     from warpdem.writers.options import RerunOptions
     from warpdem.writers.rerun_writer import RerunWriter
 
-    w = RerunWriter(RerunOptions(streams=run.streams, path=args.rrd, spawn=bool(args.spawn)))
+    if args.spawn and args.connect:
+        raise _Fail("give --spawn or --connect, not both")
+    try:
+        opts = RerunOptions(
+            streams=run.streams,
+            path=args.rrd,
+            spawn=bool(args.spawn),
+            connect=args.connect,
+            viewer_port=args.viewer_port,
+        )
+    except ValueError as e:
+        raise _Fail(f"--connect/--viewer-port: {e}") from None
+    keys = {"rerun": "--rrd/--spawn/--connect", "spawn": "--spawn", "connect": "--connect"}
+    w = RerunWriter(opts, keys=keys)
     meta: dict[str, Any] = {"run_id": run.run_id or None, "walls": run.scene.get("walls")}
     if orifice is not None:
         meta["orifice"] = orifice.to_dict()
@@ -308,6 +334,8 @@ def _do_rrd(run: McapRun, args: argparse.Namespace, orifice: Orifice | None, par
         w.close()
     if args.rrd:
         print(f"{n} frame(s) written to {args.rrd}", file=sys.stderr)
+    if w.viewer_url:
+        print(f"{n} frame(s) sent to the rerun viewer at {w.viewer_url}", file=sys.stderr)
     return n
 
 
@@ -459,7 +487,7 @@ def main(args: argparse.Namespace) -> int:
             if args.png:
                 _do_png(run, args, orifice, params)
                 did = True
-            if args.rrd or args.spawn:
+            if args.rrd or args.spawn or args.connect:
                 _do_rrd(run, args, orifice, params)
                 did = True
             if not did:
@@ -469,6 +497,9 @@ def main(args: argparse.Namespace) -> int:
             return 2
         except _Fail as e:
             print(f"{PROG}: {path}: {e}", file=sys.stderr)
+            return 2
+        except ViewerError as e:
+            print(f"{PROG}: {e}", file=sys.stderr)
             return 2
         except OSError as e:
             print(f"{PROG}: {path}: {e.strerror or e}", file=sys.stderr)

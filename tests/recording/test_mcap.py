@@ -382,3 +382,112 @@ def test_foxglove_channels(tmp_path: Path) -> None:
 def test_writerset_with_both_recorders_has_no_mcap_import_when_off() -> None:
     ws = make_writers()
     assert isinstance(ws, WriterSet) and len(ws) == 0 and ws.next_step is None
+
+
+def _flip(src: Path, dst: Path, positions: list[int]) -> Path:
+    data = bytearray(src.read_bytes())
+    for p in positions:
+        data[p] ^= 0xFF
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_flipped_bytes_anywhere_give_an_error_or_exact_frames(tmp_path: Path, compression: str) -> None:
+    """One byte flipped (XOR 0xFF) at ~700 places (every byte of the header record, every 9th of the
+    metadata and of the summary/footer, 100 random places in the chunks): each read is either a RecordingError of one
+    line, or frames that are the recorded ones, bit-exact, in order, from the first (a warning when
+    any are missing) -- never another exception, a wrong or partial frame, or large allocations.
+    Memory bound: 32 MB peak (tracemalloc) for a 0.2 MB file; before the length fields were capped
+    at the bytes left in the file, a flipped string length in the header allocated 1.8 GB and one
+    in the summary 4.3 GB (the uint32 it then held)."""
+    import io
+    import tracemalloc
+
+    frames = series(6, n=200)
+    p = tmp_path / "run.mcap"
+    record(p, frames, McapOptions(path=str(p), every_steps=10, chunk_size_bytes=16 << 10, compression=compression))
+    with open(p, "rb") as fh:
+        s = make_reader(io.BytesIO(fh.read())).get_summary()
+    first = s.chunk_indexes[0].chunk_start_offset
+    last = s.chunk_indexes[-1].chunk_start_offset + s.chunk_indexes[-1].chunk_length
+    size = p.stat().st_size
+    rng = np.random.default_rng(5)
+    positions = [
+        *range(0, 64),  # the header record, byte by byte (its string lengths)
+        *range(64, first + 40, 9),  # the metadata records
+        *range(last - 40, size, 9),  # the end of the data section, the summary and the footer
+        *rng.integers(first, last, 100).tolist(),  # inside the chunks
+    ]
+    outcomes = {"error": 0, "all": 0, "some": 0}
+    peak = 0
+    q = tmp_path / "bad.mcap"
+    for pos in positions:
+        _flip(p, q, [pos])
+        tracemalloc.start()
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                run = McapRun(q)
+                back = list(run.frames())
+        except RecordingError as e:
+            assert "\n" not in str(e)
+            outcomes["error"] += 1
+            continue
+        finally:
+            peak = max(peak, tracemalloc.get_traced_memory()[1])
+            tracemalloc.stop()
+        assert len(back) <= len(frames), pos
+        for a, b in zip(frames, back, strict=False):
+            assert frames_equal(a, b, EVERYTHING), pos
+        if len(back) < len(frames):
+            assert any(issubclass(w.category, RecordingWarning) for w in caught), pos
+        outcomes["all" if len(back) == len(frames) else "some"] += 1
+    assert peak < 32e6, peak
+    # all three outcomes occur: the test exercises the error, the partial and the harmless paths
+    assert min(outcomes.values()) > 0, outcomes
+
+
+def test_flipped_chunk_opcode_and_damaged_summary(tmp_path: Path) -> None:
+    """mcap skips records of unknown opcode (as its spec allows): a chunk whose opcode byte is
+    damaged would vanish and leave frames without their particles. The reader refuses unknown
+    opcodes and checks the chunk index, so it stops there with a warning. A damaged summary (CRC
+    mismatch; mcap does not check it) is not trusted: the file is read sequentially, every frame
+    comes back, with a warning."""
+    frames = series(6, n=200)
+    p = tmp_path / "run.mcap"
+    record(p, frames, McapOptions(path=str(p), every_steps=10, chunk_size_bytes=16 << 10))
+    with open(p, "rb") as fh:
+        s = make_reader(fh).get_summary()
+    c = s.chunk_indexes[2]
+    with pytest.warns(RecordingWarning, match="unknown opcode"):
+        back = list(McapRun(_flip(p, tmp_path / "op.mcap", [c.chunk_start_offset])).frames())
+    assert 1 <= len(back) < 6
+    for a, b in zip(frames, back, strict=False):
+        assert frames_equal(a, b, EVERYTHING)  # in particular: no frame lacks its particles
+    summary_start = s.chunk_indexes[-1].chunk_start_offset + s.chunk_indexes[-1].chunk_length + 200
+    with pytest.warns(RecordingWarning, match="summary section damaged"):
+        run = McapRun(_flip(p, tmp_path / "sum.mcap", [summary_start]))
+        back = list(run.frames())
+    assert not run.complete and len(back) == 6
+    assert all(frames_equal(a, b, EVERYTHING) for a, b in zip(frames, back, strict=True))
+
+
+def test_foreign_schema_on_a_warpdem_topic(tmp_path: Path) -> None:
+    """A file with warpdem metadata whose /warpdem/particles channel carries another schema
+    (JSON): no frame, a warning naming the topic, no traceback."""
+    f = tmp_path / "mixed.mcap"
+    with open(f, "wb") as fh:
+        w = RawWriter(fh)
+        w.start(profile="", library="other")
+        w.add_metadata(
+            "warpdem.recording",
+            {"format": "warpdem-mcap", "format_version": "1", "dim": "2", "dt_s": "0.001",
+             "streams": '["particles"]'},
+        )
+        sid = w.register_schema("other.Points", "jsonschema", b"{}")
+        cid = w.register_channel("/warpdem/particles", "json", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b'{"x": [1, 2]}')
+        w.finish()
+    with pytest.warns(RecordingWarning, match="/warpdem/particles has no warpdem layout schema"):
+        assert list(McapRun(f).frames()) == []

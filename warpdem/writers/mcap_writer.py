@@ -110,9 +110,13 @@ SCALARS_JSONSCHEMA = {
     "required": ["step", "time_s", "scalars"],
 }
 
-#: readers refuse records and chunks larger than this (corrupt length fields): memory stays bounded
+#: readers refuse records larger than this or than the file, and chunks claiming more than this
+#: uncompressed (corrupt length fields): memory stays bounded by the file size (and this cap)
 RECORD_SIZE_LIMIT = 1 << 30
 UNCOMPRESSED_LIMIT = 2 << 30
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: the footer record (opcode 0x02, length 20, summary_start, summary_offset_start, summary_crc)
+FOOTER = struct.Struct("<BQQQI")
 
 
 class RecordingError(Exception):
@@ -594,13 +598,16 @@ class McapRun:
             magic = fh.read(8)
         if size == 0:
             raise RecordingError("empty file")
-        if magic != b"\x89MCAP0\r\n":
+        if magic != MCAP_MAGIC:
             raise RecordingError("not an MCAP file (bad magic bytes)")
         self.size_bytes = size
+        self._limit = min(RECORD_SIZE_LIMIT, size)  # no record can be longer than the file
         self.meta: dict[str, dict[str, str]] = {}
         self.complete = False
+        self.summary_state = "none"
         self._summary_channels: dict[int, Any] = {}
         self._summary_schemas: dict[int, Any] = {}
+        self._chunk_ends: list[int] = []
         self.message_counts: dict[str, int] = {}
         self._read_summary()
         if not self.complete:
@@ -608,17 +615,56 @@ class McapRun:
         self._parse_meta()
 
     # -- opening ------------------------------------------------------------------------------
-    def _read_summary(self) -> None:
-        from mcap.reader import make_reader
+    def _summary_state(self) -> str:
+        """``"ok"`` (summary present, CRC matches or not recorded), ``"none"`` (no footer, or a
+        footer without summary) or ``"damaged"`` (footer or summary bytes do not check out).
+        mcap's reader does not check the summary CRC itself; a damaged summary is not trusted."""
+        import zlib
 
+        size = self.size_bytes
+        if size < 8 + FOOTER.size + 8:
+            return "none"
+        with open(self.path, "rb") as fh:
+            fh.seek(size - FOOTER.size - 8)
+            tail = fh.read(FOOTER.size + 8)
+            if tail[-8:] != MCAP_MAGIC:
+                return "none"  # cut short (or the closing magic damaged): read sequentially
+            opcode, length, start, _offsets, crc = FOOTER.unpack_from(tail, 0)
+            if opcode != 0x02 or length != 20:
+                return "damaged"
+            if start == 0:
+                return "none"
+            if not 8 <= start <= size - FOOTER.size - 8:
+                return "damaged"
+            if crc == 0:  # written without CRCs
+                return "ok"
+            fh.seek(start)
+            got, left = 0, size - 8 - 4 - start  # summary bytes + the footer up to its CRC field
+            while left > 0:
+                block = fh.read(min(left, 1 << 20))
+                if not block:
+                    return "damaged"
+                got = zlib.crc32(block, got)
+                left -= len(block)
+        return "ok" if got == crc else "damaged"
+
+    def _read_summary(self) -> None:
+        from mcap.reader import SeekingReader
+
+        state = self.summary_state = self._summary_state()
+        if state != "ok":
+            if state == "damaged":
+                self._warn("summary section damaged (CRC mismatch): reading the file sequentially")
+            return
         try:
-            with open(self.path, "rb") as fh:
-                r = make_reader(fh)
+            with open(self.path, "rb") as raw:
+                r = SeekingReader(_CappedReader(raw, self.size_bytes), record_size_limit=self._limit)
                 summary = r.get_summary()
                 if summary is None:
                     return
                 self._summary_channels = dict(summary.channels)
                 self._summary_schemas = dict(summary.schemas)
+                self._chunk_ends = sorted(c.chunk_start_offset + c.chunk_length for c in summary.chunk_indexes)
                 if summary.statistics is not None:
                     for cid, cnt in summary.statistics.channel_message_counts.items():
                         ch = summary.channels.get(cid)
@@ -631,15 +677,17 @@ class McapRun:
             self.meta = {}
             self._summary_channels = {}
             self._summary_schemas = {}
+            self._chunk_ends = []
             self.complete = False
 
     def _scan_front_metadata(self) -> None:
         """Metadata records of a file without summary: they precede the first chunk."""
         from mcap.records import Chunk, Message, Metadata
-        from mcap.stream_reader import StreamReader
 
-        with open(self.path, "rb") as fh:
-            sr = StreamReader(fh, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
+        with open(self.path, "rb") as raw:
+            sr = _strict_stream_reader()(
+                _CappedReader(raw, self.size_bytes), emit_chunks=True, record_size_limit=self._limit
+            )
             try:
                 for rec in sr.records:
                     if isinstance(rec, Metadata):
@@ -663,6 +711,11 @@ class McapRun:
             self.options: dict[str, Any] = json.loads(rec.get("options", "{}"))
         except (KeyError, ValueError) as e:
             raise RecordingError(f"damaged warpdem.recording metadata ({e})") from None
+        bad = [s for s in self.streams if s not in STREAM_TOPICS]
+        if self.dim not in (2, 3) or not (math.isfinite(self.dt) and self.dt > 0) or bad:
+            raise RecordingError(
+                f"damaged warpdem.recording metadata (dim {self.dim}, dt_s {self.dt!r}, streams {self.streams!r})"
+            )
         if version > FORMAT_VERSION:
             raise RecordingError(
                 f"recording format version {version} is newer than this warpdem reads ({FORMAT_VERSION})"
@@ -670,9 +723,18 @@ class McapRun:
         self.run_id = rec.get("run_id", "")
         self.versions = dict(self.meta.get("warpdem.versions", {}))
         self.units = dict(self.meta.get("warpdem.units", {}))
+        self.config: Any = None
         cfg = self.meta.get("warpdem.config", {}).get("json")
-        self.config: Any = json.loads(cfg) if cfg else None
-        self.scene: dict[str, Any] = {k: json.loads(v) for k, v in self.meta.get("warpdem.scene", {}).items()}
+        try:
+            self.config = json.loads(cfg) if cfg else None
+        except ValueError:
+            self._warn("damaged warpdem.config metadata (not JSON): config ignored")
+        self.scene: dict[str, Any] = {}
+        for k, v in self.meta.get("warpdem.scene", {}).items():
+            try:
+                self.scene[k] = json.loads(v)
+            except ValueError:
+                self._warn(f"damaged warpdem.scene metadata ({k!r} is not JSON): ignored")
         idx = self.meta.get("warpdem.index")
         self.index: list[tuple[int, float]] | None = None
         if idx is not None:
@@ -680,7 +742,7 @@ class McapRun:
                 self.index = list(zip(json.loads(idx["steps"]), json.loads(idx["times_s"]), strict=True))
             except (KeyError, ValueError):
                 self.index = None
-        if not self.complete:
+        if not self.complete and self.summary_state != "damaged":
             self._warn("file has no summary (cut short or not closed): reading the complete chunks only")
 
     def _warn(self, msg: str) -> None:
@@ -713,19 +775,30 @@ class McapRun:
         """(topic, schema, data) of the wanted messages in file order; stops at the first damage
         with a warning (what was read before stays valid)."""
         from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-        from mcap.stream_reader import StreamReader, breakup_chunk
+        from mcap.stream_reader import breakup_chunk
 
         schemas: dict[int, Any] = dict(self._summary_schemas)
         channels: dict[int, Any] = dict(self._summary_channels)
         known = self.complete and {c.topic for c in channels.values()} >= topics
+        ours = set(STREAM_TOPICS.values())
+        ends = self._chunk_ends  # from the (CRC-checked) summary; empty without one
+        k_end = 0
+        last_seq: int | None = None
 
         def handle(rec: Any) -> Iterator[tuple[str, Any, bytes]]:
+            nonlocal last_seq
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
+                if ch is not None and ch.topic in ours:
+                    # all messages of a frame share its sequence number, +1 per frame: a jump
+                    # means frames were lost in between (a damaged record skipped as unknown)
+                    if last_seq is not None and rec.sequence not in (last_seq, (last_seq + 1) & 0xFFFFFFFF):
+                        raise RecordingError(f"frame sequence jumps from {last_seq} to {rec.sequence}")
+                    last_seq = rec.sequence
                 if ch is None or ch.topic not in topics:
                     return
                 if (lo_ns is not None and rec.log_time < lo_ns) or (
@@ -734,16 +807,26 @@ class McapRun:
                     return
                 yield ch.topic, schemas.get(ch.schema_id), rec.data
 
-        with open(self.path, "rb") as fh:
-            sr = StreamReader(fh, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT, validate_crcs=True)
+        with open(self.path, "rb") as raw:
+            fh = _CappedReader(raw, self.size_bytes)
+            sr = _strict_stream_reader()(
+                fh, emit_chunks=True, record_size_limit=self._limit, validate_crcs=True
+            )
             pos = "start"
             try:
                 for rec in sr.records:
                     if isinstance(rec, Chunk):
+                        end = fh.tell()
+                        if ends:  # every chunk the index lists must come, in order
+                            if k_end >= len(ends) or ends[k_end] != end:
+                                where = ends[k_end] if k_end < len(ends) else end
+                                raise RecordingError(f"the chunk ending at byte {where} is missing (damaged)")
+                            k_end += 1
                         if known and (
                             (lo_ns is not None and rec.message_end_time < lo_ns)
                             or (hi_ns is not None and rec.message_start_time > hi_ns)
                         ):
+                            last_seq = None  # frames skipped on purpose
                             continue
                         if rec.uncompressed_size > UNCOMPRESSED_LIMIT:
                             raise RecordingError(f"chunk claims {rec.uncompressed_size} bytes uncompressed")
@@ -843,21 +926,11 @@ class McapRun:
         try:
             for topic, schema, data in self._messages(topics, lo_ns, hi_ns):
                 stream = topic_stream[topic]
-                if stream == "scalars":
-                    d = json.loads(data)
-                    step, time = int(d["step"]), float(d["time_s"])
-                    arrays: dict[str, Any] = {
-                        "scalars": {
-                            k: (float("nan") if v is None else float(v)) for k, v in d["scalars"].items()
-                        }
-                    }
-                else:
-                    if schema is None or schema.encoding != LAYOUT_ENCODING:
-                        raise RecordingError(f"{topic} has no warpdem layout schema")
-                    lay = layouts.get(schema.id)
-                    if lay is None:
-                        lay = layouts[schema.id] = json.loads(schema.data)
-                    step, time, _dim, arrays = decode_soa(lay, data)
+                try:
+                    step, time, arrays = _decode_message(stream, topic, schema, data, layouts)
+                except (ValueError, KeyError, TypeError, AttributeError, struct.error) as e:
+                    # CRC-valid bytes that still do not decode (a foreign writer on our topic)
+                    raise RecordingError(f"{topic}: {type(e).__name__}: {e}") from None
                 if step != cur_step:
                     yield from emit()
                     cur_step, cur, have = step, {"__time__": time}, set()
@@ -878,3 +951,62 @@ class McapRun:
 
 class _Damaged(Exception):
     pass
+
+
+def _strict_stream_reader() -> type:
+    """mcap's StreamReader, except that a record of unknown opcode is an error (mcap skips them, as
+    the spec allows; a warpdem file has none, so one is a damaged record header)."""
+    from mcap.stream_reader import StreamReader
+
+    class _Strict(StreamReader):
+        def _read_record(self, opcode: int, length: int) -> Any:
+            rec = super()._read_record(opcode, length)
+            if rec is None:
+                raise RecordingError(f"record of unknown opcode 0x{opcode:02x} (damaged record header)")
+            return rec
+
+    return _Strict if hasattr(StreamReader, "_read_record") else StreamReader
+
+
+class _CappedReader:
+    """A binary file whose ``read(n)`` never asks for more than the bytes left: a corrupt length
+    field inside a record (a string, a chunk's data) then costs at most the file's size, not the
+    up to 4 GiB it claims (Python allocates the requested size before reading)."""
+
+    def __init__(self, fh: Any, size: int) -> None:
+        self._fh = fh
+        self._size = size
+
+    def read(self, n: int | None = -1) -> bytes:
+        left = max(0, self._size - self._fh.tell())
+        return self._fh.read(left if n is None or n < 0 or n > left else n)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._fh.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._fh.tell()
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+
+def _decode_message(
+    stream: str, topic: str, schema: Any, data: bytes, layouts: dict[int, dict[str, Any]]
+) -> tuple[int, float, dict[str, Any]]:
+    """``(step, time, arrays)`` of one message; ``arrays`` holds ``scalars`` (a dict) for the
+    scalars stream. ``layouts`` caches the parsed layout of each schema id."""
+    if stream == "scalars":
+        d = json.loads(data)
+        values = {str(k): (float("nan") if v is None else float(v)) for k, v in d["scalars"].items()}
+        return int(d["step"]), float(d["time_s"]), {"scalars": values}
+    if schema is None or schema.encoding != LAYOUT_ENCODING:
+        raise RecordingError(f"{topic} has no warpdem layout schema")
+    lay = layouts.get(schema.id)
+    if lay is None:
+        lay = layouts[schema.id] = json.loads(schema.data)
+    step, time, _dim, arrays = decode_soa(lay, data)
+    return step, time, arrays

@@ -16,7 +16,10 @@ Common fields (SI units):
     path                  output file (``None``: ``<run_dir>/recording.mcap`` / ``recording.rrd``)
 MCAP only: ``compression`` (``"zstd"``, ``"lz4"``, ``"none"``), ``chunk_size_bytes`` (a file cut short
 loses at most the last chunk), ``foxglove`` (also write Foxglove-viewable channels).
-rerun only: ``spawn`` (open a viewer, when one is installed, besides writing ``path``).
+rerun only: ``spawn`` (start a local rerun viewer, listening on ``viewer_port``, and stream to it
+besides writing ``path``), ``connect`` (stream to a viewer or gRPC server already listening at this
+URL, ``rerun+http://HOST:PORT/proxy``, instead of spawning one). The config file has ``spawn``;
+``connect`` and ``viewer_port`` are set by ``warpdem replay`` and from Python.
 """
 
 from __future__ import annotations
@@ -197,13 +200,41 @@ class McapOptions(_CommonOptions):
             raise ValueError(f"foxglove must be true or false, got {self.foxglove!r}")
 
 
+DEFAULT_VIEWER_PORT = 9876  # rerun's own default
+VIEWER_URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+
 @dataclass(frozen=True)
 class RerunOptions(_CommonOptions):
     """Options of the rerun recorder (``[output.rerun]``)."""
 
     spawn: bool = False
+    connect: str | None = None
+    viewer_port: int = DEFAULT_VIEWER_PORT
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if not isinstance(self.spawn, bool):
             raise ValueError(f"spawn must be true or false, got {self.spawn!r}")
+        if self.connect is not None:
+            from urllib.parse import urlsplit
+
+            u = urlsplit(self.connect) if isinstance(self.connect, str) else None
+            try:
+                ok = u is not None and u.scheme in VIEWER_URL_SCHEMES and bool(u.hostname) and u.port is not None
+            except ValueError:  # port not a number or out of range
+                ok = False
+            if not ok:
+                raise ValueError(
+                    f"connect must be a rerun gRPC URL like rerun+http://127.0.0.1:9876/proxy "
+                    f"(scheme {' / '.join(VIEWER_URL_SCHEMES)}, host and port), got {self.connect!r}"
+                )
+            if self.spawn:
+                raise ValueError(f"give spawn or connect, not both (got connect={self.connect!r})")
+        if not (_is_int(self.viewer_port) and 1 <= self.viewer_port <= 65535):
+            raise ValueError(f"viewer_port must be an integer in 1..65535, got {self.viewer_port!r}")
+
+    @property
+    def live(self) -> bool:
+        """Whether frames also go to a viewer (spawned or connected to)."""
+        return self.spawn or self.connect is not None

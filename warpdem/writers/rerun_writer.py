@@ -18,12 +18,24 @@ One :class:`rerun.RecordingStream` per writer (never rerun's global stream), wit
 2D runs are logged in the z = 0 plane with the 3D archetypes: rerun's 2D view draws y downwards
 (rerun issue #1387), so the 3D view (looking along -z) is the one that shows a hopper upright.
 ``rerun`` is imported only inside this module's functions.
+
+Live view (``spawn`` / ``connect``): the stream is teed into the ``.rrd`` file (when there is one)
+and a ``rerun.GrpcSink``. ``spawn`` finds the ``rerun`` executable on PATH, starts it with
+``rerun.spawn(port=viewer_port, connect=False, ...)`` and streams to
+``rerun+http://127.0.0.1:<viewer_port>/proxy``; ``connect`` streams to a viewer or server already
+listening at the URL (e.g. one started with ``rerun`` or ``rerun --serve-grpc`` on another
+machine). Both are checked before the first frame: no rerun-sdk, no executable, no display or
+nothing listening is a :class:`ViewerError` (a :class:`warpdem.config.ConfigError`: one line from
+``warpdem run`` and ``warpdem replay``, exit status 2), never a traceback or a silent hang.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import socket
+import sys
+import time
 import uuid
 import warnings
 from collections.abc import Mapping
@@ -32,12 +44,52 @@ from typing import Any
 
 import numpy as np
 
+from warpdem.config import ConfigError
 from warpdem.frame import Frame
 from warpdem.writers.base import ScheduledWriter, chain_segments, ramp_colors, speed_colors, thin_frame
 from warpdem.writers.options import RerunOptions
 
 SCALAR_FLUSH_ROWS = 1000
 LINE_RADIUS_PER_MEAN_FORCE = 0.25  # line radius / mean particle radius at fn = mean fn
+VIEWER_EXECUTABLE = "rerun"
+LISTEN_TIMEOUT_S = 5.0  # how long a spawned viewer / the connect URL may take to accept a connection
+FLUSH_TIMEOUT_S = 60.0  # at close: how long to wait for a viewer to take the buffered frames
+#: the option names used in messages; ``warpdem replay`` passes its flags instead
+CONFIG_KEYS = {"rerun": "output.rerun", "spawn": "output.rerun.spawn", "connect": "output.rerun.connect"}
+
+
+class ViewerError(ConfigError):
+    """A rerun recording or live view that cannot be had here (no rerun-sdk, no viewer executable,
+    no display, nothing listening at the URL). The message names the option and what to do."""
+
+    def __init__(self, key: str, problem: str) -> None:
+        super().__init__(problem, source=key)
+
+
+def _listening(host: str, port: int, timeout_s: float) -> bool:
+    """Whether something accepts TCP connections at host:port within ``timeout_s`` [s]."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host, port), timeout=max(0.1, min(1.0, timeout_s))):
+                return True
+        except OSError:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.1)
+
+
+def _url_host_port(url: str) -> tuple[str, int]:
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url)
+    return u.hostname or "127.0.0.1", int(u.port or 9876)
+
+
+def _no_display() -> bool:
+    return sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("WAYLAND_SOCKET")
+    )
 
 
 def _to3(x: np.ndarray) -> np.ndarray:
@@ -52,9 +104,11 @@ def _to3(x: np.ndarray) -> np.ndarray:
 class RerunWriter(ScheduledWriter):
     """Records frames into a rerun ``.rrd`` file (see the module docstring for the entities)."""
 
-    def __init__(self, options: RerunOptions | None = None) -> None:
+    def __init__(self, options: RerunOptions | None = None, keys: Mapping[str, str] | None = None) -> None:
         super().__init__(options or RerunOptions())
         self.options: RerunOptions
+        self.keys = {**CONFIG_KEYS, **(keys or {})}  # option names for error messages
+        self.viewer_url: str | None = None
         streams = self.options.streams
         f: set[str] = set()
         if "particles" in streams:
@@ -70,34 +124,84 @@ class RerunWriter(ScheduledWriter):
         self._rows = 0
 
     def _open(self, meta: Mapping[str, Any], dt: float, dim: int) -> None:
-        import rerun as rr
+        try:
+            import rerun as rr
+        except ImportError:
+            raise ViewerError(
+                self.keys["rerun"], "the rerun-sdk package is not installed (pip install rerun-sdk)"
+            ) from None
 
         opts = self.options
         run_id = str(meta.get("run_id") or uuid.uuid4())
-        self.rec = rr.RecordingStream("warpdem", recording_id=run_id)
-        if hasattr(self.rec, "set_log_time_enabled"):
-            self.rec.set_log_time_enabled(False)
+        rec = rr.RecordingStream("warpdem", recording_id=run_id)
+        if hasattr(rec, "set_log_time_enabled"):
+            rec.set_log_time_enabled(False)
         sinks: list[Any] = []
-        if opts.path is not None or not opts.spawn or meta.get("run_dir"):
-            default = Path(meta.get("run_dir") or ".") / "recording.rrd"
-            path = Path(opts.path) if opts.path is not None else default
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self.path = path
-            sinks.append(rr.FileSink(os.fspath(path)))
-        if opts.spawn:
-            if shutil.which("rerun") is None:
-                warnings.warn("output.rerun.spawn: no rerun viewer on PATH; not shown live", stacklevel=3)
-            else:
-                try:
-                    self.rec.spawn(connect=False)
-                    sinks.append(rr.GrpcSink())
-                except Exception as e:  # noqa: BLE001 - a viewer is a convenience, never fatal
-                    warnings.warn(f"output.rerun.spawn: could not start the viewer ({e})", stacklevel=3)
-        if not sinks:
-            raise RuntimeError("rerun writer: no viewer could be started and no output path was given")
-        self.rec.set_sinks(*sinks)
+        try:
+            if opts.live:  # the viewer first: a failure leaves no empty .rrd behind
+                sinks.append(self._viewer_sink(rr, rec))
+            if opts.path is not None or not opts.live or meta.get("run_dir"):
+                default = Path(meta.get("run_dir") or ".") / "recording.rrd"
+                path = Path(opts.path) if opts.path is not None else default
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self.path = path
+                sinks.insert(0, rr.FileSink(os.fspath(path)))
+            rec.set_sinks(*sinks)
+        except BaseException:
+            rec.disconnect()
+            raise
+        self.rec = rec
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
         self._log_scene(meta, dim)
+
+    def _viewer_sink(self, rr: Any, rec: Any) -> Any:
+        """The gRPC sink of the live view, after checking that a viewer listens there."""
+        opts = self.options
+        if opts.connect is not None:
+            host, port = _url_host_port(opts.connect)
+            if not _listening(host, port, LISTEN_TIMEOUT_S):
+                raise ViewerError(
+                    self.keys["connect"],
+                    f"nothing accepts connections at {opts.connect} (start a viewer there with "
+                    f"`rerun --port {port}`, or a server with `rerun --serve-grpc --port {port}`)",
+                )
+            self.viewer_url = opts.connect
+            return rr.GrpcSink(opts.connect)
+        key = self.keys["spawn"]
+        exe = shutil.which(VIEWER_EXECUTABLE)
+        if exe is None:
+            raise ViewerError(
+                key,
+                f"no `{VIEWER_EXECUTABLE}` viewer executable on PATH (it comes with `pip install "
+                "rerun-sdk`); record to a .rrd file and open it with `rerun FILE.rrd` where a viewer is",
+            )
+        if _no_display():
+            raise ViewerError(
+                key,
+                "no display here (DISPLAY and WAYLAND_DISPLAY unset): a viewer cannot open a window; record "
+                "to a .rrd file, or stream to a viewer elsewhere with a connect URL",
+            )
+        port = opts.viewer_port
+        try:
+            rr.spawn(
+                port=port,
+                connect=False,
+                hide_welcome_screen=True,
+                executable_path=exe,
+                recording=rec,
+            )
+        except Exception as e:  # noqa: BLE001 - rerun raises RuntimeError with a long help text
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ViewerError(key, f"could not start the rerun viewer {exe}: {first}") from None
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        if not _listening("127.0.0.1", port, LISTEN_TIMEOUT_S):
+            raise ViewerError(
+                key,
+                f"the rerun viewer {exe} did not listen on port {port} within {LISTEN_TIMEOUT_S:g} s "
+                "(see its messages above)",
+            )
+        self.viewer_url = url
+        return rr.GrpcSink(url)
 
     def _log_scene(self, meta: Mapping[str, Any], dim: int) -> None:
         import rerun as rr
@@ -215,7 +319,15 @@ class RerunWriter(ScheduledWriter):
             return
         try:
             self._flush_scalars()
-            self.rec.flush()
+            try:
+                self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            except RuntimeError as e:  # the viewer went away: the file sink is unaffected
+                if self.viewer_url is None:
+                    raise
+                first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                warnings.warn(
+                    f"rerun viewer at {self.viewer_url} stopped taking frames ({first})", RuntimeWarning, stacklevel=3
+                )
         finally:
             try:
                 self.rec.disconnect()
