@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from warpdem.engine import LinearContact, Scene, Simulation
+from warpdem.engine import Gauge, LinearContact, Scene, Simulation
 from warpdem.walls import Domain, Plane, Segment
 
 EPS64 = float(np.finfo(np.float64).eps)
@@ -142,3 +142,50 @@ __all__ = [
     "state",
     "unclipped_impact",
 ]
+
+
+# ----------------------------------------------------------------------------- small silo
+def silo_2d(
+    contact: LinearContact,
+    *,
+    nx: int = 10,
+    ny: int = 6,
+    r: float = 1.0e-3,
+    spacing: float = 2.2,
+    y0: float = 2.0,
+    half_width: float = 12.0,
+    slot_half: float = 2.5,
+    height: float = 0.05,
+    jitter: float = 0.05,
+    seed: int = 3,
+    gate_open_at: float = 2.0e-3,
+):
+    """A small 2D silo: nx x ny discs of radius r (lattice spacing ``spacing`` r from height
+    ``y0`` r, jittered by
+    ``jitter`` r) above a floor of two Segments with a slot of half-width ``slot_half`` r under
+    a gate that opens at ``gate_open_at`` [s], side walls ``half_width`` r from the axis and
+    ``height`` [m] tall; the grains start falling at 0.3 m/s (+ 0.05 m/s noise); a gauge 2 r
+    under the slot. Returns (scene, positions, velocities, gauge) [SI]."""
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    pos = np.stack([(i.ravel() - (nx - 1) / 2) * spacing * r, y0 * r + j.ravel() * spacing * r], 1)
+    rng = np.random.default_rng(seed)
+    pos += rng.uniform(-jitter * r, jitter * r, pos.shape)
+    half, slot = half_width * r, slot_half * r
+    walls = (
+        Segment([-half, 0.0], [-slot, 0.0], name="floor"),
+        Segment([slot, 0.0], [half, 0.0], name="floor"),
+        Segment([-slot, 0.0], [slot, 0.0], name="gate", open_at=gate_open_at),
+        Segment([-half, 0.0], [-half, height], name="side"),
+        Segment([half, 0.0], [half, height], name="side"),
+    )
+    scene = Scene(
+        dim=2,
+        radius=np.full(len(pos), r),
+        density=2500.0,
+        contact=contact,
+        domain=Domain(lo=[-half - 4 * r, -6 * r], hi=[half + 4 * r, height + 0.01], periodic=(False, False)),
+        walls=walls,
+    )
+    vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
+    gauge = Gauge(axis=1, level=-2 * r, lo=(-slot, 0.0), hi=(slot, 0.0))
+    return scene, pos, vel, gauge

@@ -19,36 +19,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.verification.helpers import silo_2d
 from tests.verification.test_restart import _assert_same, _state
 from warpdem.engine import Gauge, LinearContact, Scene, Simulation
-from warpdem.walls import Domain, HoledPlane, Segment
+from warpdem.walls import Domain, HoledPlane
 
 R = 1.0e-3
 
 
 def _silo_2d(device: str, **kw) -> Simulation:
-    nx, ny = 30, 20
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
-    rng = np.random.default_rng(5)
-    pos = np.stack([(i.ravel() - (nx - 1) / 2) * 2.05 * R, 1.5 * R + j.ravel() * 2.05 * R], 1)
-    pos += rng.uniform(-0.02 * R, 0.02 * R, pos.shape)
-    half, slot = 32 * R, 4.0 * R
-    walls = (
-        Segment([-half, 0.0], [-slot, 0.0], name="floor"),
-        Segment([slot, 0.0], [half, 0.0], name="floor"),
-        Segment([-slot, 0.0], [slot, 0.0], name="gate", open_at=2.0e-3),
-        Segment([-half, 0.0], [-half, 0.08], name="side"),
-        Segment([half, 0.0], [half, 0.08], name="side"),
-    )
     law = LinearContact(
         kn=4e5, kt=4e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.5, rolling_friction=0.05
     )
-    scene = Scene(
-        dim=2, radius=np.full(len(pos), R), density=2500.0, contact=law, walls=walls,
-        domain=Domain(lo=[-half - 4 * R, -6 * R], hi=[half + 4 * R, 0.08], periodic=(False, False)),
+    scene, pos, vel, gauge = silo_2d(
+        law, nx=30, ny=20, spacing=2.05, y0=1.5, half_width=32.0, slot_half=4.0, height=0.08, jitter=0.02, seed=5
     )
-    vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
-    gauge = Gauge(axis=1, level=-2 * R, lo=(-slot, 0.0), hi=(slot, 0.0))
     return Simulation(scene, pos, vel, device=device, dt=1e-5, gauge=gauge, **kw)
 
 

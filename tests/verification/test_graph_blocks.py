@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from warpdem.engine import Gauge, LinearContact, Scene, Simulation
-from warpdem.walls import Domain, Segment
+from tests.verification.helpers import silo_2d
+from warpdem.engine import LinearContact, Simulation
 
 R = 1.0e-3
 DT = 1.0e-5
@@ -22,29 +22,8 @@ DT = 1.0e-5
 
 def _silo(device: str, graphs: bool, block: int) -> Simulation:
     """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms."""
-    nx, ny = 10, 6
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
-    pos = np.stack([(i.ravel() - (nx - 1) / 2) * 2.2 * R, 2.0 * R + j.ravel() * 2.2 * R], 1)
-    rng = np.random.default_rng(3)
-    pos += rng.uniform(-0.05 * R, 0.05 * R, pos.shape)
-    half, slot = 12 * R, 2.5 * R
-    walls = (
-        Segment([-half, 0.0], [-slot, 0.0], name="floor"),
-        Segment([slot, 0.0], [half, 0.0], name="floor"),
-        Segment([-slot, 0.0], [slot, 0.0], name="gate", open_at=2.0e-3),
-        Segment([-half, 0.0], [-half, 0.05], name="side"),
-        Segment([half, 0.0], [half, 0.05], name="side"),
-    )
-    scene = Scene(
-        dim=2,
-        radius=np.full(len(pos), R),
-        density=2500.0,
-        contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4),
-        domain=Domain(lo=[-half - 4 * R, -6 * R], hi=[half + 4 * R, 0.06], periodic=(False, False)),
-        walls=walls,
-    )
-    vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
-    gauge = Gauge(axis=1, level=-2 * R, lo=(-slot, 0.0), hi=(slot, 0.0))
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    scene, pos, vel, gauge = silo_2d(law)
     return Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block)
 
 

@@ -20,10 +20,11 @@ import os
 import numpy as np
 import pytest
 
+from tests.verification.helpers import silo_2d
 from warpdem.engine import Gauge, LinearContact, Scene, Simulation
 from warpdem.engine import checkpoint as ckpt
 from warpdem.engine.scene import HertzContact
-from warpdem.walls import Domain, Motion, Plane, Segment
+from warpdem.walls import Domain, Motion, Plane
 
 R = 1.0e-3
 DT = 1.0e-5
@@ -31,33 +32,10 @@ T_END = 3000  # steps: the gate opens at step 200, grains cross the gauge from ~
 
 
 def _silo_scene(friction: float = 0.4) -> tuple[Scene, np.ndarray, np.ndarray, Gauge]:
-    nx, ny = 10, 6
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
-    pos = np.stack([(i.ravel() - (nx - 1) / 2) * 2.2 * R, 2.0 * R + j.ravel() * 2.2 * R], 1)
-    rng = np.random.default_rng(3)
-    pos += rng.uniform(-0.05 * R, 0.05 * R, pos.shape)
-    half, slot = 12 * R, 2.5 * R
-    walls = (
-        Segment([-half, 0.0], [-slot, 0.0], name="floor"),
-        Segment([slot, 0.0], [half, 0.0], name="floor"),
-        Segment([-slot, 0.0], [slot, 0.0], name="gate", open_at=2.0e-3),
-        Segment([-half, 0.0], [-half, 0.05], name="side"),
-        Segment([half, 0.0], [half, 0.05], name="side"),
-    )
     law = LinearContact(
         kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=friction, rolling_friction=0.05
     )
-    scene = Scene(
-        dim=2,
-        radius=np.full(len(pos), R),
-        density=2500.0,
-        contact=law,
-        domain=Domain(lo=[-half - 4 * R, -6 * R], hi=[half + 4 * R, 0.06], periodic=(False, False)),
-        walls=walls,
-    )
-    vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
-    gauge = Gauge(axis=1, level=-2 * R, lo=(-slot, 0.0), hi=(slot, 0.0))
-    return scene, pos, vel, gauge
+    return silo_2d(law)
 
 
 def _silo(device: str, **kw) -> Simulation:
