@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 def profile(dim: int, n: int, device: str, steps: int, rebuild_every: int, output_every: int, precision: str) -> dict:
     import warp as wp
 
-    from warpdem.bench import build
+    from warpdem.bench import build, step_loop
 
     sim = build(dim, n, device, precision)
     sim.advance(50, store=True)
@@ -31,16 +31,7 @@ def profile(dim: int, n: int, device: str, steps: int, rebuild_every: int, outpu
     wp.synchronize_device(device)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     t0 = time.perf_counter()
-    done = 0
-    while done < steps:
-        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
-        store = (done + block) % output_every == 0
-        sim.advance(block, store=store)
-        if store:
-            sim.diagnostics()
-        done += block
-        if rebuild_every > 0:
-            sim._flags.fill_(1)
+    step_loop(sim, steps, rebuild_every, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     results = wp.timing_end()

@@ -130,6 +130,21 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 28, repeats: int = 5) -> floa
     return 2 * n * 4 / best
 
 
+def step_loop(sim, steps: int, rebuild_every: int, output_every: int) -> None:
+    """The benchmark's schedule: ``steps`` steps, a neighbour rebuild forced every
+    ``rebuild_every`` steps (0: only when needed), diagnostics stored every ``output_every``."""
+    done = 0
+    while done < steps:
+        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
+        store = (done + block) % output_every == 0
+        sim.advance(block, store=store)
+        if store:
+            sim.diagnostics()
+        done += block
+        if rebuild_every > 0:
+            sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
+
+
 def bench_one(
     dim: int,
     n: int,
@@ -152,16 +167,7 @@ def bench_one(
     contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
     r0 = sim.rebuild_count
     t0 = time.perf_counter()
-    done = 0
-    while done < steps:
-        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
-        store = (done + block) % output_every == 0
-        sim.advance(block, store=store)
-        if store:
-            sim.diagnostics()
-        done += block
-        if rebuild_every > 0:
-            sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
+    step_loop(sim, steps, rebuild_every, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     return {
