@@ -491,3 +491,22 @@ def test_foreign_schema_on_a_warpdem_topic(tmp_path: Path) -> None:
         w.finish()
     with pytest.warns(RecordingWarning, match="/warpdem/particles has no warpdem layout schema"):
         assert list(McapRun(f).frames()) == []
+
+
+def test_missing_packages_are_config_errors_before_any_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No mcap, or no zstandard for the default compression (the GPU machine without the staged
+    packages): one ConfigError line naming the key, no file left, and closing stays quiet."""
+    from warpdem.config import ConfigError
+
+    p = tmp_path / "z.mcap"
+    monkeypatch.setitem(sys.modules, "zstandard", None)  # `import zstandard` raises ImportError
+    ws = make_writers(mcap=McapOptions(path=str(p), every_steps=1))
+    with pytest.raises(ConfigError) as e:
+        ws.open({}, 1e-3, 2)  # WriterSet.open closes the writers after the failure
+    assert str(e.value).startswith("output.mcap: compression = 'zstd': needs the zstandard package")
+    assert not p.exists()
+    record(p, [packing_frame(30)], McapOptions(path=str(p), every_steps=1, compression="none"))
+    assert len(list(McapRun(p).frames())) == 1  # "none" needs neither
+    monkeypatch.setitem(sys.modules, "mcap.writer", None)
+    with pytest.raises(ConfigError, match=r"^output\.mcap: the mcap package is not installed"):
+        make_writers(mcap=McapOptions(path=str(tmp_path / "m.mcap"))).open({}, 1e-3, 2)

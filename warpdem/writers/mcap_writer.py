@@ -300,10 +300,26 @@ class McapWriter(ScheduledWriter):
 
     # -- open ---------------------------------------------------------------------------------
     def _open(self, meta: Mapping[str, Any], dt: float, dim: int) -> None:
-        from mcap.writer import CompressionType
-        from mcap.writer import Writer as _McapWriter
+        from warpdem.config import ConfigError
 
         opts = self.options
+        try:
+            from mcap.writer import CompressionType
+            from mcap.writer import Writer as _McapWriter
+        except ImportError:
+            raise ConfigError("the mcap package is not installed (pip install mcap)", source="output.mcap") from None
+        need = {"zstd": ("zstandard", "zstandard"), "lz4": ("lz4.frame", "lz4")}.get(opts.compression)
+        if need is not None:  # checked before the file exists: mcap would fail later, less clearly
+            try:
+                __import__(need[0])
+            except ImportError:
+                raise ConfigError(
+                    f"needs the {need[1]} package (pip install {need[1]}), or choose another compression",
+                    source="output.mcap",
+                    key="compression",
+                    value=opts.compression,
+                    allowed=", ".join(f'"{c}"' for c in ("zstd", "lz4", "none")),
+                ) from None
         if opts.path is not None:
             path = Path(opts.path)
         else:
@@ -329,6 +345,8 @@ class McapWriter(ScheduledWriter):
                 self._fox = _FoxgloveChannels.create(self._w)
         except BaseException:
             self._fh.close()
+            self._fh = None  # _close (from the caller's cleanup) must not flush it again
+            self._w = None
             raise
 
     def _write_metadata(self, meta: Mapping[str, Any], dt: float, dim: int) -> None:
