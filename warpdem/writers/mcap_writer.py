@@ -23,7 +23,11 @@ frames) is written at close.
 
 A file cut short (crash, kill) has no summary; :class:`McapRun` then reads it sequentially with a
 tolerant loop over :class:`mcap.stream_reader.StreamReader` records and returns every frame of the
-complete chunks, with a warning. ``mcap`` is imported only inside this module's functions.
+complete chunks, with a warning. Damage anywhere (flipped bytes) gives a :class:`RecordingError` or
+the frames before it with a warning: the summary CRC, chunk CRCs, the chunk index, unknown opcodes
+(which mcap would skip silently) and the frame sequence numbers are checked, and every read is
+capped at the bytes left in the file, so memory stays below the file size. ``mcap`` is imported
+only inside this module's functions.
 """
 
 from __future__ import annotations
