@@ -32,12 +32,15 @@ only inside this module's functions.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
+import signal
 import struct
 import sys
+import threading
 import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -415,6 +418,10 @@ class McapWriter(ScheduledWriter):
 
     # -- write --------------------------------------------------------------------------------
     def _write(self, frame: Frame) -> None:
+        with _signals_held():  # a frame is written whole or not at all
+            self._write_frame(frame)
+
+    def _write_frame(self, frame: Frame) -> None:
         if frame.dim != self.dim:
             raise ValueError(f"frame is {frame.dim}D, the recording {self.dim}D")
         fr = thin_frame(frame, self.options)
@@ -471,6 +478,31 @@ class McapWriter(ScheduledWriter):
                 finally:
                     self._fh.close()
                     self._fh = None
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT/SIGTERM while a frame is written and deliver them after it: a
+    KeyboardInterrupt raised inside the mcap writer can leave a chunk half written that the
+    summary written by ``close`` then indexes (a damaged file). Main thread only (elsewhere
+    Python delivers no signals)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[tuple[int, Any]] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, frame: held.append((signum, frame))) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        for signum, frame in held:
+            h = old[signum]
+            if callable(h):
+                h(signum, frame)  # e.g. Python's default SIGINT handler: KeyboardInterrupt now
+            elif h == signal.SIG_DFL:
+                signal.raise_signal(signum)
 
 
 class _FoxgloveChannels:
