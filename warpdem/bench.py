@@ -112,6 +112,20 @@ def min_bytes_per_particle_step(dim: int, precision: str, contacts_per_particle:
     return per_particle + contacts_per_particle * (4 + 2 * dim * s)
 
 
+def device_bytes(sim) -> int:
+    """Bytes of every Warp array the simulation holds (particles, both list buffers, stores)."""
+    import warp as wp
+
+    seen, total = set(), 0
+    for a in vars(sim).values():
+        arrs = a.values() if isinstance(a, dict) else [a]
+        for b in arrs:
+            if isinstance(b, wp.array) and b.ptr is not None and b.ptr not in seen:
+                seen.add(b.ptr)
+                total += b.capacity
+    return total
+
+
 def copy_bandwidth(device: str, nbytes: int = 1 << 28, repeats: int = 5) -> float:
     """Device-to-device copy bandwidth [bytes/s] (bytes read + written), best of ``repeats``."""
     import warp as wp
@@ -179,6 +193,7 @@ def bench_one(
         "wall_s": wall,
         "particle_steps_per_s": sim.n * steps / wall,
         "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts),
+        "memory_bytes_per_particle": device_bytes(sim) / max(sim.n, 1),
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
         "rebuilds": sim.rebuild_count - r0,
@@ -232,7 +247,7 @@ def run(a: argparse.Namespace) -> int:
     print(f"copy bandwidth on {a.device}: {bw / 1e9:.1f} GB/s (read + write)")
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
-        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8}"
+        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8}"
     )
     for dim in a.dim:
         for n in a.n:
@@ -257,7 +272,7 @@ def run(a: argparse.Namespace) -> int:
                 f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
                 f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
                 f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
-                f"{row['bound_fraction']:>8.1%}",
+                f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f}",
                 flush=True,
             )
     if a.json:

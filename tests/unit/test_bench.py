@@ -28,3 +28,5 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
         assert key in row, key
     assert row["dim"] == dim and row["steps"] == 20
     assert 0.0 < row["bound_fraction"] < 1.0  # a step cannot beat the copy bandwidth bound
+    # the state alone (x, v, radius, 1/m in float32, id: 4 (2 d + 2) + 4 bytes) is a lower bound
+    assert row["memory_bytes_per_particle"] >= 4 * (2 * dim + 2) + 4
