@@ -11,7 +11,7 @@ centre, the force then points the other way); the run only warns about the overl
 
 Overlaps at creation. The engine relaxes them: the elastic energy of the overlap turns into
 kinetic energy (the books close), a RuntimeWarning names the overlap; it never blows up silently.
-Coincident centres (no contact normal) are a known gap: the pair is skipped (no force, no warning).
+Coincident centres (no contact normal) are refused at creation and in add_particles.
 """
 
 from __future__ import annotations
@@ -168,12 +168,9 @@ def test_overlapping_creation_relaxes_with_the_books_closed(device, overlap):
     assert abs(v[0, 0] + v[1, 0]) <= 1e-12 * abs(v[1, 0])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="engine gap: a pair at distance 0 has no normal and is skipped (no force, "
-    "no overlap in the diagnostics, no warning); it should be refused or pushed apart",
-)
 def test_coincident_centres_are_refused_or_pushed_apart(device):
+    """A pair at distance 0 has no contact normal: the engine refuses it at creation (and in
+    add_particles) with an error naming both ids."""
     sc = Scene(
         dim=2,
         radius=np.full(2, R),
@@ -182,11 +179,23 @@ def test_coincident_centres_are_refused_or_pushed_apart(device):
         domain=Domain([-1.0, -1.0], [1.0, 1.0]),
         gravity=np.zeros(2),
     )
-    try:
-        sim = Simulation(sc, [[0.0, 0.0], [0.0, 0.0]], device=device, precision="float64")
-    except (ValueError, SimulationError):
-        return  # refused: fine
-    d = sim.diagnostics()
-    sim.advance(1000, store=True)
-    x = sim.positions()
-    assert d["max_overlap_over_d"] > 0.9 or np.linalg.norm(x[0] - x[1]) > 0.0
+    with pytest.raises(ValueError, match="particles 0 and 1 have the same centre"):
+        Simulation(sc, [[0.0, 0.0], [0.0, 0.0]], device=device, precision="float64")
+    # float32: centres distinct in float64 but equal once rounded are refused as well
+    with pytest.raises(ValueError, match="same centre"):
+        Simulation(sc, [[1000.0, 0.0], [1000.0 + 1e-6, 0.0]], device=device, precision="float32")
+    # add_particles: a free row (the third grain flies out of the domain), then a grain put
+    # on top of a live one is refused
+    sc3 = Scene(
+        dim=2,
+        radius=np.full(3, R),
+        density=RHO,
+        contact=LinearContact(kn=1e5, damping_ratio=0.1),
+        domain=Domain([-1.0, -1.0], [1.0, 1.0]),
+        gravity=np.zeros(2),
+    )
+    sim = Simulation(sc3, [[0.0, 0.0], [0.5, 0.0], [0.99, 0.0]], [[0, 0], [0, 0], [2.0, 0.0]], device=device)
+    while sim.n == 3:
+        sim.advance(200)
+    with pytest.raises(SimulationError, match="same centre"):
+        sim.add_particles(np.array([[0.5, 0.0]]), np.array([R]), np.array([7]))

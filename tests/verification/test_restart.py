@@ -174,7 +174,7 @@ def test_hertz_3d_periodic_moving_wall_injection(device, tmp_path):
     g = np.stack(np.meshgrid(np.arange(3), np.arange(3), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
     pos = (g + 0.5) * 1.99 * r + rng.uniform(-0.02 * r, 0.02 * r, (n, 3))  # overlapping: contacts at once
     box = 3 * 1.99 * r
-    far = np.column_stack([np.full(4, 0.5 * box), np.full(4, 0.5 * box), np.full(4, 0.5)])  # above the domain
+    far = np.column_stack([np.full(4, 0.5 * box), np.full(4, 0.5 * box), 0.5 + 0.01 * np.arange(4)])  # above it
     x0 = np.vstack([pos, far])
     v0 = np.vstack([rng.normal(0.0, 0.3, (n, 3)), np.zeros((4, 3))])
     w0 = rng.normal(0.0, 300.0, (n + 4, 3))

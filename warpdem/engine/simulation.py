@@ -68,6 +68,23 @@ class Gauge:
                 raise ValueError("Gauge.radius needs Gauge.center")
 
 
+def _refuse_coincident(x: np.ndarray, ids, what: str, exc: type[Exception] = SceneError) -> None:
+    """Refuse particles whose centres coincide exactly in the run precision: their contact
+    has no normal, so the force pass could only skip it (no force, no overlap seen)."""
+    if x.shape[0] < 2:
+        return
+    order = np.lexsort(x.T[::-1])
+    xs = x[order]
+    same = np.flatnonzero(np.all(xs[1:] == xs[:-1], axis=1))
+    if same.size:
+        a, b = order[same[0]], order[same[0] + 1]
+        ida, idb = (a, b) if ids is None else (np.asarray(ids).reshape(-1)[a], np.asarray(ids).reshape(-1)[b])
+        raise exc(
+            f"{what}: particles {int(ida)} and {int(idb)} have the same centre {xs[same[0]].tolist()} "
+            f"({same.size} coincident pair(s)); a contact needs distinct centres"
+        )
+
+
 def _np_scalar(precision: str):
     return np.float64 if precision == "float64" else np.float32
 
@@ -131,6 +148,7 @@ class Simulation:
         x0 = np.asarray(positions, dtype=np.float64).reshape(n, d) if n else np.zeros((0, d))
         if not np.all(np.isfinite(x0)):
             raise SceneError("positions must be finite")
+        _refuse_coincident(x0.astype(_np_scalar(precision)), ids, "positions")
         self.features = Features.of(scene, precision, gauge=gauge is not None, track_energy=track_energy)
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -974,6 +992,13 @@ class Simulation:
             raise SimulationError(f"cannot add {m} particles: {n} live, capacity {self.x.shape[0]}")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(r > 0)):
             raise SimulationError("added particles need finite positions/velocities and positive radii")
+        live = self.x.numpy()[:n].astype(self._np)
+        _refuse_coincident(
+            np.concatenate([live, x.astype(self._np)]),
+            np.concatenate([self.pid.numpy()[:n], pid]),
+            "added particles",
+            SimulationError,
+        )
         sc = self.scene
         mass = sc.density * np.pi * r**2 * sc.thickness if d == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
         sl = slice(n, n + m)
