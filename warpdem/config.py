@@ -76,7 +76,9 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  contact_min_force_N [0.0], contact_top_fraction [1.0, in (0, 1]],
                  roi_lo_m / roi_hi_m [none; dim numbers each, given together], path [none:
                  inside the run dir]; mcap only: compression ["zstd" | "lz4" | "none"],
-                 chunk_size_bytes [1048576, 1024..2**30], foxglove [false]; rerun only: spawn [false]
+                 chunk_size_bytes [1048576, 1024..2**30], foxglove [false]; rerun only: spawn [false: start a
+                 local viewer on viewer_port [9876] and stream to it], connect [none: stream to a
+                 viewer or gRPC server already listening at this URL, rerun+http://HOST:PORT/proxy]
 
 Overrides (``--set``): ``load_config(path, overrides=["numerics.dt_s=1e-5"])`` applies dotted
 ``key.path=value`` assignments (value parsed as a TOML literal, else taken as a bare string)
@@ -343,6 +345,8 @@ class McapConfig(RecorderConfig):
 @dataclass(frozen=True)
 class RerunConfig(RecorderConfig):
     spawn: bool = False
+    connect: str | None = None
+    viewer_port: int = 9876
 
 
 @dataclass(frozen=True)
@@ -652,7 +656,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     "output": ("dir", "progress", "quiet", "series_every_s", "mcap", "rerun"),
     "output.mcap": _REC_KEYS + ("compression", "chunk_size_bytes", "foxglove"),
-    "output.rerun": _REC_KEYS + ("spawn",),
+    "output.rerun": _REC_KEYS + ("spawn", "connect", "viewer_port"),
 }
 #: tables that may also be given as a bool (true = defaults, false = off)
 _BOOL_TABLES = ("output.mcap", "output.rerun")
@@ -1204,7 +1208,13 @@ def _recorder(raw: Any, path: str, source: str, dim: int, cls: type) -> Recorder
             chunk_size_bytes=t.int("chunk_size_bytes", 1 << 20, ge=1024, le=1 << 30),
             foxglove=t.bool("foxglove", False),
         )
-    return RerunConfig(**common, spawn=t.bool("spawn", False))
+    spawn = t.bool("spawn", False)
+    url = r"rerun(\+https?)?://[^/:\s]+:[0-9]{1,5}(/.*)?"
+    connect = t.str("connect", None, pattern=url, allowed="a rerun gRPC URL like rerun+http://127.0.0.1:9876/proxy")
+    if spawn and connect is not None:
+        raise t.err("connect", "spawn and connect are exclusive", "connect without spawn = true")
+    port = t.int("viewer_port", 9876, ge=1, le=65535)
+    return RerunConfig(**common, spawn=spawn, connect=connect, viewer_port=port)
 
 
 def _output(t: _Tab, scene: SceneConfig) -> OutputConfig:

@@ -192,6 +192,13 @@ BAD = [
     ({"output__rerun": {"t_start_s": 1.0, "t_end_s": 0.5}}, "output.rerun.t_end_s", "0.5"),
     ({"output__mcap": {"chunk_size_bytes": 100}}, "output.mcap.chunk_size_bytes", "100"),
     ({"output__mcap": "yes"}, "output.mcap", "'yes'"),
+    ({"output__rerun": {"connect": "http://host"}}, "output.rerun.connect", "'http://host'"),
+    (
+        {"output__rerun": {"spawn": True, "connect": "rerun+http://127.0.0.1:9876/proxy"}},
+        "output.rerun.connect",
+        "'rerun+http://127.0.0.1:9876/proxy'",
+    ),
+    ({"output__rerun": {"viewer_port": 70000}}, "output.rerun.viewer_port", "70000"),
 ]
 
 
@@ -386,3 +393,6 @@ def test_recorder_configs_build_the_writers_options():
     r = options.RerunOptions.from_config(cfg.output.rerun)
     assert (m.every_steps, m.compression, m.foxglove) == (7, "lz4", True)
     assert (r.streams, r.spawn, r.t_end_s, r.every_s) == (("contacts",), True, 2.0, 0.01)
+    cfg = config_from_dict(make(output__rerun={"connect": "rerun+http://10.0.0.2:9877/proxy", "viewer_port": 9877}))
+    r = options.RerunOptions.from_config(cfg.output.rerun)
+    assert (r.spawn, r.connect, r.viewer_port) == (False, "rerun+http://10.0.0.2:9877/proxy", 9877)

@@ -19,7 +19,7 @@ loses at most the last chunk), ``foxglove`` (also write Foxglove-viewable channe
 rerun only: ``spawn`` (start a local rerun viewer, listening on ``viewer_port``, and stream to it
 besides writing ``path``), ``connect`` (stream to a viewer or gRPC server already listening at this
 URL, ``rerun+http://HOST:PORT/proxy``, instead of spawning one). The config file has ``spawn``;
-``connect`` and ``viewer_port`` are set by ``warpdem replay`` and from Python.
+``connect`` and ``viewer_port`` are config keys too (``output.rerun.connect``, ``output.rerun.viewer_port``).
 """
 
 from __future__ import annotations
