@@ -55,7 +55,7 @@ VIEWER_EXECUTABLE = "rerun"
 LISTEN_TIMEOUT_S = 5.0  # how long a spawned viewer / the connect URL may take to accept a connection
 FLUSH_TIMEOUT_S = 60.0  # at close: how long to wait for a viewer to take the buffered frames
 #: the option names used in messages; ``warpdem replay`` passes its flags instead
-CONFIG_KEYS = {"rerun": "output.rerun", "spawn": "output.rerun.spawn", "connect": "RerunOptions.connect"}
+CONFIG_KEYS = {"rerun": "output.rerun", "spawn": "output.rerun.spawn", "connect": "output.rerun.connect"}
 
 
 class ViewerError(ConfigError):
