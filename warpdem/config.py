@@ -50,7 +50,9 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  packing_fraction [0.8 in 2D, 0.6 in 3D: settled solid fraction used to convert
                  between count and fill height], drop_height_m [max(3 D, 10 d_max): drop zone
                  below the floor], headroom_m [4 d_max: space above the initial loose fill],
-                 wall_material ["wall"], gate_material [= wall_material]
+                 wall_material ["wall"], gate_material [= wall_material],
+                 vibration_amplitude_m [0.0] and vibration_frequency_Hz [0.0]: the whole container
+                 (walls, floor, gate) vibrates vertically, u(t) = A sin(2 pi f t); both > 0 or both 0
     [numerics]   one of dt_s | dt_fraction [0.05] (fraction of the critical step 2/omega_max
                  of the stiffest contact mode on the lightest particle, see
                  Config.critical_dt_s; a dt_s above the critical step is refused);
@@ -290,6 +292,8 @@ class GeometryConfig:
     depth_periodic: bool | None = None
     wall_material: str = "wall"
     gate_material: str = "wall"
+    vibration_amplitude_m: float = 0.0  # vertical vibration of the whole container (0: fixed)
+    vibration_frequency_Hz: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -639,6 +643,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "headroom_m",
         "wall_material",
         "gate_material",
+        "vibration_amplitude_m",
+        "vibration_frequency_Hz",
     ),
     "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "device"),
     "run": (
@@ -1086,6 +1092,12 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
     gmat = t.str("gate_material", wmat)
     if gmat not in walls:
         raise t.err("gate_material", "no such wall material", names)
+    amp = t.float("vibration_amplitude_m", 0.0, ge=0.0)
+    freq = t.float("vibration_frequency_Hz", 0.0, ge=0.0)
+    if (amp > 0.0) != (freq > 0.0):
+        key = "vibration_frequency_Hz" if amp > 0.0 else "vibration_amplitude_m"
+        problem = "a vibration needs both an amplitude and a frequency"
+        raise t.err(key, problem if t.has(key) else "missing: " + problem, "> 0 with the other > 0, or both 0")
     return GeometryConfig(
         kind=kind,
         width_m=width,
@@ -1101,6 +1113,8 @@ def _geometry(t: _Tab, dim: int, particles: ParticlesConfig, walls: Mapping[str,
         depth_periodic=periodic,
         wall_material=wmat,
         gate_material=gmat,
+        vibration_amplitude_m=amp,
+        vibration_frequency_Hz=freq,
     )
 
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from warpdem.config import Config
 from warpdem.fill import FillRegion, layout, make_rng, sample_radii
-from warpdem.walls import Domain, HoledPlane, Plane, Rect, Segment, Wall
+from warpdem.walls import Domain, HoledPlane, Motion, Plane, Rect, Segment, Wall
 
 __all__ = ["GATE_NAME", "HoledPlane", "Orifice", "HopperGeometry", "build_hopper"]
 
@@ -308,6 +308,11 @@ def build_hopper(cfg: Config) -> HopperGeometry:
         length_m=length,
         periods=periods,
     )
+    if g.vibration_amplitude_m > 0.0:  # the whole container vibrates vertically
+        amp = np.zeros(dim)
+        amp[dim - 1] = g.vibration_amplitude_m
+        shake = Motion(tuple(np.zeros(dim)), tuple(amp), g.vibration_frequency_Hz)
+        walls = [dataclasses.replace(w, motion=shake) for w in walls]
     gravity = np.zeros(dim)
     gravity[dim - 1] = -cfg.scene.gravity_m_s2
     return HopperGeometry(

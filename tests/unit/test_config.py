@@ -199,6 +199,8 @@ BAD = [
         "'rerun+http://127.0.0.1:9876/proxy'",
     ),
     ({"output__rerun": {"viewer_port": 70000}}, "output.rerun.viewer_port", "70000"),
+    ({"geometry__vibration_amplitude_m": 1e-4}, "geometry.vibration_frequency_Hz", "missing"),
+    ({"geometry__vibration_frequency_Hz": -5.0}, "geometry.vibration_frequency_Hz", "-5.0"),
 ]
 
 
