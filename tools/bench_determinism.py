@@ -34,29 +34,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 def build(dim: int, n: int, device: str, graphs: bool, deterministic: bool, graph_block: int = 16):
     """The packing of :func:`warpdem.bench.build`, with the deterministic option."""
-    from warpdem.bench import lattice
-    from warpdem.engine import LinearContact, Scene, Simulation
-    from warpdem.walls import Domain, Plane, Segment
+    from warpdem.bench import build as bench_build
 
-    r = 0.001135
-    pos, lo, hi = lattice(dim, n, r)
-    n = len(pos)
-    if dim == 2:
-        walls, periodic = (Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor"),), (True, False)
-    else:
-        walls, periodic = (Plane([0, 0, 0], [0, 0, 1], name="floor"),), (True, True, False)
-    scene = Scene(
-        dim=dim,
-        radius=np.full(n, r),
-        density=2580.0,
-        contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.1, friction=0.5),
-        domain=Domain(lo=lo, hi=hi, periodic=periodic),
-        walls=walls,
-    )
-    vel = np.random.default_rng(1).normal(0, 1e-3, pos.shape)
-    return Simulation(
-        scene, pos, vel, device=device, graphs=graphs, graph_block=graph_block, deterministic=deterministic
-    )
+    return bench_build(dim, n, device, "float32", graphs, graph_block, deterministic=deterministic)
 
 
 def _segment(sim, steps: int, rebuild_every: int, output_every: int) -> None:

@@ -65,6 +65,7 @@ def build(
     graphs: bool | None = None,
     graph_block: int = 32,
     track_energy: bool = True,
+    deterministic: bool = False,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -97,6 +98,7 @@ def build(
         graphs=graphs,
         graph_block=graph_block,
         track_energy=track_energy,
+        deterministic=deterministic,
     )
 
 
