@@ -171,14 +171,17 @@ def test_overlapping_creation_relaxes_with_the_books_closed(device, overlap):
 def test_coincident_centres_are_refused_or_pushed_apart(device):
     """A pair at distance 0 has no contact normal: the engine refuses it at creation (and in
     add_particles) with an error naming both ids."""
-    sc = Scene(
-        dim=2,
-        radius=np.full(2, R),
-        density=RHO,
-        contact=LinearContact(kn=1e5, damping_ratio=0.1),
-        domain=Domain([-1.0, -1.0], [1.0, 1.0]),
-        gravity=np.zeros(2),
-    )
+    def free(n: int) -> Scene:  # n discs in a 2 m box, no walls, no gravity
+        return Scene(
+            dim=2,
+            radius=np.full(n, R),
+            density=RHO,
+            contact=LinearContact(kn=1e5, damping_ratio=0.1),
+            domain=Domain([-1.0, -1.0], [1.0, 1.0]),
+            gravity=np.zeros(2),
+        )
+
+    sc = free(2)
     with pytest.raises(ValueError, match="particles 0 and 1 have the same centre"):
         Simulation(sc, [[0.0, 0.0], [0.0, 0.0]], device=device, precision="float64")
     # float32: centres distinct in float64 but equal once rounded are refused as well
@@ -186,15 +189,7 @@ def test_coincident_centres_are_refused_or_pushed_apart(device):
         Simulation(sc, [[1000.0, 0.0], [1000.0 + 1e-6, 0.0]], device=device, precision="float32")
     # add_particles: a free row (the third grain flies out of the domain), then a grain put
     # on top of a live one is refused
-    sc3 = Scene(
-        dim=2,
-        radius=np.full(3, R),
-        density=RHO,
-        contact=LinearContact(kn=1e5, damping_ratio=0.1),
-        domain=Domain([-1.0, -1.0], [1.0, 1.0]),
-        gravity=np.zeros(2),
-    )
-    sim = Simulation(sc3, [[0.0, 0.0], [0.5, 0.0], [0.99, 0.0]], [[0, 0], [0, 0], [2.0, 0.0]], device=device)
+    sim = Simulation(free(3), [[0.0, 0.0], [0.5, 0.0], [0.99, 0.0]], [[0, 0], [0, 0], [2.0, 0.0]], device=device)
     while sim.n == 3:
         sim.advance(200)
     with pytest.raises(SimulationError, match="same centre"):
