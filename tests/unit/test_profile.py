@@ -95,3 +95,19 @@ def test_3d_circle_centreline_uses_the_radius() -> None:
     assert prof["count"].sum() == 2  # the one at |r| = 0.4 D is off the centreline
     k = int(np.nanargmax(prof["count"]))
     assert prof["v_m_s"][k] == pytest.approx(-1.0)
+
+
+def test_speed_falling_to_the_top_of_the_range_has_no_velocity_minimum() -> None:
+    """A deep bed's converging flow: the speed decreases monotonically with height all the way
+    up (no minimum inside [0, 5 D]): None with a reason, not the top bin's height."""
+    rng = np.random.default_rng(5)
+    p = CentrelineProfile(ORI, d, G)
+    for k in range(10):
+        n = 4000
+        y = rng.uniform(-D, 6 * D, n)
+        vy = -np.sqrt(2 * G * np.clip(D - y, 0, None)) - 0.5 / (1.0 + y / d)  # slower with height
+        pos = np.c_[rng.uniform(-D, D, n), y]
+        p.add(0.01 * k, Frame(step=k, time=0.01 * k, dim=2, position=pos, velocity=np.c_[np.zeros(n), vy]))
+    out = p.summary((0.0, 1.0))
+    assert out["velocity_min_height_m"] is None and "no minimum" in out["velocity_min_height_reason"]
+    assert out["accel_height_m"] is not None  # the free-fall height is still there

@@ -24,8 +24,10 @@ Rule (numpy only; the run loop feeds one :class:`~warpdem.frame.Frame` per disch
    orifice, e.g. a uniform field) the height is None with a reason. None too when ``a`` stays
    above the threshold up to the top of the bins, or when an empty bin is met first.
 6. ``velocity_min_height_m``: the centre of the bin with the smallest (unsmoothed) ``|v|`` among
-   the bins with centres in ``[0, 5 D]`` (the lowest on ties); ``velocity_min_height_note`` flags a
-   minimum in the highest populated bin below ``5 D`` (a shallow bed's surface, not a flow minimum).
+   the bins with centres in ``[0, 5 D]`` (the lowest on ties), if it is a minimum inside that
+   range: when it falls in the highest populated bin (the speed decreases monotonically up to
+   5 D, as in a deep bed's converging flow, or up to a shallow bed's surface) there is no minimum
+   to report: None with a reason.
    Smoothing would shift the minimum upward off the sharp kink at the top of a free fall; the
    resolution is one bin (d).
 7. Spread: the window's samples are cut into ``batches`` (5) consecutive groups of (nearly) equal
@@ -188,10 +190,14 @@ class CentrelineProfile:
         if m.any():
             idx = np.flatnonzero(m)
             j = int(np.argmin(sp[idx]))
-            out["velocity_min_height_m"] = float(hc[idx[j]])
-            if j == idx.size - 1 and hc[idx[j]] < self.top_D * D - self.d:
-                # the highest populated bin: a shallow bed's free surface, not a minimum inside the flow
-                out["velocity_min_height_note"] = "at the top of the populated profile (the bed surface?)"
+            if j == idx.size - 1:  # the highest populated bin: no minimum inside the range
+                out["velocity_min_height_m"] = None
+                out["velocity_min_height_reason"] = (
+                    f"no minimum between the plane and 5 D: the centreline speed falls up to the highest "
+                    f"populated bin (h = {hc[idx[j]]:.4g} m; the range's top or the bed surface)"
+                )
+            else:
+                out["velocity_min_height_m"] = float(hc[idx[j]])
         else:
             out["velocity_min_height_m"] = None
             out["velocity_min_height_reason"] = "no centreline particles between the plane and 5 D"
