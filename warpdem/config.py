@@ -57,6 +57,8 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  of the stiffest contact mode on the lightest particle, see
                  Config.critical_dt_s; a dt_s above the critical step is refused);
                  precision ["float32" | "float64"], skin_fraction [0.2, Verlet skin / d_max],
+                 max_overlap_error [0.4: stop when a contact overlaps more than this fraction of
+                 the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"]
     [run]        one of settle_ke_ratio [1e-4] | settle_ke_J: settling ends when the kinetic
                  energy falls below settle_ke_J, or below settle_ke_ratio * N * m_mean * g *
@@ -302,6 +304,7 @@ class NumericsConfig:
     dt_fraction: float | None = 0.05
     precision: str = "float32"
     skin_fraction: float = 0.2
+    max_overlap_error: float = 0.4
     device: str = "auto"
 
 
@@ -646,7 +649,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "vibration_amplitude_m",
         "vibration_frequency_Hz",
     ),
-    "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "device"),
+    "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device"),
     "run": (
         "settle_ke_ratio",
         "settle_ke_J",
@@ -1127,6 +1130,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         dt_fraction=frac,
         precision=t.str("precision", "float32", choices=("float32", "float64")),
         skin_fraction=t.float("skin_fraction", 0.2, gt=0.0, le=1.0),
+        max_overlap_error=t.float("max_overlap_error", 0.4, gt=0.0, le=2.0),
         device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
     )
 

@@ -128,6 +128,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         skin=n.skin_fraction * cfg.particles.size.d_max_m,
         gauge=gauge,
         state_dir=cfg.output.dir,
+        max_overlap_error=n.max_overlap_error,
     )
     return sim, geom
 

@@ -110,14 +110,23 @@ def test_speed_guard_stops_a_100_m_s_impact_at_the_seed_stiffness(device, target
             )
 
 
-def test_too_soft_contact_is_pushed_through_but_warned(device):
+def test_too_soft_contact_is_pushed_through_but_warned(device, tmp_path):
     """kn = 1e5 N/m at 10 m/s: v0 / omega0 = 5.6 mm > r = 2 mm, so the disc's centre crosses the
     wall during the contact and the two-sided segment then pushes it out the far side (measured:
     y = -47 mm, v = -8.75 m/s after 3 contact times). The contact was not missed (the disc lost
-    speed to the dashpot): the contact is too soft for the speed. The engine does not stop; it
-    warns (max overlap, once per run, at a diagnostics step)."""
+    speed to the dashpot): the contact is too soft for the speed. The default overlap guard stops
+    the run at the step the overlap passes 0.4 d, naming the particle; without it
+    (``max_overlap_error=None``) the disc goes through and only the overlap warning is raised."""
     sc = _wall_scene(1e5)
-    sim = Simulation(sc, [[0.0, 1.001 * R]], [[0.0, -10.0]], device=device, precision="float64")
+    guarded = Simulation(
+        sc, [[0.0, 1.001 * R]], [[0.0, -10.0]], device=device, precision="float64", state_dir=tmp_path
+    )
+    with pytest.raises(SimulationError, match="particle id 0 overlaps a neighbour or a wall by more than 0.4"):
+        guarded.advance(2000)
+    # stopped while the centre is at the wall (the flag of a force pass is read at the next
+    # step's sync: one step, 10 m/s x dt = 0.1 r, of latency), not 47 mm beyond it
+    assert abs(guarded.positions()[0, 1]) < 0.5 * R
+    sim = Simulation(sc, [[0.0, 1.001 * R]], [[0.0, -10.0]], device=device, precision="float64", max_overlap_error=None)
     omega0 = math.sqrt(1e5 / M)
     assert 10.0 / omega0 > R  # the closed form says: too soft for this speed
     with pytest.warns(RuntimeWarning, match="max overlap"):
@@ -130,11 +139,13 @@ def test_too_soft_contact_is_pushed_through_but_warned(device):
 
 
 @pytest.mark.parametrize("overlap", [0.02, 0.2, 0.5, 0.9])
-def test_overlapping_creation_relaxes_with_the_books_closed(device, overlap):
+def test_overlapping_creation_relaxes_with_the_books_closed(device, overlap, tmp_path):
     """Two discs created with centres (1 - overlap) x 2 r apart (overlap = delta / d), zeta = 0:
     they fly apart; the elastic energy 0.5 kn delta^2 becomes
     kinetic energy, E_total conserved to 1e-3 (leapfrog: the initial half kick takes the force of
-    the overlapped state exactly; measured 4e-4 at 0.2). A warning names overlaps over 5 % d."""
+    the overlapped state exactly; measured 4e-4 at 0.2). A warning names overlaps over 5 % d.
+    Over 0.4 of a diameter the default overlap guard refuses the state at the first step (with
+    ``max_overlap_error=None`` it is relaxed like the others)."""
     kn = 1e5
     sc = Scene(
         dim=2,
@@ -145,7 +156,11 @@ def test_overlapping_creation_relaxes_with_the_books_closed(device, overlap):
         gravity=np.zeros(2),
     )
     x0 = (1 - overlap) * R
-    sim = Simulation(sc, [[-x0, 0.0], [x0, 0.0]], device=device, precision="float64")
+    if overlap > 0.4:
+        guarded = Simulation(sc, [[-x0, 0.0], [x0, 0.0]], device=device, precision="float64", state_dir=tmp_path)
+        with pytest.raises(SimulationError, match="overlaps a neighbour or a wall by more than 0.4"):
+            guarded.advance(2)
+    sim = Simulation(sc, [[-x0, 0.0], [x0, 0.0]], device=device, precision="float64", max_overlap_error=None)
     if overlap < 0.05:
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # below the warning threshold: no warning

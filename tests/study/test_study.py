@@ -200,7 +200,10 @@ def test_tiny_study_records_failures_skips_done_and_survives_interruption(tmp_pa
     recs, _ = st.read_results(out / "results.jsonl")
     by_key = {r["key"]: r for r in recs}
     blown = by_key["dt0.2_k0.01_float32_w0.1_cpu"]
-    assert blown["status"] == "failed" and "SimulationError" in blown["error"] and "skin" in blown["error"]
+    # stopped by a guard, with its message: the speed guard (a step longer than half the skin) or
+    # the overlap guard (a contact deeper than 0.4 d), whichever trips first
+    assert blown["status"] == "failed" and "SimulationError" in blown["error"]
+    assert "skin" in blown["error"] or "overlaps a neighbour" in blown["error"], blown["error"]
     absent = by_key["dt0.1_k1_float32_w0.1_cuda7"]
     assert absent["status"] == "refused" and "cuda:7" in absent["error"]
     ref = by_key["dt0.1_k1_float64_w0.1_cpu"]

@@ -149,7 +149,9 @@ def test_particles_leaving_the_domain_are_counted_and_removed(device):
     )
     vp = np.zeros((n, 2))
     vp[:, 0] = np.linspace(-3.0, 3.0, n)
-    sim_p = Simulation(sc_p, x, vp, device=device)
+    # (the discs collide at up to 6 m/s through soft contacts, deeper than the overlap guard
+    # allows; only the books are checked here)
+    sim_p = Simulation(sc_p, x, vp, device=device, max_overlap_error=None)
     sim_p.run_until(0.05)
     assert sim_p.removed_count == 0 and sim_p.n == n
     assert np.all((sim_p.positions()[:, 0] >= 0.0) & (sim_p.positions()[:, 0] < 0.1))
@@ -191,7 +193,8 @@ def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
     sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(50.0 if dim == 3 else 5e3, 0.5, 0.3),
                domain=domain(pad_lo, box + pad_hi, periodic), walls=walls, gravity=np.zeros(dim))
     v = rng.normal(size=(n, dim)) * 0.3
-    sim = Simulation(sc, x, v, device=device, precision="float64")
+    # random placement: small grains sit deep inside big ones (no overlap guard)
+    sim = Simulation(sc, x, v, device=device, precision="float64", max_overlap_error=None)
     n_wall = 0
     for steps in (1, 400):
         sim.advance(steps, store=True)

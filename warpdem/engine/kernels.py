@@ -816,6 +816,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rhist: wp.array(dtype=spin_t),
             wrhist: wp.array(dtype=spin_t),
             eta_r: scalar,
+            # overlap guard: row + 1 of a particle whose overlap exceeds overlap_lim x the smaller
+            # diameter (a plain write: rare, any such row will do)
+            overlap_lim: scalar,
+            overlap_row: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -917,6 +921,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 dist = wp.sqrt(dist2)
                 nrm = d / dist
                 delta = rsum - dist
+                if delta > overlap_lim * scalar(2.0) * wp.min(ri, rj):
+                    overlap_row[0] = i + 1
                 m_eff = scalar(1.0) / (mi_inv + inv_m[j])
                 vrel = vi - v[j]
                 ci = -(ri - scalar(0.5) * delta) * nrm
@@ -1054,6 +1060,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     if wp.static(store):
                                         wp.atomic_sub(wall_force, code, force)
                         continue
+                    if delta > overlap_lim * scalar(2.0) * ri:
+                        overlap_row[0] = i + 1
                     # the wall: a rigid body of zero radius and infinite mass
                     m_eff = scalar(1.0) / mi_inv
                     ci = -(ri - scalar(0.5) * delta) * nrm

@@ -109,6 +109,11 @@ class Simulation:
     track_energy: book the energy dissipated by damping and friction (every step).
     max_overlap_warn: warn when the largest overlap exceeds this fraction of the smaller
         diameter at a diagnostics step (too soft, or dt too large).
+    max_overlap_error: stop the run (SimulationError, last good state written) at the first
+        step where a contact overlaps more than this fraction of the smaller diameter
+        (default 0.4; a two-sided wall's overlap cannot exceed half a diameter, where the centre
+        crosses it, so the default sits below that); checked every step, at the same host sync
+        as the rebuild flag. None: no guard.
     state_dir: where the last good state is written when a NaN/inf stops the run.
     graphs: run steps between neighbour rebuilds as captured graphs of ``graph_block``
         steps with a device-side rebuild test; the same launches in the same order as one by
@@ -136,6 +141,7 @@ class Simulation:
         gauge: Gauge | None = None,
         track_energy: bool = True,
         max_overlap_warn: float = 0.05,
+        max_overlap_error: float | None = 0.4,
         state_dir: str | os.PathLike | None = None,
         allow_unstable_dt: bool = False,
         graphs: bool | None = None,
@@ -156,6 +162,10 @@ class Simulation:
         self._np = _np_scalar(precision)
         self.launched: Counter[str] = Counter()
         self.max_overlap_warn = float(max_overlap_warn)
+        if max_overlap_error is not None and not (float(max_overlap_error) > 0.0):
+            raise SceneError(f"max_overlap_error must be > 0 (a fraction of d) or None, got {max_overlap_error!r}")
+        self.max_overlap_error = None if max_overlap_error is None else float(max_overlap_error)
+        self._overlap_lim = 1e30 if max_overlap_error is None else float(max_overlap_error)
         self.state_dir = state_dir
         self.graphs = False if graphs is None else bool(graphs)  # opt-in: see docs/performance.md
         if self.features.moving_walls:
@@ -341,6 +351,7 @@ class Simulation:
         self._flags = wp.zeros(2, dtype=wp.int32)
         self._flags_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
         self._step_dev = wp.zeros(1, dtype=wp.int32)  # device copy of step_count (gauge stamps, blocks)
+        self._overlap_row = wp.zeros(1, dtype=wp.int32)  # overlap guard: row + 1 of an offender, 0 = none
         self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
         self._status_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._graphs: dict[tuple, Any] = {}
@@ -497,12 +508,34 @@ class Simulation:
         self.launched[name] += 1
 
     def _read_flag(self) -> int:
-        """flags[0] (rebuild needed) on the host: a view on CPU, a pinned copy on CUDA."""
+        """flags[0] (rebuild needed) on the host: a view on CPU, a pinned copy on CUDA; the
+        overlap guard's row comes back with it (same sync) and stops the run when set."""
         if self._flags_host is None:
+            row = int(self._overlap_row.numpy()[0])
+            if row:
+                self._overlap_failure(row - 1)
             return int(self._flags.numpy()[0])
         wp.copy(self._flags_host, self._flags, count=1)
+        wp.copy(self._flags_host, self._overlap_row, dest_offset=1, count=1)
         wp.synchronize_device(self.device)
-        return int(self._flags_host.numpy()[0])
+        h = self._flags_host.numpy()
+        if h[1]:
+            self._overlap_failure(int(h[1]) - 1)
+        return int(h[0])
+
+    def _overlap_failure(self, row: int) -> None:
+        """Stop: a contact overlaps more than ``max_overlap_error`` of the smaller diameter (the
+        centres are about to pass through each other or through a wall: too soft for the speed)."""
+        self._overlap_row.zero_()
+        pid = int(self.pid.numpy()[row]) if 0 <= row < self.n else -1
+        path = self._write_last_good()
+        raise SimulationError(
+            f"particle id {pid} overlaps a neighbour or a wall by more than {self.max_overlap_error:g} of the "
+            f"smaller diameter at step {self.step_count} (t = {self.time:.6g} s): the contact is too soft for the "
+            "impact speed (the centres would pass through each other or through the wall); stiffen the contact "
+            "(kn), lower the speeds, or raise max_overlap_error (None: no guard); last good state "
+            + (f"written to {path}" if path else "not available (no output step passed yet)")
+        )
 
     # ================================================================== neighbour rebuild
     def _rebuild(self) -> None:
@@ -784,6 +817,8 @@ class Simulation:
                 self.rhist,
                 self.wrhist,
                 k.scalar(self.scene.rolling_damping_ratio),
+                k.scalar(self._overlap_lim),
+                self._overlap_row,
             ],
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
@@ -821,6 +856,8 @@ class Simulation:
             if store and steps == 0 and self._stored_step != self.step_count:
                 raise SimulationError("store needs at least one step (the forces of a step are stored as computed)")
             self._drain_events()
+            if self.n > 0 and int(self._overlap_row.numpy()[0]):
+                self._overlap_failure(int(self._overlap_row.numpy()[0]) - 1)
             if store:
                 self._check_finite("output step")
 
@@ -926,6 +963,9 @@ class Simulation:
         wp.copy(self._status_host, self._step_dev, count=1)
         wp.copy(self._status_host, self._flags, dest_offset=1, count=1)
         wp.synchronize_device(self.device)
+        row = int(self._overlap_row.numpy()[0])
+        if row:
+            self._overlap_failure(row - 1)
         st = self._status_host.numpy()
         taken = int(st[0]) - self.step_count
         self.step_count += taken
