@@ -66,7 +66,7 @@ _STATIC = frozenset(
         "scene", "dim", "features", "k", "device", "precision", "_np", "state_dir", "graphs", "graph_block",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "_pair_params", "_motions", "gauge", "_g",
-        "max_overlap_warn", "deterministic",
+        "max_overlap_warn", "deterministic", "force_pass",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -171,6 +171,7 @@ def _run_params(sim) -> dict[str, Any]:
         "graph_block": sim.graph_block,
         "max_overlap_warn": sim.max_overlap_warn,
         "particles_capacity": int(sim.scene.count),
+        "force_pass": sim.force_pass,
     }
 
 
@@ -415,13 +416,15 @@ def load(
     deterministic: Any = False,
     state_dir: str | os.PathLike | None = None,
     max_overlap_warn: float | None = None,
+    force_pass: str | None = None,
 ):
     """A new Simulation on ``device`` in the state saved in ``path``.
 
     ``scene``: default the one stored in the checkpoint; a scene given here must match it
     (fingerprint). ``graphs``, ``graph_block``, ``deterministic``, ``state_dir``,
     ``max_overlap_warn``: the Simulation options (not part of the state; default: the device's
-    default, the saved block size and overlap warning level, off, the working folder)."""
+    default, the saved block size and overlap warning level, off, the working folder).
+    ``force_pass``: default the saved run's (its arrays are in the checkpoint)."""
     from warpdem.engine.simulation import Simulation
 
     ck = _Checkpoint(path)
@@ -449,6 +452,7 @@ def load(
         allow_unstable_dt=True,  # dt is the saved run's (checked then); the fingerprint pins it
         graphs=graphs,
         graph_block=run["graph_block"] if graph_block is None else graph_block,
+        force_pass=run.get("force_pass", "scatter") if force_pass is None else force_pass,
         **kwargs,
     )
     restore(sim, ck)

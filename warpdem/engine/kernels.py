@@ -737,8 +737,238 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if fill == 0:
             counts[i] = cnt
 
+    # ------------------------------------------------------------------ reverse list (gather pass)
+    def rev_count(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
+        """counts[j] += the number of half-list pairs whose partner is j (integer atomics: exact)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        for c in range(start[i], start[i + 1]):
+            wp.atomic_add(counts, pj[c], 1)
+
+    def rev_fill(
+        n: int,
+        start: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        rev_start: wp.array(dtype=wp.int32),
+        cursor: wp.array(dtype=wp.int32),
+        rev_c: wp.array(dtype=wp.int32),
+        rev_o: wp.array(dtype=wp.int32),
+    ):
+        """Reverse CSR of the half list: row j holds the slots c (and their owners) whose partner
+        is j, in whatever order the slot counter gives (``rev_sort`` fixes it)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            q = rev_start[j] + wp.atomic_add(cursor, j, 1)
+            rev_c[q] = c
+            rev_o[q] = i
+
+    def rev_sort(n: int, rev_start: wp.array(dtype=wp.int32), rev_c: wp.array(dtype=wp.int32), rev_o: wp.array(dtype=wp.int32)):
+        """Sort each reverse row by slot (insertion sort; rows are short): the same order, hence
+        the same force sums, on every device and every run."""
+        j = wp.tid()
+        if j >= n:
+            return
+        a = rev_start[j]
+        b = rev_start[j + 1]
+        for q in range(a + 1, b):
+            key = rev_c[q]
+            own = rev_o[q]
+            s = q - 1
+            while s >= a:
+                if rev_c[s] <= key:
+                    break
+                rev_c[s + 1] = rev_c[s]
+                rev_o[s + 1] = rev_o[s]
+                s -= 1
+            rev_c[s + 1] = key
+            rev_o[s + 1] = own
+
+    # ------------------------------------------------------------------ one pair (gather pass)
+    @wp.func
+    def pair_eval(
+        o: int,
+        p: int,
+        c: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        rad: wp.array(dtype=scalar),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
+        box: vec,
+        dt: scalar,
+        kn: scalar,
+        kt: scalar,
+        zn: scalar,
+        zt: scalar,
+        mu: scalar,
+        mur: scalar,
+        eta_r: scalar,
+        hist: wp.array(dtype=vec),
+        rhist: wp.array(dtype=spin_t),
+    ):
+        """Pair (o, p) of half-list slot c from its owner o's point of view (the same geometry and
+        law calls as the scatter pass; the gather pass calls this from both particles' threads, so
+        the two sides are exact negatives). Returns: touching (1/0), the force on o, the torques
+        on o and on p, the dissipative normal force and the tangential force on o (books), the
+        books' torques on o and on p, the pair's damping and friction book terms [J], its elastic
+        energy [J], overlap delta [m], F_n [N], normal n (p -> o), the new tangential history
+        and the new EPSD rolling spring (written by the owner only)."""
+        xi = x[o]
+        vi = v[o]
+        ri = rad[o]
+        mi_inv = inv_m[o]
+        wi = zero_spin()
+        if wp.static(friction):
+            wi = w[o]
+        vdi = vec()
+        wdi = zero_spin()
+        if wp.static(damped):
+            vdi = vd[o]
+            if wp.static(tdamp):
+                wdi = wd[o]
+        j = p
+        touch = int(0)
+        force = vec()
+        t_o = zero_spin()
+        t_p = zero_spin()
+        fdn = vec()
+        ft = vec()
+        tdt_o = zero_spin()
+        tdt_p = zero_spin()
+        ed = wp.float64(0.0)
+        ef = wp.float64(0.0)
+        e_el = scalar(0.0)
+        delta = scalar(0.0)
+        fn = scalar(0.0)
+        nrm = vec()
+        h = vec()
+        rh = zero_spin()
+        d = min_image(xi - x[j], box)
+        rj = rad[j]
+        rsum = ri + rj
+        dist2 = wp.dot(d, d)
+        if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+            if wp.static(friction and energy):
+                h0 = hist[c]
+                if wp.static(hertz):
+                    if dist2 > scalar(0.0):
+                        dh = wp.sqrt(dist2)
+                        ef += wp.float64(laws.hertz_release_energy(
+                            h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                        ))
+                else:
+                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+            if wp.static(epsd and energy):
+                th0 = rhist[c]
+                if dist2 > scalar(0.0):
+                    dr = wp.sqrt(dist2)
+                    d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                    kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
+                    ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+            if wp.static(damped):
+                if dist2 > scalar(0.0):
+                    # overlap forming or just ended within the kick window: its dashpot share
+                    dist = wp.sqrt(dist2)
+                    nrm_w = d / dist
+                    m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                    if wp.static(hertz):
+                        fw, ed_c = laws.hertz_window(
+                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff,
+                            ri * rj / rsum, dt,
+                        )
+                    else:
+                        fw, ed_c = laws.linear_window(
+                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff, dt
+                        )
+                    if fw != scalar(0.0):
+                        force = fw * nrm_w
+                        if wp.static(energy):
+                            ed += ed_c
+                            fdn = force
+        else:
+            touch = int(1)
+            dist = wp.sqrt(dist2)
+            nrm = d / dist
+            delta = rsum - dist
+            m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+            vrel = vi - v[j]
+            ci = -(ri - scalar(0.5) * delta) * nrm
+            cj = (rj - scalar(0.5) * delta) * nrm
+            h_old = vec()
+            if wp.static(friction):
+                vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
+                h_old = hist[c]
+            vrel_d = vrel
+            if wp.static(damped):
+                vrel_d = vdi - vd[j]
+                if wp.static(tdamp):
+                    vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
+            fn, ft_c, h_new, fnd, ed_c, ef_c, e_c = response(
+                delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
+            )
+            e_el = e_c
+            force = fn * nrm
+            if wp.static(energy):
+                ed += ed_c
+                fdn = fnd * nrm
+            if wp.static(friction):
+                h = h_new
+                ft = ft_c
+                mo = laws.moment(ci, ft_c)
+                mp = laws.moment(cj, -ft_c)
+                if wp.static(energy):
+                    ef += ef_c
+                    tdt_o = mo
+                    tdt_p = mp
+                force = force + ft_c
+                t_o = mo
+                t_p = mp
+            if wp.static(rolling):
+                # rolling resistance: torque on o, the opposite on p; work in the friction book
+                w_rel = wi - w[j]
+                mr = zero_spin()
+                if wp.static(epsd):
+                    r_eff = ri * rj / rsum
+                    kr = rolling_stiffness(kn, delta, r_eff, mur)
+                    mj_inv = inv_m[j]
+                    # inertia of each body about the contact point, in series
+                    i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[o] + ri * ri / mi_inv)
+                                         + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
+                    th0 = rhist[c]
+                    th = th0
+                    if mur > scalar(0.0):
+                        mr, th = laws.epsd_torque(
+                            th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                        )
+                    rh = th
+                    e_el += scalar(0.5) * kr * spin_dot(th, th)
+                    if wp.static(energy):
+                        kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
+                        ef += wp.float64(
+                            -spin_dot(mr, w_rel) * scalar(0.5) * dt
+                            - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
+                        )
+                else:
+                    i_r = scalar(1.0) / (inv_i[o] + inv_i[j])
+                    mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                    if wp.static(energy):
+                        ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
+                t_o = t_o + mr
+                t_p = t_p - mr
+                if wp.static(energy):
+                    tdt_o = tdt_o + mr
+                    tdt_p = tdt_p - mr
+        return touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed, ef, e_el, delta, fn, nrm, h, rh
+
     # ------------------------------------------------------------------ forces
-    def make_forces(store: bool):
+    def make_forces(store: bool, gather: bool = False):
         def forces(
             n: int,
             x: wp.array(dtype=vec),
@@ -820,6 +1050,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             # diameter (a plain write: rare, any such row will do)
             overlap_lim: scalar,
             overlap_row: wp.array(dtype=wp.int32),
+            # gather pass (``gather``): the reverse CSR of the half list (per particle the slots c
+            # whose partner it is, and their owners) and the histories' next buffers (the owner
+            # writes there while the partner reads the current ones in the same launch)
+            rev_start: wp.array(dtype=wp.int32),
+            rev_c: wp.array(dtype=wp.int32),
+            rev_o: wp.array(dtype=wp.int32),
+            hist_out: wp.array(dtype=vec),
+            rhist_out: wp.array(dtype=spin_t),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -863,144 +1101,204 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             el_i = wp.float64(0.0)  # store: this particle's share of the elastic energy, overlap, contacts
             ov_i = wp.float64(0.0)
             nc_i = wp.float64(0.0)
-            for c in range(start[i], start[i + 1]):
-                j = pj[c]
-                d = min_image(xi - x[j], box)
-                rj = rad[j]
-                rsum = ri + rj
-                dist2 = wp.dot(d, d)
-                if dist2 >= rsum * rsum or dist2 == scalar(0.0):
-                    if wp.static(friction):
-                        h0 = hist[c]
-                        if wp.static(energy):
-                            if wp.static(hertz):
-                                if dist2 > scalar(0.0):
-                                    dh = wp.sqrt(dist2)
-                                    ef += wp.float64(laws.hertz_release_energy(
-                                        h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
-                                    ))
-                            else:
-                                ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
-                        hist[c] = vec()
-                    if wp.static(epsd):
-                        th0 = rhist[c]
-                        if wp.static(energy):
-                            if dist2 > scalar(0.0):
-                                dr = wp.sqrt(dist2)
-                                d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
-                                kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
-                                ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
-                        rhist[c] = zero_spin()
-                    if wp.static(store):
-                        c_delta[c] = scalar(0.0)
-                        c_fn[c] = scalar(0.0)
-                    if wp.static(damped):
-                        if dist2 > scalar(0.0):
-                            # overlap forming or just ended within the kick window: its dashpot share
-                            dist = wp.sqrt(dist2)
-                            nrm = d / dist
-                            m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-                            if wp.static(hertz):
-                                fn, ed_c = laws.hertz_window(
-                                    rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff,
-                                    ri * rj / rsum, dt,
-                                )
-                            else:
-                                fn, ed_c = laws.linear_window(
-                                    rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
-                                )
-                            if fn != scalar(0.0):
-                                force = fn * nrm
-                                fi += force
-                                wp.atomic_sub(f, j, force)
-                                if wp.static(energy):
-                                    ed += ed_c
-                                    fdi += force
-                                    wp.atomic_sub(fd, j, force)
-                    continue
-                dist = wp.sqrt(dist2)
-                nrm = d / dist
-                delta = rsum - dist
-                if delta > overlap_lim * scalar(2.0) * wp.min(ri, rj):
-                    overlap_row[0] = i + 1
-                m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-                vrel = vi - v[j]
-                ci = -(ri - scalar(0.5) * delta) * nrm
-                cj = (rj - scalar(0.5) * delta) * nrm
-                h_old = vec()
-                if wp.static(friction):
-                    vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
-                    h_old = hist[c]
-                vrel_d = vrel
-                if wp.static(damped):
-                    vrel_d = vdi - vd[j]
-                    if wp.static(tdamp):
-                        vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
-                fn, ft, h, fnd, ed_c, ef_c, e_el = response(
-                    delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
-                )
-                force = fn * nrm
-                if wp.static(energy):
-                    ed += ed_c
-                    fdn = fnd * nrm
-                    fdi += fdn
-                    wp.atomic_sub(fd, j, fdn)
-                if wp.static(friction):
-                    hist[c] = h
-                    if wp.static(energy):
-                        ef += ef_c
-                        fdti += ft
-                        wp.atomic_sub(fdt, j, ft)
-                        tdti += laws.moment(ci, ft)
-                        wp.atomic_add(tdt, j, laws.moment(cj, -ft))
-                    force = force + ft
-                    ti += laws.moment(ci, ft)
-                    wp.atomic_add(tq, j, laws.moment(cj, -ft))
-                if wp.static(rolling):
-                    # rolling resistance: torque on i, the opposite on j; work in the friction book
-                    w_rel = wi - w[j]
-                    if wp.static(epsd):
-                        r_eff = ri * rj / rsum
-                        kr = rolling_stiffness(kn, delta, r_eff, mur)
-                        mj_inv = inv_m[j]
-                        # inertia of each body about the contact point, in series
-                        i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[i] + ri * ri / mi_inv)
-                                             + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
-                        th0 = rhist[c]
-                        mr = zero_spin()
-                        th = th0
-                        if mur > scalar(0.0):
-                            mr, th = laws.epsd_torque(
-                                th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
-                            )
-                        rhist[c] = th
-                        e_el += scalar(0.5) * kr * spin_dot(th, th)
-                        if wp.static(energy):
-                            kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
-                            ef += wp.float64(
-                                -spin_dot(mr, w_rel) * scalar(0.5) * dt
-                                - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
-                            )
+            if wp.static(gather):
+                # every pair of i, owned (its half row) or not (its reverse row), through one call
+                # of pair_eval from the owner's side: the two sides are exact negatives
+                n_own = start[i + 1] - start[i]
+                r0 = rev_start[i]
+                for k in range(n_own + rev_start[i + 1] - r0):
+                    c = int(0)
+                    o = i
+                    p = i
+                    if k < n_own:
+                        c = start[i] + k
+                        p = pj[c]
                     else:
-                        i_r = scalar(1.0) / (inv_i[i] + inv_i[j])
-                        mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                        c = rev_c[r0 + k - n_own]
+                        o = rev_o[r0 + k - n_own]
+                    touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = (
+                        pair_eval(
+                            o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r,
+                            hist, rhist,
+                        )
+                    )
+                    if o == i:
+                        fi += force
+                        if wp.static(friction):
+                            ti += t_o
+                            hist_out[c] = h
+                        if wp.static(epsd):
+                            rhist_out[c] = rh
                         if wp.static(energy):
-                            ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
-                    ti += mr
-                    wp.atomic_sub(tq, j, mr)
+                            ed += ed_c
+                            ef += ef_c
+                            fdi += fdn
+                            if wp.static(friction):
+                                fdti += ft
+                                tdti += tdt_o
+                        if touch != 0:
+                            if delta > overlap_lim * scalar(2.0) * wp.min(ri, rad[p]):
+                                overlap_row[0] = i + 1
+                        if wp.static(store):
+                            if touch != 0:
+                                c_delta[c] = delta
+                                c_fn[c] = fn
+                                c_ft[c] = ft
+                                c_nrm[c] = nrm
+                                el_i += wp.float64(e_el)
+                                ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rad[p]))))
+                                nc_i += wp.float64(1.0)
+                            else:
+                                c_delta[c] = scalar(0.0)
+                                c_fn[c] = scalar(0.0)
+                    else:
+                        fi -= force
+                        if wp.static(friction):
+                            ti += t_p
+                        if wp.static(energy):
+                            fdi -= fdn
+                            if wp.static(friction):
+                                fdti -= ft
+                                tdti += tdt_p
+            else:
+                for c in range(start[i], start[i + 1]):
+                    j = pj[c]
+                    d = min_image(xi - x[j], box)
+                    rj = rad[j]
+                    rsum = ri + rj
+                    dist2 = wp.dot(d, d)
+                    if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                        if wp.static(friction):
+                            h0 = hist[c]
+                            if wp.static(energy):
+                                if wp.static(hertz):
+                                    if dist2 > scalar(0.0):
+                                        dh = wp.sqrt(dist2)
+                                        ef += wp.float64(laws.hertz_release_energy(
+                                            h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                                        ))
+                                else:
+                                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                            hist[c] = vec()
+                        if wp.static(epsd):
+                            th0 = rhist[c]
+                            if wp.static(energy):
+                                if dist2 > scalar(0.0):
+                                    dr = wp.sqrt(dist2)
+                                    d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                                    kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
+                                    ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+                            rhist[c] = zero_spin()
+                        if wp.static(store):
+                            c_delta[c] = scalar(0.0)
+                            c_fn[c] = scalar(0.0)
+                        if wp.static(damped):
+                            if dist2 > scalar(0.0):
+                                # overlap forming or just ended within the kick window: its dashpot share
+                                dist = wp.sqrt(dist2)
+                                nrm = d / dist
+                                m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                                if wp.static(hertz):
+                                    fn, ed_c = laws.hertz_window(
+                                        rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff,
+                                        ri * rj / rsum, dt,
+                                    )
+                                else:
+                                    fn, ed_c = laws.linear_window(
+                                        rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
+                                    )
+                                if fn != scalar(0.0):
+                                    force = fn * nrm
+                                    fi += force
+                                    wp.atomic_sub(f, j, force)
+                                    if wp.static(energy):
+                                        ed += ed_c
+                                        fdi += force
+                                        wp.atomic_sub(fd, j, force)
+                        continue
+                    dist = wp.sqrt(dist2)
+                    nrm = d / dist
+                    delta = rsum - dist
+                    if delta > overlap_lim * scalar(2.0) * wp.min(ri, rj):
+                        overlap_row[0] = i + 1
+                    m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                    vrel = vi - v[j]
+                    ci = -(ri - scalar(0.5) * delta) * nrm
+                    cj = (rj - scalar(0.5) * delta) * nrm
+                    h_old = vec()
+                    if wp.static(friction):
+                        vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
+                        h_old = hist[c]
+                    vrel_d = vrel
+                    if wp.static(damped):
+                        vrel_d = vdi - vd[j]
+                        if wp.static(tdamp):
+                            vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
+                    fn, ft, h, fnd, ed_c, ef_c, e_el = response(
+                        delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
+                    )
+                    force = fn * nrm
                     if wp.static(energy):
-                        tdti += mr
-                        wp.atomic_sub(tdt, j, mr)
-                fi += force
-                wp.atomic_sub(f, j, force)
-                if wp.static(store):
-                    c_delta[c] = delta
-                    c_fn[c] = fn
-                    c_ft[c] = ft
-                    c_nrm[c] = nrm
-                    el_i += wp.float64(e_el)
-                    ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
-                    nc_i += wp.float64(1.0)
+                        ed += ed_c
+                        fdn = fnd * nrm
+                        fdi += fdn
+                        wp.atomic_sub(fd, j, fdn)
+                    if wp.static(friction):
+                        hist[c] = h
+                        if wp.static(energy):
+                            ef += ef_c
+                            fdti += ft
+                            wp.atomic_sub(fdt, j, ft)
+                            tdti += laws.moment(ci, ft)
+                            wp.atomic_add(tdt, j, laws.moment(cj, -ft))
+                        force = force + ft
+                        ti += laws.moment(ci, ft)
+                        wp.atomic_add(tq, j, laws.moment(cj, -ft))
+                    if wp.static(rolling):
+                        # rolling resistance: torque on i, the opposite on j; work in the friction book
+                        w_rel = wi - w[j]
+                        if wp.static(epsd):
+                            r_eff = ri * rj / rsum
+                            kr = rolling_stiffness(kn, delta, r_eff, mur)
+                            mj_inv = inv_m[j]
+                            # inertia of each body about the contact point, in series
+                            i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[i] + ri * ri / mi_inv)
+                                                 + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
+                            th0 = rhist[c]
+                            mr = zero_spin()
+                            th = th0
+                            if mur > scalar(0.0):
+                                mr, th = laws.epsd_torque(
+                                    th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                                )
+                            rhist[c] = th
+                            e_el += scalar(0.5) * kr * spin_dot(th, th)
+                            if wp.static(energy):
+                                kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
+                                ef += wp.float64(
+                                    -spin_dot(mr, w_rel) * scalar(0.5) * dt
+                                    - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
+                                )
+                        else:
+                            i_r = scalar(1.0) / (inv_i[i] + inv_i[j])
+                            mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                            if wp.static(energy):
+                                ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
+                        ti += mr
+                        wp.atomic_sub(tq, j, mr)
+                        if wp.static(energy):
+                            tdti += mr
+                            wp.atomic_sub(tdt, j, mr)
+                    fi += force
+                    wp.atomic_sub(f, j, force)
+                    if wp.static(store):
+                        c_delta[c] = delta
+                        c_fn[c] = fn
+                        c_ft[c] = ft
+                        c_nrm[c] = nrm
+                        el_i += wp.float64(e_el)
+                        ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
+                        nc_i += wp.float64(1.0)
             if wp.static(has_walls):
                 for c in range(wstart[i], wstart[i + 1]):
                     code = cw[c]
@@ -1145,16 +1443,28 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 pdiag[i, 0] = el_i
                 pdiag[i, 1] = ov_i
                 pdiag[i, 2] = nc_i
-            wp.atomic_add(f, i, fi)
-            if wp.static(friction):
-                wp.atomic_add(tq, i, ti)
-            if wp.static(energy):
-                e_damp[i] = e_damp[i] + ed
-                wp.atomic_add(fd, i, fdi)
+            if wp.static(gather):  # every contribution to i is in this thread: plain stores
+                f[i] = fi
                 if wp.static(friction):
-                    e_fric[i] = e_fric[i] + ef
-                    wp.atomic_add(fdt, i, fdti)
-                    wp.atomic_add(tdt, i, tdti)
+                    tq[i] = ti
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] + ed
+                    fd[i] = fdi
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + ef
+                        fdt[i] = fdti
+                        tdt[i] = tdti
+            else:
+                wp.atomic_add(f, i, fi)
+                if wp.static(friction):
+                    wp.atomic_add(tq, i, ti)
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] + ed
+                    wp.atomic_add(fd, i, fdi)
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + ef
+                        wp.atomic_add(fdt, i, fdti)
+                        wp.atomic_add(tdt, i, tdti)
 
         return forces
 
@@ -1253,6 +1563,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         wall_search=_kernel(wall_search, "wall_search"),
         forces=_kernel(make_forces(False), "forces"),
         forces_store=_kernel(make_forces(True), "forces_store"),
+        forces_gather=_kernel(make_forces(False, True), "forces_gather"),
+        forces_store_gather=_kernel(make_forces(True, True), "forces_store_gather"),
+        rev_count=_kernel(rev_count, "rev_count"),
+        rev_fill=_kernel(rev_fill, "rev_fill"),
+        rev_sort=_kernel(rev_sort, "rev_sort"),
         particle_energy=_kernel(particle_energy, "particle_energy"),
         reduce_rows=_kernel(reduce_rows, "reduce_rows"),
         first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),

@@ -123,6 +123,13 @@ class Simulation:
         ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
         (CPU runs always are); costs time on CUDA, see docs/restart.md and
         :mod:`warpdem.engine.checkpoint`.
+    force_pass: ``"scatter"`` (the default; env ``WARPDEM_FORCE_PASS`` overrides it) computes each
+        pair once from its owner's thread and adds to the partner with float atomics;
+        ``"gather"`` has each particle's thread sum every pair it takes part in (its half-list row
+        and a reverse row built at each rebuild), each pair evaluated from the owner's side by
+        both threads so the two forces are exact negatives: no float atomics, twice the pair
+        arithmetic (meant for CUDA, where the atomics bound the 3D pass; slower on CPU, where
+        atomics are plain adds; docs/performance.md, change 4). Graph blocks are off with it.
     """
 
     def __init__(
@@ -147,6 +154,7 @@ class Simulation:
         graphs: bool | None = None,
         graph_block: int = 32,
         deterministic: bool | str = False,
+        force_pass: str | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -173,6 +181,13 @@ class Simulation:
         if int(graph_block) < 1:
             raise SceneError(f"graph_block must be >= 1, got {graph_block!r}")
         self.graph_block = int(graph_block)
+        if force_pass is None:
+            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
+        if force_pass not in ("scatter", "gather"):
+            raise SceneError(f"force_pass must be 'scatter' or 'gather', got {force_pass!r}")
+        self.force_pass = force_pass
+        if force_pass == "gather":
+            self.graphs = False  # the history buffers swap on the host after every force pass
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -472,6 +487,17 @@ class Simulation:
         for name in ("rhist", "old_rhist", "wrhist", "old_wrhist"):
             setattr(self, name, wp.zeros(0, dtype=k.spin_t) if ep else self._empty(k.spin_t))
         self.n_wall_contacts = 0
+        # gather pass: reverse CSR of the half list (slots and owners per partner) and the
+        # histories' next buffers (swapped with hist / rhist after every force pass)
+        g = self.force_pass == "gather"
+        i32 = wp.int32
+        self.rev_start = wp.zeros(cap, dtype=i32) if g else self._empty(i32)
+        self._rev_cursor = wp.zeros(cap, dtype=i32) if g else self._empty(i32)
+        self.rev_c = self._empty(i32)
+        self.rev_o = self._empty(i32)
+        self.hist_next = self._empty(k.vec)
+        self.rhist_next = self._empty(k.spin_t)
+        self._hist_parity = 0
         self._store: dict[str, wp.array] | None = None
         e = self._empty
         self._no_store = {
@@ -487,12 +513,14 @@ class Simulation:
         wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
         self.launched[name] += 1
 
-    def _launch_hot(self, name: str, make_inputs, dim: int | None = None, **params) -> None:
+    def _launch_hot(self, name: str, make_inputs, dim: int | None = None, key: str | None = None, **params) -> None:
         """Launch a per-step kernel from a recorded command (argument packing done once per
-        neighbour rebuild instead of every step); ``params`` are updated by name."""
+        neighbour rebuild instead of every step); ``params`` are updated by name; ``key``: the
+        recorded command's name when one kernel has several (default ``name``)."""
         if self.n <= 0:
             return
-        cmd = self._hot.get(name)
+        key = name if key is None else key
+        cmd = self._hot.get(key)
         if cmd is None:
             cmd = wp.launch(
                 getattr(self.k, name),
@@ -501,9 +529,9 @@ class Simulation:
                 device=self.device,
                 record_cmd=True,
             )
-            self._hot[name] = cmd
-        for key, value in params.items():
-            cmd.set_param_by_name(key, value)
+            self._hot[key] = cmd
+        for pname, value in params.items():
+            cmd.set_param_by_name(pname, value)
         cmd.launch()
         self.launched[name] += 1
 
@@ -610,6 +638,8 @@ class Simulation:
             self._counts,
         ]
         self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist")
+        if self.force_pass == "gather":
+            self._build_reverse()
         if f.walls:
             wargs = [
                 n,
@@ -683,6 +713,39 @@ class Simulation:
         launch(1)
         return total
 
+    def _build_reverse(self) -> None:
+        """The gather pass's reverse CSR of the half list (count - scan - fill - sort per row) and
+        history next-buffers as large as the histories."""
+        n, dev = self.n, self.device
+        self._counts.zero_()
+        self._launch("rev_count", [n, self.pair_start, self.pj, self._counts])
+        total = self._scan(self.rev_start)
+        if self.rev_c.shape[0] < total:
+            grow = int(total * 1.25) + 16
+            self.rev_c = wp.zeros(grow, dtype=wp.int32, device=dev)
+            self.rev_o = wp.zeros(grow, dtype=wp.int32, device=dev)
+        self._rev_cursor.zero_()
+        self._launch("rev_fill", [n, self.pair_start, self.pj, self.rev_start, self._rev_cursor, self.rev_c, self.rev_o])
+        self._launch("rev_sort", [n, self.rev_start, self.rev_c, self.rev_o])
+        self._grow_next()
+
+    def _grow_next(self) -> None:
+        """Next buffers at least as large as the histories (re-recording the gather launches)."""
+        grown = False
+        if self.features.friction and self.hist_next.shape[0] < self.hist.shape[0]:
+            self.hist_next = wp.zeros(self.hist.shape[0], dtype=self.k.vec, device=self.device)
+            grown = True
+        if self.features.epsd and self.rhist_next.shape[0] < self.rhist.shape[0]:
+            self.rhist_next = wp.zeros(self.rhist.shape[0], dtype=self.k.spin_t, device=self.device)
+            grown = True
+        if grown:
+            self._drop_hot("forces")
+
+    def _drop_hot(self, prefix: str) -> None:
+        """Forget the recorded launches whose names start with ``prefix`` (their arrays changed)."""
+        for key in [key for key in self._hot if key.startswith(prefix)]:
+            del self._hot[key]
+
     def _scan(self, start: wp.array) -> int:
         """Exclusive scan of counts[0:n+1] into start; returns the total (host sync)."""
         n = self.n
@@ -730,7 +793,7 @@ class Simulation:
                 "cw_nrm": wp.zeros(cap_w, dtype=k.vec, device=self.device),
             }
             self._store = s
-            self._hot.pop("forces_store", None)
+            self._drop_hot("forces_store")
         return s
 
     def _forces(self, store: bool = False) -> None:
@@ -746,6 +809,13 @@ class Simulation:
             s = self._no_store
             pdiag = self._pdiag_none
             name = "forces"
+        gather = self.force_pass == "gather"
+        key = name
+        if gather:
+            name += "_gather"
+            self._grow_next()  # (a restored checkpoint may hold larger histories)
+            # one recorded launch per buffer parity (the histories alternate with their next buffers)
+            key = name + ("" if self._hist_parity == 0 else "#1")
         self._launch_hot(
             name,
             lambda: [
@@ -819,9 +889,19 @@ class Simulation:
                 k.scalar(self.scene.rolling_damping_ratio),
                 k.scalar(self._overlap_lim),
                 self._overlap_row,
+                self.rev_start,
+                self.rev_c,
+                self.rev_o,
+                self.hist_next,
+                self.rhist_next,
             ],
+            key=key if gather else None,
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
+        if gather:  # the new histories are the current ones now
+            self.hist, self.hist_next = self.hist_next, self.hist
+            self.rhist, self.rhist_next = self.rhist_next, self.rhist
+            self._hist_parity ^= 1
         if store:
             self._stored_step = self.step_count
 
@@ -1172,7 +1252,7 @@ class Simulation:
     def _ensure_pdiag(self) -> wp.array:
         if self._pdiag is None:
             self._pdiag = wp.zeros((self.x.shape[0], 8), dtype=wp.float64, device=self.device)
-            self._hot.pop("forces_store", None)
+            self._drop_hot("forces_store")
         return self._pdiag
 
     def _reduce_diag(self) -> None:
