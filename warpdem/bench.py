@@ -66,6 +66,7 @@ def build(
     graph_block: int = 32,
     track_energy: bool = True,
     deterministic: bool = False,
+    force_pass: str | None = None,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -99,19 +100,28 @@ def build(
         graph_block=graph_block,
         track_energy=track_energy,
         deterministic=deterministic,
+        force_pass=force_pass,
     )
 
 
-def min_bytes_per_particle_step(dim: int, precision: str, contacts_per_particle: float) -> float:
+def min_bytes_per_particle_step(
+    dim: int, precision: str, contacts_per_particle: float, force_pass: str = "scatter"
+) -> float:
     """Minimum memory traffic of one step per particle [bytes] (see the module docstring):
     state x, v, spin read + written 2 (2 d + q) s; radius, 1/m, 1/I read 3 s; force and torque
     accumulated and read back 2 (d + q) s; list offset 4; per contact (half list) index 4 and
     history read + written 2 d s. s = 4 or 8 bytes, q = 1 spin component in 2D, 3 in 3D.
-    2D float32 with 3 contacts: 140 B; 3D float32 with 6 contacts: 304 B."""
+    2D float32 with 3 contacts: 140 B; 3D float32 with 6 contacts: 304 B.
+    The gather pass (``force_pass="gather"``) also reads its reverse row: offset 4 and per
+    contact the slot and owner indices 8 and the history d s: 192 B per disc, 428 B per sphere."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
-    return per_particle + contacts_per_particle * (4 + 2 * dim * s)
+    per_contact = 4 + 2 * dim * s
+    if force_pass == "gather":
+        per_particle += 4
+        per_contact += 8 + dim * s
+    return per_particle + contacts_per_particle * per_contact
 
 
 def device_bytes(sim) -> int:
@@ -172,11 +182,12 @@ def bench_one(
     graphs: bool | None = None,
     graph_block: int = 32,
     track_energy: bool = True,
+    force_pass: str | None = None,
 ) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
-    sim = build(dim, n, device, precision, graphs, graph_block, track_energy)
+    sim = build(dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass)
     sim.advance(2, store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
@@ -194,7 +205,8 @@ def bench_one(
         "steps": steps,
         "wall_s": wall,
         "particle_steps_per_s": sim.n * steps / wall,
-        "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts),
+        "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts, sim.force_pass),
+        "force_pass": sim.force_pass,
         "memory_bytes_per_particle": device_bytes(sim) / max(sim.n, 1),
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
@@ -224,6 +236,16 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--energy", choices=("on", "off"), default="on", help="energy books (dissipation by damping and friction)"
     )
+    p.add_argument(
+        "--force-pass",
+        nargs="+",
+        choices=("scatter", "gather"),
+        default=[None],
+        help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
+    )
+    p.add_argument(
+        "--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest"
+    )
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
 
@@ -249,39 +271,51 @@ def run(a: argparse.Namespace) -> int:
     print(f"copy bandwidth on {a.device}: {bw / 1e9:.1f} GB/s (read + write)")
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
-        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8}"
+        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} {'pass':>7}"
     )
     for dim in a.dim:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
-            row = bench_one(
-                dim,
-                n,
-                a.device,
-                a.steps,
-                a.rebuild_every,
-                a.output_every,
-                a.precision,
-                graphs,
-                a.graph_block,
-                a.energy == "on",
-            )
-            row["copy_bandwidth_B_s"] = bw
-            row["bound_particle_steps_per_s"] = bw / row["bytes_per_particle_step"]
-            row["bound_fraction"] = row["particle_steps_per_s"] / row["bound_particle_steps_per_s"]
-            rows.append(row)
-            print(
-                f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
-                f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
-                f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
-                f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f}",
-                flush=True,
-            )
+            best: dict = {}
+            for _ in range(max(1, a.repeat)):  # interleaved: the passes see the same machine load
+                for fp in a.force_pass:
+                    r = bench_one(
+                        dim,
+                        n,
+                        a.device,
+                        a.steps,
+                        a.rebuild_every,
+                        a.output_every,
+                        a.precision,
+                        graphs,
+                        a.graph_block,
+                        a.energy == "on",
+                        force_pass=fp,
+                    )
+                    if fp not in best or r["wall_s"] < best[fp]["wall_s"]:
+                        best[fp] = r
+            for row in best.values():
+                _report(row, bw, rows)
     if a.json:
         meta = {"python": sys.version.split()[0], "platform": platform.platform(), "warp": wp.__version__}
         with open(a.json, "w") as fh:
             json.dump({"meta": meta, "results": rows}, fh, indent=1)
     return 0
+
+
+def _report(row: dict, bw: float, rows: list) -> None:
+    """Complete a timed row with the bandwidth bound, keep it and print it."""
+    row["copy_bandwidth_B_s"] = bw
+    row["bound_particle_steps_per_s"] = bw / row["bytes_per_particle_step"]
+    row["bound_fraction"] = row["particle_steps_per_s"] / row["bound_particle_steps_per_s"]
+    rows.append(row)
+    print(
+        f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
+        f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
+        f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
+        f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} {row['force_pass']:>7}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

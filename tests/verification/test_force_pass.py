@@ -1,0 +1,116 @@
+"""Issue 8: the gather-only force pass (``Simulation(force_pass="gather")``, no float atomics)
+is the scatter pass with another summation order.
+
+Each pair is evaluated from its owner's side by both particles' threads, so the physics is the
+same law calls on the same inputs; only the order in which a particle's contact forces are
+summed changes. In float64 the two runs therefore agree to round-off grown over a few hundred
+steps of a dense, chaotic pile (positions to 1e-12 m, books to 1e-9 relative), with every
+feature flag on: linear and Hertz-Mindlin laws, the dashpot window, the third-order dashpot
+estimate, tangential dashpot, constant and EPSD rolling resistance, Cundall local damping, a
+vibrating wall, a gate, a gauge and grains removed. A gather run restarts bit-identically
+(the reverse list and the history's next buffer are part of the checkpoint).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import Scene, Simulation, box_3d_planes, by_id, domain, lattice_polydisperse, silo_2d
+from warpdem.engine import LinearContact
+from warpdem.engine import checkpoint as ckpt
+from warpdem.engine.scene import HertzContact
+from warpdem.walls import Motion, Plane
+
+LO, HI = np.zeros(3), np.array([0.012, 0.012, 0.03])
+
+
+def _pile(contact, wall_contact, vibrate: bool = False, **scene_kw):
+    x, r = lattice_polydisperse(3, 40, LO, HI, 0.8e-3, 1.2e-3, seed=5)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=contact, walls=box_3d_planes(LO, HI),
+               wall_contacts={"wall": wall_contact}, domain=domain(LO - 0.01, HI + 0.01), **scene_kw)
+    if vibrate:
+        w = list(sc.walls)
+        w[0] = Plane(w[0].point, w[0].normal, motion=Motion((0.0, 0.0, 0.0), (0.0, 0.0, 2e-4), 50.0))
+        sc = replace(sc, walls=tuple(w))
+    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    return sc, x, v, None
+
+
+def _hertz_all():
+    mat = HertzContact(youngs_modulus_Pa=1e7, poisson_ratio=0.3, restitution=0.7, friction=0.5, rolling_friction=0.1,
+                       tangential_damping_ratio=0.2)
+    wall = HertzContact(youngs_modulus_Pa=math.inf, poisson_ratio=0.3, restitution=0.7, friction=0.5,
+                        rolling_friction=0.1)
+    return _pile(mat, wall, vibrate=True, impact_speed_m_s=1.0, local_damping=0.05, rolling_model="epsd")
+
+
+def _linear_dashpot3():
+    law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4, rolling_friction=0.05)
+    return _pile(law, law, clip_normal=False)
+
+
+def _silo():
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4,
+                        rolling_friction=0.05)
+    return silo_2d(law)
+
+
+SCENES = {"hertz_epsd_local_vibrating": _hertz_all, "linear_dashpot3": _linear_dashpot3, "silo_2d": _silo}
+
+
+def _sim(make, force_pass, device, **kw):
+    sc, x, v, gauge = make()
+    return Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
+                      force_pass=force_pass, **kw)
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_gather_is_scatter_reordered(device, name):
+    a = _sim(SCENES[name], "scatter", device)
+    b = _sim(SCENES[name], "gather", device)
+    if name == "silo_2d":
+        # through the gate opening (step 200) and the first grains out (from ~500); the round-off
+        # difference grows about 10x per 100 steps in the flow (1e-18 m at step 200, 1e-14 at 1000)
+        a.advance(1000, store=True)
+        b.advance(1000, store=True)
+        assert a.removed_count > 0
+    else:
+        a.advance(400, store=True)
+        b.advance(400, store=True)
+    assert b.force_pass == "gather" and a.force_pass == "scatter"
+    assert a.removed_count == b.removed_count
+    assert a.n == b.n and a.n_pairs == b.n_pairs
+    xa, va = by_id(a, a.positions(), a.velocities())
+    xb, vb = by_id(b, b.positions(), b.velocities())
+    assert np.abs(xa - xb).max() < 1e-12
+    assert np.abs(va - vb).max() < 1e-8 * max(1.0, np.abs(va).max())
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("kinetic_energy_J", "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J", "contacts"):
+        if key in da:
+            assert db[key] == pytest.approx(da[key], rel=1e-9, abs=1e-15), key
+
+
+def test_gather_restart_bit_identical(tmp_path):
+    """A gather run checkpointed mid-way and restored continues bit for bit (CPU)."""
+    run = _sim(_hertz_all, "gather", "cpu")
+    run.advance(150, store=True)
+    path = run.checkpoint(tmp_path / "g.npz")
+    run.advance(150, store=True)
+    back = Simulation.from_checkpoint(path)
+    assert back.force_pass == "gather"
+    back.advance(150, store=True)
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(run, f)().tobytes() == getattr(back, f)().tobytes(), f
+    assert run.hist.numpy().tobytes() == back.hist.numpy().tobytes()
+    assert run.diagnostics() == back.diagnostics()
+
+
+def test_force_pass_refused():
+    sc, x, v, _ = _linear_dashpot3()
+    with pytest.raises(Exception, match="force_pass"):
+        Simulation(sc, x, v, force_pass="both")
+    assert ckpt is not None
