@@ -20,12 +20,21 @@ from collections import defaultdict
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 
-def profile(dim: int, n: int, device: str, steps: int, rebuild_every: int, output_every: int, precision: str) -> dict:
+def profile(
+    dim: int,
+    n: int,
+    device: str,
+    steps: int,
+    rebuild_every: int,
+    output_every: int,
+    precision: str,
+    force_pass: str | None = None,
+) -> dict:
     import warp as wp
 
     from warpdem.bench import build, step_loop
 
-    sim = build(dim, n, device, precision)
+    sim = build(dim, n, device, precision, force_pass=force_pass)
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
@@ -64,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rebuild-every", type=int, default=20)
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32")
+    p.add_argument("--force-pass", choices=("scatter", "gather"), default=None, help="default: the Simulation's")
     p.add_argument("--json")
     a = p.parse_args(argv)
     import warp as wp
@@ -73,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     out = []
     for dim in a.dim:
         for n in a.n:
-            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision)
+            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass)
             out.append(r)
             print(
                 f"\n== dim {dim}  n {r['n']}  steps {r['steps']}  wall {r['wall_ms']:.1f} ms  "

@@ -243,9 +243,7 @@ def _options(p: argparse.ArgumentParser) -> None:
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )
-    p.add_argument(
-        "--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest"
-    )
+    p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
 

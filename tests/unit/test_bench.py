@@ -17,6 +17,18 @@ def test_min_bytes_model_documented_values():
     assert min_bytes_per_particle_step(3, "float32", 6.0) == 304.0
     # float64 doubles every float field, not the int32 index/offset
     assert min_bytes_per_particle_step(2, "float64", 3.0) == 2 * 140.0 - 4 - 3 * 4
+    # the gather pass also reads its reverse row: offset 4, per contact slot + owner 8 and history d s
+    assert min_bytes_per_particle_step(2, "float32", 3.0, "gather") == 140.0 + 4 + 3 * (8 + 8)
+    assert min_bytes_per_particle_step(3, "float32", 6.0, "gather") == 304.0 + 4 + 6 * (8 + 12) == 428.0
+
+
+def test_bench_force_passes_side_by_side(tmp_path):
+    out = tmp_path / "b.json"
+    argv = ["--dim", "3", "--n", "300", "--steps", "10", "--force-pass", "scatter", "gather", "--json", str(out)]
+    assert main(argv) == 0
+    rows = json.loads(out.read_text())["results"]
+    assert [r["force_pass"] for r in rows] == ["scatter", "gather"]
+    assert rows[1]["bytes_per_particle_step"] > rows[0]["bytes_per_particle_step"]
 
 
 @pytest.mark.parametrize("dim", [2, 3])

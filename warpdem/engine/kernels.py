@@ -24,6 +24,14 @@ particle arrays have length >= n; the pair list is a half list in CSR form: row 
 (r_j < r_i, or r_j == r_i and j > i), so each pair is stored and computed once, and the
 owner is the larger particle (this keeps the cell search cheap for a 1:10 size ratio:
 a particle searches only the range 2 r_i + skin). Wall candidates have their own CSR.
+
+Two force passes (``Simulation(force_pass=...)``): ``forces`` ("scatter") computes each pair
+once in its owner's thread and adds the partner's share with float atomics; ``forces_gather``
+has every thread sum all the pairs its particle takes part in: its own row, then its row of
+the reverse list (``rev_count``/``rev_fill``/``rev_sort``: per particle the half-list slots
+whose partner it is, sorted by slot), each pair through one call of ``pair_eval`` from the
+owner's side, so the two particles get exact negatives and no float atomics are needed; the
+owner writes the new history into a second buffer (the partner reads the current one).
 """
 
 import functools
@@ -738,7 +746,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             counts[i] = cnt
 
     # ------------------------------------------------------------------ reverse list (gather pass)
-    def rev_count(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)):
+    def rev_count(
+        n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)
+    ):
         """counts[j] += the number of half-list pairs whose partner is j (integer atomics: exact)."""
         i = wp.tid()
         if i >= n:
@@ -766,7 +776,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rev_c[q] = c
             rev_o[q] = i
 
-    def rev_sort(n: int, rev_start: wp.array(dtype=wp.int32), rev_c: wp.array(dtype=wp.int32), rev_o: wp.array(dtype=wp.int32)):
+    def rev_sort(
+        n: int, rev_start: wp.array(dtype=wp.int32), rev_c: wp.array(dtype=wp.int32), rev_o: wp.array(dtype=wp.int32)
+    ):
         """Sort each reverse row by slot (insertion sort; rows are short): the same order, hence
         the same force sums, on every device and every run."""
         j = wp.tid()

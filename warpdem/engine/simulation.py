@@ -719,13 +719,16 @@ class Simulation:
         n, dev = self.n, self.device
         self._counts.zero_()
         self._launch("rev_count", [n, self.pair_start, self.pj, self._counts])
-        total = self._scan(self.rev_start)
+        total = self.n_pairs  # every pair has one partner: no read-back of the scan's total
+        if n > 0:
+            wp.utils.array_scan(self._counts[: n + 1], self.rev_start[: n + 1], inclusive=False)
         if self.rev_c.shape[0] < total:
             grow = int(total * 1.25) + 16
             self.rev_c = wp.zeros(grow, dtype=wp.int32, device=dev)
             self.rev_o = wp.zeros(grow, dtype=wp.int32, device=dev)
         self._rev_cursor.zero_()
-        self._launch("rev_fill", [n, self.pair_start, self.pj, self.rev_start, self._rev_cursor, self.rev_c, self.rev_o])
+        rev = [self.rev_start, self._rev_cursor, self.rev_c, self.rev_o]
+        self._launch("rev_fill", [n, self.pair_start, self.pj, *rev])
         self._launch("rev_sort", [n, self.rev_start, self.rev_c, self.rev_o])
         self._grow_next()
 
