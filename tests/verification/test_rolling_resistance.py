@@ -203,8 +203,12 @@ def test_epsd_rolling_springs_survive_rebuilds_and_books_close(device):
     sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
                domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
     v = np.random.default_rng(4).normal(size=x.shape) * 0.2
-    thin = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=1e-4)
-    thick = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=0.05)
+    # on CUDA the float atomics sum in a different order every step, and the pile's chaos amplifies
+    # that to 3.5e-5 m over 6000 steps (measured on the H100): with Warp's deterministic mode the
+    # order is fixed per run, as on the CPU, and only the reordering at rebuilds differs
+    det = device != "cpu"
+    thin = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=1e-4, deterministic=det)
+    thick = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=0.05, deterministic=det)
     samples = books(thin, 12, 500)
     thick.advance(12 * 500)
     assert thin.rebuild_count > 20 and thick.rebuild_count == 1
