@@ -16,6 +16,13 @@ it for the whole run. A gate that opens the orifice is a wall with ``open_at`` s
 sinusoidal vibration), e.g. a translating gate or a vibrating floor; the geometry given is the
 wall at t = 0. The engine evaluates the contact in the wall's frame and books the work the wall
 does on the particles.
+
+``rotation``: an optional prescribed rotation about an axis at a constant angular velocity
+(:class:`Rotation`), e.g. a drum (:class:`Cylinder`) and its end caps (:class:`Plane`) turning
+about the drum axis. Only rotations that map the wall onto itself are allowed (a cylinder or
+circle about its own axis, a plane or holed plane about an axis along its normal, the hole on the
+axis), so the geometry never changes and only the surface velocity omega x (p - axis point) at
+the contact point p enters the contact (checked by the Scene).
 """
 
 from __future__ import annotations
@@ -72,6 +79,61 @@ class Motion:
 
 
 @dataclass(frozen=True)
+class Rotation:
+    """Prescribed rotation of a wall at a constant angular velocity ``omega_rad_s`` [rad/s] about
+    the axis through ``axis_point_m`` [m] along the unit vector ``axis`` (3D; normalised here).
+    In 2D the axis is z (``axis`` None) and omega > 0 is counter-clockwise. The wall's surface
+    velocity at a point p is v_s(p) = omega x (p - axis_point_m) [m/s] (omega = omega_rad_s axis);
+    a rotation leaves the wall's geometry unchanged (only walls it maps onto themselves may carry
+    one, see the module docstring)."""
+
+    omega_rad_s: float
+    axis_point_m: tuple[float, ...]
+    axis: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        om = float(self.omega_rad_s)
+        if not np.isfinite(om):
+            raise ValueError(f"Rotation.omega_rad_s must be a finite angular velocity in rad/s, got {self.omega_rad_s!r}")
+        p = np.asarray(self.axis_point_m, dtype=np.float64)
+        if p.ndim != 1 or p.shape[0] not in (2, 3) or not np.all(np.isfinite(p)):
+            raise ValueError(f"Rotation.axis_point_m must be 2 or 3 finite numbers, got {self.axis_point_m!r}")
+        if p.shape[0] == 2:
+            if self.axis is not None:
+                raise ValueError(f"Rotation.axis must be None in 2D (the axis is z), got {self.axis!r}")
+            a = None
+        else:
+            if self.axis is None:
+                raise ValueError("Rotation.axis (3 numbers, the rotation axis direction) is required in 3D")
+            a = _vec(self.axis, 3, "Rotation.axis")
+            norm = float(np.linalg.norm(a))
+            if norm == 0.0:
+                raise ValueError("Rotation.axis must be non-zero")
+            a = tuple(float(x) for x in a / norm)
+        object.__setattr__(self, "omega_rad_s", om)
+        object.__setattr__(self, "axis_point_m", tuple(float(x) for x in p))
+        object.__setattr__(self, "axis", a)
+
+    @property
+    def dim(self) -> int:
+        return len(self.axis_point_m)
+
+    @property
+    def angular_velocity(self) -> float | np.ndarray:
+        """omega [rad/s]: a scalar (about z) in 2D, the vector omega_rad_s axis in 3D."""
+        if self.axis is None:
+            return self.omega_rad_s
+        return self.omega_rad_s * np.asarray(self.axis)
+
+    def surface_velocity(self, p) -> np.ndarray:
+        """v_s(p) = omega x (p - axis_point_m) [m/s] at point(s) p [m], shape (..., dim)."""
+        r = np.asarray(p, dtype=np.float64) - np.asarray(self.axis_point_m)
+        if self.axis is None:
+            return self.omega_rad_s * np.stack([-r[..., 1], r[..., 0]], axis=-1)
+        return np.cross(self.angular_velocity, r)
+
+
+@dataclass(frozen=True)
 class Segment:
     """2D line segment from ``p0`` to ``p1`` [m], two-sided, rounded ends."""
 
@@ -81,6 +143,7 @@ class Segment:
     open_at: float | None = None
     name: str = ""
     motion: Motion | None = None
+    rotation: Rotation | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "p0", _vec(self.p0, 2, "Segment.p0"))
@@ -97,6 +160,7 @@ class Plane:
     open_at: float | None = None
     name: str = ""
     motion: Motion | None = None
+    rotation: Rotation | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, 3, "Plane.point"))
@@ -119,6 +183,7 @@ class Rect:
     open_at: float | None = None
     name: str = ""
     motion: Motion | None = None
+    rotation: Rotation | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vec(self.center, 3, "Rect.center"))
@@ -161,6 +226,7 @@ class HoledPlane:
     open_at: float | None = None
     name: str = ""
     motion: Motion | None = None
+    rotation: Rotation | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point", _vec(self.point, 3, "HoledPlane.point"))
@@ -175,7 +241,57 @@ class HoledPlane:
         object.__setattr__(self, "hole_radius_m", a)
 
 
-Wall = Segment | Plane | Rect | HoledPlane
+@dataclass(frozen=True, eq=False)
+class Cylinder:
+    """The inside of a circular cylinder (a drum): axis through ``point`` [m] along the unit vector
+    ``axis`` (3D; normalised here), radius ``radius_m`` [m]; particles live inside it. Infinite
+    along its axis: bound it with end-cap :class:`Plane` s (which may rotate with it) or a periodic
+    domain axis along the drum axis. In 2D (``point`` of 2 numbers, ``axis`` None) it is a circle
+    for discs (the inside of the circle of radius ``radius_m`` about ``point``).
+
+    Contact of a particle of radius r at x: with q the distance of x from the axis and e_q the unit
+    vector from the axis towards x, the normal is -e_q (into the drum), the overlap
+    delta = r - (R - q) (no contact for a centre on the axis). A :class:`Rotation` about the
+    cylinder's own axis leaves this unchanged; the surface velocity omega x (p - axis point) enters
+    the contact (the drum turning)."""
+
+    point: np.ndarray
+    radius_m: float
+    axis: np.ndarray | None = None
+    material: str = "wall"
+    open_at: float | None = None
+    name: str = ""
+    motion: Motion | None = None
+    rotation: Rotation | None = None
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.point, dtype=np.float64)
+        dim = p.shape[0] if p.ndim == 1 else 0
+        if dim not in (2, 3):
+            raise ValueError(f"Cylinder.point must be 2 (a 2D circle) or 3 finite numbers, got {self.point!r}")
+        object.__setattr__(self, "point", _vec(p, dim, "Cylinder.point"))
+        if dim == 2:
+            if self.axis is not None:
+                raise ValueError(f"Cylinder.axis must be None in 2D (a circle about point), got {self.axis!r}")
+        else:
+            if self.axis is None:
+                raise ValueError("Cylinder.axis (3 numbers, the drum axis direction) is required in 3D")
+            a = _vec(self.axis, 3, "Cylinder.axis")
+            norm = float(np.linalg.norm(a))
+            if norm == 0.0:
+                raise ValueError("Cylinder.axis must be non-zero")
+            object.__setattr__(self, "axis", a / norm)
+        rr = float(self.radius_m)
+        if not (np.isfinite(rr) and rr > 0):
+            raise ValueError(f"Cylinder.radius_m must be a finite length > 0 m, got {self.radius_m!r}")
+        object.__setattr__(self, "radius_m", rr)
+
+    @property
+    def dim(self) -> int:
+        return int(self.point.shape[0])
+
+
+Wall = Segment | Plane | Rect | HoledPlane | Cylinder
 
 
 @dataclass(frozen=True)

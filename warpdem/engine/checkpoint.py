@@ -65,7 +65,7 @@ _STATIC = frozenset(
     {
         "scene", "dim", "features", "k", "device", "precision", "_np", "state_dir", "graphs", "graph_block",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
-        "_gravity", "walls", "n_seg", "n_pl", "n_rc", "_pair_params", "_motions", "gauge", "_g",
+        "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic",
     }
 )

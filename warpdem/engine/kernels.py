@@ -64,7 +64,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     tdamp = feat.tangential_damping
     energy = feat.track_energy
     has_seg, has_pl, has_rc, has_hp = feat.segments, feat.planes, feat.rects, feat.holed
+    has_cy = feat.cylinders
     has_walls = feat.walls
+    rotating = feat.rotating_walls
+    wwork = feat.wall_work  # the wall-work book (moving or rotating walls)
     gauge = feat.gauge
     vec3 = wp.types.vector(3, scalar)
 
@@ -168,12 +171,19 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         hp_p: wp.array(dtype=vec),
         hp_n: wp.array(dtype=vec),
         hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
         n_seg: int,
         n_pl: int,
         n_rc: int,
+        n_hp: int,
     ):
         """Unit normal (wall -> particle) and overlap delta [m] of particle (x, r) with wall
-        ``code`` (segments first, then planes, then rectangles, then holed planes).
+        ``code`` (segments first, then planes, then rectangles, then holed planes, then cylinders).
+        Cylinder (inside of a drum: axis through p along unit a (3D), radius R; 2D: a circle about p):
+        with q the distance of x from the axis and e_q the unit vector from the axis to x, normal
+        -e_q, delta = r - (R - q) (no contact for a centre on the axis).
         delta <= 0: no contact. Holed plane (point p, normal n, hole radius a): with
         s = (x - p).n and q the in-plane distance from the hole axis, q >= a touches the face
         (normal n, delta = r - s, one-sided); q < a touches the nearest rim point
@@ -206,7 +216,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     delta = r - dist
         if wp.static(has_hp):
             k = code - n_seg - n_pl - n_rc
-            if k >= 0:
+            if k >= 0 and k < n_hp:
                 pn = hp_n[k]
                 a = hp_a[k]
                 d = x - hp_p[k]
@@ -236,6 +246,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if dist > scalar(0.0):
                         nrm = dr / dist
                         delta = r - dist
+        if wp.static(has_cy):
+            k = code - n_seg - n_pl - n_rc - n_hp
+            if k >= 0:
+                dq = x - cy_p[k]
+                if wp.static(dim == 3):
+                    ax = cy_a[k]
+                    dq = dq - wp.dot(dq, ax) * ax
+                q = wp.length(dq)
+                if q > scalar(0.0):
+                    nrm = -dq / q
+                    delta = r - (cy_r[k] - q)
         return nrm, delta
 
     if moving:
@@ -672,9 +693,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         hp_p: wp.array(dtype=vec),
         hp_n: wp.array(dtype=vec),
         hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
         n_seg: int,
         n_pl: int,
         n_rc: int,
+        n_hp: int,
         counts: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
         cw: wp.array(dtype=wp.int32),
@@ -712,7 +737,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             if wp.static(moving):
                 xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
             nrm, delta = wall_gap(
-                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
+                n_seg, n_pl, n_rc, n_hp,
             )
             if delta > -skin:
                 if fill != 0:
@@ -778,9 +804,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             hp_p: wp.array(dtype=vec),
             hp_n: wp.array(dtype=vec),
             hp_a: wp.array(dtype=scalar),
+            cy_p: wp.array(dtype=vec),
+            cy_a: wp.array(dtype=vec),
+            cy_r: wp.array(dtype=scalar),
             n_seg: int,
             n_pl: int,
             n_rc: int,
+            n_hp: int,
             # energy books (track_energy)
             e_damp: wp.array(dtype=wp.float64),
             e_fric: wp.array(dtype=wp.float64),
@@ -812,6 +842,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             w_om: wp.array(dtype=scalar),
             t_now: scalar,
             wall_work: wp.array(dtype=wp.float64),
+            # rotating walls: angular velocity omega per wall [rad/s] (3D: a vector) and a point of its axis [m]
+            w_rot: wp.array(dtype=spin_t),
+            w_rax: wp.array(dtype=vec),
             # EPSD rolling springs per pair / wall contact [rad] and the rolling damping ratio
             rhist: wp.array(dtype=spin_t),
             wrhist: wp.array(dtype=spin_t),
@@ -858,7 +891,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             fdi = vec()
             fdti = vec()
             tdti = zero_spin()
-            if wp.static(moving):
+            if wp.static(wwork):
                 ww = wp.float64(0.0)  # wall work on this particle this step [J]
             el_i = wp.float64(0.0)  # store: this particle's share of the elastic energy, overlap, contacts
             ov_i = wp.float64(0.0)
@@ -1015,8 +1048,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         vi_w = vi - wall_vel(code, t_now - scalar(0.5) * dt, w_vel, w_amp, w_om)
                         vdi_w = vdi - vw_t
                     nrm, delta = wall_gap(
-                        code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, n_seg, n_pl, n_rc
+                        code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
+                        n_seg, n_pl, n_rc, n_hp,
                     )
+                    if wp.static(rotating):
+                        # a rotating wall (geometry unchanged): its surface velocity at the contact point
+                        # p = x - (r - delta/2) n, v_s = omega x (p - axis point), enters every relative velocity
+                        w_wall = w_rot[code]
+                        v_s = laws.spin_velocity(w_wall, xq - (ri - scalar(0.5) * delta) * nrm - w_rax[code])
+                        vi_w = vi_w - v_s
+                        vdi_w = vdi_w - v_s
                     if active[code] == 0 or delta <= scalar(0.0):
                         if wp.static(friction):
                             h0 = whist[c]
@@ -1057,6 +1098,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                         fdi += force
                                         if wp.static(moving):
                                             ww += wp.float64(scalar(0.5) * dt * wp.dot(vw_t, force))
+                                        if wp.static(rotating):
+                                            ww += wp.float64(scalar(0.5) * dt * wp.dot(v_s, force))
                                     if wp.static(store):
                                         wp.atomic_sub(wall_force, code, force)
                         continue
@@ -1099,6 +1142,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         ti += laws.moment(ci, ft)
                     if wp.static(rolling):
                         murw = w_mur[code]
+                        w_rw = wi  # the spin relative to the wall (which turns at omega when rotating)
+                        if wp.static(rotating):
+                            w_rw = wi - w_wall
                         if wp.static(epsd):
                             kr = rolling_stiffness(w_kn[code], delta, ri, murw)
                             i_c = scalar(1.0) / inv_i[i] + ri * ri / mi_inv  # about the contact point
@@ -1107,28 +1153,35 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             th = th0
                             if murw > scalar(0.0):
                                 mr, th = laws.epsd_torque(
-                                    th0, wi, nrm, fn, murw, ri, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                                    th0, w_rw, nrm, fn, murw, ri, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
                                 )
                             wrhist[c] = th
                             e_el += scalar(0.5) * kr * spin_dot(th, th)
                             if wp.static(energy):
                                 kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vrel, nrm) * dt, ri, murw)
                                 ef += wp.float64(
-                                    -spin_dot(mr, wi) * scalar(0.5) * dt
+                                    -spin_dot(mr, w_rw) * scalar(0.5) * dt
                                     - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
                                 )
                         else:
-                            mr = laws.rolling_torque(wi, nrm, fn, murw, ri, scalar(1.0) / inv_i[i], dt)
+                            mr = laws.rolling_torque(w_rw, nrm, fn, murw, ri, scalar(1.0) / inv_i[i], dt)
                             if wp.static(energy):
-                                ef += wp.float64(-spin_dot(mr, wi) * scalar(0.5) * dt)
+                                ef += wp.float64(-spin_dot(mr, w_rw) * scalar(0.5) * dt)
                         ti += mr
                         if wp.static(energy):
                             tdti += mr
+                            if wp.static(rotating):
+                                # the wall's work through the rolling torque, mr . omega dt, less the half the
+                                # friction book takes with the absolute spin in integrate
+                                ww += wp.float64(scalar(0.5) * dt * spin_dot(mr, w_wall))
                     fi += force
                     if wp.static(moving and energy):
                         # work of the wall on the particle, less the part the dissipation books take
                         # with absolute velocities in integrate (their true share is relative)
                         ww += wp.float64(dt * wp.dot(vw_t, force - scalar(0.5) * (fnd * nrm + ft)))
+                    if wp.static(rotating and energy):
+                        # the same for a rotating wall, at its surface velocity v_s at the contact point
+                        ww += wp.float64(dt * wp.dot(v_s, force - scalar(0.5) * (fnd * nrm + ft)))
                     if wp.static(store):
                         cw_delta[c] = delta
                         cw_fn[c] = fn
@@ -1138,7 +1191,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         el_i += wp.float64(e_el)
                         ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * ri)))
                         nc_i += wp.float64(1.0)
-            if wp.static(moving and energy):
+            if wp.static(wwork and energy):
                 if ww != wp.float64(0.0):
                     wp.atomic_add(wall_work, 0, ww)
             if wp.static(store):  # per-particle rows, summed by reduce_rows (no contended atomics)

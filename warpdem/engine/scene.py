@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from warpdem.walls import Domain, HoledPlane, Plane, Rect, Segment, Wall
+from warpdem.walls import Cylinder, Domain, HoledPlane, Plane, Rect, Segment, Wall
 
 
 class SceneError(ValueError):
@@ -21,6 +21,42 @@ class SceneError(ValueError):
 def _check_rolling(mur: float) -> None:
     if not (math.isfinite(mur) and mur >= 0):
         raise SceneError(f"contact rolling_friction must be >= 0, got {mur!r}")
+
+
+def _check_rotation(k: int, w: Wall, dim: int) -> None:
+    """A wall may rotate only about an axis that maps it onto itself (its geometry stays fixed and
+    only the surface velocity enters the contact): a cylinder or circle about its own axis, a plane
+    about an axis along its normal, a holed plane about its hole's axis; not with a translation."""
+    rot = w.rotation
+    where = f"walls[{k}] ({type(w).__name__}{' ' + repr(w.name) if w.name else ''}).rotation"
+    if rot.dim != dim:
+        raise SceneError(f"{where} is {rot.dim}D (axis_point_m has {rot.dim} numbers), the scene is {dim}D")
+    if w.motion is not None:
+        raise SceneError(f"{where}: a wall either translates (motion) or rotates (rotation), not both")
+    a = np.asarray(rot.axis_point_m)
+    tol = 1e-9
+    if isinstance(w, Cylinder):
+        d = a - w.point
+        if dim == 3:
+            if np.linalg.norm(np.cross(np.asarray(rot.axis), w.axis)) > tol:
+                raise SceneError(f"{where}: the axis {rot.axis} must be the cylinder's axis {tuple(w.axis)}")
+            d = d - np.dot(d, w.axis) * w.axis
+        if np.linalg.norm(d) > tol * w.radius_m:
+            raise SceneError(f"{where}: axis_point_m {rot.axis_point_m} must lie on the cylinder's axis "
+                             f"(through {tuple(w.point)})")
+        return
+    if isinstance(w, Plane | HoledPlane):
+        if np.linalg.norm(np.cross(np.asarray(rot.axis), w.normal)) > tol:
+            raise SceneError(f"{where}: a plane may rotate only about an axis along its normal {tuple(w.normal)}, "
+                             f"got axis {rot.axis}")
+        if isinstance(w, HoledPlane):
+            d = a - w.point
+            d = d - np.dot(d, w.normal) * w.normal
+            if np.linalg.norm(d) > tol * w.hole_radius_m:
+                raise SceneError(f"{where}: axis_point_m must lie on the hole's axis (through {tuple(w.point)})")
+        return
+    raise SceneError(f"{where}: a {type(w).__name__} is not mapped onto itself by a rotation; rotating walls are "
+                     "Cylinder (about its axis), Plane and HoledPlane (about an axis along the normal)")
 
 
 @dataclass(frozen=True)
@@ -248,11 +284,15 @@ class Scene:
         walls = tuple(self.walls)
         for k, w in enumerate(walls):
             ok = isinstance(w, Segment) if self.dim == 2 else isinstance(w, Plane | Rect | HoledPlane)
+            if isinstance(w, Cylinder):
+                ok = w.dim == self.dim
             if not ok:
                 raise SceneError(f"walls[{k}] ({type(w).__name__}) is not a {self.dim}D wall type")
             if w.motion is not None and len(w.motion.velocity_m_s) != self.dim:
                 nc = len(w.motion.velocity_m_s)
                 raise SceneError(f"walls[{k}].motion has {nc} components, the scene is {self.dim}D")
+            if w.rotation is not None:
+                _check_rotation(k, w, self.dim)
         object.__setattr__(self, "walls", walls)
         if self.rolling_model not in ("constant", "epsd"):
             raise SceneError(f"rolling_model must be 'constant' or 'epsd', got {self.rolling_model!r}")
@@ -461,10 +501,17 @@ class Features:
     moving_walls: bool = False
     epsd: bool = False
     dashpot3: bool = False  # third-order dashpot velocity estimate (linear, unclipped, damped: laws)
+    cylinders: bool = False  # walls.Cylinder (3D drum, 2D circle)
+    rotating_walls: bool = False  # walls.Rotation: surface velocity omega x (p - a) in wall contacts
 
     @property
     def walls(self) -> bool:
-        return self.segments or self.planes or self.rects or self.holed
+        return self.segments or self.planes or self.rects or self.holed or self.cylinders
+
+    @property
+    def wall_work(self) -> bool:
+        """The wall-work book is kept (walls that translate or rotate do work on the particles)."""
+        return self.moving_walls or self.rotating_walls
 
     @property
     def spin(self) -> bool:
@@ -494,4 +541,6 @@ class Features:
             moving_walls=any(w.motion is not None for w in scene.walls),
             epsd=scene.rolling and scene.rolling_model == "epsd",
             dashpot3=scene.damping and not scene.clip_normal and not scene.hertz,
+            cylinders=any(isinstance(w, Cylinder) for w in scene.walls),
+            rotating_walls=any(w.rotation is not None for w in scene.walls),
         )

@@ -37,7 +37,7 @@ import warp as wp
 from warpdem.engine.kernels import build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError
 from warpdem.frame import Frame
-from warpdem.walls import HoledPlane, Plane, Rect, Segment
+from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
 
 
 class SimulationError(RuntimeError):
@@ -372,8 +372,9 @@ class Simulation:
         pls = [w for w in scene.walls if isinstance(w, Plane)]
         rcs = [w for w in scene.walls if isinstance(w, Rect)]
         hps = [w for w in scene.walls if isinstance(w, HoledPlane)]
-        self.walls = segs + pls + rcs + hps  # wall code = index in this list
-        self.n_seg, self.n_pl, self.n_rc = len(segs), len(pls), len(rcs)
+        cys = [w for w in scene.walls if isinstance(w, Cylinder)]
+        self.walls = segs + pls + rcs + hps + cys  # wall code = index in this list
+        self.n_seg, self.n_pl, self.n_rc, self.n_hp = len(segs), len(pls), len(rcs), len(hps)
         nw = len(self.walls)
 
         def varr(rows):
@@ -392,6 +393,11 @@ class Simulation:
         self.hp_n = varr([w.normal for w in hps])
         a = [w.hole_radius_m for w in hps]
         self.hp_a = self._arr(np.asarray(a, dtype=self._np), k.scalar) if a else self._empty(k.scalar)
+        # cylinders (drums; 2D circles): a point of the axis, its direction (3D only), the radius
+        self.cy_p = varr([w.point for w in cys])
+        self.cy_a = varr([w.axis for w in cys]) if self.dim == 3 else self._empty(k.vec)
+        rr = [w.radius_m for w in cys]
+        self.cy_r = self._arr(np.asarray(rr, dtype=self._np), k.scalar) if rr else self._empty(k.scalar)
         # per wall: linear (kn, kt, zeta_n, zeta_t, mu) or Hertz (E*, G*, gamma, zeta_t, mu), see Scene.wall_params
         params = [scene.wall_params(w) for w in self.walls]
         self._pair_params = scene.pair_params()  # the same five numbers for particle-particle contacts
@@ -414,11 +420,21 @@ class Simulation:
             self.w_vel = varr([m.velocity_m_s if m else zero for m in self._motions])
             self.w_amp = varr([m.amplitude_m if m else zero for m in self._motions])
             self.w_om = sarr([m.omega if m else 0.0 for m in self._motions])
-            self.wall_work = wp.zeros(1, dtype=wp.float64)
         else:
             self.w_vel = self.w_amp = self._empty(k.vec)
             self.w_om = self._empty(k.scalar)
-            self.wall_work = self._empty(wp.float64)
+        # rotating walls (walls.Rotation): angular velocity per wall [rad/s] (3D: omega axis) and an axis point
+        if self.features.rotating_walls:
+            rots = [w.rotation for w in self.walls]
+            if self.dim == 2:
+                self.w_rot = sarr([r.omega_rad_s if r else 0.0 for r in rots])
+            else:
+                self.w_rot = varr([r.angular_velocity if r else (0.0, 0.0, 0.0) for r in rots])
+            self.w_rax = varr([r.axis_point_m if r else (0.0,) * self.dim for r in rots])
+        else:
+            self.w_rot = self._empty(k.spin_t)
+            self.w_rax = self._empty(k.vec)
+        self.wall_work = wp.zeros(1, dtype=wp.float64) if self.features.wall_work else self._empty(wp.float64)
         self._wall_u_ref = np.zeros((nw, self.dim))  # wall displacements at the last neighbour rebuild [m]
         self._wall_active_host = np.ones(max(nw, 0), dtype=np.int32)
         self.w_active = self._arr(self._wall_active_host, wp.int32) if nw else self._empty(wp.int32)
@@ -628,9 +644,13 @@ class Simulation:
                 self.hp_p,
                 self.hp_n,
                 self.hp_a,
+                self.cy_p,
+                self.cy_a,
+                self.cy_r,
                 self.n_seg,
                 self.n_pl,
                 self.n_rc,
+                self.n_hp,
                 self._counts,
             ]
             moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time)]
@@ -786,9 +806,13 @@ class Simulation:
                 self.hp_p,
                 self.hp_n,
                 self.hp_a,
+                self.cy_p,
+                self.cy_a,
+                self.cy_r,
                 self.n_seg,
                 self.n_pl,
                 self.n_rc,
+                self.n_hp,
                 self.e_damp,
                 self.e_fric,
                 s["c_delta"],
@@ -814,6 +838,8 @@ class Simulation:
                 self.w_om,
                 k.scalar(self.time),
                 self.wall_work,
+                self.w_rot,
+                self.w_rax,
                 self.rhist,
                 self.wrhist,
                 k.scalar(self.scene.rolling_damping_ratio),
@@ -1264,7 +1290,7 @@ class Simulation:
             "removed_energy_J": self.removed_energy,
             "injected_energy_J": self.injected_energy,
         }
-        if self.features.moving_walls:  # work done by moving walls on the particles (energy brought in)
+        if self.features.wall_work:  # work done by moving and rotating walls on the particles (energy brought in)
             out["wall_work_J"] = float(self.wall_work.numpy()[0])
         out["energy_total_J"] = d[0] + d[3] + d[4] + d[5] + e_damp + e_fric + self.removed_energy - self.injected_energy
         out["energy_total_J"] -= out.get("wall_work_J", 0.0)
