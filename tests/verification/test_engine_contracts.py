@@ -285,18 +285,19 @@ def test_contact_model_features_compile_out(device, dim):
 
     from warpdem.engine.laws import make_laws
     from warpdem.engine.scene import HertzContact
-    from warpdem.walls import Motion
+    from warpdem.walls import Cylinder, Motion, Rotation
 
     sc, x = _pile(dim, 60, 0.5, True)
     sim = Simulation(sc, x, device=device)
     sim.advance(50)
     f = sim.features
-    new = ("hertz", "local_damping", "rolling", "epsd", "moving_walls")
+    new = ("hertz", "local_damping", "rolling", "epsd", "moving_walls", "rotating_walls", "cylinders")
     assert not any(getattr(f, k) for k in new)
     laws = make_laws(dim, sim.k.scalar, f.clip_normal, f.friction, f.tangential_damping, f.damping)
     assert all(getattr(laws, k) is None for k in ("hertz_response", "hertz_window", "local_damping_force",
                                                   "rolling_torque", "epsd_torque"))
-    for name in ("w_mur", "w_vel", "w_amp", "w_om", "wall_work", "rhist", "old_rhist", "wrhist", "old_wrhist"):
+    for name in ("w_mur", "w_vel", "w_amp", "w_om", "wall_work", "rhist", "old_rhist", "wrhist", "old_wrhist",
+                 "w_rot", "w_rax", "cy_p", "cy_a", "cy_r"):
         assert getattr(sim, name).shape[0] == 0, name
     sim.advance(1, store=True)
     assert "wall_work_J" not in sim.diagnostics()
@@ -308,6 +309,11 @@ def test_contact_model_features_compile_out(device, dim):
         "epsd": replace(sc, contact=replace(c, rolling_friction=0.1), rolling_model="epsd"),
         "moving_walls": replace(sc, walls=(replace(sc.walls[0], motion=Motion((0.0,) * dim)),) + sc.walls[1:]),
     }
+    drum = Cylinder((0.01,) * dim, 0.05, None if dim == 2 else (0.0, 0.0, 1.0))
+    cases["cylinders"] = replace(sc, walls=sc.walls + (drum,))
+    if dim == 3:  # a plane turning about its normal (2D segments cannot rotate onto themselves)
+        rot = Rotation(1.0, (0.0, 0.0, 0.0), tuple(sc.walls[0].normal))
+        cases["rotating_walls"] = replace(sc, walls=(replace(sc.walls[0], rotation=rot),) + sc.walls[1:])
     if dim == 3:
         cases["hertz"] = replace(sc, contact=HertzContact(1e7, 0.3, 0.5, friction=0.5), wall_contacts={},
                                  impact_speed_m_s=1.0)
