@@ -8,6 +8,8 @@ its interior or either end point, which is how a sharp slot edge is modelled).
 3D scenes use :class:`Plane` (infinite, one-sided: particles live on the side the normal
 points to), :class:`Rect` (a finite two-sided rectangle with rounded edges) and
 :class:`HoledPlane` (a one-sided plane with a circular hole and a sharp circular rim).
+:class:`Cylinder` (both dimensions) is the inside of a drum: a circular cylinder in 3D, a circle
+for discs in 2D.
 
 ``open_at``: the wall is switched off (removed) at that simulation time [s]; ``None`` keeps
 it for the whole run. A gate that opens the orifice is a wall with ``open_at`` set.

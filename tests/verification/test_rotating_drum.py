@@ -332,6 +332,21 @@ def test_zero_omega_is_the_static_drum_bit_for_bit(device, dim):
         assert da[key] == db[key], key
 
 
+def test_restart_in_a_turning_drum_is_bit_identical(tmp_path):
+    """A checkpoint taken while the bed tumbles (EPSD springs on the turning walls) restarts to the same
+    bits as the uninterrupted run, wall-work book included (the CPU guarantee of docs/restart.md)."""
+    sc, x = _tumbler(3, 6.0, "epsd")
+    a = Simulation(sc, x, device="cpu", precision="float64", dt_fraction=0.2)
+    a.advance(3000)
+    path = a.checkpoint(tmp_path / "drum.zip")
+    a.advance(300, store=True)
+    b = Simulation.from_checkpoint(path, device="cpu")
+    b.advance(300, store=True)
+    for u, w in zip(state(a), state(b), strict=True):
+        assert np.array_equal(u, w)
+    assert a.diagnostics()["wall_work_J"] == b.diagnostics()["wall_work_J"] > 0.0
+
+
 def test_rotation_refused_where_it_would_move_the_wall():
     """Only rotations that map a wall onto itself: a plane about an axis off its normal, a cylinder about
     another axis, a segment, or a rotation with a translation are refused, naming the wall."""
@@ -358,3 +373,52 @@ def test_rotation_refused_where_it_would_move_the_wall():
     ok = (Cylinder((0, 0, 0), 0.1, (0, 1, 0), rotation=Rotation(1.0, (0, 0.3, 0), (0, -1, 0))),
           Plane((0.5, 0, 0), (0, 1, 0), rotation=Rotation(1.0, (0, 0, 0), (0, 1, 0))))
     assert Scene(dim=3, radius=np.array([0.01]), density=RHO, contact=c, walls=ok, domain=dom3).walls == ok
+
+
+# ----------------------------------------------------------------------------- the TOML scene
+def test_drum3d_scene_runs_and_books_close(device):
+    """configs/drum3d.toml (300 spheres, turning end caps): it loads, runs 0.2 s with nothing lost and
+    the books (with the drum's work) close within the 1 % target."""
+    from pathlib import Path
+
+    from warpdem.drum import build_drum, load_drum, run_drum
+
+    cfg = load_drum(Path(__file__).resolve().parents[2] / "configs" / "drum3d.toml")
+    scene, x = build_drum(cfg)
+    assert scene.count == 300 and len(scene.walls) == 3
+    assert np.all(np.hypot(x[:, 0], x[:, 2]) + scene.radius < cfg.radius_m)
+    samples = run_drum(cfg, device=device, duration_s=0.2)
+    assert samples[-1]["removed"] == 0.0 and samples[-1]["wall_work_J"] > 0.0
+    assert_balance_closes(samples)
+
+
+def test_drum_config_errors_name_key_value_and_allowed():
+    from warpdem.config import ConfigError
+    from warpdem.drum import drum_from_dict
+
+    base = {
+        "particles": {"count": 10, "density_kg_m3": 2500.0, "d_min_m": 0.002, "d_max_m": 0.0024},
+        "contact": {"kn_N_m": 500.0},
+        "drum": {"radius_m": 0.015, "length_m": 0.012, "omega_rad_s": 3.0},
+        "run": {"duration_s": 0.1},
+    }
+    assert drum_from_dict(base).omega_rad_s == 3.0
+    cases = [
+        (("drum", "spin_rad_s", 1.0), "drum.spin_rad_s", "omega_rad_s"),
+        (("drum", "radius_m", -1.0), "drum.radius_m", "> 0"),
+        (("drum", "radius_m", 0.004), "drum.radius_m", "> 2 particles.d_max_m"),
+        (("particles", "count", 100000), "particles.count", "lattice sites"),
+        (("contact", "rolling_model", "spring"), "contact.rolling_model", '"constant" | "epsd"'),
+        (("drum", "omega_rad_s", "fast"), "drum.omega_rad_s", "number"),
+    ]
+    for (table, key, value), path, allowed in cases:
+        data = {k: dict(v) for k, v in base.items()}
+        data[table][key] = value
+        with pytest.raises(ConfigError) as err:
+            drum_from_dict(data, source="t.toml")
+        msg = str(err.value)
+        assert path in msg and allowed in msg and "t.toml" in msg, msg
+    data = {k: dict(v) for k, v in base.items()}
+    del data["drum"]["omega_rad_s"]
+    with pytest.raises(ConfigError, match="drum.omega_rad_s"):
+        drum_from_dict(data)
