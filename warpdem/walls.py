@@ -96,7 +96,7 @@ class Rotation:
     def __post_init__(self) -> None:
         om = float(self.omega_rad_s)
         if not np.isfinite(om):
-            raise ValueError(f"Rotation.omega_rad_s must be a finite angular velocity in rad/s, got {self.omega_rad_s!r}")
+            raise ValueError(f"Rotation.omega_rad_s must be finite [rad/s], got {self.omega_rad_s!r}")
         p = np.asarray(self.axis_point_m, dtype=np.float64)
         if p.ndim != 1 or p.shape[0] not in (2, 3) or not np.all(np.isfinite(p)):
             raise ValueError(f"Rotation.axis_point_m must be 2 or 3 finite numbers, got {self.axis_point_m!r}")

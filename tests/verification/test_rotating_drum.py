@@ -31,10 +31,10 @@ distance R_c = R + delta/2 from the axis; centre at L = R - r + delta from the a
 
       about 2 theta*. The closed form holds delta fixed (the load changes it by ~2 % over the swing,
       which moves r' and k by 2 % of delta/(2 r) ~ 2e-5) and the contact rigid in shear (elastic
-      slip F_t/kt ~ 3e-7 m, 2e-5 rad); tolerance 1e-3 of phi_max. The slip speed, after the contact's shear mode started by the unloaded spring
-      has decayed (10 time constants 1/(zeta_t omega_t)), is the spring's creep dF_t/dt / kt
-      ~ m g k omega_p / kt ~ 6e-6 m/s (omega_p the pendulum's frequency): under 1e-4 of the wall
-      speed omega R = 0.1 m/s.
+      slip F_t/kt ~ 3e-7 m, 2e-5 rad); tolerance 1e-3 of phi_max. The slip speed, once the contact's
+      shear mode started by the unloaded spring has decayed (10 time constants 1/(zeta_t omega_t)),
+      is the spring's creep dF_t/dt / kt ~ m g k omega_p / kt ~ 6e-6 m/s (omega_p the pendulum's
+      frequency): under 1e-4 of the wall speed omega R = 0.1 m/s.
 2. The surface velocity law, exactly: a particle sliding on the drum or on a turning end cap at the
    first force pass (velocities as given, tangential spring empty, so one step's increment
    vt dt reaches the Coulomb cap) gets F_t = -mu F_n vt/|vt| with vt the tangential part of
@@ -52,6 +52,7 @@ distance R_c = R + delta/2 from the axis; centre at L = R - r + delta from the a
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
 
