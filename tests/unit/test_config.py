@@ -24,7 +24,8 @@ from warpdem.config import (
 )
 from warpdem.fill import make_rng, sample_diameters
 
-CONFIGS = sorted((Path(__file__).resolve().parents[2] / "configs").glob("*.toml"))
+# the hopper scenes (configs/drum3d.toml is a drum scene, warpdem.drum: tests/verification/test_rotating_drum.py)
+CONFIGS = sorted(p for p in (Path(__file__).resolve().parents[2] / "configs").glob("*.toml") if p.name != "drum3d.toml")
 
 BASE = {
     "scene": {"name": "t", "dim": 2, "seed": 1},
