@@ -12,7 +12,7 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
     -W ignore::RuntimeWarning tests/verification tests/stability >> "$OUT/pytest_cuda.txt" 2>&1
   echo "pytest exit status $?" >> "$OUT/pytest_cuda.txt" ) &
 tests=$!
-PYTHONPATH=/tmp/site:/tmp/.dask_site:$PWD BUDGET_S=${SWEEP_BUDGET_S:-470} WORKERS_PER_GPU=${WORKERS_PER_GPU:-6} \
+PYTHONPATH=/tmp/site:/tmp/.dask_site:$PWD BUDGET_S=${SWEEP_BUDGET_S:-470} WORKERS_PER_GPU=${WORKERS_PER_GPU:-1} \
   bash tools/gpu_sweep.sh > /dev/null 2>&1
 echo "sweep exit status $?"
 wait "$tests"

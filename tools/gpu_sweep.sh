@@ -23,8 +23,11 @@
 #           $OUT/sweep.csv                 the combined table, one row per run
 #           $OUT/report.md, $OUT/flow_rate.png, $OUT/arch_height.png, $OUT/model_error.png
 #
-# Settings (environment): SWEEP [configs/sweeps/arch_vs_dem.toml]; WORKERS_PER_GPU [4]: Dask
-# workers sharing each GPU (a 10,000-disc scene leaves an H100 mostly idle); BUDGET_S [420]: the
+# Settings (environment): SWEEP [configs/sweeps/arch_vs_dem.toml]; WORKERS_PER_GPU [1]: Dask
+# workers sharing each GPU. Measured on the H100 (session 3): 6 workers (plus a pytest process)
+# ran 710 steps/s each, 4.3e3 steps/s together, below the 5.7e3 steps/s of ONE seed-scene process
+# alone: processes on one GPU time-slice its contexts (no MPS here), so a launch-bound 20,000-disc
+# run does not overlap with another; more than 1 only with MPS. BUDGET_S [420]: the
 # sweep stops cleanly after this many seconds (finished runs kept; the 10-minute call limit
 # leaves room for the warm-up, report and tarball); RESUME_TAR: a tarball from an earlier call
 # (carry it, e.g. as .sweep_resume/arch_vs_dem.tar.gz) to continue where that call stopped.
@@ -52,7 +55,7 @@ export PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 SWEEP=${SWEEP:-configs/sweeps/arch_vs_dem.toml}
-WORKERS_PER_GPU=${WORKERS_PER_GPU:-4}
+WORKERS_PER_GPU=${WORKERS_PER_GPU:-1}
 BUDGET_S=${BUDGET_S:-420}
 name="$(basename "$SWEEP" .toml)"
 work=/tmp/warpdem_sweep
