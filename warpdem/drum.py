@@ -205,3 +205,126 @@ def run_drum(cfg: DrumConfig, *, device: str = "cpu", duration_s: float | None =
         out.append(sim.diagnostics())
         k += 1
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# `warpdem run DRUM.toml`: a run directory with results.json and series.csv
+# ---------------------------------------------------------------------------------------------
+
+#: dynamic angle of repose: surface bins across the drum, inner fraction of the diameter used
+_SURFACE_SPAN = 0.7
+
+
+def surface_angle_deg(x: np.ndarray, r: np.ndarray, drum_radius_m: float) -> float:
+    """Dynamic angle of repose [deg] of the bed's free surface, from positions ``x`` (n, 3) [m]
+    and radii ``r`` (n,) [m] in a drum about +y through the origin (gravity along -z).
+
+    The free surface is the top of the bed in bins of width 2 r_max across x (the drum's width),
+    over the central ``_SURFACE_SPAN`` of the diameter (the wall bends the surface near the
+    drum); a least-squares line z(x) through the bins' highest grain tops gives the angle,
+    ``atan(-slope)``: positive when the surface rises towards -x (the side a positive omega about
+    +y lifts the bed on). NaN if fewer than 3 bins hold grains."""
+    rmax = float(r.max())
+    half = 0.5 * _SURFACE_SPAN * 2.0 * drum_radius_m
+    edges = np.arange(-half, half + 1e-12, 2.0 * rmax)
+    xs, zs = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (x[:, 0] >= a) & (x[:, 0] < b)
+        if m.any():
+            top = x[m, 2] + r[m]
+            xs.append(0.5 * (a + b))
+            zs.append(float(top.max()))
+    if len(xs) < 3:
+        return float("nan")
+    slope = np.polyfit(np.asarray(xs), np.asarray(zs), 1)[0]
+    return float(np.degrees(np.arctan(-slope)))
+
+
+def _apply_drum_overrides(data: dict[str, Any], overrides: list[str], source: str) -> dict[str, Any]:
+    """``--set table.key=value`` on the raw tables (validation follows in :func:`drum_from_dict`)."""
+    from warpdem.config import parse_override
+
+    for text in overrides:
+        key, value = parse_override(text)
+        parts = key.split(".")
+        if len(parts) != 2 or parts[0] not in _KEYS[""]:
+            raise ConfigError(f"override {text!r}: not a drum key", source="--set", key=key,
+                              allowed="table.key with table in " + ", ".join(_KEYS[""]))
+        data.setdefault(parts[0], {})[parts[1]] = value
+    return data
+
+
+def run_drum_cli(path: str | Path, overrides: list[str], *, device: str | None, out: str | None,
+                 quiet: bool) -> int:
+    """``warpdem run DRUM.toml``: validate, run, write ``OUT/results.json`` (energy balance with
+    the drum's work, dynamic angle of repose with its standard error over the second half of
+    the run) and ``OUT/series.csv`` (one row per sample). Exit status 0 (done), 2 (bad input)."""
+    import csv
+    import json
+    import sys
+    import time
+
+    from warpdem.engine import Simulation
+
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+        cfg = drum_from_dict(_apply_drum_overrides(data, list(overrides), str(p)), source=str(p))
+    except tomllib.TOMLDecodeError as e:
+        print(f"warpdem run: {p}: not valid TOML: {e}", file=sys.stderr)
+        return 2
+    except ConfigError as e:
+        print(f"warpdem run: {e}", file=sys.stderr)
+        return 2
+    dev = device or "cpu"
+    out_dir = Path(out or f"runs/{cfg.name}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scene, x0 = build_drum(cfg)
+    t0 = time.perf_counter()
+    sim = Simulation(scene, x0, device=dev, precision=cfg.precision, dt_fraction=cfg.dt_fraction,
+                     state_dir=out_dir)
+    rows = []
+    k = 0
+    while True:
+        d = sim.diagnostics()
+        rows.append({"t_s": sim.time, "angle_deg": surface_angle_deg(sim.positions(), sim.radii(), cfg.radius_m),
+                     **{key: d[key] for key in ("kinetic_energy_J", "rotational_energy_J", "gravity_energy_J",
+                                                "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J",
+                                                "wall_work_J", "energy_total_J") if key in d}})
+        if not quiet:
+            print(f"\rdrum: t = {sim.time:.3f} / {cfg.duration_s:g} s, angle {rows[-1]['angle_deg']:.1f} deg",
+                  end="", file=sys.stderr)
+        if sim.time >= cfg.duration_s - 1e-12:
+            break
+        k += 1
+        sim.run_until(min(k * cfg.sample_every_s, cfg.duration_s), store=True)
+    wall = time.perf_counter() - t0
+    if not quiet:
+        print(file=sys.stderr)
+    second = [r["angle_deg"] for r in rows if r["t_s"] >= 0.5 * cfg.duration_s and math.isfinite(r["angle_deg"])]
+    mean = float(np.mean(second)) if second else float("nan")
+    se = float(np.std(second, ddof=1) / math.sqrt(len(second))) if len(second) > 1 else float("nan")
+    e0, e1 = rows[0]["energy_total_J"], rows[-1]["energy_total_J"]
+    diss = rows[-1]["damping_dissipated_J"] + rows[-1]["friction_dissipated_J"]
+    res = {
+        "scene": cfg.name, "source": str(p), "device": dev, "particles": int(sim.n), "steps": int(sim.step_count),
+        "dt_s": float(sim.dt), "wall_s": wall, "t_end_s": float(sim.time), "omega_rad_s": cfg.omega_rad_s,
+        "repose_angle_deg": mean, "repose_angle_stderr_deg": se, "repose_angle_samples": len(second),
+        "repose_angle_note": "free-surface slope over the central 70 % of the diameter, samples in the "
+                             "second half of the run; stderr assumes independent samples",
+        "energy": {"total_initial_J": e0, "total_final_J": e1, "residual_J": e1 - e0, "dissipated_J": diss,
+                   "wall_work_J": rows[-1].get("wall_work_J", 0.0),
+                   "residual_relative": (e1 - e0) / diss if diss > 0 else None},
+        "units": "SI; angles in degrees",
+    }
+    (out_dir / "results.json").write_text(json.dumps(res, indent=2))
+    with open(out_dir / "series.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    if not quiet:
+        print(f"{cfg.name}: {sim.n} spheres, {sim.step_count} steps in {wall:.1f} s on {dev}; dynamic angle of "
+              f"repose {mean:.1f} +- {se:.1f} deg (omega {cfg.omega_rad_s:g} rad/s); energy residual "
+              f"{res['energy']['residual_relative']:.2g} of the dissipated {diss:.3g} J, drum work "
+              f"{res['energy']['wall_work_J']:.3g} J\n  results in {out_dir / 'results.json'}")
+    return 0

@@ -28,6 +28,7 @@ import math
 import signal
 import sys
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -1024,11 +1025,23 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
+def _is_drum_scene(path: str | Path) -> bool:
+    """A scene file with a top-level [drum] table runs as a rotating drum (warpdem.drum)."""
+    try:
+        return "drum" in tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return False  # the hopper path reports it
+
+
 def main(args: argparse.Namespace) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
     path = args.scene or default_config_path()
+    if _is_drum_scene(path):
+        from warpdem.drum import run_drum_cli
+
+        return run_drum_cli(path, list(args.overrides), device=args.device, out=args.out, quiet=args.quiet)
     overrides = list(args.overrides)
     if args.device:
         overrides.append(f"numerics.device={json.dumps(args.device)}")
