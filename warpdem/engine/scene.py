@@ -409,13 +409,27 @@ class Scene:
                 w2.append(cw.kt * rot)
         return 2.0 / math.sqrt(max(w2))
 
-    def damped_time_step_limit(self) -> float:
+    def damped_time_step_limit(self, *, packed: bool = False) -> float:
         """Stability limit [s] of the integrator with the dashpot scheme (see
         :mod:`warpdem.engine.laws`): min over the damped modes of the lightest particle of
         ``stable_omega_dt(zeta_mode) / omega_mode`` (inf without dashpots). Modes as in
         :meth:`critical_time_step`; the tangential mode's damping ratio is
         zeta_t sqrt(m (1/m + r^2/I)) (the spin makes the mode lighter). Below
-        :meth:`critical_time_step` only for strong damping or dt near the undamped limit."""
+        :meth:`critical_time_step` only for strong damping or dt near the undamped limit.
+
+        ``packed``: the limit of the collective normal modes of a close-packed crystal of the
+        lightest particles instead (what a settled packing holds). Their stiffness and dashpot
+        matrices have the same shape, sum over contacts of (1 - cos q.b) n n^T, largest
+        eigenvalue 6 for the triangular lattice (2D, M point) and 8 for fcc (3D, X point)
+        against 2 for one pair: omega^2 grows by P = 3 (2D) or 4 (3D) over the pair mode and
+        zeta_mode by sqrt(P). At zeta = 0.9 in 2D that is omega0 dt <= 0.313 / sqrt(3) of the
+        pair mode instead of 0.518: above it a settled region chatters, a period-2 limit cycle
+        of the explicit dashpot estimate held by the clipping (forces alternating between 0 and
+        several weights, v_{n+1/2} alternating; the synchronised velocities and the kinetic
+        energy do not see it). Measured (tests/stability/test_stability_chatter.py: 38 discs in
+        a triangular stack, zeta 0.9, mu 0.5): chatter from dt_fraction 0.17 up, none at 0.14;
+        this bound (infinite crystal) is 0.157. The Simulation warns above it. Linear pair
+        contacts only (wall and tangential modes, and Hertz scenes, as without ``packed``)."""
         from warpdem.engine.laws import stable_omega_dt
 
         if self.count == 0 or not self.damping:
@@ -429,8 +443,11 @@ class Scene:
         m0, r0, i0 = float(m[k]), float(self.radius[k]), float(self.inertia[k])
         rot = 1.0 / m0 + r0 * r0 / i0
         modes = []  # (omega^2, zeta)
+        p = (3.0 if self.dim == 2 else 4.0) if packed else 1.0  # a crystal's normal mode over one pair's (omega^2)
         for c, pair in [(self.contact, True)] + [(self.wall_contact(w), False) for w in self.walls]:
-            modes.append(((2.0 if pair else 1.0) * c.kn / m0, c.damping_ratio, 2 if self.clip_normal else 3))
+            q = p if pair else 1.0
+            order = 2 if self.clip_normal else 3
+            modes.append(((2.0 if pair else 1.0) * q * c.kn / m0, c.damping_ratio * math.sqrt(q), order))
             if c.friction > 0 and c.tangential_damping_ratio > 0:
                 zt = c.tangential_damping_ratio * math.sqrt(rot * m0)
                 modes.append(((2.0 if pair else 1.0) * c.kt * rot, zt, 2))  # the spin estimate stays 2nd order

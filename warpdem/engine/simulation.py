@@ -16,7 +16,8 @@ The integrator is second order in dt, dashpots included: they see an O(dt^2) est
 v_{n+1} (v_{n+1/2} + dt/2 a_n) instead of v_{n+1/2}, and a contact whose overlap starts or
 ends inside a step gets the dashpot impulse of the part of the step it exists (see
 :mod:`warpdem.engine.laws`; the explicit estimate lowers the stable dt of strongly damped
-contacts, ``dt_damped_limit``, checked like the undamped limit). Velocities reported by
+contacts, ``dt_damped_limit``, checked like the undamped limit; a dt above the stable step of
+a close-packed crystal's collective modes is warned about). Velocities reported by
 :meth:`velocities`, frames and diagnostics are synchronised: v_n = v_{n-1/2} + dt/2 a_n.
 
 Arrays returned to the host are numpy, SI units; see :class:`warpdem.frame.Frame`.
@@ -208,6 +209,15 @@ class Simulation:
                 f"dt = {dt:.4g} s exceeds the stability limit {self.dt_damped_limit:.4g} s of the damped "
                 f"contacts (leapfrog with the dashpot scheme: omega0 dt <= stable_omega_dt(zeta), "
                 f"warpdem.engine.laws); use dt <= that"
+            )
+        packed_limit = scene.damped_time_step_limit(packed=True)
+        if dt > packed_limit:  # accepted: a loose flow is stable; a settled packing is not
+            warnings.warn(
+                f"dt = {dt:.4g} s exceeds {packed_limit:.4g} s, the stable step of the damped normal modes of a "
+                f"close-packed region (Scene.damped_time_step_limit(packed=True)): a settled packing may chatter "
+                f"(contact and wall forces alternating step by step, not seen by the kinetic energy)",
+                RuntimeWarning,
+                stacklevel=2,
             )
         self.dt = float(dt)
 
