@@ -2,10 +2,10 @@
 the energy books close over the damped settling run that builds it.
 
 Packing: 2000 discs (radii uniform in [0.8, 1.2] mm, 25 rows; "a few thousand" in the issue,
-kept at 2000 for the 2-core CPU budget), mu = 0.5 (pairs and walls), zeta = 0.9, dt = 0.2 of
-the stability limit, float64, dropped from a loose lattice into a box of four Segments.
+kept at 2000 for the 2-core CPU budget), mu = 0.5 (pairs and walls), zeta = 0.9, dt = 0.9 of
+the packed-region stability limit (Scene.damped_time_step_limit(packed=True)), float64, dropped from a loose lattice into a box of four Segments.
 Settled = kinetic energy below 1e-7 of (total weight x mean diameter), run in chunks of 1000
-steps (at most 40 chunks: a packing that does not settle fails the precondition).
+steps (at most 60 chunks: a packing that does not settle fails the precondition).
 A small 3D run (200 spheres in a box of six Planes, run to KE < 1e-4 W d: most of the energy is
 dissipated by then) checks the books' 3D terms (torques on 3-vector spins) as well.
 """
@@ -52,11 +52,13 @@ def settled_packing(device: str, dim: int, n2d: int = 2000):
     grav = np.zeros(dim)
     grav[-1] = -G
     sc = Scene(dim=dim, radius=r, density=2500.0, contact=linear(kn, 0.9, 0.5), domain=dom, walls=walls, gravity=grav)
-    sim = Simulation(sc, x, device=device, precision="float64", dt_fraction=0.2)
+    # 0.9 of the packed-region limit (dt_fraction ~0.14 at zeta = 0.9, not 0.2): above it a settled
+    # packing chatters, its wall load alternating step to step (tests/stability/test_stability_chatter.py)
+    sim = Simulation(sc, x, device=device, precision="float64", dt=0.9 * sc.damped_time_step_limit(packed=True))
     weight = float(sc.mass.sum()) * G
     settled = (1e-7 if dim == 2 else 1e-4) * weight * (RMIN + RMAX)
     samples = [(sim.time, sim.diagnostics())]
-    for _ in range(60 if n > 2000 else 40):
+    for _ in range(90 if n > 2000 else 60):
         sim.advance(1000, store=True)
         samples.append((sim.time, sim.diagnostics()))
         if samples[-1][1]["kinetic_energy_J"] < settled:
@@ -81,7 +83,8 @@ def test_static_packing_walls_carry_its_weight(device, n):
     f = sim.wall_forces()  # force BY the particles ON each wall [N]
     assert f.shape == (4, 2)
     # static equilibrium: sum of wall forces = total weight m g (downwards), so the floor and the
-    # side walls' friction carry it: target 1e-3 (residual = sum m a of the remaining vibration)
+    # side walls' friction carry it: target 1e-3 (residual = sum m a of the remaining vibration;
+    # measured (cpu) at 0.9 of the packed limit: 4.8e-5 vertical, 1.9e-4 horizontal)
     assert abs(f[:, 1].sum() / (-weight) - 1.0) <= 1e-3, f"vertical: {f[:, 1].sum() / -weight - 1:.3g}"
     assert abs(f[:, 0].sum()) <= 1e-3 * weight, f"horizontal: {f[:, 0].sum() / weight:.3g}"
     # the load path is the expected one: floor carries most, side walls push outwards, lid is free
