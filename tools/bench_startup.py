@@ -69,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
                 cold = one(scene, a.device, cache)
                 warm = one(scene, a.device, cache)
             rows.append({"scene": scene, "device": a.device, "repeat": rep, "cold": cold, "warm": warm})
-    print(f"{'scene':32s} {'device':7s} {'case':5s} {'to first step s':>16s} {'imports s':>10s} {'build s':>8s} {'1st step s':>10s}")
+    print(f"{'scene':32s} {'device':7s} {'case':5s} {'to first step s':>16s} {'imports s':>10s} "
+          f"{'build s':>8s} {'1st step s':>10s}")
     summary = []
     for scene in a.scene:
         mine = [r for r in rows if r["scene"] == scene]

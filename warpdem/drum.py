@@ -228,7 +228,7 @@ def surface_angle_deg(x: np.ndarray, r: np.ndarray, drum_radius_m: float) -> flo
     half = 0.5 * _SURFACE_SPAN * 2.0 * drum_radius_m
     edges = np.arange(-half, half + 1e-12, 2.0 * rmax)
     xs, zs = [], []
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
         m = (x[:, 0] >= a) & (x[:, 0] < b)
         if m.any():
             top = x[m, 2] + r[m]

@@ -3,7 +3,8 @@ the energy books close over the damped settling run that builds it.
 
 Packing: 2000 discs (radii uniform in [0.8, 1.2] mm, 25 rows; "a few thousand" in the issue,
 kept at 2000 for the 2-core CPU budget), mu = 0.5 (pairs and walls), zeta = 0.9, dt = 0.9 of
-the packed-region stability limit (Scene.damped_time_step_limit(packed=True)), float64, dropped from a loose lattice into a box of four Segments.
+the packed-region stability limit (Scene.damped_time_step_limit(packed=True)), float64,
+dropped from a loose lattice into a box of four Segments.
 Settled = kinetic energy below 1e-7 of (total weight x mean diameter), run in chunks of 1000
 steps (at most 60 chunks: a packing that does not settle fails the precondition).
 A small 3D run (200 spheres in a box of six Planes, run to KE < 1e-4 W d: most of the energy is
