@@ -82,7 +82,11 @@ def test_killed_worker_loses_no_finished_result(killed_sweep):
     assert names
     for name in names:
         task = json.loads((out / "runs" / name / "sweep_task.json").read_text())
-        assert task["pid"] != killed["pid"] and task["status"] in FINISHED
+        assert task["status"] in FINISHED
+        if name not in killed["finished_before"]:
+            # (a run the scheduler still listed on the worker may have finished there just
+            # before the kill: its record then names the dead worker, and it was not rerun)
+            assert task["pid"] != killed["pid"], name
     assert summary.failed == 0 and summary.done == 4 and summary.skipped == 0
     assert all(is_done(out / "runs" / p.name, p) for p in sweep.points)
 
@@ -232,3 +236,5 @@ def test_a_recomputed_finished_task_does_not_run_again(killed_sweep, tmp_path):
     rec = run_point({"base": str(sweep.base), "point": p.to_dict(), "run_dir": str(d), "device": "cpu"})
     assert rec["reused"] is True and rec["status"] == read_result(d)["status"]
     assert results_path(d).stat().st_mtime_ns == before
+    # ... and the record is written again, so the directory is complete (the killed-worker race)
+    assert json.loads((d / "sweep_task.json").read_text())["status"] == rec["status"]

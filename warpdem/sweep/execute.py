@@ -141,8 +141,17 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     run_dir = Path(task["run_dir"])
     if _done(run_dir, task["point"]["digest"]):
         rec = read_json(run_dir / "sweep_task.json")
-        if not isinstance(rec, dict):  # the worker died between the results and its record
-            rec = {"point": task["point"]["name"], "status": read_result(run_dir)["status"], "error": None}
+        if not isinstance(rec, dict):  # the worker died between the results and its record:
+            # write the record now (by this process), so every finished run directory has one
+            rec = {
+                "point": task["point"]["name"],
+                "host": socket.gethostname(),
+                "pid": os.getpid(),
+                "status": read_result(run_dir)["status"],
+                "error": None,
+                "note": "record rebuilt from the results file: the worker that ran it died before writing it",
+            }
+            _write_json(run_dir / "sweep_task.json", rec)
         return rec | {"reused": True}
     import warp as wp
 
