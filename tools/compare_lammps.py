@@ -12,7 +12,10 @@ warpdem: the CPU backend (one thread: Warp's CPU kernels are serial loops).
 LAMMPS' gamma_n is per unit effective mass (F = m_eff gamma_n v_n), so
 gamma_n = 2 zeta sqrt(kn / m_eff), with m_eff = m/2 between equal discs and m at the wall.
 
-    python tools/compare_lammps.py --n 10000 --steps 2000 [--json out.json]
+    python tools/compare_lammps.py --n 10000 --steps 2000 [--threads 1 2] [--lammps-ranks 1 2] [--json out.json]
+
+warpdem's ``--threads`` (``numerics.cpu_threads``) splits the force pass over threads; LAMMPS'
+``--lammps-ranks`` runs ``mpirun -np R lmp``. Every rate is also given over LAMMPS on one rank.
 
 This compares the step on a settled bed, not the whole hopper discharge (the slot and gate
 walls of the hopper have no one-line LAMMPS equivalent); state that when quoting it.
@@ -76,7 +79,7 @@ run {steps}
 """
 
 
-def run_lammps(pos, lo, hi, dt, steps, skin) -> dict:
+def run_lammps(pos, lo, hi, dt, steps, skin, ranks: int = 1) -> dict:
     exe = shutil.which("lmp") or shutil.which("lmp_serial")
     if exe is None:
         raise SystemExit("LAMMPS not found: apt-get install lammps (provides lmp)")
@@ -86,8 +89,14 @@ def run_lammps(pos, lo, hi, dt, steps, skin) -> dict:
             fh.write(lammps_input(pos, lo, hi, dt, steps, skin, wd))
         env = dict(os.environ, OMP_NUM_THREADS="1")
         t0 = time.perf_counter()
+        cmd = [exe, "-in", inp, "-log", "none", "-echo", "none"]
+        if ranks > 1:  # MPI domain decomposition (Debian's lmp is built with MPI)
+            mpirun = shutil.which("mpirun")
+            if mpirun is None:
+                raise SystemExit("--lammps-ranks > 1 needs mpirun")
+            cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), *cmd]
         out = subprocess.run(
-            [exe, "-in", inp, "-log", "none", "-echo", "none"],
+            cmd,
             capture_output=True,
             text=True,
             env=env,
@@ -105,6 +114,8 @@ def run_lammps(pos, lo, hi, dt, steps, skin) -> dict:
     ver = re.search(r"LAMMPS \((.*?)\)", out.stdout)
     return {
         "code": "LAMMPS",
+        "label": f"LAMMPS {ranks} rank{'s' if ranks > 1 else ''}",
+        "ranks": ranks,
         "version": ver.group(1) if ver else "?",
         "n": n,
         "steps": steps,
@@ -114,7 +125,7 @@ def run_lammps(pos, lo, hi, dt, steps, skin) -> dict:
     }
 
 
-def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str) -> dict:
+def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1) -> dict:
     import warp as wp
 
     from warpdem.engine import LinearContact, Scene, Simulation
@@ -130,13 +141,17 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str) -> dict:
         domain=Domain(lo=lo, hi=hi, periodic=(True, False)),
         walls=(Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor"),),
     )
-    sim = Simulation(scene, pos, device="cpu", precision=precision, dt=dt, skin=skin, track_energy=False)
+    sim = Simulation(
+        scene, pos, device="cpu", precision=precision, dt=dt, skin=skin, track_energy=False, cpu_threads=threads
+    )
     sim.advance(2)  # compile and first rebuild outside the timing
     t0 = time.perf_counter()
     sim.advance(steps)
     loop = time.perf_counter() - t0
     return {
         "code": "warpdem",
+        "label": f"warpdem {precision} {threads} thread{'s' if threads > 1 else ''}",
+        "threads": threads,
         "version": wp.__version__,
         "n": sim.n,
         "steps": steps,
@@ -157,27 +172,42 @@ def main(argv: list[str] | None = None) -> int:
         choices=("float32", "float64"),
         help="warpdem precision (LAMMPS is double precision)",
     )
+    p.add_argument(
+        "--threads", type=int, nargs="+", default=[1], help="warpdem CPU threads (numerics.cpu_threads), each timed"
+    )
+    p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
     from warpdem.bench import lattice
 
     rows = []
-    print(f"{'n':>8} {'steps':>6} {'code':>8} {'loop s':>8} {'particle-steps/s':>17} {'ratio':>6}")
+    print(f"{'n':>8} {'steps':>6} {'code':>28} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")
     for n in a.n:
         pos, lo, hi = lattice(2, n, D / 2)
         m = RHO * math.pi * (D / 2) ** 2
         dt = 0.05 * 2.0 / math.sqrt(2 * KT * 3.0 / m)  # warpdem's default: 0.05 of its stability limit
         skin = 0.2 * D
-        lmp = run_lammps(pos, lo, hi, dt, a.steps, skin)
-        wd = run_warpdem(pos, lo, hi, dt, a.steps, skin, a.precision)
-        ratio = wd["particle_steps_per_s"] / lmp["particle_steps_per_s"]
-        for r in (lmp, wd):
+        # interleaved, LAMMPS first: every code sees the same machine load
+        runs = [run_lammps(pos, lo, hi, dt, a.steps, skin, r) for r in sorted(set(a.lammps_ranks) | {1})]
+        runs += [run_warpdem(pos, lo, hi, dt, a.steps, skin, a.precision, t) for t in a.threads]
+        base = runs[0]["particle_steps_per_s"]
+        for r in runs:
+            r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base
             print(
-                f"{r['n']:>8} {r['steps']:>6} {r['code']:>8} {r['loop_s']:>8.3f} {r['particle_steps_per_s']:>17.4g}"
-                + (f" {ratio:>6.2f}" if r is wd else "")
+                f"{r['n']:>8} {r['steps']:>6} {r['label']:>28} {r['loop_s']:>8.3f} {r['particle_steps_per_s']:>17.4g}"
+                f" {r['ratio_over_lammps_1_rank']:>16.2f}"
             )
+        wd1 = next((r for r in runs if r["code"] == "warpdem"), None)
         rows.append(
-            {"n": n, "dt_s": dt, "skin_m": skin, "lammps": lmp, "warpdem": wd, "ratio_warpdem_over_lammps": ratio}
+            {
+                "n": n,
+                "dt_s": dt,
+                "skin_m": skin,
+                "runs": runs,
+                "lammps": runs[0],
+                "warpdem": wd1,
+                "ratio_warpdem_over_lammps": None if wd1 is None else wd1["ratio_over_lammps_1_rank"],
+            }
         )
     if a.json:
         with open(a.json, "w") as fh:

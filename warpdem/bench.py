@@ -67,6 +67,7 @@ def build(
     track_energy: bool = True,
     deterministic: bool = False,
     force_pass: str | None = None,
+    cpu_threads: int = 1,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -101,6 +102,7 @@ def build(
         track_energy=track_energy,
         deterministic=deterministic,
         force_pass=force_pass,
+        cpu_threads=cpu_threads,
     )
 
 
@@ -183,11 +185,14 @@ def bench_one(
     graph_block: int = 32,
     track_energy: bool = True,
     force_pass: str | None = None,
+    cpu_threads: int = 1,
 ) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
-    sim = build(dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass)
+    sim = build(
+        dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads
+    )
     sim.advance(2, store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
@@ -207,6 +212,7 @@ def bench_one(
         "particle_steps_per_s": sim.n * steps / wall,
         "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts, sim.force_pass),
         "force_pass": sim.force_pass,
+        "cpu_threads": sim.cpu_threads,
         "memory_bytes_per_particle": device_bytes(sim) / max(sim.n, 1),
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
@@ -243,6 +249,13 @@ def _options(p: argparse.ArgumentParser) -> None:
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="CPU threads of the force pass (numerics.cpu_threads; 0: one per core); several: side by side",
+    )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
@@ -269,14 +282,15 @@ def run(a: argparse.Namespace) -> int:
     print(f"copy bandwidth on {a.device}: {bw / 1e9:.1f} GB/s (read + write)")
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
-        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} {'pass':>7}"
+        f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} "
+        f"{'pass':>7} {'thr':>3}"
     )
     for dim in a.dim:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
             best: dict = {}
             for _ in range(max(1, a.repeat)):  # interleaved: the passes see the same machine load
-                for fp in a.force_pass:
+                for fp, nt in [(fp, nt) for fp in a.force_pass for nt in a.threads]:
                     r = bench_one(
                         dim,
                         n,
@@ -289,9 +303,10 @@ def run(a: argparse.Namespace) -> int:
                         a.graph_block,
                         a.energy == "on",
                         force_pass=fp,
+                        cpu_threads=nt,
                     )
-                    if fp not in best or r["wall_s"] < best[fp]["wall_s"]:
-                        best[fp] = r
+                    if (fp, nt) not in best or r["wall_s"] < best[fp, nt]["wall_s"]:
+                        best[fp, nt] = r
             for row in best.values():
                 _report(row, bw, rows)
     if a.json:
@@ -311,7 +326,8 @@ def _report(row: dict, bw: float, rows: list) -> None:
         f"{row['dim']:>3} {row['n']:>10} {row['device']:>8} {row['steps']:>6} {row['wall_s']:>8.3f} "
         f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
         f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
-        f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} {row['force_pass']:>7}",
+        f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} "
+        f"{row['force_pass']:>7} {row['cpu_threads']:>3}",
         flush=True,
     )
 

@@ -306,6 +306,7 @@ class NumericsConfig:
     skin_fraction: float = 0.2
     max_overlap_error: float = 0.4
     device: str = "auto"
+    cpu_threads: int = 1  # threads of the CPU force pass (0: one per core); ignored on CUDA
 
 
 @dataclass(frozen=True)
@@ -649,7 +650,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "vibration_amplitude_m",
         "vibration_frequency_Hz",
     ),
-    "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device"),
+    "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads"),
     "run": (
         "settle_ke_ratio",
         "settle_ke_J",
@@ -1132,6 +1133,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         skin_fraction=t.float("skin_fraction", 0.2, gt=0.0, le=1.0),
         max_overlap_error=t.float("max_overlap_error", 0.4, gt=0.0, le=2.0),
         device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
+        cpu_threads=t.int("cpu_threads", 1, ge=0),
     )
 
 

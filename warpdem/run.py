@@ -130,6 +130,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         gauge=gauge,
         state_dir=cfg.output.dir,
         max_overlap_error=n.max_overlap_error,
+        cpu_threads=n.cpu_threads,
     )
     return sim, geom
 

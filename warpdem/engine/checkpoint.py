@@ -71,7 +71,11 @@ _STATIC = frozenset(
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
 _SCRATCH = frozenset(
-    {"_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store"}
+    {
+        "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
+        # this process's CPU threads (a restart may use another count; the chunks are planned again)
+        "cpu_threads", "_pool", "_chunks",
+    }
 )
 
 
@@ -172,6 +176,7 @@ def _run_params(sim) -> dict[str, Any]:
         "max_overlap_warn": sim.max_overlap_warn,
         "particles_capacity": int(sim.scene.count),
         "force_pass": sim.force_pass,
+        "cpu_threads": sim.cpu_threads,  # not state: a restart may use another count (rounding-level change)
     }
 
 
@@ -388,6 +393,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._hot.clear()
     sim._graphs.clear()
     sim._reduce_bufs = {}
+    sim._chunks = sim._plan_chunks() if sim._pool is not None else None
 
 
 def _placeholder_positions(scene: Scene) -> np.ndarray:
@@ -417,6 +423,7 @@ def load(
     state_dir: str | os.PathLike | None = None,
     max_overlap_warn: float | None = None,
     force_pass: str | None = None,
+    cpu_threads: int | None = None,
 ):
     """A new Simulation on ``device`` in the state saved in ``path``.
 
@@ -424,7 +431,9 @@ def load(
     (fingerprint). ``graphs``, ``graph_block``, ``deterministic``, ``state_dir``,
     ``max_overlap_warn``: the Simulation options (not part of the state; default: the device's
     default, the saved block size and overlap warning level, off, the working folder).
-    ``force_pass``: default the saved run's (its arrays are in the checkpoint)."""
+    ``force_pass``: default the saved run's (its arrays are in the checkpoint). ``cpu_threads``:
+    default the saved run's, so a CPU restart continues bit for bit (another count changes
+    the order of some force sums: the same physics, rounding-level differences)."""
     from warpdem.engine.simulation import Simulation
 
     ck = _Checkpoint(path)
@@ -453,6 +462,7 @@ def load(
         graphs=graphs,
         graph_block=run["graph_block"] if graph_block is None else graph_block,
         force_pass=run.get("force_pass", "scatter") if force_pass is None else force_pass,
+        cpu_threads=run.get("cpu_threads", 1) if cpu_threads is None else cpu_threads,
         **kwargs,
     )
     restore(sim, ck)

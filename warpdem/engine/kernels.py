@@ -1009,6 +1009,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     def make_forces(store: bool, gather: bool = False):
         def forces(
             n: int,
+            i0: int,
             x: wp.array(dtype=vec),
             v: wp.array(dtype=vec),
             w: wp.array(dtype=spin_t),
@@ -1118,7 +1119,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             forms or ends within the kick window (|delta| < |vn| dt/2) gets the window's
             share of the dashpot, also on the non-overlapping side (``laws.linear_window``).
             """
-            i = wp.tid()
+            i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
             if i >= n:
                 return
             xi = x[i]

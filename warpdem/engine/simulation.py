@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
+import weakref
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +40,14 @@ from warpdem.engine.kernels import build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
+
+
+def _cpu_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 class SimulationError(RuntimeError):
@@ -131,6 +140,10 @@ class Simulation:
         both threads so the two forces are exact negatives: no float atomics, twice the pair
         arithmetic (meant for CUDA, where the atomics bound the 3D pass; slower on CPU, where
         atomics are plain adds; docs/performance.md, change 4). Graph blocks are off with it.
+    cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
+        this process may use); ignored on CUDA. Chunks of rows in cell order, coloured so no
+        two threads write the same particle; bit-reproducible for a given count (see
+        :meth:`_init_threads`).
     """
 
     def __init__(
@@ -156,6 +169,7 @@ class Simulation:
         graph_block: int = 32,
         deterministic: bool | str = False,
         force_pass: str | None = None,
+        cpu_threads: int = 1,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -189,6 +203,7 @@ class Simulation:
         self.force_pass = force_pass
         if force_pass == "gather":
             self.graphs = False  # the history buffers swap on the host after every force pass
+        self._init_threads(cpu_threads)
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -561,6 +576,75 @@ class Simulation:
         cmd.launch()
         self.launched[name] += 1
 
+    # ================================================================== CPU threads
+    def _init_threads(self, cpu_threads: int) -> None:
+        """``cpu_threads`` worker threads for the CPU force pass (Warp's CPU kernels are serial
+        loops; a launch releases the GIL, so launches over disjoint row ranges run in parallel).
+
+        The scatter pass writes to the partners j of every row i, so the rows are cut into
+        chunks (in cell order, balanced by pairs) at every neighbour rebuild, each at least as
+        long as the largest |j - i| of the half list: a chunk then touches only itself and its
+        two neighbours, and chunks k, k+3, k+6, ... (one colour) run at the same time, the
+        three colours one after another. No write is shared within a colour, so the result
+        does not depend on thread timing: a run is bit-reproducible for a given thread count
+        (it differs from one thread only in the order of the sums on particles near chunk
+        boundaries, at rounding level). Used for the per-step scatter pass; output-step passes
+        (the wall reactions sum over particles), the gather pass, moving or rotating walls (the
+        wall-work book) and captured blocks run serially, as does a list whose span is too
+        long for two chunks per thread (a scene periodic along the cell order's slowest axis)."""
+        if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, (int, np.integer)) or cpu_threads < 0:
+            raise SceneError(f"cpu_threads must be an integer >= 1 (0: one per CPU core), got {cpu_threads!r}")
+        threads = int(cpu_threads) or _cpu_cores()
+        self.cpu_threads = threads if self.device.is_cpu else 1
+        self._pool = None
+        self._chunks: list[tuple[int, int]] | None = None
+        if self.cpu_threads > 1 and not self.features.wall_work:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.cpu_threads - 1, thread_name_prefix="warpdem-cpu")
+            weakref.finalize(self, self._pool.shutdown, wait=False)
+
+    def _plan_chunks(self) -> list[tuple[int, int]] | None:
+        """Row chunks of the threaded force pass (see :meth:`_init_threads`), or None (serial)."""
+        n, t = self.n, self.cpu_threads
+        if n < 4 * t:
+            return None
+        start = self.pair_start.numpy()[: n + 1].astype(np.int64)
+        pj = self.pj.numpy()[: self.n_pairs]
+        counts = np.diff(start)
+        span = int(np.abs(pj - np.repeat(np.arange(n), counts)).max()) if self.n_pairs else 0
+        cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
+        for c in range(3 * t, 3, -1):
+            cuts = np.searchsorted(cum, cum[-1] * np.arange(1, c) / c)
+            bounds = np.unique(np.concatenate(([0], cuts, [n])))
+            if len(bounds) == c + 1 and np.diff(bounds).min() > span:
+                return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        return None
+
+    def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
+        """A per-step kernel with signature (n, i0, ...) over :attr:`_chunks`, colour by colour,
+        the chunks of a colour on the thread pool (and this thread)."""
+        kernel = getattr(self.k, name)
+        cmds = []
+        for c, (a, b) in enumerate(self._chunks):
+            ckey = f"{name}@{c}"
+            cmd = self._hot.get(ckey)
+            if cmd is None:
+                inputs = make_inputs()
+                inputs[0], inputs[1] = b, a
+                cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+                self._hot[ckey] = cmd
+            for pname, value in params.items():
+                cmd.set_param_by_name(pname, value)
+            cmds.append(cmd)
+        for colour in range(3):
+            group = cmds[colour::3]
+            futures = [self._pool.submit(cmd.launch) for cmd in group[1:]]
+            group[0].launch()
+            for fut in futures:
+                fut.result()
+        self.launched[name] += 1
+
     def _read_flag(self) -> int:
         """flags[0] (rebuild needed) on the host: a view on CPU, a pinned copy on CUDA; the
         overlap guard's row comes back with it (same sync) and stops the run when set."""
@@ -702,6 +786,8 @@ class Simulation:
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
+        if self._pool is not None:
+            self._chunks = self._plan_chunks()
 
     def _build_list(
         self,
@@ -849,10 +935,12 @@ class Simulation:
             self._grow_next()  # (a restored checkpoint may hold larger histories)
             # one recorded launch per buffer parity (the histories alternate with their next buffers)
             key = name + ("" if self._hist_parity == 0 else "#1")
-        self._launch_hot(
+        threaded = self._chunks is not None and not store and not gather and not self._capturing
+        (self._launch_chunked if threaded else self._launch_hot)(
             name,
             lambda: [
                 self.n,
+                0,
                 self.x,
                 self.v,
                 self.w,
@@ -1192,6 +1280,7 @@ class Simulation:
         self.injected_count += m
         self.n = n + m
         self._hot.clear()
+        self._chunks = None  # planned again at the rebuild the flag asks for
         self._flags.fill_(1)
 
     def set_wall_active(self, name: str, active: bool) -> None:
@@ -1516,7 +1605,7 @@ class Simulation:
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, *, device: str = "cpu", **options: Any) -> Simulation:
         """A Simulation in the state saved by :meth:`checkpoint` (``options``: scene, graphs,
-        graph_block, deterministic, state_dir, max_overlap_warn); see
+        graph_block, deterministic, state_dir, max_overlap_warn, force_pass, cpu_threads); see
         :func:`warpdem.engine.checkpoint.load`. On CPU its steps are bit-identical to the run's."""
         from warpdem.engine import checkpoint
 

@@ -1,0 +1,99 @@
+"""Issue 8: the CPU force pass on several threads (``Simulation(cpu_threads=T)``,
+``numerics.cpu_threads``) is the serial pass with the same physics.
+
+The rows (cell order) are cut into chunks longer than the largest |j - i| of the half list, and
+chunks of one colour (k mod 3) run at the same time, so no two threads write one particle. What
+must hold, and why the tolerances are what they are:
+- the plan is valid: the chunks tile [0, n), and every pair's partner lies in its owner's chunk
+  or a neighbouring one (otherwise two threads could add to one particle at once);
+- a threaded run is bit-identical to a rerun with the same count (no thread-timing dependence);
+- against one thread only the order of some force sums differs: float64 positions agree to
+  round-off grown over the run (1e-12 m after 400 steps of a dense pile, as for the gather pass
+  in test_force_pass.py), books to 1e-9 relative;
+- a scene whose half list spans the whole row range (periodic along the slowest cell axis)
+  falls back to one thread instead of racing;
+- a checkpoint of a threaded run restores and continues bit for bit with the saved count.
+The speed-up is measured by ``warpdem bench --threads 1 2`` and tools/compare_lammps.py, not here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import Simulation, by_id
+from warpdem.bench import build, step_loop
+
+
+def _bed(threads: int, n: int = 3000, precision: str = "float64"):
+    return build(2, n, "cpu", precision, track_energy=True, cpu_threads=threads)
+
+
+def _run(sim, steps: int = 400) -> None:
+    step_loop(sim, steps, rebuild_every=20, output_every=100)  # rebuilds and output steps, as a hopper run
+
+
+def test_chunk_plan_is_race_free():
+    sim = _bed(2)
+    _run(sim, 40)
+    chunks = sim._chunks
+    assert chunks is not None and len(chunks) == 6  # 3 colours x 2 threads
+    bounds = np.array([a for a, _ in chunks] + [chunks[-1][1]])
+    assert bounds[0] == 0 and bounds[-1] == sim.n and np.all(np.diff(bounds) > 0)
+    start = sim.pair_start.numpy()[: sim.n + 1]
+    pj = sim.pj.numpy()[: sim.n_pairs]
+    owner = np.repeat(np.arange(sim.n), np.diff(start))
+    c_own = np.searchsorted(bounds, owner, side="right") - 1
+    c_par = np.searchsorted(bounds, pj, side="right") - 1
+    assert np.abs(c_own - c_par).max() <= 1  # a chunk writes only to itself and its two neighbours
+    # chunks of one colour are >= 3 apart: no particle is written by two threads of a phase
+    assert all(abs(a - b) >= 3 for a in range(6) for b in range(6) if a != b and a % 3 == b % 3)
+    assert sim.launched["forces"] > 0
+
+
+def test_threads_bit_reproducible_and_equal_to_serial_up_to_rounding():
+    a, b, s = _bed(2), _bed(2), _bed(1)
+    for sim in (a, b, s):
+        _run(sim)
+    assert a.cpu_threads == 2 and s.cpu_threads == 1 and s._chunks is None
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(a, f)().tobytes() == getattr(b, f)().tobytes(), f
+    xa, va = by_id(a, a.positions(), a.velocities())
+    xs, vs = by_id(s, s.positions(), s.velocities())
+    assert np.abs(xa - xs).max() < 1e-12
+    assert np.abs(va - vs).max() < 1e-8 * max(1.0, np.abs(vs).max())
+    da, ds = a.diagnostics(), s.diagnostics()
+    for key in ("kinetic_energy_J", "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J", "contacts"):
+        assert da[key] == pytest.approx(ds[key], rel=1e-9, abs=1e-15), key
+
+
+def test_span_too_long_falls_back_to_one_thread():
+    """Few rows per chunk: the list's span exceeds a sixth of the rows, so no plan is made."""
+    sim = _bed(2, n=60)
+    _run(sim, 40)
+    start = sim.pair_start.numpy()[: sim.n + 1]
+    span = np.abs(sim.pj.numpy()[: sim.n_pairs] - np.repeat(np.arange(sim.n), np.diff(start))).max()
+    assert span >= sim.n / 4  # no plan of >= 4 chunks can hold it
+    assert sim._chunks is None
+    ref = _bed(1, n=60)
+    _run(ref, 40)
+    assert sim.positions().tobytes() == ref.positions().tobytes()  # the serial path, bit for bit
+
+
+def test_threaded_checkpoint_restarts_bit_identically(tmp_path):
+    run = _bed(2)
+    _run(run, 100)
+    path = run.checkpoint(tmp_path / "t.npz")
+    _run(run, 100)
+    back = Simulation.from_checkpoint(path)
+    assert back.cpu_threads == 2 and back._chunks is not None
+    _run(back, 100)
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(run, f)().tobytes() == getattr(back, f)().tobytes(), f
+
+
+def test_cpu_threads_refused():
+    with pytest.raises(Exception, match="cpu_threads"):
+        _bed(-1)
+    with pytest.raises(Exception, match="cpu_threads"):
+        build(2, 100, "cpu", "float32", cpu_threads=1.5)
