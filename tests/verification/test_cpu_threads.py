@@ -1,11 +1,11 @@
 """Issue 8: the CPU force pass on several threads (``Simulation(cpu_threads=T)``,
 ``numerics.cpu_threads``) is the serial pass with the same physics.
 
-The rows (cell order) are cut into chunks longer than the largest |j - i| of the half list, and
-chunks of one colour (k mod 3) run at the same time, so no two threads write one particle. What
-must hold, and why the tolerances are what they are:
-- the plan is valid: the chunks tile [0, n), and every pair's partner lies in its owner's chunk
-  or a neighbouring one (otherwise two threads could add to one particle at once);
+The rows (cell order) are cut into one block per thread; the blocks' interiors run at the same
+time, then the zones around the cuts, so no two threads write one particle. What must hold, and
+why the tolerances are what they are:
+- the plan is valid: the ranges cover every row once, and no two launches of one phase add
+  forces to the same particle (otherwise two threads could add to one particle at once);
 - a threaded run is bit-identical to a rerun with the same count (no thread-timing dependence);
 - against one thread only the order of some force sums differs: float64 positions agree to
   round-off grown over the run (1e-12 m after 400 steps of a dense pile, as for the gather pass
@@ -36,18 +36,22 @@ def _run(sim, steps: int = 400) -> None:
 def test_chunk_plan_is_race_free():
     sim = _bed(2)
     _run(sim, 40)
-    chunks = sim._chunks
-    assert chunks is not None and len(chunks) == 6  # 3 colours x 2 threads
-    bounds = np.array([a for a, _ in chunks] + [chunks[-1][1]])
-    assert bounds[0] == 0 and bounds[-1] == sim.n and np.all(np.diff(bounds) > 0)
+    assert sim._chunks is not None
+    interiors, zones = sim._chunks
+    assert len(interiors) == 2 and len(zones) == 1  # one block per thread, one zone per cut
     start = sim.pair_start.numpy()[: sim.n + 1]
     pj = sim.pj.numpy()[: sim.n_pairs]
-    owner = np.repeat(np.arange(sim.n), np.diff(start))
-    c_own = np.searchsorted(bounds, owner, side="right") - 1
-    c_par = np.searchsorted(bounds, pj, side="right") - 1
-    assert np.abs(c_own - c_par).max() <= 1  # a chunk writes only to itself and its two neighbours
-    # chunks of one colour are >= 3 apart: no particle is written by two threads of a phase
-    assert all(abs(a - b) >= 3 for a in range(6) for b in range(6) if a != b and a % 3 == b % 3)
+    rows = np.zeros(sim.n, dtype=int)
+    for phase in sim._chunks:
+        written = []
+        for a, b in phase:
+            rows[a:b] += 1
+            partners = pj[start[a] : start[b]]
+            written.append(set(range(a, b)) | set(partners.tolist()))  # rows a launch adds forces to
+        for k in range(len(written)):
+            for m in range(k):
+                assert not written[k] & written[m], "two launches of one phase write the same particle"
+    assert np.all(rows == 1)  # every row once
     assert sim.launched["forces"] > 0
 
 
@@ -68,12 +72,12 @@ def test_threads_bit_reproducible_and_equal_to_serial_up_to_rounding():
 
 
 def test_span_too_long_falls_back_to_one_thread():
-    """Few rows per chunk: the list's span exceeds a sixth of the rows, so no plan is made."""
+    """Few rows: the list's span leaves no room for two blocks longer than 4 span each."""
     sim = _bed(2, n=60)
     _run(sim, 40)
     start = sim.pair_start.numpy()[: sim.n + 1]
     span = np.abs(sim.pj.numpy()[: sim.n_pairs] - np.repeat(np.arange(sim.n), np.diff(start))).max()
-    assert span >= sim.n / 4  # no plan of >= 4 chunks can hold it
+    assert 2 * (4 * span + 1) >= sim.n  # no plan can hold it
     assert sim._chunks is None
     ref = _bed(1, n=60)
     _run(ref, 40)

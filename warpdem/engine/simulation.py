@@ -141,8 +141,8 @@ class Simulation:
         arithmetic (meant for CUDA, where the atomics bound the 3D pass; slower on CPU, where
         atomics are plain adds; docs/performance.md, change 4). Graph blocks are off with it.
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
-        this process may use); ignored on CUDA. Chunks of rows in cell order, coloured so no
-        two threads write the same particle; bit-reproducible for a given count (see
+        this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
+        no two threads write the same particle; bit-reproducible for a given count (see
         :meth:`_init_threads`).
     """
 
@@ -581,66 +581,74 @@ class Simulation:
         """``cpu_threads`` worker threads for the CPU force pass (Warp's CPU kernels are serial
         loops; a launch releases the GIL, so launches over disjoint row ranges run in parallel).
 
-        The scatter pass writes to the partners j of every row i, so the rows are cut into
-        chunks (in cell order, balanced by pairs) at every neighbour rebuild, each at least as
-        long as the largest |j - i| of the half list: a chunk then touches only itself and its
-        two neighbours, and chunks k, k+3, k+6, ... (one colour) run at the same time, the
-        three colours one after another. No write is shared within a colour, so the result
+        The scatter pass writes to the partners j of every row i, and |j - i| <= span (the
+        largest over the half list, rows in cell order). At every neighbour rebuild the rows
+        are cut into one block per thread (balanced by pairs), each longer than 4 span. Phase 1:
+        every thread runs its block's interior (rows at least span from a cut: all their writes
+        stay inside the block). Phase 2: the rows within span of each cut (their writes stay
+        within 2 span of it, so the zones of two cuts never meet), one zone per thread. One
+        wait per phase (a thread wake-up costs ~80 us on the 2-core VM: measured, see
+        docs/performance.md); no particle is written by two threads of a phase, so the result
         does not depend on thread timing: a run is bit-reproducible for a given thread count
-        (it differs from one thread only in the order of the sums on particles near chunk
-        boundaries, at rounding level). Used for the per-step scatter pass; output-step passes
-        (the wall reactions sum over particles), the gather pass, moving or rotating walls (the
-        wall-work book) and captured blocks run serially, as does a list whose span is too
-        long for two chunks per thread (a scene periodic along the cell order's slowest axis)."""
+        (it differs from one thread only in the order of some force sums, at rounding level).
+        Used for the per-step scatter pass; output-step passes (the wall reactions sum over
+        particles), the gather pass, moving or rotating walls (the wall-work book) and captured
+        blocks run serially, as does a list whose span leaves no room for the blocks (a scene
+        periodic along the cell order's slowest axis, or too few rows)."""
         if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, (int, np.integer)) or cpu_threads < 0:
             raise SceneError(f"cpu_threads must be an integer >= 1 (0: one per CPU core), got {cpu_threads!r}")
         threads = int(cpu_threads) or _cpu_cores()
         self.cpu_threads = threads if self.device.is_cpu else 1
         self._pool = None
-        self._chunks: list[tuple[int, int]] | None = None
+        self._chunks: tuple[list[tuple[int, int]], ...] | None = None
         if self.cpu_threads > 1 and not self.features.wall_work:
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(self.cpu_threads - 1, thread_name_prefix="warpdem-cpu")
             weakref.finalize(self, self._pool.shutdown, wait=False)
 
-    def _plan_chunks(self) -> list[tuple[int, int]] | None:
-        """Row chunks of the threaded force pass (see :meth:`_init_threads`), or None (serial)."""
-        n, t = self.n, self.cpu_threads
-        if n < 4 * t:
-            return None
+    def _plan_chunks(self) -> tuple[list[tuple[int, int]], ...] | None:
+        """The threaded force pass's phases (see :meth:`_init_threads`): a list of row ranges
+        [a, b) per phase, or None (serial)."""
+        n = self.n
         start = self.pair_start.numpy()[: n + 1].astype(np.int64)
-        pj = self.pj.numpy()[: self.n_pairs]
         counts = np.diff(start)
+        pj = self.pj.numpy()[: self.n_pairs]
         span = int(np.abs(pj - np.repeat(np.arange(n), counts)).max()) if self.n_pairs else 0
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
-        for c in range(3 * t, 3, -1):
-            cuts = np.searchsorted(cum, cum[-1] * np.arange(1, c) / c)
-            bounds = np.unique(np.concatenate(([0], cuts, [n])))
-            if len(bounds) == c + 1 and np.diff(bounds).min() > span:
-                return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        for t in range(self.cpu_threads, 1, -1):
+            cuts = np.searchsorted(cum, cum[-1] * np.arange(1, t) / t)
+            bounds = np.concatenate(([0], cuts, [n]))
+            if np.diff(bounds).min() > 4 * span + 1:
+                interiors = [
+                    (int(a) + (span if k > 0 else 0), int(b) - (span if k < t - 1 else 0))
+                    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+                ]
+                zones = [(int(c) - span, int(c) + span) for c in cuts if span > 0]
+                return interiors, zones
         return None
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
-        """A per-step kernel with signature (n, i0, ...) over :attr:`_chunks`, colour by colour,
-        the chunks of a colour on the thread pool (and this thread)."""
+        """A per-step kernel with signature (n, i0, ...) over the phases of :attr:`_chunks`: the
+        ranges of a phase on the thread pool and this thread, the phases one after another."""
         kernel = getattr(self.k, name)
-        cmds = []
-        for c, (a, b) in enumerate(self._chunks):
-            ckey = f"{name}@{c}"
-            cmd = self._hot.get(ckey)
-            if cmd is None:
-                inputs = make_inputs()
-                inputs[0], inputs[1] = b, a
-                cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
-                self._hot[ckey] = cmd
-            for pname, value in params.items():
-                cmd.set_param_by_name(pname, value)
-            cmds.append(cmd)
-        for colour in range(3):
-            group = cmds[colour::3]
-            futures = [self._pool.submit(cmd.launch) for cmd in group[1:]]
-            group[0].launch()
+        for p, ranges in enumerate(self._chunks):
+            cmds = []
+            for c, (a, b) in enumerate(ranges):
+                ckey = f"{name}@{p}.{c}"
+                cmd = self._hot.get(ckey)
+                if cmd is None:
+                    inputs = make_inputs()
+                    inputs[0], inputs[1] = b, a
+                    cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+                    self._hot[ckey] = cmd
+                for pname, value in params.items():
+                    cmd.set_param_by_name(pname, value)
+                cmds.append(cmd)
+            if not cmds:
+                continue
+            futures = [self._pool.submit(cmd.launch) for cmd in cmds[1:]]
+            cmds[0].launch()
             for fut in futures:
                 fut.result()
         self.launched[name] += 1
