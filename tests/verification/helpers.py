@@ -58,6 +58,22 @@ def by_id(sim: Simulation, *arrays: np.ndarray) -> list[np.ndarray]:
     return [a[order] for a in arrays]
 
 
+def assert_same_run_up_to_rounding(a: Simulation, b: Simulation, x_tol: float = 1e-12, rel: float = 1e-9) -> None:
+    """Two float64 runs of one scene that differ only in the order of some float sums: positions
+    within ``x_tol`` [m] (round-off grown over the run), velocities within 1e-8 of the largest,
+    the books within ``rel`` (keys a run does not keep are skipped)."""
+    import pytest
+
+    xa, va = by_id(a, a.positions(), a.velocities())
+    xb, vb = by_id(b, b.positions(), b.velocities())
+    assert np.abs(xa - xb).max() < x_tol
+    assert np.abs(va - vb).max() < 1e-8 * max(1.0, np.abs(va).max())
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("kinetic_energy_J", "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J", "contacts"):
+        if key in da:
+            assert db[key] == pytest.approx(da[key], rel=rel, abs=1e-15), key
+
+
 def state(sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions, synchronised velocities, spins) sorted by id."""
     return by_id(sim, sim.positions(), sim.velocities(), sim.spins())

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, by_id
+from tests.verification.helpers import Simulation, assert_same_run_up_to_rounding
 from warpdem.bench import build, step_loop
 
 
@@ -62,13 +62,7 @@ def test_threads_bit_reproducible_and_equal_to_serial_up_to_rounding():
     assert a.cpu_threads == 2 and s.cpu_threads == 1 and s._chunks is None
     for f in ("positions", "velocities", "spins"):
         assert getattr(a, f)().tobytes() == getattr(b, f)().tobytes(), f
-    xa, va = by_id(a, a.positions(), a.velocities())
-    xs, vs = by_id(s, s.positions(), s.velocities())
-    assert np.abs(xa - xs).max() < 1e-12
-    assert np.abs(va - vs).max() < 1e-8 * max(1.0, np.abs(vs).max())
-    da, ds = a.diagnostics(), s.diagnostics()
-    for key in ("kinetic_energy_J", "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J", "contacts"):
-        assert da[key] == pytest.approx(ds[key], rel=1e-9, abs=1e-15), key
+    assert_same_run_up_to_rounding(s, a)
 
 
 def test_span_too_long_falls_back_to_one_thread():

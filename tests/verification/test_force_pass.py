@@ -19,7 +19,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Scene, Simulation, box_3d_planes, by_id, domain, lattice_polydisperse, silo_2d
+from tests.verification.helpers import (
+    Scene,
+    Simulation,
+    assert_same_run_up_to_rounding,
+    box_3d_planes,
+    domain,
+    lattice_polydisperse,
+    silo_2d,
+)
 from warpdem.engine import LinearContact
 from warpdem.engine import checkpoint as ckpt
 from warpdem.engine.scene import HertzContact
@@ -84,14 +92,7 @@ def test_gather_is_scatter_reordered(device, name):
     assert b.force_pass == "gather" and a.force_pass == "scatter"
     assert a.removed_count == b.removed_count
     assert a.n == b.n and a.n_pairs == b.n_pairs
-    xa, va = by_id(a, a.positions(), a.velocities())
-    xb, vb = by_id(b, b.positions(), b.velocities())
-    assert np.abs(xa - xb).max() < 1e-12
-    assert np.abs(va - vb).max() < 1e-8 * max(1.0, np.abs(va).max())
-    da, db = a.diagnostics(), b.diagnostics()
-    for key in ("kinetic_energy_J", "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J", "contacts"):
-        if key in da:
-            assert db[key] == pytest.approx(da[key], rel=1e-9, abs=1e-15), key
+    assert_same_run_up_to_rounding(a, b)
 
 
 def test_gather_restart_bit_identical(tmp_path):
