@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, assert_same_run_up_to_rounding
+from tests.verification.helpers import Scene, Simulation, assert_same_run_up_to_rounding, domain, linear
 from warpdem.bench import build, step_loop
 
 
@@ -76,6 +76,18 @@ def test_span_too_long_falls_back_to_one_thread():
     ref = _bed(1, n=60)
     _run(ref, 40)
     assert sim.positions().tobytes() == ref.positions().tobytes()  # the serial path, bit for bit
+
+
+def test_empty_and_single_particle_scenes_run_threaded():
+    """No rows or one row: no plan, the serial path (nothing to split, nothing to fail)."""
+    for n in (0, 1):
+        sc = Scene(dim=2, radius=np.full(n, 1e-3), density=2500.0, contact=linear(1e5, 0.1, 0.5),
+                   walls=(), domain=domain(np.array([-0.05, -0.05]), np.array([0.05, 0.05])))
+        sim = Simulation(sc, np.zeros((n, 2)), device="cpu", cpu_threads=2)
+        sim.advance(50)
+        assert sim._chunks is None and sim.n == n
+        if n:  # free fall under gravity: v = g t exactly in leapfrog (float32 round-off)
+            assert sim.velocities()[0, 1] == pytest.approx(-9.81 * 50 * sim.dt, rel=1e-5)
 
 
 def test_threaded_checkpoint_restarts_bit_identically(tmp_path):

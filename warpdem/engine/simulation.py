@@ -611,6 +611,8 @@ class Simulation:
         """The threaded force pass's phases (see :meth:`_init_threads`): a list of row ranges
         [a, b) per phase, or None (serial)."""
         n = self.n
+        if n < 2:
+            return None
         start = self.pair_start.numpy()[: n + 1].astype(np.int64)
         counts = np.diff(start)
         pj = self.pj.numpy()[: self.n_pairs]
