@@ -184,6 +184,7 @@ class RunResult:
                 "device": self.device,
                 # initial particle count x steps / wall time (an upper bound once grains leave)
                 "particle_steps_per_s": self.particles * self.steps / self.wall_s if self.wall_s > 0 else None,
+                "cpu_threads": self.config.numerics.cpu_threads,
             },
             "note": self.note,
             "version": __version__,
