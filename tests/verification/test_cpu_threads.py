@@ -21,8 +21,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Scene, Simulation, assert_same_run_up_to_rounding, domain, linear
+from tests.verification.helpers import (
+    Scene,
+    Simulation,
+    assert_same_run_up_to_rounding,
+    domain,
+    linear,
+    silo_2d,
+)
 from warpdem.bench import build, step_loop
+from warpdem.engine import LinearContact
 
 
 def _bed(threads: int, n: int = 3000, precision: str = "float64"):
@@ -76,6 +84,45 @@ def test_span_too_long_falls_back_to_one_thread():
     ref = _bed(1, n=60)
     _run(ref, 40)
     assert sim.positions().tobytes() == ref.positions().tobytes()  # the serial path, bit for bit
+
+
+def test_threaded_integrate_records_the_serial_gauge_crossings():
+    """A small silo (gate opens at step ~200, grains leave through the gauge): integrate runs on
+    2 threads with the gauge's events in per-block segments; drained in row order, the crossings
+    are the serial run's, grain for grain and step for step (the runs agree to round-off)."""
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    runs = []
+    for threads in (1, 2):
+        sc, x, v, gauge = silo_2d(law)
+        sim = Simulation(sc, x, v, device="cpu", precision="float64", dt_fraction=0.2, gauge=gauge,
+                         cpu_threads=threads)
+        sim.advance(1500)
+        runs.append(sim)
+    serial, threaded = runs
+    assert threaded._rows is not None and threaded._ev_blocks == 2
+    pid_s, t_s = serial.crossings()
+    pid_t, t_t = threaded.crossings()
+    assert len(pid_s) > 10  # grains did leave
+    assert np.array_equal(pid_s, pid_t) and np.array_equal(t_s, t_t)
+    assert serial.removed_count == threaded.removed_count
+
+
+def test_gauge_checkpoint_restores_with_another_thread_count(tmp_path):
+    """Saved on 2 threads (two event segments), restored on 1 and on 3: the buffers are laid out
+    for the new count, and the crossings continue as in the uninterrupted run."""
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    sc, x, v, gauge = silo_2d(law)
+    run = Simulation(sc, x, v, device="cpu", precision="float64", dt_fraction=0.2, gauge=gauge, cpu_threads=2)
+    run.advance(900)
+    path = run.checkpoint(tmp_path / "g.npz")
+    run.advance(600)
+    pid_ref, t_ref = run.crossings()
+    for threads in (1, 3):
+        back = Simulation.from_checkpoint(path, cpu_threads=threads)
+        assert back._ev_blocks == threads and back.ev_count.shape[0] == threads
+        back.advance(600)
+        pid, t = back.crossings()
+        assert len(pid_ref) > 10 and np.array_equal(pid, pid_ref) and np.array_equal(t, t_ref), threads
 
 
 def test_empty_and_single_particle_scenes_run_threaded():

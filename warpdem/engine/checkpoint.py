@@ -74,7 +74,7 @@ _SCRATCH = frozenset(
     {
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
-        "cpu_threads", "_pool", "_chunks",
+        "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
     }
 )
 
@@ -394,6 +394,13 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._graphs.clear()
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None
+    sim._rows = sim._plan_rows() if sim._pool is not None else None
+    if sim.gauge is not None:  # drained at the end of every advance: empty; laid out for this run's threads
+        if np.any(ck.arrays["dev/ev_count"]):
+            raise CheckpointError(f"checkpoint {ck.path} holds undrained gauge events (written mid-step?)")
+        blocks = sim.cpu_threads if sim._pool is not None else 1
+        if sim.ev_count.shape[0] != blocks or sim.ev_pid.shape[0] != blocks * sim._ev_seg:
+            sim._alloc_events()  # saved with another thread count: this run's segments
 
 
 def _placeholder_positions(scene: Scene) -> np.ndarray:

@@ -298,6 +298,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     # ------------------------------------------------------------------ integration
     def integrate(
         n: int,
+        i0: int,
         x: wp.array(dtype=vec),
         v: wp.array(dtype=vec),
         w: wp.array(dtype=spin_t),
@@ -324,6 +325,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         ev_pid: wp.array(dtype=wp.int32),
         ev_step: wp.array(dtype=wp.int32),
         ev_count: wp.array(dtype=wp.int32),
+        ev_blk: int,
+        ev_seg: int,
         fd: wp.array(dtype=vec),
         fdt: wp.array(dtype=vec),
         tdt: wp.array(dtype=spin_t),
@@ -349,7 +352,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         same for the moment), its work over the step booked whole here into the damping book:
         -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
         not carry its half kick either, so the balance closes at every step)."""
-        i = wp.tid()
+        i = wp.tid() + i0  # rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise)
         if i >= n or dead[i] != 0:
             return
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
@@ -422,11 +425,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         q2 += (xi[a] - g_c[a]) * (xi[a] - g_c[a])
                 if g_r2 >= scalar(0.0) and q2 > g_r2:
                     inside = int(0)
-                if inside != 0:
-                    slot = wp.atomic_add(ev_count, 0, 1)
-                    if slot < ev_pid.shape[0]:
-                        ev_pid[slot] = pid[i]
-                        ev_step[slot] = step_dev[0] + 1  # the step being taken (tick counts it next)
+                if inside != 0:  # block ev_blk's segment of ev_seg slots (one block unless threaded)
+                    slot = wp.atomic_add(ev_count, ev_blk, 1)
+                    if slot < ev_seg:
+                        ev_pid[ev_blk * ev_seg + slot] = pid[i]
+                        ev_step[ev_blk * ev_seg + slot] = step_dev[0] + 1  # the step being taken (tick counts it next)
 
     def tick(step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), go: wp.array(dtype=wp.int32)):
         """After ``integrate``: count the step on the device and, when the step needs a

@@ -486,6 +486,7 @@ class Simulation:
         if gauge is None:
             self._g = (0, k.scalar(0.0), k.vec(), k.vec(), k.vec(), k.scalar(-1.0))
             self.ev_pid = self.ev_step = self.ev_count = self._empty(wp.int32)
+            self._ev_blocks, self._ev_seg = 1, 0
             return
         lo = np.full(d, -np.inf)
         hi = np.full(d, np.inf)
@@ -500,10 +501,18 @@ class Simulation:
             k.vec(*(np.zeros(d) if gauge.center is None else np.asarray(gauge.center, dtype=np.float64)[:d])),
             k.scalar(-1.0 if gauge.radius is None else float(gauge.radius) ** 2),
         )
-        cap = max(1024, self.n)
-        self.ev_pid = wp.zeros(cap, dtype=wp.int32)
-        self.ev_step = wp.zeros(cap, dtype=wp.int32)
-        self.ev_count = wp.zeros(1, dtype=wp.int32)
+        self._alloc_events()
+
+    def _alloc_events(self) -> None:
+        """The gauge's event buffers: one segment of max(1024, n) slots per integrate block (one
+        block unless the CPU threads split integrate; a segment holds every row of its block,
+        and a row records at most one crossing per step between two drains)."""
+        self._ev_blocks = self.cpu_threads if self._pool is not None else 1
+        self._ev_seg = max(1024, self.scene.count)
+        cap = self._ev_blocks * self._ev_seg
+        self.ev_pid = wp.zeros(cap, dtype=wp.int32, device=self.device)
+        self.ev_step = wp.zeros(cap, dtype=wp.int32, device=self.device)
+        self.ev_count = wp.zeros(self._ev_blocks, dtype=wp.int32, device=self.device)
 
     def _alloc_contacts(self) -> None:
         k = self.k
@@ -601,6 +610,7 @@ class Simulation:
         self.cpu_threads = threads if self.device.is_cpu else 1
         self._pool = None
         self._chunks: tuple[list[tuple[int, int]], ...] | None = None
+        self._rows: list[tuple[int, int]] | None = None  # integrate's blocks (no shared writes)
         if self.cpu_threads > 1 and not self.features.wall_work:
             from concurrent.futures import ThreadPoolExecutor
 
@@ -629,6 +639,37 @@ class Simulation:
                 zones = [(int(c) - span, int(c) + span) for c in cuts if span > 0]
                 return interiors, zones
         return None
+
+    def _plan_rows(self) -> list[tuple[int, int]] | None:
+        """``integrate``'s blocks: equal row ranges, one per thread (it writes only its own rows;
+        the gauge's events go to the block's own segment, drained in row order)."""
+        n, t = self.n, self.cpu_threads
+        if n < 2 * t:
+            return None
+        cuts = [k * n // t for k in range(t + 1)]
+        return [(cuts[k], cuts[k + 1]) for k in range(t)]
+
+    def _launch_rows(self, name: str, make_inputs) -> None:
+        """``integrate`` over :attr:`_rows`, block k on thread k (block k records its gauge events
+        in segment k)."""
+        kernel = getattr(self.k, name)
+        cmds = []
+        for c, (a, b) in enumerate(self._rows):
+            ckey = f"{name}@{c}"
+            cmd = self._hot.get(ckey)
+            if cmd is None:
+                inputs = make_inputs()
+                inputs[0], inputs[1] = b, a
+                cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+                if self.gauge is not None:
+                    cmd.set_param_by_name("ev_blk", c)
+                self._hot[ckey] = cmd
+            cmds.append(cmd)
+        futures = [self._pool.submit(cmd.launch) for cmd in cmds[1:]]
+        cmds[0].launch()
+        for fut in futures:
+            fut.result()
+        self.launched[name] += 1
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the phases of :attr:`_chunks`: the
@@ -798,6 +839,7 @@ class Simulation:
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
         if self._pool is not None:
             self._chunks = self._plan_chunks()
+            self._rows = self._plan_rows()
 
     def _build_list(
         self,
@@ -1083,10 +1125,12 @@ class Simulation:
         g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         if self.features.gauge and not self._capturing:
             self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
-        self._launch_hot(
+        threaded = self._rows is not None and not self._capturing
+        (self._launch_rows if threaded else self._launch_hot)(
             "integrate",
             lambda: [
                 self.n,
+                0,
                 self.x,
                 self.v,
                 self.w,
@@ -1113,6 +1157,8 @@ class Simulation:
                 self.ev_pid,
                 self.ev_step,
                 self.ev_count,
+                0,
+                self._ev_seg,
                 self.fd,
                 self.fdt,
                 self.tdt,
@@ -1290,7 +1336,7 @@ class Simulation:
         self.injected_count += m
         self.n = n + m
         self._hot.clear()
-        self._chunks = None  # planned again at the rebuild the flag asks for
+        self._chunks = self._rows = None  # planned again at the rebuild the flag asks for
         self._flags.fill_(1)
 
     def set_wall_active(self, name: str, active: bool) -> None:
@@ -1306,13 +1352,20 @@ class Simulation:
     def _drain_events(self) -> None:
         if self.gauge is None:
             return
-        cnt = int(self.ev_count.numpy()[0])
-        if cnt == 0:
+        counts = self.ev_count.numpy()[: self._ev_blocks]
+        if not counts.any():
             return
-        if cnt > self.ev_pid.shape[0]:
-            raise SimulationError(f"gauge event buffer overflow: {cnt} crossings > capacity {self.ev_pid.shape[0]}")
-        self._events_pid.append(self.ev_pid.numpy()[:cnt].copy())
-        self._events_step.append(self.ev_step.numpy()[:cnt].copy())
+        seg = self._ev_seg
+        if counts.max() > seg:
+            raise SimulationError(f"gauge event buffer overflow: {int(counts.max())} crossings > capacity {seg}")
+        pids, steps = self.ev_pid.numpy(), self.ev_step.numpy()
+        pid = np.concatenate([pids[b * seg : b * seg + c] for b, c in enumerate(counts)])
+        step = np.concatenate([steps[b * seg : b * seg + c] for b, c in enumerate(counts)])
+        if self._ev_blocks > 1:  # blocks in row order; by step: the serial order (step, then row)
+            order = np.argsort(step, kind="stable")
+            pid, step = pid[order], step[order]
+        self._events_pid.append(pid.copy())
+        self._events_step.append(step.copy())
         self.ev_count.zero_()
 
     def crossings(self) -> tuple[np.ndarray, np.ndarray]:
