@@ -603,7 +603,10 @@ class Simulation:
         Used for the per-step scatter pass; output-step passes (the wall reactions sum over
         particles), the gather pass, moving or rotating walls (the wall-work book) and captured
         blocks run serially, as does a list whose span leaves no room for the blocks (a scene
-        periodic along the cell order's slowest axis, or too few rows)."""
+        periodic along the cell order's slowest axis, or too few rows). ``integrate`` runs in
+        T equal row blocks (it writes only its own rows; the gauge's events go to one buffer
+        segment per block, drained in row order, so the crossings are the serial ones). The
+        neighbour rebuild stays serial."""
         if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, (int, np.integer)) or cpu_threads < 0:
             raise SceneError(f"cpu_threads must be an integer >= 1 (0: one per CPU core), got {cpu_threads!r}")
         threads = int(cpu_threads) or _cpu_cores()
