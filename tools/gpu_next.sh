@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# What session 3 left for the GPU machine, in priority order (each part fits one 10-minute call;
+# What sessions 3-4 left for the GPU machine, in priority order (each part fits one 10-minute call;
 # run with PART=tests|sweep|accuracy|profile, after the warp install of ../shared/gpu/README.md).
 #   tests:    the CUDA cases not yet run on the current code: the EPSD rebuild test in deterministic
 #             mode (issue 7), the 1:10 packing at the packed step limit and the chatter test, the
 #             CPU-CUDA agreement test (issue 6), the engine contracts, and the CUDA half of the whole
 #             verification + stability suites after that (~200 s on a warm H100 kernel cache).
-#   sweep:    the 33 runs left of configs/sweeps/arch_vs_dem.toml (fewer if the CPU sweep of session 3
-#             finished some: its tarball is docs/sweeps/arch_vs_dem/arch_vs_dem.tar.gz), ONE worker per GPU
+#   sweep:    (done: session 4 ran the last 12 runs of configs/sweeps/arch_vs_dem.toml on the CPU; kept
+#             for reruns) resumes from docs/sweeps/arch_vs_dem/arch_vs_dem.tar.gz, ONE worker per GPU
 #             (several time-slice the GPU and run slower together), needs /tmp/.dask_site (gpu_sweep.sh --stage).
 #   accuracy: the 4 runs left of the seed-scene study (docs/accuracy/seed_gpu/results.jsonl).
 #   profile:  the gather force pass per kernel (tools/profile_step.py --force-pass gather), 2D and 3D.
