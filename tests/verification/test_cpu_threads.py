@@ -154,3 +154,20 @@ def test_cpu_threads_refused():
         _bed(-1)
     with pytest.raises(Exception, match="cpu_threads"):
         build(2, 100, "cpu", "float32", cpu_threads=1.5)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_direct_cpu_calls_are_the_plain_launches(monkeypatch, threads):
+    """The recorded CPU launches are called through their kernel entry point with a struct packed
+    once (_cpu_call); a run is bit for bit the run through Warp's Launch.launch."""
+    import warpdem.engine.simulation as simulation
+
+    fast = _bed(threads, n=1500)
+    _run(fast, 200)
+    assert any(getattr(getattr(c, "call", None), "launch", None) is c for c in fast._hot.values())  # direct
+    monkeypatch.setattr(simulation, "_cpu_call", lambda cmd: cmd.launch)
+    plain = _bed(threads, n=1500)
+    _run(plain, 200)
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(fast, f)().tobytes() == getattr(plain, f)().tobytes(), f
+    assert fast.diagnostics() == plain.diagnostics()

@@ -42,6 +42,35 @@ from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
 
 
+def _cpu_call(cmd: wp.Launch):
+    """A recorded CPU launch as a direct call of the kernel's entry point, its ctypes argument
+    struct packed once. ``Launch.launch`` packs that struct from the parameters on every call:
+    21.5 us for the force kernel's 82 arguments on the 2-core VM, against 0.4 us for the call
+    itself (3 % of a 12,000-disc serial step, ~10 % of a threaded one, whose several launches a
+    step all hold the GIL while packing). Only for launches whose parameters do not change after
+    recording. Reads the Launch's recorded ``params`` and ``hooks`` (Warp 1.19); where Warp lays
+    them out otherwise, the plain ``launch``."""
+    import ctypes
+
+    try:
+        params, fwd, args_spec = cmd.params, cmd.hooks.forward, cmd.kernel.adj.args
+        if cmd.adjoint or cmd.block_dim > 1 or fwd is None or len(params) != len(args_spec) + 1:
+            return cmd.launch
+        fields = [(a.label, type(params[1 + i])) for i, a in enumerate(args_spec)]
+        packed = type("WarpdemArgs", (ctypes.Structure,), {"_fields_": fields})()
+        for (label, _), value in zip(fields, params[1:], strict=True):
+            setattr(packed, label, value)
+    except (AttributeError, TypeError):
+        return cmd.launch
+    bounds, ref = ctypes.byref(params[0]), ctypes.byref(packed)
+
+    def call() -> None:
+        fwd(bounds, ref)
+
+    call.launch = cmd  # keeps the module and the arrays the struct points to alive
+    return call
+
+
 def _cpu_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -579,10 +608,13 @@ class Simulation:
                 device=self.device,
                 record_cmd=True,
             )
+            if self.device.is_cpu and not params:
+                cmd.call = _cpu_call(cmd)
             self._hot[key] = cmd
         for pname, value in params.items():
             cmd.set_param_by_name(pname, value)
-        cmd.launch()
+        # (a capture must see Launch.launch: the direct call would bypass its recording)
+        (cmd.launch if self._capturing else getattr(cmd, "call", cmd.launch))()
         self.launched[name] += 1
 
     # ================================================================== CPU threads
@@ -666,10 +698,11 @@ class Simulation:
                 cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
                 if self.gauge is not None:
                     cmd.set_param_by_name("ev_blk", c)
+                cmd.call = _cpu_call(cmd)
                 self._hot[ckey] = cmd
-            cmds.append(cmd)
-        futures = [self._pool.submit(cmd.launch) for cmd in cmds[1:]]
-        cmds[0].launch()
+            cmds.append(cmd.call)
+        futures = [self._pool.submit(call) for call in cmds[1:]]
+        cmds[0]()
         for fut in futures:
             fut.result()
         self.launched[name] += 1
@@ -687,14 +720,16 @@ class Simulation:
                     inputs = make_inputs()
                     inputs[0], inputs[1] = b, a
                     cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+                    if not params:
+                        cmd.call = _cpu_call(cmd)
                     self._hot[ckey] = cmd
                 for pname, value in params.items():
                     cmd.set_param_by_name(pname, value)
-                cmds.append(cmd)
+                cmds.append(getattr(cmd, "call", cmd.launch))
             if not cmds:
                 continue
-            futures = [self._pool.submit(cmd.launch) for cmd in cmds[1:]]
-            cmds[0].launch()
+            futures = [self._pool.submit(call) for call in cmds[1:]]
+            cmds[0]()
             for fut in futures:
                 fut.result()
         self.launched[name] += 1
