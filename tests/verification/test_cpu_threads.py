@@ -33,6 +33,21 @@ from warpdem.bench import build, step_loop
 from warpdem.engine import LinearContact
 
 
+@pytest.fixture(autouse=True)
+def _split_integrate_at_any_size(monkeypatch):
+    """These scenes are small: split integrate anyway, so its threaded path is what they test."""
+    monkeypatch.setattr(Simulation, "INTEGRATE_ROWS_PER_THREAD", 0)
+
+
+def test_integrate_is_split_only_above_its_threshold(monkeypatch):
+    monkeypatch.setattr(Simulation, "INTEGRATE_ROWS_PER_THREAD", 1000)
+    small, large = _bed(2, n=1500), _bed(2, n=3000)
+    for sim in (small, large):
+        _run(sim, 40)
+    assert small._rows is None and small._chunks is not None  # the force pass is still split
+    assert large._rows == [(0, large.n // 2), (large.n // 2, large.n)]
+
+
 def _bed(threads: int, n: int = 3000, precision: str = "float64"):
     return build(2, n, "cpu", precision, track_energy=True, cpu_threads=threads)
 

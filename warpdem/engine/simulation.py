@@ -675,11 +675,17 @@ class Simulation:
                 return interiors, zones
         return None
 
+    #: ``integrate`` is split over the threads only from this many rows per thread: it costs
+    #: ~8 ns a row on the 2-core VM, and one thread wake-up ~80 us, so a smaller split loses
+    #: (measured: 12,000 discs on 2 threads ran 5 % slower with it split, 1e5 faster).
+    INTEGRATE_ROWS_PER_THREAD = 25_000
+
     def _plan_rows(self) -> list[tuple[int, int]] | None:
         """``integrate``'s blocks: equal row ranges, one per thread (it writes only its own rows;
-        the gauge's events go to the block's own segment, drained in row order)."""
+        the gauge's events go to the block's own segment, drained in row order); None (serial)
+        below :attr:`INTEGRATE_ROWS_PER_THREAD` rows per thread."""
         n, t = self.n, self.cpu_threads
-        if n < 2 * t:
+        if n < max(2, self.INTEGRATE_ROWS_PER_THREAD) * t:
             return None
         cuts = [k * n // t for k in range(t + 1)]
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
