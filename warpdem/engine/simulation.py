@@ -690,54 +690,54 @@ class Simulation:
         cuts = [k * n // t for k in range(t + 1)]
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
 
+    def _range_launch(self, name: str, ckey: str, a: int, b: int, make_inputs, fixed: dict | None = None):
+        """The recorded launch of kernel ``name`` (signature (n, i0, ...)) over rows [a, b),
+        cached under ``ckey``; ``fixed`` parameters are set once at recording (the caller adds
+        the direct call, :func:`_cpu_call`, where no parameter changes afterwards)."""
+        cmd = self._hot.get(ckey)
+        if cmd is None:
+            inputs = make_inputs()
+            inputs[0], inputs[1] = b, a
+            cmd = wp.launch(getattr(self.k, name), dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+            for pname, value in (fixed or {}).items():
+                cmd.set_param_by_name(pname, value)
+            self._hot[ckey] = cmd
+        return cmd
+
+    def _run_parallel(self, calls: list) -> None:
+        """``calls[1:]`` on the thread pool and ``calls[0]`` on this thread; returns when all are done."""
+        futures = [self._pool.submit(call) for call in calls[1:]]
+        calls[0]()
+        for fut in futures:
+            fut.result()
+
     def _launch_rows(self, name: str, make_inputs) -> None:
         """``integrate`` over :attr:`_rows`, block k on thread k (block k records its gauge events
         in segment k)."""
-        kernel = getattr(self.k, name)
-        cmds = []
+        calls = []
         for c, (a, b) in enumerate(self._rows):
-            ckey = f"{name}@{c}"
-            cmd = self._hot.get(ckey)
-            if cmd is None:
-                inputs = make_inputs()
-                inputs[0], inputs[1] = b, a
-                cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
-                if self.gauge is not None:
-                    cmd.set_param_by_name("ev_blk", c)
+            cmd = self._range_launch(name, f"{name}@{c}", a, b, make_inputs, {"ev_blk": c} if self.gauge else None)
+            if not hasattr(cmd, "call"):
                 cmd.call = _cpu_call(cmd)
-                self._hot[ckey] = cmd
-            cmds.append(cmd.call)
-        futures = [self._pool.submit(call) for call in cmds[1:]]
-        cmds[0]()
-        for fut in futures:
-            fut.result()
+            calls.append(cmd.call)
+        self._run_parallel(calls)
         self.launched[name] += 1
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the phases of :attr:`_chunks`: the
-        ranges of a phase on the thread pool and this thread, the phases one after another."""
-        kernel = getattr(self.k, name)
+        ranges of a phase on the thread pool and this thread, the phases one after another;
+        ``params`` are set by name every step."""
         for p, ranges in enumerate(self._chunks):
-            cmds = []
+            calls = []
             for c, (a, b) in enumerate(ranges):
-                ckey = f"{name}@{p}.{c}"
-                cmd = self._hot.get(ckey)
-                if cmd is None:
-                    inputs = make_inputs()
-                    inputs[0], inputs[1] = b, a
-                    cmd = wp.launch(kernel, dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
-                    if not params:
-                        cmd.call = _cpu_call(cmd)
-                    self._hot[ckey] = cmd
+                cmd = self._range_launch(name, f"{name}@{p}.{c}", a, b, make_inputs)
                 for pname, value in params.items():
                     cmd.set_param_by_name(pname, value)
-                cmds.append(getattr(cmd, "call", cmd.launch))
-            if not cmds:
-                continue
-            futures = [self._pool.submit(call) for call in cmds[1:]]
-            cmds[0]()
-            for fut in futures:
-                fut.result()
+                if not params and not hasattr(cmd, "call"):
+                    cmd.call = _cpu_call(cmd)
+                calls.append(getattr(cmd, "call", cmd.launch))
+            if calls:
+                self._run_parallel(calls)
         self.launched[name] += 1
 
     def _read_flag(self) -> int:
