@@ -186,3 +186,30 @@ def test_direct_cpu_calls_are_the_plain_launches(monkeypatch, threads):
     for f in ("positions", "velocities", "spins"):
         assert getattr(fast, f)().tobytes() == getattr(plain, f)().tobytes(), f
     assert fast.diagnostics() == plain.diagnostics()
+
+
+def test_threaded_neighbour_search_builds_the_serial_lists(monkeypatch):
+    """The rebuild's pair and wall searches in row blocks write only their own rows, so the lists
+    (offsets, partners, carried-over tangential history) are those of the serial search, to the
+    bit: the same positions and histories rebuilt on one thread and on two."""
+    # the wall search splits from INTEGRATE_ROWS_PER_THREAD rows (0 here: the fixture)
+    monkeypatch.setattr(Simulation, "SEARCH_ROWS_PER_THREAD", 100)
+    serial, threaded = _bed(1), _bed(2)
+    _run(serial, 60)  # contacts form and carry history into the next rebuild
+    assert threaded._search_blocks("wall_search") is not None and serial._search_blocks() is None
+    for name in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "vd", "pair_start", "pj", "hist",
+                 "wall_start", "cw", "whist"):
+        getattr(threaded, name).assign(getattr(serial, name))
+    threaded.n, threaded.n_pairs, threaded.n_wall_contacts = serial.n, serial.n_pairs, serial.n_wall_contacts
+    threaded._n_old = serial._n_old
+    for sim in (serial, threaded):
+        sim.x.assign(sim.x.numpy() + 2e-4)  # move everything: new cells, pairs and wall candidates
+        sim._rebuild()
+    assert threaded.n_pairs == serial.n_pairs > 0 and threaded.n_wall_contacts == serial.n_wall_contacts > 0
+    rows = serial.n + 1
+    np.testing.assert_array_equal(threaded.pair_start.numpy()[:rows], serial.pair_start.numpy()[:rows])
+    for name, m in (("pj", serial.n_pairs), ("hist", serial.n_pairs), ("cw", serial.n_wall_contacts),
+                    ("whist", serial.n_wall_contacts)):
+        np.testing.assert_array_equal(getattr(threaded, name).numpy()[:m], getattr(serial, name).numpy()[:m])
+    assert np.abs(serial.hist.numpy()[: serial.n_pairs]).max() > 0  # histories were carried (the test can see them)
+    assert threaded.launched["pair_search"] > 0

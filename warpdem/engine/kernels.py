@@ -578,6 +578,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
 
     def pair_search(
         n: int,
+        i0: int,
         x: wp.array(dtype=vec),
         rad: wp.array(dtype=scalar),
         lo: vec,
@@ -604,8 +605,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
-        before the rebuild is looked up in the old list (either owner) and carried over."""
-        i = wp.tid()
+        before the rebuild is looked up in the old list (either owner) and carried over.
+        Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise): each row writes only its
+        own count and slots."""
+        i = wp.tid() + i0
         if i >= n:
             return
         xi = x[i]
@@ -689,6 +692,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
 
     def wall_search(
         n: int,
+        i0: int,
         x: wp.array(dtype=vec),
         rad: wp.array(dtype=scalar),
         skin: scalar,
@@ -731,8 +735,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         old_rhist: wp.array(dtype=spin_t),
     ):
         """Count or write the active walls within skin of particle i (history carried over).
-        A moving wall is tested in its own frame: the particle at x - u(t_now)."""
-        i = wp.tid()
+        A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1."""
+        i = wp.tid() + i0
         if i >= n:
             return
         xi = x[i]

@@ -637,8 +637,10 @@ class Simulation:
         blocks run serially, as does a list whose span leaves no room for the blocks (a scene
         periodic along the cell order's slowest axis, or too few rows). ``integrate`` runs in
         T equal row blocks (it writes only its own rows; the gauge's events go to one buffer
-        segment per block, drained in row order, so the crossings are the serial ones). The
-        neighbour rebuild stays serial."""
+        segment per block, drained in row order, so the crossings are the serial ones). In the
+        neighbour rebuild the pair and wall searches (count and fill) run in T equal row blocks
+        (:meth:`_search_blocks`, the wall search only from as many rows as integrate); the sort,
+        the scans and the reorder stay serial."""
         if isinstance(cpu_threads, bool) or not isinstance(cpu_threads, (int, np.integer)) or cpu_threads < 0:
             raise SceneError(f"cpu_threads must be an integer >= 1 (0: one per CPU core), got {cpu_threads!r}")
         threads = int(cpu_threads) or _cpu_cores()
@@ -686,6 +688,22 @@ class Simulation:
         below :attr:`INTEGRATE_ROWS_PER_THREAD` rows per thread."""
         n, t = self.n, self.cpu_threads
         if n < max(2, self.INTEGRATE_ROWS_PER_THREAD) * t:
+            return None
+        cuts = [k * n // t for k in range(t + 1)]
+        return [(cuts[k], cuts[k + 1]) for k in range(t)]
+
+    #: the neighbour rebuild's pair search is split over the threads from this many rows per
+    #: thread (~0.15 us a row and pass on the 2-core VM against ~80 us per thread wake-up); the
+    #: wall search (~8 ns a row) from :attr:`INTEGRATE_ROWS_PER_THREAD`, as integrate
+    SEARCH_ROWS_PER_THREAD = 2_000
+
+    def _search_blocks(self, kernel: str = "pair_search") -> list[tuple[int, int]] | None:
+        """Equal row blocks, one per thread, for a rebuild search (count and fill: every row
+        writes only its own count and its own slots, so any split gives the serial list); None
+        (serial) without threads or below the kernel's rows per thread."""
+        n, t = self.n, self.cpu_threads
+        rows = self.SEARCH_ROWS_PER_THREAD if kernel == "pair_search" else self.INTEGRATE_ROWS_PER_THREAD
+        if self._pool is None or n < max(2, rows) * t:
             return None
         cuts = [k * n // t for k in range(t + 1)]
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
@@ -831,6 +849,7 @@ class Simulation:
         # pair list and wall-candidate list: count, scan, fill (history carried over)
         sargs = [
             n,
+            0,
             self.x,
             self.rad,
             self._lo,
@@ -848,6 +867,7 @@ class Simulation:
         if f.walls:
             wargs = [
                 n,
+                0,
                 self.x,
                 self.rad,
                 k.scalar(self.skin),
@@ -905,11 +925,24 @@ class Simulation:
             setattr(self, "old_" + name, cur)
         start, idx, hist = names
 
+        blocks = self._search_blocks(kernel)
+
         def launch(fill: int) -> None:
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
-            self._launch(kernel, args + bufs + olds + [self._n_old, fill] + list(extra) + roll)
+            inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll
+            if blocks is None:
+                self._launch(kernel, inputs)
+                return
+            kern = getattr(self.k, kernel)  # rows [a, b) per thread: each row writes only its own count and slots
+
+            def block(a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
+                cmd = wp.launch(kern, dim=b - a, inputs=[b, a] + inputs[2:], device=self.device, record_cmd=True)
+                return _cpu_call(cmd)
+
+            self._run_parallel([block(a, b) for a, b in blocks])
+            self.launched[kernel] += 1
 
         self._counts.zero_()
         launch(0)
