@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Session 5 on the GPU machine (issue 8), after the warp install of ../shared/gpu/README.md.
-#   PART=base: per-kernel profile of the step (2D and 3D, 1e6, rebuild every 20 as a draining hopper does, and
+#   PART=base: the energy books per contact against by atomics (side by side), per-kernel profile of the step (2D and 3D, 1e6, rebuild every 20 as a draining hopper does, and
 #              natural), the bench table (2D 1e5-1e7, 3D 1e6-4e6), the CUDA tests of the kernels changed since
 #              the last GPU run, the seed hopper's wall time.
 # Results under $OUT.
@@ -11,15 +11,18 @@ B="python3 -m warpdem bench --device cuda:0"
 case "${PART:-base}" in
 base)
   nvidia-smi --query-gpu=name,memory.total,clocks.max.sm --format=csv | tee "$OUT/gpu.txt"
+  $B --dim 2 3 --n 1000000 --steps 200 --books contact atomic --repeat 2 --json "$OUT/b_books.json" 2>&1 | tee -a "$OUT/bench.txt"
   python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
     --json "$OUT/prof_r20.json" 2>&1 | tee "$OUT/prof_r20.txt"
   python3 tools/profile_step.py --dim 2 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 \
     --json "$OUT/prof_nat.json" 2>&1 | tee "$OUT/prof_nat.txt"
   $B --dim 2 --n 100000 1000000 10000000 --steps 200 --json "$OUT/b2.json" 2>&1 | tee -a "$OUT/bench.txt"
   $B --dim 3 --n 1000000 4000000 --steps 200 --json "$OUT/b3.json" 2>&1 | tee -a "$OUT/bench.txt"
+  $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --json "$OUT/b_nat.json" 2>&1 | tee -a "$OUT/bench.txt"
   timeout 200 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
     tests/verification/test_engine_contracts.py tests/verification/test_force_pass.py \
     tests/verification/test_graph_blocks.py tests/stability/test_stability_devices.py \
+    tests/verification/test_feature_energy_books.py tests/verification/test_restart.py \
     "tests/verification/test_rolling_resistance.py::test_epsd_rolling_springs_survive_rebuilds_and_books_close" \
     > "$OUT/pytest_cuda.txt" 2>&1; tail -5 "$OUT/pytest_cuda.txt"
   ( time timeout 200 python3 -m warpdem run --device cuda:0 --out "$OUT/seed" --quiet ) > "$OUT/seed.txt" 2>&1

@@ -68,6 +68,7 @@ def build(
     deterministic: bool = False,
     force_pass: str | None = None,
     cpu_threads: int = 1,
+    books: str | None = None,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -103,6 +104,7 @@ def build(
         deterministic=deterministic,
         force_pass=force_pass,
         cpu_threads=cpu_threads,
+        books=books,
     )
 
 
@@ -186,12 +188,14 @@ def bench_one(
     track_energy: bool = True,
     force_pass: str | None = None,
     cpu_threads: int = 1,
+    books: str | None = None,
 ) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
     sim = build(
-        dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads
+        dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads,
+        books=books,
     )
     sim.advance(2, store=True)
     wp.synchronize_device(device)
@@ -212,6 +216,9 @@ def bench_one(
         "particle_steps_per_s": sim.n * steps / wall,
         "bytes_per_particle_step": min_bytes_per_particle_step(dim, precision, contacts, sim.force_pass),
         "force_pass": sim.force_pass,
+        # how the partner's half of the energy books was kept: per contact, by float atomics, in the gather pass
+        "books": "off" if not track_energy else "contact" if sim.features.contact_books else
+        "atomic" if sim.force_pass == "scatter" else "gather",
         "cpu_threads": sim.cpu_threads,
         "memory_bytes_per_particle": device_bytes(sim) / max(sim.n, 1),
         "steps_per_s": steps / wall,
@@ -256,6 +263,14 @@ def _options(p: argparse.ArgumentParser) -> None:
         default=[1],
         help="CPU threads of the force pass (numerics.cpu_threads; 0: one per core); several: side by side",
     )
+    p.add_argument(
+        "--books",
+        nargs="+",
+        choices=("contact", "atomic"),
+        default=[None],
+        help="how the scatter pass books the partner's half of the energy books (default: the Simulation's, "
+        "contact); several: side by side",
+    )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
@@ -283,14 +298,14 @@ def run(a: argparse.Namespace) -> int:
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
         f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} "
-        f"{'pass':>7} {'thr':>3}"
+        f"{'pass':>7} {'thr':>3} {'books':>7}"
     )
     for dim in a.dim:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
             best: dict = {}
             for _ in range(max(1, a.repeat)):  # interleaved: the passes see the same machine load
-                for fp, nt in [(fp, nt) for fp in a.force_pass for nt in a.threads]:
+                for fp, nt, bk in [(fp, nt, bk) for fp in a.force_pass for nt in a.threads for bk in a.books]:
                     r = bench_one(
                         dim,
                         n,
@@ -304,9 +319,10 @@ def run(a: argparse.Namespace) -> int:
                         a.energy == "on",
                         force_pass=fp,
                         cpu_threads=nt,
+                        books=bk,
                     )
-                    if (fp, nt) not in best or r["wall_s"] < best[fp, nt]["wall_s"]:
-                        best[fp, nt] = r
+                    if (fp, nt, bk) not in best or r["wall_s"] < best[fp, nt, bk]["wall_s"]:
+                        best[fp, nt, bk] = r
             for row in best.values():
                 _report(row, bw, rows)
     if a.json:
@@ -327,7 +343,7 @@ def _report(row: dict, bw: float, rows: list) -> None:
         f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
         f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
         f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} "
-        f"{row['force_pass']:>7} {row['cpu_threads']:>3}",
+        f"{row['force_pass']:>7} {row['cpu_threads']:>3} {row['books']:>7}",
         flush=True,
     )
 

@@ -115,3 +115,38 @@ def test_force_pass_refused():
     with pytest.raises(Exception, match="force_pass"):
         Simulation(sc, x, v, force_pass="both")
     assert ckpt is not None
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_contact_books_are_the_atomic_books_reordered(device, name):
+    """The energy books with the partner's half kept per contact (``books="contact"``, booked in
+    the next force pass or flushed at a rebuild) against the float-atomic scatter to the partner
+    (``books="atomic"``): the forces are computed the same way, so positions and velocities are
+    bit-identical on CPU (on CUDA the force atomics' order differs: rounding); the books are the
+    same sums in another order, to 1e-11 relative (float64 sums of ~1e4 terms per particle over
+    the run, each rounded at 1e-16). Every scene has damping (the window's share too), friction,
+    rolling resistance and rebuilds; the silo removes grains (their books leave with them)."""
+    steps = 1000 if name == "silo_2d" else 400
+    a = _sim(SCENES[name], "scatter", device, books="atomic")
+    b = _sim(SCENES[name], "scatter", device, books="contact")
+    assert b.features.contact_books and not a.features.contact_books
+    a.advance(steps, store=True)
+    b.advance(steps, store=True)
+    assert a.rebuild_count == b.rebuild_count > 2
+    if name == "silo_2d":
+        assert a.removed_count == b.removed_count > 0
+    if device == "cpu":
+        xa, xb = a.positions(), b.positions()
+        assert xa.tobytes() == xb.tobytes()
+    else:
+        assert_same_run_up_to_rounding(a, b)
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J"):
+        assert db[key] == pytest.approx(da[key], rel=1e-11), key
+    assert da["damping_dissipated_J"] > 0 and da["friction_dissipated_J"] > 0  # the books have something to compare
+
+
+def test_books_refused():
+    sc, x, v, _ = _linear_dashpot3()
+    with pytest.raises(Exception, match="books must be 'contact' or 'atomic', got 'both'"):
+        Simulation(sc, x, v, books="both")

@@ -66,7 +66,7 @@ _STATIC = frozenset(
         "scene", "dim", "features", "k", "device", "precision", "_np", "state_dir", "graphs", "graph_block",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
-        "max_overlap_warn", "deterministic", "force_pass",
+        "max_overlap_warn", "deterministic", "force_pass", "books",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -176,6 +176,7 @@ def _run_params(sim) -> dict[str, Any]:
         "max_overlap_warn": sim.max_overlap_warn,
         "particles_capacity": int(sim.scene.count),
         "force_pass": sim.force_pass,
+        "books": sim.books,
         "cpu_threads": sim.cpu_threads,  # not state: a restart may use another count (rounding-level change)
     }
 
@@ -470,6 +471,7 @@ def load(
         graph_block=run["graph_block"] if graph_block is None else graph_block,
         force_pass=run.get("force_pass", "scatter") if force_pass is None else force_pass,
         cpu_threads=run.get("cpu_threads", 1) if cpu_threads is None else cpu_threads,
+        books=run.get("books", "atomic"),  # (checkpoints before the contact books used the atomic ones)
         **kwargs,
     )
     restore(sim, ck)

@@ -77,6 +77,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     rotating = feat.rotating_walls
     wwork = feat.wall_work  # the wall-work book (moving or rotating walls)
     gauge = feat.gauge
+    cbooks = feat.contact_books  # the partner's half of the books from per-contact records (no book atomics)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -1111,6 +1112,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rev_o: wp.array(dtype=wp.int32),
             hist_out: wp.array(dtype=vec),
             rhist_out: wp.array(dtype=spin_t),
+            # contact books (``contact_books``, scatter pass): per half-list slot the partner's share of the
+            # dissipative normal force, the tangential force and the partner's dissipative torque (see book_flush)
+            bk_f: wp.array(dtype=vec),
+            bk_t: wp.array(dtype=vec),
+            bk_q: wp.array(dtype=spin_t),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1125,6 +1131,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             With damping the dashpots see v~_{n+1} (vd, wd), and a contact whose overlap
             forms or ends within the kick window (|delta| < |vn| dt/2) gets the window's
             share of the dashpot, also on the non-overlapping side (``laws.linear_window``).
+            Contact books (``contact_books``): the partner j's second half is not scattered to
+            fd_j, fdt_j, tdt_j (5 float atomics per pair in 2D, 9 in 3D) but kept in the pair's slot
+            (bk_f, bk_t, bk_q) and booked by the owner in the next pass, where v_j, w_j are the
+            v_{n+1/2}, w_{n+1/2} integrate would have used (:func:`book_flush` at a rebuild):
+            the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
             if i >= n:
@@ -1216,6 +1227,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             else:
                 for c in range(start[i], start[i + 1]):
                     j = pj[c]
+                    pf = vec()  # contact books: this pair's records for the partner's half next pass
+                    pt = vec()
+                    pq = zero_spin()
+                    if wp.static(cbooks):  # the partner's half of the last step's books (v_j = v_{n+1/2})
+                        ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
+                        if wp.static(friction):
+                            ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], v[j]) - spin_dot(bk_q[c], w[j])))
                     d = min_image(xi - x[j], box)
                     rj = rad[j]
                     rsum = ri + rj
@@ -1267,7 +1285,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     if wp.static(energy):
                                         ed += ed_c
                                         fdi += force
-                                        wp.atomic_sub(fd, j, force)
+                                        if wp.static(cbooks):
+                                            pf = force
+                                        else:
+                                            wp.atomic_sub(fd, j, force)
+                        if wp.static(cbooks):
+                            bk_f[c] = pf
+                            if wp.static(friction):
+                                bk_t[c] = vec()
+                                bk_q[c] = zero_spin()
                         continue
                     dist = wp.sqrt(dist2)
                     nrm = d / dist
@@ -1295,15 +1321,22 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         ed += ed_c
                         fdn = fnd * nrm
                         fdi += fdn
-                        wp.atomic_sub(fd, j, fdn)
+                        if wp.static(cbooks):
+                            pf = fdn
+                        else:
+                            wp.atomic_sub(fd, j, fdn)
                     if wp.static(friction):
                         hist[c] = h
                         if wp.static(energy):
                             ef += ef_c
                             fdti += ft
-                            wp.atomic_sub(fdt, j, ft)
                             tdti += laws.moment(ci, ft)
-                            wp.atomic_add(tdt, j, laws.moment(cj, -ft))
+                            if wp.static(cbooks):
+                                pt = ft
+                                pq = laws.moment(cj, -ft)
+                            else:
+                                wp.atomic_sub(fdt, j, ft)
+                                wp.atomic_add(tdt, j, laws.moment(cj, -ft))
                         force = force + ft
                         ti += laws.moment(ci, ft)
                         wp.atomic_add(tq, j, laws.moment(cj, -ft))
@@ -1341,9 +1374,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         wp.atomic_sub(tq, j, mr)
                         if wp.static(energy):
                             tdti += mr
-                            wp.atomic_sub(tdt, j, mr)
+                            if wp.static(cbooks):
+                                pq = pq - mr
+                            else:
+                                wp.atomic_sub(tdt, j, mr)
                     fi += force
                     wp.atomic_sub(f, j, force)
+                    if wp.static(cbooks):
+                        bk_f[c] = pf
+                        if wp.static(friction):
+                            bk_t[c] = pt
+                            bk_q[c] = pq
                     if wp.static(store):
                         c_delta[c] = delta
                         c_fn[c] = fn
@@ -1533,13 +1574,53 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     wp.atomic_add(tq, i, ti)
                 if wp.static(energy):
                     e_damp[i] = e_damp[i] + ed
-                    wp.atomic_add(fd, i, fdi)
+                    if wp.static(cbooks):  # no other thread adds to i's books: plain stores
+                        fd[i] = fdi
+                    else:
+                        wp.atomic_add(fd, i, fdi)
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
-                        wp.atomic_add(fdt, i, fdti)
-                        wp.atomic_add(tdt, i, tdti)
+                        if wp.static(cbooks):
+                            fdt[i] = fdti
+                            tdt[i] = tdti
+                        else:
+                            wp.atomic_add(fdt, i, fdti)
+                            wp.atomic_add(tdt, i, tdti)
 
         return forces
+
+    def book_flush(
+        n: int,
+        start: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        dt: scalar,
+        bk_f: wp.array(dtype=vec),
+        bk_t: wp.array(dtype=vec),
+        bk_q: wp.array(dtype=spin_t),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+    ):
+        """Contact books (``contact_books``), at a neighbour rebuild before the list is replaced:
+        the partner's half of the last step's dissipation books for every pair of the list, as the
+        next force pass would have booked it: for pair slot c of owner i with partner j,
+        e_damp_i += dt/2 bk_f . v_j and e_fric_i += dt/2 (bk_t . v_j - bk_q . w_j) [J], with
+        bk_f, bk_t the dissipative normal and the tangential force on i and bk_q the dissipative
+        torque on j (v_j, w_j = v_{n+1/2}, w_{n+1/2}: integrate has run)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        ed = wp.float64(0.0)
+        ef = wp.float64(0.0)
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
+            if wp.static(friction):
+                ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], v[j]) - spin_dot(bk_q[c], w[j])))
+        e_damp[i] = e_damp[i] + ed
+        if wp.static(friction):
+            e_fric[i] = e_fric[i] + ef
 
     # ------------------------------------------------------------------ diagnostics
     def particle_energy(
@@ -1641,6 +1722,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         rev_count=_kernel(rev_count, "rev_count"),
         rev_fill=_kernel(rev_fill, "rev_fill"),
         rev_sort=_kernel(rev_sort, "rev_sort"),
+        book_flush=_kernel(book_flush, "book_flush"),
         particle_energy=_kernel(particle_energy, "particle_energy"),
         reduce_rows=_kernel(reduce_rows, "reduce_rows"),
         first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),

@@ -520,6 +520,7 @@ class Features:
     dashpot3: bool = False  # third-order dashpot velocity estimate (linear, unclipped, damped: laws)
     cylinders: bool = False  # walls.Cylinder (3D drum, 2D circle)
     rotating_walls: bool = False  # walls.Rotation: surface velocity omega x (p - a) in wall contacts
+    contact_books: bool = False  # the partner's half of the energy books kept per contact (scatter pass)
 
     @property
     def walls(self) -> bool:
@@ -535,7 +536,9 @@ class Features:
         return self.friction
 
     @staticmethod
-    def of(scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True) -> Features:
+    def of(
+        scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False
+    ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
         return Features(
@@ -560,4 +563,5 @@ class Features:
             dashpot3=scene.damping and not scene.clip_normal and not scene.hertz,
             cylinders=any(isinstance(w, Cylinder) for w in scene.walls),
             rotating_walls=any(w.rotation is not None for w in scene.walls),
+            contact_books=bool(contact_books and track_energy),
         )

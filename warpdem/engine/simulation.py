@@ -173,6 +173,12 @@ class Simulation:
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
         :meth:`_init_threads`).
+    books: how the scatter pass books the partner's half of the dissipation books (track_energy):
+        ``"contact"`` (default; env ``WARPDEM_BOOKS`` overrides it) keeps it in the pair's slot and
+        books it in the next force pass (no float atomics for the books: 5 fewer per pair in 2D,
+        9 in 3D); ``"atomic"`` scatters it to the partner's fd, fdt, tdt with float atomics for the
+        next ``integrate`` (the scheme before; the same sums in another order). The gather pass
+        needs neither.
     """
 
     def __init__(
@@ -199,6 +205,7 @@ class Simulation:
         deterministic: bool | str = False,
         force_pass: str | None = None,
         cpu_threads: int = 1,
+        books: str | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -207,7 +214,22 @@ class Simulation:
         if not np.all(np.isfinite(x0)):
             raise SceneError("positions must be finite")
         _refuse_coincident(x0.astype(_np_scalar(precision)), ids, "positions")
-        self.features = Features.of(scene, precision, gauge=gauge is not None, track_energy=track_energy)
+        if force_pass is None:
+            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
+        if force_pass not in ("scatter", "gather"):
+            raise SceneError(f"force_pass must be 'scatter' or 'gather', got {force_pass!r}")
+        if books is None:
+            books = os.environ.get("WARPDEM_BOOKS", "") or "contact"
+        if books not in ("contact", "atomic"):
+            raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
+        self.books = books
+        self.features = Features.of(
+            scene,
+            precision,
+            gauge=gauge is not None,
+            track_energy=track_energy,
+            contact_books=books == "contact" and force_pass == "scatter",
+        )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
         self.precision = precision
@@ -225,10 +247,6 @@ class Simulation:
         if int(graph_block) < 1:
             raise SceneError(f"graph_block must be >= 1, got {graph_block!r}")
         self.graph_block = int(graph_block)
-        if force_pass is None:
-            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
-        if force_pass not in ("scatter", "gather"):
-            raise SceneError(f"force_pass must be 'scatter' or 'gather', got {force_pass!r}")
         self.force_pass = force_pass
         if force_pass == "gather":
             self.graphs = False  # the history buffers swap on the host after every force pass
@@ -577,6 +595,11 @@ class Simulation:
         self.hist_next = self._empty(k.vec)
         self.rhist_next = self._empty(k.spin_t)
         self._hist_parity = 0
+        # contact books: per half-list slot the records of the partner's half of the books (book_flush)
+        cb = self.features.contact_books
+        self.bk_f = wp.zeros(0, dtype=k.vec) if cb else self._empty(k.vec)
+        self.bk_t = wp.zeros(0, dtype=k.vec) if cb and fr else self._empty(k.vec)
+        self.bk_q = wp.zeros(0, dtype=k.spin_t) if cb and fr else self._empty(k.spin_t)
         self._store: dict[str, wp.array] | None = None
         e = self._empty
         self._no_store = {
@@ -792,6 +815,12 @@ class Simulation:
     def _rebuild(self) -> None:
         k, f = self.k, self.features
         n = self.n
+        if f.contact_books and self.n_pairs:  # the partner's half of the last step's books, before the list goes
+            self._launch(
+                "book_flush",
+                [n, self.pair_start, self.pj, self.v, self.w, k.scalar(self.dt), self.bk_f, self.bk_t, self.bk_q,
+                 self.e_damp, self.e_fric],
+            )
         if n > 0 and any(f.periodic):
             self._launch("wrap_periodic", [n, self.x, self.x_ref, self._lo, self._box])
         self._check_finite("neighbour rebuild")
@@ -862,6 +891,13 @@ class Simulation:
             self._counts,
         ]
         self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist")
+        if f.contact_books:  # no records for the new list's pairs yet (zero: nothing to book)
+            for name in ("bk_f", "bk_t", "bk_q") if f.friction else ("bk_f",):
+                a = getattr(self, name)
+                if a.shape[0] < self.pj.shape[0]:
+                    setattr(self, name, wp.zeros(self.pj.shape[0], dtype=a.dtype, device=self.device))
+                else:
+                    a.zero_()
         if self.force_pass == "gather":
             self._build_reverse()
         if f.walls:
@@ -1150,6 +1186,9 @@ class Simulation:
                 self.rev_o,
                 self.hist_next,
                 self.rhist_next,
+                self.bk_f,
+                self.bk_t,
+                self.bk_q,
             ],
             key=key if gather else None,
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
