@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # Session 5 on the GPU machine (issue 8), after the warp install of ../shared/gpu/README.md.
+#   PART=pairs: the pair-parallel force pass against scatter (bench side by side, profile, CUDA tests).
 #   PART=base: the energy books per contact against by atomics (side by side), per-kernel profile of the step (2D and 3D, 1e6, rebuild every 20 as a draining hopper does, and
 #              natural), the bench table (2D 1e5-1e7, 3D 1e6-4e6), the CUDA tests of the kernels changed since
 #              the last GPU run, the seed hopper's wall time.
@@ -29,4 +30,22 @@ base)
   tail -4 "$OUT/seed.txt"
   python3 -c "import json,sys; d=json.load(open('$OUT/seed/results.json')); print({k: d.get(k) for k in ('status','steps','wall_s')}, d.get('perf'))" 2>&1 | tee -a "$OUT/seed.txt"
   rm -f "$OUT/seed/crossings.csv" "$OUT/seed/series.csv" ;;
+pairs)
+  # the pair-parallel force pass against the scatter pass, side by side on one machine (results in one tarball:
+  # a call brings back only a few files)
+  W=/tmp/o5; mkdir -p "$W"
+  nvidia-smi --query-gpu=name --format=csv,noheader | tee "$W/gpu.txt"
+  $B --dim 2 --n 1000000 10000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p2.json" 2>&1 | tee -a "$W/bench.txt"
+  $B --dim 3 --n 1000000 4000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p3.json" 2>&1 | tee -a "$W/bench.txt"
+  $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --force-pass scatter pairs --repeat 2 \
+    --json "$W/p_nat.json" 2>&1 | tee -a "$W/bench.txt"
+  $B --dim 2 --n 100000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p2s.json" 2>&1 | tee -a "$W/bench.txt"
+  python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
+    --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | head -60
+  timeout 200 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
+    tests/verification/test_force_pass.py > "$W/pytest_cuda.txt" 2>&1
+  WARPDEM_FORCE_PASS=pairs timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
+    tests/verification/test_graph_blocks.py tests/verification/test_restart.py tests/verification/test_engine_contracts.py \
+    >> "$W/pytest_cuda.txt" 2>&1; grep -E "passed|failed|FAILED|Error" "$W/pytest_cuda.txt" | tail -12
+  tar czf "$OUT/s5_pairs.tgz" -C "$W" . && cp "$W/bench.txt" "$W/pytest_cuda.txt" "$OUT/" ;;
 esac

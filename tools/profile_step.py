@@ -73,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rebuild-every", type=int, default=20)
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32")
-    p.add_argument("--force-pass", choices=("scatter", "gather"), default=None, help="default: the Simulation's")
+    p.add_argument(
+        "--force-pass", choices=("scatter", "gather", "pairs"), default=None, help="default: the Simulation's"
+    )
     p.add_argument("--json")
     a = p.parse_args(argv)
     import warp as wp

@@ -117,7 +117,9 @@ def min_bytes_per_particle_step(
     history read + written 2 d s. s = 4 or 8 bytes, q = 1 spin component in 2D, 3 in 3D.
     2D float32 with 3 contacts: 140 B; 3D float32 with 6 contacts: 304 B.
     The gather pass (``force_pass="gather"``) also reads its reverse row: offset 4 and per
-    contact the slot and owner indices 8 and the history d s: 192 B per disc, 428 B per sphere."""
+    contact the slot and owner indices 8 and the history d s: 192 B per disc, 428 B per sphere.
+    The pair-parallel pass (``"pairs"``) reads each slot's owner index too: 4 B per contact
+    (152 B per disc, 328 B per sphere)."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
@@ -125,6 +127,8 @@ def min_bytes_per_particle_step(
     if force_pass == "gather":
         per_particle += 4
         per_contact += 8 + dim * s
+    elif force_pass == "pairs":
+        per_contact += 4
     return per_particle + contacts_per_particle * per_contact
 
 
@@ -218,7 +222,7 @@ def bench_one(
         "force_pass": sim.force_pass,
         # how the partner's half of the energy books was kept: per contact, by float atomics, in the gather pass
         "books": "off" if not track_energy else "contact" if sim.features.contact_books else
-        "atomic" if sim.force_pass == "scatter" else "gather",
+        "gather" if sim.force_pass == "gather" else "atomic",
         "cpu_threads": sim.cpu_threads,
         "memory_bytes_per_particle": device_bytes(sim) / max(sim.n, 1),
         "steps_per_s": steps / wall,
@@ -252,7 +256,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-pass",
         nargs="+",
-        choices=("scatter", "gather"),
+        choices=("scatter", "gather", "pairs"),
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )

@@ -1,5 +1,5 @@
 """Issue 8: the gather-only force pass (``Simulation(force_pass="gather")``, no float atomics)
-is the scatter pass with another summation order.
+and the pair-parallel pass (``"pairs"``) are the scatter pass with another summation order.
 
 Each pair is evaluated from its owner's side by both particles' threads, so the physics is the
 same law calls on the same inputs; only the order in which a particle's contact forces are
@@ -76,10 +76,14 @@ def _sim(make, force_pass, device, **kw):
                       force_pass=force_pass, **kw)
 
 
+@pytest.mark.parametrize("other", ["gather", "pairs"])
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_gather_is_scatter_reordered(device, name):
+def test_gather_is_scatter_reordered(device, name, other):
+    """The gather pass and the pair-parallel pass (one thread per pair, float atomics to both
+    particles, walls per particle after it) against the scatter pass: the same law calls, other
+    summation orders."""
     a = _sim(SCENES[name], "scatter", device)
-    b = _sim(SCENES[name], "gather", device)
+    b = _sim(SCENES[name], other, device)
     if name == "silo_2d":
         # through the gate opening (step 200) and the first grains out (from ~500); the round-off
         # difference grows about 10x per 100 steps in the flow (1e-18 m at step 200, 1e-14 at 1000)
@@ -89,7 +93,7 @@ def test_gather_is_scatter_reordered(device, name):
     else:
         a.advance(400, store=True)
         b.advance(400, store=True)
-    assert b.force_pass == "gather" and a.force_pass == "scatter"
+    assert b.force_pass == other and a.force_pass == "scatter"
     assert a.removed_count == b.removed_count
     assert a.n == b.n and a.n_pairs == b.n_pairs
     assert_same_run_up_to_rounding(a, b)

@@ -1013,8 +1013,95 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     tdt_p = tdt_p - mr
         return touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed, ef, e_el, delta, fn, nrm, h, rh
 
+    # ------------------------------------------------------------------ pair-parallel pass ("pairs")
+    def pair_owner(n: int, start: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32)):
+        """owner[c] = i for every slot c of row i of the half list (built at each rebuild)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        for c in range(start[i], start[i + 1]):
+            owner[c] = i
+
+    def pair_forces(
+        n: int,
+        start: wp.array(dtype=wp.int32),
+        owner: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        rad: wp.array(dtype=scalar),
+        inv_m: wp.array(dtype=scalar),
+        inv_i: wp.array(dtype=scalar),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
+        box: vec,
+        dt: scalar,
+        kn: scalar,
+        kt: scalar,
+        zn: scalar,
+        zt: scalar,
+        mu: scalar,
+        mur: scalar,
+        eta_r: scalar,
+        hist: wp.array(dtype=vec),
+        rhist: wp.array(dtype=spin_t),
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=spin_t),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
+        tdt: wp.array(dtype=spin_t),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        overlap_lim: scalar,
+        overlap_row: wp.array(dtype=wp.int32),
+    ):
+        """One thread per half-list pair (slot c, owner o, partner p): the pair through
+        :func:`pair_eval` (the scatter pass's law calls), its history written in place (only this
+        thread touches slot c), forces, torques and the books' terms added to both particles with
+        float atomics (the books' pair terms [J] to the owner's). Wall contacts and the output-step
+        stores are the per-particle kernels' (``forces_walls``, ``forces_store``). More threads
+        than the per-particle pass, each with one contact's independent loads, for the GPU.
+        Launched over the list's capacity; the pair count start[n] is read on the device, so a
+        captured graph stays valid when a rebuild changes it."""
+        c = wp.tid()
+        if c >= start[n]:
+            return
+        o = owner[c]
+        p = pj[c]
+        touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval(
+            o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r, hist, rhist
+        )
+        if wp.static(friction):
+            hist[c] = h
+        if wp.static(epsd):
+            rhist[c] = rh
+        if touch != 0:
+            if delta > overlap_lim * scalar(2.0) * wp.min(rad[o], rad[p]):
+                overlap_row[0] = o + 1
+        if touch != 0 or wp.dot(force, force) > scalar(0.0):
+            wp.atomic_add(f, o, force)
+            wp.atomic_sub(f, p, force)
+            if wp.static(friction):
+                wp.atomic_add(tq, o, t_o)
+                wp.atomic_add(tq, p, t_p)
+            if wp.static(energy):
+                wp.atomic_add(fd, o, fdn)
+                wp.atomic_sub(fd, p, fdn)
+                if wp.static(friction):
+                    wp.atomic_add(fdt, o, ft)
+                    wp.atomic_sub(fdt, p, ft)
+                    wp.atomic_add(tdt, o, tdt_o)
+                    wp.atomic_add(tdt, p, tdt_p)
+        if wp.static(energy):
+            if ed_c != wp.float64(0.0):
+                wp.atomic_add(e_damp, o, ed_c)
+            if wp.static(friction):
+                if ef_c != wp.float64(0.0):
+                    wp.atomic_add(e_fric, o, ef_c)
+
     # ------------------------------------------------------------------ forces
-    def make_forces(store: bool, gather: bool = False):
+    def make_forces(store: bool, gather: bool = False, walls_only: bool = False):
         def forces(
             n: int,
             i0: int,
@@ -1224,7 +1311,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if wp.static(friction):
                                 fdti -= ft
                                 tdti += tdt_p
-            else:
+            elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
                 for c in range(start[i], start[i + 1]):
                     j = pj[c]
                     pf = vec()  # contact books: this pair's records for the partner's half next pass
@@ -1557,7 +1644,18 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 pdiag[i, 0] = el_i
                 pdiag[i, 1] = ov_i
                 pdiag[i, 2] = nc_i
-            if wp.static(gather):  # every contribution to i is in this thread: plain stores
+            if wp.static(walls_only):  # after pair_forces: no other thread of this launch writes row i
+                f[i] = f[i] + fi
+                if wp.static(friction):
+                    tq[i] = tq[i] + ti
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] + ed
+                    fd[i] = fd[i] + fdi
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + ef
+                        fdt[i] = fdt[i] + fdti
+                        tdt[i] = tdt[i] + tdti
+            elif wp.static(gather):  # every contribution to i is in this thread: plain stores
                 f[i] = fi
                 if wp.static(friction):
                     tq[i] = ti
@@ -1723,6 +1821,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         rev_fill=_kernel(rev_fill, "rev_fill"),
         rev_sort=_kernel(rev_sort, "rev_sort"),
         book_flush=_kernel(book_flush, "book_flush"),
+        pair_owner=_kernel(pair_owner, "pair_owner"),
+        pair_forces=_kernel(pair_forces, "pair_forces"),
+        forces_walls=_kernel(make_forces(False, False, True), "forces_walls"),
         particle_energy=_kernel(particle_energy, "particle_energy"),
         reduce_rows=_kernel(reduce_rows, "reduce_rows"),
         first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),

@@ -174,11 +174,13 @@ class Simulation:
         no two threads write the same particle; bit-reproducible for a given count (see
         :meth:`_init_threads`).
     books: how the scatter pass books the partner's half of the dissipation books (track_energy):
-        ``"contact"`` (default; env ``WARPDEM_BOOKS`` overrides it) keeps it in the pair's slot and
-        books it in the next force pass (no float atomics for the books: 5 fewer per pair in 2D,
-        9 in 3D); ``"atomic"`` scatters it to the partner's fd, fdt, tdt with float atomics for the
-        next ``integrate`` (the scheme before; the same sums in another order). The gather pass
-        needs neither.
+        ``"atomic"`` (default; env ``WARPDEM_BOOKS`` overrides it) scatters it to the partner's
+        fd, fdt, tdt with float atomics for the next ``integrate``; ``"contact"`` keeps it in the
+        pair's slot and the owner books it in the next force pass (no float atomics for the books:
+        5 fewer per pair in 2D, 9 in 3D; +20 B / +36 B of records per pair). The same sums in
+        another order (tests/verification/test_force_pass.py). On the 2-core CPU "contact" is
+        ~5 % slower (atomics are plain adds there); it is meant for CUDA (docs/performance.md,
+        change 6). The gather pass needs neither.
     """
 
     def __init__(
@@ -216,10 +218,10 @@ class Simulation:
         _refuse_coincident(x0.astype(_np_scalar(precision)), ids, "positions")
         if force_pass is None:
             force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
-        if force_pass not in ("scatter", "gather"):
-            raise SceneError(f"force_pass must be 'scatter' or 'gather', got {force_pass!r}")
+        if force_pass not in ("scatter", "gather", "pairs"):
+            raise SceneError(f"force_pass must be 'scatter', 'gather' or 'pairs', got {force_pass!r}")
         if books is None:
-            books = os.environ.get("WARPDEM_BOOKS", "") or "contact"
+            books = os.environ.get("WARPDEM_BOOKS", "") or "atomic"
         if books not in ("contact", "atomic"):
             raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
         self.books = books
@@ -595,6 +597,8 @@ class Simulation:
         self.hist_next = self._empty(k.vec)
         self.rhist_next = self._empty(k.spin_t)
         self._hist_parity = 0
+        # pair-parallel pass: the owner row of every half-list slot
+        self.pown = wp.zeros(0, dtype=i32) if self.force_pass == "pairs" else self._empty(i32)
         # contact books: per half-list slot the records of the partner's half of the books (book_flush)
         cb = self.features.contact_books
         self.bk_f = wp.zeros(0, dtype=k.vec) if cb else self._empty(k.vec)
@@ -891,6 +895,10 @@ class Simulation:
             self._counts,
         ]
         self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist")
+        if self.force_pass == "pairs" and self.n_pairs:
+            if self.pown.shape[0] < self.pj.shape[0]:
+                self.pown = wp.zeros(self.pj.shape[0], dtype=wp.int32, device=self.device)
+            self._launch("pair_owner", [n, self.pair_start, self.pown])
         if f.contact_books:  # no records for the new list's pairs yet (zero: nothing to book)
             for name in ("bk_f", "bk_t", "bk_q") if f.friction else ("bk_f",):
                 a = getattr(self, name)
@@ -1100,7 +1108,12 @@ class Simulation:
             self._grow_next()  # (a restored checkpoint may hold larger histories)
             # one recorded launch per buffer parity (the histories alternate with their next buffers)
             key = name + ("" if self._hist_parity == 0 else "#1")
-        threaded = self._chunks is not None and not store and not gather and not self._capturing
+        pairs = self.force_pass == "pairs" and not store
+        if pairs:  # one thread per pair, then the wall contacts and own sums per particle
+            if self.pj.shape[0]:  # over the list's capacity (the kernel reads the pair count on the device)
+                self._launch_hot("pair_forces", self._pair_inputs, dim=self.pj.shape[0])
+            name = "forces_walls"
+        threaded = self._chunks is not None and not store and self.force_pass == "scatter" and not self._capturing
         (self._launch_chunked if threaded else self._launch_hot)(
             name,
             lambda: [
@@ -1199,6 +1212,18 @@ class Simulation:
             self._hist_parity ^= 1
         if store:
             self._stored_step = self.step_count
+
+    def _pair_inputs(self) -> list:
+        """Arguments of ``pair_forces`` (the pair-parallel pass)."""
+        k = self.k
+        kn, kt, zn, zt, mu = self._pair_params
+        return [
+            self.n, self.pair_start, self.pown, self.pj, self.x, self.v, self.w, self.rad, self.inv_m, self.inv_i,
+            self.vd, self.wd, self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt),
+            k.scalar(mu), k.scalar(self.scene.contact.rolling_friction), k.scalar(self.scene.rolling_damping_ratio),
+            self.hist, self.rhist, self.f, self.tq, self.fd, self.fdt, self.tdt, self.e_damp, self.e_fric,
+            k.scalar(self._overlap_lim), self._overlap_row,
+        ]
 
     # ================================================================== stepping
     def advance(self, steps: int = 1, *, store: bool = False) -> None:
