@@ -40,6 +40,12 @@ pairs)
   $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --force-pass scatter pairs --repeat 2 \
     --json "$W/p_nat.json" 2>&1 | tee -a "$W/bench.txt"
   $B --dim 2 --n 100000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p2s.json" 2>&1 | tee -a "$W/bench.txt"
+  # recorded launches kept across rebuilds (the pool) against re-recording after each rebuild, in turn
+  for pool in 0 4 0 4; do
+    echo "WARPDEM_LAUNCH_POOL=$pool" | tee -a "$W/bench.txt"
+    WARPDEM_LAUNCH_POOL=$pool $B --dim 2 --n 12000 100000 1000000 --steps 400 --json "$W/pool$pool.json" 2>&1 \
+      | grep -v "^Module" | tail -3 | tee -a "$W/bench.txt"
+  done
   python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
     --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | head -60
   timeout 200 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 
 from tests.verification.helpers import (
     Scene,
@@ -321,3 +322,43 @@ def test_contact_model_features_compile_out(device, dim):
         feat = Simulation(scene, x, device=device).features
         on = {k for k in new if getattr(feat, k)}
         assert on == ({"rolling", "epsd"} if key == "epsd" else {key}), (key, on)
+
+
+@pytest.mark.parametrize("force_pass", ["scatter", "pairs"])
+def test_pooled_launches_equal_fresh_recordings(monkeypatch, force_pass):
+    """The per-step launches kept across rebuilds (``Simulation._pooled_launch``: reused when the
+    arrays and values match, with the row count and launch size set anew) give the run of fresh
+    recordings after every rebuild, bit for bit, through a gate opening, rebuilds that change the
+    particle count (grains leave) and output steps; the pool is used (hits) and bounded. (The pair
+    pass reads its pair count through the row count argument: a stale one would show there.)"""
+    from tests.verification.helpers import silo_2d
+    from warpdem.engine import LinearContact
+
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+
+    def run(pool: int):
+        monkeypatch.setattr(Simulation, "LAUNCH_POOL", pool)
+        sc, x, v, gauge = silo_2d(law)
+        sim = Simulation(sc, x, v, precision="float64", dt_fraction=0.2, gauge=gauge, force_pass=force_pass)
+        recorded = []
+        orig = wp.launch
+
+        def counting(*a, **kw):
+            recorded.append(kw.get("record_cmd", False))
+            return orig(*a, **kw)
+
+        monkeypatch.setattr(wp, "launch", counting)
+        for _ in range(4):
+            sim.advance(300, store=True)
+        monkeypatch.setattr(wp, "launch", orig)
+        return sim, sum(recorded)
+
+    fresh, rec_fresh = run(0)
+    pooled, rec_pooled = run(4)
+    assert pooled.removed_count == fresh.removed_count > 0 and pooled.rebuild_count == fresh.rebuild_count > 5
+    assert pooled.positions().tobytes() == fresh.positions().tobytes()
+    assert pooled.velocities().tobytes() == fresh.velocities().tobytes()
+    assert pooled.diagnostics() == fresh.diagnostics()
+    np.testing.assert_array_equal(pooled.crossings()[0], fresh.crossings()[0])
+    assert rec_pooled < rec_fresh / 2, (rec_pooled, rec_fresh)  # reused, not re-recorded
+    assert all(len(p) <= 4 for p in pooled._launch_pool.values())

@@ -73,6 +73,7 @@ _STATIC = frozenset(
 _SCRATCH = frozenset(
     {
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
+        "_launch_pool",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
     }
@@ -392,6 +393,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
         setattr(sim, name, v)
     # recorded launches and captured graphs hold the old arrays' pointers
     sim._hot.clear()
+    sim._launch_pool.clear()
     sim._graphs.clear()
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None

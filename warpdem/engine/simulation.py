@@ -71,6 +71,19 @@ def _cpu_call(cmd: wp.Launch):
     return call
 
 
+def _arg_key(a: Any) -> Any:
+    """A hashable stand-in for a kernel argument: an array by pointer and shape (all a recorded
+    launch holds of it), a Warp scalar or vector by its value(s)."""
+    if isinstance(a, wp.array):
+        return (a.ptr, a.shape)
+    if isinstance(a, int | float):
+        return a
+    value = getattr(a, "value", None)
+    if value is not None:
+        return value
+    return tuple(a)
+
+
 def _cpu_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -447,6 +460,7 @@ class Simulation:
         self._capturing = False
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
+        self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(2, dtype=wp.int32)
         self._diag = wp.zeros(8, dtype=wp.float64)
@@ -628,21 +642,46 @@ class Simulation:
         key = name if key is None else key
         cmd = self._hot.get(key)
         if cmd is None:
-            cmd = wp.launch(
-                getattr(self.k, name),
-                dim=self.n if dim is None else dim,
-                inputs=make_inputs(),
-                device=self.device,
-                record_cmd=True,
-            )
-            if self.device.is_cpu and not params:
-                cmd.call = _cpu_call(cmd)
+            cmd = self._pooled_launch(name, key, make_inputs(), self.n if dim is None else dim, bool(params))
             self._hot[key] = cmd
         for pname, value in params.items():
             cmd.set_param_by_name(pname, value)
         # (a capture must see Launch.launch: the direct call would bypass its recording)
         (cmd.launch if self._capturing else getattr(cmd, "call", cmd.launch))()
         self.launched[name] += 1
+
+    #: recorded launches kept per kernel across neighbour rebuilds (0: off, re-record after each)
+    LAUNCH_POOL = int(os.environ.get("WARPDEM_LAUNCH_POOL", "4"))
+
+    def _pooled_launch(self, name: str, key: str, inputs: list, dim: int, has_params: bool) -> wp.Launch:
+        """The recorded launch of ``name`` for these inputs: from the pool when one was recorded
+        with the same arrays (pointer and shape) and values, else a new recording (Warp packs the
+        ~90 arguments of the force kernel in ~250 us of host time, a rebuild's largest host cost).
+
+        A rebuild swaps the double buffers, so the per-step launches alternate between two sets
+        of arrays; the row count (the first argument, when an int) and the launch size may
+        differ and are set on the pooled launch (``set_param_at_index``, ``set_dim``). Keeping a
+        launch keeps its arrays alive: at most :attr:`LAUNCH_POOL` per key, oldest out first."""
+        rows = inputs[0] if type(inputs[0]) is int else None
+        pool = self._launch_pool.setdefault(key, {})
+        pkey = (dim if dim != rows else None,) + tuple(_arg_key(a) for a in inputs[1 if rows is not None else 0 :])
+        cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
+        if cmd is None:
+            cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+            cmd.rows_dim = (rows, dim)
+            if self.LAUNCH_POOL > 0 and not has_params:
+                pool[pkey] = cmd
+                while len(pool) > self.LAUNCH_POOL:
+                    pool.pop(next(iter(pool)))
+        elif cmd.rows_dim != (rows, dim):
+            if rows is not None:
+                cmd.set_param_at_index(0, rows)
+            cmd.set_dim(dim)
+            cmd.rows_dim = (rows, dim)
+            cmd.__dict__.pop("call", None)
+        if self.device.is_cpu and not has_params and not hasattr(cmd, "call"):
+            cmd.call = _cpu_call(cmd)
+        return cmd
 
     # ================================================================== CPU threads
     def _init_threads(self, cpu_threads: int) -> None:
@@ -1185,7 +1224,7 @@ class Simulation:
                 self.w_vel,
                 self.w_amp,
                 self.w_om,
-                k.scalar(self.time),
+                k.scalar(self.time if self.features.moving_walls else 0.0),  # (unused without: poolable)
                 self.wall_work,
                 self.w_rot,
                 self.w_rax,
