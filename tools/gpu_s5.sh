@@ -31,27 +31,29 @@ base)
   python3 -c "import json,sys; d=json.load(open('$OUT/seed/results.json')); print({k: d.get(k) for k in ('status','steps','wall_s')}, d.get('perf'))" 2>&1 | tee -a "$OUT/seed.txt"
   rm -f "$OUT/seed/crossings.csv" "$OUT/seed/series.csv" ;;
 pairs)
-  # the pair-parallel force pass against the scatter pass, side by side on one machine (results in one tarball:
-  # a call brings back only a few files)
+  # the pair-parallel force pass against the scatter pass, and the launch pool on/off, side by side on one
+  # machine; results in one tarball (a call brings back only a few files); each part under its own timeout
   W=/tmp/o5; mkdir -p "$W"
   nvidia-smi --query-gpu=name --format=csv,noheader | tee "$W/gpu.txt"
-  $B --dim 2 --n 1000000 10000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p2.json" 2>&1 | tee -a "$W/bench.txt"
-  $B --dim 3 --n 1000000 4000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p3.json" 2>&1 | tee -a "$W/bench.txt"
-  $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --force-pass scatter pairs --repeat 2 \
-    --json "$W/p_nat.json" 2>&1 | tee -a "$W/bench.txt"
-  $B --dim 2 --n 100000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p2s.json" 2>&1 | tee -a "$W/bench.txt"
-  # recorded launches kept across rebuilds (the pool) against re-recording after each rebuild, in turn
-  for pool in 0 4 0 4; do
+  timeout 100 $B --dim 2 3 --n 1000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p1e6.json" 2>&1 \
+    | grep -v "^Module" | tee -a "$W/bench.txt"
+  timeout 60 $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --force-pass scatter pairs \
+    --repeat 2 --json "$W/p_nat.json" 2>&1 | grep -v "^Module" | tee -a "$W/bench.txt"
+  for pool in 0 4 0 4; do  # recorded launches kept across rebuilds (4) or re-recorded after each (0), in turn
     echo "WARPDEM_LAUNCH_POOL=$pool" | tee -a "$W/bench.txt"
-    WARPDEM_LAUNCH_POOL=$pool $B --dim 2 --n 12000 100000 1000000 --steps 400 --json "$W/pool$pool.json" 2>&1 \
-      | grep -v "^Module" | tail -3 | tee -a "$W/bench.txt"
+    WARPDEM_LAUNCH_POOL=$pool timeout 40 $B --dim 2 --n 12000 100000 1000000 --steps 400 --json "$W/pool$pool.json" \
+      2>&1 | grep -v "^Module" | tail -3 | tee -a "$W/bench.txt"
   done
-  python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
-    --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | head -60
-  timeout 200 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
-    tests/verification/test_force_pass.py > "$W/pytest_cuda.txt" 2>&1
-  WARPDEM_FORCE_PASS=pairs timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
-    tests/verification/test_graph_blocks.py tests/verification/test_restart.py tests/verification/test_engine_contracts.py \
-    >> "$W/pytest_cuda.txt" 2>&1; grep -E "passed|failed|FAILED|Error" "$W/pytest_cuda.txt" | tail -12
+  timeout 100 $B --dim 2 --n 10000000 --steps 200 --force-pass scatter pairs --json "$W/p1e7.json" 2>&1 \
+    | grep -v "^Module" | tail -2 | tee -a "$W/bench.txt"
+  timeout 100 $B --dim 3 --n 4000000 --steps 200 --force-pass scatter pairs --json "$W/p4e6.json" 2>&1 \
+    | grep -v "^Module" | tail -2 | tee -a "$W/bench.txt"
+  timeout 60 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
+    --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | grep -A 6 "=="
+  timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k "cuda and (pairs or books)" \
+    tests/verification/test_force_pass.py tests/verification/test_engine_contracts.py > "$W/pytest_cuda.txt" 2>&1
+  WARPDEM_FORCE_PASS=pairs timeout 100 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
+    tests/verification/test_graph_blocks.py tests/verification/test_restart.py >> "$W/pytest_cuda.txt" 2>&1
+  grep -E "passed|failed|FAILED|Error" "$W/pytest_cuda.txt" | tail -12
   tar czf "$OUT/s5_pairs.tgz" -C "$W" . && cp "$W/bench.txt" "$W/pytest_cuda.txt" "$OUT/" ;;
 esac
