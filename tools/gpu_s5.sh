@@ -34,26 +34,27 @@ pairs)
   # the pair-parallel force pass against the scatter pass, and the launch pool on/off, side by side on one
   # machine; results in one tarball (a call brings back only a few files); each part under its own timeout
   W=/tmp/o5; mkdir -p "$W"
+  pack() { tar czf "$OUT/s5_pairs.tgz" -C "$W" . ; cp "$W/bench.txt" "$OUT/" 2>/dev/null; }  # after every part
   nvidia-smi --query-gpu=name --format=csv,noheader | tee "$W/gpu.txt"
   timeout 100 $B --dim 2 3 --n 1000000 --steps 200 --force-pass scatter pairs --repeat 2 --json "$W/p1e6.json" 2>&1 \
     | grep -v "^Module" | tee -a "$W/bench.txt"
   timeout 60 $B --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 --output-every 200 --force-pass scatter pairs \
-    --repeat 2 --json "$W/p_nat.json" 2>&1 | grep -v "^Module" | tee -a "$W/bench.txt"
+    --repeat 2 --json "$W/p_nat.json" 2>&1 | grep -v "^Module" | tee -a "$W/bench.txt"; pack
   for pool in 0 4 0 4; do  # recorded launches kept across rebuilds (4) or re-recorded after each (0), in turn
     echo "WARPDEM_LAUNCH_POOL=$pool" | tee -a "$W/bench.txt"
     WARPDEM_LAUNCH_POOL=$pool timeout 40 $B --dim 2 --n 12000 100000 1000000 --steps 400 --json "$W/pool$pool.json" \
       2>&1 | grep -v "^Module" | tail -3 | tee -a "$W/bench.txt"
-  done
+  done; pack
+  timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k "cuda and (pairs or books)" \
+    tests/verification/test_force_pass.py tests/verification/test_engine_contracts.py > "$W/pytest_cuda.txt" 2>&1
+  WARPDEM_FORCE_PASS=pairs timeout 100 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
+    tests/verification/test_graph_blocks.py tests/verification/test_restart.py >> "$W/pytest_cuda.txt" 2>&1
+  grep -E "passed|failed|FAILED|Error" "$W/pytest_cuda.txt" | tail -12; pack
   timeout 100 $B --dim 2 --n 10000000 --steps 200 --force-pass scatter pairs --json "$W/p1e7.json" 2>&1 \
     | grep -v "^Module" | tail -2 | tee -a "$W/bench.txt"
   timeout 100 $B --dim 3 --n 4000000 --steps 200 --force-pass scatter pairs --json "$W/p4e6.json" 2>&1 \
     | grep -v "^Module" | tail -2 | tee -a "$W/bench.txt"
   timeout 60 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
     --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | grep -A 6 "=="
-  timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k "cuda and (pairs or books)" \
-    tests/verification/test_force_pass.py tests/verification/test_engine_contracts.py > "$W/pytest_cuda.txt" 2>&1
-  WARPDEM_FORCE_PASS=pairs timeout 100 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
-    tests/verification/test_graph_blocks.py tests/verification/test_restart.py >> "$W/pytest_cuda.txt" 2>&1
-  grep -E "passed|failed|FAILED|Error" "$W/pytest_cuda.txt" | tail -12
-  tar czf "$OUT/s5_pairs.tgz" -C "$W" . && cp "$W/bench.txt" "$W/pytest_cuda.txt" "$OUT/" ;;
+  pack; cp "$W/pytest_cuda.txt" "$OUT/" ;;
 esac
