@@ -56,5 +56,7 @@ pairs)
     | grep -v "^Module" | tail -2 | tee -a "$W/bench.txt"
   timeout 60 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --rebuild-every 20 --output-every 100 \
     --force-pass pairs > "$W/prof_pairs.txt" 2>&1; grep -v "^Module" "$W/prof_pairs.txt" | grep -A 6 "=="
+  timeout 90 python3 tools/bench_startup.py --scene configs/hopper2d_ci.toml configs/hopper2d_seed.toml --device cuda:0 \
+    --repeat 1 --json "$W/startup_cuda.json" 2>&1 | grep -v "^Module" | tail -6 | tee -a "$W/bench.txt"
   pack; cp "$W/pytest_cuda.txt" "$OUT/" ;;
 esac
