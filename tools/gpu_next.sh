@@ -10,6 +10,8 @@
 #             (several time-slice the GPU and run slower together), needs /tmp/.dask_site (gpu_sweep.sh --stage).
 #   accuracy: the 4 runs left of the seed-scene study (docs/accuracy/seed_gpu/results.jsonl).
 #   profile:  the gather force pass per kernel (tools/profile_step.py --force-pass gather), 2D and 3D.
+#   maxreg:   (session 5's next step, issue 8) the force kernel with its registers capped for occupancy
+#             (WARPDEM_FORCES_MAXREG = 0 | 80 | 64, in turn; offline ptxas: docs/kernel_resources_sm90*.json).
 # Results under $OUT.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -41,4 +43,10 @@ profile)
     --force-pass gather --json "$OUT/prof_gather.json" 2>&1 | tee "$OUT/prof_gather.txt"
   python3 -m warpdem bench --device cuda:0 --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 \
     --output-every 200 --force-pass scatter gather --repeat 2 --json "$OUT/bench_gather.json" 2>&1 | tail -6 ;;
+maxreg)
+  for cap in 0 80 64 0 80 64; do
+    echo "WARPDEM_FORCES_MAXREG=$cap" | tee -a "$OUT/maxreg.txt"
+    WARPDEM_FORCES_MAXREG=$cap timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 3 --n 1000000 --steps 200 \
+      --json "$OUT/maxreg_$cap.json" 2>&1 | grep -v "^Module" | tail -2 | tee -a "$OUT/maxreg.txt"
+  done ;;
 esac

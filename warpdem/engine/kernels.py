@@ -35,6 +35,7 @@ owner writes the new history into a second buffer (the partner reads the current
 """
 
 import functools
+import os
 from types import SimpleNamespace
 
 import warp as wp
@@ -45,7 +46,14 @@ from warpdem.engine.scene import Features
 _OPTS = {"enable_backward": False}
 
 
+#: CUDA register cap of the per-particle force kernels (``__maxnreg__``; 0: the compiler's choice),
+#: a measurement knob read once at import: ``WARPDEM_FORCES_MAXREG=64`` (docs/performance.md, change 10)
+FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
+
+
 def _kernel(fn, name: str):
+    if FORCES_MAXREG > 0 and name.startswith("forces"):
+        return wp.kernel(fn, module="unique", module_options=_OPTS, cuda_max_registers=FORCES_MAXREG)
     return wp.kernel(fn, module="unique", module_options=_OPTS)
 
 

@@ -1,0 +1,94 @@
+"""Registers, spills and occupancy of the step's CUDA kernels, compiled ahead of time on any machine.
+
+Warp writes each kernel module's PTX for a chosen architecture (``wp.compile_aot_module``, no GPU
+needed: NVRTC ships with Warp); ``ptxas -v`` then reports the registers per thread and the
+spill bytes, and the occupancy follows from the register file (65,536 registers and at most
+2,048 threads per SM on sm_80/sm_90, blocks of Warp's 256 threads). The kernels are those of
+``warpdem bench``'s scene (2D discs / 3D spheres on a floor, linear law with damping, friction,
+energy books on or off). ``WARPDEM_FORCES_MAXREG=N`` caps the force kernels' registers (see
+warpdem.engine.kernels.FORCES_MAXREG).
+
+ptxas is not part of Warp: ``python3 -m pip download --no-deps nvidia-cuda-nvcc-cu12 -d /tmp/nvcc``
+and unzip the wheel (``nvidia/cuda_nvcc/bin/ptxas``). A ptxas older than Warp's NVRTC refuses the
+PTX version line; ``--ptx-version 8.8`` rewrites it (the kernels use nothing newer).
+
+    python3 tools/kernel_resources.py --ptxas /tmp/nvcc/x/nvidia/cuda_nvcc/bin/ptxas --ptx-version 8.8 --json res.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+KERNELS = ("forces", "forces_store", "integrate", "pair_search", "pair_forces")
+REGS_PER_SM, THREADS_PER_SM, BLOCK = 65536, 2048, 256
+
+
+def occupancy(regs: int) -> float:
+    """Resident threads per SM over the maximum, for blocks of 256 threads (register-limited)."""
+    blocks = min(REGS_PER_SM // max(regs * BLOCK, 1), THREADS_PER_SM // BLOCK)
+    return blocks * BLOCK / THREADS_PER_SM
+
+
+def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str) -> dict:
+    import warp as wp
+
+    paths = wp.compile_aot_module(kernel.module, device=None, arch=arch, module_dir=work, use_ptx=True)
+    src = open(paths[0]).read()
+    if ptx_version:
+        src = re.sub(r"^\.version [0-9.]+", f".version {ptx_version}", src, count=1, flags=re.M)
+    ptx = os.path.join(work, "k.ptx")
+    with open(ptx, "w") as fh:
+        fh.write(src)
+    r = subprocess.run([ptxas, f"-arch=sm_{arch}", "-v", ptx, "-o", os.path.join(work, "k.cubin")],
+                       capture_output=True, text=True)
+    if r.returncode:
+        raise SystemExit(f"kernel_resources: ptxas failed:\n{r.stderr[-1500:]}")
+    regs = int(re.search(r"Used (\d+) registers", r.stderr).group(1))
+    spill_st = int(re.search(r"(\d+) bytes spill stores", r.stderr).group(1))
+    spill_ld = int(re.search(r"(\d+) bytes spill loads", r.stderr).group(1))
+    return {"registers": regs, "spill_stores_B": spill_st, "spill_loads_B": spill_ld, "occupancy": occupancy(regs)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--ptxas", default="ptxas", help="path of ptxas (default: on PATH)")
+    p.add_argument("--arch", type=int, default=90, help="SM architecture (90: H100/H200)")
+    p.add_argument("--ptx-version", default=None, help="rewrite the PTX .version line (an older ptxas)")
+    p.add_argument("--dim", type=int, nargs="+", default=[2, 3])
+    p.add_argument("--json", metavar="FILE")
+    a = p.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    from warpdem.bench import build
+
+    rows = []
+    print(f"{'dim':>3} {'books':>5} {'kernel':<14} {'regs':>5} {'spill st B':>10} {'spill ld B':>10} {'occupancy':>9}")
+    for dim in a.dim:
+        for energy in (True, False):
+            k = build(dim, 500, "cpu", "float32", track_energy=energy).k
+            for name in KERNELS:
+                with tempfile.TemporaryDirectory() as work:
+                    r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
+                r.update(dim=dim, books=energy, kernel=name, arch=a.arch, maxreg_cap=int(
+                    os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0))
+                rows.append(r)
+                print(f"{dim:>3} {'on' if energy else 'off':>5} {name:<14} {r['registers']:>5} "
+                      f"{r['spill_stores_B']:>10} {r['spill_loads_B']:>10} {r['occupancy']:>9.1%}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
