@@ -1322,10 +1322,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
                 for c in range(start[i], start[i + 1]):
                     j = pj[c]
-                    pf = vec()  # contact books: this pair's records for the partner's half next pass
-                    pt = vec()
-                    pq = zero_spin()
                     if wp.static(cbooks):  # the partner's half of the last step's books (v_j = v_{n+1/2})
+                        pf = vec()  # and this pair's records of it for the next pass
+                        pt = vec()
+                        pq = zero_spin()
                         ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
                         if wp.static(friction):
                             ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], v[j]) - spin_dot(bk_q[c], w[j])))

@@ -182,6 +182,9 @@ class Simulation:
         both threads so the two forces are exact negatives: no float atomics, twice the pair
         arithmetic (meant for CUDA, where the atomics bound the 3D pass; slower on CPU, where
         atomics are plain adds; docs/performance.md, change 4). Graph blocks are off with it.
+        ``"pairs"``: one thread per half-list pair (atomics to both particles), then the wall
+        contacts per particle; measured slower than "scatter" on an H200 (0.67-0.74x) and on the
+        CPU (docs/performance.md, change 8); kept for measurement.
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
@@ -191,9 +194,10 @@ class Simulation:
         fd, fdt, tdt with float atomics for the next ``integrate``; ``"contact"`` keeps it in the
         pair's slot and the owner books it in the next force pass (no float atomics for the books:
         5 fewer per pair in 2D, 9 in 3D; +20 B / +36 B of records per pair). The same sums in
-        another order (tests/verification/test_force_pass.py). On the 2-core CPU "contact" is
-        ~5 % slower (atomics are plain adds there); it is meant for CUDA (docs/performance.md,
-        change 6). The gather pass needs neither.
+        another order (tests/verification/test_force_pass.py). Measured slower on both devices
+        ("contact" / "atomic": 0.95 on the 2-core CPU, 0.91 (2D) and 0.95 (3D) on an H200:
+        docs/performance.md, change 6); kept for measurement on other hardware. The gather and
+        pair passes need neither.
     """
 
     def __init__(
