@@ -307,6 +307,7 @@ class NumericsConfig:
     max_overlap_error: float = 0.4
     device: str = "auto"
     cpu_threads: int = 1  # threads of the CPU force pass (0: one per core); ignored on CUDA
+    graph_block: int = 0  # steps per captured CUDA graph block (0: off, one step at a time)
 
 
 @dataclass(frozen=True)
@@ -650,7 +651,9 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "vibration_amplitude_m",
         "vibration_frequency_Hz",
     ),
-    "numerics": ("dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads"),
+    "numerics": (
+        "dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads", "graph_block"
+    ),
     "run": (
         "settle_ke_ratio",
         "settle_ke_J",
@@ -1134,6 +1137,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         max_overlap_error=t.float("max_overlap_error", 0.4, gt=0.0, le=2.0),
         device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
         cpu_threads=t.int("cpu_threads", 1, ge=0),
+        graph_block=t.int("graph_block", 0, ge=0),
     )
 
 

@@ -131,6 +131,8 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         state_dir=cfg.output.dir,
         max_overlap_error=n.max_overlap_error,
         cpu_threads=n.cpu_threads,
+        graphs=n.graph_block > 0,
+        graph_block=max(n.graph_block, 1),
     )
     return sim, geom
 

@@ -178,6 +178,7 @@ BAD = [
     ({"run__clog_timeout_s": 0.0}, "run.clog_timeout_s", "0.0"),
     ({"numerics__cpu_threads": -1}, "numerics.cpu_threads", "-1"),
     ({"numerics__cpu_threads": 1.5}, "numerics.cpu_threads", "1.5"),
+    ({"numerics__graph_block": -2}, "numerics.graph_block", "-2"),
     ({"run__steady_batches": 1}, "run.steady_batches", "1"),
     ({"run__settle_ke_J": 1e-3, "run__settle_ke_ratio": 1e-4}, "run.settle_ke_ratio", "0.0001"),
     ({"output__mcap": {"streams": ["forces"]}}, "output.mcap.streams", "['forces']"),

@@ -51,6 +51,10 @@ def test_blocks_equal_single_steps(device, block):
     sim = _silo(device, graphs=True, block=block)
     graph = _trace(sim)
     assert sim.graph_captures >= 1, "no block was captured: the test would not test blocks"
+    # the captured launches cover the capacity and read the live count on the device: grains leaving
+    # (a new count at most rebuilds) need no new capture; two buffer parities (and a regrown list) do
+    # (measured: 6 captures for block 32 with 9 removals in 119 rebuilds; 24 when the count was baked in)
+    assert sim.graph_captures <= 8, sim.graph_captures
     # the scene does what it should: the gate opened, grains crossed the gauge and left the domain
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
     assert eager["steps"] == graph["steps"] == 6000

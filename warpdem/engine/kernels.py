@@ -345,6 +345,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         wd: wp.array(dtype=spin_t),
         alpha: scalar,
         ap: wp.array(dtype=vec),
+        n_dev: wp.array(dtype=wp.int32),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -362,7 +363,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
         not carry its half kick either, so the balance closes at every step)."""
         i = wp.tid() + i0  # rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise)
-        if i >= n or dead[i] != 0:
+        # n_dev[0]: the live count on the device (a captured block launches over the capacity)
+        if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
         if wp.static(local):
@@ -1031,7 +1033,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             owner[c] = i
 
     def pair_forces(
-        n: int,
+        n_dev: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
         owner: wp.array(dtype=wp.int32),
         pj: wp.array(dtype=wp.int32),
@@ -1070,10 +1072,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         float atomics (the books' pair terms [J] to the owner's). Wall contacts and the output-step
         stores are the per-particle kernels' (``forces_walls``, ``forces_store``). More threads
         than the per-particle pass, each with one contact's independent loads, for the GPU.
-        Launched over the list's capacity; the pair count start[n] is read on the device, so a
-        captured graph stays valid when a rebuild changes it."""
+        Launched over the list's capacity; the pair count start[n_dev[0]] is read on the device,
+        so a captured graph stays valid when a rebuild changes it."""
         c = wp.tid()
-        if c >= start[n]:
+        if c >= start[n_dev[0]]:
             return
         o = owner[c]
         p = pj[c]
@@ -1212,6 +1214,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             bk_f: wp.array(dtype=vec),
             bk_t: wp.array(dtype=vec),
             bk_q: wp.array(dtype=spin_t),
+            # the live count on the device (a captured block launches over the capacity)
+            n_dev: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1233,7 +1237,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
-            if i >= n:
+            if i >= n or i >= n_dev[0]:
                 return
             xi = x[i]
             vi = v[i]

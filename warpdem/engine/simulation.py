@@ -458,6 +458,7 @@ class Simulation:
         self._flags_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
         self._step_dev = wp.zeros(1, dtype=wp.int32)  # device copy of step_count (gauge stamps, blocks)
         self._overlap_row = wp.zeros(1, dtype=wp.int32)  # overlap guard: row + 1 of an offender, 0 = none
+        self._n_dev = wp.zeros(1, dtype=wp.int32)  # the live count n on the device (captured blocks)
         self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
         self._status_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._graphs: dict[tuple, Any] = {}
@@ -921,6 +922,7 @@ class Simulation:
             setattr(self, a + "2", cur)
         perm = self._vals
         self.n = n = n_alive
+        self._n_dev.fill_(n)
         self._flags.zero_()
         # pair list and wall-candidate list: count, scan, fill (history carried over)
         sargs = [
@@ -1157,10 +1159,13 @@ class Simulation:
                 self._launch_hot("pair_forces", self._pair_inputs, dim=self.pj.shape[0])
             name = "forces_walls"
         threaded = self._chunks is not None and not store and self.force_pass == "scatter" and not self._capturing
+        rows = self._graph_rows()
+        if self._capturing:
+            key = name + "@cap"
         (self._launch_chunked if threaded else self._launch_hot)(
             name,
             lambda: [
-                self.n,
+                rows,
                 0,
                 self.x,
                 self.v,
@@ -1245,8 +1250,10 @@ class Simulation:
                 self.bk_f,
                 self.bk_t,
                 self.bk_q,
+                self._n_dev,
             ],
-            key=key if gather else None,
+            key=key if gather or self._capturing else None,
+            **({"dim": rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
         if gather:  # the new histories are the current ones now
@@ -1261,7 +1268,7 @@ class Simulation:
         k = self.k
         kn, kt, zn, zt, mu = self._pair_params
         return [
-            self.n, self.pair_start, self.pown, self.pj, self.x, self.v, self.w, self.rad, self.inv_m, self.inv_i,
+            self._n_dev, self.pair_start, self.pown, self.pj, self.x, self.v, self.w, self.rad, self.inv_m, self.inv_i,
             self.vd, self.wd, self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt),
             k.scalar(mu), k.scalar(self.scene.contact.rolling_friction), k.scalar(self.scene.rolling_damping_ratio),
             self.hist, self.rhist, self.f, self.tq, self.fd, self.fdt, self.tdt, self.e_damp, self.e_fric,
@@ -1310,50 +1317,58 @@ class Simulation:
         if self.features.gauge and not self._capturing:
             self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
         threaded = self._rows is not None and not self._capturing
-        (self._launch_rows if threaded else self._launch_hot)(
-            "integrate",
-            lambda: [
-                self.n,
-                0,
-                self.x,
-                self.v,
-                self.w,
-                self.f,
-                self.tq,
-                self.inv_m,
-                self.inv_i,
-                self.dead,
-                self.x_ref,
-                self.pid,
-                self._gravity,
-                k.scalar(self.dt),
-                self._lo,
-                self._hi,
-                k.scalar(0.25 * self.skin * self.skin),
-                self._flags,
-                self._step_dev,
-                g_axis,
-                g_level,
-                g_lo,
-                g_hi,
-                g_c,
-                g_r2,
-                self.ev_pid,
-                self.ev_step,
-                self.ev_count,
-                0,
-                self._ev_seg,
-                self.fd,
-                self.fdt,
-                self.tdt,
-                self.e_damp,
-                self.e_fric,
-                self.vd,
-                self.wd,
-                k.scalar(self.scene.local_damping),
-                self.ap,
-            ],
-        )
+        rows = self._graph_rows()
+        inputs = lambda: [  # noqa: E731  (recorded once per rebuild)
+            rows,
+            0,
+            self.x,
+            self.v,
+            self.w,
+            self.f,
+            self.tq,
+            self.inv_m,
+            self.inv_i,
+            self.dead,
+            self.x_ref,
+            self.pid,
+            self._gravity,
+            k.scalar(self.dt),
+            self._lo,
+            self._hi,
+            k.scalar(0.25 * self.skin * self.skin),
+            self._flags,
+            self._step_dev,
+            g_axis,
+            g_level,
+            g_lo,
+            g_hi,
+            g_c,
+            g_r2,
+            self.ev_pid,
+            self.ev_step,
+            self.ev_count,
+            0,
+            self._ev_seg,
+            self.fd,
+            self.fdt,
+            self.tdt,
+            self.e_damp,
+            self.e_fric,
+            self.vd,
+            self.wd,
+            k.scalar(self.scene.local_damping),
+            self.ap,
+            self._n_dev,
+        ]
+        if threaded:
+            self._launch_rows("integrate", inputs)
+        else:
+            self._launch_hot("integrate", inputs, dim=rows, key="integrate@cap" if self._capturing else None)
+
+    def _graph_rows(self) -> int:
+        """Rows a launch covers: the live count, or while a block is captured the capacity (the
+        kernels read the live count from ``_n_dev``, so the graph stays valid as it changes)."""
+        return self.x.shape[0] if self._capturing else self.n
 
     # ================================================================== captured blocks
     def _steps_to_next_opening(self) -> int:
@@ -1389,7 +1404,8 @@ class Simulation:
         step's force pass. Graphs are cached by the identity of every device array the
         simulation holds (the rebuild swaps double buffers, so two graphs alternate).
         Returns the number of steps taken."""
-        key = (block, self.n, tuple(a.ptr for a in vars(self).values() if isinstance(a, wp.array)))
+        # (not the live count: the captured launches cover the capacity and read it on the device)
+        key = (block, tuple(a.ptr for a in vars(self).values() if isinstance(a, wp.array)))
         graph = self._graphs.get(key)
         if graph is None:
             self._capturing = True
@@ -1519,6 +1535,7 @@ class Simulation:
         self.injected_energy += float((0.5 * mass * (v * v).sum(1) - mass * (x @ sc.gravity)).sum())
         self.injected_count += m
         self.n = n + m
+        self._n_dev.fill_(self.n)
         self._hot.clear()
         self._chunks = self._rows = None  # planned again at the rebuild the flag asks for
         self._flags.fill_(1)
