@@ -10,6 +10,8 @@
 #             (several time-slice the GPU and run slower together), needs /tmp/.dask_site (gpu_sweep.sh --stage).
 #   accuracy: the 4 runs left of the seed-scene study (docs/accuracy/seed_gpu/results.jsonl).
 #   profile:  the gather force pass per kernel (tools/profile_step.py --force-pass gather), 2D and 3D.
+#   graphs:   (session 5, issue 8) captured blocks that survive a changing particle count: the seed hopper with
+#             numerics.graph_block 0 and 32, and the bench at small N with graphs off/on (~5 min).
 #   maxreg:   (session 5's next step, issue 8) the force kernel with its registers capped for occupancy
 #             (WARPDEM_FORCES_MAXREG = 0 | 80 | 64, in turn; offline ptxas: docs/kernel_resources_sm90*.json).
 # Results under $OUT.
@@ -43,6 +45,17 @@ profile)
     --force-pass gather --json "$OUT/prof_gather.json" 2>&1 | tee "$OUT/prof_gather.txt"
   python3 -m warpdem bench --device cuda:0 --dim 2 3 --n 1000000 --steps 200 --rebuild-every 0 \
     --output-every 200 --force-pass scatter gather --repeat 2 --json "$OUT/bench_gather.json" 2>&1 | tail -6 ;;
+graphs)
+  for g in off on off on; do
+    python3 -m warpdem bench --device cuda:0 --n 12000 100000 1000000 --steps 400 --graphs $g \
+      --json "$OUT/graphs_bench_$g.json" 2>&1 | grep -v "^Module" | tail -3
+  done
+  for gb in 32 0; do
+    ( time timeout 200 python3 -m warpdem run --device cuda:0 --quiet --set numerics.graph_block=$gb \
+      --out "/tmp/seed_g$gb" ) > "$OUT/seed_g$gb.txt" 2>&1
+    python3 -c "import json; d=json.load(open('/tmp/seed_g$gb/results.json')); print($gb, d.get('status'), d.get('steps'), d.get('wall_s'))" \
+      | tee -a "$OUT/seed_g$gb.txt"
+  done ;;
 maxreg)
   for cap in 0 80 64 0 80 64; do
     echo "WARPDEM_FORCES_MAXREG=$cap" | tee -a "$OUT/maxreg.txt"
