@@ -273,7 +273,7 @@ def _options(p: argparse.ArgumentParser) -> None:
         choices=("contact", "atomic"),
         default=[None],
         help="how the scatter pass books the partner's half of the energy books (default: the Simulation's, "
-        "contact); several: side by side",
+        "atomic); several: side by side",
     )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")

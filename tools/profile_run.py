@@ -1,0 +1,119 @@
+"""Where a hopper run's wall time goes: host time in the neighbour rebuilds, in the per-step
+launches and flag reads, and (CUDA) GPU busy time per kernel.
+
+Runs ``warpdem run`` in-process on a scene (default: the seed hopper) with Warp's CUDA activity
+timer on (CUDA only) and the Simulation's ``_rebuild``, ``_integrate``, ``_forces`` and
+``_read_flag`` wrapped in host timers, and prints one table. The host timers measure the
+Python side of each call (on CUDA the launches are asynchronous: a call's time is the host's,
+except where it syncs, when it includes waiting for the GPU). Meant for the launch-bound small
+scenes (issue 8: "small N must not be launch-bound").
+
+    python tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --json prof_run.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import defaultdict
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("scene", nargs="?", default=None, help="config file (default: the seed hopper)")
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default=None, help="run directory (default: a temporary one)")
+    p.add_argument("--no-gpu-timer", action="store_true", help="host timers only (the activity timer costs a little)")
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+
+    import tempfile
+
+    import warp as wp
+
+    from warpdem.config import default_config_path, load_config
+    from warpdem.engine.simulation import Simulation
+    from warpdem.run import run
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    host: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
+
+    def timed(name: str, fn):
+        def wrapper(self, *args, **kw):
+            t = time.perf_counter()
+            try:
+                return fn(self, *args, **kw)
+            finally:
+                h = host[name]
+                h[0] += 1
+                h[1] += time.perf_counter() - t
+
+        return wrapper
+
+    for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_run_block", "advance"):
+        setattr(Simulation, name, timed(name, getattr(Simulation, name)))
+
+    out = a.out or tempfile.mkdtemp(prefix="warpdem_prof_")
+    overrides = [
+        *a.overrides,
+        f"numerics.device={json.dumps(a.device)}",
+        f"output.dir={json.dumps(out)}",
+        "output.quiet=true",
+    ]
+    cfg = load_config(a.scene or default_config_path(), overrides)
+    gpu = a.device.startswith("cuda") and not a.no_gpu_timer
+    if gpu:
+        wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    t0 = time.perf_counter()
+    res = run(cfg)
+    wall = time.perf_counter() - t0
+    rows = []
+    if gpu:
+        agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
+        for r in wp.timing_end():
+            name = (r.name.split("(")[0] if r.name else "?").replace("forward kernel build_kernels__locals__", "")
+            g = agg[f"{r.filter}:{name}"]
+            g[0] += 1
+            g[1] += r.elapsed
+        rows = sorted(({"name": k, "calls": c, "ms": ms} for k, (c, ms) in agg.items()), key=lambda d: -d["ms"])
+    steps = res.steps
+    report = {
+        "scene": str(a.scene or default_config_path()),
+        "device": a.device,
+        "overrides": a.overrides,
+        "status": res.status,
+        "steps": steps,
+        "particles_at_start": res.particles,
+        "process_run_s": wall,
+        "run_wall_s": res.wall_s,
+        "gpu_busy_ms": sum(r["ms"] for r in rows) if gpu else None,
+        "host": {k: {"calls": c, "s": s, "us_per_call": 1e6 * s / max(c, 1)} for k, (c, s) in host.items()},
+        "gpu_rows": rows,
+    }
+    print(
+        f"{report['scene']} on {a.device}: {res.status}, {steps} steps, run {wall:.2f} s "
+        f"({1e6 * wall / max(steps, 1):.1f} us/step)"
+    )
+    print(f"{'host call':<14} {'calls':>8} {'s':>8} {'us/call':>9} {'% run':>6}")
+    for k, v in sorted(report["host"].items(), key=lambda kv: -kv[1]["s"]):
+        print(f"{k:<14} {v['calls']:>8} {v['s']:>8.2f} {v['us_per_call']:>9.1f} {100 * v['s'] / wall:>6.1f}")
+    if gpu:
+        print(f"GPU busy {report['gpu_busy_ms'] / 1e3:.2f} s of {wall:.2f} s")
+        print(f"{'GPU':<48} {'calls':>8} {'ms':>9} {'us/call':>8}")
+        for r in rows[:20]:
+            print(f"{r['name'][:48]:<48} {r['calls']:>8} {r['ms']:>9.1f} {1e3 * r['ms'] / r['calls']:>8.1f}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(report, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
