@@ -69,6 +69,7 @@ def build(
     force_pass: str | None = None,
     cpu_threads: int = 1,
     books: str | None = None,
+    sync_every: int = 1,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -105,6 +106,7 @@ def build(
         force_pass=force_pass,
         cpu_threads=cpu_threads,
         books=books,
+        sync_every=sync_every,
     )
 
 
@@ -193,13 +195,14 @@ def bench_one(
     force_pass: str | None = None,
     cpu_threads: int = 1,
     books: str | None = None,
+    sync_every: int = 1,
 ) -> dict:
     import warp as wp
 
     t0 = time.perf_counter()
     sim = build(
         dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads,
-        books=books,
+        books=books, sync_every=sync_every,
     )
     sim.advance(2, store=True)
     wp.synchronize_device(device)
@@ -231,6 +234,7 @@ def bench_one(
         "graphs": sim.graphs,
         "track_energy": track_energy,
         "graph_block": sim.graph_block,
+        "sync_every": sim.sync_every,
         "setup_and_compile_s": setup_s,
         "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
     }
@@ -275,6 +279,14 @@ def _options(p: argparse.ArgumentParser) -> None:
         help="how the scatter pass books the partner's half of the energy books (default: the Simulation's, "
         "atomic); several: side by side",
     )
+    p.add_argument(
+        "--sync-every",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="steps per host sync without graphs (numerics.sync_every: the rebuild test read back once per "
+        "block of K steps); several: side by side",
+    )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
@@ -302,14 +314,17 @@ def run(a: argparse.Namespace) -> int:
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
         f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} "
-        f"{'pass':>7} {'thr':>3} {'books':>7}"
+        f"{'pass':>7} {'thr':>3} {'books':>7} {'sync':>4}"
     )
     for dim in a.dim:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
             best: dict = {}
             for _ in range(max(1, a.repeat)):  # interleaved: the passes see the same machine load
-                for fp, nt, bk in [(fp, nt, bk) for fp in a.force_pass for nt in a.threads for bk in a.books]:
+                cases = [(fp, nt, bk, se) for fp in a.force_pass for nt in a.threads for bk in a.books
+                         for se in a.sync_every]
+                for case in cases:
+                    fp, nt, bk, se = case
                     r = bench_one(
                         dim,
                         n,
@@ -324,9 +339,10 @@ def run(a: argparse.Namespace) -> int:
                         force_pass=fp,
                         cpu_threads=nt,
                         books=bk,
+                        sync_every=se,
                     )
-                    if (fp, nt, bk) not in best or r["wall_s"] < best[fp, nt, bk]["wall_s"]:
-                        best[fp, nt, bk] = r
+                    if case not in best or r["wall_s"] < best[case]["wall_s"]:
+                        best[case] = r
             for row in best.values():
                 _report(row, bw, rows)
     if a.json:
@@ -347,7 +363,7 @@ def _report(row: dict, bw: float, rows: list) -> None:
         f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
         f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
         f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} "
-        f"{row['force_pass']:>7} {row['cpu_threads']:>3} {row['books']:>7}",
+        f"{row['force_pass']:>7} {row['cpu_threads']:>3} {row['books']:>7} {row['sync_every']:>4}",
         flush=True,
     )
 

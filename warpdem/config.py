@@ -308,6 +308,7 @@ class NumericsConfig:
     device: str = "auto"
     cpu_threads: int = 1  # threads of the CPU force pass (0: one per core); ignored on CUDA
     graph_block: int = 0  # steps per captured CUDA graph block (0: off, one step at a time)
+    sync_every: int = 1  # steps per host sync without graphs (the rebuild test read back once per block)
 
 
 @dataclass(frozen=True)
@@ -652,7 +653,8 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "vibration_frequency_Hz",
     ),
     "numerics": (
-        "dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads", "graph_block"
+        "dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads",
+        "graph_block", "sync_every",
     ),
     "run": (
         "settle_ke_ratio",
@@ -1138,6 +1140,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
         cpu_threads=t.int("cpu_threads", 1, ge=0),
         graph_block=t.int("graph_block", 0, ge=0),
+        sync_every=t.int("sync_every", 1, ge=1),
     )
 
 

@@ -133,6 +133,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         cpu_threads=n.cpu_threads,
         graphs=n.graph_block > 0,
         graph_block=max(n.graph_block, 1),
+        sync_every=n.sync_every,
     )
     return sim, geom
 

@@ -15,16 +15,19 @@ import pytest
 
 from tests.verification.helpers import silo_2d
 from warpdem.engine import LinearContact, Simulation
+from warpdem.engine.scene import SceneError
 
 R = 1.0e-3
 DT = 1.0e-5
 
 
-def _silo(device: str, graphs: bool, block: int) -> Simulation:
+def _silo(device: str, graphs: bool, block: int, sync_every: int = 1) -> Simulation:
     """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms."""
     law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
     scene, pos, vel, gauge = silo_2d(law)
-    return Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block)
+    return Simulation(
+        scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block, sync_every=sync_every
+    )
 
 
 def _trace(sim: Simulation) -> dict:
@@ -70,6 +73,42 @@ def test_blocks_equal_single_steps(device, block):
     else:  # atomics in any order: a granular flow amplifies rounding, so compare the books loosely
         assert abs(graph["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
         assert abs(graph["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+
+
+@pytest.mark.parametrize("sync_every", [7, 32])
+def test_deferred_sync_blocks_equal_single_steps(device, sync_every):
+    """Blocks of steps launched without a host sync between them (``sync_every``): the step
+    that needs a rebuild zeroes the live count on the device, so its force pass and the rest
+    of the block do nothing until the host has rebuilt. The same launches in the same order
+    as one by one: bit-identical on CPU (a force pass run with the stale list, or a step
+    counted twice, would change the trajectory), books within rounding growth on CUDA."""
+    eager = _trace(_silo(device, graphs=False, block=32))
+    sim = _silo(device, graphs=False, block=32, sync_every=sync_every)
+    deferred = _trace(sim)
+    assert sim.launched["tick_stop"] >= 1000, "no deferred block ran: the test would not test them"
+    assert sim.graph_captures == 0
+    assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
+    assert eager["steps"] == deferred["steps"] == 6000
+    if device == "cpu":
+        assert deferred["rebuilds"] == eager["rebuilds"]
+        assert deferred["removed"] == eager["removed"]
+        np.testing.assert_array_equal(deferred["crossed"][0], eager["crossed"][0])
+        np.testing.assert_array_equal(deferred["crossed"][1], eager["crossed"][1])
+        np.testing.assert_array_equal(deferred["ids"], eager["ids"])
+        np.testing.assert_array_equal(deferred["x"], eager["x"])
+        np.testing.assert_array_equal(deferred["v"], eager["v"])
+        assert deferred["energy"] == eager["energy"]
+    else:
+        assert abs(deferred["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
+        assert abs(deferred["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+
+
+def test_sync_every_refused_when_bad():
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    scene, pos, vel, gauge = silo_2d(law)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(SceneError, match="sync_every must be an integer >= 1"):
+            Simulation(scene, pos, vel, dt=DT, sync_every=bad)
 
 
 def test_block_stops_at_scheduled_opening():

@@ -64,6 +64,7 @@ SCHEMA_VERSION = 1
 _STATIC = frozenset(
     {
         "scene", "dim", "features", "k", "device", "precision", "_np", "state_dir", "graphs", "graph_block",
+        "sync_every",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books",
@@ -73,7 +74,7 @@ _STATIC = frozenset(
 _SCRATCH = frozenset(
     {
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
-        "_launch_pool",
+        "_launch_pool", "_deferred",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
     }
@@ -174,6 +175,7 @@ def _run_params(sim) -> dict[str, Any]:
         "precision": sim.precision,
         "track_energy": bool(sim.features.track_energy),
         "graph_block": sim.graph_block,
+        "sync_every": sim.sync_every,
         "max_overlap_warn": sim.max_overlap_warn,
         "particles_capacity": int(sim.scene.count),
         "force_pass": sim.force_pass,
@@ -429,6 +431,7 @@ def load(
     scene: Scene | None = None,
     graphs: bool | None = None,
     graph_block: int | None = None,
+    sync_every: int | None = None,
     deterministic: Any = False,
     state_dir: str | os.PathLike | None = None,
     max_overlap_warn: float | None = None,
@@ -438,9 +441,9 @@ def load(
     """A new Simulation on ``device`` in the state saved in ``path``.
 
     ``scene``: default the one stored in the checkpoint; a scene given here must match it
-    (fingerprint). ``graphs``, ``graph_block``, ``deterministic``, ``state_dir``,
+    (fingerprint). ``graphs``, ``graph_block``, ``sync_every``, ``deterministic``, ``state_dir``,
     ``max_overlap_warn``: the Simulation options (not part of the state; default: the device's
-    default, the saved block size and overlap warning level, off, the working folder).
+    default, the saved block sizes and overlap warning level, off, the working folder).
     ``force_pass``: default the saved run's (its arrays are in the checkpoint). ``cpu_threads``:
     default the saved run's, so a CPU restart continues bit for bit (another count changes
     the order of some force sums: the same physics, rounding-level differences)."""
@@ -471,6 +474,7 @@ def load(
         allow_unstable_dt=True,  # dt is the saved run's (checked then); the fingerprint pins it
         graphs=graphs,
         graph_block=run["graph_block"] if graph_block is None else graph_block,
+        sync_every=run.get("sync_every", 1) if sync_every is None else sync_every,
         force_pass=run.get("force_pass", "scatter") if force_pass is None else force_pass,
         cpu_threads=run.get("cpu_threads", 1) if cpu_threads is None else cpu_threads,
         books=run.get("books", "atomic"),  # (checkpoints before the contact books used the atomic ones)

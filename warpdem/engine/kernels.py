@@ -450,6 +450,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if flags[0] != 0:
             go[0] = 0
 
+    def tick_stop(step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), n_dev: wp.array(dtype=wp.int32)):
+        """After ``integrate`` in a deferred-sync block: count the step on the device and, when it
+        needs a neighbour rebuild, set the live count to 0 so that the step's force pass and the
+        rest of the block do nothing (the host rebuilds, restoring the count, and runs that
+        step's force pass)."""
+        if n_dev[0] == 0:
+            return  # stopped earlier in this block: the step is not taken
+        step_dev[0] = step_dev[0] + 1
+        if flags[0] != 0:
+            n_dev[0] = 0
+
     def kick(
         n: int,
         v: wp.array(dtype=vec),
@@ -1818,6 +1829,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         vec3=vec3,
         integrate=_kernel(integrate, "integrate"),
         tick=_kernel(tick, "tick"),
+        tick_stop=_kernel(tick_stop, "tick_stop"),
         wrap_periodic=_kernel(wrap_periodic, "wrap_periodic"),
         kick=_kernel(kick, "kick"),
         cell_keys=_kernel(cell_keys, "cell_keys"),

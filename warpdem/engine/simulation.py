@@ -221,6 +221,7 @@ class Simulation:
         allow_unstable_dt: bool = False,
         graphs: bool | None = None,
         graph_block: int = 32,
+        sync_every: int = 1,
         deterministic: bool | str = False,
         force_pass: str | None = None,
         cpu_threads: int = 1,
@@ -266,9 +267,15 @@ class Simulation:
         if int(graph_block) < 1:
             raise SceneError(f"graph_block must be >= 1, got {graph_block!r}")
         self.graph_block = int(graph_block)
+        if isinstance(sync_every, bool) or not isinstance(sync_every, (int, np.integer)) or sync_every < 1:
+            raise SceneError(f"sync_every must be an integer >= 1 (steps per host sync), got {sync_every!r}")
+        self.sync_every = int(sync_every)
+        if self.features.moving_walls:
+            self.sync_every = 1  # the force pass takes the time of each step from the host
         self.force_pass = force_pass
         if force_pass == "gather":
             self.graphs = False  # the history buffers swap on the host after every force pass
+            self.sync_every = 1
         self._init_threads(cpu_threads)
 
         # ---- time step
@@ -460,9 +467,10 @@ class Simulation:
         self._overlap_row = wp.zeros(1, dtype=wp.int32)  # overlap guard: row + 1 of an offender, 0 = none
         self._n_dev = wp.zeros(1, dtype=wp.int32)  # the live count n on the device (captured blocks)
         self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
-        self._status_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._status_host = wp.zeros(3, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._graphs: dict[tuple, Any] = {}
         self._capturing = False
+        self._deferred = False  # inside a deferred-sync block (see _run_block)
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
@@ -1290,9 +1298,10 @@ class Simulation:
             while s < steps:
                 self._open_due_walls()
                 last = s == steps - 1
-                if self.graphs and self.n > 0:
-                    block = min(self.graph_block, steps - s - (1 if store else 0), self._steps_to_next_opening())
-                    if block >= self.graph_block:
+                if self.n > 0 and (self.graphs or self.sync_every > 1):
+                    want = self.graph_block if self.graphs else self.sync_every
+                    block = min(want, steps - s - (1 if store else 0), self._steps_to_next_opening())
+                    if block >= (want if self.graphs else 2):
                         s += self._run_block(block)
                         continue
                 self._integrate()
@@ -1314,7 +1323,7 @@ class Simulation:
     def _integrate(self) -> None:
         k = self.k
         g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
-        if self.features.gauge and not self._capturing:
+        if self.features.gauge and not (self._capturing or self._deferred):
             self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
         threaded = self._rows is not None and not self._capturing
         rows = self._graph_rows()
@@ -1397,13 +1406,50 @@ class Simulation:
         self._forces(store=False)
 
     def _run_block(self, block: int) -> int:
-        """Run up to ``block`` steps as one captured graph: each step is integrate + tick and
+        """Run up to ``block`` steps with one host sync at the end; returns the steps taken.
+
+        With ``graphs`` the block is one captured graph: each step is integrate + tick and
         the force pass, each under a device-side condition ``go`` that ``tick`` clears when
-        the step needs a neighbour rebuild. The host then reads the step counter and the flag
-        back once (one sync per block instead of per step), rebuilds if needed and runs that
-        step's force pass. Graphs are cached by the identity of every device array the
-        simulation holds (the rebuild swaps double buffers, so two graphs alternate).
-        Returns the number of steps taken."""
+        the step needs a neighbour rebuild. Graphs are cached by the identity of every device
+        array the simulation holds (the rebuild swaps double buffers, so two graphs alternate).
+        Without (``sync_every`` > 1, a deferred-sync block) the steps are launched as one by
+        one, but nothing is read back between them: after each step's integrate ``tick_stop``
+        counts the step and, when it needs a rebuild, sets the live count on the device to 0,
+        so that step's force pass and every later launch of the block do nothing (every
+        per-step kernel reads the live count from ``_n_dev``). The host then reads the step
+        counter, the flag and the overlap guard back once, rebuilds if needed (which restores
+        the live count) and runs that step's force pass: the same launches in the same order
+        as one by one, and the host queues the next step while the device runs this one."""
+        if self.graphs:
+            self._launch_graph(block)
+        else:
+            self._step_dev.fill_(self.step_count)
+            self._deferred = True
+            try:
+                for _ in range(block):
+                    self._integrate()
+                    self._launch_hot("tick_stop", lambda: [self._step_dev, self._flags, self._n_dev], dim=1)
+                    self._forces(store=False)
+            finally:
+                self._deferred = False
+        wp.copy(self._status_host, self._step_dev, count=1)
+        wp.copy(self._status_host, self._flags, dest_offset=1, count=1)
+        wp.copy(self._status_host, self._overlap_row, dest_offset=2, count=1)
+        wp.synchronize_device(self.device)
+        st = self._status_host.numpy()
+        if st[2]:
+            self._overlap_failure(int(st[2]) - 1)
+        taken = int(st[0]) - self.step_count
+        self.step_count += taken
+        self.time = self.step_count * self.dt
+        if st[1] != 0:
+            self._drain_events()
+            self._rebuild()
+            self._forces(store=False)
+        return taken
+
+    def _launch_graph(self, block: int) -> None:
+        """The captured graph of ``block`` steps (see :meth:`_run_block`), captured on first use."""
         # (not the live count: the captured launches cover the capacity and read it on the device)
         key = (block, tuple(a.ptr for a in vars(self).values() if isinstance(a, wp.array)))
         graph = self._graphs.get(key)
@@ -1423,21 +1469,6 @@ class Simulation:
         self._step_dev.fill_(self.step_count)
         self._go.fill_(1)
         wp.capture_launch(graph)
-        wp.copy(self._status_host, self._step_dev, count=1)
-        wp.copy(self._status_host, self._flags, dest_offset=1, count=1)
-        wp.synchronize_device(self.device)
-        row = int(self._overlap_row.numpy()[0])
-        if row:
-            self._overlap_failure(row - 1)
-        st = self._status_host.numpy()
-        taken = int(st[0]) - self.step_count
-        self.step_count += taken
-        self.time = self.step_count * self.dt
-        if st[1] != 0:
-            self._drain_events()
-            self._rebuild()
-            self._forces(store=False)
-        return taken
 
     def run_until(self, t_end: float, *, store: bool = False) -> None:
         """Advance to the first step at or after ``t_end`` [s]."""
