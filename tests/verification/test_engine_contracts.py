@@ -55,6 +55,10 @@ def test_frictionless_allocates_no_history_and_no_spin(device, dim):
     sim_f.advance(400)
     assert sim_f.hist.shape[0] >= sim_f.n_pairs > 0 and sim_f.whist.shape[0] >= sim_f.n_wall_contacts > 0
     assert sim_f.w.shape[0] >= sim_f.n and np.any(sim_f.spins() != 0.0)
+    # the books' torque is tq itself: the own-side torque book tdt exists only with the contact books
+    assert sim_f.features.track_energy and sim_f.tdt.shape[0] == 0 and sim_f.fdt.shape[0] >= sim_f.n
+    sim_c = Simulation(sc_f, x, v, device=device, books="contact")
+    assert sim_c.tdt.shape[0] >= sim_c.n
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -7,7 +7,7 @@ holding the whole evolving state:
 
 - ``dev/<name>``: every Warp array the Simulation holds, as its raw bytes: positions,
   velocities (v_{n-1/2}), spins, radii, masses, ids, the forces and torques of the last step,
-  the dissipative forces booked at the next ``integrate`` (fd, fdt, tdt), the dashpot
+  the dissipative forces booked at the next ``integrate`` (fd, fdt; tdt with contact books), the dashpot
   estimates (vd, wd), x_ref, dead flags, the energy books, the CSR pair and wall lists with
   their tangential (and rolling) histories *and* their ``old_*`` double buffers, the wall
   switches, the wall-work book, gauge buffers, the device step counter and rebuild flag;
@@ -111,8 +111,8 @@ def deterministic_max_records(dim: int) -> int:
     """Warp's per-thread record budget for the deterministic scatters of the force kernel.
 
     Warp sizes each scatter target's record pool as launch size x this number; the force
-    kernel of particle i writes one record per owned contact to f, fd, fdt (two to tq and tdt
-    with rolling resistance) plus one for its own row. The half list owns on average at most
+    kernel of particle i writes one record per owned contact to f, fd, fdt (two to tq with
+    rolling resistance) plus one for its own row. The half list owns on average at most
     z/2 contacts per particle (z < 6 for discs: the contact graph is planar; about 12 for dense
     sphere packings), so 2 (z/2) + 1 is 7 in 2D and 13 in 3D; the budget is about twice that.
     A launch that needs more raises ``warp.WarpDeterminismError`` (eager launches) naming

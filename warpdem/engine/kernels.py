@@ -355,8 +355,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         one, removes particles that leave the domain along a non-periodic axis.
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
-        kernel adds the other half with v_{n+1/2} (fd, fdt, tdt: the dissipative normal force,
-        tangential force and its torque on the particle, accumulated by the force pass).
+        kernel adds the other half with v_{n+1/2} (fd, fdt: the dissipative normal and tangential
+        forces on the particle, accumulated by the force pass; their torque is the contact torque
+        tq itself, as every torque a contact exerts is dissipative; tdt holds it only with the
+        contact books, i's own side).
         With ``local_damping`` Cundall's local damping (coefficient ``alpha``, laws) adds
         -alpha |F| sign(v_{n-1/2}) per component to the unbalanced force F = f + m g (and the
         same for the moment), its work over the step booked whole here into the damping book:
@@ -388,7 +390,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         x[i] = xi
         f[i] = vec()
         if wp.static(friction):
-            wi = w[i] + dt * inv_i[i] * tq[i]
+            tq_i = tq[i]
+            wi = w[i] + dt * inv_i[i] * tq_i
             if wp.static(local):
                 tl = laws.local_damping_torque(tq[i], w[i], alpha)
                 wi = wi + dt * inv_i[i] * tl
@@ -402,9 +405,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             w[i] = wi
             tq[i] = zero_spin()
             if wp.static(energy):
-                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tdt[i], wi)))
+                # every torque a contact exerts is dissipative (the tangential force's moment, rolling
+                # resistance), so the books' torque is the contact torque tq itself; only the contact
+                # books keep i's own side apart (the partner's comes from the per-contact records)
+                tb = tq_i
+                if wp.static(cbooks):
+                    tb = tdt[i]
+                    tdt[i] = zero_spin()
+                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi)))
                 fdt[i] = vec()
-                tdt[i] = zero_spin()
         if wp.static(energy):
             e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi))
             fd[i] = vec()
@@ -883,8 +892,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         """Pair (o, p) of half-list slot c from its owner o's point of view (the same geometry and
         law calls as the scatter pass; the gather pass calls this from both particles' threads, so
         the two sides are exact negatives). Returns: touching (1/0), the force on o, the torques
-        on o and on p, the dissipative normal force and the tangential force on o (books), the
-        books' torques on o and on p, the pair's damping and friction book terms [J], its elastic
+        on o and on p (also the books' torques), the dissipative normal force and the tangential
+        force on o (books), the pair's damping and friction book terms [J], its elastic
         energy [J], overlap delta [m], F_n [N], normal n (p -> o), the new tangential history
         and the new EPSD rolling spring (written by the owner only)."""
         xi = x[o]
@@ -907,8 +916,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         t_p = zero_spin()
         fdn = vec()
         ft = vec()
-        tdt_o = zero_spin()
-        tdt_p = zero_spin()
         ed = wp.float64(0.0)
         ef = wp.float64(0.0)
         e_el = scalar(0.0)
@@ -992,8 +999,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 mp = laws.moment(cj, -ft_c)
                 if wp.static(energy):
                     ef += ef_c
-                    tdt_o = mo
-                    tdt_p = mp
                 force = force + ft_c
                 t_o = mo
                 t_p = mp
@@ -1029,10 +1034,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                 t_o = t_o + mr
                 t_p = t_p - mr
-                if wp.static(energy):
-                    tdt_o = tdt_o + mr
-                    tdt_p = tdt_p - mr
-        return touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed, ef, e_el, delta, fn, nrm, h, rh
+        return touch, force, t_o, t_p, fdn, ft, ed, ef, e_el, delta, fn, nrm, h, rh
 
     # ------------------------------------------------------------------ pair-parallel pass ("pairs")
     def pair_owner(n: int, start: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32)):
@@ -1090,7 +1092,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             return
         o = owner[c]
         p = pj[c]
-        touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval(
+        touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval(
             o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r, hist, rhist
         )
         if wp.static(friction):
@@ -1112,8 +1114,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                 if wp.static(friction):
                     wp.atomic_add(fdt, o, ft)
                     wp.atomic_sub(fdt, p, ft)
-                    wp.atomic_add(tdt, o, tdt_o)
-                    wp.atomic_add(tdt, p, tdt_p)
         if wp.static(energy):
             if ed_c != wp.float64(0.0):
                 wp.atomic_add(e_damp, o, ed_c)
@@ -1237,12 +1237,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             spring energy lost when the force is clipped), tangential
             -F_t . v_t dt - d(kt |xi|^2 / 2) (sliding and tangential dashpot), with the work
             terms taken at the step-centred velocity: half here with v_{n-1/2}, half in the
-            next ``integrate`` with v_{n+1/2} (fd, fdt, tdt carry the forces there).
+            next ``integrate`` with v_{n+1/2} (fd, fdt carry the forces there, tq the torque: every
+            torque a contact exerts is the moment of its tangential force or rolling resistance).
             With damping the dashpots see v~_{n+1} (vd, wd), and a contact whose overlap
             forms or ends within the kick window (|delta| < |vn| dt/2) gets the window's
             share of the dashpot, also on the non-overlapping side (``laws.linear_window``).
             Contact books (``contact_books``): the partner j's second half is not scattered to
-            fd_j, fdt_j, tdt_j (5 float atomics per pair in 2D, 9 in 3D) but kept in the pair's slot
+            fd_j, fdt_j (4 float atomics per pair in 2D, 6 in 3D) but kept in the pair's slot
             (bk_f, bk_t, bk_q) and booked by the owner in the next pass, where v_j, w_j are the
             v_{n+1/2}, w_{n+1/2} integrate would have used (:func:`book_flush` at a rebuild):
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
@@ -1290,7 +1291,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     else:
                         c = rev_c[r0 + k - n_own]
                         o = rev_o[r0 + k - n_own]
-                    touch, force, t_o, t_p, fdn, ft, tdt_o, tdt_p, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = (
+                    touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = (
                         pair_eval(
                             o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r,
                             hist, rhist,
@@ -1309,7 +1310,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             fdi += fdn
                             if wp.static(friction):
                                 fdti += ft
-                                tdti += tdt_o
                         if touch != 0:
                             if delta > overlap_lim * scalar(2.0) * wp.min(ri, rad[p]):
                                 overlap_row[0] = i + 1
@@ -1333,7 +1333,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             fdi -= fdn
                             if wp.static(friction):
                                 fdti -= ft
-                                tdti += tdt_p
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
                 for c in range(start[i], start[i + 1]):
                     j = pj[c]
@@ -1440,13 +1439,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if wp.static(energy):
                             ef += ef_c
                             fdti += ft
-                            tdti += laws.moment(ci, ft)
                             if wp.static(cbooks):
+                                tdti += laws.moment(ci, ft)
                                 pt = ft
                                 pq = laws.moment(cj, -ft)
                             else:
                                 wp.atomic_sub(fdt, j, ft)
-                                wp.atomic_add(tdt, j, laws.moment(cj, -ft))
                         force = force + ft
                         ti += laws.moment(ci, ft)
                         wp.atomic_add(tq, j, laws.moment(cj, -ft))
@@ -1482,12 +1480,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                 ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                         ti += mr
                         wp.atomic_sub(tq, j, mr)
-                        if wp.static(energy):
+                        if wp.static(energy and cbooks):
                             tdti += mr
-                            if wp.static(cbooks):
-                                pq = pq - mr
-                            else:
-                                wp.atomic_sub(tdt, j, mr)
+                            pq = pq - mr
                     fi += force
                     wp.atomic_sub(f, j, force)
                     if wp.static(cbooks):
@@ -1606,7 +1601,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if wp.static(energy):
                             ef += ef_c
                             fdti += ft
-                            tdti += laws.moment(ci, ft)
+                            if wp.static(cbooks):
+                                tdti += laws.moment(ci, ft)
                         force = force + ft
                         ti += laws.moment(ci, ft)
                     if wp.static(rolling):
@@ -1638,7 +1634,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                 ef += wp.float64(-spin_dot(mr, w_rw) * scalar(0.5) * dt)
                         ti += mr
                         if wp.static(energy):
-                            tdti += mr
+                            if wp.static(cbooks):
+                                tdti += mr
                             if wp.static(rotating):
                                 # the wall's work through the rolling torque, mr . omega dt, less the half the
                                 # friction book takes with the absolute spin in integrate
@@ -1677,7 +1674,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdt[i] + fdti
-                        tdt[i] = tdt[i] + tdti
             elif wp.static(gather):  # every contribution to i is in this thread: plain stores
                 f[i] = fi
                 if wp.static(friction):
@@ -1688,7 +1684,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdti
-                        tdt[i] = tdti
             else:
                 wp.atomic_add(f, i, fi)
                 if wp.static(friction):
@@ -1706,7 +1701,6 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             tdt[i] = tdti
                         else:
                             wp.atomic_add(fdt, i, fdti)
-                            wp.atomic_add(tdt, i, tdti)
 
         return forces
 

@@ -191,9 +191,10 @@ class Simulation:
         :meth:`_init_threads`).
     books: how the scatter pass books the partner's half of the dissipation books (track_energy):
         ``"atomic"`` (default; env ``WARPDEM_BOOKS`` overrides it) scatters it to the partner's
-        fd, fdt, tdt with float atomics for the next ``integrate``; ``"contact"`` keeps it in the
-        pair's slot and the owner books it in the next force pass (no float atomics for the books:
-        5 fewer per pair in 2D, 9 in 3D; +20 B / +36 B of records per pair). The same sums in
+        fd, fdt with float atomics for the next ``integrate`` (the torque's half is tq's: every
+        contact torque is dissipative); ``"contact"`` keeps it in the pair's slot and the owner
+        books it in the next force pass (no float atomics for the books: 4 fewer per pair in 2D, 6
+        in 3D; +20 B / +36 B of records per pair, and a per-particle own-side torque tdt). The same sums in
         another order (tests/verification/test_force_pass.py). Measured slower on both devices
         ("contact" / "atomic": 0.95 on the 2-core CPU, 0.91 (2D) and 0.95 (3D) on an H200:
         docs/performance.md, change 6); kept for measurement on other hardware. The gather and
@@ -434,7 +435,8 @@ class Simulation:
             if f.friction:
                 self.e_fric, self.e_fric2 = two(np.zeros(n), wp.float64)
                 self.fdt = wp.zeros(cap, dtype=k.vec)
-                self.tdt = wp.zeros(cap, dtype=k.spin_t)
+                # the books' torque is tq itself (integrate); only the contact books keep i's own side
+                self.tdt = wp.zeros(cap, dtype=k.spin_t) if f.contact_books else self._empty(k.spin_t)
             else:
                 self.e_fric = self.e_fric2 = self._empty(wp.float64)
                 self.fdt, self.tdt = self._empty(k.vec), self._empty(k.spin_t)
@@ -1562,6 +1564,7 @@ class Simulation:
             self.fd[sl].zero_()
             if self.fdt.shape[0]:
                 self.fdt[sl].zero_()
+            if self.tdt.shape[0]:
                 self.tdt[sl].zero_()
         self.injected_energy += float((0.5 * mass * (v * v).sum(1) - mass * (x @ sc.gravity)).sum())
         self.injected_count += m
