@@ -5,6 +5,8 @@
 #           blocks (--graphs on) at 12k, 1e5, 1e6                                                 (~6 min)
 #   PART=b: where the seed hopper's step goes (tools/profile_run.py, 1 s of discharge), then the whole run to
 #           drained with numerics.graph_block=32, numerics.sync_every=16 and neither                   (~7 min)
+#   PART=c: the seed hopper with the run defaults of the end of session 6 (sync_every auto, pooled rebuild
+#           launches): profile, then whole runs with numerics.sync_every 0 (auto) and 1         (~5 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -46,6 +48,19 @@ b)
   timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 \
     --json "$W/profile_run.json" 2>&1 | grep -v "^Module" | tee -a "$W/log.txt"; pack
   for case in "graph_block=32" "sync_every=16" "graph_block=0"; do
+    tag=${case//=/_}
+    ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet --set numerics.$case \
+      --out "$W/seed_$tag" ) > "$W/seed_$tag.txt" 2>&1
+    python3 -c "import json; d=json.load(open('$W/seed_$tag/results.json')); print('$case', d.get('status'), d.get('steps'), d.get('wall_s'))" \
+      2>&1 | tee -a "$W/log.txt"
+    rm -rf "$W/seed_$tag/frames" "$W/seed_$tag"/*.mcap "$W/seed_$tag"/*.rrd 2>/dev/null
+    pack
+  done ;;
+c)
+  # the new defaults (numerics.sync_every auto = 16 on CUDA, rebuild launches from the pool) against one step per sync
+  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 \
+    --json "$W/profile_run.json" 2>&1 | grep -v "^Module" | tee -a "$W/log.txt"; pack
+  for case in "sync_every=0" "sync_every=1"; do
     tag=${case//=/_}
     ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet --set numerics.$case \
       --out "$W/seed_$tag" ) > "$W/seed_$tag.txt" 2>&1

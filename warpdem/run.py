@@ -55,6 +55,11 @@ def resolve_device(name: str) -> str:
     return name
 
 
+#: steps per host sync on CUDA when numerics.sync_every = 0 (auto): measured on the seed hopper,
+#: H100, whole run to drained: 98.7 s with 16 against 112.0 s one step at a time (docs/performance.md, change 12)
+CUDA_SYNC_EVERY = 16
+
+
 def build_simulation(cfg: Config, *, device: str | None = None):
     """(Simulation, HopperGeometry) for a validated hopper config, gate closed."""
     from warpdem.engine import Gauge, LinearContact, Scene, Simulation
@@ -133,7 +138,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         cpu_threads=n.cpu_threads,
         graphs=n.graph_block > 0,
         graph_block=max(n.graph_block, 1),
-        sync_every=n.sync_every,
+        sync_every=n.sync_every or (CUDA_SYNC_EVERY if str(dev).startswith("cuda") else 1),
     )
     return sim, geom
 

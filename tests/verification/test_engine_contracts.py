@@ -348,7 +348,7 @@ def test_pooled_launches_equal_fresh_recordings(monkeypatch, force_pass):
         orig = wp.launch
 
         def counting(*a, **kw):
-            recorded.append(kw.get("record_cmd", False))
+            recorded.append(True)  # every launch packs its arguments: recorded, or plain (pool off)
             return orig(*a, **kw)
 
         monkeypatch.setattr(wp, "launch", counting)
@@ -364,5 +364,6 @@ def test_pooled_launches_equal_fresh_recordings(monkeypatch, force_pass):
     assert pooled.velocities().tobytes() == fresh.velocities().tobytes()
     assert pooled.diagnostics() == fresh.diagnostics()
     np.testing.assert_array_equal(pooled.crossings()[0], fresh.crossings()[0])
-    assert rec_pooled < rec_fresh / 2, (rec_pooled, rec_fresh)  # reused, not re-recorded
+    # reused, not packed again (per-step launches after each rebuild, and the rebuild's own launches)
+    assert rec_pooled < rec_fresh / 2, (rec_pooled, rec_fresh)
     assert all(len(p) <= 4 for p in pooled._launch_pool.values())

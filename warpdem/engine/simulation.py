@@ -642,10 +642,17 @@ class Simulation:
 
     # ================================================================== launching
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
+        """Launch a kernel of the rebuild or an output step: from the launch pool (the same arrays
+        and values recorded before: no argument packing, which costs the rebuild's ~10 launches
+        most of its host time on a GPU), else recorded now."""
         n = self.n if dim is None else dim
         if n <= 0:
             return
-        wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
+        if self.LAUNCH_POOL > 0 and not self._capturing:
+            cmd = self._pooled_launch(name, name + "@once", inputs, n, False)
+            getattr(cmd, "call", cmd.launch)()
+        else:
+            wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
         self.launched[name] += 1
 
     def _launch_hot(self, name: str, make_inputs, dim: int | None = None, key: str | None = None, **params) -> None:
