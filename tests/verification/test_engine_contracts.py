@@ -330,6 +330,16 @@ def test_contact_model_features_compile_out(device, dim):
 
 @pytest.mark.parametrize("force_pass", ["scatter", "pairs"])
 def test_pooled_launches_equal_fresh_recordings(monkeypatch, force_pass):
+    _pooled_equal_fresh(monkeypatch, force_pass, pool_once=False)
+
+
+def test_pooled_rebuild_launches_equal_fresh(monkeypatch):
+    """The rebuild's own launches from the pool (CUDA's default, forced here on CPU): bit for bit
+    the run of fresh launches, with far fewer argument packings."""
+    _pooled_equal_fresh(monkeypatch, "scatter", pool_once=True)
+
+
+def _pooled_equal_fresh(monkeypatch, force_pass, pool_once):
     """The per-step launches kept across rebuilds (``Simulation._pooled_launch``: reused when the
     arrays and values match, with the row count and launch size set anew) give the run of fresh
     recordings after every rebuild, bit for bit, through a gate opening, rebuilds that change the
@@ -342,13 +352,16 @@ def test_pooled_launches_equal_fresh_recordings(monkeypatch, force_pass):
 
     def run(pool: int):
         monkeypatch.setattr(Simulation, "LAUNCH_POOL", pool)
+        monkeypatch.setattr(Simulation, "POOL_ONCE", pool_once)
         sc, x, v, gauge = silo_2d(law)
         sim = Simulation(sc, x, v, precision="float64", dt_fraction=0.2, gauge=gauge, force_pass=force_pass)
         recorded = []
         orig = wp.launch
 
         def counting(*a, **kw):
-            recorded.append(True)  # every launch packs its arguments: recorded, or plain (pool off)
+            # every launch packs its arguments (recorded, or plain); without pool_once the rebuild's
+            # launches are plain in both runs, so count the recordings only
+            recorded.append(True if pool_once else kw.get("record_cmd", False))
             return orig(*a, **kw)
 
         monkeypatch.setattr(wp, "launch", counting)

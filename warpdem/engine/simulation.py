@@ -642,13 +642,16 @@ class Simulation:
 
     # ================================================================== launching
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
-        """Launch a kernel of the rebuild or an output step: from the launch pool (the same arrays
-        and values recorded before: no argument packing, which costs the rebuild's ~10 launches
-        most of its host time on a GPU), else recorded now."""
+        """Launch a kernel of the rebuild or an output step. On CUDA from the launch pool (the same
+        arrays and values recorded before: no argument packing, which costs the rebuild's ~10
+        launches much of its host time there), else recorded now. On CPU a plain launch: there a
+        pooled launch whose row count changed needs a new direct call (:func:`_cpu_call`), which
+        made the CI scene's rebuild slower (955 / 886 µs against 815 / 789 µs per rebuild)."""
         n = self.n if dim is None else dim
         if n <= 0:
             return
-        if self.LAUNCH_POOL > 0 and not self._capturing:
+        pool = self.device.is_cuda if self.POOL_ONCE is None else self.POOL_ONCE
+        if self.LAUNCH_POOL > 0 and pool and not self._capturing:
             cmd = self._pooled_launch(name, name + "@once", inputs, n, False)
             getattr(cmd, "call", cmd.launch)()
         else:
@@ -671,6 +674,9 @@ class Simulation:
         # (a capture must see Launch.launch: the direct call would bypass its recording)
         (cmd.launch if self._capturing else getattr(cmd, "call", cmd.launch))()
         self.launched[name] += 1
+
+    #: the rebuild's and output steps' launches from the pool too: None = on CUDA only (see _launch)
+    POOL_ONCE: bool | None = None
 
     #: recorded launches kept per kernel across neighbour rebuilds (0: off, re-record after each)
     LAUNCH_POOL = int(os.environ.get("WARPDEM_LAUNCH_POOL", "4"))
