@@ -14,6 +14,20 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 W=/tmp/s6_${PART:-a}; mkdir -p "$W"
 B="python3 -m warpdem bench --device cuda:0"
 pack() { tar czf "$OUT/s6_${PART:-a}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
+# the seed hopper: where the step goes (1 s of discharge), then one whole run to drained per numerics case
+seed_profile_and_runs() {
+  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 \
+    --json "$W/profile_run.json" 2>&1 | grep -v "^Module" | tee -a "$W/log.txt"; pack
+  for case in "$@"; do
+    tag=${case//=/_}
+    ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet --set numerics.$case \
+      --out "$W/seed_$tag" ) > "$W/seed_$tag.txt" 2>&1
+    python3 -c "import json; d=json.load(open('$W/seed_$tag/results.json')); print('$case', d.get('status'), d.get('steps'), d.get('wall_s'))" \
+      2>&1 | tee -a "$W/log.txt"
+    rm -rf "$W/seed_$tag/frames" "$W/seed_$tag"/*.mcap "$W/seed_$tag"/*.rrd 2>/dev/null
+    pack
+  done
+}
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 case "${PART:-a}" in
 a)
@@ -45,28 +59,8 @@ a)
   timeout 80 $B --n 12000 100000 1000000 --steps 400 --graphs on --repeat 2 --json "$W/graphs_on.json" 2>&1 \
     | grep -v "^Module" | tail -3 | tee -a "$W/log.txt"; pack ;;
 b)
-  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 \
-    --json "$W/profile_run.json" 2>&1 | grep -v "^Module" | tee -a "$W/log.txt"; pack
-  for case in "graph_block=32" "sync_every=16" "graph_block=0"; do
-    tag=${case//=/_}
-    ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet --set numerics.$case \
-      --out "$W/seed_$tag" ) > "$W/seed_$tag.txt" 2>&1
-    python3 -c "import json; d=json.load(open('$W/seed_$tag/results.json')); print('$case', d.get('status'), d.get('steps'), d.get('wall_s'))" \
-      2>&1 | tee -a "$W/log.txt"
-    rm -rf "$W/seed_$tag/frames" "$W/seed_$tag"/*.mcap "$W/seed_$tag"/*.rrd 2>/dev/null
-    pack
-  done ;;
+  seed_profile_and_runs "graph_block=32" "sync_every=16" "graph_block=0" ;;
 c)
   # the new defaults (numerics.sync_every auto = 16 on CUDA, rebuild launches from the pool) against one step per sync
-  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 \
-    --json "$W/profile_run.json" 2>&1 | grep -v "^Module" | tee -a "$W/log.txt"; pack
-  for case in "sync_every=0" "sync_every=1"; do
-    tag=${case//=/_}
-    ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet --set numerics.$case \
-      --out "$W/seed_$tag" ) > "$W/seed_$tag.txt" 2>&1
-    python3 -c "import json; d=json.load(open('$W/seed_$tag/results.json')); print('$case', d.get('status'), d.get('steps'), d.get('wall_s'))" \
-      2>&1 | tee -a "$W/log.txt"
-    rm -rf "$W/seed_$tag/frames" "$W/seed_$tag"/*.mcap "$W/seed_$tag"/*.rrd 2>/dev/null
-    pack
-  done ;;
+  seed_profile_and_runs "sync_every=0" "sync_every=1" ;;
 esac

@@ -48,6 +48,23 @@ def _trace(sim: Simulation) -> dict:
     }
 
 
+def _assert_same_run(device: str, eager: dict, other: dict) -> None:
+    """The same 6000 steps: bit-identical on CPU (serial execution); on CUDA atomics sum in any
+    order and a granular flow amplifies rounding, so the books are compared loosely."""
+    assert eager["steps"] == other["steps"] == 6000
+    if device == "cpu":
+        assert other["rebuilds"] == eager["rebuilds"]
+        assert other["removed"] == eager["removed"]
+        for key in ("ids", "x", "v"):
+            np.testing.assert_array_equal(other[key], eager[key])
+        np.testing.assert_array_equal(other["crossed"][0], eager["crossed"][0])
+        np.testing.assert_array_equal(other["crossed"][1], eager["crossed"][1])
+        assert other["energy"] == eager["energy"]
+    else:
+        assert abs(other["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
+        assert abs(other["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+
+
 @pytest.mark.parametrize("block", [7, 32])
 def test_blocks_equal_single_steps(device, block):
     eager = _trace(_silo(device, graphs=False, block=block))
@@ -60,19 +77,7 @@ def test_blocks_equal_single_steps(device, block):
     assert sim.graph_captures <= 8, sim.graph_captures
     # the scene does what it should: the gate opened, grains crossed the gauge and left the domain
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
-    assert eager["steps"] == graph["steps"] == 6000
-    if device == "cpu":  # serial execution: bit-identical
-        assert graph["rebuilds"] == eager["rebuilds"]
-        assert graph["removed"] == eager["removed"]
-        np.testing.assert_array_equal(graph["crossed"][0], eager["crossed"][0])
-        np.testing.assert_array_equal(graph["crossed"][1], eager["crossed"][1])
-        np.testing.assert_array_equal(graph["ids"], eager["ids"])
-        np.testing.assert_array_equal(graph["x"], eager["x"])
-        np.testing.assert_array_equal(graph["v"], eager["v"])
-        assert graph["energy"] == eager["energy"]
-    else:  # atomics in any order: a granular flow amplifies rounding, so compare the books loosely
-        assert abs(graph["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
-        assert abs(graph["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+    _assert_same_run(device, eager, graph)
 
 
 @pytest.mark.parametrize("sync_every", [7, 32])
@@ -88,19 +93,7 @@ def test_deferred_sync_blocks_equal_single_steps(device, sync_every):
     assert sim.launched["tick_stop"] >= 1000, "no deferred block ran: the test would not test them"
     assert sim.graph_captures == 0
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
-    assert eager["steps"] == deferred["steps"] == 6000
-    if device == "cpu":
-        assert deferred["rebuilds"] == eager["rebuilds"]
-        assert deferred["removed"] == eager["removed"]
-        np.testing.assert_array_equal(deferred["crossed"][0], eager["crossed"][0])
-        np.testing.assert_array_equal(deferred["crossed"][1], eager["crossed"][1])
-        np.testing.assert_array_equal(deferred["ids"], eager["ids"])
-        np.testing.assert_array_equal(deferred["x"], eager["x"])
-        np.testing.assert_array_equal(deferred["v"], eager["v"])
-        assert deferred["energy"] == eager["energy"]
-    else:
-        assert abs(deferred["removed"] - eager["removed"]) <= max(2, 0.2 * eager["removed"])
-        assert abs(deferred["energy"] - eager["energy"]) <= 1e-3 * abs(eager["energy"]) + 1e-12
+    _assert_same_run(device, eager, deferred)
 
 
 def test_sync_every_refused_when_bad():
