@@ -114,15 +114,30 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             return wp.dot(a, b)
 
     @wp.func
+    def nearest_image(d: scalar, box: scalar):
+        """d shifted by a whole box length into [-box/2, box/2] (valid for |d| < 3 box / 2)."""
+        out = d
+        if d > scalar(0.5) * box:
+            out = d - box
+        elif d < scalar(-0.5) * box:
+            out = d + box
+        return out
+
+    @wp.func
     def min_image(d: vec, box: vec):
-        """Minimum-image displacement along the periodic axes (box: domain lengths [m])."""
+        """Minimum-image displacement along the periodic axes (box: domain lengths [m]).
+
+        Positions are wrapped into the domain at every neighbour rebuild and move less than a
+        skin before the next, so |d| < box + skin < 3 box / 2 and one compare-and-shift per axis
+        gives d - box round(d / box) (a division and a rounding per axis: 20 % of the CPU force
+        pass, issue 8); only exact ties |d| = box / 2 may pick the other, equally near, image."""
         out = d
         if wp.static(per[0]):
-            out[0] = d[0] - box[0] * wp.round(d[0] / box[0])
+            out[0] = nearest_image(d[0], box[0])
         if wp.static(per[1]):
-            out[1] = d[1] - box[1] * wp.round(d[1] / box[1])
+            out[1] = nearest_image(d[1], box[1])
         if wp.static(dim == 3 and per[2]):
-            out[2] = d[2] - box[2] * wp.round(d[2] / box[2])
+            out[2] = nearest_image(d[2], box[2])
         return out
 
     @wp.func

@@ -1,0 +1,306 @@
+"""What the force pass could cost on this device: a ladder of minimal kernels over the bench's
+own packing, neighbour list and particle order, against warpdem's force pass (issue 8).
+
+The bench's dense packing (`warpdem bench`'s lattice, rows in cell order after a rebuild) is built
+once per (dim, N); its arrays are then walked by kernels that do less and less than the real one:
+
+  read        per row: load x_j of each owned pair, sum |x_i - x_j|^2, one store per particle
+              (the list walk and the partner gathers, no atomics, nothing written per pair)
+  read4       the same with the positions padded to 4 floats (3D only: 16-byte loads for 12 bytes)
+  normal      linear normal spring, force scattered to j with float atomics, own sum stored
+  history     + tangential spring history (read and written per pair), Coulomb cap, normal and
+              tangential dashpots, spins and torques (the "full linear model" of issue 8, no walls
+              and no energy books)
+  warpdem     the real force pass (``Simulation._forces``), energy books on and off, and the same
+              scene without damping, without friction, without periodic sides (``VARIANTS``)
+
+Each is timed over R launches between device syncs (best of 3), so launch overhead is hidden on
+CUDA. The table prints µs per call, the rate in particle-steps/s the pass alone would allow, and
+the bytes per particle its minimal traffic needs with the bandwidth that implies. Run:
+
+    python tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --json floor.json
+"""
+
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import warp as wp  # noqa: E402
+
+_KERNELS: dict[int, dict] = {}
+
+
+def kernels(dim: int) -> dict:
+    """The ladder's kernels for ``dim`` (float32; compiled once per dim)."""
+    if dim in _KERNELS:
+        return _KERNELS[dim]
+    vec = wp.vec2 if dim == 2 else wp.vec3
+    spin = wp.float32 if dim == 2 else wp.vec3
+
+    @wp.func
+    def cross_w(w: spin, c: vec) -> vec:  # w x c (2D: w is the z component)
+        if wp.static(dim == 2):
+            return vec(-w * c[1], w * c[0])
+        else:
+            return wp.cross(w, c)
+
+    @wp.func
+    def zero_spin() -> spin:
+        if wp.static(dim == 2):
+            return spin(0.0)
+        else:
+            return spin()
+
+    @wp.func
+    def moment(c: vec, f: vec) -> spin:  # c x f
+        if wp.static(dim == 2):
+            return c[0] * f[1] - c[1] * f[0]
+        else:
+            return wp.cross(c, f)
+
+    def read(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+             out: wp.array(dtype=wp.float32)):
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        s = float(0.0)
+        for c in range(start[i], start[i + 1]):
+            d = xi - x[pj[c]]
+            s += wp.dot(d, d)
+        out[i] = s
+
+    def read4(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec4),
+              out: wp.array(dtype=wp.float32)):
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        s = float(0.0)
+        for c in range(start[i], start[i + 1]):
+            d = xi - x[pj[c]]
+            s += wp.dot(d, d)
+        out[i] = s
+
+    def normal(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+               rad: wp.array(dtype=wp.float32), kn: float, f: wp.array(dtype=vec)):
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        ri = rad[i]
+        fi = vec()
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            d = xi - x[j]
+            rs = ri + rad[j]
+            d2 = wp.dot(d, d)
+            if d2 < rs * rs and d2 > 0.0:
+                dist = wp.sqrt(d2)
+                fc = (kn * (rs - dist) / dist) * d
+                fi += fc
+                wp.atomic_sub(f, j, fc)
+        wp.atomic_add(f, i, fi)
+
+    def history(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+                v: wp.array(dtype=vec), w: wp.array(dtype=spin), rad: wp.array(dtype=wp.float32),
+                inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
+                zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        vi = v[i]
+        wi = w[i]
+        ri = rad[i]
+        mi = inv_m[i]
+        fi = vec()
+        ti = zero_spin()
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            d = xi - x[j]
+            rj = rad[j]
+            rs = ri + rj
+            d2 = wp.dot(d, d)
+            if d2 >= rs * rs or d2 == 0.0:
+                hist[c] = vec()
+                continue
+            dist = wp.sqrt(d2)
+            nrm = d / dist
+            delta = rs - dist
+            m_eff = 1.0 / (mi + inv_m[j])
+            ci = -(ri - 0.5 * delta) * nrm
+            cj = (rj - 0.5 * delta) * nrm
+            vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
+            vn = wp.dot(vrel, nrm)
+            vt = vrel - vn * nrm
+            fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
+            h = hist[c]
+            h = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
+            ft = -kt * h - zt * wp.sqrt(m_eff) * vt
+            cap = mu * fn
+            ftl = wp.length(ft)
+            if ftl > cap:
+                ft = ft * (cap / ftl)
+                h = -ft / kt
+            hist[c] = h
+            fc = fn * nrm + ft
+            fi += fc
+            ti += moment(ci, ft)
+            wp.atomic_sub(f, j, fc)
+            wp.atomic_add(tq, j, moment(cj, -ft))
+        wp.atomic_add(f, i, fi)
+        wp.atomic_add(tq, i, ti)
+
+    k = {name: wp.kernel(fn, module="unique") for name, fn in (("read", read), ("read4", read4), ("normal", normal), ("history", history))}
+    _KERNELS[dim] = k
+    return k
+
+
+def timed(fn, device: str, reps: int) -> float:
+    """Seconds per call of ``fn``: R calls between syncs, best of 3."""
+    fn()
+    wp.synchronize_device(device)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        wp.synchronize_device(device)
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return best
+
+
+#: warpdem's force pass on the bench packing with one feature of the scene changed (None: as built)
+VARIANTS = (
+    ("", None),
+    (" no damping", {"damping_ratio": 0.0}),
+    (" no friction", {"friction": 0.0}),
+    (" not periodic", {"periodic": False}),
+)
+
+
+def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: bool = True, **contact):
+    """The bench's packing and scene (``warpdem.bench.build``) with the contact law's keywords
+    changed, or without periodic sides (the domain then 1 cm wider on each side)."""
+    import numpy as np
+
+    from warpdem import bench
+    from warpdem.engine import LinearContact, Scene, Simulation
+    from warpdem.walls import Domain, Plane, Segment
+
+    r = 0.001135
+    pos, lo, hi = bench.lattice(dim, n, r)
+    law = {"kn": 1e5, "kt": 1e5, "damping_ratio": 0.1, "friction": 0.5, **contact}
+    pad = np.zeros(dim) if periodic else np.r_[np.full(dim - 1, 0.01), 0.0]
+    per = (periodic,) * (dim - 1) + (False,)
+    floor = Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor") if dim == 2 else Plane(
+        [0, 0, 0], [0, 0, 1], name="floor")
+    scene = Scene(dim=dim, radius=np.full(len(pos), r), density=2580.0, contact=LinearContact(**law),
+                  domain=Domain(lo=lo - pad, hi=hi + pad, periodic=per), walls=(floor,))
+    vel = np.random.default_rng(1).normal(0, 1e-3, pos.shape)
+    sim = Simulation(scene, pos, vel, device=device, track_energy=track_energy)
+    sim.advance(2)
+    return sim
+
+
+def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: float, variants: bool = True
+           ) -> list[dict]:
+    from warpdem import bench
+
+    n_asked = n
+    sim = bench.build(dim, n, device, "float32", track_energy=track_energy)
+    sim.advance(2)
+    wp.synchronize_device(device)
+    n = sim.n
+    k = kernels(dim)
+    pairs = int(sim.n_pairs)
+    out = wp.zeros(n, dtype=wp.float32, device=device)
+    f = wp.zeros(n, dtype=sim.k.vec, device=device)
+    tq = wp.zeros(n, dtype=sim.k.spin_t, device=device)
+    hist = wp.zeros(max(pairs, 1), dtype=sim.k.vec, device=device)
+    s = 4 * dim  # bytes of one position / velocity
+    sp = 4 if dim == 2 else 12  # one spin
+    per_pair = pairs / n
+    rows = []
+
+    def add(name: str, fn, bytes_per_particle: float, note: str) -> None:
+        t = timed(fn, device, reps)
+        rows.append({
+            "dim": dim, "n": n, "device": device, "case": name, "us_per_call": 1e6 * t,
+            "particle_steps_per_s": n / t, "pairs_per_particle": per_pair,
+            "min_bytes_per_particle": bytes_per_particle,
+            "bandwidth_fraction": bytes_per_particle * n / t / bw if bw else None, "note": note,
+        })
+
+    # minimal traffic per particle: own row start, its pairs' indices, x_i once (the partners' x come
+    # from cache in cell order), plus what each kernel writes
+    base = 4 + 4 * per_pair + s
+    add("read", lambda: wp.launch(k["read"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, out], device=device),
+        base + 4, "list walk + partner x gathers, one store per particle")
+    if dim == 3:
+        x4 = wp.zeros(n, dtype=wp.vec4, device=device)
+        add("read4", lambda: wp.launch(k["read4"], dim=n, inputs=[n, sim.pair_start, sim.pj, x4, out],
+                                       device=device), base + 4 + 4, "positions padded to vec4 (16-byte loads)")
+    add("normal", lambda: (f.zero_(), wp.launch(k["normal"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x,
+                                                                          sim.rad, 1e5, f], device=device)),
+        base + 4 + 2 * s, "linear normal spring, atomics to j (f zeroed each call)")
+    b_hist = base + s + sp + 8 + 2 * s * per_pair + 2 * (s + sp)
+    add("history", lambda: (f.zero_(), tq.zero_(), wp.launch(
+        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist, 1e5,
+                                     1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
+        b_hist, "+ tangential history, dashpots, spins, torques")
+
+    for label, kw in VARIANTS:
+        if kw is not None and not variants:
+            continue
+        v = sim if kw is None else variant_sim(dim, n_asked, device, track_energy, **kw)
+
+        def real(v=v):
+            v.f.zero_()
+            v.tq.zero_()
+            v._forces()
+
+        add("warpdem" + label + ("" if track_energy else ", books off"), real, b_hist,
+            "Simulation._forces (walls, dashpot estimate" + (", energy books)" if track_energy else ")"))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--dim", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    p.add_argument("--n", type=int, nargs="+", default=[100_000])
+    p.add_argument("--reps", type=int, default=20, help="launches between syncs")
+    p.add_argument("--no-variants", action="store_true", help="only the bench scene as built")
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    from warpdem import bench
+
+    bw = bench.copy_bandwidth(a.device, 1 << 26 if a.device == "cpu" else 1 << 28)
+    rows = []
+    for dim in a.dim:
+        for n in a.n:
+            for energy in (True, False):
+                got = ladder(dim, n, a.device, a.reps, energy, bw, not a.no_variants)
+                rows += got if energy else [r for r in got if r["case"].startswith("warpdem")]
+    print(f"device {a.device}, copy bandwidth {bw / 1e9:.0f} GB/s")
+    print(f"{'dim':>3} {'N':>9} {'pairs':>5} {'case':<34} {'us/call':>9} {'steps/s':>9} {'B/part':>7} {'of bw':>6}")
+    for r in rows:
+        print(f"{r['dim']:>3} {r['n']:>9} {r['pairs_per_particle']:>5.2f} {r['case']:<34} {r['us_per_call']:>9.1f} {r['particle_steps_per_s']:>9.2e} "
+              f"{r['min_bytes_per_particle']:>7.0f} {100 * r['bandwidth_fraction']:>5.1f}%")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"copy_bandwidth_bytes_per_s": bw, "rows": rows}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
