@@ -57,8 +57,12 @@ def main(argv: list[str] | None = None) -> int:
 
         return wrapper
 
-    for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_run_block", "advance"):
+    for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_run_block", "advance",
+                 # inside the rebuild: its device syncs (finite check, list totals) and launches
+                 "_check_finite", "_build_list", "_scan", "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
+    sort = wp.utils.radix_sort_pairs
+    wp.utils.radix_sort_pairs = lambda *args, **kw: timed("radix_sort", lambda self: sort(*args, **kw))(None)
 
     out = a.out or tempfile.mkdtemp(prefix="warpdem_prof_")
     overrides = [

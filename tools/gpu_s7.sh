@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Session 7 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md).
+#   PART=a: the force pass against a ladder of minimal kernels and scene variants (tools/force_floor.py,
+#           2D and 3D at 1e6), the bench at 1e6 / 1e7 (2D) and 1e6 / 4e6 (3D) with min_image's
+#           compare-and-shift, the seed hopper's profile with the rebuild's parts timed
+#           (tools/profile_run.py) and one whole run on the defaults, the CI scene's time to first step (~7 min)
+#   PART=b: placeholder for the second round of the session (set below when it is known)
+# Everything goes into one tarball under $OUT (a call brings back only a few files).
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+W=/tmp/s7_${PART:-a}; mkdir -p "$W"
+B="python3 -m warpdem bench --device cuda:0"
+pack() { tar czf "$OUT/s7_${PART:-a}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
+log() { grep -v "^Module" | tee -a "$W/log.txt"; }
+seed_run() {  # one whole seed-hopper run to drained: $1 = a numerics override (or "-")
+  local case=$1 tag=${1//=/_} set=()
+  [ "$case" != "-" ] && set=(--set "numerics.$case")
+  ( time timeout 170 python3 -m warpdem run --device cuda:0 --quiet "${set[@]}" --out "$W/seed_$tag" ) \
+    > "$W/seed_$tag.txt" 2>&1
+  python3 -c "import json; d=json.load(open('$W/seed_$tag/results.json')); print('seed $case', d.get('status'), d.get('steps'), d.get('wall_s'))" \
+    2>&1 | tee -a "$W/log.txt"
+  rm -rf "$W/seed_$tag/frames" "$W/seed_$tag"/*.mcap "$W/seed_$tag"/*.rrd 2>/dev/null
+}
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+case "${PART:-a}" in
+a)
+  echo "force floor ladder, 1e6" | tee -a "$W/log.txt"
+  timeout 280 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 --json "$W/floor.json" \
+    2>&1 | log; pack
+  echo "bench 2D 1e6 1e7" | tee -a "$W/log.txt"
+  timeout 120 $B --dim 2 --n 1000000 10000000 --steps 200 --json "$W/bench2d.json" 2>&1 | log | tail -3; pack
+  echo "bench 3D 1e6 4e6" | tee -a "$W/log.txt"
+  timeout 120 $B --dim 3 --n 1000000 4000000 --steps 200 --json "$W/bench3d.json" 2>&1 | log | tail -3; pack
+  echo "startup" | tee -a "$W/log.txt"
+  timeout 60 python3 tools/bench_startup.py --scene configs/hopper2d_ci.toml --device cuda:0 --repeat 1 \
+    --json "$W/startup.json" 2>&1 | log | tail -6; pack
+  echo "seed profile" | tee -a "$W/log.txt"
+  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 \
+    --set run.steady_skip_start_s=0.2 --json "$W/profile_run.json" 2>&1 | log; pack
+  seed_run -; pack ;;
+esac
