@@ -11,6 +11,7 @@ once per (dim, N); its arrays are then walked by kernels that do less and less t
   history     + tangential spring history (read and written per pair), Coulomb cap, normal and
               tangential dashpots, spins and torques (the "full linear model" of issue 8, no walls
               and no energy books)
+  law         the same walk calling warpdem's own contact law (``laws.linear_response``)
   warpdem     the real force pass (``Simulation._forces``), energy books on and off, and the same
               scene without damping, without friction, without periodic sides (``VARIANTS``)
 
@@ -157,7 +158,53 @@ def kernels(dim: int) -> dict:
         wp.atomic_add(f, i, fi)
         wp.atomic_add(tq, i, ti)
 
-    k = {name: wp.kernel(fn, module="unique") for name, fn in (("read", read), ("read4", read4), ("normal", normal), ("history", history))}
+    from warpdem.engine.laws import make_laws
+
+    laws = make_laws(dim, wp.float32, True, friction=True, damping=True)
+
+    def law(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+            v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32),
+            inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
+            zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        vi = v[i]
+        wi = w[i]
+        vdi = vd[i]
+        ri = rad[i]
+        mi = inv_m[i]
+        fi = vec()
+        ti = zero_spin()
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            d = xi - x[j]
+            rj = rad[j]
+            rs = ri + rj
+            d2 = wp.dot(d, d)
+            if d2 >= rs * rs or d2 == 0.0:
+                hist[c] = vec()
+                continue
+            dist = wp.sqrt(d2)
+            nrm = d / dist
+            delta = rs - dist
+            m_eff = 1.0 / (mi + inv_m[j])
+            ci = -(ri - 0.5 * delta) * nrm
+            cj = (rj - 0.5 * delta) * nrm
+            vrel = vi - v[j] + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
+            fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
+                delta, nrm, vrel, vdi - vd[j], hist[c], kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
+            hist[c] = h
+            fc = fn * nrm + ft
+            fi += fc
+            ti += laws.moment(ci, ft)
+            wp.atomic_sub(f, j, fc)
+            wp.atomic_add(tq, j, laws.moment(cj, -ft))
+        wp.atomic_add(f, i, fi)
+        wp.atomic_add(tq, i, ti)
+
+    k = {name: wp.kernel(fn, module="unique") for name, fn in (("read", read), ("read4", read4), ("normal", normal), ("history", history), ("law", law))}
     _KERNELS[dim] = k
     return k
 
@@ -256,6 +303,10 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
                                      1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
         b_hist, "+ tangential history, dashpots, spins, torques")
 
+    add("law", lambda: (f.zero_(), tq.zero_(), wp.launch(
+        k["law"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,
+                                 1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
+        b_hist + s, "+ warpdem's law (laws.linear_response: dashpot estimate, window, length-kept history)")
     for label, kw in VARIANTS:
         if kw is not None and not variants:
             continue

@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         return wrapper
 
     for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_run_block", "advance",
-                 # inside the rebuild: its device syncs (finite check, list totals) and launches
-                 "_check_finite", "_build_list", "_scan", "_launch"):
+                 # inside the rebuild: list building, the removed particles' books, launches
+                 "_check_finite", "_build_list", "_book_removed", "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
     sort = wp.utils.radix_sort_pairs
     wp.utils.radix_sort_pairs = lambda *args, **kw: timed("radix_sort", lambda self: sort(*args, **kw))(None)

@@ -97,6 +97,32 @@ def test_forced_unstable_dt_stops_with_a_named_error(device, tmp_path):
     assert "last good state written to" in str(err.value)
 
 
+def test_rebuild_guard_names_the_particle_not_its_row(device, tmp_path):
+    """The neighbour rebuild checks positions and speeds in the same device pass as its sort (one
+    host read-back per rebuild): a disc made too fast between rebuilds is named by its id, which
+    differs from its row once the rows are in cell order; a NaN position is named the same way."""
+    n = 12
+    rng = np.random.default_rng(3)
+    x = np.stack([rng.permutation(n) * 2.5 * R, np.full(n, 3 * R)], 1)  # ids not in cell order
+    scene = Scene(
+        dim=2, radius=np.full(n, R), density=RHO, contact=LinearContact(kn=1e5),
+        domain=Domain([-0.01, -0.01], [0.05, 0.05]), walls=(Segment([-0.01, 0.0], [0.05, 0.0]),),
+        gravity=np.zeros(2),
+    )
+    for what, value, pattern in (("v", 1e3, r"particle id 7 moves .* more than half"),
+                                 ("x", np.nan, r"non-finite position or velocity of particle id 7")):
+        sim = Simulation(scene, x, device=device, state_dir=tmp_path)
+        sim.advance(3)
+        row = int(np.flatnonzero(sim.pid.numpy()[: sim.n] == 7)[0])
+        assert row != 7, "the test needs the id and the row to differ"
+        a = getattr(sim, what).numpy()
+        a[row, 0] = value
+        getattr(sim, what).assign(a)
+        sim._flags.fill_(1)  # a rebuild at the next step
+        with pytest.raises(SimulationError, match=pattern + r".* at step 4 .*neighbour rebuild"):
+            sim.advance(1)
+
+
 def test_large_coordinates_float32_loses_float64_keeps(device):
     """A scene 1 km from the origin: float32 positions there resolve 1000 m * 2^-24 = 6e-5 m
     (6 % of the radius), so the bounce differs from the same scene at the origin; float64

@@ -648,14 +648,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         # EPSD rolling springs (epsd): carried over like the tangential history
         rhist: wp.array(dtype=spin_t),
         old_rhist: wp.array(dtype=spin_t),
+        # the live count on the device (rows beyond it hold particles removed at this rebuild)
+        n_live: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
         before the rebuild is looked up in the old list (either owner) and carried over.
-        Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise): each row writes only its
-        own count and slots."""
+        Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
+        writes only its own count and slots."""
         i = wp.tid() + i0
-        if i >= n:
+        if i >= n or i >= n_live[0]:
             return
         xi = x[i]
         ri = rad[i]
@@ -779,11 +781,13 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         # EPSD rolling springs (epsd)
         rhist: wp.array(dtype=spin_t),
         old_rhist: wp.array(dtype=spin_t),
+        n_live: wp.array(dtype=wp.int32),
     ):
         """Count or write the active walls within skin of particle i (history carried over).
-        A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1."""
+        A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1
+        below the live count n_live[0]."""
         i = wp.tid() + i0
-        if i >= n:
+        if i >= n or i >= n_live[0]:
             return
         xi = x[i]
         ri = rad[i]

@@ -476,8 +476,12 @@ class Simulation:
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
-        self._alive = wp.zeros(1, dtype=wp.int32)
         self._bad = wp.zeros(2, dtype=wp.int32)
+        # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
+        # wall-contact total], and views of it the rebuild's kernels write into
+        self._rb_status = wp.zeros(5, dtype=wp.int32)
+        self._rb_bad, self._rb_alive = self._rb_status[0:2], self._rb_status[2:3]
+        self._rb_host = wp.zeros(5, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._diag = wp.zeros(8, dtype=wp.float64)
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
         self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
@@ -894,21 +898,23 @@ class Simulation:
             )
         if n > 0 and any(f.periodic):
             self._launch("wrap_periodic", [n, self.x, self.x_ref, self._lo, self._box])
-        self._check_finite("neighbour rebuild")
+        # One host sync per rebuild: the finite check, the live count and both list totals land in
+        # _rb_status and are read back together before the lists are filled (issue 8: each read-back
+        # idles the GPU while the host catches up). Rows are reordered over all n: the removed
+        # particles (sorted last) end up in rows n_alive .. n-1, where their books are read.
+        self._rb_status.fill_(n)
+        vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
+        self._launch("first_nonfinite", [n, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad])
         self._launch("cell_keys", [n, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys, self._vals])
         if n > 0:
             wp.utils.radix_sort_pairs(self._keys, self._vals, n)
         self._cell_start.fill_(-1)
-        self._alive.fill_(n)
-        self._launch("cell_bounds", [n, self._keys, self._n_cells, self._cell_start, self._cell_end, self._alive])
-        n_alive = int(self._alive.numpy()[0]) if n > 0 else 0
-        if n_alive < n:
-            self._book_removed(self._vals.numpy()[n_alive:n])
-        # reorder into cell order (and compact out the removed)
+        self._launch("cell_bounds", [n, self._keys, self._n_cells, self._cell_start, self._cell_end, self._rb_alive])
+        # reorder into cell order (the removed last)
         self._launch(
             "reorder",
             [
-                n_alive,
+                n,
                 self._vals,
                 self.x,
                 self.v,
@@ -937,17 +943,20 @@ class Simulation:
                 self.ap,
                 self.ap2,
             ],
-            dim=n_alive,
+            dim=n,
         )
         for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap"):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
             setattr(self, a + "2", cur)
         perm = self._vals
-        self.n = n = n_alive
-        self._n_dev.fill_(n)
+        if n > 0:
+            wp.copy(self._n_dev, self._rb_alive)
+        else:
+            self._n_dev.fill_(0)
         self._flags.zero_()
-        # pair list and wall-candidate list: count, scan, fill (history carried over)
+        # pair list and wall-candidate list: count and scan over the old rows (the search skips rows
+        # >= the live count on the device), read back, grow, fill (history carried over)
         sargs = [
             n,
             0,
@@ -962,20 +971,10 @@ class Simulation:
             self._cell_end,
             self._counts,
         ]
-        self.n_pairs = self._build_list("pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist")
-        if self.force_pass == "pairs" and self.n_pairs:
-            if self.pown.shape[0] < self.pj.shape[0]:
-                self.pown = wp.zeros(self.pj.shape[0], dtype=wp.int32, device=self.device)
-            self._launch("pair_owner", [n, self.pair_start, self.pown])
-        if f.contact_books:  # no records for the new list's pairs yet (zero: nothing to book)
-            for name in ("bk_f", "bk_t", "bk_q") if f.friction else ("bk_f",):
-                a = getattr(self, name)
-                if a.shape[0] < self.pj.shape[0]:
-                    setattr(self, name, wp.zeros(self.pj.shape[0], dtype=a.dtype, device=self.device))
-                else:
-                    a.zero_()
-        if self.force_pass == "gather":
-            self._build_reverse()
+        fill_pairs = self._build_list(
+            "pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist", slot=3
+        )
+        fill_walls = None
         if f.walls:
             wargs = [
                 n,
@@ -1005,11 +1004,39 @@ class Simulation:
                 self._counts,
             ]
             moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time)]
-            self.n_wall_contacts = self._build_list(
-                "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist"
+            fill_walls = self._build_list(
+                "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist", slot=4
             )
+        st = (0, 0, 0, 0, 0)
+        if n > 0:
+            wp.copy(self._rb_host, self._rb_status)
+            wp.synchronize_device(self.device)
+            st = [int(a) for a in self._rb_host.numpy()]
+        if st[0] < n or st[1] < n:
+            self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
+        n_alive = st[2]
+        if n_alive < n:
+            self._book_removed(n_alive, n)
+        self.n = n_alive
+        self.n_pairs = fill_pairs(st[3])
+        if fill_walls is not None:
+            self.n_wall_contacts = fill_walls(st[4])
             if f.moving_walls:
                 self._wall_u_ref = self._wall_displacements(self.time)
+        n = n_alive
+        if self.force_pass == "pairs" and self.n_pairs:
+            if self.pown.shape[0] < self.pj.shape[0]:
+                self.pown = wp.zeros(self.pj.shape[0], dtype=wp.int32, device=self.device)
+            self._launch("pair_owner", [n, self.pair_start, self.pown])
+        if f.contact_books:  # no records for the new list's pairs yet (zero: nothing to book)
+            for name in ("bk_f", "bk_t", "bk_q") if f.friction else ("bk_f",):
+                a = getattr(self, name)
+                if a.shape[0] < self.pj.shape[0]:
+                    setattr(self, name, wp.zeros(self.pj.shape[0], dtype=a.dtype, device=self.device))
+                else:
+                    a.zero_()
+        if self.force_pass == "gather":
+            self._build_reverse()
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
@@ -1025,12 +1052,15 @@ class Simulation:
         perm: wp.array,
         extra: list | tuple = (),
         rolling: str = "",
-    ) -> int:
-        """Count - scan - fill one CSR list (``names`` = its start, index and history arrays):
-        the previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
-        contact's tangential history over; the index/history arrays grow when too small.
-        ``extra``: kernel arguments after ``fill``; ``rolling``: the list's EPSD rolling-spring
-        array (passed last with its old copy, carried over and grown like the history)."""
+        slot: int = 3,
+    ):
+        """Count and scan one CSR list (``names`` = its start, index and history arrays), its
+        total copied into ``_rb_status[slot]`` on the device (no host sync); returns
+        ``fill(total)``, which grows the index/history arrays when too small and writes the list.
+        The previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
+        contact's tangential history over. ``extra``: kernel arguments after ``fill``; ``rolling``:
+        the list's EPSD rolling-spring array (passed last with its old copy, carried over and
+        grown like the history). The search kernels skip rows >= the live count ``_rb_alive``."""
         for name in names + ((rolling,) if rolling else ()):
             cur, old = getattr(self, name), getattr(self, "old_" + name)
             setattr(self, name, old)
@@ -1043,9 +1073,9 @@ class Simulation:
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
-            inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll
+            inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
             if blocks is None:
-                self._launch(kernel, inputs)
+                self._launch(kernel, inputs, dim=args[0])
                 return
             kern = getattr(self.k, kernel)  # rows [a, b) per thread: each row writes only its own count and slots
 
@@ -1056,19 +1086,28 @@ class Simulation:
             self._run_parallel([block(a, b) for a, b in blocks])
             self.launched[kernel] += 1
 
+        rows = args[0]
         self._counts.zero_()
         launch(0)
-        total = self._scan(getattr(self, start))
-        if getattr(self, idx).shape[0] < total:
-            grow = int(total * 1.25) + 16
-            setattr(self, idx, wp.zeros(grow, dtype=wp.int32, device=self.device))
-            if self.features.friction:
-                setattr(self, hist, wp.zeros(grow, dtype=self.k.vec, device=self.device))
-            if rolling and self.features.epsd:
-                setattr(self, rolling, wp.zeros(grow, dtype=self.k.spin_t, device=self.device))
-            self._store = None
-        launch(1)
-        return total
+        if rows > 0:
+            wp.utils.array_scan(self._counts[: rows + 1], getattr(self, start)[: rows + 1], inclusive=False)
+            wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
+
+        def fill(total: int) -> int:
+            if total == 0:
+                return 0
+            if getattr(self, idx).shape[0] < total:
+                grow = int(total * 1.25) + 16
+                setattr(self, idx, wp.zeros(grow, dtype=wp.int32, device=self.device))
+                if self.features.friction:
+                    setattr(self, hist, wp.zeros(grow, dtype=self.k.vec, device=self.device))
+                if rolling and self.features.epsd:
+                    setattr(self, rolling, wp.zeros(grow, dtype=self.k.spin_t, device=self.device))
+                self._store = None
+            launch(1)
+            return total
+
+        return fill
 
     def _build_reverse(self) -> None:
         """The gather pass's reverse CSR of the half list (count - scan - fill - sort per row) and
@@ -1106,34 +1145,28 @@ class Simulation:
         for key in [key for key in self._hot if key.startswith(prefix)]:
             del self._hot[key]
 
-    def _scan(self, start: wp.array) -> int:
-        """Exclusive scan of counts[0:n+1] into start; returns the total (host sync)."""
-        n = self.n
-        if n == 0:
-            return 0
-        wp.utils.array_scan(self._counts[: n + 1], start[: n + 1], inclusive=False)
-        return int(start[n : n + 1].numpy()[0])
-
-    def _book_removed(self, old_rows: np.ndarray) -> None:
-        """Account for particles removed from the domain (rows in the pre-sort order)."""
-        pid = self.pid.numpy()[old_rows]
-        m = 1.0 / self.inv_m.numpy()[old_rows].astype(np.float64)
+    def _book_removed(self, a: int, b: int) -> None:
+        """Account for particles removed from the domain: rows a .. b-1 (cell order, after the
+        rebuild's reorder put them after the live ones)."""
+        rows = slice(a, b)
+        pid = self.pid[rows].numpy().copy()  # (on the CPU numpy() is a view of rows that injection reuses)
+        m = 1.0 / self.inv_m[rows].numpy().astype(np.float64)
         # v holds v_{n+1/2}; the books use synchronised v_{n+1} (a leaving particle is free: gravity only)
-        v = self.v.numpy()[old_rows].astype(np.float64) + 0.5 * self.dt * self.scene.gravity
-        x = self.x.numpy()[old_rows].astype(np.float64)
+        v = self.v[rows].numpy().astype(np.float64) + 0.5 * self.dt * self.scene.gravity
+        x = self.x[rows].numpy().astype(np.float64)
         self.removed_ids.append(pid)
         self.removed_steps.append(np.full(pid.shape, self.step_count, dtype=np.int64))
         self.removed_count += int(pid.size)
         self.removed_mass += float(m.sum())
         self.removed_energy += float((0.5 * m * (v * v).sum(1) - m * (x @ self.scene.gravity)).sum())
         if self.features.spin:  # rotational kinetic energy leaves too
-            w = self.w.numpy()[old_rows].astype(np.float64).reshape(old_rows.size, -1)
-            inertia = 1.0 / self.inv_i.numpy()[old_rows].astype(np.float64)
+            w = self.w[rows].numpy().astype(np.float64).reshape(b - a, -1)
+            inertia = 1.0 / self.inv_i[rows].numpy().astype(np.float64)
             self.removed_energy += float((0.5 * inertia * (w * w).sum(1)).sum())
         if self.features.track_energy:
-            self._removed_dissipation[0] += float(self.e_damp.numpy()[old_rows].sum())
+            self._removed_dissipation[0] += float(self.e_damp[rows].numpy().sum())
             if self.features.friction:
-                self._removed_dissipation[1] += float(self.e_fric.numpy()[old_rows].sum())
+                self._removed_dissipation[1] += float(self.e_fric[rows].numpy().sum())
 
     # ================================================================== forces
     def _ensure_store(self) -> dict[str, wp.array]:
@@ -1634,22 +1667,7 @@ class Simulation:
         self._launch("first_nonfinite", [self.n, self.x, self.v, self.k.scalar(vmax * vmax), self._bad])
         bad, fast = (int(b) for b in self._bad.numpy()[:2])
         if bad < self.n or fast < self.n:
-            row = bad if bad < self.n else fast
-            pid = int(self.pid.numpy()[row])
-            path = self._write_last_good()
-            if bad < self.n:
-                what = f"non-finite position or velocity of particle id {pid}"
-            else:
-                speed = float(np.linalg.norm(self.v.numpy()[row]))
-                what = (
-                    f"particle id {pid} moves {speed * self.dt:.3g} m per step ({speed:.4g} m/s), more than half "
-                    f"the neighbour skin {self.skin:.3g} m: contacts could be missed (unstable run, or dt too "
-                    "large for this speed; reduce dt or enlarge the skin)"
-                )
-            raise SimulationError(
-                f"{what} at step {self.step_count} (t = {self.time:.6g} s, {where}); last good state "
-                + (f"written to {path}" if path else "not available (no output step passed yet)")
-            )
+            self._finite_error(bad, fast, self.n, where, self.pid, self.v)
         if where in ("output step", "start"):
             self._last_good = {
                 "step": np.array(self.step_count),
@@ -1659,6 +1677,26 @@ class Simulation:
                 "velocity": self.v.numpy()[: self.n].copy(),
                 "radius": self.rad.numpy()[: self.n].copy(),
             }
+
+    def _finite_error(self, bad: int, fast: int, n: int, where: str, pid_rows: wp.array, v_rows: wp.array) -> None:
+        """Raise for the first non-finite (``bad`` < ``n``) or else too-fast (``fast``) row of the ``n``
+        rows of ``pid_rows``/``v_rows`` the check ran on, after writing the last good state."""
+        row = bad if bad < n else fast
+        pid = int(pid_rows.numpy()[row])
+        path = self._write_last_good()
+        if row == bad:
+            what = f"non-finite position or velocity of particle id {pid}"
+        else:
+            speed = float(np.linalg.norm(v_rows.numpy()[row]))
+            what = (
+                f"particle id {pid} moves {speed * self.dt:.3g} m per step ({speed:.4g} m/s), more than half "
+                f"the neighbour skin {self.skin:.3g} m: contacts could be missed (unstable run, or dt too "
+                "large for this speed; reduce dt or enlarge the skin)"
+            )
+        raise SimulationError(
+            f"{what} at step {self.step_count} (t = {self.time:.6g} s, {where}); last good state "
+            + (f"written to {path}" if path else "not available (no output step passed yet)")
+        )
 
     def _write_last_good(self) -> str | None:
         if self._last_good is None:
