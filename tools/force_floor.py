@@ -204,7 +204,8 @@ def kernels(dim: int) -> dict:
         wp.atomic_add(f, i, fi)
         wp.atomic_add(tq, i, ti)
 
-    k = {name: wp.kernel(fn, module="unique") for name, fn in (("read", read), ("read4", read4), ("normal", normal), ("history", history), ("law", law))}
+    fns = {"read": read, "read4": read4, "normal": normal, "history": history, "law": law}
+    k = {name: wp.kernel(fn, module="unique") for name, fn in fns.items()}
     _KERNELS[dim] = k
     return k
 
@@ -345,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"device {a.device}, copy bandwidth {bw / 1e9:.0f} GB/s")
     print(f"{'dim':>3} {'N':>9} {'pairs':>5} {'case':<34} {'us/call':>9} {'steps/s':>9} {'B/part':>7} {'of bw':>6}")
     for r in rows:
-        print(f"{r['dim']:>3} {r['n']:>9} {r['pairs_per_particle']:>5.2f} {r['case']:<34} {r['us_per_call']:>9.1f} {r['particle_steps_per_s']:>9.2e} "
+        print(f"{r['dim']:>3} {r['n']:>9} {r['pairs_per_particle']:>5.2f} {r['case']:<34} {r['us_per_call']:>9.1f} "
+              f"{r['particle_steps_per_s']:>9.2e} "
               f"{r['min_bytes_per_particle']:>7.0f} {100 * r['bandwidth_fraction']:>5.1f}%")
     if a.json:
         with open(a.json, "w") as fh:

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Session 7 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md).
 #   PART=a: the force pass against a ladder of minimal kernels and scene variants (tools/force_floor.py,
-#           2D and 3D at 1e6), the bench at 1e6 / 1e7 (2D) and 1e6 / 4e6 (3D) with min_image's
-#           compare-and-shift, the seed hopper's profile with the rebuild's parts timed
-#           (tools/profile_run.py) and one whole run on the defaults, the CI scene's time to first step (~7 min)
+#           2D and 3D at 1e6), the seed hopper's profile (tools/profile_run.py) on the session-start tree
+#           (_prev/) and this one, the bench at 1e6 / 1e7 (2D) and 1e6 / 4e6 (3D), one whole seed run on
+#           the defaults, the CI scene's time to first step                                        (~8 min)
 #   PART=b: placeholder for the second round of the session (set below when it is known)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
@@ -28,15 +28,21 @@ a)
   echo "force floor ladder, 1e6" | tee -a "$W/log.txt"
   timeout 280 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 --json "$W/floor.json" \
     2>&1 | log; pack
+  # the seed hopper's profile (1 s of discharge): the session-start tree (_prev/, `git archive 7c0b6f5 warpdem
+  # configs` + this tools/profile_run.py) against this one (one read-back per rebuild), interleaved
+  for tree in prev new prev new; do
+    echo "seed profile, tree $tree" | tee -a "$W/log.txt"
+    D=$PWD; [ $tree = prev ] && D=$PWD/_prev
+    ( cd "$D" && PYTHONPATH=/tmp/site:$D timeout 100 python3 tools/profile_run.py --device cuda:0 \
+      --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 --json "$W/profile_$tree.json" ) 2>&1 | log
+    pack
+  done
   echo "bench 2D 1e6 1e7" | tee -a "$W/log.txt"
   timeout 120 $B --dim 2 --n 1000000 10000000 --steps 200 --json "$W/bench2d.json" 2>&1 | log | tail -3; pack
   echo "bench 3D 1e6 4e6" | tee -a "$W/log.txt"
   timeout 120 $B --dim 3 --n 1000000 4000000 --steps 200 --json "$W/bench3d.json" 2>&1 | log | tail -3; pack
+  seed_run -; pack
   echo "startup" | tee -a "$W/log.txt"
   timeout 60 python3 tools/bench_startup.py --scene configs/hopper2d_ci.toml --device cuda:0 --repeat 1 \
-    --json "$W/startup.json" 2>&1 | log | tail -6; pack
-  echo "seed profile" | tee -a "$W/log.txt"
-  timeout 100 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 \
-    --set run.steady_skip_start_s=0.2 --json "$W/profile_run.json" 2>&1 | log; pack
-  seed_run -; pack ;;
+    --json "$W/startup.json" 2>&1 | log | tail -6; pack ;;
 esac
