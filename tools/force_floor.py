@@ -230,12 +230,16 @@ VARIANTS = (
     (" no damping", {"damping_ratio": 0.0}),
     (" no friction", {"friction": 0.0}),
     (" not periodic", {"periodic": False}),
+    (" books per contact", {"books": "contact"}),
+    (" gather pass", {"force_pass": "gather"}),
 )
 
 
-def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: bool = True, **contact):
+def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: bool = True, books: str | None = None,
+                force_pass: str | None = None, **contact):
     """The bench's packing and scene (``warpdem.bench.build``) with the contact law's keywords
-    changed, or without periodic sides (the domain then 1 cm wider on each side)."""
+    changed, or without periodic sides (the domain then 1 cm wider on each side), or another
+    books mode / force pass (``Simulation(books=, force_pass=)``)."""
     import numpy as np
 
     from warpdem import bench
@@ -252,13 +256,13 @@ def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: boo
     scene = Scene(dim=dim, radius=np.full(len(pos), r), density=2580.0, contact=LinearContact(**law),
                   domain=Domain(lo=lo - pad, hi=hi + pad, periodic=per), walls=(floor,))
     vel = np.random.default_rng(1).normal(0, 1e-3, pos.shape)
-    sim = Simulation(scene, pos, vel, device=device, track_energy=track_energy)
+    sim = Simulation(scene, pos, vel, device=device, track_energy=track_energy, books=books, force_pass=force_pass)
     sim.advance(2)
     return sim
 
 
-def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: float, variants: bool = True
-           ) -> list[dict]:
+def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: float, variants: bool = True,
+           only: tuple[str, ...] = ()) -> list[dict]:
     from warpdem import bench
 
     n_asked = n
@@ -278,6 +282,8 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
     rows = []
 
     def add(name: str, fn, bytes_per_particle: float, note: str) -> None:
+        if only and name not in only and not name.startswith("warpdem"):
+            return
         t = timed(fn, device, reps)
         rows.append({
             "dim": dim, "n": n, "device": device, "case": name, "us_per_call": 1e6 * t,
@@ -309,7 +315,9 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
                                  1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
         b_hist + s, "+ warpdem's law (laws.linear_response: dashpot estimate, window, length-kept history)")
     for label, kw in VARIANTS:
-        if kw is not None and not variants:
+        if kw is not None and not variants or (only and label and label.strip() not in only):
+            continue
+        if kw is not None and "books" in kw and not track_energy:
             continue
         v = sim if kw is None else variant_sim(dim, n_asked, device, track_energy, **kw)
 
@@ -330,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, nargs="+", default=[100_000])
     p.add_argument("--reps", type=int, default=20, help="launches between syncs")
     p.add_argument("--no-variants", action="store_true", help="only the bench scene as built")
+    p.add_argument("--only", nargs="*", default=[], help="only these rungs / variants (e.g. read 'books per contact')")
     p.add_argument("--json")
     a = p.parse_args(argv)
     wp.config.quiet = True
@@ -341,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     for dim in a.dim:
         for n in a.n:
             for energy in (True, False):
-                got = ladder(dim, n, a.device, a.reps, energy, bw, not a.no_variants)
+                got = ladder(dim, n, a.device, a.reps, energy, bw, not a.no_variants, tuple(a.only))
                 rows += got if energy else [r for r in got if r["case"].startswith("warpdem")]
     print(f"device {a.device}, copy bandwidth {bw / 1e9:.0f} GB/s")
     print(f"{'dim':>3} {'N':>9} {'pairs':>5} {'case':<34} {'us/call':>9} {'steps/s':>9} {'B/part':>7} {'of bw':>6}")

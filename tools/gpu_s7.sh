@@ -4,7 +4,8 @@
 #           2D and 3D at 1e6), the seed hopper's profile (tools/profile_run.py) on the session-start tree
 #           (_prev/) and this one, the bench at 1e6 / 1e7 (2D) and 1e6 / 4e6 (3D), one whole seed run on
 #           the defaults, the CI scene's time to first step                                        (~8 min)
-#   PART=b: placeholder for the second round of the session (set below when it is known)
+#   PART=b: the force pass with books per contact and the gather pass against the default (1e6), and the
+#           seed profile A/B of PART=a again with the session-start tree made whole (_prev/ needs model/) (~5 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -45,4 +46,16 @@ a)
   echo "startup" | tee -a "$W/log.txt"
   timeout 60 python3 tools/bench_startup.py --scene configs/hopper2d_ci.toml --device cuda:0 --repeat 1 \
     --json "$W/startup.json" 2>&1 | log | tail -6; pack ;;
+b)
+  echo "force floor: books per contact and the gather pass against the default, 1e6" | tee -a "$W/log.txt"
+  timeout 200 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
+    --only read "books per contact" "gather pass" --json "$W/floor_b.json" 2>&1 | log; pack
+  for tree in prev new prev new; do
+    echo "seed profile, tree $tree" | tee -a "$W/log.txt"
+    D=$PWD; [ $tree = prev ] && D=$PWD/_prev
+    ( cd "$D" && PYTHONPATH=/tmp/site:$D timeout 100 python3 tools/profile_run.py --device cuda:0 \
+      --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 --json "$W/profile_$tree.json" ) 2>&1 \
+      | log | grep -E "on cuda|_rebuild|GPU busy"
+    pack
+  done ;;
 esac
