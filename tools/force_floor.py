@@ -64,29 +64,22 @@ def kernels(dim: int) -> dict:
         else:
             return wp.cross(c, f)
 
-    def read(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
-             out: wp.array(dtype=wp.float32)):
-        i = wp.tid()
-        if i >= n:
-            return
-        xi = x[i]
-        s = float(0.0)
-        for c in range(start[i], start[i + 1]):
-            d = xi - x[pj[c]]
-            s += wp.dot(d, d)
-        out[i] = s
+    def make_read(pos_t):
+        """The "read" rung over positions of type ``pos_t`` (``vec``, or ``wp.vec4`` for "read4")."""
 
-    def read4(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=wp.vec4),
-              out: wp.array(dtype=wp.float32)):
-        i = wp.tid()
-        if i >= n:
-            return
-        xi = x[i]
-        s = float(0.0)
-        for c in range(start[i], start[i + 1]):
-            d = xi - x[pj[c]]
-            s += wp.dot(d, d)
-        out[i] = s
+        def read(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=pos_t),
+                 out: wp.array(dtype=wp.float32)):
+            i = wp.tid()
+            if i >= n:
+                return
+            xi = x[i]
+            s = float(0.0)
+            for c in range(start[i], start[i + 1]):
+                d = xi - x[pj[c]]
+                s += wp.dot(d, d)
+            out[i] = s
+
+        return read
 
     def normal(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
                rad: wp.array(dtype=wp.float32), kn: float, f: wp.array(dtype=vec)):
@@ -108,103 +101,75 @@ def kernels(dim: int) -> dict:
                 wp.atomic_sub(f, j, fc)
         wp.atomic_add(f, i, fi)
 
-    def history(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
-                v: wp.array(dtype=vec), w: wp.array(dtype=spin), rad: wp.array(dtype=wp.float32),
-                inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
-                zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
-        i = wp.tid()
-        if i >= n:
-            return
-        xi = x[i]
-        vi = v[i]
-        wi = w[i]
-        ri = rad[i]
-        mi = inv_m[i]
-        fi = vec()
-        ti = zero_spin()
-        for c in range(start[i], start[i + 1]):
-            j = pj[c]
-            d = xi - x[j]
-            rj = rad[j]
-            rs = ri + rj
-            d2 = wp.dot(d, d)
-            if d2 >= rs * rs or d2 == 0.0:
-                hist[c] = vec()
-                continue
-            dist = wp.sqrt(d2)
-            nrm = d / dist
-            delta = rs - dist
-            m_eff = 1.0 / (mi + inv_m[j])
-            ci = -(ri - 0.5 * delta) * nrm
-            cj = (rj - 0.5 * delta) * nrm
-            vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
-            vn = wp.dot(vrel, nrm)
-            vt = vrel - vn * nrm
-            fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
-            h = hist[c]
-            h = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
-            ft = -kt * h - zt * wp.sqrt(m_eff) * vt
-            cap = mu * fn
-            ftl = wp.length(ft)
-            if ftl > cap:
-                ft = ft * (cap / ftl)
-                h = -ft / kt
-            hist[c] = h
-            fc = fn * nrm + ft
-            fi += fc
-            ti += moment(ci, ft)
-            wp.atomic_sub(f, j, fc)
-            wp.atomic_add(tq, j, moment(cj, -ft))
-        wp.atomic_add(f, i, fi)
-        wp.atomic_add(tq, i, ti)
-
     from warpdem.engine.laws import make_laws
 
     laws = make_laws(dim, wp.float32, True, friction=True, damping=True)
 
-    def law(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
-            v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32),
-            inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
-            zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
-        i = wp.tid()
-        if i >= n:
-            return
-        xi = x[i]
-        vi = v[i]
-        wi = w[i]
-        vdi = vd[i]
-        ri = rad[i]
-        mi = inv_m[i]
-        fi = vec()
-        ti = zero_spin()
-        for c in range(start[i], start[i + 1]):
-            j = pj[c]
-            d = xi - x[j]
-            rj = rad[j]
-            rs = ri + rj
-            d2 = wp.dot(d, d)
-            if d2 >= rs * rs or d2 == 0.0:
-                hist[c] = vec()
-                continue
-            dist = wp.sqrt(d2)
-            nrm = d / dist
-            delta = rs - dist
-            m_eff = 1.0 / (mi + inv_m[j])
-            ci = -(ri - 0.5 * delta) * nrm
-            cj = (rj - 0.5 * delta) * nrm
-            vrel = vi - v[j] + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
-            fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
-                delta, nrm, vrel, vdi - vd[j], hist[c], kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
-            hist[c] = h
-            fc = fn * nrm + ft
-            fi += fc
-            ti += laws.moment(ci, ft)
-            wp.atomic_sub(f, j, fc)
-            wp.atomic_add(tq, j, laws.moment(cj, -ft))
-        wp.atomic_add(f, i, fi)
-        wp.atomic_add(tq, i, ti)
+    def make_tangential(own_law: bool):
+        """The "history" rung (the law written out here) or, with ``own_law``, the "law" rung
+        (warpdem's ``laws.linear_response``, dashpots at the estimate vd)."""
 
-    fns = {"read": read, "read4": read4, "normal": normal, "history": history, "law": law}
+        def tangential(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32),
+                       x: wp.array(dtype=vec), v: wp.array(dtype=vec), w: wp.array(dtype=spin),
+                       vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32), inv_m: wp.array(dtype=wp.float32),
+                       hist: wp.array(dtype=vec), kn: float, kt: float, zn: float, zt: float, mu: float, dt: float,
+                       f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
+            i = wp.tid()
+            if i >= n:
+                return
+            xi = x[i]
+            vi = v[i]
+            wi = w[i]
+            ri = rad[i]
+            mi = inv_m[i]
+            fi = vec()
+            ti = zero_spin()
+            for c in range(start[i], start[i + 1]):
+                j = pj[c]
+                d = xi - x[j]
+                rj = rad[j]
+                rs = ri + rj
+                d2 = wp.dot(d, d)
+                if d2 >= rs * rs or d2 == 0.0:
+                    hist[c] = vec()
+                    continue
+                dist = wp.sqrt(d2)
+                nrm = d / dist
+                delta = rs - dist
+                m_eff = 1.0 / (mi + inv_m[j])
+                ci = -(ri - 0.5 * delta) * nrm
+                cj = (rj - 0.5 * delta) * nrm
+                vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
+                fn = float(0.0)
+                ft = vec()
+                h = hist[c]
+                if wp.static(own_law):
+                    fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
+                        delta, nrm, vrel, vd[i] - vd[j], h, kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
+                else:
+                    vn = wp.dot(vrel, nrm)
+                    vt = vrel - vn * nrm
+                    fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
+                    h = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
+                    ft = -kt * h - zt * wp.sqrt(m_eff) * vt
+                    cap = mu * fn
+                    ftl = wp.length(ft)
+                    if ftl > cap:
+                        ft = ft * (cap / ftl)
+                        h = -ft / kt
+                hist[c] = h
+                fc = fn * nrm + ft
+                fi += fc
+                ti += moment(ci, ft)
+                wp.atomic_sub(f, j, fc)
+                wp.atomic_add(tq, j, moment(cj, -ft))
+            wp.atomic_add(f, i, fi)
+            wp.atomic_add(tq, i, ti)
+
+        return tangential
+
+    fns = {"read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_tangential(False),
+           "law": make_tangential(True)}
     k = {name: wp.kernel(fn, module="unique") for name, fn in fns.items()}
     _KERNELS[dim] = k
     return k
@@ -306,8 +271,8 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
         base + 4 + 2 * s, "linear normal spring, atomics to j (f zeroed each call)")
     b_hist = base + s + sp + 8 + 2 * s * per_pair + 2 * (s + sp)
     add("history", lambda: (f.zero_(), tq.zero_(), wp.launch(
-        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist, 1e5,
-                                     1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
+        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,
+                                     1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
         b_hist, "+ tangential history, dashpots, spins, torques")
 
     add("law", lambda: (f.zero_(), tq.zero_(), wp.launch(
