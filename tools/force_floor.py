@@ -197,6 +197,7 @@ VARIANTS = (
     (" not periodic", {"periodic": False}),
     (" books per contact", {"books": "contact"}),
     (" gather pass", {"force_pass": "gather"}),
+    (" records pass", {"force_pass": "records"}),
 )
 
 

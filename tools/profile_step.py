@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32")
     p.add_argument(
-        "--force-pass", choices=("scatter", "gather", "pairs"), default=None, help="default: the Simulation's"
+        "--force-pass", choices=("scatter", "gather", "pairs", "records"), default=None,
+        help="default: the Simulation's",
     )
     p.add_argument("--json")
     a = p.parse_args(argv)

@@ -121,7 +121,10 @@ def min_bytes_per_particle_step(
     The gather pass (``force_pass="gather"``) also reads its reverse row: offset 4 and per
     contact the slot and owner indices 8 and the history d s: 192 B per disc, 428 B per sphere.
     The pair-parallel pass (``"pairs"``) reads each slot's owner index too: 4 B per contact
-    (152 B per disc, 328 B per sphere)."""
+    (152 B per disc, 328 B per sphere). The records pass (``"records"``) writes the partner's
+    force and torque per slot and reads them back over the reverse rows: offset 4 and per contact
+    the slot index 4 and 2 (d + q) s (228 B per disc, 620 B per sphere; the books' records come on
+    top, as the books do everywhere here)."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
@@ -131,6 +134,9 @@ def min_bytes_per_particle_step(
         per_contact += 8 + dim * s
     elif force_pass == "pairs":
         per_contact += 4
+    elif force_pass == "records":  # the reverse row's offset, per contact its slot and the records (f, tq) w + r
+        per_particle += 4
+        per_contact += 4 + 2 * (dim + q) * s
     return per_particle + contacts_per_particle * per_contact
 
 
@@ -260,7 +266,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-pass",
         nargs="+",
-        choices=("scatter", "gather", "pairs"),
+        choices=("scatter", "gather", "pairs", "records"),
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )

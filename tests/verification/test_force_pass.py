@@ -76,12 +76,13 @@ def _sim(make, force_pass, device, **kw):
                       force_pass=force_pass, **kw)
 
 
-@pytest.mark.parametrize("other", ["gather", "pairs"])
+@pytest.mark.parametrize("other", ["gather", "pairs", "records"])
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_gather_is_scatter_reordered(device, name, other):
-    """The gather pass and the pair-parallel pass (one thread per pair, float atomics to both
-    particles, walls per particle after it) against the scatter pass: the same law calls, other
-    summation orders."""
+    """The gather pass, the pair-parallel pass (one thread per pair, float atomics to both
+    particles, walls per particle after it) and the records pass (the partner's terms stored per
+    slot, summed per particle over the reverse rows) against the scatter pass: the same law calls,
+    other summation orders."""
     a = _sim(SCENES[name], "scatter", device)
     b = _sim(SCENES[name], other, device)
     if name == "silo_2d":
@@ -154,3 +155,27 @@ def test_books_refused():
     sc, x, v, _ = _linear_dashpot3()
     with pytest.raises(Exception, match="books must be 'contact' or 'atomic', got 'both'"):
         Simulation(sc, x, v, books="both")
+
+
+@pytest.mark.parametrize("name", ["linear_dashpot3"])
+def test_records_pass_is_bit_identical_to_scatter_on_cpu(name):
+    """On the CPU the scatter pass's atomics are plain adds in row order. With equal radii every
+    owner precedes its partner j, so j gets the sum of its owners' terms in increasing owner (=
+    slot) order, then its own row's sum; the records pass stores the own sum and adds the
+    slot-ordered sum of the records: the same two numbers added, so the runs agree to the bit
+    (positions, velocities, books). Not with mixed radii (a larger owner may follow j: the scatter
+    adds it after j's own sum), with rolling resistance (the scatter adds the partner's friction
+    moment and rolling torque as two terms, the record holds their sum) or on CUDA (the scatter's
+    atomic order varies): test_gather_is_scatter_reordered covers those to rounding."""
+    a = _sim(SCENES[name], "scatter", "cpu")
+    b = _sim(SCENES[name], "records", "cpu")
+    steps = 1000 if name == "silo_2d" else 400
+    a.advance(steps, store=True)
+    b.advance(steps, store=True)
+    assert b.launched["gather_records"] >= steps and a.launched["gather_records"] == 0
+    assert a.rebuild_count == b.rebuild_count > 2
+    np.testing.assert_array_equal(a.positions(), b.positions())
+    np.testing.assert_array_equal(a.velocities(), b.velocities())
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "elastic_energy_J"):
+        assert da[key] == db[key], key

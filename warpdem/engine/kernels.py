@@ -882,6 +882,48 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rev_c[s + 1] = key
             rev_o[s + 1] = own
 
+    def gather_records(
+        n: int,
+        n_dev: wp.array(dtype=wp.int32),
+        rev_start: wp.array(dtype=wp.int32),
+        rev_c: wp.array(dtype=wp.int32),
+        rec_f: wp.array(dtype=vec),
+        rec_t: wp.array(dtype=spin_t),
+        rec_fd: wp.array(dtype=vec),
+        rec_fdt: wp.array(dtype=vec),
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=spin_t),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
+    ):
+        """Records pass, second half: particle i adds what its partners' threads recorded for it
+        (its reverse row: the half-list slots whose partner it is, in slot order, so the sum has
+        a fixed order on every device) to the force, torque and (books) dissipative forces the
+        owner pass stored. No float atomics; deterministic on CUDA."""
+        i = wp.tid()
+        if i >= n or i >= n_dev[0]:
+            return
+        sf = vec()
+        st = zero_spin()
+        sd = vec()
+        sdt = vec()
+        for k in range(rev_start[i], rev_start[i + 1]):
+            c = rev_c[k]
+            sf += rec_f[c]
+            if wp.static(friction):
+                st += rec_t[c]
+            if wp.static(energy):
+                sd += rec_fd[c]
+                if wp.static(friction):
+                    sdt += rec_fdt[c]
+        f[i] = f[i] + sf
+        if wp.static(friction):
+            tq[i] = tq[i] + st
+        if wp.static(energy):
+            fd[i] = fd[i] + sd
+            if wp.static(friction):
+                fdt[i] = fdt[i] + sdt
+
     # ------------------------------------------------------------------ one pair (gather pass)
     @wp.func
     def pair_eval(
@@ -1141,7 +1183,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     wp.atomic_add(e_fric, o, ef_c)
 
     # ------------------------------------------------------------------ forces
-    def make_forces(store: bool, gather: bool = False, walls_only: bool = False):
+    def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False):
         def forces(
             n: int,
             i0: int,
@@ -1246,6 +1288,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             bk_q: wp.array(dtype=spin_t),
             # the live count on the device (a captured block launches over the capacity)
             n_dev: wp.array(dtype=wp.int32),
+            # records pass (``records``): per half-list slot the partner's force, torque and (books) dissipative
+            # forces, written once instead of added with float atomics; gather_records sums them per particle
+            rec_f: wp.array(dtype=vec),
+            rec_t: wp.array(dtype=spin_t),
+            rec_fd: wp.array(dtype=vec),
+            rec_fdt: wp.array(dtype=vec),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1355,6 +1403,11 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
                 for c in range(start[i], start[i + 1]):
                     j = pj[c]
+                    if wp.static(records):  # what this pair gives the partner j (force, torque, books' forces)
+                        jf = vec()
+                        jt = zero_spin()
+                        jfd = vec()
+                        jfdt = vec()
                     if wp.static(cbooks):  # the partner's half of the last step's books (v_j = v_{n+1/2})
                         pf = vec()  # and this pair's records of it for the next pass
                         pt = vec()
@@ -1409,12 +1462,17 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                 if fn != scalar(0.0):
                                     force = fn * nrm
                                     fi += force
-                                    wp.atomic_sub(f, j, force)
+                                    if wp.static(records):
+                                        jf = -force
+                                    else:
+                                        wp.atomic_sub(f, j, force)
                                     if wp.static(energy):
                                         ed += ed_c
                                         fdi += force
                                         if wp.static(cbooks):
                                             pf = force
+                                        elif wp.static(records):
+                                            jfd = -force
                                         else:
                                             wp.atomic_sub(fd, j, force)
                         if wp.static(cbooks):
@@ -1422,6 +1480,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if wp.static(friction):
                                 bk_t[c] = vec()
                                 bk_q[c] = zero_spin()
+                        if wp.static(records):
+                            rec_f[c] = jf
+                            if wp.static(friction):
+                                rec_t[c] = jt
+                            if wp.static(energy):
+                                rec_fd[c] = jfd
+                                if wp.static(friction):
+                                    rec_fdt[c] = jfdt
                         continue
                     dist = wp.sqrt(dist2)
                     nrm = d / dist
@@ -1451,6 +1517,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         fdi += fdn
                         if wp.static(cbooks):
                             pf = fdn
+                        elif wp.static(records):
+                            jfd = -fdn
                         else:
                             wp.atomic_sub(fd, j, fdn)
                     if wp.static(friction):
@@ -1462,11 +1530,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                 tdti += laws.moment(ci, ft)
                                 pt = ft
                                 pq = laws.moment(cj, -ft)
+                            elif wp.static(records):
+                                jfdt = -ft
                             else:
                                 wp.atomic_sub(fdt, j, ft)
                         force = force + ft
                         ti += laws.moment(ci, ft)
-                        wp.atomic_add(tq, j, laws.moment(cj, -ft))
+                        if wp.static(records):
+                            jt = laws.moment(cj, -ft)
+                        else:
+                            wp.atomic_add(tq, j, laws.moment(cj, -ft))
                     if wp.static(rolling):
                         # rolling resistance: torque on i, the opposite on j; work in the friction book
                         w_rel = wi - w[j]
@@ -1498,12 +1571,24 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if wp.static(energy):
                                 ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                         ti += mr
-                        wp.atomic_sub(tq, j, mr)
+                        if wp.static(records):
+                            jt = jt - mr
+                        else:
+                            wp.atomic_sub(tq, j, mr)
                         if wp.static(energy and cbooks):
                             tdti += mr
                             pq = pq - mr
                     fi += force
-                    wp.atomic_sub(f, j, force)
+                    if wp.static(records):
+                        rec_f[c] = -force
+                        if wp.static(friction):
+                            rec_t[c] = jt
+                        if wp.static(energy):
+                            rec_fd[c] = jfd
+                            if wp.static(friction):
+                                rec_fdt[c] = jfdt
+                    else:
+                        wp.atomic_sub(f, j, force)
                     if wp.static(cbooks):
                         bk_f[c] = pf
                         if wp.static(friction):
@@ -1693,7 +1778,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdt[i] + fdti
-            elif wp.static(gather):  # every contribution to i is in this thread: plain stores
+            elif wp.static(gather or records):  # only this thread writes row i (records: gather_records adds
+                # the partners' terms after this launch): plain stores
                 f[i] = fi
                 if wp.static(friction):
                     tq[i] = ti
@@ -1854,6 +1940,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         forces_store=_kernel(make_forces(True), "forces_store"),
         forces_gather=_kernel(make_forces(False, True), "forces_gather"),
         forces_store_gather=_kernel(make_forces(True, True), "forces_store_gather"),
+        forces_records=_kernel(make_forces(False, records=True), "forces_records"),
+        forces_store_records=_kernel(make_forces(True, records=True), "forces_store_records"),
+        gather_records=_kernel(gather_records, "gather_records"),
         rev_count=_kernel(rev_count, "rev_count"),
         rev_fill=_kernel(rev_fill, "rev_fill"),
         rev_sort=_kernel(rev_sort, "rev_sort"),

@@ -92,6 +92,10 @@ def _cpu_cores() -> int:
         return os.cpu_count() or 1
 
 
+#: the force passes ``Simulation(force_pass=...)`` accepts (see its docstring)
+FORCE_PASSES = ("scatter", "gather", "pairs", "records")
+
+
 class SimulationError(RuntimeError):
     """The run cannot continue (NaN/inf, buffer overflow that cannot be grown, ...)."""
 
@@ -184,7 +188,12 @@ class Simulation:
         atomics are plain adds; docs/performance.md, change 4). Graph blocks are off with it.
         ``"pairs"``: one thread per half-list pair (atomics to both particles), then the wall
         contacts per particle; measured slower than "scatter" on an H200 (0.67-0.74x) and on the
-        CPU (docs/performance.md, change 8); kept for measurement.
+        CPU (docs/performance.md, change 8); kept for measurement. ``"records"``: the scatter
+        pass with the partner's terms (force, torque, the books' dissipative forces) written once
+        per half-list slot instead of added with float atomics, then a per-particle pass sums them
+        over the reverse rows (built at each rebuild, in slot order): no float atomics in the pair
+        terms, each pair evaluated once, and a fixed summation order (bit-reproducible on CUDA);
+        for CUDA, where the 3D pass is bound by its float atomics (docs/performance.md, change 17).
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
@@ -237,8 +246,8 @@ class Simulation:
         _refuse_coincident(x0.astype(_np_scalar(precision)), ids, "positions")
         if force_pass is None:
             force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
-        if force_pass not in ("scatter", "gather", "pairs"):
-            raise SceneError(f"force_pass must be 'scatter', 'gather' or 'pairs', got {force_pass!r}")
+        if force_pass not in FORCE_PASSES:
+            raise SceneError(f"force_pass must be one of {', '.join(map(repr, FORCE_PASSES))}, got {force_pass!r}")
         if books is None:
             books = os.environ.get("WARPDEM_BOOKS", "") or "atomic"
         if books not in ("contact", "atomic"):
@@ -621,7 +630,7 @@ class Simulation:
         self.n_wall_contacts = 0
         # gather pass: reverse CSR of the half list (slots and owners per partner) and the
         # histories' next buffers (swapped with hist / rhist after every force pass)
-        g = self.force_pass == "gather"
+        g = self.force_pass in ("gather", "records")
         i32 = wp.int32
         self.rev_start = wp.zeros(cap, dtype=i32) if g else self._empty(i32)
         self._rev_cursor = wp.zeros(cap, dtype=i32) if g else self._empty(i32)
@@ -630,6 +639,13 @@ class Simulation:
         self.hist_next = self._empty(k.vec)
         self.rhist_next = self._empty(k.spin_t)
         self._hist_parity = 0
+        # records pass: per half-list slot the partner's force, torque and books' dissipative forces
+        rec = self.force_pass == "records"
+        self.rec_f = wp.zeros(0, dtype=k.vec) if rec else self._empty(k.vec)
+        self.rec_t = wp.zeros(0, dtype=k.spin_t) if rec and fr else self._empty(k.spin_t)
+        tb = rec and self.features.track_energy
+        self.rec_fd = wp.zeros(0, dtype=k.vec) if tb else self._empty(k.vec)
+        self.rec_fdt = wp.zeros(0, dtype=k.vec) if tb and fr else self._empty(k.vec)
         # pair-parallel pass: the owner row of every half-list slot
         self.pown = wp.zeros(0, dtype=i32) if self.force_pass == "pairs" else self._empty(i32)
         # contact books: per half-list slot the records of the partner's half of the books (book_flush)
@@ -1035,7 +1051,7 @@ class Simulation:
                     setattr(self, name, wp.zeros(self.pj.shape[0], dtype=a.dtype, device=self.device))
                 else:
                     a.zero_()
-        if self.force_pass == "gather":
+        if self.force_pass in ("gather", "records"):
             self._build_reverse()
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
@@ -1126,7 +1142,19 @@ class Simulation:
         rev = [self.rev_start, self._rev_cursor, self.rev_c, self.rev_o]
         self._launch("rev_fill", [n, self.pair_start, self.pj, *rev])
         self._launch("rev_sort", [n, self.rev_start, self.rev_c, self.rev_o])
-        self._grow_next()
+        if self.force_pass == "gather":
+            self._grow_next()
+        else:  # records: one per half-list slot
+            for name in ("rec_f", "rec_t", "rec_fd", "rec_fdt"):
+                a = getattr(self, name)
+                if self._records_used(name) and a.shape[0] < self.pj.shape[0]:
+                    setattr(self, name, wp.zeros(self.pj.shape[0], dtype=a.dtype, device=dev))
+
+    def _records_used(self, name: str) -> bool:
+        """Whether the records pass writes array ``name`` in this scene (friction: torques; books)."""
+        f = self.features
+        return {"rec_f": True, "rec_t": f.friction, "rec_fd": f.track_energy,
+                "rec_fdt": f.track_energy and f.friction}[name]
 
     def _grow_next(self) -> None:
         """Next buffers at least as large as the histories (re-recording the gather launches)."""
@@ -1203,6 +1231,9 @@ class Simulation:
             pdiag = self._pdiag_none
             name = "forces"
         gather = self.force_pass == "gather"
+        records = self.force_pass == "records"
+        if records:
+            name += "_records"
         key = name
         if gather:
             name += "_gather"
@@ -1307,11 +1338,23 @@ class Simulation:
                 self.bk_t,
                 self.bk_q,
                 self._n_dev,
+                self.rec_f,
+                self.rec_t,
+                self.rec_fd,
+                self.rec_fdt,
             ],
-            key=key if gather or self._capturing else None,
+            key=key if gather or records or self._capturing else None,
             **({"dim": rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
+        if records:  # the partners' terms, summed per particle over its reverse row
+            self._launch_hot(
+                "gather_records",
+                lambda: [rows, self._n_dev, self.rev_start, self.rev_c, self.rec_f, self.rec_t, self.rec_fd,
+                         self.rec_fdt, self.f, self.tq, self.fd, self.fdt],
+                dim=rows,
+                key="gather_records@cap" if self._capturing else None,
+            )
         if gather:  # the new histories are the current ones now
             self.hist, self.hist_next = self.hist_next, self.hist
             self.rhist, self.rhist_next = self.rhist_next, self.rhist
