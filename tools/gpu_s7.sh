@@ -4,9 +4,9 @@
 #           2D and 3D at 1e6), the seed hopper's profile (tools/profile_run.py) on the session-start tree
 #           (_prev/) and this one, the bench at 1e6 / 1e7 (2D) and 1e6 / 4e6 (3D), one whole seed run on
 #           the defaults, the CI scene's time to first step                                        (~8 min)
-#   PART=b: the records pass (change 17): its tests on CUDA, the ladder (records, books per contact, gather
-#           against the default), the bench scatter vs records at 1e6 and records at 1e7 / 4e6, the seed
-#           profile A/B of PART=a again (_prev/ made whole: it needs model/), a whole seed run with records (~9 min)
+#   PART=b: the records pass (change 17): the ladder (records against the default), the bench scatter vs
+#           records at 1e6, its tests on CUDA, records at 1e7 / 4e6, the seed profile A/B of PART=a again
+#           (_prev/ made whole: it needs model/)                                                   (~6 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -48,29 +48,28 @@ a)
   timeout 60 python3 tools/bench_startup.py --scene configs/hopper2d_ci.toml --device cuda:0 --repeat 1 \
     --json "$W/startup.json" 2>&1 | log | tail -6; pack ;;
 b)
-  # the records pass (change 17) on CUDA: its tests first (against the scatter pass, graph blocks, restarts)
-  echo "tests: force passes, graph blocks and restarts with the records pass" | tee -a "$W/log.txt"
-  timeout 150 python3 -m pytest -q -x tests/verification/test_force_pass.py 2>&1 | tail -2 | tee -a "$W/log.txt"
-  WARPDEM_FORCE_PASS=records timeout 150 python3 -m pytest -q -x tests/verification/test_graph_blocks.py \
-    tests/verification/test_restart.py 2>&1 | tail -2 | tee -a "$W/log.txt"; pack
-  echo "force floor: records, books per contact, gather pass against the default, 1e6" | tee -a "$W/log.txt"
-  timeout 200 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
-    --only read "records pass" "books per contact" "gather pass" --json "$W/floor_b.json" 2>&1 | log; pack
-  echo "bench: scatter against records, 1e6, best of 2; then 1e7 (2D) and 4e6 (3D) records" | tee -a "$W/log.txt"
-  timeout 150 $B --dim 2 3 --n 1000000 --steps 200 --force-pass scatter records --repeat 2 \
+  # the records pass (change 17) on CUDA
+  echo "force floor: records against the default, 1e6" | tee -a "$W/log.txt"
+  timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
+    --only read "records pass" --json "$W/floor_b.json" 2>&1 | log; pack
+  echo "bench: scatter against records, 1e6, best of 2" | tee -a "$W/log.txt"
+  timeout 120 $B --dim 2 3 --n 1000000 --steps 200 --force-pass scatter records --repeat 2 \
     --json "$W/bench_records.json" 2>&1 | log | tail -5; pack
-  timeout 100 $B --dim 2 --n 10000000 --steps 200 --force-pass records --json "$W/bench_rec_2d1e7.json" 2>&1 | log \
+  echo "tests: force passes, graph blocks and restarts with the records pass" | tee -a "$W/log.txt"
+  timeout 100 python3 -m pytest -q -x tests/verification/test_force_pass.py 2>&1 | tail -2 | tee -a "$W/log.txt"
+  WARPDEM_FORCE_PASS=records timeout 100 python3 -m pytest -q -x tests/verification/test_graph_blocks.py \
+    tests/verification/test_restart.py 2>&1 | tail -2 | tee -a "$W/log.txt"; pack
+  echo "bench records 1e7 (2D), 4e6 (3D)" | tee -a "$W/log.txt"
+  timeout 60 $B --dim 2 --n 10000000 --steps 200 --force-pass records --json "$W/bench_rec_2d1e7.json" 2>&1 | log \
     | tail -2; pack
-  timeout 100 $B --dim 3 --n 4000000 --steps 200 --force-pass records --json "$W/bench_rec_3d4e6.json" 2>&1 | log \
+  timeout 60 $B --dim 3 --n 4000000 --steps 200 --force-pass records --json "$W/bench_rec_3d4e6.json" 2>&1 | log \
     | tail -2; pack
   for tree in prev new; do
     echo "seed profile, tree $tree" | tee -a "$W/log.txt"
     D=$PWD; [ $tree = prev ] && D=$PWD/_prev
-    ( cd "$D" && PYTHONPATH=/tmp/site:$D timeout 100 python3 tools/profile_run.py --device cuda:0 \
-      --set run.discharge_max_s=1.0 --set run.steady_skip_start_s=0.2 --json "$W/profile_$tree.json" ) 2>&1 \
+    ( cd "$D" && PYTHONPATH=/tmp/site:$D timeout 70 python3 tools/profile_run.py --device cuda:0 \
+      --set run.discharge_max_s=0.6 --set run.steady_skip_start_s=0.2 --json "$W/profile_$tree.json" ) 2>&1 \
       | log | grep -E "on cuda|_rebuild|GPU busy"
     pack
-  done
-  echo "seed hopper, whole run with the records pass" | tee -a "$W/log.txt"
-  WARPDEM_FORCE_PASS=records seed_run -; pack ;;
+  done ;;
 esac
