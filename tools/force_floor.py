@@ -11,6 +11,10 @@ once per (dim, N); its arrays are then walked by kernels that do less and less t
   history     + tangential spring history (read and written per pair), Coulomb cap, normal and
               tangential dashpots, spins and torques (the "full linear model" of issue 8, no walls
               and no energy books)
+  history_ell the same over an ELL copy of the list (slot k of row i at k * n + i: the k-th
+              writes of a warp are contiguous)
+  records_ell ELL, the partner's force and torque stored per slot and summed over reverse rows
+              (no float atomics)
   law         the same walk calling warpdem's own contact law (``laws.linear_response``)
   warpdem     the real force pass (``Simulation._forces``), energy books on and off, and the same
               scene without damping, without friction, without periodic sides (``VARIANTS``)
@@ -31,6 +35,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import numpy as np  # noqa: E402
 import warp as wp  # noqa: E402
 
 _KERNELS: dict[int, dict] = {}
@@ -105,15 +110,46 @@ def kernels(dim: int) -> dict:
 
     laws = make_laws(dim, wp.float32, True, friction=True, damping=True)
 
-    def make_tangential(own_law: bool):
-        """The "history" rung (the law written out here) or, with ``own_law``, the "law" rung
-        (warpdem's ``laws.linear_response``, dashpots at the estimate vd)."""
+    @wp.func
+    def hooke_pair(xi: vec, vi: vec, wi: spin, ri: float, mi: float, xj: vec, vj: vec, wj: spin, rj: float,
+                   mj: float, h: vec, kn: float, kt: float, zn: float, zt: float, mu: float, dt: float):
+        """The written-out linear law of the "history" rungs for one pair: (touching, force on i,
+        torque on i, torque on j, new tangential spring)."""
+        d = xi - xj
+        rs = ri + rj
+        d2 = wp.dot(d, d)
+        if d2 >= rs * rs or d2 == 0.0:
+            return int(0), vec(), zero_spin(), zero_spin(), vec()
+        dist = wp.sqrt(d2)
+        nrm = d / dist
+        delta = rs - dist
+        m_eff = 1.0 / (mi + mj)
+        ci = -(ri - 0.5 * delta) * nrm
+        cj = (rj - 0.5 * delta) * nrm
+        vrel = vi - vj + cross_w(wi, ci) - cross_w(wj, cj)
+        vn = wp.dot(vrel, nrm)
+        vt = vrel - vn * nrm
+        fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
+        hn = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
+        ft = -kt * hn - zt * wp.sqrt(m_eff) * vt
+        cap = mu * fn
+        ftl = wp.length(ft)
+        if ftl > cap:
+            ft = ft * (cap / ftl)
+            hn = -ft / kt
+        return int(1), fn * nrm + ft, moment(ci, ft), moment(cj, -ft), hn
 
-        def tangential(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32),
-                       x: wp.array(dtype=vec), v: wp.array(dtype=vec), w: wp.array(dtype=spin),
-                       vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32), inv_m: wp.array(dtype=wp.float32),
-                       hist: wp.array(dtype=vec), kn: float, kt: float, zn: float, zt: float, mu: float, dt: float,
-                       f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
+    def make_history(ell: bool, records: bool):
+        """The "history" rungs: the law written out (``hooke_pair``) over the CSR list (``rows`` =
+        row starts), or with ``ell`` over an ELL copy (``rows`` = counts; slot k of row i at
+        k * n + i); with ``records`` the partner's force and torque are stored per slot (no
+        atomics) for ``gather_ell``."""
+
+        def history(n: int, rows: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+                    v: wp.array(dtype=vec), w: wp.array(dtype=spin), rad: wp.array(dtype=wp.float32),
+                    inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
+                    zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin),
+                    rec_f: wp.array(dtype=vec), rec_t: wp.array(dtype=spin)):
             i = wp.tid()
             if i >= n:
                 return
@@ -124,52 +160,98 @@ def kernels(dim: int) -> dict:
             mi = inv_m[i]
             fi = vec()
             ti = zero_spin()
-            for c in range(start[i], start[i + 1]):
+            k0 = int(0)
+            k1 = int(0)
+            if wp.static(ell):
+                k1 = rows[i]
+            else:
+                k0 = rows[i]
+                k1 = rows[i + 1]
+            for k in range(k0, k1):
+                c = k
+                if wp.static(ell):
+                    c = k * n + i
                 j = pj[c]
-                d = xi - x[j]
-                rj = rad[j]
-                rs = ri + rj
-                d2 = wp.dot(d, d)
-                if d2 >= rs * rs or d2 == 0.0:
-                    hist[c] = vec()
-                    continue
-                dist = wp.sqrt(d2)
-                nrm = d / dist
-                delta = rs - dist
-                m_eff = 1.0 / (mi + inv_m[j])
-                ci = -(ri - 0.5 * delta) * nrm
-                cj = (rj - 0.5 * delta) * nrm
-                vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
-                fn = float(0.0)
-                ft = vec()
-                h = hist[c]
-                if wp.static(own_law):
-                    fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
-                        delta, nrm, vrel, vd[i] - vd[j], h, kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
-                else:
-                    vn = wp.dot(vrel, nrm)
-                    vt = vrel - vn * nrm
-                    fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
-                    h = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
-                    ft = -kt * h - zt * wp.sqrt(m_eff) * vt
-                    cap = mu * fn
-                    ftl = wp.length(ft)
-                    if ftl > cap:
-                        ft = ft * (cap / ftl)
-                        h = -ft / kt
+                touch, fc, t_i, t_j, h = hooke_pair(xi, vi, wi, ri, mi, x[j], v[j], w[j], rad[j], inv_m[j], hist[c],
+                                                    kn, kt, zn, zt, mu, dt)
                 hist[c] = h
-                fc = fn * nrm + ft
                 fi += fc
-                ti += moment(ci, ft)
-                wp.atomic_sub(f, j, fc)
-                wp.atomic_add(tq, j, moment(cj, -ft))
-            wp.atomic_add(f, i, fi)
-            wp.atomic_add(tq, i, ti)
+                ti += t_i
+                if wp.static(records):
+                    rec_f[c] = -fc
+                    rec_t[c] = t_j
+                elif touch != 0:
+                    wp.atomic_sub(f, j, fc)
+                    wp.atomic_add(tq, j, t_j)
+            if wp.static(records):
+                f[i] = fi
+                tq[i] = ti
+            else:
+                wp.atomic_add(f, i, fi)
+                wp.atomic_add(tq, i, ti)
 
-        return tangential
+        return history
 
-    fns = {"read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_tangential(False),
-           "law": make_tangential(True)}
+    def gather_ell(n: int, rstart: wp.array(dtype=wp.int32), rslot: wp.array(dtype=wp.int32),
+                   rec_f: wp.array(dtype=vec), rec_t: wp.array(dtype=spin), f: wp.array(dtype=vec),
+                   tq: wp.array(dtype=spin)):
+        i = wp.tid()
+        if i >= n:
+            return
+        sf = vec()
+        st = zero_spin()
+        for k in range(rstart[i], rstart[i + 1]):
+            c = rslot[k]
+            sf += rec_f[c]
+            st += rec_t[c]
+        f[i] = f[i] + sf
+        tq[i] = tq[i] + st
+
+    def law(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+            v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32),
+            inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float, zt: float,
+            mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
+        """The "law" rung: the CSR walk calling warpdem's ``laws.linear_response`` (dashpots at vd)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        xi = x[i]
+        vi = v[i]
+        wi = w[i]
+        ri = rad[i]
+        mi = inv_m[i]
+        fi = vec()
+        ti = zero_spin()
+        for c in range(start[i], start[i + 1]):
+            j = pj[c]
+            d = xi - x[j]
+            rj = rad[j]
+            rs = ri + rj
+            d2 = wp.dot(d, d)
+            if d2 >= rs * rs or d2 == 0.0:
+                hist[c] = vec()
+                continue
+            dist = wp.sqrt(d2)
+            nrm = d / dist
+            delta = rs - dist
+            m_eff = 1.0 / (mi + inv_m[j])
+            ci = -(ri - 0.5 * delta) * nrm
+            cj = (rj - 0.5 * delta) * nrm
+            vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
+            fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
+                delta, nrm, vrel, vd[i] - vd[j], hist[c], kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
+            hist[c] = h
+            fc = fn * nrm + ft
+            fi += fc
+            ti += moment(ci, ft)
+            wp.atomic_sub(f, j, fc)
+            wp.atomic_add(tq, j, moment(cj, -ft))
+        wp.atomic_add(f, i, fi)
+        wp.atomic_add(tq, i, ti)
+
+    fns = {"read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_history(False, False),
+           "law": law, "history_ell": make_history(True, False), "records_ell": make_history(True, True),
+           "gather_ell": gather_ell}
     k = {name: wp.kernel(fn, module="unique") for name, fn in fns.items()}
     _KERNELS[dim] = k
     return k
@@ -271,10 +353,41 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
                                                                           sim.rad, 1e5, f], device=device)),
         base + 4 + 2 * s, "linear normal spring, atomics to j (f zeroed each call)")
     b_hist = base + s + sp + 8 + 2 * s * per_pair + 2 * (s + sp)
+    law_args = [1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq]
+    none_f, none_t = wp.empty(0, dtype=sim.k.vec, device=device), wp.empty(0, dtype=sim.k.spin_t, device=device)
     add("history", lambda: (f.zero_(), tq.zero_(), wp.launch(
-        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,
-                                     1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
+        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist,
+                                     *law_args, none_f, none_t], device=device)),
         b_hist, "+ tangential history, dashpots, spins, torques")
+    # the same list in ELL layout (slot k of row i at k * n + i: a warp's k-th slots are contiguous)
+    if not only or {"history_ell", "records_ell"} & set(only):
+        starts = sim.pair_start.numpy()[: n + 1].astype(np.int64)
+        cnt = np.diff(starts)
+        width = int(cnt.max()) if n else 0
+        row_of = np.repeat(np.arange(n), cnt)
+        ell = (np.arange(starts[-1]) - starts[row_of]) * n + row_of  # the ELL slot of every CSR slot
+        pj_e = np.zeros(width * n, dtype=np.int32)
+        pj_e[ell] = sim.pj.numpy()[: starts[-1]]
+        order = np.lexsort((ell, pj_e[ell]))  # reverse rows: per partner its ELL slots, in slot order
+        rslot = ell[order].astype(np.int32)
+        rstart = np.searchsorted(pj_e[ell][order], np.arange(n + 1)).astype(np.int32)
+        cnt_d = wp.array(cnt.astype(np.int32), device=device)
+        pj_d = wp.array(pj_e, device=device)
+        hist_e = wp.zeros(max(width * n, 1), dtype=sim.k.vec, device=device)
+        rec_f = wp.zeros(max(width * n, 1), dtype=sim.k.vec, device=device)
+        rec_t = wp.zeros(max(width * n, 1), dtype=sim.k.spin_t, device=device)
+        rs_d, rsl_d = wp.array(rstart, device=device), wp.array(rslot, device=device)
+        hist_r = wp.zeros_like(hist_e)  # (each rung its own springs: the same start state)
+        ell_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist_e, *law_args]
+        rec_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist_r, *law_args]
+        add("history_ell", lambda: (f.zero_(), tq.zero_(), wp.launch(
+            k["history_ell"], dim=n, inputs=[*ell_in, none_f, none_t], device=device)),
+            b_hist, f"the history rung over an ELL copy of the list (width {width})")
+        add("records_ell", lambda: (wp.launch(k["records_ell"], dim=n, inputs=[*rec_in, rec_f, rec_t], device=device),
+                                    wp.launch(k["gather_ell"], dim=n, inputs=[n, rs_d, rsl_d, rec_f, rec_t, f, tq],
+                                              device=device)),
+            b_hist + 4 + per_pair * (4 + 2 * (s + sp)),
+            "ELL, partner force and torque stored per slot, summed over reverse rows (no atomics)")
 
     add("law", lambda: (f.zero_(), tq.zero_(), wp.launch(
         k["law"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,

@@ -7,6 +7,7 @@
 #   PART=b: the records pass (change 17): the ladder (records against the default), the bench scatter vs
 #           records at 1e6, its tests on CUDA, records at 1e7 / 4e6, the seed profile A/B of PART=a again
 #           (_prev/ made whole: it needs model/)                                                   (~6 min)
+#   PART=c: the ELL layout check: history over CSR and ELL lists, the ELL records rung (~2 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -72,4 +73,10 @@ b)
       | log | grep -E "on cuda|_rebuild|GPU busy"
     pack
   done ;;
+c)
+  # the ELL layout check (session 7's last reading): the history rung over CSR and over an ELL copy, and the
+  # ELL records rung (no atomics), against warpdem's pass, 1e6
+  echo "force floor: CSR against ELL, 1e6" | tee -a "$W/log.txt"
+  timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 --no-variants \
+    --only read normal history history_ell records_ell --json "$W/floor_c.json" 2>&1 | log; pack ;;
 esac
