@@ -78,5 +78,9 @@ c)
   # ELL records rung (no atomics), against warpdem's pass, 1e6
   echo "force floor: CSR against ELL, 1e6" | tee -a "$W/log.txt"
   timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 --no-variants \
-    --only read normal history history_ell records_ell --json "$W/floor_c.json" 2>&1 | log; pack ;;
+    --only read normal history history_ell records_ell --json "$W/floor_c.json" 2>&1 | log; pack
+  echo "seed profile (removed particles booked from one packed read)" | tee -a "$W/log.txt"
+  timeout 70 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=0.6 \
+    --set run.steady_skip_start_s=0.2 --json "$W/profile_c.json" 2>&1 | log | grep -E "on cuda|_rebuild|_book|GPU busy"
+  pack ;;
 esac

@@ -76,7 +76,7 @@ _SCRATCH = frozenset(
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
         "_launch_pool", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
-        "_rb_status", "_rb_bad", "_rb_alive", "_rb_host",
+        "_rb_status", "_rb_bad", "_rb_alive", "_rb_host", "_removed_rows",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
     }

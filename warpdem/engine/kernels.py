@@ -882,6 +882,47 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rev_c[s + 1] = key
             rev_o[s + 1] = own
 
+    def pack_removed(
+        a: int,
+        b: int,
+        pid: wp.array(dtype=wp.int32),
+        inv_m: wp.array(dtype=scalar),
+        v: wp.array(dtype=vec),
+        x: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        inv_i: wp.array(dtype=scalar),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        out: wp.array2d(dtype=wp.float64),
+    ):
+        """Rows a .. b-1 (the particles a rebuild removed) into one float64 table for one host
+        read: columns id, 1/m, v (dim), x (dim), then (spin) w (1 or 3) and 1/I, then (books) the
+        damping and friction books. Exact conversions: the host books from it as from the arrays."""
+        r = wp.tid()
+        i = a + r
+        if i >= b:
+            return
+        out[r, 0] = wp.float64(pid[i])
+        out[r, 1] = wp.float64(inv_m[i])
+        for q in range(wp.static(dim)):
+            out[r, 2 + q] = wp.float64(v[i][q])
+            out[r, 2 + dim + q] = wp.float64(x[i][q])
+        col = 2 + 2 * dim
+        if wp.static(friction):
+            if wp.static(dim == 2):
+                out[r, col] = wp.float64(w[i])
+                col += 1
+            else:
+                for q in range(3):
+                    out[r, col + q] = wp.float64(w[i][q])
+                col += 3
+            out[r, col] = wp.float64(inv_i[i])
+            col += 1
+        if wp.static(energy):
+            out[r, col] = e_damp[i]
+            if wp.static(friction):
+                out[r, col + 1] = e_fric[i]
+
     def gather_records(
         n: int,
         n_dev: wp.array(dtype=wp.int32),
@@ -1943,6 +1984,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         forces_records=_kernel(make_forces(False, records=True), "forces_records"),
         forces_store_records=_kernel(make_forces(True, records=True), "forces_store_records"),
         gather_records=_kernel(gather_records, "gather_records"),
+        pack_removed=_kernel(pack_removed, "pack_removed"),
         rev_count=_kernel(rev_count, "rev_count"),
         rev_fill=_kernel(rev_fill, "rev_fill"),
         rev_sort=_kernel(rev_sort, "rev_sort"),

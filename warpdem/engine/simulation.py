@@ -491,6 +491,7 @@ class Simulation:
         self._rb_status = wp.zeros(5, dtype=wp.int32)
         self._rb_bad, self._rb_alive = self._rb_status[0:2], self._rb_status[2:3]
         self._rb_host = wp.zeros(5, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
         self._diag = wp.zeros(8, dtype=wp.float64)
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
         self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
@@ -1175,26 +1176,39 @@ class Simulation:
 
     def _book_removed(self, a: int, b: int) -> None:
         """Account for particles removed from the domain: rows a .. b-1 (cell order, after the
-        rebuild's reorder put them after the live ones)."""
-        rows = slice(a, b)
-        pid = self.pid[rows].numpy().copy()  # (on the CPU numpy() is a view of rows that injection reuses)
-        m = 1.0 / self.inv_m[rows].numpy().astype(np.float64)
+        rebuild's reorder put them after the live ones), read in one table (``pack_removed``)."""
+        m, d, f = b - a, self.dim, self.features
+        q = (1 if d == 2 else 3) if f.spin else 0
+        cols = 2 + 2 * d + (q + 1 if f.spin else 0) + (1 + int(f.friction) if f.track_energy else 0)
+        if self._removed_rows.shape[0] < m or self._removed_rows.shape[1] != cols:
+            self._removed_rows = wp.zeros((max(m, 64), cols), dtype=wp.float64, device=self.device)
+        self._launch(
+            "pack_removed",
+            [a, b, self.pid, self.inv_m, self.v, self.x, self.w, self.inv_i, self.e_damp, self.e_fric,
+             self._removed_rows],
+            dim=m,
+        )
+        t = self._removed_rows.numpy()[:m].copy()
+        pid = t[:, 0].astype(np.int32)
+        m_k = 1.0 / t[:, 1]
         # v holds v_{n+1/2}; the books use synchronised v_{n+1} (a leaving particle is free: gravity only)
-        v = self.v[rows].numpy().astype(np.float64) + 0.5 * self.dt * self.scene.gravity
-        x = self.x[rows].numpy().astype(np.float64)
+        v = t[:, 2 : 2 + d] + 0.5 * self.dt * self.scene.gravity
+        x = t[:, 2 + d : 2 + 2 * d]
         self.removed_ids.append(pid)
         self.removed_steps.append(np.full(pid.shape, self.step_count, dtype=np.int64))
         self.removed_count += int(pid.size)
-        self.removed_mass += float(m.sum())
-        self.removed_energy += float((0.5 * m * (v * v).sum(1) - m * (x @ self.scene.gravity)).sum())
-        if self.features.spin:  # rotational kinetic energy leaves too
-            w = self.w[rows].numpy().astype(np.float64).reshape(b - a, -1)
-            inertia = 1.0 / self.inv_i[rows].numpy().astype(np.float64)
+        self.removed_mass += float(m_k.sum())
+        self.removed_energy += float((0.5 * m_k * (v * v).sum(1) - m_k * (x @ self.scene.gravity)).sum())
+        col = 2 + 2 * d
+        if f.spin:  # rotational kinetic energy leaves too
+            w = t[:, col : col + q]
+            inertia = 1.0 / t[:, col + q]
             self.removed_energy += float((0.5 * inertia * (w * w).sum(1)).sum())
-        if self.features.track_energy:
-            self._removed_dissipation[0] += float(self.e_damp[rows].numpy().sum())
-            if self.features.friction:
-                self._removed_dissipation[1] += float(self.e_fric[rows].numpy().sum())
+            col += q + 1
+        if f.track_energy:
+            self._removed_dissipation[0] += float(t[:, col].sum())
+            if f.friction:
+                self._removed_dissipation[1] += float(t[:, col + 1].sum())
 
     # ================================================================== forces
     def _ensure_store(self) -> dict[str, wp.array]:
