@@ -310,7 +310,10 @@ def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: boo
 
 
 def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: float, variants: bool = True,
-           only: tuple[str, ...] = ()) -> list[dict]:
+           only: tuple[str, ...] = (), capture: dict | None = None) -> list[dict]:
+    """The ladder's rows for one (dim, N); ``capture``: a dict that gets each minimal rung's last
+    force and torque arrays (numpy copies) under its name (the rungs with their own springs see
+    the same calls from the same state, so they must agree: tests/unit/test_force_floor.py)."""
     from warpdem import bench
 
     n_asked = n
@@ -333,6 +336,8 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
         if only and name not in only and not name.startswith("warpdem"):
             return
         t = timed(fn, device, reps)
+        if capture is not None and not name.startswith("warpdem"):
+            capture[name] = (f.numpy().copy(), tq.numpy().copy())
         rows.append({
             "dim": dim, "n": n, "device": device, "case": name, "us_per_call": 1e6 * t,
             "particle_steps_per_s": n / t, "pairs_per_particle": per_pair,
