@@ -8,6 +8,7 @@
 #           records at 1e6, its tests on CUDA, records at 1e7 / 4e6, the seed profile A/B of PART=a again
 #           (_prev/ made whole: it needs model/)                                                   (~6 min)
 #   PART=c: the ELL layout check: history over CSR and ELL lists, the ELL records rung (~2 min)
+#   PART=d: the sliced-ELL pair list (WARPDEM_LIST_LANES=32) against CSR, scatter and records, 1e6 (~2 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -83,4 +84,11 @@ c)
   timeout 70 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=0.6 \
     --set run.steady_skip_start_s=0.2 --json "$W/profile_c.json" 2>&1 | log | grep -E "on cuda|_rebuild|_book|GPU busy"
   pack ;;
+d)
+  # the sliced-ELL pair list (list_lanes 32) against CSR (1), scatter and records passes, 1e6, one call
+  for L in 1 32 1 32; do
+    echo "WARPDEM_LIST_LANES=$L" | tee -a "$W/log.txt"
+    WARPDEM_LIST_LANES=$L timeout 70 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter records \
+      --json "$W/bench_lanes_$L.json" 2>&1 | log | tail -5; pack
+  done ;;
 esac

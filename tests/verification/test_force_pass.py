@@ -179,3 +179,41 @@ def test_records_pass_is_bit_identical_to_scatter_on_cpu(name):
     da, db = a.diagnostics(), b.diagnostics()
     for key in ("damping_dissipated_J", "friction_dissipated_J", "elastic_energy_J"):
         assert da[key] == db[key], key
+
+
+@pytest.mark.parametrize("force_pass", ["scatter", "records"])
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_sliced_ell_list_is_the_csr_list_relaid(device, name, force_pass):
+    """The pair list as sliced ELL (``list_lanes=32``: slot k of row i at start[i] + 32 k, so a
+    warp's k-th slots are contiguous) holds the same pairs in the same row order as CSR. The
+    scatter pass sums in the same order, so on the CPU its run is bit-identical (positions,
+    velocities, books, contacts, the rebuilds with their history carry-over, gate and removals);
+    the records pass sums each particle's reverse row in slot order, which the slices reorder
+    (slice, k, lane instead of row, k), and on CUDA the scatter's atomic order varies: both
+    agree to rounding."""
+    a = _sim(SCENES[name], force_pass, device)
+    b = _sim(SCENES[name], force_pass, device, list_lanes=32)
+    steps = 1000 if name == "silo_2d" else 400
+    a.advance(steps, store=True)
+    b.advance(steps, store=True)
+    assert b.features.list_lanes == 32 and b.pj.shape[0] >= b.n_pairs
+    assert a.rebuild_count == b.rebuild_count > 2 and a.n_pairs == b.n_pairs
+    if device == "cpu" and force_pass == "scatter":
+        np.testing.assert_array_equal(a.positions(), b.positions())
+        np.testing.assert_array_equal(a.velocities(), b.velocities())
+        da, db = a.diagnostics(), b.diagnostics()
+        for key in ("damping_dissipated_J", "friction_dissipated_J", "elastic_energy_J", "contacts"):
+            assert da[key] == db[key], key
+        ca, cb = a.contacts(), b.contacts()
+        for key in ca:
+            np.testing.assert_array_equal(ca[key], cb[key])
+    else:
+        assert_same_run_up_to_rounding(a, b)
+
+
+def test_sliced_ell_refusals():
+    sc, x, v, _ = _silo()
+    for kw, what in (({"list_lanes": 0}, "list_lanes must be"), ({"list_lanes": 32, "force_pass": "gather"}, "gather"),
+                     ({"list_lanes": 32, "cpu_threads": 2}, "cpu_threads")):
+        with pytest.raises(Exception, match=what):
+            Simulation(sc, x, v, **kw)

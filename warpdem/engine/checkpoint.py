@@ -67,7 +67,7 @@ _STATIC = frozenset(
         "sync_every",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
-        "max_overlap_warn", "deterministic", "force_pass", "books",
+        "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -76,7 +76,7 @@ _SCRATCH = frozenset(
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
         "_launch_pool", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
-        "_rb_status", "_rb_bad", "_rb_alive", "_rb_host", "_removed_rows",
+        "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
     }

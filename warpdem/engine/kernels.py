@@ -86,6 +86,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     wwork = feat.wall_work  # the wall-work book (moving or rotating walls)
     gauge = feat.gauge
     cbooks = feat.contact_books  # the partner's half of the books from per-contact records (no book atomics)
+    lanes = feat.list_lanes  # pair list: 1 = CSR; L > 1 = sliced ELL (slot k of row i at start[i] + L k)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -139,6 +140,14 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         if wp.static(dim == 3 and per[2]):
             out[2] = nearest_image(d[2], box[2])
         return out
+
+    @wp.func
+    def row_len(start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=wp.int32), i: int):
+        """Pairs in row i of the pair list: start[i+1] - start[i] (CSR) or cnt[i] (sliced ELL)."""
+        if wp.static(lanes == 1):
+            return start[i + 1] - start[i]
+        else:
+            return cnt[i]
 
     @wp.func
     def cell_coord(x: scalar, lo: scalar, inv_cell: scalar, n: int):
@@ -566,6 +575,30 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             if k == n - 1:
                 alive[0] = n
 
+    def sell_widths(n: int, lanes_n: int, counts: wp.array(dtype=wp.int32), widths: wp.array(dtype=wp.int32),
+                    pairs: wp.array(dtype=wp.int32)):
+        """Sliced ELL: slice b (rows b L .. b L + L - 1) gets L x its longest row's count slots;
+        the pair total is summed into pairs[0] (integer atomics: exact)."""
+        b = wp.tid()
+        w = int(0)
+        tot = int(0)
+        for r in range(lanes_n):
+            i = b * lanes_n + r
+            if i < n:
+                w = wp.max(w, counts[i])
+                tot += counts[i]
+        widths[b] = lanes_n * w
+        wp.atomic_add(pairs, 0, tot)
+
+    def sell_starts(n: int, lanes_n: int, slice_start: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32)):
+        """Sliced ELL: start[i] = the first slot of row i (its slice's start + its lane); start[n] =
+        the slot total."""
+        i = wp.tid()
+        if i < n:
+            start[i] = slice_start[i / lanes_n] + i % lanes_n
+        if i == n:
+            start[n] = slice_start[(n + lanes_n - 1) / lanes_n]
+
     def reorder(
         n: int,
         perm: wp.array(dtype=wp.int32),
@@ -650,6 +683,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         old_rhist: wp.array(dtype=spin_t),
         # the live count on the device (rows beyond it hold particles removed at this rebuild)
         n_live: wp.array(dtype=wp.int32),
+        # sliced ELL (lanes > 1): the row counts of the new list (written in fill mode) and of the old one
+        pcnt: wp.array(dtype=wp.int32),
+        old_pcnt: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -707,7 +743,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         cut = ri + rj + skin
                         if wp.dot(d, d) < cut * cut:
                             if fill != 0:
-                                slot = base + cnt
+                                slot = base + wp.static(lanes) * cnt
                                 if slot < pj.shape[0]:
                                     pj[slot] = j
                                     if wp.static(friction):
@@ -719,14 +755,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                         # (added particles have indices >= n_old and no history)
                                         if oi < n_old and oj < n_old:
                                             found = int(0)
-                                            for q in range(old_start[oi], old_start[oi + 1]):
+                                            for kq in range(row_len(old_start, old_pcnt, oi)):
+                                                q = old_start[oi] + wp.static(lanes) * kq
                                                 if old_j[q] == oj:
                                                     h = old_hist[q]
                                                     if wp.static(epsd):
                                                         rh = old_rhist[q]
                                                     found = int(1)
                                             if found == 0:
-                                                for q in range(old_start[oj], old_start[oj + 1]):
+                                                for kq in range(row_len(old_start, old_pcnt, oj)):
+                                                    q = old_start[oj] + wp.static(lanes) * kq
                                                     if old_j[q] == oi:
                                                         h = -old_hist[q]
                                                         if wp.static(epsd):
@@ -737,6 +775,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             cnt += 1
         if fill == 0:
             counts[i] = cnt
+        elif wp.static(lanes > 1):
+            pcnt[i] = cnt
 
     def wall_search(
         n: int,
@@ -830,14 +870,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
 
     # ------------------------------------------------------------------ reverse list (gather pass)
     def rev_count(
-        n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32)
+        n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
+        pcnt: wp.array(dtype=wp.int32),
     ):
         """counts[j] += the number of half-list pairs whose partner is j (integer atomics: exact)."""
         i = wp.tid()
         if i >= n:
             return
-        for c in range(start[i], start[i + 1]):
-            wp.atomic_add(counts, pj[c], 1)
+        for k in range(row_len(start, pcnt, i)):
+            wp.atomic_add(counts, pj[start[i] + wp.static(lanes) * k], 1)
 
     def rev_fill(
         n: int,
@@ -847,13 +888,15 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         cursor: wp.array(dtype=wp.int32),
         rev_c: wp.array(dtype=wp.int32),
         rev_o: wp.array(dtype=wp.int32),
+        pcnt: wp.array(dtype=wp.int32),
     ):
         """Reverse CSR of the half list: row j holds the slots c (and their owners) whose partner
         is j, in whatever order the slot counter gives (``rev_sort`` fixes it)."""
         i = wp.tid()
         if i >= n:
             return
-        for c in range(start[i], start[i + 1]):
+        for k in range(row_len(start, pcnt, i)):
+            c = start[i] + wp.static(lanes) * k
             j = pj[c]
             q = rev_start[j] + wp.atomic_add(cursor, j, 1)
             rev_c[q] = c
@@ -1335,6 +1378,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rec_t: wp.array(dtype=spin_t),
             rec_fd: wp.array(dtype=vec),
             rec_fdt: wp.array(dtype=vec),
+            # sliced ELL pair list (lanes > 1): the row counts
+            pcnt: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1442,7 +1487,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                             if wp.static(friction):
                                 fdti -= ft
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
-                for c in range(start[i], start[i + 1]):
+                for kk in range(row_len(start, pcnt, i)):
+                    c = start[i] + wp.static(lanes) * kk
                     j = pj[c]
                     if wp.static(records):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
@@ -1862,6 +1908,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         bk_q: wp.array(dtype=spin_t),
         e_damp: wp.array(dtype=wp.float64),
         e_fric: wp.array(dtype=wp.float64),
+        pcnt: wp.array(dtype=wp.int32),
     ):
         """Contact books (``contact_books``), at a neighbour rebuild before the list is replaced:
         the partner's half of the last step's dissipation books for every pair of the list, as the
@@ -1874,7 +1921,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             return
         ed = wp.float64(0.0)
         ef = wp.float64(0.0)
-        for c in range(start[i], start[i + 1]):
+        for k in range(row_len(start, pcnt, i)):
+            c = start[i] + wp.static(lanes) * k
             j = pj[c]
             ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
             if wp.static(friction):
@@ -1975,6 +2023,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         cell_keys=_kernel(cell_keys, "cell_keys"),
         cell_bounds=_kernel(cell_bounds, "cell_bounds"),
         reorder=_kernel(reorder, "reorder"),
+        sell_widths=_kernel(sell_widths, "sell_widths"),
+        sell_starts=_kernel(sell_starts, "sell_starts"),
         pair_search=_kernel(pair_search, "pair_search"),
         wall_search=_kernel(wall_search, "wall_search"),
         forces=_kernel(make_forces(False), "forces"),

@@ -521,6 +521,9 @@ class Features:
     cylinders: bool = False  # walls.Cylinder (3D drum, 2D circle)
     rotating_walls: bool = False  # walls.Rotation: surface velocity omega x (p - a) in wall contacts
     contact_books: bool = False  # the partner's half of the energy books kept per contact (scatter pass)
+    # rows per slice of the pair list (1: CSR; L > 1: sliced ELL, slot k of row i at start[i] + L k, so a
+    # warp's k-th slots are contiguous on the GPU)
+    list_lanes: int = 1
 
     @property
     def walls(self) -> bool:
@@ -537,7 +540,8 @@ class Features:
 
     @staticmethod
     def of(
-        scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False
+        scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
+        list_lanes: int = 1,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -564,4 +568,5 @@ class Features:
             cylinders=any(isinstance(w, Cylinder) for w in scene.walls),
             rotating_walls=any(w.rotation is not None for w in scene.walls),
             contact_books=bool(contact_books and track_energy),
+            list_lanes=int(list_lanes),
         )

@@ -236,6 +236,7 @@ class Simulation:
         force_pass: str | None = None,
         cpu_threads: int = 1,
         books: str | None = None,
+        list_lanes: int | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -253,12 +254,23 @@ class Simulation:
         if books not in ("contact", "atomic"):
             raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
         self.books = books
+        if list_lanes is None:
+            list_lanes = int(os.environ.get("WARPDEM_LIST_LANES", "") or 1)
+        if isinstance(list_lanes, bool) or not isinstance(list_lanes, (int, np.integer)) or list_lanes < 1:
+            raise SceneError(f"list_lanes must be an integer >= 1 (rows per slice of the pair list), got {list_lanes!r}")
+        if list_lanes > 1 and force_pass in ("gather", "pairs"):
+            raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) works with force_pass 'scatter' or "
+                             f"'records', not {force_pass!r}")
+        if list_lanes > 1 and cpu_threads != 1:
+            raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}")
+        self.list_lanes = int(list_lanes)
         self.features = Features.of(
             scene,
             precision,
             gauge=gauge is not None,
             track_energy=track_energy,
             contact_books=books == "contact" and force_pass == "scatter",
+            list_lanes=self.list_lanes,
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -488,9 +500,11 @@ class Simulation:
         self._bad = wp.zeros(2, dtype=wp.int32)
         # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
         # wall-contact total], and views of it the rebuild's kernels write into
-        self._rb_status = wp.zeros(5, dtype=wp.int32)
+        # (sliced ELL: [3] is the pair list's slot total, [5] its pair count)
+        self._rb_status = wp.zeros(6, dtype=wp.int32)
         self._rb_bad, self._rb_alive = self._rb_status[0:2], self._rb_status[2:3]
-        self._rb_host = wp.zeros(5, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._rb_pairs = self._rb_status[5:6]
+        self._rb_host = wp.zeros(6, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
         self._diag = wp.zeros(8, dtype=wp.float64)
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
@@ -611,6 +625,13 @@ class Simulation:
         cap = max(self.n + 1, 1)
         self.pair_start = wp.zeros(cap, dtype=wp.int32)
         self.old_pair_start = wp.zeros(cap, dtype=wp.int32)
+        # sliced ELL (list_lanes L > 1): the row counts of the list and the old one; per slice its slots and start
+        sl = self.list_lanes > 1
+        self.pair_cnt = wp.zeros(cap, dtype=wp.int32) if sl else self._empty(wp.int32)
+        self.old_pair_cnt = wp.zeros(cap, dtype=wp.int32) if sl else self._empty(wp.int32)
+        n_sl = cap // self.list_lanes + 2
+        self._sell_w = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
+        self._sell_start = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
         self.pj = wp.zeros(0, dtype=wp.int32)
         self.old_pj = wp.zeros(0, dtype=wp.int32)
         fr = self.features.friction
@@ -911,7 +932,7 @@ class Simulation:
             self._launch(
                 "book_flush",
                 [n, self.pair_start, self.pj, self.v, self.w, k.scalar(self.dt), self.bk_f, self.bk_t, self.bk_q,
-                 self.e_damp, self.e_fric],
+                 self.e_damp, self.e_fric, self.pair_cnt],
             )
         if n > 0 and any(f.periodic):
             self._launch("wrap_periodic", [n, self.x, self.x_ref, self._lo, self._box])
@@ -989,7 +1010,7 @@ class Simulation:
             self._counts,
         ]
         fill_pairs = self._build_list(
-            "pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist", slot=3
+            "pair_search", sargs, ("pair_start", "pj", "hist"), perm, rolling="rhist", slot=3, lanes=self.list_lanes
         )
         fill_walls = None
         if f.walls:
@@ -1024,7 +1045,7 @@ class Simulation:
             fill_walls = self._build_list(
                 "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist", slot=4
             )
-        st = (0, 0, 0, 0, 0)
+        st = (0, 0, 0, 0, 0, 0)
         if n > 0:
             wp.copy(self._rb_host, self._rb_status)
             wp.synchronize_device(self.device)
@@ -1035,7 +1056,8 @@ class Simulation:
         if n_alive < n:
             self._book_removed(n_alive, n)
         self.n = n_alive
-        self.n_pairs = fill_pairs(st[3])
+        fill_pairs(st[3])  # (sliced ELL: st[3] counts slots, st[5] pairs)
+        self.n_pairs = st[5] if self.list_lanes > 1 else st[3]
         if fill_walls is not None:
             self.n_wall_contacts = fill_walls(st[4])
             if f.moving_walls:
@@ -1070,6 +1092,7 @@ class Simulation:
         extra: list | tuple = (),
         rolling: str = "",
         slot: int = 3,
+        lanes: int = 1,
     ):
         """Count and scan one CSR list (``names`` = its start, index and history arrays), its
         total copied into ``_rb_status[slot]`` on the device (no host sync); returns
@@ -1077,8 +1100,11 @@ class Simulation:
         The previous list becomes ``old_*`` (double buffer) so the fill pass can carry each
         contact's tangential history over. ``extra``: kernel arguments after ``fill``; ``rolling``:
         the list's EPSD rolling-spring array (passed last with its old copy, carried over and
-        grown like the history). The search kernels skip rows >= the live count ``_rb_alive``."""
-        for name in names + ((rolling,) if rolling else ()):
+        grown like the history). The search kernels skip rows >= the live count ``_rb_alive``.
+        ``lanes`` > 1 (the pair list only): sliced ELL, the slot total (padding included) goes to
+        ``_rb_status[slot]`` and the pair count to ``_rb_status[5]``."""
+        pair_list = kernel == "pair_search"
+        for name in names + ((rolling,) if rolling else ()) + (("pair_cnt",) if pair_list else ()):
             cur, old = getattr(self, name), getattr(self, "old_" + name)
             setattr(self, name, old)
             setattr(self, "old_" + name, cur)
@@ -1091,6 +1117,8 @@ class Simulation:
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
             inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
+            if pair_list:
+                inputs += [self.pair_cnt, self.old_pair_cnt]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -1106,7 +1134,15 @@ class Simulation:
         rows = args[0]
         self._counts.zero_()
         launch(0)
-        if rows > 0:
+        if rows > 0 and lanes > 1:  # slices of L rows, each L x its longest row wide
+            n_sl = (rows + lanes - 1) // lanes
+            self._rb_pairs.zero_()
+            self._launch("sell_widths", [rows, lanes, self._counts, self._sell_w, self._rb_pairs], dim=n_sl)
+            self._sell_w[n_sl : n_sl + 1].zero_()
+            wp.utils.array_scan(self._sell_w[: n_sl + 1], self._sell_start[: n_sl + 1], inclusive=False)
+            self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
+            wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
+        elif rows > 0:
             wp.utils.array_scan(self._counts[: rows + 1], getattr(self, start)[: rows + 1], inclusive=False)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
 
@@ -1131,7 +1167,7 @@ class Simulation:
         history next-buffers as large as the histories."""
         n, dev = self.n, self.device
         self._counts.zero_()
-        self._launch("rev_count", [n, self.pair_start, self.pj, self._counts])
+        self._launch("rev_count", [n, self.pair_start, self.pj, self._counts, self.pair_cnt])
         total = self.n_pairs  # every pair has one partner: no read-back of the scan's total
         if n > 0:
             wp.utils.array_scan(self._counts[: n + 1], self.rev_start[: n + 1], inclusive=False)
@@ -1141,7 +1177,7 @@ class Simulation:
             self.rev_o = wp.zeros(grow, dtype=wp.int32, device=dev)
         self._rev_cursor.zero_()
         rev = [self.rev_start, self._rev_cursor, self.rev_c, self.rev_o]
-        self._launch("rev_fill", [n, self.pair_start, self.pj, *rev])
+        self._launch("rev_fill", [n, self.pair_start, self.pj, *rev, self.pair_cnt])
         self._launch("rev_sort", [n, self.rev_start, self.rev_c, self.rev_o])
         if self.force_pass == "gather":
             self._grow_next()
@@ -1356,6 +1392,7 @@ class Simulation:
                 self.rec_t,
                 self.rec_fd,
                 self.rec_fdt,
+                self.pair_cnt,
             ],
             key=key if gather or records or self._capturing else None,
             **({"dim": rows} if not threaded else {}),
@@ -1893,6 +1930,18 @@ class Simulation:
             )
         return out
 
+    def _pair_slots(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pair of the list as (owner row, slot), rows in order and each row's pairs in order
+        (CSR: the slots 0 .. n_pairs-1; sliced ELL: start[i] + L k for k < the row's count)."""
+        n = self.n
+        start = self.pair_start.numpy()[: n + 1].astype(np.int64)
+        if self.list_lanes == 1:
+            return np.repeat(np.arange(n), np.diff(start)), np.arange(self.n_pairs)
+        cnt = self.pair_cnt.numpy()[:n].astype(np.int64)
+        row = np.repeat(np.arange(n), cnt)
+        k = np.arange(row.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        return row, start[row] + self.list_lanes * k
+
     def contacts(self) -> dict[str, np.ndarray]:
         """Active contacts (overlap > 0) of the last stored step, particle-particle and
         particle-wall; see :class:`warpdem.frame.Frame` for the fields (j = -1 - wall code)."""
@@ -1904,20 +1953,19 @@ class Simulation:
         r = self.rad.numpy()[:n].astype(np.float64)
         parts = []
         if self.n_pairs:
-            start = self.pair_start.numpy()[: n + 1]
-            row = np.repeat(np.arange(n), np.diff(start))
-            delta = s["c_delta"].numpy()[: self.n_pairs].astype(np.float64)
+            row, slots = self._pair_slots()
+            delta = s["c_delta"].numpy()[slots].astype(np.float64)
             m = delta > 0
-            row = row[m]
-            nrm = s["c_nrm"].numpy()[: self.n_pairs][m].astype(np.float64).reshape(-1, d)
+            row, slots = row[m], slots[m]
+            nrm = s["c_nrm"].numpy()[slots].astype(np.float64).reshape(-1, d)
             parts.append(
                 (
                     pid[row],
-                    pid[self.pj.numpy()[: self.n_pairs][m]],
+                    pid[self.pj.numpy()[slots]],
                     x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
                     nrm,
-                    s["c_fn"].numpy()[: self.n_pairs][m],
-                    s["c_ft"].numpy()[: self.n_pairs][m].reshape(-1, d),
+                    s["c_fn"].numpy()[slots],
+                    s["c_ft"].numpy()[slots].reshape(-1, d),
                 )
             )
         if self.n_wall_contacts:
