@@ -317,7 +317,7 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
     from warpdem import bench
 
     n_asked = n
-    sim = bench.build(dim, n, device, "float32", track_energy=track_energy)
+    sim = bench.build(dim, n, device, "float32", track_energy=track_energy, list_lanes=1)  # (the rungs walk CSR)
     sim.advance(2)
     wp.synchronize_device(device)
     n = sim.n

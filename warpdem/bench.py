@@ -70,6 +70,7 @@ def build(
     cpu_threads: int = 1,
     books: str | None = None,
     sync_every: int = 1,
+    list_lanes: int | None = None,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -107,6 +108,7 @@ def build(
         cpu_threads=cpu_threads,
         books=books,
         sync_every=sync_every,
+        list_lanes=list_lanes,
     )
 
 
