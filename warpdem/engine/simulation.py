@@ -257,12 +257,16 @@ class Simulation:
         if list_lanes is None:
             list_lanes = int(os.environ.get("WARPDEM_LIST_LANES", "") or 1)
         if isinstance(list_lanes, bool) or not isinstance(list_lanes, (int, np.integer)) or list_lanes < 1:
-            raise SceneError(f"list_lanes must be an integer >= 1 (rows per slice of the pair list), got {list_lanes!r}")
+            raise SceneError(
+                f"list_lanes must be an integer >= 1 (rows per slice of the pair list), got {list_lanes!r}"
+            )
         if list_lanes > 1 and force_pass in ("gather", "pairs"):
             raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) works with force_pass 'scatter' or "
                              f"'records', not {force_pass!r}")
         if list_lanes > 1 and cpu_threads != 1:
-            raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}")
+            raise SceneError(
+                f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
+            )
         self.list_lanes = int(list_lanes)
         self.features = Features.of(
             scene,
