@@ -110,43 +110,58 @@ def kernels(dim: int) -> dict:
 
     laws = make_laws(dim, wp.float32, True, friction=True, damping=True)
 
-    @wp.func
-    def hooke_pair(xi: vec, vi: vec, wi: spin, ri: float, mi: float, xj: vec, vj: vec, wj: spin, rj: float,
-                   mj: float, h: vec, kn: float, kt: float, zn: float, zt: float, mu: float, dt: float):
-        """The written-out linear law of the "history" rungs for one pair: (touching, force on i,
-        torque on i, torque on j, new tangential spring)."""
-        d = xi - xj
-        rs = ri + rj
-        d2 = wp.dot(d, d)
-        if d2 >= rs * rs or d2 == 0.0:
-            return int(0), vec(), zero_spin(), zero_spin(), vec()
-        dist = wp.sqrt(d2)
-        nrm = d / dist
-        delta = rs - dist
-        m_eff = 1.0 / (mi + mj)
-        ci = -(ri - 0.5 * delta) * nrm
-        cj = (rj - 0.5 * delta) * nrm
-        vrel = vi - vj + cross_w(wi, ci) - cross_w(wj, cj)
-        vn = wp.dot(vrel, nrm)
-        vt = vrel - vn * nrm
-        fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
-        hn = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
-        ft = -kt * hn - zt * wp.sqrt(m_eff) * vt
-        cap = mu * fn
-        ftl = wp.length(ft)
-        if ftl > cap:
-            ft = ft * (cap / ftl)
-            hn = -ft / kt
-        return int(1), fn * nrm + ft, moment(ci, ft), moment(cj, -ft), hn
+    def make_pair(own_law: bool):
+        """One pair's terms for the "history" rungs: (touching, force on i, torque on i, torque on
+        j, new tangential spring), by the linear law written out here or, with ``own_law``, by
+        warpdem's ``laws.linear_response`` (dashpots at the estimates vd, the kick window, the
+        length-kept spring)."""
 
-    def make_history(ell: bool, records: bool):
-        """The "history" rungs: the law written out (``hooke_pair``) over the CSR list (``rows`` =
+        @wp.func
+        def pair(xi: vec, vi: vec, wi: spin, vdi: vec, ri: float, mi: float, xj: vec, vj: vec, wj: spin, vdj: vec,
+                 rj: float, mj: float, h: vec, kn: float, kt: float, zn: float, zt: float, mu: float, dt: float):
+            d = xi - xj
+            rs = ri + rj
+            d2 = wp.dot(d, d)
+            if d2 >= rs * rs or d2 == 0.0:
+                return int(0), vec(), zero_spin(), zero_spin(), vec()
+            dist = wp.sqrt(d2)
+            nrm = d / dist
+            delta = rs - dist
+            m_eff = 1.0 / (mi + mj)
+            ci = -(ri - 0.5 * delta) * nrm
+            cj = (rj - 0.5 * delta) * nrm
+            vrel = vi - vj + cross_w(wi, ci) - cross_w(wj, cj)
+            ft = vec()
+            fn = float(0.0)
+            hn = h
+            if wp.static(own_law):
+                fn, ft, hn, fnd, ed, ef, e_el = laws.linear_response(
+                    delta, nrm, vrel, vdi - vdj, h, kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
+            else:
+                vn = wp.dot(vrel, nrm)
+                vt = vrel - vn * nrm
+                fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
+                hn = h - wp.dot(h, nrm) * nrm + vt * dt  # rotate onto the tangent plane, then advance
+                ft = -kt * hn - zt * wp.sqrt(m_eff) * vt
+                cap = mu * fn
+                ftl = wp.length(ft)
+                if ftl > cap:
+                    ft = ft * (cap / ftl)
+                    hn = -ft / kt
+            return int(1), fn * nrm + ft, moment(ci, ft), moment(cj, -ft), hn
+
+        return pair
+
+    def make_history(ell: bool, records: bool, own_law: bool = False):
+        """The "history" rungs: the law written out (``make_pair``) over the CSR list (``rows`` =
         row starts), or with ``ell`` over an ELL copy (``rows`` = counts; slot k of row i at
         k * n + i); with ``records`` the partner's force and torque are stored per slot (no
-        atomics) for ``gather_ell``."""
+        atomics) for ``gather_ell``; with ``own_law`` the "law" rung (warpdem's law, ``make_pair``)."""
+        pair = make_pair(own_law)
 
         def history(n: int, rows: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
-                    v: wp.array(dtype=vec), w: wp.array(dtype=spin), rad: wp.array(dtype=wp.float32),
+                    v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec),
+                    rad: wp.array(dtype=wp.float32),
                     inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float,
                     zt: float, mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin),
                     rec_f: wp.array(dtype=vec), rec_t: wp.array(dtype=spin)):
@@ -172,8 +187,8 @@ def kernels(dim: int) -> dict:
                 if wp.static(ell):
                     c = k * n + i
                 j = pj[c]
-                touch, fc, t_i, t_j, h = hooke_pair(xi, vi, wi, ri, mi, x[j], v[j], w[j], rad[j], inv_m[j], hist[c],
-                                                    kn, kt, zn, zt, mu, dt)
+                touch, fc, t_i, t_j, h = pair(xi, vi, wi, vd[i], ri, mi, x[j], v[j], w[j], vd[j], rad[j], inv_m[j],
+                                              hist[c], kn, kt, zn, zt, mu, dt)
                 hist[c] = h
                 fi += fc
                 ti += t_i
@@ -207,51 +222,11 @@ def kernels(dim: int) -> dict:
         f[i] = f[i] + sf
         tq[i] = tq[i] + st
 
-    def law(n: int, start: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
-            v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec), rad: wp.array(dtype=wp.float32),
-            inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec), kn: float, kt: float, zn: float, zt: float,
-            mu: float, dt: float, f: wp.array(dtype=vec), tq: wp.array(dtype=spin)):
-        """The "law" rung: the CSR walk calling warpdem's ``laws.linear_response`` (dashpots at vd)."""
-        i = wp.tid()
-        if i >= n:
-            return
-        xi = x[i]
-        vi = v[i]
-        wi = w[i]
-        ri = rad[i]
-        mi = inv_m[i]
-        fi = vec()
-        ti = zero_spin()
-        for c in range(start[i], start[i + 1]):
-            j = pj[c]
-            d = xi - x[j]
-            rj = rad[j]
-            rs = ri + rj
-            d2 = wp.dot(d, d)
-            if d2 >= rs * rs or d2 == 0.0:
-                hist[c] = vec()
-                continue
-            dist = wp.sqrt(d2)
-            nrm = d / dist
-            delta = rs - dist
-            m_eff = 1.0 / (mi + inv_m[j])
-            ci = -(ri - 0.5 * delta) * nrm
-            cj = (rj - 0.5 * delta) * nrm
-            vrel = vi - v[j] + cross_w(wi, ci) - cross_w(w[j], cj)
-            fn, ft, h, fnd, ed, ef, e_el = laws.linear_response(
-                delta, nrm, vrel, vd[i] - vd[j], hist[c], kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
-            hist[c] = h
-            fc = fn * nrm + ft
-            fi += fc
-            ti += moment(ci, ft)
-            wp.atomic_sub(f, j, fc)
-            wp.atomic_add(tq, j, moment(cj, -ft))
-        wp.atomic_add(f, i, fi)
-        wp.atomic_add(tq, i, ti)
-
-    fns = {"read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_history(False, False),
-           "law": law, "history_ell": make_history(True, False), "records_ell": make_history(True, True),
-           "gather_ell": gather_ell}
+    fns = {
+        "read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_history(False, False),
+        "law": make_history(False, False, True), "history_ell": make_history(True, False),
+        "records_ell": make_history(True, True), "gather_ell": gather_ell,
+    }
     k = {name: wp.kernel(fn, module="unique") for name, fn in fns.items()}
     _KERNELS[dim] = k
     return k
@@ -361,8 +336,8 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
     law_args = [1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq]
     none_f, none_t = wp.empty(0, dtype=sim.k.vec, device=device), wp.empty(0, dtype=sim.k.spin_t, device=device)
     add("history", lambda: (f.zero_(), tq.zero_(), wp.launch(
-        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist,
-                                     *law_args, none_f, none_t], device=device)),
+        k["history"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m,
+                                     hist, *law_args, none_f, none_t], device=device)),
         b_hist, "+ tangential history, dashpots, spins, torques")
     # the same list in ELL layout (slot k of row i at k * n + i: a warp's k-th slots are contiguous)
     if not only or {"history_ell", "records_ell"} & set(only):
@@ -383,8 +358,8 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
         rec_t = wp.zeros(max(width * n, 1), dtype=sim.k.spin_t, device=device)
         rs_d, rsl_d = wp.array(rstart, device=device), wp.array(rslot, device=device)
         hist_r = wp.zeros_like(hist_e)  # (each rung its own springs: the same start state)
-        ell_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist_e, *law_args]
-        rec_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.rad, sim.inv_m, hist_r, *law_args]
+        ell_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist_e, *law_args]
+        rec_in = [n, cnt_d, pj_d, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist_r, *law_args]
         add("history_ell", lambda: (f.zero_(), tq.zero_(), wp.launch(
             k["history_ell"], dim=n, inputs=[*ell_in, none_f, none_t], device=device)),
             b_hist, f"the history rung over an ELL copy of the list (width {width})")
@@ -396,7 +371,7 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
 
     add("law", lambda: (f.zero_(), tq.zero_(), wp.launch(
         k["law"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,
-                                 1e5, 1e5, 0.1, 0.1, 0.5, float(sim.dt), f, tq], device=device)),
+                                 *law_args, none_f, none_t], device=device)),
         b_hist + s, "+ warpdem's law (laws.linear_response: dashpot estimate, window, length-kept history)")
     for label, kw in VARIANTS:
         if kw is not None and not variants or (only and label and label.strip() not in only):
