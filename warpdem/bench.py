@@ -243,6 +243,7 @@ def bench_one(
         "track_energy": track_energy,
         "graph_block": sim.graph_block,
         "sync_every": sim.sync_every,
+        "list_lanes": sim.list_lanes,  # rows per slice of the pair list (1: CSR; WARPDEM_LIST_LANES)
         "setup_and_compile_s": setup_s,
         "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
     }
