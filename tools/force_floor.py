@@ -207,6 +207,128 @@ def kernels(dim: int) -> dict:
 
         return history
 
+    def make_full(own_law: bool, books: bool):
+        """The "full_ell" rungs: a full list (each pair in both rows) in ELL layout, each row's copy
+        of the pair's tangential spring, no atomics and no records: thread i evaluates every pair
+        of its row in the pair's canonical orientation (owner first: ``pj`` >= 0 for the pairs i
+        owns, -(j + 1) for those j owns), so both copies of the spring see the same operands and
+        stay equal, and takes its own side (the owner's force, or its negative and the partner's
+        torque). With ``own_law`` warpdem's law; with ``books`` also the dissipative forces fd, fdt
+        (own sums) and the owner's dissipated energies (float64), as the energy books need them."""
+
+        @wp.func
+        def response(xa: vec, va: vec, wa: spin, vda: vec, ra: float, ma: float, xb: vec, vb: vec, wb: spin,
+                     vdb: vec, rb: float, mb: float, h: vec, kn: float, kt: float, zn: float, zt: float, mu: float,
+                     dt: float):
+            d = xa - xb
+            rs = ra + rb
+            d2 = wp.dot(d, d)
+            if d2 >= rs * rs or d2 == 0.0:
+                return int(0), vec(), zero_spin(), zero_spin(), vec(), vec(), vec(), float(0.0), float(0.0)
+            dist = wp.sqrt(d2)
+            nrm = d / dist
+            delta = rs - dist
+            m_eff = 1.0 / (ma + mb)
+            ca = -(ra - 0.5 * delta) * nrm
+            cb = (rb - 0.5 * delta) * nrm
+            vrel = va - vb + cross_w(wa, ca) - cross_w(wb, cb)
+            fn = float(0.0)
+            ft = vec()
+            hn = h
+            fnd = float(0.0)
+            ed = float(0.0)
+            ef = float(0.0)
+            if wp.static(own_law):
+                fn, ft, hn, fnd, ed64, ef64, e_el = laws.linear_response(
+                    delta, nrm, vrel, vda - vdb, h, kn, kt, zn, zt, mu, m_eff, ra * rb / rs, dt)
+                ed = float(ed64)
+                ef = float(ef64)
+            else:
+                vn = wp.dot(vrel, nrm)
+                vt = vrel - vn * nrm
+                fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
+                hn = h - wp.dot(h, nrm) * nrm + vt * dt
+                ft = -kt * hn - zt * wp.sqrt(m_eff) * vt
+                cap = mu * fn
+                ftl = wp.length(ft)
+                if ftl > cap:
+                    ft = ft * (cap / ftl)
+                    hn = -ft / kt
+            return int(1), fn * nrm + ft, moment(ca, ft), moment(cb, -ft), hn, fnd * nrm, ft, ed, ef
+
+        def full(n: int, cnt: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
+                 v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec),
+                 rad: wp.array(dtype=wp.float32), inv_m: wp.array(dtype=wp.float32), hist: wp.array(dtype=vec),
+                 kn: float, kt: float, zn: float, zt: float, mu: float, dt: float, f: wp.array(dtype=vec),
+                 tq: wp.array(dtype=spin), fd: wp.array(dtype=vec), fdt: wp.array(dtype=vec),
+                 e_d: wp.array(dtype=wp.float64), e_f: wp.array(dtype=wp.float64)):
+            i = wp.tid()
+            if i >= n:
+                return
+            xi = x[i]
+            vi = v[i]
+            wi = w[i]
+            vdi = vd[i]
+            ri = rad[i]
+            mi = inv_m[i]
+            fi = vec()
+            ti = zero_spin()
+            fdi = vec()
+            fti = vec()
+            edi = wp.float64(0.0)
+            efi = wp.float64(0.0)
+            for k in range(cnt[i]):
+                c = k * n + i
+                code = pj[c]
+                j = code
+                if code < 0:
+                    j = -code - 1
+                xa = xi
+                va = vi
+                wa = wi
+                vda = vdi
+                ra = ri
+                ma = mi
+                xb = x[j]
+                vb = v[j]
+                wb = w[j]
+                vdb = vd[j]
+                rb = rad[j]
+                mb = inv_m[j]
+                if code < 0:  # j owns the pair: its orientation
+                    xa, xb = xb, xa
+                    va, vb = vb, va
+                    wa, wb = wb, wa
+                    vda, vdb = vdb, vda
+                    ra, rb = rb, ra
+                    ma, mb = mb, ma
+                touch, fc, t_a, t_b, h, fdn, ftc, ed, ef = response(
+                    xa, va, wa, vda, ra, ma, xb, vb, wb, vdb, rb, mb, hist[c], kn, kt, zn, zt, mu, dt)
+                hist[c] = h
+                if code >= 0:
+                    fi += fc
+                    ti += t_a
+                    if wp.static(books):
+                        fdi += fdn
+                        fti += ftc
+                        edi += wp.float64(ed)
+                        efi += wp.float64(ef)
+                else:
+                    fi -= fc
+                    ti += t_b
+                    if wp.static(books):
+                        fdi -= fdn
+                        fti -= ftc
+            f[i] = fi
+            tq[i] = ti
+            if wp.static(books):
+                fd[i] = fdi
+                fdt[i] = fti
+                e_d[i] = e_d[i] + edi
+                e_f[i] = e_f[i] + efi
+
+        return full
+
     def gather_ell(n: int, rstart: wp.array(dtype=wp.int32), rslot: wp.array(dtype=wp.int32),
                    rec_f: wp.array(dtype=vec), rec_t: wp.array(dtype=spin), f: wp.array(dtype=vec),
                    tq: wp.array(dtype=spin)):
@@ -225,7 +347,8 @@ def kernels(dim: int) -> dict:
     fns = {
         "read": make_read(vec), "read4": make_read(wp.vec4), "normal": normal, "history": make_history(False, False),
         "law": make_history(False, False, True), "history_ell": make_history(True, False),
-        "records_ell": make_history(True, True), "gather_ell": gather_ell,
+        "records_ell": make_history(True, True), "gather_ell": gather_ell, "full_ell": make_full(False, False),
+        "full_ell_law": make_full(True, False), "full_ell_books": make_full(True, True),
     }
     k = {name: wp.kernel(fn, module="unique") for name, fn in fns.items()}
     _KERNELS[dim] = k
@@ -255,14 +378,16 @@ VARIANTS = (
     (" books per contact", {"books": "contact"}),
     (" gather pass", {"force_pass": "gather"}),
     (" records pass", {"force_pass": "records"}),
+    (" sliced list 32", {"list_lanes": 32}),
+    (" sliced list 32, records pass", {"list_lanes": 32, "force_pass": "records"}),
 )
 
 
 def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: bool = True, books: str | None = None,
-                force_pass: str | None = None, **contact):
+                force_pass: str | None = None, list_lanes: int = 1, **contact):
     """The bench's packing and scene (``warpdem.bench.build``) with the contact law's keywords
     changed, or without periodic sides (the domain then 1 cm wider on each side), or another
-    books mode / force pass (``Simulation(books=, force_pass=)``)."""
+    books mode / force pass / pair-list layout (``Simulation(books=, force_pass=, list_lanes=)``)."""
     import numpy as np
 
     from warpdem import bench
@@ -279,7 +404,8 @@ def variant_sim(dim: int, n: int, device: str, track_energy: bool, periodic: boo
     scene = Scene(dim=dim, radius=np.full(len(pos), r), density=2580.0, contact=LinearContact(**law),
                   domain=Domain(lo=lo - pad, hi=hi + pad, periodic=per), walls=(floor,))
     vel = np.random.default_rng(1).normal(0, 1e-3, pos.shape)
-    sim = Simulation(scene, pos, vel, device=device, track_energy=track_energy, books=books, force_pass=force_pass)
+    sim = Simulation(scene, pos, vel, device=device, track_energy=track_energy, books=books, force_pass=force_pass,
+                     list_lanes=list_lanes)
     sim.advance(2)
     return sim
 
@@ -368,6 +494,42 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
                                               device=device)),
             b_hist + 4 + per_pair * (4 + 2 * (s + sp)),
             "ELL, partner force and torque stored per slot, summed over reverse rows (no atomics)")
+
+    # the full list (each pair in both rows, ownership in the index's sign) in ELL layout
+    full_names = {"full_ell", "full_ell_law", "full_ell_books"}
+    if not only or full_names & set(only):
+        starts = sim.pair_start.numpy()[: n + 1].astype(np.int64)
+        cnt = np.diff(starts)
+        o = np.repeat(np.arange(n), cnt)
+        p = sim.pj.numpy()[: starts[-1]].astype(np.int64)
+        row = np.r_[o, p]  # each pair in its owner's row (code j) and in its partner's (code -(o + 1))
+        code = np.r_[p, -(o + 1)]
+        order = np.lexsort((np.r_[np.arange(len(o)), np.arange(len(o))], row))  # owners' slots first
+        row, code = row[order], code[order]
+        fcnt = np.bincount(row, minlength=n)
+        fwidth = int(fcnt.max()) if n else 0
+        fstart = np.r_[0, np.cumsum(fcnt)[:-1]]
+        k_of = np.arange(len(row)) - fstart[row]
+        pj_f = np.zeros(max(fwidth * n, 1), dtype=np.int32)
+        pj_f[k_of * n + row] = code
+        fcnt_d = wp.array(fcnt.astype(np.int32), device=device)
+        pj_fd = wp.array(pj_f, device=device)
+        fd_b = wp.zeros(n, dtype=sim.k.vec, device=device)
+        fdt_b = wp.zeros(n, dtype=sim.k.vec, device=device)
+        e_d = wp.zeros(n, dtype=wp.float64, device=device)
+        e_f = wp.zeros(n, dtype=wp.float64, device=device)
+        # per particle: its own row (twice the half row's indices), x_i, v_i, w_i, vd_i, the springs of
+        # both copies read and written, f and tq stored (+ fd, fdt, two energies with the books)
+        b_full = base + 4 * per_pair + s + sp + 2 * s * 2 * per_pair + 2 * (s + sp)
+        for name, note in (("full_ell", "the history rung over a full ELL list (both rows, no atomics, no records)"),
+                           ("full_ell_law", "full ELL list, warpdem's law"),
+                           ("full_ell_books", "full ELL list, warpdem's law, dissipative forces and energies")):
+            hist_f = wp.zeros(max(fwidth * n, 1), dtype=sim.k.vec, device=device)
+            full_in = [n, fcnt_d, pj_fd, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist_f, *law_args,
+                       fd_b, fdt_b, e_d, e_f]
+            add(name, lambda name=name, full_in=full_in: wp.launch(k[name], dim=n, inputs=full_in, device=device),
+                b_full + (4 * s + 16 if "books" in name else 0),
+                f"{note} (width {fwidth})")
 
     add("law", lambda: (f.zero_(), tq.zero_(), wp.launch(
         k["law"], dim=n, inputs=[n, sim.pair_start, sim.pj, sim.x, sim.v, sim.w, sim.vd, sim.rad, sim.inv_m, hist,

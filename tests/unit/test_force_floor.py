@@ -22,17 +22,20 @@ def _floor():
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_ladder_rungs_compute_the_same_forces(device, dim):
-    """history (CSR list, partner atomics), history_ell (ELL copy of the list, atomics) and
-    records_ell (ELL, partner terms stored per slot and summed over reverse rows) each run the
+    """history (CSR list, partner atomics), history_ell (ELL copy of the list, atomics),
+    records_ell (ELL, partner terms stored per slot and summed over reverse rows) and full_ell
+    (a full ELL list: each pair evaluated in both rows, no partner writes) each run the
     same calls from the same state: forces and torques agree, to the bit between the CSR and ELL
     rungs on the CPU (same terms in the same order), and to float32 summation rounding (a few
-    ulps of the largest contact force, 1e-5 relative here) for the records rung and on CUDA."""
+    ulps of the largest contact force, 1e-5 relative here) for the records and full rungs and on
+    CUDA."""
     ff = _floor()
     got: dict = {}
-    ff.ladder(dim, 2000, device, 1, False, 1.0, False, ("history", "history_ell", "records_ell"), capture=got)
+    ff.ladder(dim, 2000, device, 1, False, 1.0, False, ("history", "history_ell", "records_ell", "full_ell"),
+              capture=got)
     f0, t0 = got["history"]
     assert np.abs(f0).max() > 0 and np.abs(t0).max() > 0, "contacts carry forces and torques"
-    for name in ("history_ell", "records_ell"):
+    for name in ("history_ell", "records_ell", "full_ell"):
         f, t = got[name]
         if name == "history_ell" and device == "cpu":
             np.testing.assert_array_equal(f, f0)

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Session 8 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md).
+#   PART=a: the sliced-ELL pair list (change 18, list_lanes 32) against CSR on the H100: the force-pass
+#           ladder's warpdem rows (scatter and records, books on and off), the bench 2D/3D at 1e6 with
+#           WARPDEM_LIST_LANES 1 and 32 interleaved (scatter and records), the force-pass tests on CUDA
+#           (sliced lists against CSR), the per-kernel profile of the 3D bench step with 32 lanes  (~7 min)
+#   PART=b: the full-list rungs of the ladder (tools/force_floor.py full_ell*: each pair in both rows, no
+#           partner writes) against history / ELL / warpdem over CSR and sliced lists, 1e6; the bench at 1e5
+#           (lanes 1 and 32) and at 1e7 (2D) / 4e6 (3D) with 32 lanes                                 (~4 min)
+# Everything goes into one tarball under $OUT (a call brings back only a few files).
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+W=/tmp/s8_${PART:-a}; mkdir -p "$W"
+B="python3 -m warpdem bench --device cuda:0"
+pack() { tar czf "$OUT/s8_${PART:-a}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
+log() { grep -v "^Module" | tee -a "$W/log.txt"; }
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+case "${PART:-a}" in
+a)
+  echo "force floor: warpdem's pass over CSR and over the sliced list, 1e6" | tee -a "$W/log.txt"
+  timeout 200 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
+    --only read "records pass" "sliced list 32" "sliced list 32, records pass" --json "$W/floor_a.json" 2>&1 | log
+  pack
+  for L in 1 32 1 32; do
+    echo "bench WARPDEM_LIST_LANES=$L" | tee -a "$W/log.txt"
+    WARPDEM_LIST_LANES=$L timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter records \
+      --json "$W/bench_lanes_${L}_$RANDOM.json" 2>&1 | log | tail -5; pack
+  done
+  echo "tests: force passes on CUDA (sliced lists against CSR)" | tee -a "$W/log.txt"
+  timeout 120 python3 -m pytest -q -x tests/verification/test_force_pass.py 2>&1 | tail -3 | tee -a "$W/log.txt"
+  pack
+  for FP in scatter records; do
+    echo "profile 3D 1e6, lanes 32, $FP" | tee -a "$W/log.txt"
+    WARPDEM_LIST_LANES=32 timeout 60 python3 tools/profile_step.py --dim 3 --n 1000000 --force-pass $FP \
+      --json "$W/prof3d_L32_$FP.json" 2>&1 | log | head -25; pack
+  done ;;
+b)
+  echo "force floor: full-list rungs, 1e6" | tee -a "$W/log.txt"
+  timeout 240 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
+    --only read history history_ell full_ell full_ell_law full_ell_books "sliced list 32" --json "$W/floor_b.json" \
+    2>&1 | log; pack
+  for L in 1 32; do
+    echo "bench 1e5, WARPDEM_LIST_LANES=$L" | tee -a "$W/log.txt"
+    WARPDEM_LIST_LANES=$L timeout 60 $B --dim 2 3 --n 100000 --steps 400 --repeat 2 \
+      --json "$W/bench_1e5_L$L.json" 2>&1 | log | tail -3; pack
+  done
+  echo "bench 2D 1e7, 3D 4e6, 32 lanes" | tee -a "$W/log.txt"
+  WARPDEM_LIST_LANES=32 timeout 70 $B --dim 2 --n 10000000 --steps 200 --json "$W/bench_2d1e7_L32.json" 2>&1 \
+    | log | tail -2; pack
+  WARPDEM_LIST_LANES=32 timeout 70 $B --dim 3 --n 4000000 --steps 200 --json "$W/bench_3d4e6_L32.json" 2>&1 \
+    | log | tail -2; pack ;;
+esac
