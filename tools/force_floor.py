@@ -380,6 +380,8 @@ VARIANTS = (
     (" records pass", {"force_pass": "records"}),
     (" sliced list 32", {"list_lanes": 32}),
     (" sliced list 32, records pass", {"list_lanes": 32, "force_pass": "records"}),
+    (" full pass", {"force_pass": "full", "list_lanes": 1}),
+    (" full pass, sliced list 32", {"force_pass": "full", "list_lanes": 32}),
 )
 
 

@@ -4,9 +4,10 @@
 #           ladder's warpdem rows (scatter and records, books on and off), the bench 2D/3D at 1e6 with
 #           WARPDEM_LIST_LANES 1 and 32 interleaved (scatter and records), the force-pass tests on CUDA
 #           (sliced lists against CSR), the per-kernel profile of the 3D bench step with 32 lanes  (~7 min)
-#   PART=b: the full-list rungs of the ladder (tools/force_floor.py full_ell*: each pair in both rows, no
-#           partner writes) against history / ELL / warpdem over CSR and sliced lists, 1e6; the bench at 1e5
-#           (lanes 1 and 32) and at 1e7 (2D) / 4e6 (3D) with 32 lanes                                 (~4 min)
+#   PART=b: the full pair list (change 19): the ladder's full-list rungs (tools/force_floor.py full_ell*) and
+#           warpdem's full pass against scatter over CSR and sliced lists, 1e6; the bench scatter against full at
+#           1e6, 1e7 (2D), 4e6 (3D) and 1e5; the CUDA tests of the force passes and of the files with 3D
+#           scenes (3D now defaults to 32 lanes on CUDA)                                               (~10 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -36,18 +37,25 @@ a)
       --json "$W/prof3d_L32_$FP.json" 2>&1 | log | head -25; pack
   done ;;
 b)
-  echo "force floor: full-list rungs, 1e6" | tee -a "$W/log.txt"
-  timeout 240 python3 tools/force_floor.py --device cuda:0 --dim 2 3 --n 1000000 --reps 20 \
-    --only read history history_ell full_ell full_ell_law full_ell_books "sliced list 32" --json "$W/floor_b.json" \
-    2>&1 | log; pack
-  for L in 1 32; do
-    echo "bench 1e5, WARPDEM_LIST_LANES=$L" | tee -a "$W/log.txt"
-    WARPDEM_LIST_LANES=$L timeout 60 $B --dim 2 3 --n 100000 --steps 400 --repeat 2 \
-      --json "$W/bench_1e5_L$L.json" 2>&1 | log | tail -3; pack
-  done
-  echo "bench 2D 1e7, 3D 4e6, 32 lanes" | tee -a "$W/log.txt"
-  WARPDEM_LIST_LANES=32 timeout 70 $B --dim 2 --n 10000000 --steps 200 --json "$W/bench_2d1e7_L32.json" 2>&1 \
-    | log | tail -2; pack
-  WARPDEM_LIST_LANES=32 timeout 70 $B --dim 3 --n 4000000 --steps 200 --json "$W/bench_3d4e6_L32.json" 2>&1 \
-    | log | tail -2; pack ;;
+  echo "force floor: full-list rungs and warpdem's full pass, 1e6" | tee -a "$W/log.txt"
+  timeout 240 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
+    --only read history history_ell full_ell full_ell_law full_ell_books "sliced list 32" "full pass" \
+    "full pass, sliced list 32" --json "$W/floor_b.json" 2>&1 | log; pack
+  echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1), best of 2" | tee -a "$W/log.txt"
+  timeout 120 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --repeat 2 \
+    --json "$W/bench_full_1e6.json" 2>&1 | log | tail -5; pack
+  echo "bench 2D 1e7, 3D 4e6, 1e5: scatter and full" | tee -a "$W/log.txt"
+  timeout 100 $B --dim 2 --n 10000000 --steps 200 --force-pass scatter full --json "$W/bench_2d1e7.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 100 $B --dim 3 --n 4000000 --steps 200 --force-pass scatter full --json "$W/bench_3d4e6.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 80 $B --dim 2 3 --n 100000 --steps 400 --force-pass scatter full --repeat 2 --json "$W/bench_1e5.json" \
+    2>&1 | log | tail -5; pack
+  echo "tests on CUDA: force passes (full and sliced against scatter), then the files with 3D scenes" | tee -a "$W/log.txt"
+  timeout 150 python3 -m pytest -q -p no:cacheprovider -x tests/verification/test_force_pass.py 2>&1 | tail -4 \
+    | tee -a "$W/log.txt"; pack
+  timeout 150 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda \
+    tests/verification/test_restart.py tests/verification/test_gas_periodic.py tests/verification/test_hertz_impact.py \
+    tests/verification/test_cuda_determinism.py tests/verification/test_feature_energy_books.py 2>&1 | tail -6 \
+    | tee -a "$W/log.txt"; pack ;;
 esac

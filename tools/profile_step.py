@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32")
     p.add_argument(
-        "--force-pass", choices=("scatter", "gather", "pairs", "records"), default=None,
+        "--force-pass", choices=("scatter", "gather", "pairs", "records", "full"), default=None,
         help="default: the Simulation's",
     )
     p.add_argument("--json")

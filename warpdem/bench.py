@@ -126,7 +126,9 @@ def min_bytes_per_particle_step(
     (152 B per disc, 328 B per sphere). The records pass (``"records"``) writes the partner's
     force and torque per slot and reads them back over the reverse rows: offset 4 and per contact
     the slot index 4 and 2 (d + q) s (228 B per disc, 620 B per sphere; the books' records come on
-    top, as the books do everywhere here)."""
+    top, as the books do everywhere here). The full list (``"full"``) holds each pair twice, index and
+    springs' copy in both rows, and the owned count per row: 4 + per contact 2 (4 + 2 d s) (204 B per
+    disc, 476 B per sphere)."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
@@ -139,6 +141,9 @@ def min_bytes_per_particle_step(
     elif force_pass == "records":  # the reverse row's offset, per contact its slot and the records (f, tq) w + r
         per_particle += 4
         per_contact += 4 + 2 * (dim + q) * s
+    elif force_pass == "full":  # each pair in both rows: its index and its springs' copy read + written twice
+        per_particle += 4
+        per_contact *= 2
     return per_particle + contacts_per_particle * per_contact
 
 
@@ -269,7 +274,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-pass",
         nargs="+",
-        choices=("scatter", "gather", "pairs", "records"),
+        choices=("scatter", "gather", "pairs", "records", "full"),
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )

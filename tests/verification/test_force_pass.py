@@ -76,7 +76,7 @@ def _sim(make, force_pass, device, **kw):
                       force_pass=force_pass, **kw)
 
 
-@pytest.mark.parametrize("other", ["gather", "pairs", "records"])
+@pytest.mark.parametrize("other", ["gather", "pairs", "records", "full"])
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_gather_is_scatter_reordered(device, name, other):
     """The gather pass, the pair-parallel pass (one thread per pair, float atomics to both
@@ -181,12 +181,12 @@ def test_records_pass_is_bit_identical_to_scatter_on_cpu(name):
         assert da[key] == db[key], key
 
 
-@pytest.mark.parametrize("force_pass", ["scatter", "records"])
+@pytest.mark.parametrize("force_pass", ["scatter", "records", "full"])
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_sliced_ell_list_is_the_csr_list_relaid(device, name, force_pass):
     """The pair list as sliced ELL (``list_lanes=32``: slot k of row i at start[i] + 32 k, so a
     warp's k-th slots are contiguous) holds the same pairs in the same row order as CSR. The
-    scatter pass sums in the same order, so on the CPU its run is bit-identical (positions,
+    scatter and full passes sum in the same order, so on the CPU their runs are bit-identical (positions,
     velocities, books, contacts, the rebuilds with their history carry-over, gate and removals);
     the records pass sums each particle's reverse row in slot order, which the slices reorder
     (slice, k, lane instead of row, k), and on CUDA the scatter's atomic order varies: both
@@ -198,7 +198,7 @@ def test_sliced_ell_list_is_the_csr_list_relaid(device, name, force_pass):
     b.advance(steps, store=True)
     assert b.features.list_lanes == 32 and b.pj.shape[0] >= b.n_pairs
     assert a.rebuild_count == b.rebuild_count > 2 and a.n_pairs == b.n_pairs
-    if device == "cpu" and force_pass == "scatter":
+    if device == "cpu" and force_pass in ("scatter", "full"):
         np.testing.assert_array_equal(a.positions(), b.positions())
         np.testing.assert_array_equal(a.velocities(), b.velocities())
         da, db = a.diagnostics(), b.diagnostics()
@@ -217,3 +217,96 @@ def test_sliced_ell_refusals():
                      ({"list_lanes": 32, "cpu_threads": 2}, "cpu_threads")):
         with pytest.raises(Exception, match=what):
             Simulation(sc, x, v, **kw)
+
+
+def _copies_equal(sim) -> int:
+    """Every pair of a full list sits in both rows with its own copy of the springs: the copy in
+    the partner's row must equal the owner's bit for bit (both rows evaluate the pair from the
+    owner's side on the same operands). Returns the number of pairs checked."""
+    n, lanes = sim.n, sim.list_lanes
+    start = sim.pair_start.numpy()[: n + 1].astype(np.int64)
+    cnt = np.diff(start) if lanes == 1 else sim.pair_cnt.numpy()[:n].astype(np.int64)
+    own = sim.pair_ocnt.numpy()[:n].astype(np.int64)
+    pj, hist = sim.pj.numpy(), sim.hist.numpy()
+    rh = sim.rhist.numpy() if sim.features.epsd else None
+    owned, copies = {}, {}
+    for i in range(n):
+        for k in range(cnt[i]):
+            c = start[i] + lanes * k
+            j = int(pj[c])
+            if k < own[i]:
+                owned[(i, j)] = c
+            else:
+                copies[(j, i)] = c
+    assert owned.keys() == copies.keys(), "each owned pair has exactly one copy in its partner's row"
+    for key, c in owned.items():
+        q = copies[key]
+        assert hist[c].tobytes() == hist[q].tobytes(), key
+        if rh is not None:
+            assert rh[c].tobytes() == rh[q].tobytes(), key
+    return len(owned)
+
+
+def _equal_radii_pile():
+    """The dashpot pile with one radius: ownership between equal radii follows the row order,
+    which the cell sort changes at every rebuild (the springs' orientation flips with it)."""
+    sc, x, v, g = _linear_dashpot3()
+    return replace(sc, radius=np.full(sc.count, 1.0e-3)), x, v, g
+
+
+@pytest.mark.parametrize("lanes", [1, 32])
+@pytest.mark.parametrize("name", ["hertz_epsd_local_vibrating", "equal_radii"])
+def test_full_list_keeps_both_copies_equal_and_is_scatter(device, name, lanes):
+    """The full list through rebuilds (history carried over into both rows, negated where
+    equal radii changed owner): both copies of every pair's tangential and rolling springs stay
+    equal, and the run is the scatter run up to summation order."""
+    make = _equal_radii_pile if name == "equal_radii" else SCENES[name]
+    a = _sim(make, "scatter", device)
+    b = _sim(make, "full", device, list_lanes=lanes)
+    a.advance(400, store=True)
+    b.advance(400, store=True)
+    assert b.features.full_list and b.rebuild_count > 2
+    assert _copies_equal(b) == b.n_pairs > 0
+    assert a.n_pairs == b.n_pairs and a.rebuild_count == b.rebuild_count
+    assert np.abs(b.hist.numpy()).max() > 0, "the springs carry load"
+    assert_same_run_up_to_rounding(a, b)
+    ca, cb = a.contacts(), b.contacts()
+    assert len(ca["i"]) == len(cb["i"]) > 0
+
+
+def _flipping_pair(device, force_pass):
+    """Two equal discs in a sliding contact, rising through a row boundary of the neighbour grid
+    so that the cell sort puts them in the other order while they touch: the pair's owner (equal
+    radii: the later row) changes at a rebuild and its springs must change orientation with it."""
+    r = 1.0e-3
+    law = LinearContact(kn=1e3, kt=1e3, damping_ratio=0.05, friction=0.5)
+    sc = Scene(dim=2, radius=np.full(2, r), density=2500.0, contact=law, domain=domain([0, 0], [0.05, 0.05]),
+               gravity=np.zeros(2))
+    probe = Simulation(sc, np.array([[0.01, 0.01], [0.02, 0.01]]), device=device, precision="float64")
+    cell = 1.0 / np.asarray(probe._inv_cell, float)
+    xb, yb = 5 * cell[0], 5 * cell[1]  # a column and a row boundary of the grid
+    nrm = np.array([0.985, -0.14]) / np.hypot(0.985, -0.14)  # B (left, higher) -> A (right, lower)
+    tan = np.array([-nrm[1], nrm[0]])
+    mid = np.array([xb, yb - 0.3 * r])  # A below the row boundary, B above it
+    x = np.array([mid + 0.995 * r * nrm, mid - 0.995 * r * nrm])
+    v = np.array([0.05 * tan, -0.05 * tan]) + np.array([0.0, 0.3])  # slip along the tangent, both rising
+    v[0] -= 0.004 * nrm  # closing slowly: the contact lasts
+    v[1] += 0.004 * nrm
+    return Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.01, force_pass=force_pass)
+
+
+def test_full_list_flips_the_springs_with_the_owner(device):
+    """The one case the carry-over must negate: equal radii whose row order changes while they
+    touch (the full list looks each copy up in its own old row and negates it when the pair's
+    owner changed). The run equals the scatter run, whose carry-over negates in the same case."""
+    a, b = _flipping_pair(device, "scatter"), _flipping_pair(device, "full")
+    first = int(a.pid.numpy()[0])
+    flipped = False
+    for _ in range(40):
+        a.advance(5, store=True)
+        b.advance(5, store=True)
+        owner_row = 0 if a.n_pairs == 0 else int(np.nonzero(np.diff(a.pair_start.numpy()[:3]))[0][0])
+        flipped |= a.n_pairs == 1 and int(a.pid.numpy()[owner_row]) != first and bool(np.abs(a.hist.numpy()).max() > 0)
+    assert flipped, "the test never reached the case it tests (a change of owner with a loaded spring)"
+    assert_same_run_up_to_rounding(a, b)
+    np.testing.assert_allclose(b.spins(), a.spins(), rtol=1e-9, atol=1e-12)

@@ -87,6 +87,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
     gauge = feat.gauge
     cbooks = feat.contact_books  # the partner's half of the books from per-contact records (no book atomics)
     lanes = feat.list_lanes  # pair list: 1 = CSR; L > 1 = sliced ELL (slot k of row i at start[i] + L k)
+    full = feat.full_list  # full pair list: each pair in both rows (owner's slots first, ocnt[i] of them)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -686,12 +687,21 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         # sliced ELL (lanes > 1): the row counts of the new list (written in fill mode) and of the old one
         pcnt: wp.array(dtype=wp.int32),
         old_pcnt: wp.array(dtype=wp.int32),
+        # full list (``full``): the owned slots per row of the new list (written in count mode) and of the
+        # old one, and the owned-pair total (added in count mode)
+        ocnt: wp.array(dtype=wp.int32),
+        old_ocnt: wp.array(dtype=wp.int32),
+        own_total: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
         before the rebuild is looked up in the old list (either owner) and carried over.
         Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
-        writes only its own count and slots."""
+        writes only its own count and slots.
+        Full list (``full``): every partner within reach, the ones i owns in slots 0 .. ocnt[i]-1
+        of its row and the others after them; each slot carries its own copy of the pair's springs
+        in the owner's orientation, looked up in i's old row (negated when the ownership of the
+        pair changed: equal radii reordered)."""
         i = wp.tid() + i0
         if i >= n or i >= n_live[0]:
             return
@@ -712,6 +722,12 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         base = int(0)
         if fill != 0:
             base = start[i]
+        n_own = int(0)  # full list: owned pairs seen so far; the partners' copies start at ocnt[i]
+        n_oth = int(0)
+        o_end = int(0)
+        if wp.static(full):
+            if fill != 0:
+                o_end = ocnt[i]
         oi = int(0)
         if wp.static(friction):
             if fill != 0:
@@ -737,14 +753,43 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         if j == i:
                             continue
                         rj = rad[j]
-                        if rj > ri or (rj == ri and j < i):
-                            continue
+                        owned = not (rj > ri or (rj == ri and j < i))
+                        if wp.static(not full):
+                            if not owned:
+                                continue
                         d = min_image(xi - x[j], box)
                         cut = ri + rj + skin
                         if wp.dot(d, d) < cut * cut:
                             if fill != 0:
-                                slot = base + wp.static(lanes) * cnt
-                                if slot < pj.shape[0]:
+                                kslot = cnt
+                                if wp.static(full):
+                                    if owned:
+                                        kslot = n_own
+                                    else:
+                                        kslot = o_end + n_oth
+                                slot = base + wp.static(lanes) * kslot
+                                if slot < pj.shape[0] and wp.static(full):
+                                    if wp.static(friction):
+                                        h = vec()
+                                        if wp.static(epsd):
+                                            rh = zero_spin()
+                                        oj = perm[j]
+                                        if oi < n_old and oj < n_old:
+                                            for kq in range(row_len(old_start, old_pcnt, oi)):
+                                                q = old_start[oi] + wp.static(lanes) * kq
+                                                if old_j[q] == oj:
+                                                    # the copy in i's old row, in the old owner's orientation
+                                                    sgn = scalar(1.0)
+                                                    if (kq < old_ocnt[oi]) != owned:
+                                                        sgn = scalar(-1.0)
+                                                    h = sgn * old_hist[q]
+                                                    if wp.static(epsd):
+                                                        rh = sgn * old_rhist[q]
+                                        hist[slot] = h
+                                        if wp.static(epsd):
+                                            rhist[slot] = rh
+                                    pj[slot] = j
+                                elif slot < pj.shape[0]:
                                     pj[slot] = j
                                     if wp.static(friction):
                                         h = vec()
@@ -773,8 +818,16 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                         if wp.static(epsd):
                                             rhist[slot] = rh
                             cnt += 1
+                            if wp.static(full):
+                                if owned:
+                                    n_own += 1
+                                else:
+                                    n_oth += 1
         if fill == 0:
             counts[i] = cnt
+            if wp.static(full):
+                ocnt[i] = n_own
+                wp.atomic_add(own_total, 0, n_own)
         elif wp.static(lanes > 1):
             pcnt[i] = cnt
 
@@ -1267,7 +1320,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     wp.atomic_add(e_fric, o, ef_c)
 
     # ------------------------------------------------------------------ forces
-    def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False):
+    def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
+                    full: bool = False):
         def forces(
             n: int,
             i0: int,
@@ -1380,6 +1434,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             rec_fdt: wp.array(dtype=vec),
             # sliced ELL pair list (lanes > 1): the row counts
             pcnt: wp.array(dtype=wp.int32),
+            # full pair list (``full``): the owned slots per row (the first ones)
+            ocnt: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1429,16 +1485,32 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             el_i = wp.float64(0.0)  # store: this particle's share of the elastic energy, overlap, contacts
             ov_i = wp.float64(0.0)
             nc_i = wp.float64(0.0)
-            if wp.static(gather):
-                # every pair of i, owned (its half row) or not (its reverse row), through one call
-                # of pair_eval from the owner's side: the two sides are exact negatives
-                n_own = start[i + 1] - start[i]
-                r0 = rev_start[i]
-                for k in range(n_own + rev_start[i + 1] - r0):
+            if wp.static(gather or full):
+                # every pair of i, owned (its half row) or not (gather: its reverse row; full: the
+                # copies after its owned slots), through one call of pair_eval from the owner's
+                # side: the two sides are exact negatives. The full list's copies of a pair's springs
+                # see the same operands in both rows, so they stay equal; each row writes its own.
+                n_own = int(0)
+                r0 = int(0)
+                n_all = int(0)
+                if wp.static(full):
+                    n_own = ocnt[i]
+                    n_all = row_len(start, pcnt, i)
+                else:
+                    n_own = start[i + 1] - start[i]
+                    r0 = rev_start[i]
+                    n_all = n_own + rev_start[i + 1] - r0
+                for k in range(n_all):
                     c = int(0)
                     o = i
                     p = i
-                    if k < n_own:
+                    if wp.static(full):
+                        c = start[i] + wp.static(lanes) * k
+                        if k < n_own:
+                            p = pj[c]
+                        else:
+                            o = pj[c]
+                    elif k < n_own:
                         c = start[i] + k
                         p = pj[c]
                     else:
@@ -1482,6 +1554,10 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                         fi -= force
                         if wp.static(friction):
                             ti += t_p
+                            if wp.static(full):
+                                hist_out[c] = h
+                        if wp.static(full and epsd):
+                            rhist_out[c] = rh
                         if wp.static(energy):
                             fdi -= fdn
                             if wp.static(friction):
@@ -1865,7 +1941,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdt[i] + fdti
-            elif wp.static(gather or records):  # only this thread writes row i (records: gather_records adds
+            elif wp.static(gather or records or full):  # only this thread writes row i (records: gather_records adds
                 # the partners' terms after this launch): plain stores
                 f[i] = fi
                 if wp.static(friction):
@@ -2031,6 +2107,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         forces_store=_kernel(make_forces(True), "forces_store"),
         forces_gather=_kernel(make_forces(False, True), "forces_gather"),
         forces_store_gather=_kernel(make_forces(True, True), "forces_store_gather"),
+        forces_full=_kernel(make_forces(False, full=True), "forces_full"),
+        forces_store_full=_kernel(make_forces(True, full=True), "forces_store_full"),
         forces_records=_kernel(make_forces(False, records=True), "forces_records"),
         forces_store_records=_kernel(make_forces(True, records=True), "forces_store_records"),
         gather_records=_kernel(gather_records, "gather_records"),

@@ -524,6 +524,9 @@ class Features:
     # rows per slice of the pair list (1: CSR; L > 1: sliced ELL, slot k of row i at start[i] + L k, so a
     # warp's k-th slots are contiguous on the GPU)
     list_lanes: int = 1
+    # full pair list (force_pass "full"): each pair in both rows, the owner's slots first in a row and the
+    # partner's copy after them, each with its own copy of the pair's springs (no partner writes in the pass)
+    full_list: bool = False
 
     @property
     def walls(self) -> bool:
@@ -541,7 +544,7 @@ class Features:
     @staticmethod
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
-        list_lanes: int = 1,
+        list_lanes: int = 1, full_list: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -569,4 +572,5 @@ class Features:
             rotating_walls=any(w.rotation is not None for w in scene.walls),
             contact_books=bool(contact_books and track_energy),
             list_lanes=int(list_lanes),
+            full_list=bool(full_list),
         )

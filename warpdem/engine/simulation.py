@@ -93,7 +93,7 @@ def _cpu_cores() -> int:
 
 
 #: the force passes ``Simulation(force_pass=...)`` accepts (see its docstring)
-FORCE_PASSES = ("scatter", "gather", "pairs", "records")
+FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full")
 
 
 class SimulationError(RuntimeError):
@@ -194,6 +194,11 @@ class Simulation:
         over the reverse rows (built at each rebuild, in slot order): no float atomics in the pair
         terms, each pair evaluated once, and a fixed summation order (bit-reproducible on CUDA);
         for CUDA, where the 3D pass is bound by its float atomics (docs/performance.md, change 17).
+        ``"full"``: a full pair list (each pair in both particles' rows, the owner's slots first,
+        each row with its own copy of the pair's springs); every thread evaluates all its pairs
+        from the owner's side, as the gather pass does, and writes only its own row: no float
+        atomics, no records, no reverse rows; twice the pair arithmetic and list (docs/performance.md,
+        change 19). ``contacts()``, the stores and the pair count see the owned slots only.
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
@@ -208,6 +213,14 @@ class Simulation:
         ("contact" / "atomic": 0.95 on the 2-core CPU, 0.91 (2D) and 0.95 (3D) on an H200:
         docs/performance.md, change 6); kept for measurement on other hardware. The gather and
         pair passes need neither.
+    list_lanes: the pair list's layout: 1 = CSR (each row's slots contiguous); L > 1 = sliced
+        ELL, slices of L rows where slot k of row i sits at the slice's start + L k + its lane,
+        so the k-th slots of a CUDA warp's rows are contiguous and per-slot writes (the
+        tangential springs, the per-contact stores and records) coalesce; costs padding up to L
+        x the longest row per slice. Default (``None``; env ``WARPDEM_LIST_LANES`` overrides it):
+        32 for 3D scenes on CUDA with the scatter or records pass (H100, 1e6 spheres: force pass
+        1054 -> 910 µs, bench 1.10x), else 1 (2D on the H100: 0.98x; the CPU gains nothing from
+        coalescing). Needs cpu_threads = 1 and the scatter or records pass.
     """
 
     def __init__(
@@ -255,14 +268,16 @@ class Simulation:
             raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
         self.books = books
         if list_lanes is None:
-            list_lanes = int(os.environ.get("WARPDEM_LIST_LANES", "") or 1)
+            env = os.environ.get("WARPDEM_LIST_LANES", "")
+            sliced = d == 3 and wp.get_device(device).is_cuda and force_pass in ("scatter", "records", "full")
+            list_lanes = int(env) if env else (32 if sliced and cpu_threads == 1 else 1)
         if isinstance(list_lanes, bool) or not isinstance(list_lanes, (int, np.integer)) or list_lanes < 1:
             raise SceneError(
                 f"list_lanes must be an integer >= 1 (rows per slice of the pair list), got {list_lanes!r}"
             )
         if list_lanes > 1 and force_pass in ("gather", "pairs"):
-            raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) works with force_pass 'scatter' or "
-                             f"'records', not {force_pass!r}")
+            raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) works with force_pass 'scatter', "
+                             f"'records' or 'full', not {force_pass!r}")
         if list_lanes > 1 and cpu_threads != 1:
             raise SceneError(
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
@@ -275,6 +290,7 @@ class Simulation:
             track_energy=track_energy,
             contact_books=books == "contact" and force_pass == "scatter",
             list_lanes=self.list_lanes,
+            full_list=force_pass == "full",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -636,6 +652,11 @@ class Simulation:
         n_sl = cap // self.list_lanes + 2
         self._sell_w = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
         self._sell_start = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
+        # full list (force_pass "full"): the owned slots per row (the first ones) of the list and the old one
+        fl = self.features.full_list
+        self.pair_ocnt = wp.zeros(cap, dtype=wp.int32) if fl else self._empty(wp.int32)
+        self.old_pair_ocnt = wp.zeros(cap, dtype=wp.int32) if fl else self._empty(wp.int32)
+        self._sell_total = wp.zeros(1, dtype=wp.int32) if fl and sl else self._empty(wp.int32)
         self.pj = wp.zeros(0, dtype=wp.int32)
         self.old_pj = wp.zeros(0, dtype=wp.int32)
         fr = self.features.friction
@@ -1061,7 +1082,7 @@ class Simulation:
             self._book_removed(n_alive, n)
         self.n = n_alive
         fill_pairs(st[3])  # (sliced ELL: st[3] counts slots, st[5] pairs)
-        self.n_pairs = st[5] if self.list_lanes > 1 else st[3]
+        self.n_pairs = st[5] if self.list_lanes > 1 or f.full_list else st[3]
         if fill_walls is not None:
             self.n_wall_contacts = fill_walls(st[4])
             if f.moving_walls:
@@ -1106,9 +1127,11 @@ class Simulation:
         the list's EPSD rolling-spring array (passed last with its old copy, carried over and
         grown like the history). The search kernels skip rows >= the live count ``_rb_alive``.
         ``lanes`` > 1 (the pair list only): sliced ELL, the slot total (padding included) goes to
-        ``_rb_status[slot]`` and the pair count to ``_rb_status[5]``."""
+        ``_rb_status[slot]`` and the pair count to ``_rb_status[5]``. A full list (force_pass "full")
+        counts its owned slots per row into ``pair_ocnt`` and their total into ``_rb_status[5]``."""
         pair_list = kernel == "pair_search"
-        for name in names + ((rolling,) if rolling else ()) + (("pair_cnt",) if pair_list else ()):
+        full = pair_list and self.features.full_list
+        for name in names + ((rolling,) if rolling else ()) + (("pair_cnt", "pair_ocnt") if pair_list else ()):
             cur, old = getattr(self, name), getattr(self, "old_" + name)
             setattr(self, name, old)
             setattr(self, "old_" + name, cur)
@@ -1122,7 +1145,7 @@ class Simulation:
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
             inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
             if pair_list:
-                inputs += [self.pair_cnt, self.old_pair_cnt]
+                inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -1137,11 +1160,14 @@ class Simulation:
 
         rows = args[0]
         self._counts.zero_()
+        if full:
+            self._rb_pairs.zero_()  # (the count pass adds the owned pairs)
         launch(0)
         if rows > 0 and lanes > 1:  # slices of L rows, each L x its longest row wide
             n_sl = (rows + lanes - 1) // lanes
-            self._rb_pairs.zero_()
-            self._launch("sell_widths", [rows, lanes, self._counts, self._sell_w, self._rb_pairs], dim=n_sl)
+            total = self._sell_total if full else self._rb_pairs  # (full: the slots, not the pairs)
+            total.zero_()
+            self._launch("sell_widths", [rows, lanes, self._counts, self._sell_w, total], dim=n_sl)
             self._sell_w[n_sl : n_sl + 1].zero_()
             wp.utils.array_scan(self._sell_w[: n_sl + 1], self._sell_start[: n_sl + 1], inclusive=False)
             self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
@@ -1286,8 +1312,11 @@ class Simulation:
             name = "forces"
         gather = self.force_pass == "gather"
         records = self.force_pass == "records"
+        full = self.force_pass == "full"
         if records:
             name += "_records"
+        if full:
+            name += "_full"
         key = name
         if gather:
             name += "_gather"
@@ -1386,8 +1415,8 @@ class Simulation:
                 self.rev_start,
                 self.rev_c,
                 self.rev_o,
-                self.hist_next,
-                self.rhist_next,
+                self.hist if full else self.hist_next,  # (full: each row writes its own springs in place)
+                self.rhist if full else self.rhist_next,
                 self.bk_f,
                 self.bk_t,
                 self.bk_q,
@@ -1397,6 +1426,7 @@ class Simulation:
                 self.rec_fd,
                 self.rec_fdt,
                 self.pair_cnt,
+                self.pair_ocnt,
             ],
             key=key if gather or records or self._capturing else None,
             **({"dim": rows} if not threaded else {}),
@@ -1936,12 +1966,13 @@ class Simulation:
 
     def _pair_slots(self) -> tuple[np.ndarray, np.ndarray]:
         """Every pair of the list as (owner row, slot), rows in order and each row's pairs in order
-        (CSR: the slots 0 .. n_pairs-1; sliced ELL: start[i] + L k for k < the row's count)."""
+        (CSR: the slots 0 .. n_pairs-1; sliced ELL: start[i] + L k for k < the row's count; a full
+        list: the owned slots, the first ``pair_ocnt[i]`` of each row)."""
         n = self.n
         start = self.pair_start.numpy()[: n + 1].astype(np.int64)
-        if self.list_lanes == 1:
+        if self.list_lanes == 1 and not self.features.full_list:
             return np.repeat(np.arange(n), np.diff(start)), np.arange(self.n_pairs)
-        cnt = self.pair_cnt.numpy()[:n].astype(np.int64)
+        cnt = (self.pair_ocnt if self.features.full_list else self.pair_cnt).numpy()[:n].astype(np.int64)
         row = np.repeat(np.arange(n), cnt)
         k = np.arange(row.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
         return row, start[row] + self.list_lanes * k
