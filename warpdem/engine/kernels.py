@@ -768,28 +768,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                     else:
                                         kslot = o_end + n_oth
                                 slot = base + wp.static(lanes) * kslot
-                                if slot < pj.shape[0] and wp.static(full):
-                                    if wp.static(friction):
-                                        h = vec()
-                                        if wp.static(epsd):
-                                            rh = zero_spin()
-                                        oj = perm[j]
-                                        if oi < n_old and oj < n_old:
-                                            for kq in range(row_len(old_start, old_pcnt, oi)):
-                                                q = old_start[oi] + wp.static(lanes) * kq
-                                                if old_j[q] == oj:
-                                                    # the copy in i's old row, in the old owner's orientation
-                                                    sgn = scalar(1.0)
-                                                    if (kq < old_ocnt[oi]) != owned:
-                                                        sgn = scalar(-1.0)
-                                                    h = sgn * old_hist[q]
-                                                    if wp.static(epsd):
-                                                        rh = sgn * old_rhist[q]
-                                        hist[slot] = h
-                                        if wp.static(epsd):
-                                            rhist[slot] = rh
-                                    pj[slot] = j
-                                elif slot < pj.shape[0]:
+                                if slot < pj.shape[0]:
                                     pj[slot] = j
                                     if wp.static(friction):
                                         h = vec()
@@ -803,17 +782,24 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
                                             for kq in range(row_len(old_start, old_pcnt, oi)):
                                                 q = old_start[oi] + wp.static(lanes) * kq
                                                 if old_j[q] == oj:
-                                                    h = old_hist[q]
+                                                    # half list: i owned it; full list: i's copy, in the
+                                                    # orientation of the old owner (negated if that changed)
+                                                    sgn = scalar(1.0)
+                                                    if wp.static(full):
+                                                        if (kq < old_ocnt[oi]) != owned:
+                                                            sgn = scalar(-1.0)
+                                                    h = sgn * old_hist[q]
                                                     if wp.static(epsd):
-                                                        rh = old_rhist[q]
+                                                        rh = sgn * old_rhist[q]
                                                     found = int(1)
-                                            if found == 0:
-                                                for kq in range(row_len(old_start, old_pcnt, oj)):
-                                                    q = old_start[oj] + wp.static(lanes) * kq
-                                                    if old_j[q] == oi:
-                                                        h = -old_hist[q]
-                                                        if wp.static(epsd):
-                                                            rh = -old_rhist[q]
+                                            if wp.static(not full):  # (a full list has the pair in both rows)
+                                                if found == 0:
+                                                    for kq in range(row_len(old_start, old_pcnt, oj)):
+                                                        q = old_start[oj] + wp.static(lanes) * kq
+                                                        if old_j[q] == oi:
+                                                            h = -old_hist[q]
+                                                            if wp.static(epsd):
+                                                                rh = -old_rhist[q]
                                         hist[slot] = h
                                         if wp.static(epsd):
                                             rhist[slot] = rh
