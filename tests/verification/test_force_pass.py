@@ -100,14 +100,16 @@ def test_gather_is_scatter_reordered(device, name, other):
     assert_same_run_up_to_rounding(a, b)
 
 
-def test_gather_restart_bit_identical(tmp_path):
-    """A gather run checkpointed mid-way and restored continues bit for bit (CPU)."""
-    run = _sim(_hertz_all, "gather", "cpu")
+@pytest.mark.parametrize("force_pass", ["gather", "full"])
+def test_gather_restart_bit_identical(tmp_path, force_pass):
+    """A gather or full-list run checkpointed mid-way and restored continues bit for bit (CPU;
+    the reverse rows, the histories' next buffer and the full list's owned counts are saved)."""
+    run = _sim(_hertz_all, force_pass, "cpu")
     run.advance(150, store=True)
     path = run.checkpoint(tmp_path / "g.npz")
     run.advance(150, store=True)
     back = Simulation.from_checkpoint(path)
-    assert back.force_pass == "gather"
+    assert back.force_pass == force_pass
     back.advance(150, store=True)
     for f in ("positions", "velocities", "spins"):
         assert getattr(run, f)().tobytes() == getattr(back, f)().tobytes(), f
