@@ -38,16 +38,16 @@ a)
   done ;;
 b)
   echo "force floor: full-list rungs and warpdem's full pass, 1e6" | tee -a "$W/log.txt"
-  timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
+  timeout 190 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
     --only read full_ell_books "sliced list 32" "full pass" "full pass, sliced list 32" \
     --json "$W/floor_b.json" 2>&1 | log; pack
+  [ "${SPLIT:-0}" = 1 ] && exit 0
+  ;&
+b2)
   echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1)" | tee -a "$W/log.txt"
   timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --json "$W/bench_full_1e6.json" 2>&1 \
     | log | tail -5; pack
   echo "tests on CUDA: the full pass against scatter" | tee -a "$W/log.txt"
   timeout 90 python3 -m pytest -q -p no:cacheprovider tests/verification/test_force_pass.py -k "full" \
-    2>&1 | tail -4 | tee -a "$W/log.txt"; pack
-  echo "bench 3D 4e6: scatter and full" | tee -a "$W/log.txt"
-  timeout 60 $B --dim 3 --n 4000000 --steps 100 --force-pass scatter full --json "$W/bench_3d4e6.json" 2>&1 \
-    | log | tail -3; pack ;;
+    2>&1 | tail -4 | tee -a "$W/log.txt"; pack ;;
 esac
