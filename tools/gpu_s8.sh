@@ -37,16 +37,13 @@ a)
       --json "$W/prof3d_L32_$FP.json" 2>&1 | log | head -25; pack
   done ;;
 b)
-  echo "force floor: full-list rungs and warpdem's full pass, 1e6" | tee -a "$W/log.txt"
-  timeout 190 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
-    --only read full_ell_books "sliced list 32" "full pass" "full pass, sliced list 32" \
-    --json "$W/floor_b.json" 2>&1 | log; pack
-  [ "${SPLIT:-0}" = 1 ] && exit 0
-  ;&
-b2)
   echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1)" | tee -a "$W/log.txt"
   timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --json "$W/bench_full_1e6.json" 2>&1 \
     | log | tail -5; pack
+  echo "force floor: the full-list rung and warpdem's full pass over the sliced list, 1e6" | tee -a "$W/log.txt"
+  timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
+    --only full_ell_books "sliced list 32" "full pass, sliced list 32" --json "$W/floor_b.json" 2>&1 | log; pack ;;
+b2)
   echo "tests on CUDA: the full pass against scatter" | tee -a "$W/log.txt"
   timeout 90 python3 -m pytest -q -p no:cacheprovider tests/verification/test_force_pass.py -k "full" \
     2>&1 | tail -4 | tee -a "$W/log.txt"; pack ;;
