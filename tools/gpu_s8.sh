@@ -8,6 +8,9 @@
 #           warpdem's full pass against scatter over CSR and sliced lists, 1e6; the bench scatter against full at
 #           1e6, 1e7 (2D), 4e6 (3D) and 1e5; the CUDA tests of the force passes and of the files with 3D
 #           scenes (3D now defaults to 32 lanes on CUDA)                                               (~5 min)
+#   PART=c (next session; run PART=b first, then b2): the CUDA suites with the 3D default of 32 lanes
+#           (verification and stability, -k cuda), the bench scatter against full at 1e7 (2D) / 4e6 (3D) and
+#           the 1e5 scaling rows, the seed hopper to drained on the defaults                         (~9 min)
 # Everything goes into one tarball under $OUT (a call brings back only a few files).
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -47,4 +50,20 @@ b2)
   echo "tests on CUDA: the full pass against scatter" | tee -a "$W/log.txt"
   timeout 90 python3 -m pytest -q -p no:cacheprovider tests/verification/test_force_pass.py -k "full" \
     2>&1 | tail -4 | tee -a "$W/log.txt"; pack ;;
+c)
+  echo "CUDA suites (3D scenes on the sliced list by default)" | tee -a "$W/log.txt"
+  timeout 260 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda tests/verification \
+    tests/stability 2>&1 | tail -6 | tee -a "$W/log.txt"; pack
+  echo "bench 2D 1e7, 3D 4e6, 1e5: scatter and full" | tee -a "$W/log.txt"
+  timeout 80 $B --dim 2 --n 10000000 --steps 100 --force-pass scatter full --json "$W/bench_2d1e7.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 80 $B --dim 3 --n 4000000 --steps 100 --force-pass scatter full --json "$W/bench_3d4e6.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 60 $B --dim 2 3 --n 100000 --steps 400 --force-pass scatter full --json "$W/bench_1e5.json" 2>&1 \
+    | log | tail -5; pack
+  echo "seed hopper to drained (defaults)" | tee -a "$W/log.txt"
+  ( time timeout 150 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed" ) > "$W/seed.txt" 2>&1
+  python3 -c "import json; d=json.load(open('$W/seed/results.json')); print('seed', d.get('status'), d.get('steps'), d.get('wall_s'))" \
+    2>&1 | tee -a "$W/log.txt"
+  rm -rf "$W/seed/frames" "$W/seed"/*.mcap "$W/seed"/*.rrd 2>/dev/null; pack ;;
 esac
