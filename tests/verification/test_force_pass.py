@@ -216,7 +216,8 @@ def test_sliced_ell_list_is_the_csr_list_relaid(device, name, force_pass):
 def test_sliced_ell_refusals():
     sc, x, v, _ = _silo()
     for kw, what in (({"list_lanes": 0}, "list_lanes must be"), ({"list_lanes": 32, "force_pass": "gather"}, "gather"),
-                     ({"list_lanes": 32, "cpu_threads": 2}, "cpu_threads")):
+                     ({"list_lanes": 32, "cpu_threads": 2}, "cpu_threads"),
+                     ({"force_pass": "full", "cpu_threads": 2}, "full.*cpu_threads")):
         with pytest.raises(Exception, match=what):
             Simulation(sc, x, v, **kw)
 

@@ -278,6 +278,9 @@ class Simulation:
         if list_lanes > 1 and force_pass in ("gather", "pairs"):
             raise SceneError(f"list_lanes = {list_lanes} (sliced ELL pair list) works with force_pass 'scatter', "
                              f"'records' or 'full', not {force_pass!r}")
+        if force_pass == "full" and cpu_threads != 1:  # (its search adds the owned pairs with a plain add on CPU)
+            raise SceneError(f"force_pass 'full' needs cpu_threads = 1 (the full pass has no CPU-thread plan and is "
+                             f"slower than 'scatter' on the CPU), got {cpu_threads!r}")
         if list_lanes > 1 and cpu_threads != 1:
             raise SceneError(
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
