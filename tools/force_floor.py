@@ -15,9 +15,14 @@ once per (dim, N); its arrays are then walked by kernels that do less and less t
               writes of a warp are contiguous)
   records_ell ELL, the partner's force and torque stored per slot and summed over reverse rows
               (no float atomics)
+  full_ell    a full list (each pair in both rows, ownership in the index's sign) in ELL layout, each
+              row its own copy of the springs: every pair evaluated from the owner's side in both
+              rows, nothing written to the partner (full_ell_law: warpdem's law; full_ell_books:
+              with the dissipative forces and energies the books need)
   law         the same walk calling warpdem's own contact law (``laws.linear_response``)
   warpdem     the real force pass (``Simulation._forces``), energy books on and off, and the same
-              scene without damping, without friction, without periodic sides (``VARIANTS``)
+              scene without damping, without friction, without periodic sides, with other passes
+              and list layouts (``VARIANTS``)
 
 Each is timed over R launches between device syncs (best of 3), so launch overhead is hidden on
 CUDA. The table prints µs per call, the rate in particle-steps/s the pass alone would allow, and
@@ -111,10 +116,11 @@ def kernels(dim: int) -> dict:
     laws = make_laws(dim, wp.float32, True, friction=True, damping=True)
 
     def make_pair(own_law: bool):
-        """One pair's terms for the "history" rungs: (touching, force on i, torque on i, torque on
-        j, new tangential spring), by the linear law written out here or, with ``own_law``, by
-        warpdem's ``laws.linear_response`` (dashpots at the estimates vd, the kick window, the
-        length-kept spring)."""
+        """One pair's terms for the "history" and "full" rungs: (touching, force on i, torque on i,
+        torque on j, new tangential spring, dissipative normal force and tangential force on i,
+        the damping and friction book terms [J]), by the linear law written out here or, with
+        ``own_law``, by warpdem's ``laws.linear_response`` (dashpots at the estimates vd, the kick
+        window, the length-kept spring; only that law returns the book terms)."""
 
         @wp.func
         def pair(xi: vec, vi: vec, wi: spin, vdi: vec, ri: float, mi: float, xj: vec, vj: vec, wj: spin, vdj: vec,
@@ -123,7 +129,7 @@ def kernels(dim: int) -> dict:
             rs = ri + rj
             d2 = wp.dot(d, d)
             if d2 >= rs * rs or d2 == 0.0:
-                return int(0), vec(), zero_spin(), zero_spin(), vec()
+                return int(0), vec(), zero_spin(), zero_spin(), vec(), vec(), vec(), float(0.0), float(0.0)
             dist = wp.sqrt(d2)
             nrm = d / dist
             delta = rs - dist
@@ -134,9 +140,14 @@ def kernels(dim: int) -> dict:
             ft = vec()
             fn = float(0.0)
             hn = h
+            fnd = float(0.0)
+            ed = float(0.0)
+            ef = float(0.0)
             if wp.static(own_law):
-                fn, ft, hn, fnd, ed, ef, e_el = laws.linear_response(
+                fn, ft, hn, fnd, ed64, ef64, e_el = laws.linear_response(
                     delta, nrm, vrel, vdi - vdj, h, kn, kt, zn, zt, mu, m_eff, ri * rj / rs, dt)
+                ed = float(ed64)
+                ef = float(ef64)
             else:
                 vn = wp.dot(vrel, nrm)
                 vt = vrel - vn * nrm
@@ -148,7 +159,7 @@ def kernels(dim: int) -> dict:
                 if ftl > cap:
                     ft = ft * (cap / ftl)
                     hn = -ft / kt
-            return int(1), fn * nrm + ft, moment(ci, ft), moment(cj, -ft), hn
+            return int(1), fn * nrm + ft, moment(ci, ft), moment(cj, -ft), hn, fnd * nrm, ft, ed, ef
 
         return pair
 
@@ -187,8 +198,9 @@ def kernels(dim: int) -> dict:
                 if wp.static(ell):
                     c = k * n + i
                 j = pj[c]
-                touch, fc, t_i, t_j, h = pair(xi, vi, wi, vd[i], ri, mi, x[j], v[j], w[j], vd[j], rad[j], inv_m[j],
-                                              hist[c], kn, kt, zn, zt, mu, dt)
+                touch, fc, t_i, t_j, h, fdn, ftc, ed, ef = pair(
+                    xi, vi, wi, vd[i], ri, mi, x[j], v[j], w[j], vd[j], rad[j], inv_m[j], hist[c], kn, kt, zn, zt, mu,
+                    dt)
                 hist[c] = h
                 fi += fc
                 ti += t_i
@@ -216,45 +228,7 @@ def kernels(dim: int) -> dict:
         torque). With ``own_law`` warpdem's law; with ``books`` also the dissipative forces fd, fdt
         (own sums) and the owner's dissipated energies (float64), as the energy books need them."""
 
-        @wp.func
-        def response(xa: vec, va: vec, wa: spin, vda: vec, ra: float, ma: float, xb: vec, vb: vec, wb: spin,
-                     vdb: vec, rb: float, mb: float, h: vec, kn: float, kt: float, zn: float, zt: float, mu: float,
-                     dt: float):
-            d = xa - xb
-            rs = ra + rb
-            d2 = wp.dot(d, d)
-            if d2 >= rs * rs or d2 == 0.0:
-                return int(0), vec(), zero_spin(), zero_spin(), vec(), vec(), vec(), float(0.0), float(0.0)
-            dist = wp.sqrt(d2)
-            nrm = d / dist
-            delta = rs - dist
-            m_eff = 1.0 / (ma + mb)
-            ca = -(ra - 0.5 * delta) * nrm
-            cb = (rb - 0.5 * delta) * nrm
-            vrel = va - vb + cross_w(wa, ca) - cross_w(wb, cb)
-            fn = float(0.0)
-            ft = vec()
-            hn = h
-            fnd = float(0.0)
-            ed = float(0.0)
-            ef = float(0.0)
-            if wp.static(own_law):
-                fn, ft, hn, fnd, ed64, ef64, e_el = laws.linear_response(
-                    delta, nrm, vrel, vda - vdb, h, kn, kt, zn, zt, mu, m_eff, ra * rb / rs, dt)
-                ed = float(ed64)
-                ef = float(ef64)
-            else:
-                vn = wp.dot(vrel, nrm)
-                vt = vrel - vn * nrm
-                fn = wp.max(kn * delta - zn * wp.sqrt(m_eff) * vn, 0.0)
-                hn = h - wp.dot(h, nrm) * nrm + vt * dt
-                ft = -kt * hn - zt * wp.sqrt(m_eff) * vt
-                cap = mu * fn
-                ftl = wp.length(ft)
-                if ftl > cap:
-                    ft = ft * (cap / ftl)
-                    hn = -ft / kt
-            return int(1), fn * nrm + ft, moment(ca, ft), moment(cb, -ft), hn, fnd * nrm, ft, ed, ef
+        response = make_pair(own_law)
 
         def full(n: int, cnt: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32), x: wp.array(dtype=vec),
                  v: wp.array(dtype=vec), w: wp.array(dtype=spin), vd: wp.array(dtype=vec),
