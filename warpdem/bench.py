@@ -320,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
 def run(a: argparse.Namespace) -> int:
     import warp as wp
 
+    from warpdem.engine.scene import SceneError
+
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
     rows = []
@@ -334,27 +336,23 @@ def run(a: argparse.Namespace) -> int:
         for n in a.n:
             graphs = None if a.graphs == "auto" else a.graphs == "on"
             best: dict = {}
+            skipped: set = set()
             for _ in range(max(1, a.repeat)):  # interleaved: the passes see the same machine load
                 cases = [(fp, nt, bk, se) for fp in a.force_pass for nt in a.threads for bk in a.books
                          for se in a.sync_every]
                 for case in cases:
+                    if case in skipped:
+                        continue
                     fp, nt, bk, se = case
-                    r = bench_one(
-                        dim,
-                        n,
-                        a.device,
-                        a.steps,
-                        a.rebuild_every,
-                        a.output_every,
-                        a.precision,
-                        graphs,
-                        a.graph_block,
-                        a.energy == "on",
-                        force_pass=fp,
-                        cpu_threads=nt,
-                        books=bk,
-                        sync_every=se,
-                    )
+                    try:
+                        r = bench_one(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, graphs,
+                                      a.graph_block, a.energy == "on", force_pass=fp, cpu_threads=nt, books=bk,
+                                      sync_every=se)
+                    except SceneError as e:  # a combination the engine refuses: say so, time the others
+                        skipped.add(case)
+                        print(f"skipped: dim {dim}, n {n}, force pass {fp or 'default'}, threads {nt}, books "
+                              f"{bk or 'default'}, sync_every {se}: {e}", flush=True)
+                        continue
                     if case not in best or r["wall_s"] < best[case]["wall_s"]:
                         best[case] = r
             for row in best.values():

@@ -20,6 +20,9 @@ def test_min_bytes_model_documented_values():
     # the gather pass also reads its reverse row: offset 4, per contact slot + owner 8 and history d s
     assert min_bytes_per_particle_step(2, "float32", 3.0, "gather") == 140.0 + 4 + 3 * (8 + 8)
     assert min_bytes_per_particle_step(3, "float32", 6.0, "gather") == 304.0 + 4 + 6 * (8 + 12) == 428.0
+    # the full list: each pair's index and springs' copy twice, and the owned count per row
+    assert min_bytes_per_particle_step(2, "float32", 3.0, "full") == 80 + 4 + 3 * 2 * 20 == 204.0
+    assert min_bytes_per_particle_step(3, "float32", 6.0, "full") == 136 + 4 + 6 * 2 * 28 == 476.0
 
 
 def test_bench_force_passes_side_by_side(tmp_path):
@@ -29,6 +32,17 @@ def test_bench_force_passes_side_by_side(tmp_path):
     rows = json.loads(out.read_text())["results"]
     assert [r["force_pass"] for r in rows] == ["scatter", "gather"]
     assert rows[1]["bytes_per_particle_step"] > rows[0]["bytes_per_particle_step"]
+
+
+def test_bench_skips_a_refused_combination_and_times_the_rest(tmp_path, capsys):
+    """The full pass refuses CPU threads: the bench says so and keeps the other three cases."""
+    out = tmp_path / "b.json"
+    argv = ["--dim", "2", "--n", "300", "--steps", "10", "--force-pass", "scatter", "full", "--threads", "1", "2",
+            "--json", str(out)]
+    assert main(argv) == 0
+    rows = json.loads(out.read_text())["results"]
+    assert sorted((r["force_pass"], r["cpu_threads"]) for r in rows) == [("full", 1), ("scatter", 1), ("scatter", 2)]
+    assert "skipped: dim 2, n 300, force pass full, threads 2" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("dim", [2, 3])
