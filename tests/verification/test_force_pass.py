@@ -23,6 +23,7 @@ from tests.verification.helpers import (
     Scene,
     Simulation,
     assert_same_run_up_to_rounding,
+    box_2d,
     box_3d_planes,
     domain,
     lattice_polydisperse,
@@ -313,3 +314,29 @@ def test_full_list_flips_the_springs_with_the_owner(device):
     assert flipped, "the test never reached the case it tests (a change of owner with a loaded spring)"
     assert_same_run_up_to_rounding(a, b)
     np.testing.assert_allclose(b.spins(), a.spins(), rtol=1e-9, atol=1e-12)
+
+
+def _size_ratio_10():
+    """Discs of radii 0.3 to 3 mm falling into a box: the grid's cells follow the smallest
+    (2 r_min + skin), so a small disc's larger partners lie several cells away."""
+    lo, hi = np.zeros(2), np.array([0.04, 0.08])
+    x, r = lattice_polydisperse(2, 60, lo, hi, 0.3e-3, 3e-3, seed=3)
+    law = LinearContact(kn=1e6, kt=1e6, damping_ratio=0.5, friction=0.4)
+    sc = Scene(dim=2, radius=r, density=2500.0, contact=law, walls=box_2d(lo, hi), domain=domain(lo - 0.01, hi + 0.01))
+    v = np.random.default_rng(2).normal(0, 0.1, x.shape) + np.array([0.0, -1.0])  # thrown down into the box
+    return sc, x, v, None
+
+
+def test_full_list_rows_reach_their_largest_partners(device):
+    """A full list's row holds every partner, also those larger than the particle itself, so a
+    small particle's search must reach r_i + r_max + skin (the half list's owner, the larger
+    one, needs only 2 r_i + skin): with a size ratio of 10 the rows and the run stay the
+    scatter pass's."""
+    a, b = _sim(_size_ratio_10, "scatter", device), _sim(_size_ratio_10, "full", device)
+    a.advance(3000, store=True)
+    b.advance(3000, store=True)
+    ca = a.contacts()
+    big_small = np.ptp(a.scene.radius[np.c_[ca["i"], ca["j"]]], axis=1) > 1.5e-3
+    assert big_small.sum() > 0, "the test needs contacts between large and small discs"
+    assert _copies_equal(b) == b.n_pairs == a.n_pairs
+    assert_same_run_up_to_rounding(a, b)

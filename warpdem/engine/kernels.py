@@ -692,6 +692,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         ocnt: wp.array(dtype=wp.int32),
         old_ocnt: wp.array(dtype=wp.int32),
         own_total: wp.array(dtype=wp.int32),
+        r_max: scalar,  # the largest radius [m] (a full list's row reaches its largest partners)
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -708,7 +709,9 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         xi = x[i]
         ri = rad[i]
         c = cell_of(xi, lo, inv_cell, dims)
-        reach = scalar(2.0) * ri + skin
+        reach = scalar(2.0) * ri + skin  # (the half list: i owns only partners no larger than itself)
+        if wp.static(full):
+            reach = ri + r_max + skin
         kx = int(wp.ceil(reach * inv_cell[0]))
         ky = int(wp.ceil(reach * inv_cell[1]))
         kz = int(0)

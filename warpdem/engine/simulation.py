@@ -358,6 +358,7 @@ class Simulation:
         dom = scene.domain
         rmin = float(scene.radius.min()) if n else 1.0
         rmax = float(scene.radius.max()) if n else 1.0
+        self._r_max = rmax  # (a full list's search reaches r_i + r_max + skin)
         self.skin = float(skin) if skin is not None else 0.5 * rmin
         if not (math.isfinite(self.skin) and self.skin > 0):
             raise SceneError(f"skin must be a positive length in m, got {skin!r}")
@@ -1148,7 +1149,8 @@ class Simulation:
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
             inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
             if pair_list:
-                inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs]
+                inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs,
+                           self.k.scalar(self._r_max)]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
