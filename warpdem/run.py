@@ -159,6 +159,7 @@ class RunResult:
     model: dict[str, Any] = field(default_factory=dict)
     particles: int = 0
     steps: int = 0
+    rebuilds: int = 0  # neighbour-list rebuilds over the run
     books: dict[str, int] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)
     plots: dict[str, str] = field(default_factory=dict)
@@ -193,6 +194,8 @@ class RunResult:
                 # initial particle count x steps / wall time (an upper bound once grains leave)
                 "particle_steps_per_s": self.particles * self.steps / self.wall_s if self.wall_s > 0 else None,
                 "cpu_threads": self.config.numerics.cpu_threads,
+                "rebuilds": self.rebuilds,
+                "steps_per_rebuild": self.steps / self.rebuilds if self.rebuilds else None,
             },
             "note": self.note,
             "version": __version__,
@@ -430,6 +433,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         if writers is not None:
             writers.close()
         res.steps = sim.step_count
+        res.rebuilds = sim.rebuild_count
         res.books = _books(res, sim, geom, reinjector)
         res.energy = _energy_balance(energy0, sim)
         res.wall_s = time.perf_counter() - t_wall0

@@ -26,6 +26,7 @@ Arrays returned to the host are numpy, SI units; see :class:`warpdem.frame.Frame
 from __future__ import annotations
 
 import math
+import operator
 import os
 import warnings
 import weakref
@@ -521,6 +522,7 @@ class Simulation:
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
+        self._pool_specs: dict[str, tuple[Any, tuple[int, ...]]] = {}  # see _pool_spec
         self._bad = wp.zeros(2, dtype=wp.int32)
         # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
         # wall-contact total], and views of it the rebuild's kernels write into
@@ -763,7 +765,12 @@ class Simulation:
         launch keeps its arrays alive: at most :attr:`LAUNCH_POOL` per key, oldest out first."""
         rows = inputs[0] if type(inputs[0]) is int else None
         pool = self._launch_pool.setdefault(key, {})
-        pkey = (dim if dim != rows else None,) + tuple(_arg_key(a) for a in inputs[1 if rows is not None else 0 :])
+        arrays, values = self._pool_spec(name)
+        pkey = (
+            dim if dim != rows else None,
+            tuple(map(id, arrays(inputs))),
+            tuple([_arg_key(inputs[i]) for i in values if i or rows is None]),
+        )
         cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
         if cmd is None:
             cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
@@ -781,6 +788,25 @@ class Simulation:
         if self.device.is_cpu and not has_params and not hasattr(cmd, "call"):
             cmd.call = _cpu_call(cmd)
         return cmd
+
+    def _pool_spec(self, name: str) -> tuple[Any, tuple[int, ...]]:
+        """For the launch pool's key of kernel ``name``: a getter of its array arguments (keyed by
+        identity: a pooled launch holds its argument list, so an id in a pooled key is that array,
+        alive, with its pointer and shape) and the positions of its value arguments (keyed by value).
+        The kernel's signature fixes which is which; keying ~180 arguments per rebuild one by one
+        through :func:`_arg_key` cost ~90 us of host time per rebuild (CPU proxy, issue 8)."""
+        spec = self._pool_specs.get(name)
+        if spec is None:
+            args = getattr(self.k, name).adj.args
+            arr = tuple(i for i, a in enumerate(args) if wp.types.is_array(a.type))
+            values = tuple(i for i, a in enumerate(args) if not wp.types.is_array(a.type))
+            if len(arr) == 1:
+                i0 = arr[0]
+                spec = (lambda inputs: (inputs[i0],), values)
+            else:
+                spec = (operator.itemgetter(*arr) if arr else (lambda inputs: ()), values)
+            self._pool_specs[name] = spec
+        return spec
 
     # ================================================================== CPU threads
     def _init_threads(self, cpu_threads: int) -> None:

@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Session 9 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md). Session 8's PART=a
+# (the sliced list against CSR) is tools/gpu_s8.sh at commit b24db6e; its results are docs/gpu_s8/a/.
+#   PART=b:  the full pair list (change 19): the bench scatter against full at 1e6 (3D on 32 lanes, 2D on CSR);
+#            the ladder's full-list rung and warpdem's full pass over the sliced list, 1e6             (~4 min)
+#   PART=b2: the CUDA tests of the force passes (full against scatter), then the CUDA verification and
+#            stability suites with the 3D default of 32 lanes (-k cuda)                               (~5 min)
+#   PART=c:  the bench scatter against full at 1e7 (2D), 4e6 (3D) and 1e5 (the scaling rows)          (~4 min)
+#   PART=d:  the seed hopper to drained on the defaults, skin 0.2 d (the default) and 0.4 d             (~4 min)
+# Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+W=/tmp/s9_${PART}; mkdir -p "$W"
+B="python3 -m warpdem bench --device cuda:0"
+pack() { tar czf "$OUT/s9_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
+log() { grep -v "^Module" | tee -a "$W/log.txt"; }
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+case "${PART:?set PART to b, b2, c or d}" in
+b)
+  echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1)" | tee -a "$W/log.txt"
+  timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --json "$W/bench_full_1e6.json" 2>&1 \
+    | log | tail -5; pack
+  echo "force floor: the full-list rung and warpdem's full pass over the sliced list, 1e6" | tee -a "$W/log.txt"
+  timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
+    --only full_ell_books "sliced list 32" "full pass, sliced list 32" --json "$W/floor_b.json" 2>&1 | log; pack ;;
+b2)
+  echo "tests on CUDA: the full pass against scatter" | tee -a "$W/log.txt"
+  timeout 90 python3 -m pytest -q -p no:cacheprovider tests/verification/test_force_pass.py -k "full" \
+    2>&1 | tail -4 | tee -a "$W/log.txt"; pack
+  echo "CUDA suites (3D scenes on the sliced list by default)" | tee -a "$W/log.txt"
+  timeout 240 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda tests/verification \
+    tests/stability 2>&1 | tail -6 | tee -a "$W/log.txt"; pack ;;
+c)
+  echo "bench 2D 1e7, 3D 4e6, 1e5: scatter and full" | tee -a "$W/log.txt"
+  timeout 80 $B --dim 2 --n 10000000 --steps 100 --force-pass scatter full --json "$W/bench_2d1e7.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 80 $B --dim 3 --n 4000000 --steps 100 --force-pass scatter full --json "$W/bench_3d4e6.json" 2>&1 \
+    | log | tail -3; pack
+  timeout 60 $B --dim 2 3 --n 100000 --steps 400 --force-pass scatter full --json "$W/bench_1e5.json" 2>&1 \
+    | log | tail -5; pack ;;
+d)
+  # the rebuild cadence is the seed hopper's host cost (session 6: 1.77 ms per rebuild, one per 17.6 steps):
+  # the default skin (0.2 d) against 0.4 d (on this CPU the CI scene: 2814 -> 1498 rebuilds, 1.3x faster)
+  for SK in 0.2 0.4; do
+    echo "seed hopper to drained, skin_fraction $SK" | tee -a "$W/log.txt"
+    ( time timeout 200 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$SK" \
+        --set numerics.skin_fraction=$SK ) > "$W/seed_$SK.txt" 2>&1
+    python3 -c "import json; d=json.load(open('$W/seed_$SK/results.json')); p=d['perf']; f=d['flow_rate'] or {}; \
+print('seed', '$SK', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebuilds'), f.get('particles_per_s'))" \
+      2>&1 | tee -a "$W/log.txt"
+    rm -rf "$W/seed_$SK/frames" "$W/seed_$SK"/*.mcap "$W/seed_$SK"/*.rrd 2>/dev/null; pack
+  done ;;
+esac
