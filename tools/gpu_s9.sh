@@ -5,8 +5,9 @@
 #            the ladder's full-list rung and warpdem's full pass over the sliced list, 1e6             (~4 min)
 #   PART=b2: the CUDA tests of the force passes (full against scatter), then the CUDA verification and
 #            stability suites with the 3D default of 32 lanes (-k cuda)                               (~5 min)
-#   PART=c:  the bench scatter against full at 1e7 (2D), 4e6 (3D) and 1e5 (the scaling rows)          (~4 min)
+#   PART=c:  the bench at 1e7 (2D), 4e6 (3D), 1e5 and 1e6 (the scaling rows)                          (~3 min)
 #   PART=d:  the seed hopper to drained on the defaults, skin 0.2 d (the default) and 0.4 d             (~4 min)
+#   PART=e:  PART=b2's CUDA failures with tracebacks                                                (~3 min)
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -32,13 +33,11 @@ b2)
   timeout 240 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda tests/verification \
     tests/stability 2>&1 | tail -6 | tee -a "$W/log.txt"; pack ;;
 c)
-  echo "bench 2D 1e7, 3D 4e6, 1e5: scatter and full" | tee -a "$W/log.txt"
-  timeout 80 $B --dim 2 --n 10000000 --steps 100 --force-pass scatter full --json "$W/bench_2d1e7.json" 2>&1 \
-    | log | tail -3; pack
-  timeout 80 $B --dim 3 --n 4000000 --steps 100 --force-pass scatter full --json "$W/bench_3d4e6.json" 2>&1 \
-    | log | tail -3; pack
-  timeout 60 $B --dim 2 3 --n 100000 --steps 400 --force-pass scatter full --json "$W/bench_1e5.json" 2>&1 \
-    | log | tail -5; pack ;;
+  # (PART=b: the full pass loses to scatter at 1e6 in 3D and ties in 2D; the scaling rows run scatter only)
+  echo "bench 2D 1e7, 3D 4e6, 1e5 (scatter, the defaults)" | tee -a "$W/log.txt"
+  timeout 70 $B --dim 2 --n 10000000 --steps 100 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack
+  timeout 70 $B --dim 3 --n 4000000 --steps 100 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack
+  timeout 60 $B --dim 2 3 --n 100000 1000000 --steps 400 --json "$W/bench_1e5.json" 2>&1 | log | tail -5; pack ;;
 d)
   # the rebuild cadence is the seed hopper's host cost (session 6: 1.77 ms per rebuild, one per 17.6 steps):
   # the default skin (0.2 d) against 0.4 d (on this CPU the CI scene: 2814 -> 1498 rebuilds, 1.3x faster)
@@ -51,4 +50,10 @@ print('seed', '$SK', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebu
       2>&1 | tee -a "$W/log.txt"
     rm -rf "$W/seed_$SK/frames" "$W/seed_$SK"/*.mcap "$W/seed_$SK"/*.rrd 2>/dev/null; pack
   done ;;
+e)
+  # PART=b2's CUDA failures, with their tracebacks (b2 printed only the progress dots)
+  timeout 80 python3 -m pytest -q -p no:cacheprovider -x --tb=short -k "full and cuda" \
+    tests/verification/test_force_pass.py > "$W/fail_full.txt" 2>&1; tail -30 "$W/fail_full.txt"; pack
+  timeout 120 python3 -m pytest -q -p no:cacheprovider --tb=line -rf -W ignore::RuntimeWarning -k cuda \
+    ${E_FILES:-tests/verification} --maxfail=12 > "$W/fail_suites.txt" 2>&1; tail -30 "$W/fail_suites.txt"; pack ;;
 esac

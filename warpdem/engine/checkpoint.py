@@ -74,7 +74,7 @@ _STATIC = frozenset(
 _SCRATCH = frozenset(
     {
         "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
-        "_launch_pool", "_deferred",
+        "_launch_pool", "_pool_specs", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
