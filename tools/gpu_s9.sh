@@ -37,7 +37,12 @@ c)
   echo "bench 2D 1e7, 3D 4e6, 1e5 (scatter, the defaults)" | tee -a "$W/log.txt"
   timeout 70 $B --dim 2 --n 10000000 --steps 100 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack
   timeout 70 $B --dim 3 --n 4000000 --steps 100 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack
-  timeout 60 $B --dim 2 3 --n 100000 1000000 --steps 400 --json "$W/bench_1e5.json" 2>&1 | log | tail -5; pack ;;
+  timeout 60 $B --dim 2 3 --n 100000 1000000 --steps 400 --json "$W/bench_1e5.json" 2>&1 | log | tail -5; pack
+  # the full pass with books takes 141 registers in 3D (12.5 % occupancy; scatter 128, 25 %): capped at 128
+  # (ptxas: 20 B spill stores, 25 %), against scatter in the same call
+  echo "bench 3D 1e6, WARPDEM_FORCES_MAXREG=128: scatter and full" | tee -a "$W/log.txt"
+  WARPDEM_FORCES_MAXREG=128 timeout 80 $B --dim 3 --n 1000000 --steps 200 --force-pass scatter full \
+    --json "$W/bench_cap128.json" 2>&1 | log | tail -3; pack ;;
 d)
   # the rebuild cadence is the seed hopper's host cost (session 6: 1.77 ms per rebuild, one per 17.6 steps):
   # the default skin (0.2 d) against 0.4 d (on this CPU the CI scene: 2814 -> 1498 rebuilds, 1.3x faster)

@@ -63,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arch", type=int, default=90, help="SM architecture (90: H100/H200)")
     p.add_argument("--ptx-version", default=None, help="rewrite the PTX .version line (an older ptxas)")
     p.add_argument("--dim", type=int, nargs="+", default=[2, 3])
+    p.add_argument("--force-pass", default="scatter", choices=("scatter", "records", "full"),
+                   help="the force pass whose kernels are compiled (forces_<pass>, forces_store_<pass>)")
+    p.add_argument("--list-lanes", type=int, default=1, help="rows per slice of the pair list (1: CSR)")
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
     import warp as wp
@@ -75,11 +78,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'dim':>3} {'books':>5} {'kernel':<14} {'regs':>5} {'spill st B':>10} {'spill ld B':>10} {'occupancy':>9}")
     for dim in a.dim:
         for energy in (True, False):
-            k = build(dim, 500, "cpu", "float32", track_energy=energy).k
+            k = build(dim, 500, "cpu", "float32", track_energy=energy, force_pass=a.force_pass,
+                      list_lanes=a.list_lanes).k
+            suffix = "" if a.force_pass == "scatter" else "_" + a.force_pass
             for name in KERNELS:
+                if name.startswith("forces"):
+                    name += suffix
                 with tempfile.TemporaryDirectory() as work:
                     r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
-                r.update(dim=dim, books=energy, kernel=name, arch=a.arch, maxreg_cap=int(
+                r.update(dim=dim, books=energy, kernel=name, arch=a.arch, force_pass=a.force_pass,
+                         list_lanes=a.list_lanes, maxreg_cap=int(
                     os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0))
                 rows.append(r)
                 print(f"{dim:>3} {'on' if energy else 'off':>5} {name:<14} {r['registers']:>5} "
