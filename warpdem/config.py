@@ -56,7 +56,7 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
     [numerics]   one of dt_s | dt_fraction [0.05] (fraction of the critical step 2/omega_max
                  of the stiffest contact mode on the lightest particle, see
                  Config.critical_dt_s; a dt_s above the critical step is refused);
-                 precision ["float32" | "float64"], skin_fraction [0.2, Verlet skin / d_max],
+                 precision ["float32" | "float64"], skin_fraction [0.4, Verlet skin / d_max],
                  max_overlap_error [0.4: stop when a contact overlaps more than this fraction of
                  the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"]
@@ -303,7 +303,7 @@ class NumericsConfig:
     dt_s: float | None = None
     dt_fraction: float | None = 0.05
     precision: str = "float32"
-    skin_fraction: float = 0.2
+    skin_fraction: float = 0.4  # measured: docs/performance.md, change 21
     max_overlap_error: float = 0.4
     device: str = "auto"
     cpu_threads: int = 1  # threads of the CPU force pass (0: one per core); ignored on CUDA
@@ -1137,7 +1137,7 @@ def _numerics(t: _Tab) -> NumericsConfig:
         dt_s=dt,
         dt_fraction=frac,
         precision=t.str("precision", "float32", choices=("float32", "float64")),
-        skin_fraction=t.float("skin_fraction", 0.2, gt=0.0, le=1.0),
+        skin_fraction=t.float("skin_fraction", 0.4, gt=0.0, le=1.0),
         max_overlap_error=t.float("max_overlap_error", 0.4, gt=0.0, le=2.0),
         device=t.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
         cpu_threads=t.int("cpu_threads", 1, ge=0),

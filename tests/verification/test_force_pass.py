@@ -101,6 +101,24 @@ def test_gather_is_scatter_reordered(device, name, other):
     assert_same_run_up_to_rounding(a, b)
 
 
+@pytest.mark.parametrize("books", [None, "contact"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_default_pass_and_layout_follow_device_and_dim(device, dim, books, monkeypatch):
+    """The defaults (measured, docs/performance.md changes 18 and 20): a 3D scene on CUDA runs the
+    full pass on 32-lane slices (the contact books are a scatter-pass option: they keep scatter);
+    2D scenes and the CPU run the scatter pass on CSR."""
+    monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
+    monkeypatch.delenv("WARPDEM_LIST_LANES", raising=False)
+    monkeypatch.delenv("WARPDEM_BOOKS", raising=False)
+    make = _linear_dashpot3 if dim == 3 else _silo
+    sc, x, v, gauge = make()
+    sim = Simulation(sc, x, v, device=device, gauge=gauge, books=books)
+    cuda3 = device != "cpu" and dim == 3
+    assert sim.force_pass == ("full" if cuda3 and books is None else "scatter")
+    assert sim.list_lanes == (32 if cuda3 else 1)
+    assert sim.features.full_list == (sim.force_pass == "full")
+
+
 @pytest.mark.parametrize("force_pass", ["gather", "full"])
 def test_gather_restart_bit_identical(tmp_path, force_pass):
     """A gather or full-list run checkpointed mid-way and restored continues bit for bit (CPU;

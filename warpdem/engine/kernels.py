@@ -47,13 +47,20 @@ _OPTS = {"enable_backward": False}
 
 
 #: CUDA register cap of the per-particle force kernels (``__maxnreg__``; 0: the compiler's choice),
-#: a measurement knob read once at import: ``WARPDEM_FORCES_MAXREG=64`` (docs/performance.md, change 10)
+#: a measurement knob read once at import: ``WARPDEM_FORCES_MAXREG=64`` (docs/performance.md, change 10);
+#: when set it replaces every per-kernel default below
 FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
 
+#: the 3D full pass's register cap: with energy books it takes 141 registers (ptxas 12.9, sm_90:
+#: 12.5 % occupancy); capped at 128 it spills 20 B and runs at 25 % (H200, 1e6 spheres: bench
+#: 7.96e8 -> 1.07e9 sphere-steps/s; docs/performance.md, change 20). A cap changes no arithmetic.
+FULL_MAXREG_3D = 128
 
-def _kernel(fn, name: str):
-    if FORCES_MAXREG > 0 and name.startswith("forces"):
-        return wp.kernel(fn, module="unique", module_options=_OPTS, cuda_max_registers=FORCES_MAXREG)
+
+def _kernel(fn, name: str, maxreg: int = 0):
+    cap = (FORCES_MAXREG if name.startswith("forces") else 0) if FORCES_MAXREG > 0 else maxreg
+    if cap > 0:
+        return wp.kernel(fn, module="unique", module_options=_OPTS, cuda_max_registers=cap)
     return wp.kernel(fn, module="unique", module_options=_OPTS)
 
 
@@ -2075,6 +2082,7 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         elif wp.dot(v[i], v[i]) > vmax2:
             wp.atomic_min(out, 1, i)
 
+    full_cap = FULL_MAXREG_3D if dim == 3 else 0
     return SimpleNamespace(
         scalar=scalar,
         vec=vec,
@@ -2096,8 +2104,8 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
         forces_store=_kernel(make_forces(True), "forces_store"),
         forces_gather=_kernel(make_forces(False, True), "forces_gather"),
         forces_store_gather=_kernel(make_forces(True, True), "forces_store_gather"),
-        forces_full=_kernel(make_forces(False, full=True), "forces_full"),
-        forces_store_full=_kernel(make_forces(True, full=True), "forces_store_full"),
+        forces_full=_kernel(make_forces(False, full=True), "forces_full", full_cap),
+        forces_store_full=_kernel(make_forces(True, full=True), "forces_store_full", full_cap),
         forces_records=_kernel(make_forces(False, records=True), "forces_records"),
         forces_store_records=_kernel(make_forces(True, records=True), "forces_store_records"),
         gather_records=_kernel(gather_records, "gather_records"),

@@ -180,8 +180,10 @@ class Simulation:
         ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
         (CPU runs always are); costs time on CUDA, see docs/restart.md and
         :mod:`warpdem.engine.checkpoint`.
-    force_pass: ``"scatter"`` (the default; env ``WARPDEM_FORCE_PASS`` overrides it) computes each
-        pair once from its owner's thread and adds to the partner with float atomics;
+    force_pass: default (``None``; env ``WARPDEM_FORCE_PASS`` overrides it): ``"full"`` for 3D scenes
+        on CUDA with the atomic books (H200, 1e6 spheres, its kernel capped at 128 registers: bench
+        1.27x scatter, 4e6: 1.23x; docs/performance.md, change 20), else ``"scatter"`` (2D on CUDA:
+        a tie at 1e6; the CPU: full is 0.55x). ``"scatter"`` computes each pair once from its owner's thread and adds to the partner with float atomics;
         ``"gather"`` has each particle's thread sum every pair it takes part in (its half-list row
         and a reverse row built at each rebuild), each pair evaluated from the owner's side by
         both threads so the two forces are exact negatives: no float atomics, twice the pair
@@ -219,9 +221,9 @@ class Simulation:
         so the k-th slots of a CUDA warp's rows are contiguous and per-slot writes (the
         tangential springs, the per-contact stores and records) coalesce; costs padding up to L
         x the longest row per slice. Default (``None``; env ``WARPDEM_LIST_LANES`` overrides it):
-        32 for 3D scenes on CUDA with the scatter or records pass (H100, 1e6 spheres: force pass
+        32 for 3D scenes on CUDA with the scatter, records or full pass (H100, 1e6 spheres: force pass
         1054 -> 910 µs, bench 1.10x), else 1 (2D on the H100: 0.98x; the CPU gains nothing from
-        coalescing). Needs cpu_threads = 1 and the scatter or records pass.
+        coalescing). Needs cpu_threads = 1 and the scatter, records or full pass.
     """
 
     def __init__(
@@ -259,14 +261,15 @@ class Simulation:
         if not np.all(np.isfinite(x0)):
             raise SceneError("positions must be finite")
         _refuse_coincident(x0.astype(_np_scalar(precision)), ids, "positions")
-        if force_pass is None:
-            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
-        if force_pass not in FORCE_PASSES:
-            raise SceneError(f"force_pass must be one of {', '.join(map(repr, FORCE_PASSES))}, got {force_pass!r}")
         if books is None:
             books = os.environ.get("WARPDEM_BOOKS", "") or "atomic"
         if books not in ("contact", "atomic"):
             raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
+        if force_pass is None:
+            full = d == 3 and wp.get_device(device).is_cuda and books == "atomic"
+            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or ("full" if full else "scatter")
+        if force_pass not in FORCE_PASSES:
+            raise SceneError(f"force_pass must be one of {', '.join(map(repr, FORCE_PASSES))}, got {force_pass!r}")
         self.books = books
         if list_lanes is None:
             env = os.environ.get("WARPDEM_LIST_LANES", "")
