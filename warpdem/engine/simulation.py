@@ -183,7 +183,8 @@ class Simulation:
     force_pass: default (``None``; env ``WARPDEM_FORCE_PASS`` overrides it): ``"full"`` for 3D scenes
         on CUDA with the atomic books (H200, 1e6 spheres, its kernel capped at 128 registers: bench
         1.27x scatter, 4e6: 1.23x; docs/performance.md, change 20), else ``"scatter"`` (2D on CUDA:
-        a tie at 1e6; the CPU: full is 0.55x). ``"scatter"`` computes each pair once from its owner's thread and adds to the partner with float atomics;
+        a tie at 1e6; the CPU: full is 0.55x). ``"scatter"`` computes each pair once from its
+        owner's thread and adds to the partner with float atomics;
         ``"gather"`` has each particle's thread sum every pair it takes part in (its half-list row
         and a reverse row built at each rebuild), each pair evaluated from the owner's side by
         both threads so the two forces are exact negatives: no float atomics, twice the pair
