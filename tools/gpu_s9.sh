@@ -3,11 +3,11 @@
 # (the sliced list against CSR) is tools/gpu_s8.sh at commit b24db6e; its results are docs/gpu_s8/a/.
 #   PART=b:  the full pair list (change 19): the bench scatter against full at 1e6 (3D on 32 lanes, 2D on CSR);
 #            the ladder's full-list rung and warpdem's full pass over the sliced list, 1e6             (~4 min)
-#   PART=b2: the CUDA tests of the force passes (full against scatter), then the CUDA verification and
-#            stability suites with the 3D default of 32 lanes (-k cuda)                               (~5 min)
+#   PART=b2: the CUDA verification suite (-k cuda) with the 3D defaults (full pass, 32 lanes)      (~9 min)
+#   PART=b3: the CUDA stability suite (-k cuda)                                                    (~5 min)
 #   PART=c:  the bench at 1e7 (2D), 4e6 (3D), 1e5 and 1e6 (the scaling rows)                          (~3 min)
 #   PART=d:  the seed hopper to drained on the defaults, skin 0.2 d (the default) and 0.4 d             (~4 min)
-#   PART=e:  PART=b2's CUDA failures with tracebacks                                                (~3 min)
+#   PART=e:  the CUDA force-pass and determinism tests with tracebacks (run first)                (~3 min)
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -17,7 +17,7 @@ B="python3 -m warpdem bench --device cuda:0"
 pack() { tar czf "$OUT/s9_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
-case "${PART:?set PART to b, b2, c or d}" in
+case "${PART:?set PART to b, b2, b3, c, d or e}" in
 b)
   echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1)" | tee -a "$W/log.txt"
   timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --json "$W/bench_full_1e6.json" 2>&1 \
@@ -26,12 +26,14 @@ b)
   timeout 150 python3 tools/force_floor.py --device cuda:0 --dim 3 2 --n 1000000 --reps 20 \
     --only full_ell_books "sliced list 32" "full pass, sliced list 32" --json "$W/floor_b.json" 2>&1 | log; pack ;;
 b2)
-  echo "tests on CUDA: the full pass against scatter" | tee -a "$W/log.txt"
-  timeout 90 python3 -m pytest -q -p no:cacheprovider tests/verification/test_force_pass.py -k "full" \
-    2>&1 | tail -4 | tee -a "$W/log.txt"; pack
-  echo "CUDA suites (3D scenes on the sliced list by default)" | tee -a "$W/log.txt"
-  timeout 240 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda tests/verification \
-    tests/stability 2>&1 | tail -6 | tee -a "$W/log.txt"; pack ;;
+  # (session 9: the first try printed only progress dots before its 240 s timeout; now a file with -rf)
+  echo "CUDA verification suite (3D on the full pass and 32 lanes by default)" | tee -a "$W/log.txt"
+  timeout 540 python3 -m pytest -q -p no:cacheprovider --tb=line -rf -W ignore::RuntimeWarning -k cuda \
+    tests/verification > "$W/verification.txt" 2>&1; tail -25 "$W/verification.txt" | tee -a "$W/log.txt"; pack ;;
+b3)
+  echo "CUDA stability suite" | tee -a "$W/log.txt"
+  timeout 540 python3 -m pytest -q -p no:cacheprovider --tb=line -rf -W ignore::RuntimeWarning -k cuda \
+    tests/stability > "$W/stability.txt" 2>&1; tail -25 "$W/stability.txt" | tee -a "$W/log.txt"; pack ;;
 c)
   # (PART=b: the full pass loses to scatter at 1e6 in 3D and ties in 2D; the scaling rows run scatter only)
   echo "bench 2D 1e7, 3D 4e6, 1e5 (scatter, the defaults)" | tee -a "$W/log.txt"
@@ -56,9 +58,7 @@ print('seed', '$SK', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebu
     rm -rf "$W/seed_$SK/frames" "$W/seed_$SK"/*.mcap "$W/seed_$SK"/*.rrd 2>/dev/null; pack
   done ;;
 e)
-  # PART=b2's CUDA failures, with their tracebacks (b2 printed only the progress dots)
-  timeout 80 python3 -m pytest -q -p no:cacheprovider -x --tb=short -k "full and cuda" \
-    tests/verification/test_force_pass.py > "$W/fail_full.txt" 2>&1; tail -30 "$W/fail_full.txt"; pack
-  timeout 120 python3 -m pytest -q -p no:cacheprovider --tb=line -rf -W ignore::RuntimeWarning -k cuda \
-    ${E_FILES:-tests/verification} --maxfail=12 > "$W/fail_suites.txt" 2>&1; tail -30 "$W/fail_suites.txt"; pack ;;
+  # the force passes on CUDA with the new 3D default, and the checkpoint users (session 9's defect)
+  timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
+    tests/verification/test_cuda_determinism.py > "$W/e.txt" 2>&1; tail -30 "$W/e.txt" | tee -a "$W/log.txt"; pack ;;
 esac

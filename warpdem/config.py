@@ -56,7 +56,9 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
     [numerics]   one of dt_s | dt_fraction [0.05] (fraction of the critical step 2/omega_max
                  of the stiffest contact mode on the lightest particle, see
                  Config.critical_dt_s; a dt_s above the critical step is refused);
-                 precision ["float32" | "float64"], skin_fraction [0.4, Verlet skin / d_max],
+                 precision ["float32" | "float64"], skin_fraction [0.4, Verlet skin / d_max: rebuilds
+                 about half as often as 0.2, docs/performance.md change 21; with a wide size
+                 distribution a smaller value keeps the small grains' pair lists short],
                  max_overlap_error [0.4: stop when a contact overlaps more than this fraction of
                  the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"]
