@@ -1202,13 +1202,18 @@ class Simulation:
             n_sl = (rows + lanes - 1) // lanes
             total = self._sell_total if full else self._rb_pairs  # (full: the slots, not the pairs)
             total.zero_()
+            self._sell_w.zero_()  # (the scan runs over the whole array: the slices from n_sl on count 0)
             self._launch("sell_widths", [rows, lanes, self._counts, self._sell_w, total], dim=n_sl)
-            self._sell_w[n_sl : n_sl + 1].zero_()
-            wp.utils.array_scan(self._sell_w[: n_sl + 1], self._sell_start[: n_sl + 1], inclusive=False)
+            wp.utils.array_scan(self._sell_w, self._sell_start, inclusive=False)
             self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
         elif rows > 0:
-            wp.utils.array_scan(self._counts[: rows + 1], getattr(self, start)[: rows + 1], inclusive=False)
+            # the whole arrays when they are as long (the counts from row `rows` on are zero, so
+            # start[rows:] holds the total): no views, each ~5 us of host time to make (issue 8)
+            counts, starts = self._counts, getattr(self, start)
+            if counts.shape[0] != starts.shape[0]:
+                counts, starts = counts[: rows + 1], starts[: rows + 1]
+            wp.utils.array_scan(counts, starts, inclusive=False)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
 
         def fill(total: int) -> int:
