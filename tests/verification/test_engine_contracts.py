@@ -339,6 +339,38 @@ def test_pooled_rebuild_launches_equal_fresh(monkeypatch):
     _pooled_equal_fresh(monkeypatch, "scatter", pool_once=True)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_steady_rebuilds_record_no_launch(monkeypatch, dim):
+    """Once both buffer parities are pooled, a rebuild of a scene with fixed walls and a fixed
+    particle count packs no kernel arguments at all (its launches and the per-step ones come from
+    the pool): no value that changes every rebuild, e.g. the time, may reach a pooled launch's key
+    unless the scene needs it (moving walls). Measured: the wall search was packed again at
+    every rebuild through the time, ~60 us of host time per rebuild on this CPU."""
+    from warpdem.bench import build
+
+    monkeypatch.setattr(Simulation, "POOL_ONCE", True)
+    sim = build(dim, 300, "cpu", "float32")
+    for _ in range(6):  # both parities of every double buffer recorded
+        sim._flags.fill_(1)
+        sim.advance(2)
+    recorded = []
+    orig = wp.launch
+
+    def counting(*a, **kw):
+        if kw.get("record_cmd", False):
+            recorded.append(a[0].key if a else kw.get("kernel"))
+        return orig(*a, **kw)
+
+    monkeypatch.setattr(wp, "launch", counting)
+    before = sim.rebuild_count
+    for _ in range(10):
+        sim._flags.fill_(1)
+        sim.advance(2)
+    monkeypatch.setattr(wp, "launch", orig)
+    assert sim.rebuild_count - before == 10 and sim.features.walls
+    assert recorded == [], recorded
+
+
 def _pooled_equal_fresh(monkeypatch, force_pass, pool_once):
     """The per-step launches kept across rebuilds (``Simulation._pooled_launch``: reused when the
     arrays and values match, with the row count and launch size set anew) give the run of fresh

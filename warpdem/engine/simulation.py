@@ -25,6 +25,7 @@ Arrays returned to the host are numpy, SI units; see :class:`warpdem.frame.Frame
 
 from __future__ import annotations
 
+import ctypes
 import math
 import operator
 import os
@@ -51,7 +52,6 @@ def _cpu_call(cmd: wp.Launch):
     step all hold the GIL while packing). Only for launches whose parameters do not change after
     recording. Reads the Launch's recorded ``params`` and ``hooks`` (Warp 1.19); where Warp lays
     them out otherwise, the plain ``launch``."""
-    import ctypes
 
     try:
         params, fwd, args_spec = cmd.params, cmd.hooks.forward, cmd.kernel.adj.args
@@ -74,7 +74,9 @@ def _cpu_call(cmd: wp.Launch):
 
 def _arg_key(a: Any) -> Any:
     """A hashable stand-in for a kernel argument: an array by pointer and shape (all a recorded
-    launch holds of it), a Warp scalar or vector by its value(s)."""
+    launch holds of it), a Warp scalar by its value, a Warp vector or matrix (a ctypes array) by
+    its bytes (its type is fixed by the kernel's signature at that position; ``bytes`` takes
+    0.09 us where ``tuple`` took 1.6 us, ~17 vectors per rebuild)."""
     if isinstance(a, wp.array):
         return (a.ptr, a.shape)
     if isinstance(a, int | float):
@@ -82,6 +84,8 @@ def _arg_key(a: Any) -> Any:
     value = getattr(a, "value", None)
     if value is not None:
         return value
+    if isinstance(a, ctypes.Array):
+        return bytes(a)
     return tuple(a)
 
 
@@ -1100,7 +1104,8 @@ class Simulation:
                 self.n_hp,
                 self._counts,
             ]
-            moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time)]
+            # (the time only where walls move: a constant otherwise, so the pooled launch is reused)
+            moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time if f.moving_walls else 0.0)]
             fill_walls = self._build_list(
                 "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist", slot=4
             )
