@@ -768,51 +768,54 @@ class Simulation:
         ~90 arguments of the force kernel in ~250 us of host time, a rebuild's largest host cost).
 
         A rebuild swaps the double buffers, so the per-step launches alternate between two sets
-        of arrays; the row count (the first argument, when an int) and the launch size may
-        differ and are set on the pooled launch (``set_param_at_index``, ``set_dim``). Keeping a
-        launch keeps its arrays alive: at most :attr:`LAUNCH_POOL` per key, oldest out first."""
-        rows = inputs[0] if type(inputs[0]) is int else None
+        of arrays; the integer arguments (row counts, the old list's rows, the search's mode) and
+        the launch size may differ and are set on the pooled launch (``set_param_at_index``,
+        ``set_dim``): a hopper's count changes at most rebuilds while it drains, and keying the
+        searches by it packed them again each time. Keeping a launch keeps its arrays alive: at
+        most :attr:`LAUNCH_POOL` per key, oldest out first."""
         pool = self._launch_pool.setdefault(key, {})
-        arrays, values = self._pool_spec(name)
-        pkey = (
-            dim if dim != rows else None,
-            tuple(map(id, arrays(inputs))),
-            tuple([_arg_key(inputs[i]) for i in values if i or rows is None]),
-        )
+        arrays, values, ints = self._pool_spec(name)
+        pkey = (tuple(map(id, arrays(inputs))), tuple([_arg_key(inputs[i]) for i in values]))
+        ivals = tuple([inputs[i] for i in ints])
         cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
         if cmd is None:
             cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
-            cmd.rows_dim = (rows, dim)
+            cmd.ints_dim = (ivals, dim)
             if self.LAUNCH_POOL > 0 and not has_params:
                 pool[pkey] = cmd
                 while len(pool) > self.LAUNCH_POOL:
                     pool.pop(next(iter(pool)))
-        elif cmd.rows_dim != (rows, dim):
-            if rows is not None:
-                cmd.set_param_at_index(0, rows)
-            cmd.set_dim(dim)
-            cmd.rows_dim = (rows, dim)
+        elif cmd.ints_dim != (ivals, dim):
+            old_ivals, old_dim = cmd.ints_dim
+            for i, v, v0 in zip(ints, ivals, old_ivals, strict=True):
+                if v != v0:
+                    cmd.set_param_at_index(i, v)
+            if dim != old_dim:
+                cmd.set_dim(dim)
+            cmd.ints_dim = (ivals, dim)
             cmd.__dict__.pop("call", None)
         if self.device.is_cpu and not has_params and not hasattr(cmd, "call"):
             cmd.call = _cpu_call(cmd)
         return cmd
 
-    def _pool_spec(self, name: str) -> tuple[Any, tuple[int, ...]]:
-        """For the launch pool's key of kernel ``name``: a getter of its array arguments (keyed by
+    def _pool_spec(self, name: str) -> tuple[Any, tuple[int, ...], tuple[int, ...]]:
+        """For the launch pool of kernel ``name``: a getter of its array arguments (keyed by
         identity: a pooled launch holds its argument list, so an id in a pooled key is that array,
-        alive, with its pointer and shape) and the positions of its value arguments (keyed by value).
+        alive, with its pointer and shape), the positions of its other value arguments (floats,
+        vectors: keyed by value) and of its integer ones (set on the pooled launch, not keyed).
         The kernel's signature fixes which is which; keying ~180 arguments per rebuild one by one
         through :func:`_arg_key` cost ~90 us of host time per rebuild (CPU proxy, issue 8)."""
         spec = self._pool_specs.get(name)
         if spec is None:
             args = getattr(self.k, name).adj.args
             arr = tuple(i for i, a in enumerate(args) if wp.types.is_array(a.type))
-            values = tuple(i for i, a in enumerate(args) if not wp.types.is_array(a.type))
+            ints = tuple(i for i, a in enumerate(args) if a.type in (int, wp.int32))
+            values = tuple(i for i in range(len(args)) if i not in arr and i not in ints)
             if len(arr) == 1:
                 i0 = arr[0]
-                spec = (lambda inputs: (inputs[i0],), values)
+                spec = (lambda inputs: (inputs[i0],), values, ints)
             else:
-                spec = (operator.itemgetter(*arr) if arr else (lambda inputs: ()), values)
+                spec = (operator.itemgetter(*arr) if arr else (lambda inputs: ()), values, ints)
             self._pool_specs[name] = spec
         return spec
 
