@@ -7,6 +7,7 @@
 #   PART=b3: the CUDA stability suite (-k cuda)                                                    (~5 min)
 #   PART=c:  the bench at 1e7 (2D), 4e6 (3D), 1e5 and 1e6 (the scaling rows)                          (~3 min)
 #   PART=d:  the seed hopper to drained on the defaults, skin 0.2 d (the default) and 0.4 d             (~4 min)
+#   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step)           (~2 min)
 #   PART=e:  the CUDA force-pass and determinism tests with tracebacks (run first)                (~3 min)
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
@@ -17,7 +18,7 @@ B="python3 -m warpdem bench --device cuda:0"
 pack() { tar czf "$OUT/s9_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
-case "${PART:?set PART to b, b2, b3, c, d or e}" in
+case "${PART:?set PART to b, b2, b3, c, d, e or f}" in
 b)
   echo "bench 1e6: scatter against full (3D default lanes 32, 2D 1)" | tee -a "$W/log.txt"
   timeout 80 $B --dim 3 2 --n 1000000 --steps 200 --force-pass scatter full --json "$W/bench_full_1e6.json" 2>&1 \
@@ -48,7 +49,7 @@ c)
 d)
   # the rebuild cadence is the seed hopper's host cost (session 6: 1.77 ms per rebuild, one per 17.6 steps):
   # the default skin (0.2 d) against 0.4 d (on this CPU the CI scene: 2814 -> 1498 rebuilds, 1.3x faster)
-  for SK in 0.2 0.4; do
+  for SK in ${SKINS:-0.2 0.4}; do
     echo "seed hopper to drained, skin_fraction $SK" | tee -a "$W/log.txt"
     ( time timeout 200 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$SK" \
         --set numerics.skin_fraction=$SK ) > "$W/seed_$SK.txt" 2>&1
@@ -61,4 +62,8 @@ e)
   # the force passes on CUDA with the new 3D default, and the checkpoint users (session 9's defect)
   timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
     tests/verification/test_cuda_determinism.py > "$W/e.txt" 2>&1; tail -30 "$W/e.txt" | tee -a "$W/log.txt"; pack ;;
+f)
+  # the rebuild's host time after change 22 (session 7, H100: 1.35-1.44 ms per rebuild)
+  timeout 200 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 \
+    --json "$W/prof_run.json" 2>&1 | log | tail -25; pack ;;
 esac
