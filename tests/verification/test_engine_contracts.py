@@ -76,6 +76,36 @@ def test_no_walls_launches_no_wall_kernel(device, dim):
     assert sim_w.launched["wall_search"] >= 2  # control (count + fill at every rebuild)
 
 
+def test_kernels_are_made_on_first_use_under_their_config(monkeypatch):
+    """A feature set's kernels are made (parsed, hashed: ~10 ms each) when first used, so a scene
+    builds only those it launches; one made later still gets the Warp config its set was built
+    under (the deterministic mode is copied into a module when the module is created)."""
+    from warpdem.engine.checkpoint import deterministic_kernels
+    from warpdem.engine.kernels import build_kernels
+
+    sc, x = _pile(2, 60, 0.5, True)
+    sim = Simulation(sc, x, precision="float64", force_pass="scatter")
+    feat = sim.features
+    k = build_kernels.__wrapped__(feat)  # a fresh set, not the cached one other tests share
+    made = {n for n, v in vars(k).items() if isinstance(v, wp.Kernel)}
+    assert made == set(), made
+    assert k.forces is k.forces and {n for n, v in vars(k).items() if isinstance(v, wp.Kernel)} == {"forces"}
+    with pytest.raises(AttributeError):
+        _ = k.no_such_kernel
+    det = deterministic_kernels(feat, wp.DeterministicMode.RUN_TO_RUN, 64)
+    assert wp.config.deterministic != wp.DeterministicMode.RUN_TO_RUN  # (restored after the build)
+    assert det.forces_gather.module.options["deterministic"] == wp.DeterministicMode.RUN_TO_RUN
+    assert k.forces_gather.module.options["deterministic"] != wp.DeterministicMode.RUN_TO_RUN
+    # a scatter-pass run never makes the other passes' kernels (a cleared cache: a fresh set)
+    build_kernels.cache_clear()
+    run = Simulation(sc, x, precision="float64", force_pass="scatter")
+    run.advance(300, store=True)
+    made = {n for n, v in vars(run.k).items() if isinstance(v, wp.Kernel)}
+    assert {"integrate", "forces", "forces_store", "pair_search", "wall_search"} <= made, made
+    unused = {"forces_full", "forces_gather", "forces_records", "pair_forces", "rev_count", "book_flush"}
+    assert not made & unused, made & unused
+
+
 # ----------------------------------------------------------------------------- time step guard
 def test_time_step_above_stability_limit_is_refused(device):
     sc, x = _pile(2, 20, 0.4, True, zeta=0.0)

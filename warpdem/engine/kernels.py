@@ -36,7 +36,9 @@ owner writes the new history into a second buffer (the partner reads the current
 
 import functools
 import os
-from types import SimpleNamespace
+import threading
+from collections.abc import Callable
+from typing import Any
 
 import warp as wp
 
@@ -64,8 +66,37 @@ def _kernel(fn, name: str, maxreg: int = 0):
     return wp.kernel(fn, module="unique", module_options=_OPTS)
 
 
+class Kernels:
+    """The kernels of one feature set (:func:`build_kernels`), each made on first use: ``wp.kernel``
+    parses, resolves and hashes its function (~10 ms each, ~0.4 s for all 32 on this CPU), and a
+    scene launches only some of them (one force pass of five, no gather rows without the gather
+    pass...), so a scene builds only what it runs (issue 8: warm start). ``scalar``, ``vec``,
+    ``spin_t``, ``vec3``: the feature set's types. A kernel is made under the Warp config the
+    set was built under (the deterministic mode is copied into a module when it is created)."""
+
+    def __init__(self, types: dict[str, Any], factories: dict[str, Callable[[], Any]]) -> None:
+        self.__dict__.update(types)
+        self._factories = factories
+        self._config = (wp.config.deterministic, wp.config.deterministic_max_records)
+        self._lock = threading.Lock()
+
+    def __getattr__(self, name: str) -> Any:  # (only for attributes not made yet)
+        factories = self.__dict__.get("_factories")
+        if factories is None or name not in factories:
+            raise AttributeError(f"no kernel {name!r}")
+        with self._lock:
+            if name not in self.__dict__:
+                old = (wp.config.deterministic, wp.config.deterministic_max_records)
+                wp.config.deterministic, wp.config.deterministic_max_records = self._config
+                try:
+                    self.__dict__[name] = factories[name]()
+                finally:
+                    wp.config.deterministic, wp.config.deterministic_max_records = old
+        return self.__dict__[name]
+
+
 @functools.cache
-def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factory, read top to bottom)
+def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
     scalar = wp.float64 if feat.precision == "float64" else wp.float32
     damped = feat.damping
@@ -2083,41 +2114,45 @@ def build_kernels(feat: Features) -> SimpleNamespace:  # noqa: C901  (one factor
             wp.atomic_min(out, 1, i)
 
     full_cap = FULL_MAXREG_3D if dim == 3 else 0
-    return SimpleNamespace(
-        scalar=scalar,
-        vec=vec,
-        spin_t=spin_t,
-        vec3=vec3,
-        integrate=_kernel(integrate, "integrate"),
-        tick=_kernel(tick, "tick"),
-        tick_stop=_kernel(tick_stop, "tick_stop"),
-        wrap_periodic=_kernel(wrap_periodic, "wrap_periodic"),
-        kick=_kernel(kick, "kick"),
-        cell_keys=_kernel(cell_keys, "cell_keys"),
-        cell_bounds=_kernel(cell_bounds, "cell_bounds"),
-        reorder=_kernel(reorder, "reorder"),
-        sell_widths=_kernel(sell_widths, "sell_widths"),
-        sell_starts=_kernel(sell_starts, "sell_starts"),
-        pair_search=_kernel(pair_search, "pair_search"),
-        wall_search=_kernel(wall_search, "wall_search"),
-        forces=_kernel(make_forces(False), "forces"),
-        forces_store=_kernel(make_forces(True), "forces_store"),
-        forces_gather=_kernel(make_forces(False, True), "forces_gather"),
-        forces_store_gather=_kernel(make_forces(True, True), "forces_store_gather"),
-        forces_full=_kernel(make_forces(False, full=True), "forces_full", full_cap),
-        forces_store_full=_kernel(make_forces(True, full=True), "forces_store_full", full_cap),
-        forces_records=_kernel(make_forces(False, records=True), "forces_records"),
-        forces_store_records=_kernel(make_forces(True, records=True), "forces_store_records"),
-        gather_records=_kernel(gather_records, "gather_records"),
-        pack_removed=_kernel(pack_removed, "pack_removed"),
-        rev_count=_kernel(rev_count, "rev_count"),
-        rev_fill=_kernel(rev_fill, "rev_fill"),
-        rev_sort=_kernel(rev_sort, "rev_sort"),
-        book_flush=_kernel(book_flush, "book_flush"),
-        pair_owner=_kernel(pair_owner, "pair_owner"),
-        pair_forces=_kernel(pair_forces, "pair_forces"),
-        forces_walls=_kernel(make_forces(False, False, True), "forces_walls"),
-        particle_energy=_kernel(particle_energy, "particle_energy"),
-        reduce_rows=_kernel(reduce_rows, "reduce_rows"),
-        first_nonfinite=_kernel(first_nonfinite, "first_nonfinite"),
+    return Kernels(
+        dict(
+            scalar=scalar,
+            vec=vec,
+            spin_t=spin_t,
+            vec3=vec3,
+        ),
+        dict(
+            integrate=lambda: _kernel(integrate, "integrate"),
+            tick=lambda: _kernel(tick, "tick"),
+            tick_stop=lambda: _kernel(tick_stop, "tick_stop"),
+            wrap_periodic=lambda: _kernel(wrap_periodic, "wrap_periodic"),
+            kick=lambda: _kernel(kick, "kick"),
+            cell_keys=lambda: _kernel(cell_keys, "cell_keys"),
+            cell_bounds=lambda: _kernel(cell_bounds, "cell_bounds"),
+            reorder=lambda: _kernel(reorder, "reorder"),
+            sell_widths=lambda: _kernel(sell_widths, "sell_widths"),
+            sell_starts=lambda: _kernel(sell_starts, "sell_starts"),
+            pair_search=lambda: _kernel(pair_search, "pair_search"),
+            wall_search=lambda: _kernel(wall_search, "wall_search"),
+            forces=lambda: _kernel(make_forces(False), "forces"),
+            forces_store=lambda: _kernel(make_forces(True), "forces_store"),
+            forces_gather=lambda: _kernel(make_forces(False, True), "forces_gather"),
+            forces_store_gather=lambda: _kernel(make_forces(True, True), "forces_store_gather"),
+            forces_full=lambda: _kernel(make_forces(False, full=True), "forces_full", full_cap),
+            forces_store_full=lambda: _kernel(make_forces(True, full=True), "forces_store_full", full_cap),
+            forces_records=lambda: _kernel(make_forces(False, records=True), "forces_records"),
+            forces_store_records=lambda: _kernel(make_forces(True, records=True), "forces_store_records"),
+            gather_records=lambda: _kernel(gather_records, "gather_records"),
+            pack_removed=lambda: _kernel(pack_removed, "pack_removed"),
+            rev_count=lambda: _kernel(rev_count, "rev_count"),
+            rev_fill=lambda: _kernel(rev_fill, "rev_fill"),
+            rev_sort=lambda: _kernel(rev_sort, "rev_sort"),
+            book_flush=lambda: _kernel(book_flush, "book_flush"),
+            pair_owner=lambda: _kernel(pair_owner, "pair_owner"),
+            pair_forces=lambda: _kernel(pair_forces, "pair_forces"),
+            forces_walls=lambda: _kernel(make_forces(False, False, True), "forces_walls"),
+            particle_energy=lambda: _kernel(particle_energy, "particle_energy"),
+            reduce_rows=lambda: _kernel(reduce_rows, "reduce_rows"),
+            first_nonfinite=lambda: _kernel(first_nonfinite, "first_nonfinite"),
+        ),
     )
