@@ -7,7 +7,7 @@
 #   PART=b3: the CUDA stability suite (-k cuda)                                                    (~5 min)
 #   PART=c:  the bench at 1e7 (2D), 4e6 (3D), 1e5 and 1e6 (the scaling rows)                          (~3 min)
 #   PART=d:  the seed hopper to drained on the defaults, skin 0.2 d (the default) and 0.4 d             (~4 min)
-#   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step)           (~2 min)
+#   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step), warm start (~4 min)
 #   PART=e:  the CUDA force-pass and determinism tests with tracebacks (run first)                (~3 min)
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
@@ -65,5 +65,8 @@ e)
 f)
   # the rebuild's host time after change 22 (session 7, H100: 1.35-1.44 ms per rebuild)
   timeout 200 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 \
-    --json "$W/prof_run.json" 2>&1 | log | tail -25; pack ;;
+    --json "$W/prof_run.json" 2>&1 | log | tail -25; pack
+  # the warm start after change 23 (kernels made on first use; session 7: 2.52 s warm on CUDA)
+  timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
+  pack ;;
 esac
