@@ -73,12 +73,10 @@ def _cpu_call(cmd: wp.Launch):
 
 
 def _arg_key(a: Any) -> Any:
-    """A hashable stand-in for a kernel argument: an array by pointer and shape (all a recorded
-    launch holds of it), a Warp scalar by its value, a Warp vector or matrix (a ctypes array) by
-    its bytes (its type is fixed by the kernel's signature at that position; ``bytes`` takes
-    0.09 us where ``tuple`` took 1.6 us, ~17 vectors per rebuild)."""
-    if isinstance(a, wp.array):
-        return (a.ptr, a.shape)
+    """A hashable stand-in for a kernel's value argument (arrays are keyed by identity and integers
+    set, see :meth:`Simulation._pool_spec`): a number or Warp scalar by its value, a Warp vector or
+    matrix (a ctypes array) by its bytes (its type is fixed by the kernel's signature at that
+    position; ``bytes`` takes 0.09 us where ``tuple`` took 1.6 us, ~17 vectors per rebuild)."""
     if isinstance(a, int | float):
         return a
     value = getattr(a, "value", None)
@@ -530,7 +528,7 @@ class Simulation:
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
-        self._pool_specs: dict[str, tuple[Any, tuple[int, ...]]] = {}  # see _pool_spec
+        self._pool_specs: dict[str, tuple[Any, tuple[int, ...], tuple[int, ...]]] = {}  # see _pool_spec
         self._bad = wp.zeros(2, dtype=wp.int32)
         # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
         # wall-contact total], and views of it the rebuild's kernels write into
@@ -803,8 +801,8 @@ class Simulation:
         identity: a pooled launch holds its argument list, so an id in a pooled key is that array,
         alive, with its pointer and shape), the positions of its other value arguments (floats,
         vectors: keyed by value) and of its integer ones (set on the pooled launch, not keyed).
-        The kernel's signature fixes which is which; keying ~180 arguments per rebuild one by one
-        through :func:`_arg_key` cost ~90 us of host time per rebuild (CPU proxy, issue 8)."""
+        The kernel's signature fixes which is which; keying all ~180 arguments of a rebuild one by
+        one by value cost ~90 us of host time per rebuild (CPU proxy, issue 8)."""
         spec = self._pool_specs.get(name)
         if spec is None:
             args = getattr(self.k, name).adj.args
