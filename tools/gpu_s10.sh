@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Session 10 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md), all on the
+# defaults of session 9 (3D CUDA: full pass, 32 lanes, 128-register cap; skin 0.4 d):
+#   PART=a:  per-kernel profile of the bench step (2D and 3D, 1e6), then the bench's scaling rows:
+#            2D 1e5 1e6 1e7, 3D 1e5 1e6 4e6                                                          (~4 min)
+#   PART=e:  the CUDA force-pass and determinism tests with tracebacks                               (~3 min)
+#   PART=d:  the seed hopper to drained on the defaults                                              (~2 min)
+#   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step), warm start    (~4 min)
+#   PART=g:  change 24 A/B (WARPDEM_FULL_HOIST=0/1): bench 3D 1e6 and the force floor's full-pass rows
+# Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+W=/tmp/s10_${PART}; mkdir -p "$W"
+B="python3 -m warpdem bench --device cuda:0"
+pack() { tar czf "$OUT/s10_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
+log() { grep -v "^Module" | tee -a "$W/log.txt"; }
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+case "${PART:?set PART to a, d, e, f or g}" in
+a)
+  echo "profile_step 2D, 3D 1e6 (defaults)" | tee -a "$W/log.txt"
+  timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_1e6.json" 2>&1 \
+    | log | head -70; pack
+  echo "bench 2D 3D at 1e5, 1e6 (defaults)" | tee -a "$W/log.txt"
+  timeout 70 $B --dim 2 3 --n 100000 1000000 --steps 400 --json "$W/bench_1e5_1e6.json" 2>&1 | log | tail -6; pack
+  timeout 70 $B --dim 3 --n 4000000 --steps 100 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack
+  timeout 80 $B --dim 2 --n 10000000 --steps 100 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack ;;
+e)
+  timeout 220 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
+    tests/verification/test_cuda_determinism.py > "$W/e.txt" 2>&1; tail -30 "$W/e.txt" | tee -a "$W/log.txt"; pack ;;
+d)
+  echo "seed hopper to drained, defaults" | tee -a "$W/log.txt"
+  ( time timeout 220 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed" ) > "$W/seed.txt" 2>&1
+  python3 -c "import json; d=json.load(open('$W/seed/results.json')); p=d['perf']; f=d['flow_rate'] or {}; \
+print('seed', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebuilds'), f.get('particles_per_s'))" \
+    2>&1 | tee -a "$W/log.txt"
+  rm -rf "$W/seed/frames" "$W/seed"/*.mcap "$W/seed"/*.rrd "$W/seed"/*.png "$W/seed"/*.csv 2>/dev/null; pack ;;
+f)
+  timeout 200 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 \
+    --json "$W/prof_run.json" 2>&1 | log | tail -25; pack
+  timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
+  pack ;;
+g)
+  for H in 0 1; do
+    echo "WARPDEM_FULL_HOIST=$H: bench 3D 1e6 (full) and 2D 1e6 (full)" | tee -a "$W/log.txt"
+    WARPDEM_FULL_HOIST=$H timeout 90 $B --dim 3 2 --n 1000000 --steps 200 --force-pass full \
+      --json "$W/bench_h$H.json" 2>&1 | log | tail -3; pack
+  done
+  for H in 0 1; do
+    WARPDEM_FULL_HOIST=$H timeout 100 python3 tools/force_floor.py --device cuda:0 --dim 3 --n 1000000 --reps 20 \
+      --only full_ell_books "full pass, sliced list 32" --json "$W/floor_h$H.json" 2>&1 | log | tail -4; pack
+  done ;;
+esac
