@@ -41,12 +41,15 @@ f)
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
   pack ;;
 g)
-  for H in 0 1; do
-    echo "WARPDEM_FULL_HOIST=$H: bench 3D 1e6 (full) and 2D 1e6 (full)" | tee -a "$W/log.txt"
-    WARPDEM_FULL_HOIST=$H timeout 90 $B --dim 3 2 --n 1000000 --steps 200 --force-pass full \
-      --json "$W/bench_h$H.json" 2>&1 | log | tail -3; pack
-  done
-  for H in 0 1; do
+  # change 24 (the partner's state read once per pair): the full pass before (0) and after (1), scatter beside
+  echo "WARPDEM_FULL_HOIST=1: bench 1e6, full and scatter, 3D and 2D" | tee -a "$W/log.txt"
+  WARPDEM_FULL_HOIST=1 timeout 120 $B --dim 3 2 --n 1000000 --steps 200 --force-pass full scatter \
+    --json "$W/bench_h1.json" 2>&1 | log | tail -5; pack
+  echo "WARPDEM_FULL_HOIST=0: bench 1e6, full, 3D and 2D" | tee -a "$W/log.txt"
+  WARPDEM_FULL_HOIST=0 timeout 90 $B --dim 3 2 --n 1000000 --steps 200 --force-pass full \
+    --json "$W/bench_h0.json" 2>&1 | log | tail -3; pack
+  for H in 1 0; do
+    echo "WARPDEM_FULL_HOIST=$H: force floor, full pass 3D 1e6" | tee -a "$W/log.txt"
     WARPDEM_FULL_HOIST=$H timeout 100 python3 tools/force_floor.py --device cuda:0 --dim 3 --n 1000000 --reps 20 \
       --only full_ell_books "full pass, sliced list 32" --json "$W/floor_h$H.json" 2>&1 | log | tail -4; pack
   done ;;
