@@ -6,6 +6,8 @@
 #   PART=e:  the CUDA force-pass and determinism tests with tracebacks                               (~3 min)
 #   PART=d:  the seed hopper to drained on the defaults                                              (~2 min)
 #   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step), warm start    (~4 min)
+#   PART=h:  the bench's host sync per step: sync_every 1 against 16 (the run's CUDA default), 2D and 3D at
+#            1e5 and 1e6, and the per-kernel profile at 16                                          (~2 min)
 #   PART=g:  change 24 A/B (WARPDEM_FULL_HOIST=0/1): bench 3D 1e6 and the force floor's full-pass rows
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
@@ -16,7 +18,7 @@ B="python3 -m warpdem bench --device cuda:0"
 pack() { tar czf "$OUT/s10_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
-case "${PART:?set PART to a, d, e, f or g}" in
+case "${PART:?set PART to a, d, e, f, g or h}" in
 a)
   echo "profile_step 2D, 3D 1e6 (defaults)" | tee -a "$W/log.txt"
   timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_1e6.json" 2>&1 \
@@ -40,6 +42,13 @@ f)
     --json "$W/prof_run.json" 2>&1 | log | tail -25; pack
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
   pack ;;
+h)
+  echo "bench sync_every 1 and 16, 1e5 1e6" | tee -a "$W/log.txt"
+  timeout 150 $B --dim 2 3 --n 100000 1000000 --steps 400 --sync-every 1 16 --json "$W/bench_sync.json" 2>&1 \
+    | log | tail -10; pack
+  echo "profile_step 2D, 3D 1e6, sync_every 16" | tee -a "$W/log.txt"
+  timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --sync-every 16 \
+    --json "$W/prof_sync16.json" 2>&1 | log | head -50; pack ;;
 g)
   # change 24 (the partner's state read once per pair): the full pass before (0) and after (1), scatter beside
   echo "WARPDEM_FULL_HOIST=1: bench 1e6, full and scatter, 3D and 2D" | tee -a "$W/log.txt"

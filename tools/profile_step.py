@@ -29,12 +29,13 @@ def profile(
     output_every: int,
     precision: str,
     force_pass: str | None = None,
+    sync_every: int = 1,
 ) -> dict:
     import warp as wp
 
     from warpdem.bench import build, step_loop
 
-    sim = build(dim, n, device, precision, force_pass=force_pass)
+    sim = build(dim, n, device, precision, force_pass=force_pass, sync_every=sync_every)
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
@@ -56,6 +57,7 @@ def profile(
         "dim": dim,
         "n": sim.n,
         "steps": steps,
+        "sync_every": sync_every,
         "wall_ms": wall * 1e3,
         "gpu_ms": gpu_ms,
         "particle_steps_per_s": sim.n * steps / wall,
@@ -77,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         "--force-pass", choices=("scatter", "gather", "pairs", "records", "full"), default=None,
         help="default: the Simulation's",
     )
+    p.add_argument("--sync-every", type=int, default=1, help="steps per host flag read (the run's CUDA default: 16)")
     p.add_argument("--json")
     a = p.parse_args(argv)
     import warp as wp
@@ -86,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     out = []
     for dim in a.dim:
         for n in a.n:
-            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass)
+            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass, a.sync_every)
             out.append(r)
             print(
                 f"\n== dim {dim}  n {r['n']}  steps {r['steps']}  wall {r['wall_ms']:.1f} ms  "

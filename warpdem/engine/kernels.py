@@ -58,11 +58,6 @@ FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
 #: 7.96e8 -> 1.07e9 sphere-steps/s; docs/performance.md, change 20). A cap changes no arithmetic.
 FULL_MAXREG_3D = 128
 
-#: the full pass reads each partner's state once per pair and keeps its own row's in registers
-#: (change 24, an A/B knob until measured on the GPU: ``WARPDEM_FULL_HOIST=0`` reads both sides of
-#: every pair from the arrays, as before)
-FULL_HOIST = os.environ.get("WARPDEM_FULL_HOIST", "1") != "0"
-
 
 def _kernel(fn, name: str, maxreg: int = 0):
     cap = (FORCES_MAXREG if name.startswith("forces") else 0) if FORCES_MAXREG > 0 else maxreg
@@ -1095,199 +1090,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     # ------------------------------------------------------------------ one pair (gather pass)
     @wp.func
-    def particle_state(
-        i: int,
-        x: wp.array(dtype=vec),
-        v: wp.array(dtype=vec),
-        w: wp.array(dtype=spin_t),
-        rad: wp.array(dtype=scalar),
-        inv_m: wp.array(dtype=scalar),
-        inv_i: wp.array(dtype=scalar),
-        vd: wp.array(dtype=vec),
-        wd: wp.array(dtype=spin_t),
-    ):
-        """What :func:`pair_eval_v` reads of particle i: x, v, w, radius, 1/m, 1/I, vd, wd (the spin
-        only with friction, 1/I only with rolling resistance, the estimates only with damping;
-        zeros otherwise, never read)."""
-        wi = zero_spin()
-        if wp.static(friction):
-            wi = w[i]
-        ii = scalar(0.0)
-        if wp.static(rolling):
-            ii = inv_i[i]
-        vdi = vec()
-        wdi = zero_spin()
-        if wp.static(damped):
-            vdi = vd[i]
-            if wp.static(tdamp):
-                wdi = wd[i]
-        return x[i], v[i], wi, rad[i], inv_m[i], ii, vdi, wdi
-
-    @wp.func
-    def pair_eval_v(
-        xi: vec,
-        vi: vec,
-        wi: spin_t,
-        ri: scalar,
-        mi_inv: scalar,
-        ii_inv: scalar,
-        vdi: vec,
-        wdi: spin_t,
-        xj: vec,
-        vj: vec,
-        wj: spin_t,
-        rj: scalar,
-        mj_inv: scalar,
-        ij_inv: scalar,
-        vdj: vec,
-        wdj: spin_t,
-        c: int,
-        box: vec,
-        dt: scalar,
-        kn: scalar,
-        kt: scalar,
-        zn: scalar,
-        zt: scalar,
-        mu: scalar,
-        mur: scalar,
-        eta_r: scalar,
-        hist: wp.array(dtype=vec),
-        rhist: wp.array(dtype=spin_t),
-    ):
-        """Pair of half-list slot c from its owner's point of view, from the two particles' state
-        (owner: x, v, w, radius, 1/m, 1/I, the dashpot estimates vd, wd; then the partner's): the same
-        geometry and law calls as the scatter pass, so the two sides of a pair computed by two
-        threads are exact negatives. The spins, 1/I and the estimates are read only where the
-        scene has friction, rolling and damping (pass zeros otherwise). Returns: touching (1/0), the
-        force on the owner, the torques on the owner and on the partner (also the books' torques),
-        the dissipative normal force and the tangential force on the owner (books), the pair's
-        damping and friction book terms [J], its elastic energy [J], overlap delta [m], F_n [N],
-        normal n (partner -> owner), the new tangential history and the new EPSD rolling spring."""
-        touch = int(0)
-        force = vec()
-        t_o = zero_spin()
-        t_p = zero_spin()
-        fdn = vec()
-        ft = vec()
-        ed = wp.float64(0.0)
-        ef = wp.float64(0.0)
-        e_el = scalar(0.0)
-        delta = scalar(0.0)
-        fn = scalar(0.0)
-        nrm = vec()
-        h = vec()
-        rh = zero_spin()
-        d = min_image(xi - xj, box)
-        rsum = ri + rj
-        dist2 = wp.dot(d, d)
-        if dist2 >= rsum * rsum or dist2 == scalar(0.0):
-            if wp.static(friction and energy):
-                h0 = hist[c]
-                if wp.static(hertz):
-                    if dist2 > scalar(0.0):
-                        dh = wp.sqrt(dist2)
-                        ef += wp.float64(laws.hertz_release_energy(
-                            h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
-                        ))
-                else:
-                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
-            if wp.static(epsd and energy):
-                th0 = rhist[c]
-                if dist2 > scalar(0.0):
-                    dr = wp.sqrt(dist2)
-                    d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
-                    kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
-                    ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
-            if wp.static(damped):
-                if dist2 > scalar(0.0):
-                    # overlap forming or just ended within the kick window: its dashpot share
-                    dist = wp.sqrt(dist2)
-                    nrm_w = d / dist
-                    m_eff = scalar(1.0) / (mi_inv + mj_inv)
-                    if wp.static(hertz):
-                        fw, ed_c = laws.hertz_window(
-                            rsum - dist, wp.dot(vi - vj, nrm_w), wp.dot(vdi - vdj, nrm_w), kn, zn, m_eff,
-                            ri * rj / rsum, dt,
-                        )
-                    else:
-                        fw, ed_c = laws.linear_window(
-                            rsum - dist, wp.dot(vi - vj, nrm_w), wp.dot(vdi - vdj, nrm_w), kn, zn, m_eff, dt
-                        )
-                    if fw != scalar(0.0):
-                        force = fw * nrm_w
-                        if wp.static(energy):
-                            ed += ed_c
-                            fdn = force
-        else:
-            touch = int(1)
-            dist = wp.sqrt(dist2)
-            nrm = d / dist
-            delta = rsum - dist
-            m_eff = scalar(1.0) / (mi_inv + mj_inv)
-            vrel = vi - vj
-            ci = -(ri - scalar(0.5) * delta) * nrm
-            cj = (rj - scalar(0.5) * delta) * nrm
-            h_old = vec()
-            if wp.static(friction):
-                vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(wj, cj)
-                h_old = hist[c]
-            vrel_d = vrel
-            if wp.static(damped):
-                vrel_d = vdi - vdj
-                if wp.static(tdamp):
-                    vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wdj, cj)
-            fn, ft_c, h_new, fnd, ed_c, ef_c, e_c = response(
-                delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
-            )
-            e_el = e_c
-            force = fn * nrm
-            if wp.static(energy):
-                ed += ed_c
-                fdn = fnd * nrm
-            if wp.static(friction):
-                h = h_new
-                ft = ft_c
-                mo = laws.moment(ci, ft_c)
-                mp = laws.moment(cj, -ft_c)
-                if wp.static(energy):
-                    ef += ef_c
-                force = force + ft_c
-                t_o = mo
-                t_p = mp
-            if wp.static(rolling):
-                # rolling resistance: torque on o, the opposite on p; work in the friction book
-                w_rel = wi - wj
-                mr = zero_spin()
-                if wp.static(epsd):
-                    r_eff = ri * rj / rsum
-                    kr = rolling_stiffness(kn, delta, r_eff, mur)
-                    # inertia of each body about the contact point, in series
-                    i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / ii_inv + ri * ri / mi_inv)
-                                         + scalar(1.0) / (scalar(1.0) / ij_inv + rj * rj / mj_inv))
-                    th0 = rhist[c]
-                    th = th0
-                    if mur > scalar(0.0):
-                        mr, th = laws.epsd_torque(
-                            th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
-                        )
-                    rh = th
-                    e_el += scalar(0.5) * kr * spin_dot(th, th)
-                    if wp.static(energy):
-                        kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
-                        ef += wp.float64(
-                            -spin_dot(mr, w_rel) * scalar(0.5) * dt
-                            - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
-                        )
-                else:
-                    i_r = scalar(1.0) / (ii_inv + ij_inv)
-                    mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
-                    if wp.static(energy):
-                        ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
-                t_o = t_o + mr
-                t_p = t_p - mr
-        return touch, force, t_o, t_p, fdn, ft, ed, ef, e_el, delta, fn, nrm, h, rh
-
-    @wp.func
     def pair_eval(
         o: int,
         p: int,
@@ -1312,14 +1114,152 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         hist: wp.array(dtype=vec),
         rhist: wp.array(dtype=spin_t),
     ):
-        """:func:`pair_eval_v` of pair (o, p) of half-list slot c, owner o, with both particles'
-        state read from the arrays (the gather pass)."""
-        xo, vo, wo, ro, mo, io, vdo, wdo = particle_state(o, x, v, w, rad, inv_m, inv_i, vd, wd)
-        xp, vp, wp_, rp, mp, ip, vdp, wdp = particle_state(p, x, v, w, rad, inv_m, inv_i, vd, wd)
-        return pair_eval_v(
-            xo, vo, wo, ro, mo, io, vdo, wdo, xp, vp, wp_, rp, mp, ip, vdp, wdp, c, box, dt, kn, kt, zn, zt, mu,
-            mur, eta_r, hist, rhist,
-        )
+        """Pair (o, p) of half-list slot c from its owner o's point of view (the same geometry and
+        law calls as the scatter pass; the gather pass calls this from both particles' threads, so
+        the two sides are exact negatives). Returns: touching (1/0), the force on o, the torques
+        on o and on p (also the books' torques), the dissipative normal force and the tangential
+        force on o (books), the pair's damping and friction book terms [J], its elastic
+        energy [J], overlap delta [m], F_n [N], normal n (p -> o), the new tangential history
+        and the new EPSD rolling spring (written by the owner only)."""
+        xi = x[o]
+        vi = v[o]
+        ri = rad[o]
+        mi_inv = inv_m[o]
+        wi = zero_spin()
+        if wp.static(friction):
+            wi = w[o]
+        vdi = vec()
+        wdi = zero_spin()
+        if wp.static(damped):
+            vdi = vd[o]
+            if wp.static(tdamp):
+                wdi = wd[o]
+        j = p
+        touch = int(0)
+        force = vec()
+        t_o = zero_spin()
+        t_p = zero_spin()
+        fdn = vec()
+        ft = vec()
+        ed = wp.float64(0.0)
+        ef = wp.float64(0.0)
+        e_el = scalar(0.0)
+        delta = scalar(0.0)
+        fn = scalar(0.0)
+        nrm = vec()
+        h = vec()
+        rh = zero_spin()
+        d = min_image(xi - x[j], box)
+        rj = rad[j]
+        rsum = ri + rj
+        dist2 = wp.dot(d, d)
+        if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+            if wp.static(friction and energy):
+                h0 = hist[c]
+                if wp.static(hertz):
+                    if dist2 > scalar(0.0):
+                        dh = wp.sqrt(dist2)
+                        ef += wp.float64(laws.hertz_release_energy(
+                            h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                        ))
+                else:
+                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+            if wp.static(epsd and energy):
+                th0 = rhist[c]
+                if dist2 > scalar(0.0):
+                    dr = wp.sqrt(dist2)
+                    d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                    kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
+                    ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+            if wp.static(damped):
+                if dist2 > scalar(0.0):
+                    # overlap forming or just ended within the kick window: its dashpot share
+                    dist = wp.sqrt(dist2)
+                    nrm_w = d / dist
+                    m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                    if wp.static(hertz):
+                        fw, ed_c = laws.hertz_window(
+                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff,
+                            ri * rj / rsum, dt,
+                        )
+                    else:
+                        fw, ed_c = laws.linear_window(
+                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff, dt
+                        )
+                    if fw != scalar(0.0):
+                        force = fw * nrm_w
+                        if wp.static(energy):
+                            ed += ed_c
+                            fdn = force
+        else:
+            touch = int(1)
+            dist = wp.sqrt(dist2)
+            nrm = d / dist
+            delta = rsum - dist
+            m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+            vrel = vi - v[j]
+            ci = -(ri - scalar(0.5) * delta) * nrm
+            cj = (rj - scalar(0.5) * delta) * nrm
+            h_old = vec()
+            if wp.static(friction):
+                vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
+                h_old = hist[c]
+            vrel_d = vrel
+            if wp.static(damped):
+                vrel_d = vdi - vd[j]
+                if wp.static(tdamp):
+                    vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
+            fn, ft_c, h_new, fnd, ed_c, ef_c, e_c = response(
+                delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
+            )
+            e_el = e_c
+            force = fn * nrm
+            if wp.static(energy):
+                ed += ed_c
+                fdn = fnd * nrm
+            if wp.static(friction):
+                h = h_new
+                ft = ft_c
+                mo = laws.moment(ci, ft_c)
+                mp = laws.moment(cj, -ft_c)
+                if wp.static(energy):
+                    ef += ef_c
+                force = force + ft_c
+                t_o = mo
+                t_p = mp
+            if wp.static(rolling):
+                # rolling resistance: torque on o, the opposite on p; work in the friction book
+                w_rel = wi - w[j]
+                mr = zero_spin()
+                if wp.static(epsd):
+                    r_eff = ri * rj / rsum
+                    kr = rolling_stiffness(kn, delta, r_eff, mur)
+                    mj_inv = inv_m[j]
+                    # inertia of each body about the contact point, in series
+                    i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[o] + ri * ri / mi_inv)
+                                         + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
+                    th0 = rhist[c]
+                    th = th0
+                    if mur > scalar(0.0):
+                        mr, th = laws.epsd_torque(
+                            th0, w_rel, nrm, fn, mur, r_eff, kr, eta_r * scalar(2.0) * wp.sqrt(i_c * kr), dt
+                        )
+                    rh = th
+                    e_el += scalar(0.5) * kr * spin_dot(th, th)
+                    if wp.static(energy):
+                        kr0 = rolling_stiffness(kn, delta + wp.dot(vrel, nrm) * dt, r_eff, mur)
+                        ef += wp.float64(
+                            -spin_dot(mr, w_rel) * scalar(0.5) * dt
+                            - scalar(0.5) * (kr * spin_dot(th, th) - kr0 * spin_dot(th0, th0))
+                        )
+                else:
+                    i_r = scalar(1.0) / (inv_i[o] + inv_i[j])
+                    mr = laws.rolling_torque(w_rel, nrm, fn, mur, ri * rj / rsum, i_r, dt)
+                    if wp.static(energy):
+                        ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
+                t_o = t_o + mr
+                t_p = t_p - mr
+        return touch, force, t_o, t_p, fdn, ft, ed, ef, e_el, delta, fn, nrm, h, rh
 
     # ------------------------------------------------------------------ pair-parallel pass ("pairs")
     def pair_owner(n: int, start: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32)):
@@ -1587,9 +1527,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     n_own = start[i + 1] - start[i]
                     r0 = rev_start[i]
                     n_all = n_own + rev_start[i + 1] - r0
-                ii = scalar(0.0)
-                if wp.static(full and FULL_HOIST and rolling):
-                    ii = inv_i[i]
                 for k in range(n_all):
                     c = int(0)
                     o = i
@@ -1606,27 +1543,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     else:
                         c = rev_c[r0 + k - n_own]
                         o = rev_o[r0 + k - n_own]
-                    if wp.static(full and FULL_HOIST):
-                        # the partner's state read once, i's kept from the row's start; the pair
-                        # evaluated in its owner's orientation (the operands swapped for i's copies)
-                        j = o + p - i
-                        xj, vj, wj, rj, mj, ij, vdj, wdj = particle_state(j, x, v, w, rad, inv_m, inv_i, vd, wd)
-                        xa, va, wa, ra, ma, ia, vda, wda = xi, vi, wi, ri, mi_inv, ii, vdi, wdi
-                        xb, vb, wb, rb, mb, ib, vdb, wdb = xj, vj, wj, rj, mj, ij, vdj, wdj
-                        if o != i:
-                            xa, va, wa, ra, ma, ia, vda, wda = xj, vj, wj, rj, mj, ij, vdj, wdj
-                            xb, vb, wb, rb, mb, ib, vdb, wdb = xi, vi, wi, ri, mi_inv, ii, vdi, wdi
-                        touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval_v(
-                            xa, va, wa, ra, ma, ia, vda, wda, xb, vb, wb, rb, mb, ib, vdb, wdb, c, box, dt, kn, kt, zn,
-                            zt, mu, mur, eta_r, hist, rhist,
-                        )
-                        r_p = rj
-                    else:
-                        touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval(
+                    touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = (
+                        pair_eval(
                             o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r,
                             hist, rhist,
                         )
-                        r_p = rad[p]  # (the owned pairs' partner: p)
+                    )
                     if o == i:
                         fi += force
                         if wp.static(friction):
@@ -1641,7 +1563,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 fdti += ft
                         if touch != 0:
-                            if delta > overlap_lim * scalar(2.0) * wp.min(ri, r_p):
+                            if delta > overlap_lim * scalar(2.0) * wp.min(ri, rad[p]):
                                 overlap_row[0] = i + 1
                         if wp.static(store):
                             if touch != 0:
@@ -1650,7 +1572,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                 c_ft[c] = ft
                                 c_nrm[c] = nrm
                                 el_i += wp.float64(e_el)
-                                ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, r_p))))
+                                ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rad[p]))))
                                 nc_i += wp.float64(1.0)
                             else:
                                 c_delta[c] = scalar(0.0)
