@@ -7,7 +7,8 @@
 #   PART=d:  the seed hopper to drained on the defaults                                              (~2 min)
 #   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step), warm start    (~4 min)
 #   PART=h:  the bench's host sync per step: sync_every 1 against 16 (the run's CUDA default), 2D and 3D at
-#            1e5 and 1e6, and the per-kernel profile at 16                                          (~2 min)
+#            1e5 and 1e6, this tree against _prev/ (carried: the tree before change 25), and the
+#            per-kernel profile at 16                                                               (~4 min)
 #   PART=g:  change 24 A/B (WARPDEM_FULL_HOIST=0/1): bench 3D 1e6 and the force floor's full-pass rows
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
@@ -43,9 +44,15 @@ f)
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
   pack ;;
 h)
-  echo "bench sync_every 1 and 16, 1e5 1e6" | tee -a "$W/log.txt"
-  timeout 150 $B --dim 2 3 --n 100000 1000000 --steps 400 --sync-every 1 16 --json "$W/bench_sync.json" 2>&1 \
-    | log | tail -10; pack
+  # the flag read: sync_every 1 against 16, and change 25 (the step's status in one copy) against the tree
+  # before it (_prev/, carried), interleaved
+  for T in new prev new prev; do
+    R=$PWD; [ $T = prev ] && R=$PWD/_prev
+    echo "tree $T: bench sync_every 1 and 16, 1e5 1e6" | tee -a "$W/log.txt"
+    ( cd $R && PYTHONPATH=/tmp/site:$R timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 3 \
+        --n 100000 1000000 --steps 400 --sync-every 1 16 --json "$W/bench_sync_$T.json" ) 2>&1 | log | tail -9
+    mv "$W/bench_sync_$T.json" "$W/bench_sync_${T}_$(date +%s).json"; pack
+  done
   echo "profile_step 2D, 3D 1e6, sync_every 16" | tee -a "$W/log.txt"
   timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --sync-every 16 \
     --json "$W/prof_sync16.json" 2>&1 | log | head -50; pack ;;

@@ -89,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     out = []
     for dim in a.dim:
         for n in a.n:
-            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass, a.sync_every)
+            r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass,
+                        a.sync_every)
             out.append(r)
             print(
                 f"\n== dim {dim}  n {r['n']}  steps {r['steps']}  wall {r['wall_ms']:.1f} ms  "

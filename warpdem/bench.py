@@ -208,10 +208,14 @@ def bench_one(
     force_pass: str | None = None,
     cpu_threads: int = 1,
     books: str | None = None,
-    sync_every: int = 1,
+    sync_every: int = 0,
 ) -> dict:
     import warp as wp
 
+    if sync_every == 0:  # auto: what a run does on this device (numerics.sync_every = 0)
+        from warpdem.run import CUDA_SYNC_EVERY
+
+        sync_every = CUDA_SYNC_EVERY if str(device).startswith("cuda") else 1
     t0 = time.perf_counter()
     sim = build(
         dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads,
@@ -297,9 +301,9 @@ def _options(p: argparse.ArgumentParser) -> None:
         "--sync-every",
         type=int,
         nargs="+",
-        default=[1],
+        default=[0],
         help="steps per host sync without graphs (numerics.sync_every: the rebuild test read back once per "
-        "block of K steps); several: side by side",
+        "block of K steps; 0: as a run does, 16 on CUDA and 1 on the CPU); several: side by side",
     )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")

@@ -73,7 +73,7 @@ _STATIC = frozenset(
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
 _SCRATCH = frozenset(
     {
-        "_flags_host", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
+        "_status_dev", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs", "_no_store",
         "_launch_pool", "_pool_specs", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
@@ -363,6 +363,10 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     current = _device_arrays(sim)
     for name, like in current.items():
         setattr(sim, name, _to_warp(ck.arrays[f"dev/{name}"], like, dev))
+    # the per-step status: saved as its views, restored into the one buffer the host reads back
+    status = np.concatenate([ck.arrays[f"dev/{name}"] for name in ("_step_dev", "_flags", "_overlap_row")])
+    sim._status_dev.assign(status.astype(np.int32))
+    sim._status_views()
     if ck.meta["has_store"]:
         k, old = sim.k, sim._store or {}
         sim._store = {}

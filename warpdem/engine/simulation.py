@@ -515,13 +515,15 @@ class Simulation:
         self._vals = wp.zeros(2 * cap, dtype=wp.int32)
         self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
         self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
-        self._flags = wp.zeros(2, dtype=wp.int32)
-        self._flags_host = wp.zeros(2, dtype=wp.int32, device="cpu", pinned=True) if self.device.is_cuda else None
-        self._step_dev = wp.zeros(1, dtype=wp.int32)  # device copy of step_count (gauge stamps, blocks)
-        self._overlap_row = wp.zeros(1, dtype=wp.int32)  # overlap guard: row + 1 of an offender, 0 = none
+        # the per-step status on the device, read back by one copy (each device-to-host copy holds the
+        # stream ~16 us on an H100): [step count, rebuild flag, removal flag, overlap row + 1], and views
+        # of it: _step_dev (device copy of step_count: gauge stamps, blocks), _flags, _overlap_row (the
+        # overlap guard: row + 1 of an offender, 0 = none)
+        self._status_dev = wp.zeros(4, dtype=wp.int32)
+        self._status_views()
         self._n_dev = wp.zeros(1, dtype=wp.int32)  # the live count n on the device (captured blocks)
         self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
-        self._status_host = wp.zeros(3, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._graphs: dict[tuple, Any] = {}
         self._capturing = False
         self._deferred = False  # inside a deferred-sync block (see _run_block)
@@ -958,21 +960,30 @@ class Simulation:
                 self._run_parallel(calls)
         self.launched[name] += 1
 
+    def _status_views(self) -> None:
+        """_step_dev, _flags and _overlap_row as views of _status_dev (made again after a restore,
+        which puts their saved values back into _status_dev first)."""
+        self._step_dev, self._flags, self._overlap_row = (
+            self._status_dev[0:1], self._status_dev[1:3], self._status_dev[3:4]
+        )
+
+    def _read_status(self) -> np.ndarray:
+        """_status_dev on the host (a view on the CPU; on CUDA one copy into pinned memory and a sync);
+        stops the run when the overlap guard is set."""
+        if self.device.is_cuda:
+            wp.copy(self._status_host, self._status_dev)
+            wp.synchronize_device(self.device)
+            h = self._status_host.numpy()
+        else:
+            h = self._status_dev.numpy()
+        if h[3]:
+            self._overlap_failure(int(h[3]) - 1)
+        return h
+
     def _read_flag(self) -> int:
-        """flags[0] (rebuild needed) on the host: a view on CPU, a pinned copy on CUDA; the
-        overlap guard's row comes back with it (same sync) and stops the run when set."""
-        if self._flags_host is None:
-            row = int(self._overlap_row.numpy()[0])
-            if row:
-                self._overlap_failure(row - 1)
-            return int(self._flags.numpy()[0])
-        wp.copy(self._flags_host, self._flags, count=1)
-        wp.copy(self._flags_host, self._overlap_row, dest_offset=1, count=1)
-        wp.synchronize_device(self.device)
-        h = self._flags_host.numpy()
-        if h[1]:
-            self._overlap_failure(int(h[1]) - 1)
-        return int(h[0])
+        """flags[0] (rebuild needed) on the host; the overlap guard's row comes back with it (same
+        copy) and stops the run when set."""
+        return int(self._read_status()[1])
 
     def _overlap_failure(self, row: int) -> None:
         """Stop: a contact overlaps more than ``max_overlap_error`` of the smaller diameter (the
@@ -1654,13 +1665,7 @@ class Simulation:
                     self._forces(store=False)
             finally:
                 self._deferred = False
-        wp.copy(self._status_host, self._step_dev, count=1)
-        wp.copy(self._status_host, self._flags, dest_offset=1, count=1)
-        wp.copy(self._status_host, self._overlap_row, dest_offset=2, count=1)
-        wp.synchronize_device(self.device)
-        st = self._status_host.numpy()
-        if st[2]:
-            self._overlap_failure(int(st[2]) - 1)
+        st = self._read_status()
         taken = int(st[0]) - self.step_count
         self.step_count += taken
         self.time = self.step_count * self.dt
