@@ -94,10 +94,13 @@ def build(
     )
     rng = np.random.default_rng(1)
     vel = rng.normal(0, 1e-3, pos.shape)
+    from warpdem.config import NumericsConfig
+
     return Simulation(
         scene,
         pos,
         vel,
+        skin=NumericsConfig.skin_fraction * 2.0 * r,  # a run's Verlet skin (numerics.skin_fraction x d)
         device=device,
         precision=precision,
         graphs=graphs,
