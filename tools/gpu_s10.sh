@@ -44,14 +44,17 @@ f)
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 3 --json "$W/startup.json" 2>&1 | log | tail -4
   pack ;;
 h)
-  # the flag read: sync_every 1 against 16, and change 25 (the step's status in one copy) against the tree
-  # before it (_prev/, carried), interleaved
-  for T in new prev new prev; do
+  # the flag read: sync_every 1 against 16 (this tree), and change 25 (the step's status in one copy)
+  # against the tree before it (_prev/, carried) at one read per step, interleaved
+  echo "bench sync_every 1 and 16, 1e5 1e6" | tee -a "$W/log.txt"
+  timeout 150 $B --dim 2 3 --n 100000 1000000 --steps 400 --sync-every 1 16 --json "$W/bench_sync.json" 2>&1 \
+    | log | tail -9; pack
+  for T in prev new prev new; do
     R=$PWD; [ $T = prev ] && R=$PWD/_prev
-    echo "tree $T: bench sync_every 1 and 16, 1e5 1e6" | tee -a "$W/log.txt"
-    ( cd $R && PYTHONPATH=/tmp/site:$R timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 3 \
-        --n 100000 1000000 --steps 400 --sync-every 1 16 --json "$W/bench_sync_$T.json" ) 2>&1 | log | tail -9
-    mv "$W/bench_sync_$T.json" "$W/bench_sync_${T}_$(date +%s).json"; pack
+    echo "tree $T: bench 1e6, sync_every 1" | tee -a "$W/log.txt"
+    ( cd $R && PYTHONPATH=/tmp/site:$R timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 3 \
+        --n 1000000 --steps 400 --sync-every 1 --json "$W/bench_c25_$T.json" ) 2>&1 | log | tail -3
+    mv "$W/bench_c25_$T.json" "$W/bench_c25_${T}_$(date +%s%N).json"; pack
   done
   echo "profile_step 2D, 3D 1e6, sync_every 16" | tee -a "$W/log.txt"
   timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --sync-every 16 \
