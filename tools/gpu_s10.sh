@@ -3,7 +3,7 @@
 # defaults of session 9 (3D CUDA: full pass, 32 lanes, 128-register cap; skin 0.4 d):
 #   PART=a:  per-kernel profile of the bench step (2D and 3D, 1e6), then the bench's scaling rows:
 #            2D 1e5 1e6 1e7, 3D 1e5 1e6 4e6                                                          (~4 min)
-#   PART=e:  the CUDA force-pass and determinism tests with tracebacks                               (~3 min)
+#   PART=e:  the CUDA graph-block, restart, force-pass and determinism tests with tracebacks         (~4 min)
 #   PART=d:  the seed hopper to drained on the defaults                                              (~2 min)
 #   PART=f:  tools/profile_run.py on the seed hopper (host time per rebuild, per step), warm start    (~4 min)
 #   PART=h:  the bench's host sync per step: sync_every 1 against 16 (the run's CUDA default), 2D and 3D at
@@ -29,8 +29,10 @@ a)
   timeout 70 $B --dim 3 --n 4000000 --steps 100 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack
   timeout 80 $B --dim 2 --n 10000000 --steps 100 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack ;;
 e)
-  timeout 220 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
-    tests/verification/test_cuda_determinism.py > "$W/e.txt" 2>&1; tail -30 "$W/e.txt" | tee -a "$W/log.txt"; pack ;;
+  # (and change 25's users: the deferred and captured blocks, the restarts)
+  timeout 280 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_graph_blocks.py \
+    tests/verification/test_restart.py tests/verification/test_force_pass.py tests/verification/test_cuda_determinism.py \
+    > "$W/e.txt" 2>&1; tail -30 "$W/e.txt" | tee -a "$W/log.txt"; pack ;;
 d)
   echo "seed hopper to drained, defaults" | tee -a "$W/log.txt"
   ( time timeout 220 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed" ) > "$W/seed.txt" 2>&1
