@@ -197,6 +197,16 @@ def step_loop(sim, steps: int, rebuild_every: int, output_every: int) -> None:
             sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
 
 
+def run_sync_every(device: str, sync_every: int) -> int:
+    """Steps per host flag read: ``sync_every``, or for 0 (auto) what a run does on ``device``
+    (``numerics.sync_every = 0``: :data:`warpdem.run.CUDA_SYNC_EVERY` on CUDA, 1 on the CPU)."""
+    if sync_every != 0:
+        return sync_every
+    from warpdem.run import CUDA_SYNC_EVERY
+
+    return CUDA_SYNC_EVERY if str(device).startswith("cuda") else 1
+
+
 def bench_one(
     dim: int,
     n: int,
@@ -215,10 +225,7 @@ def bench_one(
 ) -> dict:
     import warp as wp
 
-    if sync_every == 0:  # auto: what a run does on this device (numerics.sync_every = 0)
-        from warpdem.run import CUDA_SYNC_EVERY
-
-        sync_every = CUDA_SYNC_EVERY if str(device).startswith("cuda") else 1
+    sync_every = run_sync_every(device, sync_every)
     t0 = time.perf_counter()
     sim = build(
         dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads,

@@ -56,3 +56,23 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
     assert 0.0 < row["bound_fraction"] < 1.0  # a step cannot beat the copy bandwidth bound
     # the state alone (x, v, radius, 1/m in float32, id: 4 (2 d + 2) + 4 bytes) is a lower bound
     assert row["memory_bytes_per_particle"] >= 4 * (2 * dim + 2) + 4
+
+
+def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
+    """The bench's defaults are a run's: one host flag read per 16 steps on CUDA and per step on the
+    CPU (numerics.sync_every = 0, auto), the Verlet skin numerics.skin_fraction x d; --sync-every K
+    still times K."""
+    from warpdem.bench import build, run_sync_every
+    from warpdem.config import NumericsConfig
+    from warpdem.run import CUDA_SYNC_EVERY
+
+    assert (run_sync_every("cuda:0", 0), run_sync_every("cpu", 0), run_sync_every("cuda:0", 1)) == (16, 1, 1)
+
+    out = tmp_path / "b.json"
+    assert main(["--dim", "2", "--n", "300", "--steps", "10", "--device", device, "--sync-every", "0", "4",
+                 "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["results"]
+    auto = CUDA_SYNC_EVERY if device.startswith("cuda") else 1
+    assert [r["sync_every"] for r in rows] == [auto, 4]
+    sim = build(2, 300, device, "float32")
+    assert sim.skin == pytest.approx(NumericsConfig.skin_fraction * 2.0 * float(sim.rad.numpy()[0]), rel=1e-6)
