@@ -221,7 +221,7 @@ def bench_one(
     force_pass: str | None = None,
     cpu_threads: int = 1,
     books: str | None = None,
-    sync_every: int = 0,
+    sync_every: int = 1,
 ) -> dict:
     import warp as wp
 
@@ -311,9 +311,10 @@ def _options(p: argparse.ArgumentParser) -> None:
         "--sync-every",
         type=int,
         nargs="+",
-        default=[0],
+        default=[1],
         help="steps per host sync without graphs (numerics.sync_every: the rebuild test read back once per "
-        "block of K steps; 0: as a run does, 16 on CUDA and 1 on the CPU); several: side by side",
+        "block of K steps; 0: as a run does, 16 on CUDA and 1 on the CPU; the default 1 suits the forced "
+        "rebuild at a block's first step, docs/performance.md session 10); several: side by side",
     )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")

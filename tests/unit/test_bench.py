@@ -59,9 +59,8 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
 
 
 def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
-    """The bench's defaults are a run's: one host flag read per 16 steps on CUDA and per step on the
-    CPU (numerics.sync_every = 0, auto), the Verlet skin numerics.skin_fraction x d; --sync-every K
-    still times K."""
+    """The bench's skin is a run's (numerics.skin_fraction x d); --sync-every 0 reads the flag back as
+    a run does (numerics.sync_every = 0, auto: per 16 steps on CUDA, per step on the CPU), K times K."""
     from warpdem.bench import build, run_sync_every
     from warpdem.config import NumericsConfig
     from warpdem.run import CUDA_SYNC_EVERY
