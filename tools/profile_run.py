@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return wrapper
 
-    for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_run_block", "advance",
+    for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_read_status", "_run_block", "advance",
                  # inside the rebuild: list building, the removed particles' books, launches
                  "_check_finite", "_build_list", "_book_removed", "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
@@ -99,12 +99,20 @@ def main(argv: list[str] | None = None) -> int:
         "run_wall_s": res.wall_s,
         "gpu_busy_ms": sum(r["ms"] for r in rows) if gpu else None,
         "host": {k: {"calls": c, "s": s, "us_per_call": 1e6 * s / max(c, 1)} for k, (c, s) in host.items()},
+        # the host's flag read-backs and the steps launched for nothing (a deferred block's steps after
+        # the one that trips the rebuild flag), per neighbour rebuild
+        "flag_reads": host["_read_status"][0],
+        "empty_steps": host["_integrate"][0] - steps,
+        "rebuilds": host["_rebuild"][0],
         "gpu_rows": rows,
     }
     print(
         f"{report['scene']} on {a.device}: {res.status}, {steps} steps, run {wall:.2f} s "
         f"({1e6 * wall / max(steps, 1):.1f} us/step)"
     )
+    nrb = max(report["rebuilds"], 1)
+    print(f"per rebuild: {report['flag_reads'] / nrb:.2f} flag reads, {report['empty_steps'] / nrb:.2f} empty steps "
+          f"({report['rebuilds']} rebuilds)")
     print(f"{'host call':<14} {'calls':>8} {'s':>8} {'us/call':>9} {'% run':>6}")
     for k, v in sorted(report["host"].items(), key=lambda kv: -kv[1]["s"]):
         print(f"{k:<14} {v['calls']:>8} {v['s']:>8.2f} {v['us_per_call']:>9.1f} {100 * v['s'] / wall:>6.1f}")
