@@ -694,6 +694,75 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(dashpot3):
                 ap2[k] = ap[o]
 
+    @wp.func
+    def put_pair(
+        i: int,
+        j: int,
+        owned: bool,
+        cnt: int,
+        n_own: int,
+        n_oth: int,
+        o_end: int,
+        base: int,
+        oi: int,
+        pj: wp.array(dtype=wp.int32),
+        hist: wp.array(dtype=vec),
+        perm: wp.array(dtype=wp.int32),
+        old_start: wp.array(dtype=wp.int32),
+        old_j: wp.array(dtype=wp.int32),
+        old_hist: wp.array(dtype=vec),
+        n_old: int,
+        rhist: wp.array(dtype=spin_t),
+        old_rhist: wp.array(dtype=spin_t),
+        old_pcnt: wp.array(dtype=wp.int32),
+        old_ocnt: wp.array(dtype=wp.int32),
+    ):
+        """Write pair (i, j), the cnt-th of row i (n_own owned and n_oth other ones before it), into
+        its slot of the new list (fill mode of :func:`pair_search`), its springs carried over from
+        the old list."""
+        kslot = cnt
+        if wp.static(full):
+            if owned:
+                kslot = n_own
+            else:
+                kslot = o_end + n_oth
+        slot = base + wp.static(lanes) * kslot
+        if slot < pj.shape[0]:
+            pj[slot] = j
+            if wp.static(friction):
+                h = vec()
+                if wp.static(epsd):
+                    rh = zero_spin()
+                oj = perm[j]
+                # old rows exist only for particles of the old list
+                # (added particles have indices >= n_old and no history)
+                if oi < n_old and oj < n_old:
+                    found = int(0)
+                    for kq in range(row_len(old_start, old_pcnt, oi)):
+                        q = old_start[oi] + wp.static(lanes) * kq
+                        if old_j[q] == oj:
+                            # half list: i owned it; full list: i's copy, in the
+                            # orientation of the old owner (negated if that changed)
+                            sgn = scalar(1.0)
+                            if wp.static(full):
+                                if (kq < old_ocnt[oi]) != owned:
+                                    sgn = scalar(-1.0)
+                            h = sgn * old_hist[q]
+                            if wp.static(epsd):
+                                rh = sgn * old_rhist[q]
+                            found = int(1)
+                    if wp.static(not full):  # (a full list has the pair in both rows)
+                        if found == 0:
+                            for kq in range(row_len(old_start, old_pcnt, oj)):
+                                q = old_start[oj] + wp.static(lanes) * kq
+                                if old_j[q] == oi:
+                                    h = -old_hist[q]
+                                    if wp.static(epsd):
+                                        rh = -old_rhist[q]
+                hist[slot] = h
+                if wp.static(epsd):
+                    rhist[slot] = rh
+
     def pair_search(
         n: int,
         i0: int,
@@ -731,6 +800,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         old_ocnt: wp.array(dtype=wp.int32),
         own_total: wp.array(dtype=wp.int32),
         r_max: scalar,  # the largest radius [m] (a full list's row reaches its largest partners)
+        # the count pass's partners per row (the first memo_w of each, at i memo_rs + k memo_cs): the
+        # fill pass of a row that has no more reads them instead of searching the cells again
+        memo: wp.array(dtype=wp.int32),
+        memo_w: int,
+        memo_rs: int,
+        memo_cs: int,
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -773,6 +848,22 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if wp.static(friction):
             if fill != 0:
                 oi = perm[i]
+        if fill != 0:
+            m = counts[i]
+            if m <= memo_w:  # every partner of the row is in the memo, in the search's order: no search
+                nz = int(0)
+                for k in range(m):
+                    j = memo[i * memo_rs + k * memo_cs]
+                    rj = rad[j]
+                    owned = not (rj > ri or (rj == ri and j < i))
+                    put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start, old_j,
+                             old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt)
+                    cnt += 1
+                    if wp.static(full):
+                        if owned:
+                            n_own += 1
+                        else:
+                            n_oth += 1
         for dz in range(-kz, -kz + nz):
             cz = wrap_cell(c[2] + dz, dims[2], int(wp.static(per[2])))
             if cz < 0:
@@ -802,48 +893,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         cut = ri + rj + skin
                         if wp.dot(d, d) < cut * cut:
                             if fill != 0:
-                                kslot = cnt
-                                if wp.static(full):
-                                    if owned:
-                                        kslot = n_own
-                                    else:
-                                        kslot = o_end + n_oth
-                                slot = base + wp.static(lanes) * kslot
-                                if slot < pj.shape[0]:
-                                    pj[slot] = j
-                                    if wp.static(friction):
-                                        h = vec()
-                                        if wp.static(epsd):
-                                            rh = zero_spin()
-                                        oj = perm[j]
-                                        # old rows exist only for particles of the old list
-                                        # (added particles have indices >= n_old and no history)
-                                        if oi < n_old and oj < n_old:
-                                            found = int(0)
-                                            for kq in range(row_len(old_start, old_pcnt, oi)):
-                                                q = old_start[oi] + wp.static(lanes) * kq
-                                                if old_j[q] == oj:
-                                                    # half list: i owned it; full list: i's copy, in the
-                                                    # orientation of the old owner (negated if that changed)
-                                                    sgn = scalar(1.0)
-                                                    if wp.static(full):
-                                                        if (kq < old_ocnt[oi]) != owned:
-                                                            sgn = scalar(-1.0)
-                                                    h = sgn * old_hist[q]
-                                                    if wp.static(epsd):
-                                                        rh = sgn * old_rhist[q]
-                                                    found = int(1)
-                                            if wp.static(not full):  # (a full list has the pair in both rows)
-                                                if found == 0:
-                                                    for kq in range(row_len(old_start, old_pcnt, oj)):
-                                                        q = old_start[oj] + wp.static(lanes) * kq
-                                                        if old_j[q] == oi:
-                                                            h = -old_hist[q]
-                                                            if wp.static(epsd):
-                                                                rh = -old_rhist[q]
-                                        hist[slot] = h
-                                        if wp.static(epsd):
-                                            rhist[slot] = rh
+                                put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start,
+                                         old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt)
+                            elif cnt < memo_w:
+                                memo[i * memo_rs + cnt * memo_cs] = j
                             cnt += 1
                             if wp.static(full):
                                 if owned:

@@ -544,7 +544,9 @@ class Simulation:
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
         self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
         self._reduce_bufs: dict[int, list[wp.array]] = {}
-        self._counts = wp.zeros(cap + 1, dtype=wp.int32)
+        self._counts = wp.zeros(cap + 1, dtype=wp.int32)  # the pair search's row counts (read again by its fill)
+        self._wcounts = wp.zeros(cap + 1, dtype=wp.int32) if self.features.walls else self._empty(wp.int32)
+        self._memo = self._empty(wp.int32)  # the pair search's memo (MEMO_WIDTH; grown at the first rebuild)
 
     def _alloc_walls(self, scene: Scene) -> None:
         k = self.k
@@ -1114,7 +1116,7 @@ class Simulation:
                 self.n_pl,
                 self.n_rc,
                 self.n_hp,
-                self._counts,
+                self._wcounts,
             ]
             # (the time only where walls move: a constant otherwise, so the pooled launch is reused)
             moving = [self.w_vel, self.w_amp, self.w_om, k.scalar(self.time if f.moving_walls else 0.0)]
@@ -1159,6 +1161,22 @@ class Simulation:
             self._chunks = self._plan_chunks()
             self._rows = self._plan_rows()
 
+    #: partners per row the count pass keeps for the fill pass (pair list; a row with more is searched
+    #: again; 0: every row searched twice): 2D half / full list, 3D half / full list. Dense packings have
+    #: at most 6 (2D) and 12 (3D) touching neighbours; the skin and the full list's copies add more
+    #: (docs/performance.md, change 26)
+    MEMO_WIDTH = {(2, False): 8, (2, True): 16, (3, False): 16, (3, True): 24}
+
+    def _search_memo(self, rows: int) -> tuple:
+        """The pair search's memo arguments for ``rows`` rows: (array, width, row stride, column stride),
+        laid out by column on CUDA (a warp's rows write adjacent words) and by row on the CPU."""
+        w = self.MEMO_WIDTH[(self.dim, bool(self.features.full_list))]
+        if self._memo.shape[0] < w * rows:
+            self._memo = wp.empty(w * rows, dtype=wp.int32, device=self.device)  # (written before it is read)
+        if self.device.is_cuda:
+            return self._memo, w, 1, rows
+        return self._memo, w, w, 1
+
     def _build_list(
         self,
         kernel: str,
@@ -1197,7 +1215,7 @@ class Simulation:
             inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
             if pair_list:
                 inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs,
-                           self.k.scalar(self._r_max)]
+                           self.k.scalar(self._r_max), *memo]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -1211,7 +1229,9 @@ class Simulation:
             self.launched[kernel] += 1
 
         rows = args[0]
-        self._counts.zero_()
+        memo = self._search_memo(rows) if pair_list else ()
+        counts = args[-1]  # (the pair and the wall lists count into arrays of their own)
+        counts.zero_()
         if full:
             self._rb_pairs.zero_()  # (the count pass adds the owned pairs)
         launch(0)
@@ -1220,14 +1240,14 @@ class Simulation:
             total = self._sell_total if full else self._rb_pairs  # (full: the slots, not the pairs)
             total.zero_()
             self._sell_w.zero_()  # (the scan runs over the whole array: the slices from n_sl on count 0)
-            self._launch("sell_widths", [rows, lanes, self._counts, self._sell_w, total], dim=n_sl)
+            self._launch("sell_widths", [rows, lanes, counts, self._sell_w, total], dim=n_sl)
             wp.utils.array_scan(self._sell_w, self._sell_start, inclusive=False)
             self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
         elif rows > 0:
             # the whole arrays when they are as long (the counts from row `rows` on are zero, so
             # start[rows:] holds the total): no views, each ~5 us of host time to make (issue 8)
-            counts, starts = self._counts, getattr(self, start)
+            starts = getattr(self, start)
             if counts.shape[0] != starts.shape[0]:
                 counts, starts = counts[: rows + 1], starts[: rows + 1]
             wp.utils.array_scan(counts, starts, inclusive=False)

@@ -1,0 +1,45 @@
+"""The pair search's memo (the count pass keeps each row's first partners, the fill pass reads them
+instead of searching the cells again; docs/performance.md, change 26) builds the same lists as
+searching twice: bit-identical states and lists after forced neighbour rebuilds, also where rows
+overflow the memo and fall back to the search (width 2: most rows), for the half and the full list,
+CSR and sliced ELL, and the CPU threads' search blocks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warpdem.bench import build
+
+CASES = [  # dim, force pass, list lanes, CPU threads
+    (2, "scatter", 1, 1),
+    (3, "scatter", 32, 1),
+    (3, "full", 32, 1),
+    (2, "full", 1, 1),
+    (3, "scatter", 1, 2),
+]
+
+
+def _run(device: str, dim: int, force_pass: str, lanes: int, threads: int, width: int | None) -> list[np.ndarray]:
+    if threads > 1 and not device.startswith("cpu"):
+        pytest.skip("CPU threads are a CPU feature")
+    sim = build(dim, 800, device, "float32", force_pass=force_pass, list_lanes=lanes, cpu_threads=threads)
+    if width is not None:  # (the widths of this Simulation only)
+        sim.MEMO_WIDTH = dict.fromkeys(sim.MEMO_WIDTH, width)
+    for _ in range(4):
+        sim.advance(6)
+        sim._flags.fill_(1)  # a rebuild at the next step
+    sim.advance(2)
+    assert sim.rebuild_count >= 5
+    n = sim.n_pairs
+    return [a.numpy() for a in (sim.x, sim.v, sim.w, sim.f)] + [sim.pj.numpy()[: max(n, 1)], sim.hist.numpy()]
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: f"{c[0]}d-{c[1]}-L{c[2]}-T{c[3]}")
+def test_memo_lists_equal_searching_twice(device, case):
+    searched = _run(device, *case, width=0)  # every row searched twice, as before the memo
+    memo = _run(device, *case, width=None)  # the default widths: every row from the memo here
+    overflow = _run(device, *case, width=2)  # rows with more than 2 partners searched again
+    for got, what in ((memo, "memo"), (overflow, "memo overflow")):
+        for a, b, name in zip(searched, got, ("x", "v", "w", "f", "pj", "hist"), strict=True):
+            assert a.shape == b.shape and a.tobytes() == b.tobytes(), f"{what}: {name} differs from searching twice"
