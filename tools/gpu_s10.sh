@@ -9,6 +9,9 @@
 #   PART=h:  the bench's host sync per step: sync_every 1 against 16 (the run's CUDA default), 2D and 3D at
 #            1e5 and 1e6, this tree against _prev/ (carried: the tree before change 25), and the
 #            per-kernel profile at 16                                                               (~4 min)
+#   PART=m:  change 26 (the pair search's memo) against the tree before it: _prev/ must hold commit b4643f7
+#            (git archive b4643f7 warpdem tools model configs pyproject.toml | tar -x -C _prev; carry it):
+#            bench 2D and 3D at 1e6, interleaved, and the per-kernel profile (the searches)          (~3 min)
 #   PART=g:  change 24 A/B (WARPDEM_FULL_HOIST=0/1): bench 3D 1e6 and the force floor's full-pass rows
 # Every part is short so that a machine taken back loses one part; each packs into one tarball under $OUT.
 set -uo pipefail
@@ -19,7 +22,7 @@ B="python3 -m warpdem bench --device cuda:0"
 pack() { tar czf "$OUT/s10_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/" 2>/dev/null; }
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
-case "${PART:?set PART to a, d, e, f, g or h}" in
+case "${PART:?set PART to a, d, e, f, g, h or m}" in
 a)
   echo "profile_step 2D, 3D 1e6 (defaults)" | tee -a "$W/log.txt"
   timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_1e6.json" 2>&1 \
@@ -61,6 +64,15 @@ h)
   echo "profile_step 2D, 3D 1e6, sync_every 16" | tee -a "$W/log.txt"
   timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --sync-every 16 \
     --json "$W/prof_sync16.json" 2>&1 | log | head -50; pack ;;
+m)
+  for T in prev new prev new; do
+    R=$PWD; [ $T = prev ] && R=$PWD/_prev
+    echo "tree $T: bench 1e6" | tee -a "$W/log.txt"
+    ( cd $R && PYTHONPATH=/tmp/site:$R timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 3 \
+        --n 1000000 --steps 400 --json "$W/bench_c26_${T}_$(date +%s%N).json" ) 2>&1 | log | tail -3; pack
+  done
+  timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_c26.json" 2>&1 \
+    | log | head -50; pack ;;
 g)
   # change 24 (the partner's state read once per pair): the full pass before (0) and after (1), scatter beside
   echo "WARPDEM_FULL_HOIST=1: bench 1e6, full and scatter, 3D and 2D" | tee -a "$W/log.txt"
