@@ -515,10 +515,10 @@ class Simulation:
         self._vals = wp.zeros(2 * cap, dtype=wp.int32)
         self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
         self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
-        # the per-step status on the device, read back by one copy (each device-to-host copy holds the
-        # stream ~16 us on an H100): [step count, rebuild flag, removal flag, overlap row + 1], and views
-        # of it: _step_dev (device copy of step_count: gauge stamps, blocks), _flags, _overlap_row (the
-        # overlap guard: row + 1 of an offender, 0 = none)
+        # the per-step status on the device, read back by one copy (not two or three: docs/performance.md,
+        # change 25): [step count, rebuild flag, removal flag, overlap row + 1], and views of it: _step_dev
+        # (device copy of step_count: gauge stamps, blocks), _flags, _overlap_row (the overlap guard: row + 1
+        # of an offender, 0 = none)
         self._status_dev = wp.zeros(4, dtype=wp.int32)
         self._status_views()
         self._n_dev = wp.zeros(1, dtype=wp.int32)  # the live count n on the device (captured blocks)
