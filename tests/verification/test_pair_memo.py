@@ -1,8 +1,9 @@
 """The pair search's memo (the count pass keeps each row's first partners, the fill pass reads them
 instead of searching the cells again; docs/performance.md, change 26) builds the same lists as
 searching twice: bit-identical states and lists after forced neighbour rebuilds, also where rows
-overflow the memo and fall back to the search (width 2: most rows), for the half and the full list,
-CSR and sliced ELL, and the CPU threads' search blocks."""
+overflow the memo and fall back to the search (width 2: most rows), in both memo layouts (by row:
+the CPU's, by column: CUDA's), for the half and the full list, CSR and sliced ELL, and the CPU
+threads' search blocks."""
 
 from __future__ import annotations
 
@@ -20,12 +21,21 @@ CASES = [  # dim, force pass, list lanes, CPU threads
 ]
 
 
-def _run(device: str, dim: int, force_pass: str, lanes: int, threads: int, width: int | None) -> list[np.ndarray]:
+def _run(device: str, dim: int, force_pass: str, lanes: int, threads: int, width: int | None,
+         by_column: bool = False) -> list[np.ndarray]:
     if threads > 1 and not device.startswith("cpu"):
         pytest.skip("CPU threads are a CPU feature")
     sim = build(dim, 800, device, "float32", force_pass=force_pass, list_lanes=lanes, cpu_threads=threads)
     if width is not None:  # (the widths of this Simulation only)
         sim.MEMO_WIDTH = dict.fromkeys(sim.MEMO_WIDTH, width)
+    if by_column:  # the CUDA layout (a row's k-th partner at i + k rows) on any device
+        layout = sim._search_memo
+
+        def column(rows: int):
+            memo, w, _, _ = layout(rows)
+            return memo, w, 1, rows
+
+        sim._search_memo = column
     for _ in range(4):
         sim.advance(6)
         sim._flags.fill_(1)  # a rebuild at the next step
@@ -40,6 +50,7 @@ def test_memo_lists_equal_searching_twice(device, case):
     searched = _run(device, *case, width=0)  # every row searched twice, as before the memo
     memo = _run(device, *case, width=None)  # the default widths: every row from the memo here
     overflow = _run(device, *case, width=2)  # rows with more than 2 partners searched again
-    for got, what in ((memo, "memo"), (overflow, "memo overflow")):
+    column = _run(device, *case, width=None, by_column=True)
+    for got, what in ((memo, "memo"), (overflow, "memo overflow"), (column, "memo by column")):
         for a, b, name in zip(searched, got, ("x", "v", "w", "f", "pj", "hist"), strict=True):
             assert a.shape == b.shape and a.tobytes() == b.tobytes(), f"{what}: {name} differs from searching twice"
