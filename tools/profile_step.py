@@ -33,15 +33,16 @@ def profile(
 ) -> dict:
     import warp as wp
 
-    from warpdem.bench import build, step_loop
+    from warpdem.bench import build, run_sync_every, step_loop
 
-    sim = build(dim, n, device, precision, force_pass=force_pass, sync_every=sync_every)
+    sync_every = run_sync_every(device, sync_every)
+    sim = build(dim, n, device, precision, force_pass=force_pass, sync_every=sync_every, rebuild_every=rebuild_every)
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     t0 = time.perf_counter()
-    step_loop(sim, steps, rebuild_every, output_every)
+    step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     results = wp.timing_end()
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         "--force-pass", choices=("scatter", "gather", "pairs", "records", "full"), default=None,
         help="default: the Simulation's",
     )
-    p.add_argument("--sync-every", type=int, default=1, help="steps per host flag read (the run's CUDA default: 16)")
+    p.add_argument("--sync-every", type=int, default=0, help="steps per host flag read (0: as a run, 16 on CUDA)")
     p.add_argument("--json")
     a = p.parse_args(argv)
     import warp as wp

@@ -3,9 +3,10 @@
 The packing is a lattice (hexagonal in 2D, FCC in 3D) with 0.1 % overlap, resting on a
 floor wall under gravity, periodic in the horizontal axes, with the seed scene's contact
 law (linear, kn = kt = 1e5 N/m, zeta = 0.1, mu = 0.5, tangential history). Neighbour
-rebuilds are forced every ``--rebuild-every`` steps (a discharging hopper rebuilds about
-that often) and diagnostics are stored every ``--output-every`` steps, as a hopper run
-does. Prints a table; ``--json FILE`` writes one object per N.
+rebuilds are forced at every ``--rebuild-every``-th step (a discharging hopper rebuilds about
+that often; the test runs on the device, so a deferred-sync block stops there as a run's does)
+and diagnostics are stored every ``--output-every`` steps, as a hopper run does. Prints a
+table; ``--json FILE`` writes one object per N.
 
 Bandwidth bound: ``bytes_per_particle_step`` is the traffic a fully fused step cannot avoid
 (:func:`min_bytes_per_particle_step`: each particle's state read and written once, its
@@ -71,6 +72,7 @@ def build(
     books: str | None = None,
     sync_every: int = 1,
     list_lanes: int | None = None,
+    rebuild_every: int = 0,
 ):
     from warpdem.engine import LinearContact, Scene, Simulation
     from warpdem.walls import Domain, Plane, Segment
@@ -112,6 +114,7 @@ def build(
         books=books,
         sync_every=sync_every,
         list_lanes=list_lanes,
+        rebuild_every=rebuild_every,
     )
 
 
@@ -182,19 +185,18 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 28, repeats: int = 5) -> floa
     return 2 * n * 4 / best
 
 
-def step_loop(sim, steps: int, rebuild_every: int, output_every: int) -> None:
-    """The benchmark's schedule: ``steps`` steps, a neighbour rebuild forced every
-    ``rebuild_every`` steps (0: only when needed), diagnostics stored every ``output_every``."""
+def step_loop(sim, steps: int, output_every: int) -> None:
+    """The benchmark's schedule: ``steps`` steps, diagnostics stored every ``output_every``; the
+    neighbour rebuilds are the Simulation's (its ``rebuild_every``, forced on the device where the
+    step falls in a block, as a flowing hopper's displacement test trips)."""
     done = 0
     while done < steps:
-        block = min(rebuild_every if rebuild_every > 0 else output_every, steps - done)
+        block = min(output_every - done % output_every, steps - done)
         store = (done + block) % output_every == 0
         sim.advance(block, store=store)
         if store:
             sim.diagnostics()
         done += block
-        if rebuild_every > 0:
-            sim._flags.fill_(1)  # force a neighbour rebuild at the next step, as a flowing hopper does
 
 
 def run_sync_every(device: str, sync_every: int) -> int:
@@ -229,15 +231,17 @@ def bench_one(
     t0 = time.perf_counter()
     sim = build(
         dim, n, device, precision, graphs, graph_block, track_energy, force_pass=force_pass, cpu_threads=cpu_threads,
-        books=books, sync_every=sync_every,
+        books=books, sync_every=sync_every, rebuild_every=rebuild_every,
     )
-    sim.advance(2, store=True)
+    # warm-up: two of the blocks the timed loop runs (kernels are made on first use, and a deferred
+    # block's or a graph's launches only come with a block)
+    sim.advance(max(2, 2 * (sim.graph_block if sim.graphs else sim.sync_every)), store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
     contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
     r0 = sim.rebuild_count
     t0 = time.perf_counter()
-    step_loop(sim, steps, rebuild_every, output_every)
+    step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     return {
@@ -274,7 +278,8 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--steps", type=int, default=200)
     p.add_argument(
-        "--rebuild-every", type=int, default=20, help="force a neighbour rebuild every K steps (0: only when needed)"
+        "--rebuild-every", type=int, default=20,
+        help="force a neighbour rebuild at every K-th step, on the device (0: only when needed)",
     )
     p.add_argument("--output-every", type=int, default=100)
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
@@ -311,10 +316,9 @@ def _options(p: argparse.ArgumentParser) -> None:
         "--sync-every",
         type=int,
         nargs="+",
-        default=[1],
+        default=[0],
         help="steps per host sync without graphs (numerics.sync_every: the rebuild test read back once per "
-        "block of K steps; 0: as a run does, 16 on CUDA and 1 on the CPU; the default 1 suits the forced "
-        "rebuild at a block's first step, docs/performance.md session 10); several: side by side",
+        "block of K steps; 0, the default: as a run does, 16 on CUDA and 1 on the CPU); several: side by side",
     )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")

@@ -68,10 +68,13 @@ def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
     assert (run_sync_every("cuda:0", 0), run_sync_every("cpu", 0), run_sync_every("cuda:0", 1)) == (16, 1, 1)
 
     out = tmp_path / "b.json"
-    assert main(["--dim", "2", "--n", "300", "--steps", "10", "--device", device, "--sync-every", "0", "4",
-                 "--json", str(out)]) == 0
+    assert main(["--dim", "2", "--n", "300", "--steps", "20", "--device", device, "--sync-every", "0", "4",
+                 "--rebuild-every", "5", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())["results"]
     auto = CUDA_SYNC_EVERY if device.startswith("cuda") else 1
     assert [r["sync_every"] for r in rows] == [auto, 4]
+    # the forced rebuilds (the packing at rest trips no displacement test) whatever the blocks:
+    # steps 5, 10, 15, 20 of the timed 20 (the bench's 2 warm-up steps come before)
+    assert [r["rebuilds"] for r in rows] == [4, 4], [r["rebuilds"] for r in rows]
     sim = build(2, 300, device, "float32")
     assert sim.skin == pytest.approx(NumericsConfig.skin_fraction * 2.0 * float(sim.rad.numpy()[0]), rel=1e-6)

@@ -21,12 +21,13 @@ R = 1.0e-3
 DT = 1.0e-5
 
 
-def _silo(device: str, graphs: bool, block: int, sync_every: int = 1) -> Simulation:
+def _silo(device: str, graphs: bool, block: int, sync_every: int = 1, rebuild_every: int = 0) -> Simulation:
     """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms."""
     law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
     scene, pos, vel, gauge = silo_2d(law)
     return Simulation(
-        scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block, sync_every=sync_every
+        scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block, sync_every=sync_every,
+        rebuild_every=rebuild_every,
     )
 
 
@@ -94,6 +95,51 @@ def test_deferred_sync_blocks_equal_single_steps(device, sync_every):
     assert sim.graph_captures == 0
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
     _assert_same_run(device, eager, deferred)
+
+
+@pytest.mark.parametrize("schedule", ["deferred", "graphs"])
+def test_forced_rebuilds_fall_on_the_same_steps_in_blocks(device, schedule):
+    """``rebuild_every`` forces a rebuild at every K-th step on top of the displacement test; in a
+    block the test runs on the device (``tick``/``tick_stop``), so a block stops there as it does
+    for a tripped displacement test. Where the rebuilds fall sets the list order and so the
+    rounding: one by one and in blocks the same run, bit for bit on CPU. K = 23 is prime against
+    the blocks of 7 and 32, so the forced steps fall everywhere in a block."""
+    eager_sim = _silo(device, graphs=False, block=32, rebuild_every=23)
+    eager = _trace(eager_sim)
+    free = _trace(_silo(device, graphs=False, block=32))
+    # 6000 // 23 = 260 forced rebuilds, and the displacement test's own, some on the same steps
+    assert eager["rebuilds"] >= 6000 // 23 > free["rebuilds"], (eager["rebuilds"], free["rebuilds"])
+    if schedule == "deferred":
+        sim = _silo(device, graphs=False, block=32, sync_every=7, rebuild_every=23)
+    else:
+        sim = _silo(device, graphs=True, block=32, rebuild_every=23)
+    other = _trace(sim)
+    assert sim.launched["tick_stop" if schedule == "deferred" else "tick"] >= 100, "no block ran"
+    _assert_same_run(device, eager, other)
+
+
+@pytest.mark.parametrize("sync_every", [1, 16])
+def test_forced_rebuilds_count_on_a_packing_at_rest(device, sync_every):
+    """On a packing at rest the displacement test never trips: the rebuilds are exactly the
+    forced ones, one per K steps, however the steps are grouped into blocks."""
+    from warpdem.bench import build
+
+    sim = build(2, 400, device, "float32", sync_every=sync_every, rebuild_every=20)
+    still = build(2, 400, device, "float32", sync_every=sync_every)
+    r0, s0 = sim.rebuild_count, still.rebuild_count
+    for _ in range(3):
+        sim.advance(100, store=True)  # a stored step at the end of each 100, as the bench does
+        still.advance(100, store=True)
+    assert still.rebuild_count - s0 == 0  # (else the count below would not be the forced one alone)
+    assert sim.rebuild_count - r0 == 300 // 20
+
+
+def test_rebuild_every_refused_when_bad():
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    scene, pos, vel, gauge = silo_2d(law)
+    for bad in (-1, 2.5, True, "20"):
+        with pytest.raises(SceneError, match="rebuild_every must be an integer >= 0"):
+            Simulation(scene, pos, vel, dt=DT, rebuild_every=bad)
 
 
 def test_sync_every_refused_when_bad():

@@ -64,7 +64,7 @@ SCHEMA_VERSION = 1
 _STATIC = frozenset(
     {
         "scene", "dim", "features", "k", "device", "precision", "_np", "state_dir", "graphs", "graph_block",
-        "sync_every",
+        "sync_every", "rebuild_every",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes",
@@ -179,6 +179,7 @@ def _run_params(sim) -> dict[str, Any]:
         "track_energy": bool(sim.features.track_energy),
         "graph_block": sim.graph_block,
         "sync_every": sim.sync_every,
+        "rebuild_every": sim.rebuild_every,
         "max_overlap_warn": sim.max_overlap_warn,
         "particles_capacity": int(sim.scene.count),
         "force_pass": sim.force_pass,
@@ -482,6 +483,7 @@ def load(
         graphs=graphs,
         graph_block=run["graph_block"] if graph_block is None else graph_block,
         sync_every=run.get("sync_every", 1) if sync_every is None else sync_every,
+        rebuild_every=run.get("rebuild_every", 0),  # (it sets where the rebuilds fall: part of the run)
         force_pass=run.get("force_pass", "scatter") if force_pass is None else force_pass,
         cpu_threads=run.get("cpu_threads", 1) if cpu_threads is None else cpu_threads,
         books=run.get("books", "atomic"),  # (checkpoints before the contact books used the atomic ones)

@@ -514,22 +514,42 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         ev_pid[ev_blk * ev_seg + slot] = pid[i]
                         ev_step[ev_blk * ev_seg + slot] = step_dev[0] + 1  # the step being taken (tick counts it next)
 
-    def tick(step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), go: wp.array(dtype=wp.int32)):
+    @wp.func
+    def forced_rebuild(step: int, every: int) -> bool:
+        """A rebuild forced at a fixed interval: the step (counted from 0) is a multiple of
+        ``every`` steps (0: never). On top of the displacement test, as LAMMPS's
+        ``neigh_modify every K check no``; the bench uses it to stand for a flowing hopper's rebuilds."""
+        if every > 0:
+            return step % every == 0
+        return False
+
+    def tick(
+        step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), go: wp.array(dtype=wp.int32),
+        every: int,
+    ):
         """After ``integrate``: count the step on the device and, when the step needs a
-        neighbour rebuild, clear ``go`` so a captured block of steps skips the rest (the host
-        rebuilds and runs that step's force pass)."""
+        neighbour rebuild (the displacement test, or ``every`` > 0 and the step a multiple of
+        it: :func:`forced_rebuild`), clear ``go`` so a captured block of steps skips the rest
+        (the host rebuilds and runs that step's force pass)."""
         step_dev[0] = step_dev[0] + 1
+        if forced_rebuild(step_dev[0], every):
+            flags[0] = 1
         if flags[0] != 0:
             go[0] = 0
 
-    def tick_stop(step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), n_dev: wp.array(dtype=wp.int32)):
+    def tick_stop(
+        step_dev: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), n_dev: wp.array(dtype=wp.int32),
+        every: int,
+    ):
         """After ``integrate`` in a deferred-sync block: count the step on the device and, when it
-        needs a neighbour rebuild, set the live count to 0 so that the step's force pass and the
-        rest of the block do nothing (the host rebuilds, restoring the count, and runs that
-        step's force pass)."""
+        needs a neighbour rebuild (as in ``tick``), set the live count to 0 so that the step's
+        force pass and the rest of the block do nothing (the host rebuilds, restoring the count,
+        and runs that step's force pass)."""
         if n_dev[0] == 0:
             return  # stopped earlier in this block: the step is not taken
         step_dev[0] = step_dev[0] + 1
+        if forced_rebuild(step_dev[0], every):
+            flags[0] = 1
         if flags[0] != 0:
             n_dev[0] = 0
 

@@ -178,6 +178,12 @@ class Simulation:
         steps with a device-side rebuild test; the same launches in the same order as one by
         one. Off by default: measured on the H100 it gained nothing at 1e6 discs and lost
         badly at 12k (a capture per new particle count; see docs/performance.md).
+    sync_every: steps per host read of the rebuild flag without graphs (default 1; see
+        :meth:`_run_block`): a block of up to K steps is launched with nothing read back.
+    rebuild_every: force a neighbour rebuild at every step that is a multiple of K, on top of
+        the displacement test (default 0: off; LAMMPS's ``neigh_modify every K check no``). Tested on
+        the device inside blocks, as the displacement test is, so it costs no host read; the bench
+        uses it (``--rebuild-every``) to stand for a flowing hopper's rebuilds where they fall in a block.
     deterministic: Warp's deterministic mode for the kernels (True = ``"run_to_run"``, or
         ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
         (CPU runs always are); costs time on CUDA, see docs/restart.md and
@@ -251,6 +257,7 @@ class Simulation:
         graphs: bool | None = None,
         graph_block: int = 32,
         sync_every: int = 1,
+        rebuild_every: int = 0,
         deterministic: bool | str = False,
         force_pass: str | None = None,
         cpu_threads: int = 1,
@@ -322,6 +329,12 @@ class Simulation:
         if isinstance(sync_every, bool) or not isinstance(sync_every, (int, np.integer)) or sync_every < 1:
             raise SceneError(f"sync_every must be an integer >= 1 (steps per host sync), got {sync_every!r}")
         self.sync_every = int(sync_every)
+        if isinstance(rebuild_every, bool) or not isinstance(rebuild_every, (int, np.integer)) or rebuild_every < 0:
+            raise SceneError(
+                f"rebuild_every must be an integer >= 0 (steps between forced neighbour rebuilds; 0: off), "
+                f"got {rebuild_every!r}"
+            )
+        self.rebuild_every = int(rebuild_every)
         if self.features.moving_walls:
             self.sync_every = 1  # the force pass takes the time of each step from the host
         self.force_pass = force_pass
@@ -1560,7 +1573,7 @@ class Simulation:
                 self._integrate()
                 self.step_count += 1
                 self.time = self.step_count * self.dt
-                if self.n > 0 and self._read_flag() != 0:
+                if self.n > 0 and (self._read_flag() != 0 or self._forced_rebuild(self.step_count)):
                     self._drain_events()
                     self._rebuild()
                 self._forces(store=store and last)
@@ -1627,6 +1640,10 @@ class Simulation:
         else:
             self._launch_hot("integrate", inputs, dim=rows, key="integrate@cap" if self._capturing else None)
 
+    def _forced_rebuild(self, step: int) -> bool:
+        """The host's copy of the kernels' ``forced_rebuild``: ``step`` is a multiple of ``rebuild_every``."""
+        return self.rebuild_every > 0 and step % self.rebuild_every == 0
+
     def _graph_rows(self) -> int:
         """Rows a launch covers: the live count, or while a block is captured the capacity (the
         kernels read the live count from ``_n_dev``, so the graph stays valid as it changes)."""
@@ -1653,7 +1670,7 @@ class Simulation:
 
     def _graph_integrate(self) -> None:
         self._integrate()
-        self._launch_hot("tick", lambda: [self._step_dev, self._flags, self._go], dim=1)
+        self._launch_hot("tick", lambda: [self._step_dev, self._flags, self._go, self.rebuild_every], dim=1)
 
     def _graph_forces(self) -> None:
         self._forces(store=False)
@@ -1681,7 +1698,9 @@ class Simulation:
             try:
                 for _ in range(block):
                     self._integrate()
-                    self._launch_hot("tick_stop", lambda: [self._step_dev, self._flags, self._n_dev], dim=1)
+                    self._launch_hot(
+                        "tick_stop", lambda: [self._step_dev, self._flags, self._n_dev, self.rebuild_every], dim=1
+                    )
                     self._forces(store=False)
             finally:
                 self._deferred = False
