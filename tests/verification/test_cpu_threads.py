@@ -49,11 +49,11 @@ def test_integrate_is_split_only_above_its_threshold(monkeypatch):
 
 
 def _bed(threads: int, n: int = 3000, precision: str = "float64"):
-    return build(2, n, "cpu", precision, track_energy=True, cpu_threads=threads)
+    return build(2, n, "cpu", precision, track_energy=True, cpu_threads=threads, rebuild_every=20)
 
 
 def _run(sim, steps: int = 400) -> None:
-    step_loop(sim, steps, rebuild_every=20, output_every=100)  # rebuilds and output steps, as a hopper run
+    step_loop(sim, steps, output_every=100)  # rebuilds (forced every 20) and output steps, as a hopper run
 
 
 def test_chunk_plan_is_race_free():
