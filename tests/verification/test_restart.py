@@ -300,3 +300,18 @@ def test_extra_metadata_and_unknown_state_attribute(tmp_path):
     sim.some_new_book = {1, 2}  # state of a type the checkpoint does not know: refused, not dropped
     with pytest.raises(ckpt.CheckpointError, match="'some_new_book'"):
         sim.checkpoint(tmp_path / "e.npz")
+
+
+def test_forced_rebuild_interval_survives_a_restart(tmp_path):
+    """``rebuild_every`` sets where the rebuilds fall (and so the list order and the rounding): the
+    checkpoint keeps it, and the restarted run goes on bit for bit (CPU)."""
+    ref = _silo("cpu", rebuild_every=7)
+    ref.advance(300, store=True)
+    ckpt.save(ref, tmp_path / "k7.npz")
+    sim = Simulation.from_checkpoint(tmp_path / "k7.npz")
+    assert sim.rebuild_every == 7
+    r0 = ref.rebuild_count
+    for s in (ref, sim):
+        s.advance(140, store=True)
+    assert ref.rebuild_count - r0 >= 140 // 7
+    _assert_same(_state(sim, tmp_path / "a.npz"), _state(ref, tmp_path / "b.npz"), "after 140 steps")
