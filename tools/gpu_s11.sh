@@ -5,6 +5,7 @@
 # as a run: 16 on CUDA):
 #   PART=s:  change 27: bench one flag read per step (1) against a run's (0 = 16), side by side, best of 2
 #            interleaved, 2D and 3D at 1e5 and 1e6; then the table rows 2D 1e7 and 3D 4e6 on both     (~4 min)
+#            (QUICK_E=1: then the per-kernel profile on the new default and the CUDA tests of change 27)
 #   PART=m:  change 26 (the pair search's memo) against searching twice (MEMO_WIDTH 0), interleaved,
 #            bench 2D and 3D at 1e6; then the per-kernel profile on the new defaults                 (~3 min)
 #   PART=e:  the CUDA tests of what changed (graph blocks with forced rebuilds, restart, force pass,
@@ -30,7 +31,14 @@ s)
     --json "$W/bench_sync.json" 2>&1 | log | tail -10; pack
   timeout 80 $B --dim 3 --n 4000000 --steps 100 --sync-every 1 0 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -3; pack
   timeout 90 $B --dim 2 --n 10000000 --steps 100 --sync-every 1 0 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -3
-  pack ;;
+  pack
+  if [ "${QUICK_E:-0}" = 1 ]; then  # (one call: the profile on the new default and the tests of change 27)
+    timeout 80 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_s11.json" 2>&1 \
+      | log | head -50; pack
+    timeout 120 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda \
+      tests/verification/test_graph_blocks.py tests/unit/test_bench.py > "$W/e_quick.txt" 2>&1
+    tail -12 "$W/e_quick.txt" | tee -a "$W/log.txt"; pack
+  fi ;;
 m)
   for T in w0 new w0 new; do
     echo "memo $T: bench 1e6" | tee -a "$W/log.txt"
