@@ -3,7 +3,8 @@ instead of searching the cells again; docs/performance.md, change 26) builds the
 searching twice: bit-identical states and lists after forced neighbour rebuilds, also where rows
 overflow the memo and fall back to the search (width 2: most rows), in both memo layouts (by row:
 the CPU's, by column: CUDA's), for the half and the full list, CSR and sliced ELL, and the CPU
-threads' search blocks."""
+threads' search blocks. On CUDA the scatter pass runs in Warp's deterministic mode (float atomics
+otherwise sum in any order, and two runs differ in the last bit whatever the lists)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,12 @@ def _run(device: str, dim: int, force_pass: str, lanes: int, threads: int, width
          by_column: bool = False) -> list[np.ndarray]:
     if threads > 1 and not device.startswith("cpu"):
         pytest.skip("CPU threads are a CPU feature")
-    sim = build(dim, 800, device, "float32", force_pass=force_pass, list_lanes=lanes, cpu_threads=threads)
+    # (on CUDA the scatter pass adds the partner's share with float atomics, summed in any order: two runs
+    # are bit-identical only with Warp's deterministic reductions; the full pass has no float atomics.
+    # Seen on an H200: x differs at the last bit between two runs without it)
+    det = force_pass == "scatter" and not device.startswith("cpu")
+    sim = build(dim, 800, device, "float32", force_pass=force_pass, list_lanes=lanes, cpu_threads=threads,
+                deterministic=det)
     if width is not None:  # (the widths of this Simulation only)
         sim.MEMO_WIDTH = dict.fromkeys(sim.MEMO_WIDTH, width)
     if by_column:  # the CUDA layout (a row's k-th partner at i + k rows) on any device
