@@ -3,7 +3,9 @@
 Runs the benchmark loop (forced rebuild every ``--rebuild-every`` steps, diagnostics every
 ``--output-every``) under Warp's CUDA activity timer and prints, per kernel / memcpy / memset,
 the number of calls, the total GPU time and its share of the wall time, so that the wall time
-not covered by GPU work (launch and host-sync overhead) is visible too. CUDA only.
+not covered by GPU work (launch and host-sync overhead) is visible too, and the host's wall time
+in the neighbour rebuilds and in the deferred blocks' flag reads. The kernel rows need CUDA; on
+the CPU only the host rows are filled.
 
     python tools/profile_step.py --dim 2 --n 1000000 --steps 200 --json prof.json
 """
@@ -40,12 +42,13 @@ def profile(
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
+    host = _host_timers(sim, ("_rebuild", "_read_status"))
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     t0 = time.perf_counter()
     step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
-    results = wp.timing_end()
+    results = wp.timing_end() if device != "cpu" else []
     agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     for r in results:
         name = r.name.split("(")[0] if r.name else "?"
@@ -64,7 +67,29 @@ def profile(
         "particle_steps_per_s": sim.n * steps / wall,
         "gpu_bound_particle_steps_per_s": sim.n * steps / max(gpu_ms * 1e-3, 1e-12),
         "rows": rows,
+        # host wall time in the rebuilds (each with its one host sync: on CUDA the GPU waits this out, less
+        # the rebuild kernels' own time) and in the flag reads of the deferred blocks (each a sync) [ms]
+        "host": {k.lstrip("_"): {"calls": c, "ms": 1e3 * t} for k, (c, t) in host.items()},
     }
+
+
+def _host_timers(sim, names: tuple[str, ...]) -> dict[str, list]:
+    """Wrap the Simulation's methods ``names`` (on the instance) in wall-clock timers: {name: [calls, s]}."""
+    out: dict[str, list] = {}
+    for name in names:
+        fn = getattr(sim, name)
+        acc = out[name] = [0, 0.0]
+
+        def timed(*a, _fn=fn, _acc=acc, **kw):
+            t0 = time.perf_counter()
+            try:
+                return _fn(*a, **kw)
+            finally:
+                _acc[0] += 1
+                _acc[1] += time.perf_counter() - t0
+
+        setattr(sim, name, timed)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"GPU busy {r['gpu_ms']:.1f} ms  {r['particle_steps_per_s']:.3g} p-steps/s "
                 f"(GPU-time bound {r['gpu_bound_particle_steps_per_s']:.3g})"
             )
+            for k, h in r["host"].items():
+                print(f"host {k}: {h['calls']} calls, {1e3 * h['ms'] / max(h['calls'], 1):.0f} us per call "
+                      f"({100 * h['ms'] / r['wall_ms']:.1f} % of the wall time)")
             print(f"{'what':<48} {'calls':>6} {'ms':>9} {'us/call':>9} {'% wall':>7}")
             for row in r["rows"][:25]:
                 print(

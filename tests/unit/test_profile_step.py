@@ -1,0 +1,30 @@
+"""tools/profile_step.py: its host timers count what the step loop does (timings are not asserted)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+TOOL = Path(__file__).resolve().parents[2] / "tools" / "profile_step.py"
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("profile_step", TOOL)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_host_timers_count_the_rebuilds_and_the_flag_reads(device):
+    """On a packing at rest every rebuild is a forced one: steps / K of them, each timed once; the
+    flag is read once per step (sync 1) or once per block (sync 8) plus once per rebuild's stop."""
+    prof = _tool()
+    one = prof.profile(2, 400, device, 120, 20, 60, "float32", sync_every=1)
+    assert one["host"]["rebuild"]["calls"] == 120 // 20
+    assert one["host"]["read_status"]["calls"] == 120  # stepping one by one reads after every step
+    blocks = prof.profile(2, 400, device, 120, 20, 60, "float32", sync_every=8)
+    assert blocks["host"]["rebuild"]["calls"] == 120 // 20
+    # blocks of 8 (7 before each output step) stopped at each of the 6 rebuilds: far fewer reads than steps
+    assert 6 <= blocks["host"]["read_status"]["calls"] < 120 // 2
+    for r in (one, blocks):
+        assert all(h["ms"] >= 0.0 for h in r["host"].values())
