@@ -516,8 +516,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     @wp.func
     def forced_rebuild(step: int, every: int) -> bool:
-        """A rebuild forced at a fixed interval: the step (counted from 0) is a multiple of
-        ``every`` steps (0: never). On top of the displacement test, as LAMMPS's
+        """A rebuild forced at a fixed interval: the step just taken (the step count after it:
+        1, 2, ...) is a multiple of ``every`` (0: never). On top of the displacement test, as LAMMPS's
         ``neigh_modify every K check no``; the bench uses it to stand for a flowing hopper's rebuilds."""
         if every > 0:
             return step % every == 0
