@@ -30,6 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="run directory (default: a temporary one)")
     p.add_argument("--no-gpu-timer", action="store_true", help="host timers only (the activity timer costs a little)")
+    p.add_argument("--cprofile", type=int, default=0, metavar="N",
+                   help="also run under cProfile and print the N functions of most own host time (the host timers "
+                        "stay on; the run is slower under it)")
     p.add_argument("--json")
     a = p.parse_args(argv)
 
@@ -75,9 +78,23 @@ def main(argv: list[str] | None = None) -> int:
     gpu = a.device.startswith("cuda") and not a.no_gpu_timer
     if gpu:
         wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    prof = None
+    if a.cprofile:
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
     t0 = time.perf_counter()
     res = run(cfg)
     wall = time.perf_counter() - t0
+    if prof is not None:
+        import io
+        import pstats
+
+        prof.disable()
+        buf = io.StringIO()
+        pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(a.cprofile)
+        print("\n".join(line for line in buf.getvalue().splitlines() if line.strip())[-12000:])
     rows = []
     if gpu:
         agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])

@@ -404,6 +404,9 @@ class Simulation:
             raise SceneError(f"neighbour grid of {n_cells} cells is too large for int32 indices")
         self._dims = wp.vec3i(*[int(v) for v in dims])
         self._n_cells = n_cells
+        # the sort keys lie in [0, n_cells] (n_cells: a removed particle): the radix sort need only
+        # look at that many low bits (CUB: one pass per 8 bits; the seed hopper's 14 bits take 2 of 4)
+        self._key_bits = max(1, n_cells.bit_length())
         self._inv_cell = self.k.vec(*(1.0 / csize))
         self._lo = self.k.vec(*dom.lo)
         self._hi = self.k.vec(*dom.hi)
@@ -1035,7 +1038,7 @@ class Simulation:
         self._launch("first_nonfinite", [n, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad])
         self._launch("cell_keys", [n, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys, self._vals])
         if n > 0:
-            wp.utils.radix_sort_pairs(self._keys, self._vals, n)
+            wp.utils.radix_sort_pairs(self._keys, self._vals, n, end_bit=self._key_bits)
         self._cell_start.fill_(-1)
         self._launch("cell_bounds", [n, self._keys, self._n_cells, self._cell_start, self._cell_end, self._rb_alive])
         # reorder into cell order (the removed last)

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Session 12 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md):
+#   PART=p:  where the seed hopper's host time goes: tools/profile_run.py under cProfile (1 s of
+#            discharge), then tools/profile_step.py's host timers at 2D and 3D 1e6                      (~2 min)
+#   PART=g:  the seed hopper to drained on the defaults (SEED_BASE=0: not), with captured blocks of 16 (numerics.graph_block = 16) and with
+#            the skin at 0.6 d; the bench at 12k and 1e5 with graphs off and on                        (~4 min)
+#   PART=n:  the new rebuild (change 28) against the tree before it (_prev/): bench and seed hopper   (~5 min)
+# Every part packs into one tarball under $OUT.
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+W=/tmp/s12_${PART}; mkdir -p "$W"
+B="python3 -m warpdem bench --device cuda:0"
+pack() { tar czf "$OUT/s12_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/log_${PART}.txt" 2>/dev/null; }
+log() { grep -v "^Module" | tee -a "$W/log.txt"; }
+seed() {  # seed hopper to drained: $1 label, rest --set overrides
+  local L=$1; shift
+  ( time timeout 200 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$L" "$@" ) > "$W/seed_$L.txt" 2>&1
+  python3 -c "import json; d=json.load(open('$W/seed_$L/results.json')); p=d['perf']; f=d['flow_rate'] or {}; \
+print('seed $L', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebuilds'), f.get('particles_per_s'))" \
+    2>&1 | tee -a "$W/log.txt"
+  rm -rf "$W/seed_$L/frames" "$W/seed_$L"/*.mcap "$W/seed_$L"/*.rrd "$W/seed_$L"/*.png "$W/seed_$L"/*.csv 2>/dev/null
+}
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+case "${PART:?set PART to p, g or n}" in
+p)
+  timeout 150 python3 tools/profile_run.py --device cuda:0 --no-gpu-timer --set run.discharge_max_s=1.0 --cprofile 60 \
+    --json "$W/prof_run_cprofile.json" > "$W/cprofile.txt" 2>&1
+  tail -85 "$W/cprofile.txt" | tee -a "$W/log.txt" | tail -20; pack
+  timeout 100 python3 tools/profile_step.py --dim 2 3 --n 1000000 --steps 200 --json "$W/prof_step.json" 2>&1 \
+    | log | tail -30; pack ;;
+g)
+  [ "${SEED_BASE:-1}" = 1 ] && { seed base; pack; }
+  seed g16 --set numerics.graph_block=16; pack
+  seed skin06 --set numerics.skin_fraction=0.6; pack
+  for G in off on off on; do
+    timeout 60 $B --dim 2 --n 12000 100000 --steps 400 --graphs $G --graph-block 16 \
+      --json "$W/bench_graphs_${G}_$(date +%s%N).json" 2>&1 | log | tail -3
+  done; pack ;;
+n)
+  echo "(filled in when change 28 is ready)" | tee -a "$W/log.txt"; pack ;;
+esac
