@@ -97,6 +97,23 @@ def test_deferred_sync_blocks_equal_single_steps(device, sync_every):
     _assert_same_run(device, eager, deferred)
 
 
+@pytest.mark.parametrize("keep", ["default", "none"])
+def test_deferred_blocks_read_the_gauge_events_when_due(device, keep):
+    """In deferred-sync blocks the gauge's crossings stay on the device until a segment has at
+    most ``_ev_keep`` free slots (default n: one more crossing per row fits before the next read;
+    ``Simulation._alloc_events``). Read at the end of every advance (6 here) by default, at every
+    block read with crossings when no slot is kept free: the same crossings in the same order as
+    one by one, which reads them at every rebuild."""
+    eager = _trace(_silo(device, graphs=False, block=32))
+    sim = _silo(device, graphs=False, block=32, sync_every=7)
+    if keep == "none":
+        sim._ev_keep = sim._ev_seg - 1  # (a segment with one crossing is read)
+    other = _trace(sim)
+    chunks = len(sim._events_pid)  # one per read that found crossings
+    assert chunks <= 6 if keep == "default" else chunks > 6, chunks
+    _assert_same_run(device, eager, other)
+
+
 @pytest.mark.parametrize("schedule", ["deferred", "graphs"])
 def test_forced_rebuilds_fall_on_the_same_steps_in_blocks(device, schedule):
     """``rebuild_every`` forces a rebuild at every K-th step on top of the displacement test; in a
@@ -132,6 +149,23 @@ def test_forced_rebuilds_count_on_a_packing_at_rest(device, sync_every):
         still.advance(100, store=True)
     assert still.rebuild_count - s0 == 0  # (else the count below would not be the forced one alone)
     assert sim.rebuild_count - r0 == 300 // 20
+
+
+def test_deferred_blocks_end_at_the_predicted_rebuild(device):
+    """A deferred-sync block ends where the next rebuild is predicted (the last one plus the
+    median of the last intervals, ``Simulation._block_limit``), so few steps are launched after
+    the one that trips the flag. On a packing at rest with a rebuild forced every 20 steps the
+    intervals are exact: once three are known no step is launched for nothing (blocks of 16
+    without the prediction launch 12 empty steps at every other rebuild: 16 - 20 mod 16)."""
+    from warpdem.bench import build
+
+    sim = build(2, 400, device, "float32", sync_every=16, rebuild_every=20)
+    sim.advance(100)  # (the marks of the last rebuilds fill: 5 forced rebuilds)
+    launched, ticks, steps = sim.launched["integrate"], sim.launched["tick_stop"], sim.step_count
+    sim.advance(400)
+    empty = (sim.launched["integrate"] - launched) - (sim.step_count - steps)
+    assert sim.step_count - steps == 400 and empty == 0, empty
+    assert sim.launched["tick_stop"] - ticks == 400  # every step in a block (none one by one)
 
 
 def test_rebuild_every_refused_when_bad():

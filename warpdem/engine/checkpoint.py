@@ -79,7 +79,8 @@ _SCRATCH = frozenset(
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         "_memo",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
-        "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg",
+        "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg", "_ev_keep",
+        "_ev_host",
     }
 )
 

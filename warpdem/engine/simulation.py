@@ -543,6 +543,8 @@ class Simulation:
         self._graphs: dict[tuple, Any] = {}
         self._capturing = False
         self._deferred = False  # inside a deferred-sync block (see _run_block)
+        # step counts of the last rebuilds, oldest first (-1: none yet): where the next is due (_block_limit)
+        self._rb_marks = np.full(self.REBUILD_MARKS, -1, dtype=np.int64)
         self.graph_captures = 0
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
@@ -643,8 +645,8 @@ class Simulation:
         self.gauge = gauge
         if gauge is None:
             self._g = (0, k.scalar(0.0), k.vec(), k.vec(), k.vec(), k.scalar(-1.0))
-            self.ev_pid = self.ev_step = self.ev_count = self._empty(wp.int32)
-            self._ev_blocks, self._ev_seg = 1, 0
+            self.ev_pid = self.ev_step = self.ev_count = self._ev_host = self._empty(wp.int32)
+            self._ev_blocks, self._ev_seg, self._ev_keep = 1, 0, 0
             return
         lo = np.full(d, -np.inf)
         hi = np.full(d, np.inf)
@@ -662,15 +664,20 @@ class Simulation:
         self._alloc_events()
 
     def _alloc_events(self) -> None:
-        """The gauge's event buffers: one segment of max(1024, n) slots per integrate block (one
-        block unless the CPU threads split integrate; a segment holds every row of its block,
-        and a row records at most one crossing per step between two drains)."""
+        """The gauge's event buffers: one segment of max(1024, 2 n) slots per integrate block (one
+        block unless the CPU threads split integrate). A deferred-sync block's status read brings
+        the segments' counts back in the same sync (``_ev_host``, CUDA), and the events are read
+        only when fewer than ``_ev_keep`` = n slots are left: every row can then record one more
+        crossing before the next read (a full segment stops the run at the next drain, naming the
+        overflow). Stepping one by one drains at every rebuild, as before."""
         self._ev_blocks = self.cpu_threads if self._pool is not None else 1
-        self._ev_seg = max(1024, self.scene.count)
+        self._ev_seg = max(1024, 2 * self.scene.count)
+        self._ev_keep = self.scene.count
         cap = self._ev_blocks * self._ev_seg
         self.ev_pid = wp.zeros(cap, dtype=wp.int32, device=self.device)
         self.ev_step = wp.zeros(cap, dtype=wp.int32, device=self.device)
         self.ev_count = wp.zeros(self._ev_blocks, dtype=wp.int32, device=self.device)
+        self._ev_host = wp.zeros(self._ev_blocks, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
 
     def _alloc_contacts(self) -> None:
         k = self.k
@@ -990,6 +997,8 @@ class Simulation:
         stops the run when the overlap guard is set."""
         if self.device.is_cuda:
             wp.copy(self._status_host, self._status_dev)
+            if self.gauge is not None:  # the event counts come back in the same sync (see _alloc_events)
+                wp.copy(self._ev_host, self.ev_count)
             wp.synchronize_device(self.device)
             h = self._status_host.numpy()
         else:
@@ -1172,6 +1181,8 @@ class Simulation:
             self._build_reverse()
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
         self.rebuild_count += 1
+        self._rb_marks[:-1] = self._rb_marks[1:]
+        self._rb_marks[-1] = self.step_count
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
         if self._pool is not None:
             self._chunks = self._plan_chunks()
@@ -1568,7 +1579,7 @@ class Simulation:
                 self._open_due_walls()
                 last = s == steps - 1
                 if self.n > 0 and (self.graphs or self.sync_every > 1):
-                    want = self.graph_block if self.graphs else self.sync_every
+                    want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
                     block = min(want, steps - s - (1 if store else 0), self._steps_to_next_opening())
                     if block >= (want if self.graphs else 2):
                         s += self._run_block(block)
@@ -1667,6 +1678,25 @@ class Simulation:
                 out = min(out, s_open - s0)
         return out
 
+    #: rebuild step counts kept to predict the next rebuild (see _block_limit)
+    REBUILD_MARKS = 4
+
+    def _block_limit(self, want: int) -> int:
+        """Steps the next deferred-sync block may take (at most ``want``): up to the predicted next
+        neighbour rebuild, the last one plus the median of the last intervals between rebuilds;
+        past it, blocks of a quarter of that interval (at least 2) until the flag trips. A block's
+        steps after the one that trips the flag are launched for nothing (each costs its launches'
+        host time: 8 of 16 per rebuild on the seed hopper, ~30 % of a rebuild's cost, issue 8); an
+        early block end costs one more flag read. ``want`` until enough rebuilds are seen. Only the
+        schedule of host reads changes: the steps and their results are the same."""
+        marks = self._rb_marks.tolist()
+        if marks[0] < 0:
+            return want
+        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:]))
+        gap = gaps[len(gaps) // 2]
+        left = marks[-1] + gap - self.step_count
+        return max(2, min(want, left if left >= 2 else gap // 4))
+
     def _graph_step(self) -> None:
         wp.capture_if(self._go, on_true=self._graph_integrate)
         wp.capture_if(self._go, on_true=self._graph_forces)
@@ -1711,8 +1741,9 @@ class Simulation:
         taken = int(st[0]) - self.step_count
         self.step_count += taken
         self.time = self.step_count * self.dt
+        if self.gauge is not None:  # (the counts as read with the status: no sync of their own)
+            self._drain_events(self._ev_host.numpy() if self.device.is_cuda else None, keep=self._ev_keep)
         if st[1] != 0:
-            self._drain_events()
             self._rebuild()
             self._forces(store=False)
         return taken
@@ -1851,18 +1882,28 @@ class Simulation:
         self.w_active.assign(self._wall_active_host)
         self._flags.fill_(1)
 
-    def _drain_events(self) -> None:
+    def _drain_events(self, counts: np.ndarray | None = None, keep: int = 0) -> None:
+        """Move the gauge's crossings from the device buffers to the host lists. ``counts``: the
+        segments' counts if already read (else read here); ``keep``: leave them on the device while
+        every segment has more than ``keep`` free slots."""
         if self.gauge is None:
             return
-        counts = self.ev_count.numpy()[: self._ev_blocks]
+        if counts is None:
+            counts = self.ev_count.numpy()[: self._ev_blocks]
         if not counts.any():
             return
         seg = self._ev_seg
+        if keep and counts.max() < seg - keep:
+            return
         if counts.max() > seg:
             raise SimulationError(f"gauge event buffer overflow: {int(counts.max())} crossings > capacity {seg}")
-        pids, steps = self.ev_pid.numpy(), self.ev_step.numpy()
-        pid = np.concatenate([pids[b * seg : b * seg + c] for b, c in enumerate(counts)])
-        step = np.concatenate([steps[b * seg : b * seg + c] for b, c in enumerate(counts)])
+        if self._ev_blocks == 1:  # (the used slots only: on CUDA one copy each)
+            c = int(counts[0])
+            pid, step = self.ev_pid[:c].numpy(), self.ev_step[:c].numpy()
+        else:
+            pids, steps = self.ev_pid.numpy(), self.ev_step.numpy()
+            pid = np.concatenate([pids[b * seg : b * seg + c] for b, c in enumerate(counts)])
+            step = np.concatenate([steps[b * seg : b * seg + c] for b, c in enumerate(counts)])
         if self._ev_blocks > 1:  # blocks in row order; by step: the serial order (step, then row)
             order = np.argsort(step, kind="stable")
             pid, step = pid[order], step[order]
