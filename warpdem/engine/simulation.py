@@ -1692,7 +1692,7 @@ class Simulation:
         marks = self._rb_marks.tolist()
         if marks[0] < 0:
             return want
-        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:]))
+        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
         gap = gaps[len(gaps) // 2]
         left = marks[-1] + gap - self.step_count
         return max(2, min(want, left if left >= 2 else gap // 4))
