@@ -4,10 +4,12 @@
 #            discharge), then tools/profile_step.py's host timers at 2D and 3D 1e6                      (~2 min)
 #   PART=g:  the seed hopper to drained on the defaults (SEED_BASE=0: not), with captured blocks of 16 (numerics.graph_block = 16) and with
 #            the skin at 0.6 d; the bench at 12k and 1e5 with graphs off and on                        (~4 min)
-#   PART=t:  the CUDA tests of changes 29 and 30 (graph blocks, restart)                              (~1 min)
+#   PART=t:  the CUDA tests of changes 29, 30 and 32 (graph blocks, restart, engine contracts)       (~2 min)
 #   PART=n:  the bench against the tree before this session (_prev/), interleaved, 12k and 1e5, 2D 1e6  (~3 min)
+#            (_prev/: `git archive 9ac9636 warpdem configs model | tar -x -C _prev`, carried: it is ignored)
 #            (ROUNDS, BIG_ROUNDS: the trees in order, default "prev new prev new", "prev new"; "" skips)
-#   PART=s:  the seed hopper to drained: the tree before (skin 0.4 d), this tree at 0.4 d (NEW04=0: not) and as set (0.6 d) (~3 min)
+#   PART=s:  the seed hopper to drained: the tree before (skin 0.4 d), this tree at 0.4 d and as set (0.6 d) (~3 min)
+#            (SEEDS: which of prev, new04, new, in order)
 # Every part packs into one tarball under $OUT.
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -42,8 +44,8 @@ g)
   done; pack ;;
 t)
   # the CUDA tests of what changed: blocks ending at the predicted rebuild, the gauge's events read when due
-  timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_graph_blocks.py \
-    tests/verification/test_restart.py > "$W/t.txt" 2>&1
+  timeout 280 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_graph_blocks.py \
+    tests/verification/test_restart.py tests/verification/test_engine_contracts.py > "$W/t.txt" 2>&1
   tail -12 "$W/t.txt" | tee -a "$W/log.txt"; pack ;;
 n)
   # the bench, this session's tree against the one before it (_prev/: `git archive 9ac9636 warpdem | tar -x -C _prev`),
@@ -59,11 +61,15 @@ n)
       --steps 400 --json "$W/bench_1e6_${T}.json" ) 2>&1 | log | tail -2; pack
   done ;;
 s)
-  # the seed hopper to drained: the tree before this session (its config: skin 0.4 d), this tree with the
-  # skin at 0.4 d (the code's effect alone) and this tree as configured (skin 0.6 d)
-  D0=$PWD; cd _prev; export PYTHONPATH=/tmp/site:$PWD
-  seed prev --set numerics.skin_fraction=0.4; pack
-  cd "$D0"; export PYTHONPATH=/tmp/site:$PWD
-  [ "${NEW04:-1}" = 1 ] && { seed new04 --set numerics.skin_fraction=0.4; pack; }
-  seed new; pack ;;
+  # the seed hopper to drained: the tree before this session (_prev/, its config: skin 0.4 d), this tree with
+  # the skin at 0.4 d (the code's effect alone) and this tree as configured (skin 0.6 d); SEEDS: which, in order
+  D0=$PWD
+  for T in ${SEEDS:-prev new04 new}; do
+    case $T in
+      prev) cd "$D0/_prev"; export PYTHONPATH=/tmp/site:$D0/_prev; seed prev --set numerics.skin_fraction=0.4 ;;
+      new04) cd "$D0"; export PYTHONPATH=/tmp/site:$D0; seed new04 --set numerics.skin_fraction=0.4 ;;
+      new) cd "$D0"; export PYTHONPATH=/tmp/site:$D0; seed new ;;
+    esac
+    cd "$D0"; pack
+  done ;;
 esac
