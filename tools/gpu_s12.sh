@@ -4,7 +4,7 @@
 #            discharge), then tools/profile_step.py's host timers at 2D and 3D 1e6                      (~2 min)
 #   PART=g:  the seed hopper to drained on the defaults (SEED_BASE=0: not), with captured blocks of 16 (numerics.graph_block = 16) and with
 #            the skin at 0.6 d; the bench at 12k and 1e5 with graphs off and on                        (~4 min)
-#   PART=t:  the CUDA tests of changes 29, 30 and 32 (graph blocks, restart, engine contracts)       (~2 min)
+#   PART=t:  the CUDA tests of changes 29 and 30 (graph blocks, restart; engine contracts)            (~2 min)
 #   PART=n:  the bench against the tree before this session (_prev/), interleaved, 12k and 1e5, 2D 1e6  (~3 min)
 #            (_prev/: `git archive 9ac9636 warpdem configs model | tar -x -C _prev`, carried: it is ignored)
 #            (ROUNDS, BIG_ROUNDS: the trees in order, default "prev new prev new", "prev new"; "" skips)

@@ -165,8 +165,7 @@ def test_deferred_blocks_end_at_the_predicted_rebuild(device):
     sim.advance(400)
     empty = (sim.launched["integrate"] - launched) - (sim.step_count - steps)
     assert sim.step_count - steps == 400 and empty == 0, empty
-    # every step in a block but the advance's last, taken one by one (it removes what left the domain)
-    assert sim.launched["tick_stop"] - ticks == 399
+    assert sim.launched["tick_stop"] - ticks == 400  # every step in a block (none one by one)
 
 
 def test_rebuild_every_refused_when_bad():

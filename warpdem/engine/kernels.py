@@ -51,11 +51,6 @@ _OPTS = {"enable_backward": False}
 #: CUDA register cap of the per-particle force kernels (``__maxnreg__``; 0: the compiler's choice),
 #: a measurement knob read once at import: ``WARPDEM_FORCES_MAXREG=64`` (docs/performance.md, change 10);
 #: when set it replaces every per-kernel default below
-#: the radius a particle gets when it leaves the domain [m]: every contact test (r_i + r_j - dist,
-#: r_i - dist for a wall) comes out negative, so until the next rebuild removes it the particle
-#: takes part in no contact (no extra read per pair: the force pass reads the radii anyway)
-GONE_RADIUS = -1.0e30
-
 FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
 
 #: the 3D full pass's register cap: with energy books it takes 141 registers (ptxas 12.9, sm_90:
@@ -384,7 +379,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         inv_m: wp.array(dtype=scalar),
         inv_i: wp.array(dtype=scalar),
         dead: wp.array(dtype=wp.int32),
-        rad: wp.array(dtype=scalar),
         x_ref: wp.array(dtype=vec),
         pid: wp.array(dtype=wp.int32),
         gravity: vec,
@@ -421,10 +415,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         dashpots' velocity estimate vd = v~_{n+1} (and wd for the spin when the tangential
         dashpot is on; error O(dt^2), see laws). Zeroes f (and torque) for the next
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
-        one, marks particles that leave the domain along a non-periodic axis (dead, flags[1];
-        the radius GONE_RADIUS, so they are out of every contact) for the next rebuild to remove:
-        a leaving particle does not force a rebuild of its own (Simulation.advance removes them
-        at the latest at the last step of the advance).
+        one, removes particles that leave the domain along a non-periodic axis.
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt: the dissipative normal and tangential
@@ -499,9 +490,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if wp.static(dim == 3 and not per[2]):
             if xi[2] < lo[2] or xi[2] > hi[2]:
                 out = int(1)
-        if out != 0:  # removed at the next rebuild; until then frozen and out of every contact
+        if out != 0:
             dead[i] = 1
-            rad[i] = scalar(GONE_RADIUS)
+            flags[0] = 1
             flags[1] = 1
         d = xi - x_ref[i]
         if wp.dot(d, d) > half_skin_sq:
@@ -1235,8 +1226,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         rj = rad[j]
         rsum = ri + rj
         dist2 = wp.dot(d, d)
-        # (rsum < 0: a particle that left the domain, GONE_RADIUS; its square would not tell)
-        if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+        if dist2 >= rsum * rsum or dist2 == scalar(0.0):
             if wp.static(friction and energy):
                 h0 = hist[c]
                 if wp.static(hertz):
@@ -1692,8 +1682,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     rj = rad[j]
                     rsum = ri + rj
                     dist2 = wp.dot(d, d)
-                    # (rsum < 0: a particle that left the domain, GONE_RADIUS; its square would not tell)
-                    if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                    if dist2 >= rsum * rsum or dist2 == scalar(0.0):
                         if wp.static(friction):
                             h0 = hist[c]
                             if wp.static(energy):
@@ -1877,12 +1866,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
                         nc_i += wp.float64(1.0)
             if wp.static(has_walls):
-                # (a particle that left the domain, radius GONE_RADIUS, touches no wall: its candidates
-                # are skipped, as the laws' stiffness at a radius of -1e30 would not be finite)
-                wall_end = wstart[i + 1]
-                if ri < scalar(0.0):
-                    wall_end = wstart[i]
-                for c in range(wstart[i], wall_end):
+                for c in range(wstart[i], wstart[i + 1]):
                     code = cw[c]
                     # a moving wall: geometry in its frame, velocities relative to it (v_{n+1/2} against the
                     # wall at t - dt/2, the dashpot estimate v~_{n+1} against the wall at t)

@@ -1007,12 +1007,10 @@ class Simulation:
             self._overlap_failure(int(h[3]) - 1)
         return h
 
-    def _read_flag(self, removal: bool = False) -> int:
-        """flags[0] (rebuild needed) on the host, or with ``removal`` also flags[1] (a particle left
-        the domain since the last rebuild); the overlap guard's row comes back with it (same copy)
-        and stops the run when set."""
-        h = self._read_status()
-        return int(h[1] or (removal and h[2]))
+    def _read_flag(self) -> int:
+        """flags[0] (rebuild needed) on the host; the overlap guard's row comes back with it (same
+        copy) and stops the run when set."""
+        return int(self._read_status()[1])
 
     def _overlap_failure(self, row: int) -> None:
         """Stop: a contact overlaps more than ``max_overlap_error`` of the smaller diameter (the
@@ -1582,18 +1580,14 @@ class Simulation:
                 last = s == steps - 1
                 if self.n > 0 and (self.graphs or self.sync_every > 1):
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
-                    # (the last step one by one: there the particles that left are removed)
-                    block = min(want, steps - s - 1, self._steps_to_next_opening())
+                    block = min(want, steps - s - (1 if store else 0), self._steps_to_next_opening())
                     if block >= (want if self.graphs else 2):
                         s += self._run_block(block)
                         continue
                 self._integrate()
                 self.step_count += 1
                 self.time = self.step_count * self.dt
-                # a particle that left the domain is frozen and out of every contact until the next
-                # rebuild (integrate); the last step of an advance rebuilds for it, so that between
-                # advances (frames, diagnostics, checkpoints) every particle is in the domain
-                if self.n > 0 and (self._read_flag(removal=last) != 0 or self._forced_rebuild(self.step_count)):
+                if self.n > 0 and (self._read_flag() != 0 or self._forced_rebuild(self.step_count)):
                     self._drain_events()
                     self._rebuild()
                 self._forces(store=store and last)
@@ -1624,7 +1618,6 @@ class Simulation:
             self.inv_m,
             self.inv_i,
             self.dead,
-            self.rad,
             self.x_ref,
             self.pid,
             self._gravity,
