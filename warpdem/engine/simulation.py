@@ -992,12 +992,13 @@ class Simulation:
             self._status_dev[0:1], self._status_dev[1:3], self._status_dev[3:4]
         )
 
-    def _read_status(self) -> np.ndarray:
+    def _read_status(self, events: bool = False) -> np.ndarray:
         """_status_dev on the host (a view on the CPU; on CUDA one copy into pinned memory and a sync);
-        stops the run when the overlap guard is set."""
+        stops the run when the overlap guard is set. ``events``: on CUDA the gauge's event counts
+        come back into ``_ev_host`` in the same sync (a deferred block's read, see _alloc_events)."""
         if self.device.is_cuda:
             wp.copy(self._status_host, self._status_dev)
-            if self.gauge is not None:  # the event counts come back in the same sync (see _alloc_events)
+            if events and self.gauge is not None:
                 wp.copy(self._ev_host, self.ev_count)
             wp.synchronize_device(self.device)
             h = self._status_host.numpy()
@@ -1737,7 +1738,7 @@ class Simulation:
                     self._forces(store=False)
             finally:
                 self._deferred = False
-        st = self._read_status()
+        st = self._read_status(events=True)
         taken = int(st[0]) - self.step_count
         self.step_count += taken
         self.time = self.step_count * self.dt
