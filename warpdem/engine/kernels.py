@@ -598,13 +598,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         dims: wp.vec3i,
         keys: wp.array(dtype=wp.int32),
         vals: wp.array(dtype=wp.int32),
+        rows: wp.array(dtype=wp.int32),
     ):
-        """Sort key = linear cell index; removed particles get n_cells (sorted last)."""
+        """Sort key = linear cell index; removed particles and the rows from ``rows[0]`` on (free
+        rows: a captured rebuild launches over the capacity) get n_cells, sorted last in row order."""
         i = wp.tid()
         if i >= n:
             return
         key = dims[0] * dims[1] * dims[2]
-        if dead[i] == 0:
+        if dead[i] == 0 and i < rows[0]:
             c = cell_of(x[i], lo, inv_cell, dims)
             key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
         keys[i] = key
@@ -2169,13 +2171,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             dst[t, col] = acc
 
     def first_nonfinite(
-        n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32)
+        n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32),
+        rows: wp.array(dtype=wp.int32),
     ):
         """out[0] = smallest index whose position or velocity is NaN/inf; out[1] = smallest index
         moving faster than sqrt(vmax2) (more than half the skin per step: the Verlet list could
-        miss a contact); n where none."""
+        miss a contact); left as set where none. Rows below ``rows[0]`` (the rows in use: a captured
+        rebuild launches over the capacity)."""
         i = wp.tid()
-        if i >= n:
+        if i >= n or i >= rows[0]:
             return
         bad = int(0)
         for a in range(wp.static(dim)):

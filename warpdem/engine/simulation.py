@@ -263,6 +263,7 @@ class Simulation:
         cpu_threads: int = 1,
         books: str | None = None,
         list_lanes: int | None = None,
+        capture_rebuild: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -342,6 +343,17 @@ class Simulation:
             self.graphs = False  # the history buffers swap on the host after every force pass
             self.sync_every = 1
         self._init_threads(cpu_threads)
+        # the neighbour rebuild up to its host sync as a captured graph (see _rebuild_captured): default on
+        # CUDA; env WARPDEM_CAPTURE_REBUILD (0 / 1) overrides the default. Not with the CPU threads (their
+        # searches are direct calls), the contact books (flushed on the host first) or moving walls (the
+        # search takes the time from the host)
+        if capture_rebuild is None:
+            env = os.environ.get("WARPDEM_CAPTURE_REBUILD", "")
+            capture_rebuild = env == "1" if env in ("0", "1") else self.device.is_cuda
+        self.capture_rebuild = (
+            bool(capture_rebuild) and self._pool is None and not self.features.contact_books
+            and not self.features.moving_walls
+        )
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -549,14 +561,19 @@ class Simulation:
         self._hot: dict[str, wp.Launch] = {}
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._pool_specs: dict[str, tuple[Any, tuple[int, ...], tuple[int, ...]]] = {}  # see _pool_spec
-        self._bad = wp.zeros(2, dtype=wp.int32)
+        self._bad = wp.zeros(3, dtype=wp.int32)  # _check_finite: [first non-finite row, first too-fast row, rows]
         # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
-        # wall-contact total], and views of it the rebuild's kernels write into
-        # (sliced ELL: [3] is the pair list's slot total, [5] its pair count)
-        self._rb_status = wp.zeros(6, dtype=wp.int32)
+        # wall-contact total, pair count, rows in use], and views of it the rebuild's kernels write into
+        # or read (sliced ELL: [3] is the pair list's slot total, [5] its pair count). All set to the
+        # host's row count n before each rebuild: [6] keeps it, which the rebuild's kernels read (a
+        # captured rebuild launches over the capacity, see _rebuild)
+        self._rb_status = wp.zeros(7, dtype=wp.int32)
         self._rb_bad, self._rb_alive = self._rb_status[0:2], self._rb_status[2:3]
-        self._rb_pairs = self._rb_status[5:6]
-        self._rb_host = wp.zeros(6, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._rb_pairs, self._rb_rows = self._rb_status[5:6], self._rb_status[6:7]
+        self._rb_host = wp.zeros(7, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
+        self._rb_seeded = False
+        self.rebuild_captures = 0
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
         self._diag = wp.zeros(8, dtype=wp.float64)
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
@@ -1029,33 +1046,55 @@ class Simulation:
 
     # ================================================================== neighbour rebuild
     def _rebuild(self) -> None:
-        k, f = self.k, self.features
+        """Neighbour rebuild: sort into cell order, search the pair and wall lists (history carried
+        over). One host sync, between the lists' count pass and their fill pass: the finite check,
+        the live count and both list totals land in ``_rb_status`` and come back together (issue 8:
+        each read-back idles the GPU while the host catches up). With :attr:`capture_rebuild` the part
+        before the sync is a captured graph (:meth:`_rebuild_captured`)."""
         n = self.n
-        if f.contact_books and self.n_pairs:  # the partner's half of the last step's books, before the list goes
-            self._launch(
-                "book_flush",
-                [n, self.pair_start, self.pj, self.v, self.w, k.scalar(self.dt), self.bk_f, self.bk_t, self.bk_q,
-                 self.e_damp, self.e_fric, self.pair_cnt],
-            )
-        if n > 0 and any(f.periodic):
-            self._launch("wrap_periodic", [n, self.x, self.x_ref, self._lo, self._box])
-        # One host sync per rebuild: the finite check, the live count and both list totals land in
-        # _rb_status and are read back together before the lists are filled (issue 8: each read-back
-        # idles the GPU while the host catches up). Rows are reordered over all n: the removed
-        # particles (sorted last) end up in rows n_alive .. n-1, where their books are read.
-        self._rb_status.fill_(n)
+        if n > 0 and self.capture_rebuild:
+            st, fills = self._rebuild_captured()
+        else:
+            if self.features.contact_books and self.n_pairs:  # the partner's half of the last step's books
+                self._launch(
+                    "book_flush",
+                    [n, self.pair_start, self.pj, self.v, self.w, self.k.scalar(self.dt), self.bk_f, self.bk_t,
+                     self.bk_q, self.e_damp, self.e_fric, self.pair_cnt],
+                )
+            self._rb_status.fill_(n)
+            fills = self._rebuild_count(n)
+            st = (0,) * 7
+            if n > 0:
+                wp.copy(self._rb_host, self._rb_status)
+                wp.synchronize_device(self.device)
+                st = [int(a) for a in self._rb_host.numpy()]
+        self._rebuild_fill(n, st, *fills)
+
+    def _rebuild_count(self, rows: int):
+        """The rebuild up to its host sync, over ``rows`` rows (the live count ``n``, or the capacity in a
+        captured rebuild: rows from ``_rb_rows[0]`` = n on are free and sorted last; the kernels past the
+        sort skip the rows from the new live count on). Every launch here takes its arrays and values from
+        the state at the call (no host reads), so that it can be captured. Returns the lists' fill calls."""
+        k, f = self.k, self.features
+        if rows > 0 and any(f.periodic):
+            self._launch("wrap_periodic", [rows, self.x, self.x_ref, self._lo, self._box], dim=rows)
+        # Rows are reordered over all of them: the removed particles (sorted last) end up in rows
+        # n_alive .. n-1, where their books are read.
         vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
-        self._launch("first_nonfinite", [n, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad])
-        self._launch("cell_keys", [n, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys, self._vals])
-        if n > 0:
-            wp.utils.radix_sort_pairs(self._keys, self._vals, n, end_bit=self._key_bits)
+        self._launch("first_nonfinite", [rows, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad, self._rb_rows],
+                     dim=rows)
+        self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys,
+                                   self._vals, self._rb_rows], dim=rows)
+        if rows > 0:
+            wp.utils.radix_sort_pairs(self._keys, self._vals, rows, end_bit=self._key_bits)
         self._cell_start.fill_(-1)
-        self._launch("cell_bounds", [n, self._keys, self._n_cells, self._cell_start, self._cell_end, self._rb_alive])
+        self._launch("cell_bounds", [rows, self._keys, self._n_cells, self._cell_start, self._cell_end,
+                                     self._rb_alive], dim=rows)
         # reorder into cell order (the removed last)
         self._launch(
             "reorder",
             [
-                n,
+                rows,
                 self._vals,
                 self.x,
                 self.v,
@@ -1084,14 +1123,14 @@ class Simulation:
                 self.ap,
                 self.ap2,
             ],
-            dim=n,
+            dim=rows,
         )
         for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap"):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
             setattr(self, a + "2", cur)
         perm = self._vals
-        if n > 0:
+        if rows > 0:
             wp.copy(self._n_dev, self._rb_alive)
         else:
             self._n_dev.fill_(0)
@@ -1099,7 +1138,7 @@ class Simulation:
         # pair list and wall-candidate list: count and scan over the old rows (the search skips rows
         # >= the live count on the device), read back, grow, fill (history carried over)
         sargs = [
-            n,
+            rows,
             0,
             self.x,
             self.rad,
@@ -1118,7 +1157,7 @@ class Simulation:
         fill_walls = None
         if f.walls:
             wargs = [
-                n,
+                rows,
                 0,
                 self.x,
                 self.rad,
@@ -1149,11 +1188,60 @@ class Simulation:
             fill_walls = self._build_list(
                 "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist", slot=4
             )
-        st = (0, 0, 0, 0, 0, 0)
-        if n > 0:
-            wp.copy(self._rb_host, self._rb_status)
-            wp.synchronize_device(self.device)
-            st = [int(a) for a in self._rb_host.numpy()]
+        return fill_pairs, fill_walls
+
+    #: captured rebuilds kept (two alternate: the rebuild swaps the double buffers; more after a list grew)
+    REBUILD_GRAPHS = 4
+
+    def _rebuild_captured(self) -> tuple[list[int], tuple]:
+        """The rebuild up to its host sync as one captured graph over the capacity, launched by one
+        call: the ~20 launches, sorts, scans, fills and copies of :meth:`_rebuild_count` cost the host
+        ~1.3 ms per rebuild on the seed hopper when launched one by one (docs/performance.md, change
+        33). A graph is kept per identity of every device array the simulation holds (pointer and
+        shape): the buffers it swaps alternate between two graphs, and a grown list makes a new one.
+        Its launches do not depend on the live count (the kernels read it, and the rows in use,
+        ``_rb_rows``, from the device), so a count that changes as a hopper drains needs no new
+        graph. The first rebuild runs eagerly over the same rows: it sizes the sort's and the scans'
+        scratch, which must not grow inside a capture. Returns the status read back and the fill calls."""
+        n, cap = self.n, self.x.shape[0]
+        self._rb_status.fill_(n)
+        arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
+        key = tuple((a.ptr, a.shape) for a in arrays.values())
+        entry = self._rb_graphs.get(key)
+        if entry is None and not self._rb_seeded:
+            fills = self._rebuild_count(cap)
+            self._rb_seeded = True
+        elif entry is None:
+            launched = self.launched.copy()
+            self._capturing = True
+            try:
+                # (every kernel here ran at the seeding rebuild: nothing to load)
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    fills = self._rebuild_count(cap)
+            finally:
+                self._capturing = False
+            after = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
+            swapped = {name: a for name, a in after.items() if arrays.get(name) is not a}
+            entry = (capture.graph, swapped, fills, self.launched - launched)
+            if len(self._rb_graphs) >= self.REBUILD_GRAPHS:
+                self._rb_graphs.pop(next(iter(self._rb_graphs)))
+            self._rb_graphs[key] = entry
+            self.rebuild_captures += 1
+            wp.capture_launch(capture.graph)
+        else:
+            graph, swapped, fills, counted = entry
+            for name, a in swapped.items():
+                setattr(self, name, a)
+            self.launched.update(counted)
+            wp.capture_launch(graph)
+        wp.copy(self._rb_host, self._rb_status)
+        wp.synchronize_device(self.device)
+        return [int(a) for a in self._rb_host.numpy()], fills
+
+    def _rebuild_fill(self, n: int, st, fill_pairs, fill_walls) -> None:
+        """The rebuild after its host sync: check, book the removed rows, fill the lists (grown where
+        their totals outgrew them)."""
+        f = self.features
         if st[0] < n or st[1] < n:
             self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
         n_alive = st[2]
@@ -1927,7 +2015,8 @@ class Simulation:
             return
         self._bad.fill_(self.n)
         vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
-        self._launch("first_nonfinite", [self.n, self.x, self.v, self.k.scalar(vmax * vmax), self._bad])
+        self._launch("first_nonfinite", [self.n, self.x, self.v, self.k.scalar(vmax * vmax), self._bad[0:2],
+                                         self._bad[2:3]])
         bad, fast = (int(b) for b in self._bad.numpy()[:2])
         if bad < self.n or fast < self.n:
             self._finite_error(bad, fast, self.n, where, self.pid, self.v)
