@@ -233,6 +233,14 @@ class Simulation:
         32 for 3D scenes on CUDA with the scatter, records or full pass (H100, 1e6 spheres: force pass
         1054 -> 910 µs, bench 1.10x), else 1 (2D on the H100: 0.98x; the CPU gains nothing from
         coalescing). Needs cpu_threads = 1 and the scatter, records or full pass.
+    capture_rebuild: run the neighbour rebuild up to its one host sync (finite check, sort, reorder,
+        the lists' count passes and scans) as a captured graph over the capacity, one per set of
+        double buffers, replayed by one launch (see :meth:`_rebuild_captured`). Default (``None``;
+        env ``WARPDEM_CAPTURE_REBUILD`` = 0 / 1 overrides it): on for CUDA, where the ~20 launches
+        one by one cost the host ~1.3 ms per rebuild (docs/performance.md, change 33), off on the
+        CPU (no gain measured there). Results are bit-identical either way
+        (tests/verification/test_rebuild_capture.py). Off whatever is asked with cpu_threads > 1,
+        the contact books or moving walls.
     """
 
     def __init__(
@@ -1192,6 +1200,10 @@ class Simulation:
 
     #: captured rebuilds kept (two alternate: the rebuild swaps the double buffers; more after a list grew)
     REBUILD_GRAPHS = 4
+    #: arrays the captured part of the rebuild does not use, grown at other times (removed rows' books,
+    #: diagnostics, host read-back buffers): left out of its graphs' key so that they make no new graph
+    _RB_UNKEYED = frozenset({"_removed_rows", "_pdiag", "_pdiag_none", "_diag", "_rb_host", "_status_host",
+                             "_ev_host"})
 
     def _rebuild_captured(self) -> tuple[list[int], tuple]:
         """The rebuild up to its host sync as one captured graph over the capacity, launched by one
@@ -1206,7 +1218,7 @@ class Simulation:
         n, cap = self.n, self.x.shape[0]
         self._rb_status.fill_(n)
         arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
-        key = tuple((a.ptr, a.shape) for a in arrays.values())
+        key = tuple((a.ptr, a.shape) for name, a in arrays.items() if name not in self._RB_UNKEYED)
         entry = self._rb_graphs.get(key)
         if entry is None and not self._rb_seeded:
             fills = self._rebuild_count(cap)
