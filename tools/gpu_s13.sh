@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Session 13 GPU rounds for issue 8, change 33 (the neighbour rebuild as a captured graph; run after the warp
-# install of ../shared/gpu/README.md). WARPDEM_CAPTURE_REBUILD=0 / 1 turns it off / on (default: on, CUDA):
-#   PART=s:  the seed hopper to drained, captured rebuild on and off (SEEDS: the order, default "on off")  (~2 min)
-#   PART=b:  the bench, captured rebuild off / on interleaved: 2D 12k, 1e5, 1e6 and 3D 1e5, 1e6 (ROUNDS)    (~3 min)
+# install of ../shared/gpu/README.md) and change 34 (deferred blocks as captured graphs). WARPDEM_CAPTURE_REBUILD and
+# WARPDEM_CAPTURE_BLOCKS = 0 / 1 turn them off / on (default: on, CUDA):
+#   PART=s:  the seed hopper to drained: both on, both off, the rebuild only (SEEDS, default "on off rb")   (~3 min)
+#   PART=b:  the bench, both off / on interleaved: 2D 12k, 1e5, 1e6 and 3D 1e5, 1e6 (ROUNDS)              (~3 min)
 #   PART=t:  the CUDA tests of the rebuild's paths (graph blocks, restart, force passes, engine contracts,
 #            reinjection, pair memo)                                                                  (~3 min)
 #   PART=l:  the large rows on the defaults: 2D 1e7, 3D 4e6                                              (~2 min)
@@ -25,16 +26,17 @@ print('seed $L', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebuilds
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 case "${PART:?set PART to s, b, t or l}" in
 s)
-  for C in ${SEEDS:-on off}; do
-    V=1; [ $C = off ] && V=0
-    WARPDEM_CAPTURE_REBUILD=$V seed "cap_$C"; pack
+  for C in ${SEEDS:-on off rb}; do
+    case $C in on) R=1; K=1 ;; off) R=0; K=0 ;; rb) R=1; K=0 ;; esac
+    WARPDEM_CAPTURE_REBUILD=$R WARPDEM_CAPTURE_BLOCKS=$K seed "cap_$C"; pack
   done ;;
 b)
   for C in ${ROUNDS:-off on off on}; do
     V=1; [ $C = off ] && V=0
-    WARPDEM_CAPTURE_REBUILD=$V timeout 100 $B --dim 2 --n 12000 100000 1000000 --steps 400 \
+    export WARPDEM_CAPTURE_REBUILD=$V WARPDEM_CAPTURE_BLOCKS=$V
+    timeout 100 $B --dim 2 --n 12000 100000 1000000 --steps 400 \
       --json "$W/bench2_${C}_$(date +%s%N).json" 2>&1 | log | tail -4
-    WARPDEM_CAPTURE_REBUILD=$V timeout 100 $B --dim 3 --n 100000 1000000 --steps 400 \
+    timeout 100 $B --dim 3 --n 100000 1000000 --steps 400 \
       --json "$W/bench3_${C}_$(date +%s%N).json" 2>&1 | log | tail -3; pack
   done ;;
 t)

@@ -20,12 +20,13 @@ from tests.verification.helpers import Simulation, silo_2d
 from warpdem.engine import LinearContact
 
 
-def _run(device: str, force_pass: str, capture: bool, reinject: bool = True) -> Simulation:
+def _run(device: str, force_pass: str, capture: bool, reinject: bool = True, **kw) -> Simulation:
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
+    kw.setdefault("capture_blocks", False)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
                      force_pass=force_pass, capture_rebuild=capture,
-                     deterministic=device != "cpu")
+                     deterministic=device != "cpu", **kw)
     sim.advance(1500)
     if reinject:  # the first ten grains out go back in at the top, 4 mm apart (r = 1 mm)
         assert sim.removed_count >= 10, "the slot should have let ten grains out by now"
@@ -36,16 +37,9 @@ def _run(device: str, force_pass: str, capture: bool, reinject: bool = True) -> 
     return sim
 
 
-@pytest.mark.parametrize("force_pass", ["scatter", "full"])
-def test_captured_rebuild_is_the_eager_rebuild(device, force_pass):
-    a = _run(device, force_pass, capture=False)
-    b = _run(device, force_pass, capture=True)
-    assert not a.capture_rebuild and b.capture_rebuild
+def _assert_same(a: Simulation, b: Simulation) -> None:
     assert b.rebuild_count == a.rebuild_count > 20
     assert b.removed_count == a.removed_count >= 10
-    # the graphs alternate: two buffer sets, a few more while the lists grow; one per rebuild would
-    # mean a key that changes every time (a capture costs more than the launches it replaces)
-    assert 2 <= b.rebuild_captures <= 8 < b.rebuild_count
     for get in ("ids", "positions", "velocities", "spins"):
         np.testing.assert_array_equal(getattr(b, get)(), getattr(a, get)(), err_msg=get)
     np.testing.assert_array_equal(np.concatenate(b.removed_ids), np.concatenate(a.removed_ids))
@@ -57,6 +51,29 @@ def test_captured_rebuild_is_the_eager_rebuild(device, force_pass):
     tb, ta = b.crossings(), a.crossings()
     for u, w in zip(tb, ta, strict=True):
         np.testing.assert_array_equal(u, w)
+
+
+@pytest.mark.parametrize("force_pass", ["scatter", "full"])
+def test_captured_rebuild_is_the_eager_rebuild(device, force_pass):
+    a = _run(device, force_pass, capture=False)
+    b = _run(device, force_pass, capture=True)
+    assert not a.capture_rebuild and b.capture_rebuild
+    _assert_same(a, b)
+    # the graphs alternate: two buffer sets, a few more while the lists grow; one per rebuild would
+    # mean a key that changes every time (a capture costs more than the launches it replaces)
+    assert 2 <= b.rebuild_captures <= 8 < b.rebuild_count
+
+
+def test_captured_deferred_blocks_are_the_launched_blocks(device):
+    """Change 34: deferred-sync blocks (one host read per block) as captured graphs of 2^k steps are
+    the same launches as the block launched step by step: bit-identical, with the gauge's crossings
+    and the removals read when due; a few graphs (lengths x buffer sets), not one per block."""
+    a = _run(device, "scatter", capture=True, sync_every=8)
+    b = _run(device, "scatter", capture=True, sync_every=8, capture_blocks=True)
+    assert b.capture_blocks and not a.capture_blocks
+    _assert_same(a, b)
+    assert 0 < b.graph_captures <= 4 * 6 < b.rebuild_count
+    assert a.graph_captures == 0
 
 
 def test_captured_rebuild_reports_a_non_finite_particle(device):

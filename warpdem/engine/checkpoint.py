@@ -67,7 +67,7 @@ _STATIC = frozenset(
         "sync_every", "rebuild_every",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
-        "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild",
+        "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -77,7 +77,7 @@ _SCRATCH = frozenset(
         "_launch_pool", "_pool_specs", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
-        "_memo", "_rb_rows", "_bad", "_rb_graphs", "_rb_seeded", "rebuild_captures",
+        "_memo", "_rb_rows", "_bad", "_rb_graphs", "_rb_seeded", "rebuild_captures", "_block_graphs",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg", "_ev_keep",
         "_ev_host",
@@ -407,6 +407,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._launch_pool.clear()
     sim._graphs.clear()
     sim._rb_graphs.clear()
+    sim._block_graphs.clear()
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None
     sim._rows = sim._plan_rows() if sim._pool is not None else None

@@ -272,6 +272,7 @@ class Simulation:
         books: str | None = None,
         list_lanes: int | None = None,
         capture_rebuild: bool | None = None,
+        capture_blocks: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -362,6 +363,12 @@ class Simulation:
             bool(capture_rebuild) and self._pool is None and not self.features.contact_books
             and not self.features.moving_walls
         )
+        # deferred-sync blocks (sync_every > 1) as captured graphs (see _block_graph): default on CUDA; env
+        # WARPDEM_CAPTURE_BLOCKS (0 / 1) overrides it. Not with the CPU threads (a capture runs the serial pass)
+        if capture_blocks is None:
+            env = os.environ.get("WARPDEM_CAPTURE_BLOCKS", "")
+            capture_blocks = env == "1" if env in ("0", "1") else self.device.is_cuda
+        self.capture_blocks = bool(capture_blocks) and self._pool is None
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -580,6 +587,7 @@ class Simulation:
         self._rb_pairs, self._rb_rows = self._rb_status[5:6], self._rb_status[6:7]
         self._rb_host = wp.zeros(7, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
+        self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
         self._rb_seeded = False
         self.rebuild_captures = 0
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
@@ -1826,16 +1834,19 @@ class Simulation:
         as one by one, and the host queues the next step while the device runs this one."""
         if self.graphs:
             self._launch_graph(block)
+        elif self.capture_blocks:
+            self._step_dev.fill_(self.step_count)
+            left = block
+            while left > 0:  # (as graphs of 2^k steps: a few shapes, kept across rebuilds)
+                c = min(1 << (left.bit_length() - 1), self.BLOCK_GRAPH_MAX)
+                wp.capture_launch(self._block_graph(c))
+                left -= c
         else:
             self._step_dev.fill_(self.step_count)
             self._deferred = True
             try:
                 for _ in range(block):
-                    self._integrate()
-                    self._launch_hot(
-                        "tick_stop", lambda: [self._step_dev, self._flags, self._n_dev, self.rebuild_every], dim=1
-                    )
-                    self._forces(store=False)
+                    self._deferred_step()
             finally:
                 self._deferred = False
         st = self._read_status(events=True)
@@ -1848,6 +1859,43 @@ class Simulation:
             self._rebuild()
             self._forces(store=False)
         return taken
+
+    def _deferred_step(self) -> None:
+        """One step of a deferred-sync block: integrate, ``tick_stop`` (counts the step, stops the block
+        on the device when it needs a rebuild), the force pass."""
+        self._integrate()
+        self._launch_hot("tick_stop", lambda: [self._step_dev, self._flags, self._n_dev, self.rebuild_every], dim=1)
+        self._forces(store=False)
+
+    #: the most steps in one captured deferred block (longer blocks are launched as several)
+    BLOCK_GRAPH_MAX = 32
+    #: captured deferred blocks kept (a few lengths x two buffer sets)
+    BLOCK_GRAPHS = 12
+
+    def _block_graph(self, steps: int):
+        """A deferred-sync block of ``steps`` steps (:meth:`_deferred_step`, over the capacity: the
+        kernels read the live count from ``_n_dev``, which ``tick_stop`` sets to 0 to stop the block)
+        as a captured graph: the same launches in the same order, one call on the host instead of
+        three launches a step (~9 us each on the H100's host, ~40 % of the seed hopper's step;
+        docs/performance.md, change 34). Kept per length and identity of every device array, as the
+        captured rebuilds are (:attr:`_RB_UNKEYED`)."""
+        key = (steps, tuple((a.ptr, a.shape) for name, a in vars(self).items()
+                            if isinstance(a, wp.array) and name not in self._RB_UNKEYED))
+        graph = self._block_graphs.get(key)
+        if graph is None:
+            self._capturing = self._deferred = True
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    for _ in range(steps):
+                        self._deferred_step()
+            finally:
+                self._capturing = self._deferred = False
+            graph = capture.graph
+            self.graph_captures += 1
+            if len(self._block_graphs) >= self.BLOCK_GRAPHS:
+                self._block_graphs.pop(next(iter(self._block_graphs)))
+            self._block_graphs[key] = graph
+        return graph
 
     def _launch_graph(self, block: int) -> None:
         """The captured graph of ``block`` steps (see :meth:`_run_block`), captured on first use."""
