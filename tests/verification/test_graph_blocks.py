@@ -21,13 +21,15 @@ R = 1.0e-3
 DT = 1.0e-5
 
 
-def _silo(device: str, graphs: bool, block: int, sync_every: int = 1, rebuild_every: int = 0) -> Simulation:
-    """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms."""
+def _silo(device: str, graphs: bool, block: int, sync_every: int = 1, rebuild_every: int = 0,
+          capture_blocks: bool = False) -> Simulation:
+    """60 discs dropped into a 2D silo with a 5 d slot under a gate that opens at 2 ms (deferred
+    blocks launched step by step unless ``capture_blocks``)."""
     law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
     scene, pos, vel, gauge = silo_2d(law)
     return Simulation(
         scene, pos, vel, device=device, dt=DT, gauge=gauge, graphs=graphs, graph_block=block, sync_every=sync_every,
-        rebuild_every=rebuild_every,
+        rebuild_every=rebuild_every, capture_blocks=capture_blocks,
     )
 
 
@@ -81,18 +83,20 @@ def test_blocks_equal_single_steps(device, block):
     _assert_same_run(device, eager, graph)
 
 
+@pytest.mark.parametrize("captured", [False, True])
 @pytest.mark.parametrize("sync_every", [7, 32])
-def test_deferred_sync_blocks_equal_single_steps(device, sync_every):
+def test_deferred_sync_blocks_equal_single_steps(device, sync_every, captured):
     """Blocks of steps launched without a host sync between them (``sync_every``): the step
     that needs a rebuild zeroes the live count on the device, so its force pass and the rest
     of the block do nothing until the host has rebuilt. The same launches in the same order
     as one by one: bit-identical on CPU (a force pass run with the stale list, or a step
-    counted twice, would change the trajectory), books within rounding growth on CUDA."""
+    counted twice, would change the trajectory), books within rounding growth on CUDA. ``captured``:
+    the blocks as captured graphs of 2^k steps (change 34), the same launches."""
     eager = _trace(_silo(device, graphs=False, block=32))
-    sim = _silo(device, graphs=False, block=32, sync_every=sync_every)
+    sim = _silo(device, graphs=False, block=32, sync_every=sync_every, capture_blocks=captured)
     deferred = _trace(sim)
     assert sim.launched["tick_stop"] >= 1000, "no deferred block ran: the test would not test them"
-    assert sim.graph_captures == 0
+    assert (sim.graph_captures > 0) == captured
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
     _assert_same_run(device, eager, deferred)
 

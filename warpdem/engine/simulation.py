@@ -1881,8 +1881,9 @@ class Simulation:
         captured rebuilds are (:attr:`_RB_UNKEYED`)."""
         key = (steps, tuple((a.ptr, a.shape) for name, a in vars(self).items()
                             if isinstance(a, wp.array) and name not in self._RB_UNKEYED))
-        graph = self._block_graphs.get(key)
-        if graph is None:
+        entry = self._block_graphs.get(key)
+        if entry is None:
+            launched = self.launched.copy()
             self._capturing = self._deferred = True
             try:
                 with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
@@ -1890,12 +1891,13 @@ class Simulation:
                         self._deferred_step()
             finally:
                 self._capturing = self._deferred = False
-            graph = capture.graph
             self.graph_captures += 1
             if len(self._block_graphs) >= self.BLOCK_GRAPHS:
                 self._block_graphs.pop(next(iter(self._block_graphs)))
-            self._block_graphs[key] = graph
-        return graph
+            entry = self._block_graphs[key] = (capture.graph, self.launched - launched)
+            self.launched = launched  # (counted below, as at every launch of the graph)
+        self.launched.update(entry[1])  # the launches the graph makes, as if launched one by one
+        return entry[0]
 
     def _launch_graph(self, block: int) -> None:
         """The captured graph of ``block`` steps (see :meth:`_run_block`), captured on first use."""
