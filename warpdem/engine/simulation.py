@@ -1804,7 +1804,9 @@ class Simulation:
         gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
         gap = gaps[len(gaps) // 2]
         left = marks[-1] + gap - self.step_count
-        return max(2, min(want, left if left >= 2 else gap // 4))
+        # (captured blocks: an empty step costs the GPU ~8 us and no host time, a read ~300 us of idle GPU on
+        # the seed hopper's H100 (change 34), so the blocks past the prediction are longer)
+        return max(2, min(want, left if left >= 2 else gap // (2 if self.capture_blocks else 4)))
 
     def _graph_step(self) -> None:
         wp.capture_if(self._go, on_true=self._graph_integrate)
