@@ -310,7 +310,7 @@ class NumericsConfig:
     device: str = "auto"
     cpu_threads: int = 1  # threads of the CPU force pass (0: one per core); ignored on CUDA
     graph_block: int = 0  # steps per captured CUDA graph block (0: off, one step at a time)
-    # steps per host sync without graphs (the rebuild test read back once per block); 0: auto, 16 on CUDA
+    # steps per host sync without graphs (the rebuild test read back once per block); 0: auto, 64 on CUDA
     # (the seed hopper on an H100: 98.7 s against 112.0 s stepping one by one), 1 on CPU (a sync costs nothing there)
     sync_every: int = 0
 

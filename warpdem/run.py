@@ -56,8 +56,10 @@ def resolve_device(name: str) -> str:
 
 
 #: steps per host sync on CUDA when numerics.sync_every = 0 (auto): measured on the seed hopper,
-#: H100, whole run to drained: 98.7 s with 16 against 112.0 s one step at a time (docs/performance.md, change 12)
-CUDA_SYNC_EVERY = 16
+#: H100, whole run to drained: 98.7 s with 16 against 112.0 s one step at a time (docs/performance.md, change 12);
+#: with the blocks captured (change 34) an empty step costs no host time: 33.8 s with 64 and the captures against
+#: 46.6 s with 16 and none (same call), 38.9 s with 16 and the captures (change 35)
+CUDA_SYNC_EVERY = 64
 
 
 def build_simulation(cfg: Config, *, device: str | None = None):

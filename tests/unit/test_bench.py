@@ -60,12 +60,12 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
 
 def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
     """The bench's skin is a run's (numerics.skin_fraction x d); --sync-every 0 reads the flag back as
-    a run does (numerics.sync_every = 0, auto: per 16 steps on CUDA, per step on the CPU), K times K."""
+    a run does (numerics.sync_every = 0, auto: per 64 steps on CUDA, per step on the CPU), K times K."""
     from warpdem.bench import build, run_sync_every
     from warpdem.config import NumericsConfig
     from warpdem.run import CUDA_SYNC_EVERY
 
-    assert (run_sync_every("cuda:0", 0), run_sync_every("cpu", 0), run_sync_every("cuda:0", 1)) == (16, 1, 1)
+    assert (run_sync_every("cuda:0", 0), run_sync_every("cpu", 0), run_sync_every("cuda:0", 1)) == (64, 1, 1)
 
     out = tmp_path / "b.json"
     assert main(["--dim", "2", "--n", "300", "--steps", "20", "--device", device, "--sync-every", "0", "4",
