@@ -61,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
         return wrapper
 
     for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_read_status", "_run_block", "advance",
+                 # queued blocks (queue_blocks): the loop, the wait for a block's read-back, the block's launches
+                 "_run_queued", "_take", "_launch_block", "_settle",
                  # inside the rebuild: list building, the removed particles' books, launches
                  "_check_finite", "_build_list", "_book_removed", "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         "host": {k: {"calls": c, "s": s, "us_per_call": 1e6 * s / max(c, 1)} for k, (c, s) in host.items()},
         # the host's flag read-backs and the steps launched for nothing (a deferred block's steps after
         # the one that trips the rebuild flag), per neighbour rebuild
-        "flag_reads": host["_read_status"][0],
+        "flag_reads": host["_read_status"][0] + host["_take"][0],
         "empty_steps": host["_integrate"][0] - steps,
         "rebuilds": host["_rebuild"][0],
         "gpu_rows": rows,

@@ -42,7 +42,7 @@ def profile(
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
-    host = _host_timers(sim, ("_rebuild", "_read_status"))
+    host = _host_timers(sim, ("_rebuild", "_read_status", "_take"))  # (_take: a queued block's read)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     t0 = time.perf_counter()
     step_loop(sim, steps, output_every)

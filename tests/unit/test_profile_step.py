@@ -25,6 +25,8 @@ def test_host_timers_count_the_rebuilds_and_the_flag_reads(device):
     blocks = prof.profile(2, 400, device, 120, 20, 60, "float32", sync_every=8)
     assert blocks["host"]["rebuild"]["calls"] == 120 // 20
     # blocks of 8 (7 before each output step) stopped at each of the 6 rebuilds: far fewer reads than steps
-    assert 6 <= blocks["host"]["read_status"]["calls"] < 120 // 2
+    # (with queue_blocks a block's read is _take; a block queued behind one read with it makes fewer reads)
+    reads = blocks["host"]["read_status"]["calls"] + blocks["host"]["take"]["calls"]
+    assert 6 <= reads < 120 // 2, reads
     for r in (one, blocks):
         assert all(h["ms"] >= 0.0 for h in r["host"].values())

@@ -68,6 +68,7 @@ _STATIC = frozenset(
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
+        "queue_blocks",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -81,6 +82,11 @@ _SCRATCH = frozenset(
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg", "_ev_keep",
         "_ev_host",
+        # the arrays' identity key of the captured graphs and its generation (Simulation._arrays_key); the
+        # queued blocks' read-back slots and what the host knows of the device's step counter
+        "_agen", "_akey", "_akey_gen", "_snaps", "_step_dev_at", "queued_blocks",
+        # the last good state (device copies; a restored state is kept as the last good one)
+        "_lg_pid", "_lg_x", "_lg_v", "_lg_rad", "_lg_step", "_lg_time", "_lg_n",
     }
 )
 
@@ -406,6 +412,8 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._hot.clear()
     sim._launch_pool.clear()
     sim._graphs.clear()
+    sim._step_dev_at = -1  # (the device's step counter was put back with the status)
+    sim._keep_last_good()  # (the restored state is a good one: written where the run fails before an output step)
     sim._rb_graphs.clear()
     sim._block_graphs.clear()
     sim._reduce_bufs = {}

@@ -241,6 +241,15 @@ class Simulation:
         CPU (no gain measured there). Results are bit-identical either way
         (tests/verification/test_rebuild_capture.py). Off whatever is asked with cpu_threads > 1,
         the contact books or moving walls.
+    capture_blocks: deferred-sync blocks (``sync_every`` > 1) as captured graphs of 2^k steps
+        (:meth:`_block_graph`). Default (``None``; env ``WARPDEM_CAPTURE_BLOCKS`` = 0 / 1): on for CUDA.
+        Off with cpu_threads > 1.
+    queue_blocks: keep one deferred-sync block queued on the device ahead of the host's read of the
+        last one (:meth:`_run_queued`), so that the GPU runs the next block while the host reads the
+        status, drains the gauge and plans. A block queued behind one that needs a neighbour rebuild
+        does nothing (that block zeroed the live count on the device) and costs only its launches.
+        Default (``None``; env ``WARPDEM_QUEUE_BLOCKS`` = 0 / 1): on for CUDA. Results are bit-identical
+        either way (tests/verification/test_queued_blocks.py). Off with ``graphs`` or cpu_threads > 1.
     """
 
     def __init__(
@@ -273,6 +282,7 @@ class Simulation:
         list_lanes: int | None = None,
         capture_rebuild: bool | None = None,
         capture_blocks: bool | None = None,
+        queue_blocks: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -369,6 +379,15 @@ class Simulation:
             env = os.environ.get("WARPDEM_CAPTURE_BLOCKS", "")
             capture_blocks = env == "1" if env in ("0", "1") else self.device.is_cuda
         self.capture_blocks = bool(capture_blocks) and self._pool is None
+        # one deferred block queued ahead of the host's read (see _run_queued): default on CUDA; env
+        # WARPDEM_QUEUE_BLOCKS (0 / 1) overrides it
+        if queue_blocks is None:
+            env = os.environ.get("WARPDEM_QUEUE_BLOCKS", "")
+            queue_blocks = env == "1" if env in ("0", "1") else self.device.is_cuda
+        self.queue_blocks = bool(queue_blocks) and self._pool is None and not self.graphs
+        self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
+        self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
+        self.queued_blocks = 0  # blocks launched while the one before was not read yet
 
         # ---- time step
         self.dt_critical = scene.critical_time_step()
@@ -457,7 +476,7 @@ class Simulation:
         self._events_pid: list[np.ndarray] = []
         self._events_step: list[np.ndarray] = []
         self._stored_step = -1
-        self._last_good: dict[str, np.ndarray] | None = None
+        self._lg_step, self._lg_time, self._lg_n = 0, 0.0, -1  # the last good state's step, time, rows (-1: none)
 
         with wp.ScopedDevice(self.device):
             self._alloc_particles(scene, x0, velocities, spins, ids)
@@ -484,6 +503,27 @@ class Simulation:
             )
 
     # ================================================================== allocation
+    def __setattr__(self, name: str, value: Any) -> None:
+        # every device array set on the simulation (allocated, grown, a double buffer swapped) counts one
+        # generation up, so that the arrays' identity key of the captured graphs is made again only then
+        # (:meth:`_arrays_key`)
+        if isinstance(value, wp.array):
+            object.__setattr__(self, "_agen", self.__dict__.get("_agen", 0) + 1)
+        object.__setattr__(self, name, value)
+
+    def _arrays_key(self) -> tuple:
+        """The (pointer, shape) of every device array the simulation holds, less :attr:`_RB_UNKEYED`: the
+        key of the captured rebuilds and blocks. Made again only when an array was set since the last
+        call (the generation :meth:`__setattr__` counts): ~30-40 us of host time for ~130 arrays, paid
+        at each deferred block before (issue 8, session 14)."""
+        d = self.__dict__
+        if d.get("_akey_gen") != d["_agen"]:
+            key = tuple((a.ptr, a.shape) for name, a in d.items()
+                        if isinstance(a, wp.array) and name not in self._RB_UNKEYED)
+            object.__setattr__(self, "_akey", key)
+            object.__setattr__(self, "_akey_gen", d["_agen"])
+        return d["_akey"]
+
     def _arr(self, data, dtype):
         return wp.array(data, dtype=dtype, device=self.device)
 
@@ -1225,13 +1265,13 @@ class Simulation:
         scratch, which must not grow inside a capture. Returns the status read back and the fill calls."""
         n, cap = self.n, self.x.shape[0]
         self._rb_status.fill_(n)
-        arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
-        key = tuple((a.ptr, a.shape) for name, a in arrays.items() if name not in self._RB_UNKEYED)
+        key = self._arrays_key()
         entry = self._rb_graphs.get(key)
         if entry is None and not self._rb_seeded:
             fills = self._rebuild_count(cap)
             self._rb_seeded = True
         elif entry is None:
+            arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
             launched = self.launched.copy()
             self._capturing = True
             try:
@@ -1691,7 +1731,10 @@ class Simulation:
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
                     block = min(want, steps - s - (1 if store else 0), self._steps_to_next_opening())
                     if block >= (want if self.graphs else 2):
-                        s += self._run_block(block)
+                        if self.queue_blocks:
+                            s += self._run_queued(steps - s - (1 if store else 0))
+                        else:
+                            s += self._run_block(block)
                         continue
                 self._integrate()
                 self.step_count += 1
@@ -1714,6 +1757,7 @@ class Simulation:
         g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         if self.features.gauge and not (self._capturing or self._deferred):
             self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
+            self._step_dev_at = -1
         threaded = self._rows is not None and not self._capturing
         rows = self._graph_rows()
         inputs = lambda: [  # noqa: E731  (recorded once per rebuild)
@@ -1773,12 +1817,13 @@ class Simulation:
         return self.x.shape[0] if self._capturing else self.n
 
     # ================================================================== captured blocks
-    def _steps_to_next_opening(self) -> int:
-        """Steps that can run before a scheduled wall opening is due (a large number if none)."""
+    def _steps_to_next_opening(self, now: int | None = None) -> int:
+        """Steps that can run from step ``now`` (default: the step count) before a scheduled wall
+        opening is due (a large number if none)."""
         out = 1 << 30
         for code, w in enumerate(self.walls):
             if w.open_at is not None and self._wall_active_host[code]:
-                s0 = self.step_count  # the first later step s whose start time s dt is due
+                s0 = self.step_count if now is None else now  # the first later step s whose start time s dt is due
                 s_open = max(s0 + 1, math.ceil(w.open_at / self.dt))
                 while s_open - 1 > s0 and (s_open - 1) * self.dt >= w.open_at:
                     s_open -= 1
@@ -1790,20 +1835,21 @@ class Simulation:
     #: rebuild step counts kept to predict the next rebuild (see _block_limit)
     REBUILD_MARKS = 4
 
-    def _block_limit(self, want: int) -> int:
+    def _block_limit(self, want: int, now: int | None = None) -> int:
         """Steps the next deferred-sync block may take (at most ``want``): up to the predicted next
         neighbour rebuild, the last one plus the median of the last intervals between rebuilds;
         past it, blocks of a quarter of that interval (at least 2) until the flag trips. A block's
         steps after the one that trips the flag are launched for nothing (each costs its launches'
         host time: 8 of 16 per rebuild on the seed hopper, ~30 % of a rebuild's cost, issue 8); an
-        early block end costs one more flag read. ``want`` until enough rebuilds are seen. Only the
-        schedule of host reads changes: the steps and their results are the same."""
+        early block end costs one more flag read. ``want`` until enough rebuilds are seen. ``now``: the
+        step the block starts from (default: the step count; a queued block starts where the one before
+        it ends). Only the schedule of host reads changes: the steps and their results are the same."""
         marks = self._rb_marks.tolist()
         if marks[0] < 0:
             return want
         gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
         gap = gaps[len(gaps) // 2]
-        left = marks[-1] + gap - self.step_count
+        left = marks[-1] + gap - (self.step_count if now is None else now)
         # (captured blocks: an empty step costs the GPU ~8 us and no host time, a read ~300 us of idle GPU on
         # the seed hopper's H100 (change 34), so the blocks past the prediction are longer)
         return max(2, min(want, left if left >= 2 else gap // (2 if self.capture_blocks else 4)))
@@ -1836,31 +1882,139 @@ class Simulation:
         as one by one, and the host queues the next step while the device runs this one."""
         if self.graphs:
             self._launch_graph(block)
-        elif self.capture_blocks:
+        else:
             self._step_dev.fill_(self.step_count)
+            self._step_dev_at = -1
+            self._launch_block(block)
+        st = self._read_status(events=True)
+        taken = int(st[0]) - self.step_count
+        self._settle(st, self._ev_host.numpy() if self.device.is_cuda else None)
+        return taken
+
+    def _launch_block(self, block: int) -> None:
+        """Queue the launches of a deferred-sync block of ``block`` steps, from the step the device's
+        counter holds (no host read): captured graphs of 2^k steps, or the steps one by one."""
+        if self.capture_blocks:
             left = block
             while left > 0:  # (as graphs of 2^k steps: a few shapes, kept across rebuilds)
                 c = min(1 << (left.bit_length() - 1), self.BLOCK_GRAPH_MAX)
                 wp.capture_launch(self._block_graph(c))
                 left -= c
         else:
-            self._step_dev.fill_(self.step_count)
             self._deferred = True
             try:
                 for _ in range(block):
                     self._deferred_step()
             finally:
                 self._deferred = False
-        st = self._read_status(events=True)
-        taken = int(st[0]) - self.step_count
-        self.step_count += taken
+
+    def _settle(self, st: np.ndarray, counts: np.ndarray | None) -> None:
+        """Take a deferred block's status ``st`` (read back: step counter, flags, ...): the steps it
+        took, the gauge's crossings when due (``counts``: the event counts read with it; None: read
+        here) and, when it stopped for one, the neighbour rebuild and that step's force pass."""
+        self.step_count = int(st[0])
         self.time = self.step_count * self.dt
         if self.gauge is not None:  # (the counts as read with the status: no sync of their own)
-            self._drain_events(self._ev_host.numpy() if self.device.is_cuda else None, keep=self._ev_keep)
+            self._drain_events(counts, keep=self._ev_keep)
         if st[1] != 0:
             self._rebuild()
             self._forces(store=False)
-        return taken
+
+    def _run_queued(self, budget: int) -> int:
+        """Run deferred-sync blocks for up to ``budget`` steps with one block queued on the device
+        ahead of the host's read (``queue_blocks``); returns the steps taken, with nothing left queued.
+
+        Each block's status (and the gauge's event counts) is copied into one of two host slots
+        behind it, with an event: the host queues block k+1, then waits for block k's copy only, so
+        the device runs k+1 while the host reads k, drains, plans and launches (issue 8: the seed
+        hopper's H100 idled ~300 us at each of ~5 reads per rebuild, change 34). Block k+1 starts
+        where block k is planned to end (the device's step counter carries on; block sizes from
+        :meth:`_block_limit` at that step). When block k stopped for a neighbour rebuild, block k+1
+        does nothing: k set the live count on the device to 0, and ``tick_stop`` counts no step
+        then; the rebuild is queued behind it and restores the count. When block k's crossings are
+        due to be read, block k+1 is waited for too and taken with it (the drain resets the device's
+        counts: no block may be adding to them). The same launches in the same order as
+        :meth:`_run_block`, plus those of the blocks that did nothing."""
+        start = self.step_count
+        end = start + budget
+        if self._step_dev_at != self.step_count:
+            self._step_dev.fill_(self.step_count)
+        self._step_dev_at = -1  # (counted on by the device from here)
+        sched, slot, pending = start, 0, None
+        while self.n > 0:
+            block = min(self._block_limit(self.sync_every, now=sched), end - sched, self._steps_to_next_opening(sched))
+            if block < 2:
+                break
+            self._launch_block(block)
+            self._snapshot(slot)
+            sched += block
+            self.queued_blocks += pending is not None
+            queued, slot = slot, slot ^ 1
+            if pending is not None:
+                st, counts = self._take(pending)
+                if st[1] != 0 or (self.gauge is not None and self._drain_due(counts)):
+                    if st[1] == 0:  # crossings to read: the queued block's too (nothing may add to them)
+                        st, counts = self._take(queued)
+                    queued = None  # (a block queued behind a stop did nothing; its copy lands before the next)
+                self._settle(st, counts)
+                if queued is None:
+                    sched = self.step_count
+            pending = queued
+            if pending is not None and not self._queue_behind(sched):
+                self._settle(*self._take(pending))  # (it should stop for a rebuild: nothing queued behind it)
+                pending = None
+                sched = self.step_count
+        if pending is not None:
+            self._settle(*self._take(pending))
+        self._step_dev_at = self.step_count
+        return self.step_count - start
+
+    def _queue_behind(self, sched: int) -> bool:
+        """Whether a block may be queued behind one that ends at step ``sched``: only when that is
+        before the predicted neighbour rebuild (:meth:`_block_limit`). A block queued behind one
+        that stops for a rebuild does nothing but costs its launches on the device (~8 us a step at
+        any N: with a rebuild forced every 20 steps, 1e6 discs, ~5 % of the step), so the blocks
+        that end at or past the prediction are read before the next is queued."""
+        marks = self._rb_marks.tolist()
+        if marks[0] < 0:
+            return False
+        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
+        return sched < marks[-1] + gaps[len(gaps) // 2]
+
+    def _snapshot(self, slot: int) -> None:
+        """Queue the copy of the status (and the gauge's event counts) into read-back slot ``slot``
+        (pinned host memory on CUDA), and an event behind it."""
+        if self._snaps is None:
+            pinned, cuda = self.device.is_cuda, self.device.is_cuda
+            self._snaps = [
+                (wp.zeros(self._status_dev.shape[0], dtype=wp.int32, device="cpu", pinned=pinned),
+                 wp.zeros(self._ev_blocks, dtype=wp.int32, device="cpu", pinned=pinned),
+                 wp.Event(self.device) if cuda else None)
+                for _ in range(2)
+            ]
+        st, ev, event = self._snaps[slot]
+        wp.copy(st, self._status_dev)
+        if self.gauge is not None:
+            wp.copy(ev, self.ev_count)
+        if event is not None:
+            wp.record_event(event)
+
+    def _take(self, slot: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """Wait for read-back slot ``slot`` and return its status and event counts (copies: the slot
+        is written again); stops the run when the overlap guard was set."""
+        st, ev, event = self._snaps[slot]
+        if event is not None:
+            wp.synchronize_event(event)
+        h = st.numpy().copy()
+        if h[3]:
+            self._overlap_failure(int(h[3]) - 1)
+        return h, (ev.numpy().copy() if self.gauge is not None else None)
+
+    def _drain_due(self, counts: np.ndarray) -> bool:
+        """Whether :meth:`_drain_events` with these counts reads the crossings (a segment has at
+        most ``_ev_keep`` free slots), rather than leaving them on the device."""
+        keep = self._ev_keep
+        return bool(counts.any()) and (not keep or int(counts.max()) >= self._ev_seg - keep)
 
     def _deferred_step(self) -> None:
         """One step of a deferred-sync block: integrate, ``tick_stop`` (counts the step, stops the block
@@ -1881,8 +2035,7 @@ class Simulation:
         three launches a step (~9 us each on the H100's host, ~40 % of the seed hopper's step;
         docs/performance.md, change 34). Kept per length and identity of every device array, as the
         captured rebuilds are (:attr:`_RB_UNKEYED`)."""
-        key = (steps, tuple((a.ptr, a.shape) for name, a in vars(self).items()
-                            if isinstance(a, wp.array) and name not in self._RB_UNKEYED))
+        key = (steps, self._arrays_key())
         entry = self._block_graphs.get(key)
         if entry is None:
             launched = self.launched.copy()
@@ -1920,6 +2073,7 @@ class Simulation:
                 self._graphs.pop(next(iter(self._graphs)))
             self._graphs[key] = graph
         self._step_dev.fill_(self.step_count)
+        self._step_dev_at = -1  # (tick counts on the device)
         self._go.fill_(1)
         wp.capture_launch(graph)
 
@@ -2085,14 +2239,26 @@ class Simulation:
         if bad < self.n or fast < self.n:
             self._finite_error(bad, fast, self.n, where, self.pid, self.v)
         if where in ("output step", "start"):
-            self._last_good = {
-                "step": np.array(self.step_count),
-                "time": np.array(self.time),
-                "id": self.pid.numpy()[: self.n].copy(),
-                "position": self.x.numpy()[: self.n].copy(),
-                "velocity": self.v.numpy()[: self.n].copy(),
-                "radius": self.rad.numpy()[: self.n].copy(),
-            }
+            self._keep_last_good()
+
+    #: the last good state's device copies: (copy, live array) attribute names
+    _LAST_GOOD = (("_lg_pid", "pid"), ("_lg_x", "x"), ("_lg_v", "v"), ("_lg_rad", "rad"))
+
+    def _keep_last_good(self) -> None:
+        """Keep the state as the last good one (what :meth:`_write_last_good` writes when a run
+        fails): device-to-device copies of the live rows' ids, positions, velocities and radii, read
+        back only on failure. (Kept on the host before, the copies took ~3.5 ms per output step at
+        1e6 discs on the H100: 8 % of the bench's step at an output every 100 steps; session 14.)"""
+        n = self.n
+        for name, live in self._LAST_GOOD:
+            src = getattr(self, live)
+            dst = getattr(self, name, None)
+            if dst is None or dst.shape != src.shape:
+                dst = wp.empty(src.shape, dtype=src.dtype, device=self.device)
+                setattr(self, name, dst)
+            if n > 0:
+                wp.copy(dst, src, count=n)
+        self._lg_step, self._lg_time, self._lg_n = self.step_count, self.time, n
 
     def _finite_error(self, bad: int, fast: int, n: int, where: str, pid_rows: wp.array, v_rows: wp.array) -> None:
         """Raise for the first non-finite (``bad`` < ``n``) or else too-fast (``fast``) row of the ``n``
@@ -2115,12 +2281,18 @@ class Simulation:
         )
 
     def _write_last_good(self) -> str | None:
-        if self._last_good is None:
+        """Write the last good state (:meth:`_keep_last_good`) to ``state_dir``/last_good_state.npz
+        (step, time [s], id, position [m], velocity [m/s], radius [m]); None if there is none."""
+        n = self._lg_n
+        if n < 0:
             return None
+        state = {"step": np.array(self._lg_step), "time": np.array(self._lg_time)}
+        for key, (name, _) in zip(("id", "position", "velocity", "radius"), self._LAST_GOOD, strict=True):
+            state[key] = getattr(self, name).numpy()[:n].copy()
         d = os.fspath(self.state_dir) if self.state_dir is not None else os.getcwd()
         os.makedirs(d, exist_ok=True)
         path = os.path.join(d, "last_good_state.npz")
-        np.savez(path, **self._last_good)
+        np.savez(path, **state)
         return path
 
     # ================================================================== host views

@@ -1,0 +1,116 @@
+"""Issue 8, session 14: deferred-sync blocks with one block queued on the device ahead of the host's
+read (``Simulation(queue_blocks=True)``, the CUDA default) are the blocks read one at a time.
+
+A queued block starts where the one before it is planned to end: the device's step counter
+carries on, and when the block before stopped for a neighbour rebuild (the live count set to 0
+on the device) the queued one does nothing. The gauge's crossings are read with both blocks
+when due. None of that may change a result: the same steps, rebuilds on the same steps, the same
+crossings and removals, bit for bit on the CPU (serial, so any step counted twice, run with a
+stale list or lost would change the trajectory). On CUDA the float atomics sum in any order,
+so the comparison there runs in deterministic mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import Simulation, silo_2d
+from warpdem.engine import LinearContact
+
+
+def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default") -> Simulation:
+    """The change-33 silo: 60 discs through a slot under a gate that opens at 1 ms, a gauge under
+    it, friction history; ten of the grains that left are put back in at the top halfway."""
+    law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
+    sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
+    sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
+                     sync_every=sync_every, capture_blocks=captured, queue_blocks=queue,
+                     deterministic=device != "cpu")
+    if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
+        sim._ev_keep = sim._ev_seg - 1
+    for _ in range(3):
+        sim.advance(500)
+    gone = np.concatenate(sim.removed_ids)[:10]
+    assert gone.size == 10, "the slot should have let ten grains out by now"
+    k = np.arange(10)
+    sim.add_particles(np.stack([-0.008 + 0.004 * (k % 5), 0.030 + 0.004 * (k // 5)], 1), np.full(10, 1e-3), gone)
+    for _ in range(3):
+        sim.advance(500, store=True)
+    return sim
+
+
+def _assert_same(a: Simulation, b: Simulation) -> None:
+    assert b.step_count == a.step_count == 3000
+    assert b.rebuild_count == a.rebuild_count > 20
+    assert b.removed_count == a.removed_count >= 10
+    for get in ("ids", "positions", "velocities", "spins"):
+        np.testing.assert_array_equal(getattr(b, get)(), getattr(a, get)(), err_msg=get)
+    np.testing.assert_array_equal(np.concatenate(b.removed_ids), np.concatenate(a.removed_ids))
+    np.testing.assert_array_equal(np.concatenate(b.removed_steps), np.concatenate(a.removed_steps))
+    assert b.diagnostics() == a.diagnostics()
+    for u, w in zip(b.crossings(), a.crossings(), strict=True):
+        np.testing.assert_array_equal(u, w)
+        assert u.size >= 10  # (the gauge saw the grains leave: the comparison compares something)
+
+
+@pytest.mark.parametrize("captured", [False, True])
+@pytest.mark.parametrize("sync_every", [2, 4])
+def test_queued_blocks_are_the_blocks_read_one_at_a_time(device, captured, sync_every):
+    """Blocks of 2 and 4 steps against the silo's rebuild intervals of ~5-9 steps (619 rebuilds in
+    3000 steps): ~1000 and ~400 blocks queued behind one that ends before the predicted rebuild
+    (blocks of 16 end at it and have none queued behind)."""
+    a = _silo(device, queue=False, captured=captured, sync_every=sync_every)
+    b = _silo(device, queue=True, captured=captured, sync_every=sync_every)
+    assert a.queued_blocks == 0 < b.queued_blocks
+    _assert_same(a, b)
+
+
+def test_queued_blocks_read_the_crossings_of_both(device):
+    """Crossings read at every read that finds one: each time the queued block is waited for and
+    taken with the one before, so that nothing adds to the counts the drain resets."""
+    a = _silo(device, queue=False, captured=True, sync_every=4, keep="none")
+    b = _silo(device, queue=True, captured=True, sync_every=4, keep="none")
+    assert b.queued_blocks > 0 and len(b._events_pid) > 10, (b.queued_blocks, len(b._events_pid))
+    _assert_same(a, b)
+
+
+def test_a_block_queued_behind_a_stop_does_nothing(device, monkeypatch):
+    """Queue behind every block (the prediction bypassed): the blocks queued behind one that stopped
+    for a rebuild run on the device and take no step (tick_stop counts none while the live count is
+    0), so the run is still the one read block by block, with steps launched for nothing."""
+    a = _silo(device, queue=False, captured=True, sync_every=8)
+    monkeypatch.setattr(Simulation, "_queue_behind", lambda self, sched: True)
+    b = _silo(device, queue=True, captured=True, sync_every=8)
+    launched = b.launched["integrate"] - a.launched["integrate"]
+    assert launched >= 8 * 20, launched  # (at least one block of 8 for nothing at most rebuilds)
+    _assert_same(a, b)
+
+
+@pytest.mark.parametrize("sync_every", [16, 64])
+def test_queued_blocks_launch_nothing_for_nothing_when_the_prediction_holds(device, sync_every):
+    """On a packing at rest with a rebuild forced every 20 steps the prediction is exact: no block is
+    queued behind one that ends at the predicted rebuild, so no step is launched for nothing; with
+    blocks of 16 the first of the two between rebuilds ends before the prediction and gets the
+    second queued behind it."""
+    from warpdem.bench import build
+
+    sim = build(2, 400, device, "float32", sync_every=sync_every, rebuild_every=20)
+    sim.queue_blocks = True
+    sim.advance(100)
+    launched, steps, queued = sim.launched["integrate"], sim.step_count, sim.queued_blocks
+    sim.advance(400)
+    empty = (sim.launched["integrate"] - launched) - (sim.step_count - steps)
+    assert sim.step_count - steps == 400 and empty == 0, empty
+    assert sim.rebuild_count >= 25
+    if sync_every == 16:
+        assert sim.queued_blocks - queued == 400 // 20, sim.queued_blocks - queued
+
+
+def test_queue_blocks_default_follows_the_device(device, monkeypatch):
+    monkeypatch.delenv("WARPDEM_QUEUE_BLOCKS", raising=False)
+    law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
+    sc, x, v, gauge = silo_2d(law)
+    assert Simulation(sc, x, v, device=device).queue_blocks == (device != "cpu")
+    monkeypatch.setenv("WARPDEM_QUEUE_BLOCKS", "1" if device == "cpu" else "0")
+    assert Simulation(sc, x, v, device=device).queue_blocks == (device == "cpu")
+    assert not Simulation(sc, x, v, device=device, graphs=True, queue_blocks=True).queue_blocks
