@@ -54,6 +54,7 @@ t)
   timeout 290 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_graph_blocks.py \
     tests/verification/test_restart.py tests/verification/test_engine_contracts.py tests/verification/test_force_pass.py \
     tests/verification/test_reinjection.py tests/verification/test_pair_memo.py tests/verification/test_rebuild_capture.py \
+    tests/verification/test_queued_blocks.py \
     tests/unit > "$W/t.txt" 2>&1
   tail -15 "$W/t.txt" | tee -a "$W/log.txt"; pack ;;
 l)
