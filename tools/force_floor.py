@@ -394,12 +394,15 @@ def ladder(dim: int, n: int, device: str, reps: int, track_energy: bool, bw: flo
     from warpdem import bench
 
     n_asked = n
-    sim = bench.build(dim, n, device, "float32", track_energy=track_energy, list_lanes=1)  # (the rungs walk CSR)
+    # (the rungs walk a CSR half list: the scatter pass's, whatever the device's default pass; on CUDA 3D
+    # that is the full list, whose slots the rungs would count twice and overrun their springs with)
+    sim = bench.build(dim, n, device, "float32", track_energy=track_energy, list_lanes=1, force_pass="scatter")
     sim.advance(2)
     wp.synchronize_device(device)
     n = sim.n
     k = kernels(dim)
-    pairs = int(sim.n_pairs)
+    pairs = int(sim.pair_start.numpy()[n])  # (the list's slots: one per pair in a half list)
+    assert pairs == sim.n_pairs, (pairs, sim.n_pairs)
     out = wp.zeros(n, dtype=wp.float32, device=device)
     f = wp.zeros(n, dtype=sim.k.vec, device=device)
     tq = wp.zeros(n, dtype=sim.k.spin_t, device=device)

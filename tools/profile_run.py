@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
 
     for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_read_status", "_run_block", "advance",
                  # queued blocks (queue_blocks): the loop, the wait for a block's read-back, the block's launches
-                 "_run_queued", "_take", "_launch_block", "_settle",
+                 "_run_queued", "_take", "_launch_block", "_settle", "_rebuild_deferred", "_rebuild_finish",
                  # inside the rebuild: list building, the removed particles' books, launches
                  "_check_finite", "_build_list", "_book_removed", "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         # the one that trips the rebuild flag), per neighbour rebuild
         "flag_reads": host["_read_status"][0] + host["_take"][0],
         "empty_steps": host["_integrate"][0] - steps,
-        "rebuilds": host["_rebuild"][0],
+        "rebuilds": host["_rebuild"][0] + host["_rebuild_deferred"][0],
         "gpu_rows": rows,
     }
     print(

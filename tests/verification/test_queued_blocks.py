@@ -18,14 +18,15 @@ from tests.verification.helpers import Simulation, silo_2d
 from warpdem.engine import LinearContact
 
 
-def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default") -> Simulation:
+def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default",
+          defer: bool | None = None) -> Simulation:
     """The change-33 silo: 60 discs through a slot under a gate that opens at 1 ms, a gauge under
     it, friction history; ten of the grains that left are put back in at the top halfway."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
-                     sync_every=sync_every, capture_blocks=captured, queue_blocks=queue,
-                     deterministic=device != "cpu")
+                     sync_every=sync_every, capture_blocks=captured, queue_blocks=queue, defer_rebuild=defer,
+                     capture_rebuild=True, deterministic=device != "cpu")
     if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
         sim._ev_keep = sim._ev_seg - 1
     for _ in range(3):
@@ -104,6 +105,46 @@ def test_queued_blocks_launch_nothing_for_nothing_when_the_prediction_holds(devi
     assert sim.rebuild_count >= 25
     if sync_every == 16:
         assert sim.queued_blocks - queued == 400 // 20, sim.queued_blocks - queued
+
+
+@pytest.mark.parametrize("sync_every", [4, 16])
+def test_deferred_rebuilds_are_the_rebuilds_read_at_once(device, sync_every):
+    """``defer_rebuild``: the rebuild launched whole and its status read with the next block's (the
+    removed rows booked then, at the rebuild's step) is the rebuild read at its own sync."""
+    a = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=False)
+    b = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True)
+    assert b.defer_rebuild and not a.defer_rebuild
+    _assert_same(a, b)
+
+
+def test_deferred_rebuild_grows_an_outgrown_list(device, monkeypatch):
+    """Lists sized to their total exactly (no headroom): every rebuild with more pairs or wall
+    contacts than the last outgrows its arrays. Deferred, ``guard_lists`` stops the device there (the
+    fill passes write nothing, the live count on the device is 0), the host grows, fills again and
+    runs the step's force pass again: the same run as growing at the rebuild's own sync."""
+    monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
+    monkeypatch.setattr(Simulation, "LIST_PAD", 0)
+    a = _silo(device, queue=True, captured=True, sync_every=8, defer=False)
+    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    assert b.list_regrows >= 5, b.list_regrows
+    _assert_same(a, b)
+
+
+def test_deferred_rebuild_reports_a_non_finite_particle(device):
+    """A NaN put into a live row is found by the deferred rebuild's finite check: ``guard_lists``
+    stops the device at that rebuild, and the host names the particle and the rebuild's step."""
+    from warpdem.engine import SimulationError
+
+    sim = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    row = 3
+    pid = int(sim.ids()[row])
+    x = sim.x.numpy()
+    x[row] = np.nan
+    sim.x.assign(x)
+    sim._flags.fill_(1)  # (the next step rebuilds)
+    with pytest.raises(SimulationError, match=rf"non-finite position or velocity of particle id {pid} at step 3001 "):
+        sim.advance(40)
+    assert sim.step_count == 3001
 
 
 def test_queue_blocks_default_follows_the_device(device, monkeypatch):

@@ -828,6 +828,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         memo_w: int,
         memo_rs: int,
         memo_cs: int,
+        # set (nonzero) by ``guard_lists`` when a list outgrew its arrays: the fill pass writes nothing
+        guard: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -840,6 +842,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         pair changed: equal radii reordered)."""
         i = wp.tid() + i0
         if i >= n or i >= n_live[0]:
+            return
+        if fill != 0 and guard[0] != 0:
             return
         xi = x[i]
         ri = rad[i]
@@ -977,12 +981,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         rhist: wp.array(dtype=spin_t),
         old_rhist: wp.array(dtype=spin_t),
         n_live: wp.array(dtype=wp.int32),
+        guard: wp.array(dtype=wp.int32),  # (as in pair_search)
     ):
         """Count or write the active walls within skin of particle i (history carried over).
         A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1
         below the live count n_live[0]."""
         i = wp.tid() + i0
         if i >= n or i >= n_live[0]:
+            return
+        if fill != 0 and guard[0] != 0:
             return
         xi = x[i]
         ri = rad[i]
@@ -2190,6 +2197,24 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         elif wp.dot(v[i], v[i]) > vmax2:
             wp.atomic_min(out, 1, i)
 
+    def guard_lists(
+        status: wp.array(dtype=wp.int32), pair_cap: int, wall_cap: int, n_dev: wp.array(dtype=wp.int32),
+        guard: wp.array(dtype=wp.int32),
+    ):
+        """A rebuild whose status the host reads later (``defer_rebuild``): between the lists' count
+        and fill passes, stop the run on the device where the host must act first. ``status`` is the
+        rebuild's read-back (_rb_status: [first non-finite row, first too-fast row, live count, pair
+        slots, wall contacts, pairs, rows in use]): guard[0] = 1 when a list's total outgrew its
+        arrays (``pair_cap`` / ``wall_cap`` slots; the fill passes then write nothing), 2 when a row
+        is non-finite or too fast; either sets the live count n_dev[0] to 0, so that every later
+        launch does nothing until the host has read the status (grown and filled, or raised)."""
+        if status[3] > pair_cap or status[4] > wall_cap:
+            guard[0] = 1
+            n_dev[0] = 0
+        elif status[0] < status[6] or status[1] < status[6]:
+            guard[0] = 2
+            n_dev[0] = 0
+
     full_cap = FULL_MAXREG_3D if dim == 3 else 0
     return Kernels(
         dict(
@@ -2231,5 +2256,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             particle_energy=lambda: _kernel(particle_energy, "particle_energy"),
             reduce_rows=lambda: _kernel(reduce_rows, "reduce_rows"),
             first_nonfinite=lambda: _kernel(first_nonfinite, "first_nonfinite"),
+            guard_lists=lambda: _kernel(guard_lists, "guard_lists"),
         ),
     )

@@ -250,6 +250,12 @@ class Simulation:
         does nothing (that block zeroed the live count on the device) and costs only its launches.
         Default (``None``; env ``WARPDEM_QUEUE_BLOCKS`` = 0 / 1): on for CUDA. Results are bit-identical
         either way (tests/verification/test_queued_blocks.py). Off with ``graphs`` or cpu_threads > 1.
+    defer_rebuild: with ``queue_blocks``, launch the neighbour rebuild whole, with no host sync, and
+        read its status back with the next block's (:meth:`_rebuild_deferred`): the host queues the
+        rebuild, the step's force pass and the next block while the device runs them. A list that
+        outgrew its arrays stops the device until the host has grown and filled it. Default (``None``;
+        env ``WARPDEM_DEFER_REBUILD`` = 0 / 1): on where the blocks are queued, with the scatter or full
+        pass and without the contact books or moving walls. Results are bit-identical either way.
     """
 
     def __init__(
@@ -283,6 +289,7 @@ class Simulation:
         capture_rebuild: bool | None = None,
         capture_blocks: bool | None = None,
         queue_blocks: bool | None = None,
+        defer_rebuild: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -385,6 +392,17 @@ class Simulation:
             env = os.environ.get("WARPDEM_QUEUE_BLOCKS", "")
             queue_blocks = env == "1" if env in ("0", "1") else self.device.is_cuda
         self.queue_blocks = bool(queue_blocks) and self._pool is None and not self.graphs
+        # with queued blocks, the neighbour rebuild read back with the next block (see _rebuild_deferred):
+        # default on where the blocks are queued; env WARPDEM_DEFER_REBUILD (0 / 1) overrides it. Only with
+        # the scatter and full passes (the others build more on the host from the lists' totals)
+        if defer_rebuild is None:
+            env = os.environ.get("WARPDEM_DEFER_REBUILD", "")
+            defer_rebuild = env == "1" if env in ("0", "1") else True
+        self.defer_rebuild = (
+            bool(defer_rebuild) and self.queue_blocks and force_pass in ("scatter", "full")
+            and not self.features.contact_books and not self.features.moving_walls
+        )
+        self.list_regrows = 0  # deferred rebuilds whose lists outgrew their arrays (grown, filled again)
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -626,6 +644,11 @@ class Simulation:
         self._rb_bad, self._rb_alive = self._rb_status[0:2], self._rb_status[2:3]
         self._rb_pairs, self._rb_rows = self._rb_status[5:6], self._rb_status[6:7]
         self._rb_host = wp.zeros(7, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        # a deferred rebuild (defer_rebuild): the device's stop (guard_lists) and the read-back of both,
+        # with an event behind the copies (made at first use); the rebuild waiting to be finished
+        self._guard = wp.zeros(1, dtype=wp.int32)
+        self._rb_snap: tuple | None = None
+        self._rb_pending: tuple | None = None
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
         self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
         self._rb_seeded = False
@@ -1263,6 +1286,15 @@ class Simulation:
         ``_rb_rows``, from the device), so a count that changes as a hopper drains needs no new
         graph. The first rebuild runs eagerly over the same rows: it sizes the sort's and the scans'
         scratch, which must not grow inside a capture. Returns the status read back and the fill calls."""
+        fills = self._rebuild_launch_count()
+        wp.copy(self._rb_host, self._rb_status)
+        wp.synchronize_device(self.device)
+        return [int(a) for a in self._rb_host.numpy()], fills
+
+    def _rebuild_launch_count(self) -> tuple:
+        """Launch the rebuild up to its host sync over the capacity (see :meth:`_rebuild_captured`):
+        the captured graph, captured now or (the first time) the launches themselves; returns the
+        lists' fill calls."""
         n, cap = self.n, self.x.shape[0]
         self._rb_status.fill_(n)
         key = self._arrays_key()
@@ -1294,9 +1326,75 @@ class Simulation:
                 setattr(self, name, a)
             self.launched.update(counted)
             wp.capture_launch(graph)
-        wp.copy(self._rb_host, self._rb_status)
-        wp.synchronize_device(self.device)
-        return [int(a) for a in self._rb_host.numpy()], fills
+        return fills
+
+    def _rebuild_deferred(self) -> None:
+        """The neighbour rebuild with no host sync (``defer_rebuild``): launched whole (count, scans,
+        ``guard_lists``, fill passes) and followed by the step's force pass, its status copied back
+        behind it; the host reads that with the next block's and then finishes the rebuild
+        (:meth:`_rebuild_finish`). Where the host must act first (a list outgrew its arrays, a row is
+        non-finite or too fast) ``guard_lists`` stops the device: the fill passes write nothing and
+        the live count on the device is 0, so every launch up to the host's read does nothing."""
+        n = self.n
+        if self.capture_rebuild:
+            fill_pairs, fill_walls = self._rebuild_launch_count()
+        else:
+            self._rb_status.fill_(n)
+            fill_pairs, fill_walls = self._rebuild_count(n)
+        self._guard.zero_()
+        wcap = self.cw.shape[0] if fill_walls is not None else 2**31 - 1
+        self._launch("guard_lists", [self._rb_status, self.pj.shape[0], wcap, self._n_dev, self._guard], dim=1)
+        fill_pairs(None)
+        if fill_walls is not None:
+            fill_walls(None)
+        if self._rb_snap is None:
+            pinned = self.device.is_cuda
+            self._rb_snap = (wp.zeros(7, dtype=wp.int32, device="cpu", pinned=pinned),
+                             wp.zeros(1, dtype=wp.int32, device="cpu", pinned=pinned),
+                             wp.Event(self.device) if self.device.is_cuda else None)
+        st_h, g_h, event = self._rb_snap
+        wp.copy(st_h, self._rb_status)
+        wp.copy(g_h, self._guard)
+        if event is not None:
+            wp.record_event(event)
+        self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
+        self.rebuild_count += 1
+        self._rb_marks[:-1] = self._rb_marks[1:]
+        self._rb_marks[-1] = self.step_count
+        self._hot.clear()  # arrays were swapped: re-record the per-step launches
+        self._forces(store=False)
+
+    def _rebuild_finish(self) -> None:
+        """Read a deferred rebuild's status (:meth:`_rebuild_deferred`) and do what the host does after
+        a rebuild's sync: raise for a non-finite or too fast row, book the removed rows, take the live
+        count and the lists' totals; where a list outgrew its arrays, grow it, fill again, restore the
+        live count on the device and run the rebuild step's force pass again (it did nothing)."""
+        fill_pairs, fill_walls, n, step = self._rb_pending
+        self._rb_pending = None
+        st_h, g_h, event = self._rb_snap
+        if event is not None:
+            wp.synchronize_event(event)
+        st = [int(a) for a in st_h.numpy()]
+        guard = int(g_h.numpy()[0])
+        if st[0] < n or st[1] < n:
+            self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
+        n_alive = st[2]
+        if n_alive < n:
+            self._book_removed(n_alive, n, step)
+        self.n = n_alive
+        if guard:
+            self._guard.zero_()
+            fill_pairs(st[3])
+            if fill_walls is not None:
+                fill_walls(st[4])
+            wp.copy(self._n_dev, self._rb_alive)
+            self.list_regrows += 1
+            self._hot.clear()
+            self._forces(store=False)
+        self.n_pairs = st[5] if self.list_lanes > 1 or self.features.full_list else st[3]
+        if fill_walls is not None:
+            self.n_wall_contacts = st[4]
+        self._n_old = n_alive
 
     def _rebuild_fill(self, n: int, st, fill_pairs, fill_walls) -> None:
         """The rebuild after its host sync: check, book the removed rows, fill the lists (grown where
@@ -1336,6 +1434,10 @@ class Simulation:
         if self._pool is not None:
             self._chunks = self._plan_chunks()
             self._rows = self._plan_rows()
+
+    #: a list that outgrows its arrays gets LIST_HEADROOM x its total + LIST_PAD slots
+    LIST_HEADROOM = 1.25
+    LIST_PAD = 16
 
     #: partners per row the count pass keeps for the fill pass (pair list; a row with more is searched
     #: again; 0: every row searched twice): 2D half / full list, 3D half / full list. Dense packings have
@@ -1392,6 +1494,7 @@ class Simulation:
             if pair_list:
                 inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs,
                            self.k.scalar(self._r_max), *memo]
+            inputs.append(self._guard)
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -1429,11 +1532,14 @@ class Simulation:
             wp.utils.array_scan(counts, starts, inclusive=False)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
 
-        def fill(total: int) -> int:
+        def fill(total: int | None) -> int | None:
+            if total is None:  # (a deferred rebuild: no host total; guard_lists stops the fill if it outgrew)
+                launch(1)
+                return None
             if total == 0:
                 return 0
             if getattr(self, idx).shape[0] < total:
-                grow = int(total * 1.25) + 16
+                grow = int(total * self.LIST_HEADROOM) + self.LIST_PAD
                 setattr(self, idx, wp.zeros(grow, dtype=wp.int32, device=self.device))
                 if self.features.friction:
                     setattr(self, hist, wp.zeros(grow, dtype=self.k.vec, device=self.device))
@@ -1493,9 +1599,10 @@ class Simulation:
         for key in [key for key in self._hot if key.startswith(prefix)]:
             del self._hot[key]
 
-    def _book_removed(self, a: int, b: int) -> None:
+    def _book_removed(self, a: int, b: int, step: int | None = None) -> None:
         """Account for particles removed from the domain: rows a .. b-1 (cell order, after the
-        rebuild's reorder put them after the live ones), read in one table (``pack_removed``)."""
+        rebuild's reorder put them after the live ones), read in one table (``pack_removed``), at the
+        rebuild of step ``step`` (default: the step count)."""
         m, d, f = b - a, self.dim, self.features
         q = (1 if d == 2 else 3) if f.spin else 0
         cols = 2 + 2 * d + (q + 1 if f.spin else 0) + (1 + int(f.friction) if f.track_energy else 0)
@@ -1514,7 +1621,7 @@ class Simulation:
         v = t[:, 2 : 2 + d] + 0.5 * self.dt * self.scene.gravity
         x = t[:, 2 + d : 2 + 2 * d]
         self.removed_ids.append(pid)
-        self.removed_steps.append(np.full(pid.shape, self.step_count, dtype=np.int64))
+        self.removed_steps.append(np.full(pid.shape, self.step_count if step is None else step, dtype=np.int64))
         self.removed_count += int(pid.size)
         self.removed_mass += float(m_k.sum())
         self.removed_energy += float((0.5 * m_k * (v * v).sum(1) - m_k * (x @ self.scene.gravity)).sum())
@@ -1914,11 +2021,16 @@ class Simulation:
         here) and, when it stopped for one, the neighbour rebuild and that step's force pass."""
         self.step_count = int(st[0])
         self.time = self.step_count * self.dt
+        if self._rb_pending is not None:  # (its status came back before this block's)
+            self._rebuild_finish()
         if self.gauge is not None:  # (the counts as read with the status: no sync of their own)
             self._drain_events(counts, keep=self._ev_keep)
         if st[1] != 0:
-            self._rebuild()
-            self._forces(store=False)
+            if self.defer_rebuild:
+                self._rebuild_deferred()
+            else:
+                self._rebuild()
+                self._forces(store=False)
 
     def _run_queued(self, budget: int) -> int:
         """Run deferred-sync blocks for up to ``budget`` steps with one block queued on the device
@@ -1966,6 +2078,8 @@ class Simulation:
                 sched = self.step_count
         if pending is not None:
             self._settle(*self._take(pending))
+        if self._rb_pending is not None:
+            self._rebuild_finish()
         self._step_dev_at = self.step_count
         return self.step_count - start
 
