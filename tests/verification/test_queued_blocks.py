@@ -114,6 +114,9 @@ def test_deferred_rebuilds_are_the_rebuilds_read_at_once(device, sync_every):
     a = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=False)
     b = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True)
     assert b.defer_rebuild and not a.defer_rebuild
+    # the rebuild's tail (guard, fills, force pass) as a captured graph: one per buffer set, a few more
+    # while the lists grow; one per rebuild would mean a key that changes every time
+    assert 1 <= len(b._tail_graphs) <= b.TAIL_GRAPHS and b.graph_captures <= 40 < b.rebuild_count
     _assert_same(a, b)
 
 

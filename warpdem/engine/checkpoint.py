@@ -88,7 +88,7 @@ _SCRATCH = frozenset(
         # the last good state (device copies; a restored state is kept as the last good one)
         "_lg_pid", "_lg_x", "_lg_v", "_lg_rad", "_lg_step", "_lg_time", "_lg_n",
         # a deferred rebuild's stop, read-back and pending finish (none between advances)
-        "_guard", "_rb_snap", "_rb_pending", "list_regrows",
+        "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs",
     }
 )
 
@@ -418,6 +418,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._keep_last_good()  # (the restored state is a good one: written where the run fails before an output step)
     sim._rb_graphs.clear()
     sim._block_graphs.clear()
+    sim._tail_graphs.clear()
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None
     sim._rows = sim._plan_rows() if sim._pool is not None else None

@@ -649,6 +649,7 @@ class Simulation:
         self._guard = wp.zeros(1, dtype=wp.int32)
         self._rb_snap: tuple | None = None
         self._rb_pending: tuple | None = None
+        self._tail_graphs: dict[tuple, tuple] = {}  # captured deferred-rebuild tails (see _tail_graph)
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
         self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
         self._rb_seeded = False
@@ -1314,16 +1315,19 @@ class Simulation:
                 self._capturing = False
             after = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
             swapped = {name: a for name, a in after.items() if arrays.get(name) is not a}
-            entry = (capture.graph, swapped, fills, self.launched - launched)
+            # (the arrays key after the swaps: a replay from the same arrays ends with the same ones)
+            entry = (capture.graph, swapped, fills, self.launched - launched, self._arrays_key())
             if len(self._rb_graphs) >= self.REBUILD_GRAPHS:
                 self._rb_graphs.pop(next(iter(self._rb_graphs)))
             self._rb_graphs[key] = entry
             self.rebuild_captures += 1
             wp.capture_launch(capture.graph)
         else:
-            graph, swapped, fills, counted = entry
+            graph, swapped, fills, counted, key_after = entry
             for name, a in swapped.items():
                 setattr(self, name, a)
+            d = self.__dict__  # the key after the swaps, known: not made again (~30-60 us; change 36)
+            d["_akey"], d["_akey_gen"] = key_after, d["_agen"]
             self.launched.update(counted)
             wp.capture_launch(graph)
         return fills
@@ -1341,12 +1345,12 @@ class Simulation:
         else:
             self._rb_status.fill_(n)
             fill_pairs, fill_walls = self._rebuild_count(n)
-        self._guard.zero_()
-        wcap = self.cw.shape[0] if fill_walls is not None else 2**31 - 1
-        self._launch("guard_lists", [self._rb_status, self.pj.shape[0], wcap, self._n_dev, self._guard], dim=1)
-        fill_pairs(None)
-        if fill_walls is not None:
-            fill_walls(None)
+        self._hot.clear()  # arrays were swapped: re-record the per-step launches (the tail's force pass too)
+        tail = self.capture_rebuild and self.list_lanes == 1
+        if tail:  # guard, fills and the step's force pass as one captured graph (see _tail_graph)
+            wp.capture_launch(self._tail_graph(fill_pairs, fill_walls))
+        else:
+            self._rebuild_tail(fill_pairs, fill_walls)
         if self._rb_snap is None:
             pinned = self.device.is_cuda
             self._rb_snap = (wp.zeros(7, dtype=wp.int32, device="cpu", pinned=pinned),
@@ -1361,8 +1365,49 @@ class Simulation:
         self.rebuild_count += 1
         self._rb_marks[:-1] = self._rb_marks[1:]
         self._rb_marks[-1] = self.step_count
-        self._hot.clear()  # arrays were swapped: re-record the per-step launches
-        self._forces(store=False)
+        if not tail:
+            self._forces(store=False)
+
+    def _rebuild_tail(self, fill_pairs, fill_walls) -> None:
+        """A deferred rebuild after its count part: ``guard_lists`` (stops the device where a list
+        outgrew its arrays or a row is not finite) and the fill passes."""
+        self._guard.zero_()
+        wcap = self.cw.shape[0] if fill_walls is not None else 2**31 - 1
+        self._launch("guard_lists", [self._rb_status, self.pj.shape[0], wcap, self._n_dev, self._guard], dim=1)
+        fill_pairs(None)
+        if fill_walls is not None:
+            fill_walls(None)
+
+    #: captured deferred-rebuild tails kept (two alternate with the buffer sets; more after a list grew)
+    TAIL_GRAPHS = 4
+
+    def _tail_graph(self, fill_pairs, fill_walls):
+        """:meth:`_rebuild_tail` and the rebuild step's force pass as one captured graph, kept per
+        identity of the arrays (after the count part's swaps) like the captured rebuilds: five
+        launches and a memset that cost the host ~250 us per rebuild one by one (issue 8, session 14).
+        Captured over the capacity, the fill passes look up the old list's rows up to the capacity
+        instead of the last live count (the old list was built over the capacity too: its free rows
+        are empty, as the rows beyond the live count were), so a count that changes as a hopper
+        drains needs no new graph. CSR lists only (``list_lanes`` = 1: a sliced list's free rows keep
+        the widths of an earlier list)."""
+        key = ("tail", self._arrays_key())
+        entry = self._tail_graphs.get(key)
+        if entry is None:
+            launched = self.launched.copy()
+            self._capturing = True
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    self._rebuild_tail(fill_pairs, fill_walls)
+                    self._forces(store=False)
+            finally:
+                self._capturing = False
+            self.rebuild_captures += 1  # (part of the rebuild: counted with its captured count parts)
+            if len(self._tail_graphs) >= self.TAIL_GRAPHS:
+                self._tail_graphs.pop(next(iter(self._tail_graphs)))
+            entry = self._tail_graphs[key] = (capture.graph, self.launched - launched)
+            self.launched = launched
+        self.launched.update(entry[1])
+        return entry[0]
 
     def _rebuild_finish(self) -> None:
         """Read a deferred rebuild's status (:meth:`_rebuild_deferred`) and do what the host does after
@@ -1490,7 +1535,9 @@ class Simulation:
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
-            inputs = args + bufs + olds + [self._n_old, fill] + list(extra) + roll + [self._rb_alive]
+            # (captured, the old list's rows up to the capacity: see _tail_graph)
+            n_old = self.x.shape[0] if self._capturing else self._n_old
+            inputs = args + bufs + olds + [n_old, fill] + list(extra) + roll + [self._rb_alive]
             if pair_list:
                 inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs,
                            self.k.scalar(self._r_max), *memo]
