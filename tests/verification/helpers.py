@@ -205,3 +205,15 @@ def silo_2d(
     vel = rng.normal(0.0, 0.05, pos.shape) + np.array([0.0, -0.3])
     gauge = Gauge(axis=1, level=-2 * r, lo=(-slot, 0.0), hi=(slot, 0.0))
     return scene, pos, vel, gauge
+
+
+def check_device_default(monkeypatch, device: str, attr: str, env: str):
+    """A Simulation option ``attr`` that defaults on for CUDA and off on the CPU, with env ``env``
+    (0 / 1) overriding the default: both checked on the small silo. Returns (scene, positions,
+    velocities) for further checks."""
+    monkeypatch.delenv(env, raising=False)
+    sc, x, v, _ = silo_2d(LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4))
+    assert getattr(Simulation(sc, x, v, device=device), attr) == (device != "cpu")
+    monkeypatch.setenv(env, "1" if device == "cpu" else "0")
+    assert getattr(Simulation(sc, x, v, device=device), attr) == (device == "cpu")
+    return sc, x, v

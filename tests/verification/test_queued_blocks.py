@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, silo_2d
+from tests.verification.helpers import Simulation, check_device_default, silo_2d
 from warpdem.engine import LinearContact
 
 
@@ -26,7 +26,7 @@ def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: 
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
                      sync_every=sync_every, capture_blocks=captured, queue_blocks=queue, defer_rebuild=defer,
-                     capture_rebuild=True, deterministic=device != "cpu")
+                     capture_rebuild=True, capture_tail=True, deterministic=device != "cpu")
     if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
         sim._ev_keep = sim._ev_seg - 1
     for _ in range(3):
@@ -150,11 +150,21 @@ def test_deferred_rebuild_reports_a_non_finite_particle(device):
     assert sim.step_count == 3001
 
 
-def test_queue_blocks_default_follows_the_device(device, monkeypatch):
-    monkeypatch.delenv("WARPDEM_QUEUE_BLOCKS", raising=False)
+def test_capture_tail_is_off_unless_asked(device, monkeypatch):
+    """The captured tail (change 40) is off by default until it has run on a GPU; asked for, it needs
+    the deferred, captured rebuild on a CSR list."""
+    monkeypatch.delenv("WARPDEM_CAPTURE_TAIL", raising=False)
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law)
-    assert Simulation(sc, x, v, device=device).queue_blocks == (device != "cpu")
-    monkeypatch.setenv("WARPDEM_QUEUE_BLOCKS", "1" if device == "cpu" else "0")
-    assert Simulation(sc, x, v, device=device).queue_blocks == (device == "cpu")
+    on = dict(queue_blocks=True, defer_rebuild=True, capture_rebuild=True)
+    assert not Simulation(sc, x, v, device=device, **on).capture_tail
+    assert Simulation(sc, x, v, device=device, capture_tail=True, **on).capture_tail
+    assert not Simulation(sc, x, v, device=device, capture_tail=True, queue_blocks=True, defer_rebuild=False,
+                          capture_rebuild=True).capture_tail
+    monkeypatch.setenv("WARPDEM_CAPTURE_TAIL", "1")
+    assert Simulation(sc, x, v, device=device, **on).capture_tail
+
+
+def test_queue_blocks_default_follows_the_device(device, monkeypatch):
+    sc, x, v = check_device_default(monkeypatch, device, "queue_blocks", "WARPDEM_QUEUE_BLOCKS")
     assert not Simulation(sc, x, v, device=device, graphs=True, queue_blocks=True).queue_blocks

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, silo_2d
+from tests.verification.helpers import Simulation, check_device_default, silo_2d
 from warpdem.engine import LinearContact
 
 
@@ -92,12 +92,7 @@ def test_captured_rebuild_reports_a_non_finite_particle(device):
 
 
 def test_capture_rebuild_default_follows_the_device(device, monkeypatch):
-    monkeypatch.delenv("WARPDEM_CAPTURE_REBUILD", raising=False)
-    law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
-    sc, x, v, gauge = silo_2d(law)
-    assert Simulation(sc, x, v, device=device).capture_rebuild == (device != "cpu")
-    monkeypatch.setenv("WARPDEM_CAPTURE_REBUILD", "1" if device == "cpu" else "0")
-    assert Simulation(sc, x, v, device=device).capture_rebuild == (device == "cpu")
+    sc, x, v = check_device_default(monkeypatch, device, "capture_rebuild", "WARPDEM_CAPTURE_REBUILD")
     # the CPU threads' searches are direct calls, not capturable: off whatever is asked
     if device == "cpu":
         assert not Simulation(sc, x, v, device=device, cpu_threads=2, capture_rebuild=True).capture_rebuild

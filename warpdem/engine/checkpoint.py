@@ -68,7 +68,7 @@ _STATIC = frozenset(
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
-        "queue_blocks", "defer_rebuild",
+        "queue_blocks", "defer_rebuild", "capture_tail",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -88,7 +88,7 @@ _SCRATCH = frozenset(
         # the last good state (device copies; a restored state is kept as the last good one)
         "_lg_pid", "_lg_x", "_lg_v", "_lg_rad", "_lg_step", "_lg_time", "_lg_n",
         # a deferred rebuild's stop, read-back and pending finish (none between advances)
-        "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs",
+        "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded",
     }
 )
 

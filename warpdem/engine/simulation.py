@@ -256,6 +256,10 @@ class Simulation:
         outgrew its arrays stops the device until the host has grown and filled it. Default (``None``;
         env ``WARPDEM_DEFER_REBUILD`` = 0 / 1): on where the blocks are queued, with the scatter or full
         pass and without the contact books or moving walls. Results are bit-identical either way.
+    capture_tail: with ``defer_rebuild`` and ``capture_rebuild`` on a CSR list, the deferred rebuild's
+        tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
+        set (:meth:`_tail_graph`). Default off (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): tested
+        bit-identical on the CPU, not yet run on a GPU (session 14).
     """
 
     def __init__(
@@ -290,6 +294,7 @@ class Simulation:
         capture_blocks: bool | None = None,
         queue_blocks: bool | None = None,
         defer_rebuild: bool | None = None,
+        capture_tail: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -403,6 +408,12 @@ class Simulation:
             and not self.features.contact_books and not self.features.moving_walls
         )
         self.list_regrows = 0  # deferred rebuilds whose lists outgrew their arrays (grown, filled again)
+        # the deferred rebuild's tail as a captured graph (see _tail_graph): default off (not yet run on a
+        # GPU, session 14); env WARPDEM_CAPTURE_TAIL (0 / 1) overrides it
+        if capture_tail is None:
+            capture_tail = os.environ.get("WARPDEM_CAPTURE_TAIL", "") == "1"
+        self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild and self.list_lanes == 1
+        self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -1346,11 +1357,12 @@ class Simulation:
             self._rb_status.fill_(n)
             fill_pairs, fill_walls = self._rebuild_count(n)
         self._hot.clear()  # arrays were swapped: re-record the per-step launches (the tail's force pass too)
-        tail = self.capture_rebuild and self.list_lanes == 1
+        tail = self.capture_tail and self._tail_seeded
         if tail:  # guard, fills and the step's force pass as one captured graph (see _tail_graph)
             wp.capture_launch(self._tail_graph(fill_pairs, fill_walls))
         else:
             self._rebuild_tail(fill_pairs, fill_walls)
+            self._tail_seeded = True
         if self._rb_snap is None:
             pinned = self.device.is_cuda
             self._rb_snap = (wp.zeros(7, dtype=wp.int32, device="cpu", pinned=pinned),
@@ -1389,7 +1401,8 @@ class Simulation:
         instead of the last live count (the old list was built over the capacity too: its free rows
         are empty, as the rows beyond the live count were), so a count that changes as a hopper
         drains needs no new graph. CSR lists only (``list_lanes`` = 1: a sliced list's free rows keep
-        the widths of an earlier list)."""
+        the widths of an earlier list). The first tail runs eagerly (``_tail_seeded``), so that its kernels
+        are loaded before a capture, as the captured rebuilds' first rebuild does."""
         key = ("tail", self._arrays_key())
         entry = self._tail_graphs.get(key)
         if entry is None:
