@@ -7,6 +7,9 @@
 #   PART=b:  the bench, this tree against _prev/ interleaved: 2D 12k, 1e5, 1e6 and 3D 1e5, 1e6 (ROUNDS)
 #   PART=t:  the CUDA tests of the step's and the rebuild's paths                                    (~3 min)
 #   PART=l:  the large rows on the defaults: 2D 1e7, 3D 4e6                                            (~2 min)
+#   PART=x:  change 40 (the deferred rebuild's tail captured, off by default): the queued blocks' and the
+#            captured rebuild's CUDA tests with WARPDEM_CAPTURE_TAIL=1, then the seed hopper with it off
+#            and on, interleaved (TAILS, default "0 1")                                              (~4 min)
 # _prev/ is made here by `git archive <commit> warpdem configs model | tar -x -C _prev`.
 # Every part packs into one tarball under $OUT.
 set -uo pipefail
@@ -31,7 +34,7 @@ bench() {  # $1 tree, rest bench args
 }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 export PYTHONPATH=/tmp/site:$PWD
-case "${PART:?set PART to p, s, b, t or l}" in
+case "${PART:?set PART to p, s, b, t, l or x}" in
 p)
   timeout 150 python3 tools/profile_run.py --device cuda:0 --no-gpu-timer --set run.discharge_max_s=1.0 --cprofile 70 \
     --json "$W/prof_run_cprofile.json" > "$W/cprofile.txt" 2>&1
@@ -60,4 +63,10 @@ t)
 l)
   bench new --dim 2 --n 10000000 --steps 200 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack
   bench new --dim 3 --n 4000000 --steps 200 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack ;;
+x)
+  WARPDEM_CAPTURE_TAIL=1 timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda \
+    tests/verification/test_queued_blocks.py tests/verification/test_rebuild_capture.py \
+    tests/verification/test_graph_blocks.py > "$W/t.txt" 2>&1
+  tail -6 "$W/t.txt" | tee -a "$W/log.txt"; pack
+  for T in ${TAILS:-0 1}; do WARPDEM_CAPTURE_TAIL=$T seed "tail$T"; pack; done ;;
 esac
