@@ -1374,9 +1374,7 @@ class Simulation:
         if event is not None:
             wp.record_event(event)
         self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
-        self.rebuild_count += 1
-        self._rb_marks[:-1] = self._rb_marks[1:]
-        self._rb_marks[-1] = self.step_count
+        self._mark_rebuild()
         if not tail:
             self._forces(store=False)
 
@@ -1434,12 +1432,7 @@ class Simulation:
             wp.synchronize_event(event)
         st = [int(a) for a in st_h.numpy()]
         guard = int(g_h.numpy()[0])
-        if st[0] < n or st[1] < n:
-            self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
-        n_alive = st[2]
-        if n_alive < n:
-            self._book_removed(n_alive, n, step)
-        self.n = n_alive
+        n_alive = self._take_rebuild_status(st, n, step)
         if guard:
             self._guard.zero_()
             fill_pairs(st[3])
@@ -1458,12 +1451,7 @@ class Simulation:
         """The rebuild after its host sync: check, book the removed rows, fill the lists (grown where
         their totals outgrew them)."""
         f = self.features
-        if st[0] < n or st[1] < n:
-            self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
-        n_alive = st[2]
-        if n_alive < n:
-            self._book_removed(n_alive, n)
-        self.n = n_alive
+        n_alive = self._take_rebuild_status(st, n)
         fill_pairs(st[3])  # (sliced ELL: st[3] counts slots, st[5] pairs)
         self.n_pairs = st[5] if self.list_lanes > 1 or f.full_list else st[3]
         if fill_walls is not None:
@@ -1485,13 +1473,29 @@ class Simulation:
         if self.force_pass in ("gather", "records"):
             self._build_reverse()
         self._n_old = n  # rows of the list just built (history lookups at the next rebuild)
-        self.rebuild_count += 1
-        self._rb_marks[:-1] = self._rb_marks[1:]
-        self._rb_marks[-1] = self.step_count
+        self._mark_rebuild()
         self._hot.clear()  # arrays were swapped / regrown: re-record the per-step launches
         if self._pool is not None:
             self._chunks = self._plan_chunks()
             self._rows = self._plan_rows()
+
+    def _take_rebuild_status(self, st, n: int, step: int | None = None) -> int:
+        """The host's part of a rebuild's status ``st`` (read back; ``n`` rows were in use): raise for a
+        non-finite or too fast row, book the rows removed at the rebuild of step ``step`` (default:
+        the step count), take the live count; returns it."""
+        if st[0] < n or st[1] < n:
+            self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
+        n_alive = st[2]
+        if n_alive < n:
+            self._book_removed(n_alive, n, step)
+        self.n = n_alive
+        return n_alive
+
+    def _mark_rebuild(self) -> None:
+        """Count a rebuild and keep its step for the prediction of the next (_block_limit)."""
+        self.rebuild_count += 1
+        self._rb_marks[:-1] = self._rb_marks[1:]
+        self._rb_marks[-1] = self.step_count
 
     #: a list that outgrows its arrays gets LIST_HEADROOM x its total + LIST_PAD slots
     LIST_HEADROOM = 1.25
@@ -2002,6 +2006,15 @@ class Simulation:
     #: rebuild step counts kept to predict the next rebuild (see _block_limit)
     REBUILD_MARKS = 4
 
+    def _predicted_rebuild(self) -> tuple[int, int] | None:
+        """(step of the last rebuild, median of the last intervals between rebuilds): the next is
+        predicted at their sum; None until :attr:`REBUILD_MARKS` rebuilds are seen."""
+        marks = self._rb_marks.tolist()
+        if marks[0] < 0:
+            return None
+        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
+        return marks[-1], gaps[len(gaps) // 2]
+
     def _block_limit(self, want: int, now: int | None = None) -> int:
         """Steps the next deferred-sync block may take (at most ``want``): up to the predicted next
         neighbour rebuild, the last one plus the median of the last intervals between rebuilds;
@@ -2011,12 +2024,11 @@ class Simulation:
         early block end costs one more flag read. ``want`` until enough rebuilds are seen. ``now``: the
         step the block starts from (default: the step count; a queued block starts where the one before
         it ends). Only the schedule of host reads changes: the steps and their results are the same."""
-        marks = self._rb_marks.tolist()
-        if marks[0] < 0:
+        pred = self._predicted_rebuild()
+        if pred is None:
             return want
-        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
-        gap = gaps[len(gaps) // 2]
-        left = marks[-1] + gap - (self.step_count if now is None else now)
+        last, gap = pred
+        left = last + gap - (self.step_count if now is None else now)
         # (captured blocks: an empty step costs the GPU ~8 us and no host time, a read ~300 us of idle GPU on
         # the seed hopper's H100 (change 34), so the blocks past the prediction are longer)
         return max(2, min(want, left if left >= 2 else gap // (2 if self.capture_blocks else 4)))
@@ -2149,11 +2161,8 @@ class Simulation:
         that stops for a rebuild does nothing but costs its launches on the device (~8 us a step at
         any N: with a rebuild forced every 20 steps, 1e6 discs, ~5 % of the step), so the blocks
         that end at or past the prediction are read before the next is queued."""
-        marks = self._rb_marks.tolist()
-        if marks[0] < 0:
-            return False
-        gaps = sorted(b - a for a, b in zip(marks[:-1], marks[1:], strict=True))
-        return sched < marks[-1] + gaps[len(gaps) // 2]
+        pred = self._predicted_rebuild()
+        return pred is not None and sched < pred[0] + pred[1]
 
     def _snapshot(self, slot: int) -> None:
         """Queue the copy of the status (and the gauge's event counts) into read-back slot ``slot``
