@@ -9,7 +9,7 @@
 #   PART=l:  the large rows on the defaults: 2D 1e7, 3D 4e6                                            (~2 min)
 #   PART=x:  change 40 (the deferred rebuild's tail captured, off by default): the queued blocks' and the
 #            captured rebuild's CUDA tests with WARPDEM_CAPTURE_TAIL=1, then the seed hopper with it off
-#            and on, interleaved (TAILS, default "0 1")                                              (~4 min)
+#            and on (TAILS, default "0 1"), and the 2D bench with it off / on interleaved twice         (~6 min)
 # _prev/ is made here by `git archive <commit> warpdem configs model | tar -x -C _prev`.
 # Every part packs into one tarball under $OUT.
 set -uo pipefail
@@ -68,5 +68,7 @@ x)
     tests/verification/test_queued_blocks.py tests/verification/test_rebuild_capture.py \
     tests/verification/test_graph_blocks.py > "$W/t.txt" 2>&1
   tail -6 "$W/t.txt" | tee -a "$W/log.txt"; pack
-  for T in ${TAILS:-0 1}; do WARPDEM_CAPTURE_TAIL=$T seed "tail$T"; pack; done ;;
+  for T in ${TAILS:-0 1}; do WARPDEM_CAPTURE_TAIL=$T seed "tail$T"; pack; done
+  for T in 0 1 0 1; do WARPDEM_CAPTURE_TAIL=$T bench new --dim 2 --n 12000 100000 1000000 --steps 400 \
+    --json "$W/bench2_tail${T}_$(date +%s%N).json" 2>&1 | log | tail -3; pack; done ;;
 esac
