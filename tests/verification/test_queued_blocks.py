@@ -133,6 +133,35 @@ def test_deferred_rebuild_grows_an_outgrown_list(device, monkeypatch):
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize("rows", [None, 0])
+def test_deferred_rebuild_packs_the_removed_rows_on_the_device(device, monkeypatch, rows):
+    """The rows a deferred rebuild removed come back in its one read-back table (``pack_rebuild``:
+    status, guard and up to REMOVED_ROWS_DEV removed rows), so booking them costs no second read
+    and sync; with no room for them (``rows`` = 0) the host packs them after the read
+    (``pack_removed``). Either way: the rebuild read at once."""
+    launched = []
+    launch = Simulation._launch
+
+    def spy(self, name, *args, **kw):
+        launched.append(name)
+        return launch(self, name, *args, **kw)
+
+    monkeypatch.setattr(Simulation, "_launch", spy)
+    if rows is not None:
+        monkeypatch.setattr(Simulation, "REMOVED_ROWS_DEV", rows)
+    a = _silo(device, queue=True, captured=True, sync_every=8, defer=False)
+    n_sync = launched.count("pack_removed")
+    launched.clear()
+    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    assert n_sync >= 5  # (the synced rebuilds pack their removed rows: the comparison compares removals)
+    if rows is None:
+        # (a rebuild that is not deferred, as the one after add_particles, still packs after its sync)
+        assert launched.count("pack_removed") <= n_sync // 4 and b._rb_table.shape[0] == 1 + b.REMOVED_ROWS_DEV
+    else:
+        assert launched.count("pack_removed") == n_sync
+    _assert_same(a, b)
+
+
 def test_deferred_rebuild_reports_a_non_finite_particle(device):
     """A NaN put into a live row is found by the deferred rebuild's finite check: ``guard_lists``
     stops the device at that rebuild, and the host names the particle and the rebuild's step."""
@@ -150,19 +179,22 @@ def test_deferred_rebuild_reports_a_non_finite_particle(device):
     assert sim.step_count == 3001
 
 
-def test_capture_tail_is_off_unless_asked(device, monkeypatch):
-    """The captured tail (change 40) is off by default until it has run on a GPU; asked for, it needs
-    the deferred, captured rebuild on a CSR list."""
+def test_capture_tail_follows_the_deferred_captured_rebuild(device, monkeypatch):
+    """The captured tail (change 40) is on wherever the rebuild is deferred and captured on a CSR list
+    (the default on CUDA since it ran there, session 15), off elsewhere; env WARPDEM_CAPTURE_TAIL=0
+    turns it off."""
     monkeypatch.delenv("WARPDEM_CAPTURE_TAIL", raising=False)
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law)
     on = dict(queue_blocks=True, defer_rebuild=True, capture_rebuild=True)
-    assert not Simulation(sc, x, v, device=device, **on).capture_tail
-    assert Simulation(sc, x, v, device=device, capture_tail=True, **on).capture_tail
-    assert not Simulation(sc, x, v, device=device, capture_tail=True, queue_blocks=True, defer_rebuild=False,
-                          capture_rebuild=True).capture_tail
-    monkeypatch.setenv("WARPDEM_CAPTURE_TAIL", "1")
     assert Simulation(sc, x, v, device=device, **on).capture_tail
+    assert not Simulation(sc, x, v, device=device, capture_tail=False, **on).capture_tail
+    assert not Simulation(sc, x, v, device=device, queue_blocks=True, defer_rebuild=False,
+                          capture_rebuild=True).capture_tail
+    assert not Simulation(sc, x, v, device=device, queue_blocks=True, defer_rebuild=True,
+                          capture_rebuild=False).capture_tail
+    monkeypatch.setenv("WARPDEM_CAPTURE_TAIL", "0")
+    assert not Simulation(sc, x, v, device=device, **on).capture_tail
 
 
 def test_queue_blocks_default_follows_the_device(device, monkeypatch):

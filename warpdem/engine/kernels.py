@@ -1087,9 +1087,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             rev_c[s + 1] = key
             rev_o[s + 1] = own
 
-    def pack_removed(
-        a: int,
-        b: int,
+    @wp.func
+    def pack_row(
+        r: int,
+        i: int,
         pid: wp.array(dtype=wp.int32),
         inv_m: wp.array(dtype=scalar),
         v: wp.array(dtype=vec),
@@ -1100,13 +1101,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         e_fric: wp.array(dtype=wp.float64),
         out: wp.array2d(dtype=wp.float64),
     ):
-        """Rows a .. b-1 (the particles a rebuild removed) into one float64 table for one host
-        read: columns id, 1/m, v (dim), x (dim), then (spin) w (1 or 3) and 1/I, then (books) the
-        damping and friction books. Exact conversions: the host books from it as from the arrays."""
-        r = wp.tid()
-        i = a + r
-        if i >= b:
-            return
+        """Row i of the particle arrays into row r of a removed rows' float64 table: columns id, 1/m,
+        v (dim), x (dim), then (spin) w (1 or 3) and 1/I, then (books) the damping and friction books.
+        Exact conversions: the host books from it as from the arrays."""
         out[r, 0] = wp.float64(pid[i])
         out[r, 1] = wp.float64(inv_m[i])
         for q in range(wp.static(dim)):
@@ -1127,6 +1124,57 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             out[r, col] = e_damp[i]
             if wp.static(friction):
                 out[r, col + 1] = e_fric[i]
+        return 0
+
+    def pack_removed(
+        a: int,
+        b: int,
+        pid: wp.array(dtype=wp.int32),
+        inv_m: wp.array(dtype=scalar),
+        v: wp.array(dtype=vec),
+        x: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        inv_i: wp.array(dtype=scalar),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        out: wp.array2d(dtype=wp.float64),
+    ):
+        """Rows a .. b-1 (the particles a rebuild removed) into one float64 table for one host
+        read (:func:`pack_row`)."""
+        r = wp.tid()
+        i = a + r
+        if i >= b:
+            return
+        pack_row(r, i, pid, inv_m, v, x, w, inv_i, e_damp, e_fric, out)
+
+    def pack_rebuild(
+        status: wp.array(dtype=wp.int32),
+        guard: wp.array(dtype=wp.int32),
+        pid: wp.array(dtype=wp.int32),
+        inv_m: wp.array(dtype=scalar),
+        v: wp.array(dtype=vec),
+        x: wp.array(dtype=vec),
+        w: wp.array(dtype=spin_t),
+        inv_i: wp.array(dtype=scalar),
+        e_damp: wp.array(dtype=wp.float64),
+        e_fric: wp.array(dtype=wp.float64),
+        out: wp.array2d(dtype=wp.float64),
+    ):
+        """A deferred rebuild's read-back as one float64 table, packed on the device before the host
+        knows what it holds (exact for int32): row 0 the rebuild's status (``guard_lists``: 7 values)
+        and the guard, rows 1 .. the removed rows status[2] (the live count) .. status[6] - 1 (the rows
+        in use) by :func:`pack_row`, the first ``out.shape[0] - 1`` of them (the host packs the rest
+        itself when more were removed). Launched over ``out.shape[0]`` threads."""
+        r = wp.tid()
+        if r == 0:
+            for k in range(7):
+                out[0, k] = wp.float64(status[k])
+            out[0, 7] = wp.float64(guard[0])
+            return
+        i = status[2] + r - 1
+        if i >= status[6]:
+            return
+        pack_row(r, i, pid, inv_m, v, x, w, inv_i, e_damp, e_fric, out)
 
     def gather_records(
         n: int,
@@ -2246,6 +2294,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             forces_store_records=lambda: _kernel(make_forces(True, records=True), "forces_store_records"),
             gather_records=lambda: _kernel(gather_records, "gather_records"),
             pack_removed=lambda: _kernel(pack_removed, "pack_removed"),
+            pack_rebuild=lambda: _kernel(pack_rebuild, "pack_rebuild"),
             rev_count=lambda: _kernel(rev_count, "rev_count"),
             rev_fill=lambda: _kernel(rev_fill, "rev_fill"),
             rev_sort=lambda: _kernel(rev_sort, "rev_sort"),

@@ -258,8 +258,9 @@ class Simulation:
         pass and without the contact books or moving walls. Results are bit-identical either way.
     capture_tail: with ``defer_rebuild`` and ``capture_rebuild`` on a CSR list, the deferred rebuild's
         tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
-        set (:meth:`_tail_graph`). Default off (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): tested
-        bit-identical on the CPU, not yet run on a GPU (session 14).
+        set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
+        the rebuild is deferred and captured on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
+        step, issue 8 session 15). Results are bit-identical either way.
     """
 
     def __init__(
@@ -408,10 +409,11 @@ class Simulation:
             and not self.features.contact_books and not self.features.moving_walls
         )
         self.list_regrows = 0  # deferred rebuilds whose lists outgrew their arrays (grown, filled again)
-        # the deferred rebuild's tail as a captured graph (see _tail_graph): default off (not yet run on a
-        # GPU, session 14); env WARPDEM_CAPTURE_TAIL (0 / 1) overrides it
+        # the deferred rebuild's tail as a captured graph (see _tail_graph): default on where the rebuild
+        # is deferred and captured; env WARPDEM_CAPTURE_TAIL (0 / 1) overrides it
         if capture_tail is None:
-            capture_tail = os.environ.get("WARPDEM_CAPTURE_TAIL", "") == "1"
+            env = os.environ.get("WARPDEM_CAPTURE_TAIL", "")
+            capture_tail = env == "1" if env in ("0", "1") else True
         self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild and self.list_lanes == 1
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
@@ -659,6 +661,7 @@ class Simulation:
         # with an event behind the copies (made at first use); the rebuild waiting to be finished
         self._guard = wp.zeros(1, dtype=wp.int32)
         self._rb_snap: tuple | None = None
+        self._rb_table: wp.array | None = None  # pack_rebuild's table (made at the first deferred rebuild)
         self._rb_pending: tuple | None = None
         self._tail_graphs: dict[tuple, tuple] = {}  # captured deferred-rebuild tails (see _tail_graph)
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
@@ -1351,6 +1354,9 @@ class Simulation:
         non-finite or too fast) ``guard_lists`` stops the device: the fill passes write nothing and
         the live count on the device is 0, so every launch up to the host's read does nothing."""
         n = self.n
+        if self._rb_table is None:
+            self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
+                                      device=self.device)
         if self.capture_rebuild:
             fill_pairs, fill_walls = self._rebuild_launch_count()
         else:
@@ -1364,13 +1370,10 @@ class Simulation:
             self._rebuild_tail(fill_pairs, fill_walls)
             self._tail_seeded = True
         if self._rb_snap is None:
-            pinned = self.device.is_cuda
-            self._rb_snap = (wp.zeros(7, dtype=wp.int32, device="cpu", pinned=pinned),
-                             wp.zeros(1, dtype=wp.int32, device="cpu", pinned=pinned),
+            self._rb_snap = (wp.zeros(self._rb_table.shape, dtype=wp.float64, device="cpu", pinned=self.device.is_cuda),
                              wp.Event(self.device) if self.device.is_cuda else None)
-        st_h, g_h, event = self._rb_snap
-        wp.copy(st_h, self._rb_status)
-        wp.copy(g_h, self._guard)
+        table_h, event = self._rb_snap
+        wp.copy(table_h, self._rb_table)  # status, guard and removed rows: one copy (pack_rebuild)
         if event is not None:
             wp.record_event(event)
         self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
@@ -1387,6 +1390,13 @@ class Simulation:
         fill_pairs(None)
         if fill_walls is not None:
             fill_walls(None)
+        t = self._rb_table
+        self._launch(
+            "pack_rebuild",
+            [self._rb_status, self._guard, self.pid, self.inv_m, self.v, self.x, self.w, self.inv_i, self.e_damp,
+             self.e_fric, t],
+            dim=t.shape[0],
+        )
 
     #: captured deferred-rebuild tails kept (two alternate with the buffer sets; more after a list grew)
     TAIL_GRAPHS = 4
@@ -1427,12 +1437,13 @@ class Simulation:
         live count on the device and run the rebuild step's force pass again (it did nothing)."""
         fill_pairs, fill_walls, n, step = self._rb_pending
         self._rb_pending = None
-        st_h, g_h, event = self._rb_snap
+        table_h, event = self._rb_snap
         if event is not None:
             wp.synchronize_event(event)
-        st = [int(a) for a in st_h.numpy()]
-        guard = int(g_h.numpy()[0])
-        n_alive = self._take_rebuild_status(st, n, step)
+        table = table_h.numpy()
+        st = [int(a) for a in table[0, :7]]
+        guard = int(table[0, 7])
+        n_alive = self._take_rebuild_status(st, n, step, table[1:])
         if guard:
             self._guard.zero_()
             fill_pairs(st[3])
@@ -1479,15 +1490,16 @@ class Simulation:
             self._chunks = self._plan_chunks()
             self._rows = self._plan_rows()
 
-    def _take_rebuild_status(self, st, n: int, step: int | None = None) -> int:
+    def _take_rebuild_status(self, st, n: int, step: int | None = None, packed: np.ndarray | None = None) -> int:
         """The host's part of a rebuild's status ``st`` (read back; ``n`` rows were in use): raise for a
         non-finite or too fast row, book the rows removed at the rebuild of step ``step`` (default:
-        the step count), take the live count; returns it."""
+        the step count; ``packed``: the removed rows the device packed, see _book_removed), take the
+        live count; returns it."""
         if st[0] < n or st[1] < n:
             self._finite_error(st[0], st[1], n, "neighbour rebuild", self.pid2, self.v2)
         n_alive = st[2]
         if n_alive < n:
-            self._book_removed(n_alive, n, step)
+            self._book_removed(n_alive, n, step, packed)
         self.n = n_alive
         return n_alive
 
@@ -1663,22 +1675,40 @@ class Simulation:
         for key in [key for key in self._hot if key.startswith(prefix)]:
             del self._hot[key]
 
-    def _book_removed(self, a: int, b: int, step: int | None = None) -> None:
+    #: removed rows a deferred rebuild packs on the device for the host's one read (``pack_rebuild``;
+    #: a rebuild that removed more is packed again after the read); 0 where no particle can leave
+    REMOVED_ROWS_DEV = 64
+
+    def _removed_dev_rows(self) -> int:
+        """Rows of the deferred rebuild's table for removed particles: none when every axis is periodic."""
+        return 0 if all(self.features.periodic) else self.REMOVED_ROWS_DEV
+
+    def _removed_cols(self) -> int:
+        """Columns of a removed rows' table (``pack_row``): id, 1/m, v, x, then w and 1/I, then the books."""
+        d, f = self.dim, self.features
+        q = (1 if d == 2 else 3) if f.spin else 0
+        return 2 + 2 * d + (q + 1 if f.spin else 0) + (1 + int(f.friction) if f.track_energy else 0)
+
+    def _book_removed(self, a: int, b: int, step: int | None = None, packed: np.ndarray | None = None) -> None:
         """Account for particles removed from the domain: rows a .. b-1 (cell order, after the
         rebuild's reorder put them after the live ones), read in one table (``pack_removed``), at the
-        rebuild of step ``step`` (default: the step count)."""
+        rebuild of step ``step`` (default: the step count). ``packed``: a table the device packed
+        before the host's read (``pack_rebuild``), used when it holds all b - a rows."""
         m, d, f = b - a, self.dim, self.features
         q = (1 if d == 2 else 3) if f.spin else 0
-        cols = 2 + 2 * d + (q + 1 if f.spin else 0) + (1 + int(f.friction) if f.track_energy else 0)
-        if self._removed_rows.shape[0] < m or self._removed_rows.shape[1] != cols:
-            self._removed_rows = wp.zeros((max(m, 64), cols), dtype=wp.float64, device=self.device)
-        self._launch(
-            "pack_removed",
-            [a, b, self.pid, self.inv_m, self.v, self.x, self.w, self.inv_i, self.e_damp, self.e_fric,
-             self._removed_rows],
-            dim=m,
-        )
-        t = self._removed_rows.numpy()[:m].copy()
+        cols = self._removed_cols()
+        if packed is not None and m <= packed.shape[0]:
+            t = packed[:m, :cols].copy()
+        else:
+            if self._removed_rows.shape[0] < m or self._removed_rows.shape[1] != cols:
+                self._removed_rows = wp.zeros((max(m, 64), cols), dtype=wp.float64, device=self.device)
+            self._launch(
+                "pack_removed",
+                [a, b, self.pid, self.inv_m, self.v, self.x, self.w, self.inv_i, self.e_damp, self.e_fric,
+                 self._removed_rows],
+                dim=m,
+            )
+            t = self._removed_rows.numpy()[:m].copy()
         pid = t[:, 0].astype(np.int32)
         m_k = 1.0 / t[:, 1]
         # v holds v_{n+1/2}; the books use synchronised v_{n+1} (a leaving particle is free: gravity only)
