@@ -371,7 +371,9 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             for t in times[n_seen:]:
                 mon.record(float(t), 1)
             n_seen = times.size
-            frame = sim.frame({"id", "position", "velocity", "radius", "i", "j", "point", "normal", "fn", "ft"})
+            # what the sample's measurements read (the arch: i, j, fn; the profile: velocities), and the
+            # full contacts only for a frame the keeper keeps for forcechains.png
+            frame = sim.frame(_SAMPLE_FIELDS | (_KEPT_FIELDS if keeper.due() else frozenset()))
             diag = sim.diagnostics()
             row = _row("discharge", diag, n_seen)
             row["injected"] = sim.injected_count
@@ -443,6 +445,11 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
     return res
 
 
+#: the fields of a discharge sample's frame, and those added to one the frame keeper keeps
+_SAMPLE_FIELDS = frozenset({"id", "position", "velocity", "radius", "i", "j", "fn"})
+_KEPT_FIELDS = frozenset({"point", "normal", "ft"})
+
+
 class _FrameKeeper:
     """Discharge frames kept in memory for ``forcechains.png``: every ``stride``-th sample, the
     stride doubling whenever more than ``2 * cap`` are held, so at most ``2 * cap`` frames evenly
@@ -451,6 +458,10 @@ class _FrameKeeper:
     def __init__(self, cap: int = 12) -> None:
         self.cap, self.stride, self.count = cap, 1, 0
         self.frames: list[Any] = []
+
+    def due(self) -> bool:
+        """Whether the next :meth:`add` keeps its frame (the run reads the full contacts for it only)."""
+        return self.count % self.stride == 0
 
     def add(self, frame) -> None:
         if self.count % self.stride == 0:

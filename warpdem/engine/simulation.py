@@ -2650,69 +2650,78 @@ class Simulation:
         k = np.arange(row.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
         return row, start[row] + self.list_lanes * k
 
-    def contacts(self) -> dict[str, np.ndarray]:
+    def contacts(self, fields=None) -> dict[str, np.ndarray]:
         """Active contacts (overlap > 0) of the last stored step, particle-particle and
-        particle-wall; see :class:`warpdem.frame.Frame` for the fields (j = -1 - wall code)."""
+        particle-wall; see :class:`warpdem.frame.Frame` for the fields (j = -1 - wall code).
+        ``fields``: the contact fields wanted (default all of ``i, j, point, normal, fn, ft``); only
+        those are read back and returned (a frame that needs no contact points reads no positions)."""
+        from warpdem.frame import CONTACT_FIELDS
+
         self._require_store("contacts")
+        want = set(CONTACT_FIELDS) if fields is None else set(fields) & set(CONTACT_FIELDS)
         s = self._store
         n, d = self.n, self.dim
         pid = self.pid.numpy()[:n]
-        x = self.x.numpy()[:n].astype(np.float64)
-        r = self.rad.numpy()[:n].astype(np.float64)
+        if "point" in want:
+            x = self.x.numpy()[:n].astype(np.float64)
+            r = self.rad.numpy()[:n].astype(np.float64)
         parts = []
+
+        def part(row, j, delta, nrm, fn, ft):  # the wanted fields of one kind of contact (readers: lazy)
+            out = {}
+            if "i" in want:
+                out["i"] = pid[row]
+            if "j" in want:
+                out["j"] = j()
+            if "point" in want or "normal" in want:
+                nv = nrm()
+                if "normal" in want:
+                    out["normal"] = nv
+                if "point" in want:
+                    out["point"] = x[row] - (r[row] - 0.5 * delta)[:, None] * nv
+            if "fn" in want:
+                out["fn"] = fn()
+            if "ft" in want:
+                out["ft"] = ft()
+            return out
+
         if self.n_pairs:
             row, slots = self._pair_slots()
             delta = s["c_delta"].numpy()[slots].astype(np.float64)
             m = delta > 0
             row, slots = row[m], slots[m]
-            nrm = s["c_nrm"].numpy()[slots].astype(np.float64).reshape(-1, d)
-            parts.append(
-                (
-                    pid[row],
-                    pid[self.pj.numpy()[slots]],
-                    x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
-                    nrm,
-                    s["c_fn"].numpy()[slots],
-                    s["c_ft"].numpy()[slots].reshape(-1, d),
-                )
-            )
+            parts.append(part(
+                row,
+                lambda: pid[self.pj.numpy()[slots]],
+                delta[m],
+                lambda: s["c_nrm"].numpy()[slots].astype(np.float64).reshape(-1, d),
+                lambda: s["c_fn"].numpy()[slots],
+                lambda: s["c_ft"].numpy()[slots].reshape(-1, d),
+            ))
         if self.n_wall_contacts:
             start = self.wall_start.numpy()[: n + 1]
             row = np.repeat(np.arange(n), np.diff(start))
             nc = self.n_wall_contacts
             delta = s["cw_delta"].numpy()[:nc].astype(np.float64)
             m = delta > 0
-            row = row[m]
-            nrm = s["cw_nrm"].numpy()[:nc][m].astype(np.float64).reshape(-1, d)
-            parts.append(
-                (
-                    pid[row],
-                    -1 - self.cw.numpy()[:nc][m],
-                    x[row] - (r[row] - 0.5 * delta[m])[:, None] * nrm,
-                    nrm,
-                    s["cw_fn"].numpy()[:nc][m],
-                    s["cw_ft"].numpy()[:nc][m].reshape(-1, d),
-                )
-            )
-        if not parts:
-            z = np.zeros(0)
-            return {
-                "i": z.astype(np.int32),
-                "j": z.astype(np.int32),
-                "point": np.zeros((0, d)),
-                "normal": np.zeros((0, d)),
-                "fn": z,
-                "ft": np.zeros((0, d)),
-            }
-        cols = list(zip(*parts, strict=True))
-        return {
-            "i": np.concatenate(cols[0]).astype(np.int32),
-            "j": np.concatenate(cols[1]).astype(np.int32),
-            "point": np.concatenate(cols[2]),
-            "normal": np.concatenate(cols[3]),
-            "fn": np.concatenate(cols[4]).astype(np.float64),
-            "ft": np.concatenate(cols[5]).astype(np.float64),
-        }
+            parts.append(part(
+                row[m],
+                lambda: -1 - self.cw.numpy()[:nc][m],
+                delta[m],
+                lambda: s["cw_nrm"].numpy()[:nc][m].astype(np.float64).reshape(-1, d),
+                lambda: s["cw_fn"].numpy()[:nc][m],
+                lambda: s["cw_ft"].numpy()[:nc][m].reshape(-1, d),
+            ))
+        empty = {"i": np.zeros(0, np.int32), "j": np.zeros(0, np.int32), "point": np.zeros((0, d)),
+                 "normal": np.zeros((0, d)), "fn": np.zeros(0), "ft": np.zeros((0, d))}
+        dtypes = {"i": np.int32, "j": np.int32, "fn": np.float64, "ft": np.float64}
+        out = {}
+        for key in CONTACT_FIELDS:
+            if key in want:
+                out[key] = (np.concatenate([p[key] for p in parts]) if parts else empty[key])
+                if key in dtypes:
+                    out[key] = out[key].astype(dtypes[key])
+        return out
 
     def frame(self, fields: frozenset[str] | set[str] | None = None) -> Frame:
         """A host snapshot with the requested fields (default: all). Float arrays are in the
@@ -2733,7 +2742,7 @@ class Simulation:
         if "spin" in fields:
             fr.spin = self.spins()
         if fields & set(CONTACT_FIELDS):
-            c = self.contacts()
+            c = self.contacts(fields)
             for key in CONTACT_FIELDS:
                 if key in fields:
                     setattr(fr, key, c[key])

@@ -195,22 +195,24 @@ def _bottleneck(
         return ArchResult(
             False, threshold_N=threshold, reason="no force-transmitting contacts near the orifice"
         )
-    adj: list[list[int]] = [[] for _ in range(n)]
-    for a, b in zip(ea.tolist(), eb.tolist(), strict=True):
-        adj[a].append(b)
-        adj[b].append(a)
+    # each node's neighbours in id order (deterministic), as lists: one sort of both edge directions
+    ends_a = np.concatenate((ea, eb))
+    ends_b = np.concatenate((eb, ea))
+    by = np.lexsort((ids[ends_b], ends_a))
+    nbrs = ends_b[by].tolist()
+    off = np.concatenate(([0], np.cumsum(np.bincount(ends_a, minlength=n)))).tolist()
+    adj = [nbrs[off[k] : off[k + 1]] for k in range(n)]
     order = np.lexsort((ids, h))  # by height, then id: deterministic
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
-    for lst in adj:
-        lst.sort(key=lambda k: ids[k])
     dsu = _DSU(n)
     active = [False] * n
+    is_left, is_right = left.tolist(), right.tolist()
     apex = -1
     for u in order.tolist():
         active[u] = True
-        dsu.left[u] = bool(left[u])
-        dsu.right[u] = bool(right[u])
+        dsu.left[u] = is_left[u]
+        dsu.right[u] = is_right[u]
         r = u
         for v in adj[u]:
             if active[v]:
@@ -292,13 +294,24 @@ def find_arch(
     fi = np.asarray(frame.i, dtype=np.int64)
     fj = np.asarray(frame.j, dtype=np.int64)
     fn = np.asarray(frame.fn, dtype=np.float64)
-    order = np.argsort(ids, kind="stable")
-    sid = ids[order]
     n_all = ids.shape[0]
+    id_max = int(ids.max())
+    if ids.min() >= 0 and id_max < 4 * n_all + 1024:  # ids as table indices: one lookup per contact
+        lut = np.full(id_max + 1, -1, dtype=np.int64)
+        lut[ids] = np.arange(n_all)
 
-    def row_of(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k = np.clip(np.searchsorted(sid, q), 0, n_all - 1)
-        return order[k], sid[k] == q
+        def row_of(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            inside = (q >= 0) & (q <= id_max)
+            r = lut[np.where(inside, q, 0)]
+            ok = inside & (r >= 0)
+            return np.where(ok, r, 0), ok
+    else:  # sparse or negative ids: by a search of the sorted ids
+        order = np.argsort(ids, kind="stable")
+        sid = ids[order]
+
+        def row_of(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            k = np.clip(np.searchsorted(sid, q), 0, n_all - 1)
+            return order[k], sid[k] == q
 
     ri, oki = row_of(fi)
     rj, okj = row_of(fj)
