@@ -4,11 +4,15 @@
 #            rebuild's tail captured (WARPDEM_CAPTURE_TAIL=1), and the queued-block tests on the defaults
 #            (change 41: the removed rows packed with the deferred rebuild's status)              (~3 min)
 #   PART=s:  the seed hopper to drained for each of SEEDS (default "prev tail0 tail1"): prev = _prev/ (the
-#            session-start tree), tailT = this tree with WARPDEM_CAPTURE_TAIL=T                       (~3 min)
+#            session-start tree), tailT = this tree with WARPDEM_CAPTURE_TAIL=T, mid = _mid/ (faaf74a: change 41
+#            and the captured tail on, before the discharge sample's cuts), new = this tree          (~3 min)
 #   PART=b:  the 2D bench (12k, 1e5, 1e6) and 3D (1e5, 1e6) for each of ROUNDS (default
 #            "prev tail0 tail1 prev tail0 tail1")                                                      (~4 min)
 #   PART=k:  the per-kernel GPU time of the bench step at 1e6, 2D and 3D, with the captures off (the
 #            kernels one by one, as a graph hides them)                                               (~1 min)
+#   PART=t:  the CUDA tests of this session's changes (queued blocks and block_dim, captured rebuilds and
+#            blocks, the force passes, restarts, the arch measurement)                               (~4 min)
+#   PART=r:  profile_run on the seed hopper (1 s of discharge): host calls and GPU busy time      (~1 min)
 #   PART=c:  the seed hopper's host time under cProfile (1 s of discharge), WARPDEM_CAPTURE_TAIL=${TAIL:-1}
 # _prev/ is made here by `git archive <commit> warpdem configs model | tar -x -C _prev`.
 # Every part packs into one tarball under $OUT.
@@ -18,11 +22,12 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 W=/tmp/s15_${PART}; mkdir -p "$W"
 pack() { tar czf "$OUT/s15_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/log_${PART}.txt" 2>/dev/null; }
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
-tree() { [ "$1" = prev ] && echo "$PWD/_prev" || echo "$PWD"; }
-tailof() { case "$1" in tail1) echo 1 ;; *) echo 0 ;; esac; }
+tree() { case "$1" in prev) echo "$PWD/_prev" ;; mid) echo "$PWD/_mid" ;; *) echo "$PWD" ;; esac; }
+tailof() { case "$1" in tail0|prev) echo 0 ;; *) echo 1 ;; esac; }
+bdof() { case "$1" in bd256) echo 256 ;; *) echo 0 ;; esac; }  # bd256: this tree, Warp's 256 threads per block
 seed() {  # seed hopper to drained: $1 = prev / tail0 / tail1
   local L=$1 T; T=$(tree "$1")
-  ( cd "$T" && time WARPDEM_CAPTURE_TAIL=$(tailof "$L") PYTHONPATH=/tmp/site:$T timeout 200 python3 -m warpdem run \
+  ( cd "$T" && time WARPDEM_BLOCK_DIM=$(bdof "$L") WARPDEM_CAPTURE_TAIL=$(tailof "$L") PYTHONPATH=/tmp/site:$T timeout 200 python3 -m warpdem run \
       --device cuda:0 --quiet --out "$W/seed_$L" configs/hopper2d_seed.toml ) > "$W/seed_$L.txt" 2>&1
   python3 -c "import json; d=json.load(open('$W/seed_$L/results.json')); p=d['perf']; f=d['flow_rate'] or {}; \
 print('seed $L', d['status'], d['steps'], round(d['wall_s'], 1), p.get('rebuilds'), \
@@ -31,12 +36,22 @@ round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', f.get('particles_per_s'))" 
 }
 bench() {  # $1 = prev / tail0 / tail1, rest bench args
   local L=$1 T; T=$(tree "$1"); shift
-  (cd "$T" && WARPDEM_CAPTURE_TAIL=$(tailof "$L") PYTHONPATH=/tmp/site:$T timeout 100 python3 -m warpdem bench \
+  (cd "$T" && WARPDEM_BLOCK_DIM=$(bdof "$L") WARPDEM_CAPTURE_TAIL=$(tailof "$L") PYTHONPATH=/tmp/site:$T timeout 100 python3 -m warpdem bench \
      --device cuda:0 "$@")
 }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 export PYTHONPATH=/tmp/site:$PWD
-case "${PART:?set PART to x, s, b, k or c}" in
+case "${PART:?set PART to x, s, b, k, c or t}" in
+t)
+  timeout 290 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_queued_blocks.py \
+    tests/verification/test_rebuild_capture.py tests/verification/test_graph_blocks.py \
+    tests/verification/test_force_pass.py tests/verification/test_restart.py tests/recording/test_arch.py \
+    > "$W/t.txt" 2>&1
+  tail -6 "$W/t.txt" | tee -a "$W/log.txt"; pack ;;
+r)
+  timeout 150 python3 tools/profile_run.py --device cuda:0 --set run.discharge_max_s=1.0 --json "$W/prof_run.json" \
+    > "$W/prof_run.txt" 2>&1
+  tail -40 "$W/prof_run.txt" | tee -a "$W/log.txt" | tail -30; pack ;;
 x)
   WARPDEM_CAPTURE_TAIL=1 timeout 240 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda \
     tests/verification/test_queued_blocks.py tests/verification/test_rebuild_capture.py \

@@ -89,6 +89,8 @@ _SCRATCH = frozenset(
         "_lg_pid", "_lg_x", "_lg_v", "_lg_rad", "_lg_step", "_lg_time", "_lg_n",
         # a deferred rebuild's stop, read-back and pending finish (none between advances)
         "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded", "_rb_table",
+        # threads per block of the CUDA launches (from the device and the capacity)
+        "block_dim", "_bd",
     }
 )
 

@@ -99,6 +99,15 @@ def _cpu_cores() -> int:
 FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full")
 
 
+def block_dim_for(rows: int, sm_count: int, per_sm: int) -> int:
+    """Threads per block (256, 128, 64 or 32) for a launch over ``rows`` rows on ``sm_count``
+    multiprocessors: the largest that makes at least ``per_sm`` blocks per multiprocessor, 32 if none."""
+    bd = 256
+    while bd > 32 and -(-rows // bd) < per_sm * sm_count:
+        bd //= 2
+    return bd
+
+
 class SimulationError(RuntimeError):
     """The run cannot continue (NaN/inf, buffer overflow that cannot be grown, ...)."""
 
@@ -509,8 +518,12 @@ class Simulation:
         self._stored_step = -1
         self._lg_step, self._lg_time, self._lg_n = 0, 0.0, -1  # the last good state's step, time, rows (-1: none)
 
+        self.block_dim = 256  # threads per block of the CUDA launches (set from the capacity below)
+        self._bd: dict[str, int] = {}
         with wp.ScopedDevice(self.device):
             self._alloc_particles(scene, x0, velocities, spins, ids)
+            self.block_dim = self._pick_block_dim(self.x.shape[0])
+            self._bd = {"block_dim": self.block_dim} if self.device.is_cuda else {}  # (CPU: Warp's own)
             self._alloc_walls(scene)
             self._alloc_gauge(gauge)
             self._alloc_contacts()
@@ -858,6 +871,30 @@ class Simulation:
         }
 
     # ================================================================== launching
+    #: the fewest blocks per streaming multiprocessor the launches over the particles should make (see
+    #: _pick_block_dim)
+    BLOCKS_PER_SM = 4
+
+    def _pick_block_dim(self, rows: int) -> int:
+        """Threads per block of the CUDA launches over ``rows`` rows (the capacity): 256 (Warp's default)
+        where that makes at least :attr:`BLOCKS_PER_SM` blocks per multiprocessor, else halved down to
+        32 until it does, so that a small scene's launches reach every multiprocessor: the seed
+        hopper's 12,000 discs make 47 blocks of 256 for an H100's 132 (issue 8, session 15). Env
+        ``WARPDEM_BLOCK_DIM`` (32 .. 1024, a multiple of 32; 0: this rule) overrides it. 256 on the CPU,
+        where it is unused."""
+        env = os.environ.get("WARPDEM_BLOCK_DIM", "0")
+        try:
+            forced = int(env)
+        except ValueError:
+            forced = -1
+        if forced != 0 and not (32 <= forced <= 1024 and forced % 32 == 0):
+            raise SimulationError(f"WARPDEM_BLOCK_DIM = {env!r}: allowed 0 (auto) or 32 .. 1024, a multiple of 32")
+        if forced:
+            return forced
+        if not self.device.is_cuda:
+            return 256
+        return block_dim_for(rows, self.device.sm_count, self.BLOCKS_PER_SM)
+
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
         """Launch a kernel of the rebuild or an output step. On CUDA from the launch pool (the same
         arrays and values recorded before: no argument packing, which costs the rebuild's ~10
@@ -872,7 +909,7 @@ class Simulation:
             cmd = self._pooled_launch(name, name + "@once", inputs, n, False)
             getattr(cmd, "call", cmd.launch)()
         else:
-            wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device)
+            wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device, **self._bd)
         self.launched[name] += 1
 
     def _launch_hot(self, name: str, make_inputs, dim: int | None = None, key: str | None = None, **params) -> None:
@@ -915,7 +952,8 @@ class Simulation:
         ivals = tuple([inputs[i] for i in ints])
         cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
         if cmd is None:
-            cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+            cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True,
+                            **self._bd)
             cmd.ints_dim = (ivals, dim)
             if self.LAUNCH_POOL > 0 and not has_params:
                 pool[pkey] = cmd
