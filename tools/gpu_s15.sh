@@ -13,6 +13,7 @@
 #   PART=t:  the CUDA tests of this session's changes (queued blocks and block_dim, captured rebuilds and
 #            blocks, the force passes, restarts, the arch measurement)                               (~4 min)
 #   PART=r:  profile_run on the seed hopper (1 s of discharge): host calls and GPU busy time      (~1 min)
+#   PART=d:  threads per block at 1e6 (2D and 3D bench) for each of BDS: bdN = this tree with WARPDEM_BLOCK_DIM=N
 #   PART=c:  the seed hopper's host time under cProfile (1 s of discharge), WARPDEM_CAPTURE_TAIL=${TAIL:-1}
 # _prev/ is made here by `git archive <commit> warpdem configs model | tar -x -C _prev`.
 # Every part packs into one tarball under $OUT.
@@ -24,7 +25,7 @@ pack() { tar czf "$OUT/s15_${PART}.tgz" -C "$W" . ; cp "$W/log.txt" "$OUT/log_${
 log() { grep -v "^Module" | tee -a "$W/log.txt"; }
 tree() { case "$1" in prev) echo "$PWD/_prev" ;; mid) echo "$PWD/_mid" ;; *) echo "$PWD" ;; esac; }
 tailof() { case "$1" in tail0|prev) echo 0 ;; *) echo 1 ;; esac; }
-bdof() { case "$1" in bd256) echo 256 ;; *) echo 0 ;; esac; }  # bd256: this tree, Warp's 256 threads per block
+bdof() { case "$1" in bd*) echo "${1#bd}" ;; *) echo 0 ;; esac; }  # bdN: this tree, N threads per block
 seed() {  # seed hopper to drained: $1 = prev / tail0 / tail1
   local L=$1 T; T=$(tree "$1")
   ( cd "$T" && time WARPDEM_BLOCK_DIM=$(bdof "$L") WARPDEM_CAPTURE_TAIL=$(tailof "$L") PYTHONPATH=/tmp/site:$T timeout 200 python3 -m warpdem run \
@@ -79,4 +80,10 @@ c)
   WARPDEM_CAPTURE_TAIL=${TAIL:-1} timeout 150 python3 tools/profile_run.py --device cuda:0 \
     --set run.discharge_max_s=1.0 --json "$W/prof_run.json" > "$W/prof_run.txt" 2>&1
   tail -40 "$W/prof_run.txt" | tee -a "$W/log.txt" | tail -30; pack ;;
+d)  # threads per block at 1e6: the large rows for each of BDS (default "bd256 bd128 bd512 bd256 bd128 bd512")
+  for C in ${BDS:-bd256 bd128 bd512 bd256 bd128 bd512}; do
+    bench "$C" --dim 2 --n 1000000 --steps 400 --json "$W/bench2_${C}_$(date +%s%N).json" 2>&1 | log | tail -1
+    bench "$C" --dim 3 --n 1000000 --steps 400 --json "$W/bench3_${C}_$(date +%s%N).json" 2>&1 | log | tail -1
+    pack
+  done ;;
 esac

@@ -442,3 +442,22 @@ def _pooled_equal_fresh(monkeypatch, force_pass, pool_once):
     # reused, not packed again (per-step launches after each rebuild, and the rebuild's own launches)
     assert rec_pooled < rec_fresh / 2, (rec_pooled, rec_fresh)
     assert all(len(p) <= 4 for p in pooled._launch_pool.values())
+
+
+def test_sync_runs_once_per_state(device):
+    """A sample reads the synchronised velocities, then the diagnostics, of one state: the sync
+    (``particle_energy`` and the reduction) runs once for both, and again after an advance; the memo
+    gives the values a fresh sync gives."""
+    sc, x = _pile(2, 40, 0.4, True)
+    sim = Simulation(sc, x, device=device, precision="float64")
+    sim.advance(50, store=True)
+    before = sim.launched["particle_energy"]
+    v1, d1 = sim.velocities(), sim.diagnostics()
+    assert sim.launched["particle_energy"] == before + 1
+    np.testing.assert_array_equal(sim.velocities(), v1)
+    assert sim.diagnostics() == d1 and sim.launched["particle_energy"] == before + 1
+    sim.advance(5, store=True)
+    v2 = sim.velocities()
+    assert sim.launched["particle_energy"] == before + 2 and not np.array_equal(v2, v1)
+    sim._synced = False  # (a fresh sync of the same state: the memo returned what it gives)
+    np.testing.assert_array_equal(sim.velocities(), v2)

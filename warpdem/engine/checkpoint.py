@@ -91,6 +91,8 @@ _SCRATCH = frozenset(
         "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded", "_rb_table",
         # threads per block of the CUDA launches (from the device and the capacity)
         "block_dim", "_bd",
+        # the synchronised velocities and diagnostics are of the current state (Simulation._sync)
+        "_synced",
     }
 )
 
@@ -421,6 +423,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._rb_graphs.clear()
     sim._block_graphs.clear()
     sim._tail_graphs.clear()
+    sim._synced = False
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None
     sim._rows = sim._plan_rows() if sim._pool is not None else None

@@ -518,6 +518,7 @@ class Simulation:
         self._stored_step = -1
         self._lg_step, self._lg_time, self._lg_n = 0, 0.0, -1  # the last good state's step, time, rows (-1: none)
 
+        self._synced = False  # _sync has run on the current state
         self.block_dim = 256  # threads per block of the CUDA launches (set from the capacity below)
         self._bd: dict[str, int] = {}
         with wp.ScopedDevice(self.device):
@@ -1961,6 +1962,7 @@ class Simulation:
         the same as stepping one by one (the same launches in the same order)."""
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
+        self._synced = False
         with wp.ScopedDevice(self.device):
             s = 0
             while s < steps:
@@ -2424,6 +2426,7 @@ class Simulation:
                 self.tdt[sl].zero_()
         self.injected_energy += float((0.5 * mass * (v * v).sum(1) - mass * (x @ sc.gravity)).sum())
         self.injected_count += m
+        self._synced = False
         self.n = n + m
         self._n_dev.fill_(self.n)
         self._hot.clear()
@@ -2592,6 +2595,11 @@ class Simulation:
         wp.copy(self._diag, src.flatten() if bufs else src[0])
 
     def _sync(self) -> None:
+        """The synchronised velocities v_n, w_n (``v_sync``, ``w_sync``) and the summed diagnostics
+        (``_diag``) of the current state: once per state (``_synced``; an advance, added particles or a
+        restore makes a new one), as a sample reads the velocities and then the diagnostics."""
+        if self._synced:
+            return
         self._launch(
             "particle_energy",
             [
@@ -2613,6 +2621,7 @@ class Simulation:
             ],
         )
         self._reduce_diag()
+        self._synced = True
 
     def velocities(self) -> np.ndarray:
         """Synchronised velocities v_n [m/s], shape (n, dim)."""
