@@ -202,25 +202,23 @@ def test_queue_blocks_default_follows_the_device(device, monkeypatch):
     assert not Simulation(sc, x, v, device=device, graphs=True, queue_blocks=True).queue_blocks
 
 
-def test_block_dim_follows_the_capacity(device, monkeypatch):
-    """Threads per block of the CUDA launches: 256 where that makes 4 blocks per multiprocessor, halved
-    to 32 until it does (the seed hopper's 12,000 discs on an H100's 132: 32; 1e5: 128; 1e6: 256); env
-    WARPDEM_BLOCK_DIM overrides it, and a value the launches cannot take is refused by name."""
-    from warpdem.engine.simulation import SimulationError, block_dim_for
+def test_block_dim_is_warps_unless_asked(device, monkeypatch):
+    """Threads per block of the CUDA launches: Warp's 256 (nothing passed), or WARPDEM_BLOCK_DIM for a
+    measurement, passed to the CUDA launches only; a value the launches cannot take is refused by name.
+    The same run either way (the CPU ignores it; on CUDA the block size changes no arithmetic)."""
+    from warpdem.engine.simulation import SimulationError
 
-    rows = (12_000, 100_000, 1_000_000, 134_913, 134_912)  # (4 x 132 blocks of 256 = 135,168 rows)
-    assert [block_dim_for(n, 132, 4) for n in rows] == [32, 128, 256, 256, 128]
-    assert block_dim_for(10, 132, 4) == 32
     monkeypatch.delenv("WARPDEM_BLOCK_DIM", raising=False)
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law)
-    sim = Simulation(sc, x, v, device=device)
-    if device == "cpu":
-        assert sim.block_dim == 256 and sim._bd == {}
-    else:
-        assert sim.block_dim == block_dim_for(sim.x.shape[0], sim.device.sm_count, 4) and sim._bd
+    a = Simulation(sc, x, v, device=device, precision="float64", deterministic=device != "cpu")
+    assert a.block_dim == 256 and a._bd == {}
     monkeypatch.setenv("WARPDEM_BLOCK_DIM", "64")
-    assert Simulation(sc, x, v, device=device).block_dim == 64
+    b = Simulation(sc, x, v, device=device, precision="float64", deterministic=device != "cpu")
+    assert b.block_dim == 64 and b._bd == ({} if device == "cpu" else {"block_dim": 64})
+    for sim in (a, b):
+        sim.advance(300)
+    np.testing.assert_array_equal(a.positions(), b.positions())
     monkeypatch.setenv("WARPDEM_BLOCK_DIM", "100")
     with pytest.raises(SimulationError, match="WARPDEM_BLOCK_DIM = '100'"):
         Simulation(sc, x, v, device=device)

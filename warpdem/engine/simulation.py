@@ -99,15 +99,6 @@ def _cpu_cores() -> int:
 FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full")
 
 
-def block_dim_for(rows: int, sm_count: int, per_sm: int) -> int:
-    """Threads per block (256, 128, 64 or 32) for a launch over ``rows`` rows on ``sm_count``
-    multiprocessors: the largest that makes at least ``per_sm`` blocks per multiprocessor, 32 if none."""
-    bd = 256
-    while bd > 32 and -(-rows // bd) < per_sm * sm_count:
-        bd //= 2
-    return bd
-
-
 class SimulationError(RuntimeError):
     """The run cannot continue (NaN/inf, buffer overflow that cannot be grown, ...)."""
 
@@ -519,12 +510,13 @@ class Simulation:
         self._lg_step, self._lg_time, self._lg_n = 0, 0.0, -1  # the last good state's step, time, rows (-1: none)
 
         self._synced = False  # _sync has run on the current state
-        self.block_dim = 256  # threads per block of the CUDA launches (set from the capacity below)
+        self.block_dim = 256  # threads per block of the CUDA launches (Warp's, unless WARPDEM_BLOCK_DIM)
         self._bd: dict[str, int] = {}
         with wp.ScopedDevice(self.device):
             self._alloc_particles(scene, x0, velocities, spins, ids)
-            self.block_dim = self._pick_block_dim(self.x.shape[0])
-            self._bd = {"block_dim": self.block_dim} if self.device.is_cuda else {}  # (CPU: Warp's own)
+            self.block_dim = self._pick_block_dim()
+            # (passed to CUDA launches only when asked for: a block size is a module variant of its own)
+            self._bd = {"block_dim": self.block_dim} if self.device.is_cuda and self.block_dim != 256 else {}
             self._alloc_walls(scene)
             self._alloc_gauge(gauge)
             self._alloc_contacts()
@@ -872,29 +864,21 @@ class Simulation:
         }
 
     # ================================================================== launching
-    #: the fewest blocks per streaming multiprocessor the launches over the particles should make (see
-    #: _pick_block_dim)
-    BLOCKS_PER_SM = 4
-
-    def _pick_block_dim(self, rows: int) -> int:
-        """Threads per block of the CUDA launches over ``rows`` rows (the capacity): 256 (Warp's default)
-        where that makes at least :attr:`BLOCKS_PER_SM` blocks per multiprocessor, else halved down to
-        32 until it does, so that a small scene's launches reach every multiprocessor: the seed
-        hopper's 12,000 discs make 47 blocks of 256 for an H100's 132 (issue 8, session 15). Env
-        ``WARPDEM_BLOCK_DIM`` (32 .. 1024, a multiple of 32; 0: this rule) overrides it. 256 on the CPU,
-        where it is unused."""
+    def _pick_block_dim(self) -> int:
+        """Threads per block of the CUDA launches: Warp's 256, or env ``WARPDEM_BLOCK_DIM`` (32 .. 1024, a
+        multiple of 32; 0: Warp's) for measurements. Fewer threads per block for small scenes gained
+        nothing measurable on an H100 (12,000 discs at 32, 1e5 at 128; 1e6 at 128 and 512 against 256:
+        docs/performance.md, session 15), so nothing else sets it."""
         env = os.environ.get("WARPDEM_BLOCK_DIM", "0")
         try:
             forced = int(env)
         except ValueError:
             forced = -1
         if forced != 0 and not (32 <= forced <= 1024 and forced % 32 == 0):
-            raise SimulationError(f"WARPDEM_BLOCK_DIM = {env!r}: allowed 0 (auto) or 32 .. 1024, a multiple of 32")
-        if forced:
-            return forced
-        if not self.device.is_cuda:
-            return 256
-        return block_dim_for(rows, self.device.sm_count, self.BLOCKS_PER_SM)
+            raise SimulationError(
+                f"WARPDEM_BLOCK_DIM = {env!r}: allowed 0 (Warp's 256) or 32 .. 1024, a multiple of 32"
+            )
+        return forced or 256
 
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
         """Launch a kernel of the rebuild or an output step. On CUDA from the launch pool (the same
