@@ -2717,10 +2717,18 @@ class Simulation:
             return out
 
         if self.n_pairs:
-            row, slots = self._pair_slots()
-            delta = s["c_delta"].numpy()[slots].astype(np.float64)
-            m = delta > 0
-            row, slots = row[m], slots[m]
+            if self.list_lanes == 1 and not self.features.full_list:  # CSR: the slots 0 .. n_pairs - 1
+                delta = s["c_delta"].numpy()[: self.n_pairs]
+                m = delta > 0
+                slots = np.flatnonzero(m)
+                start = self.pair_start.numpy()[: n + 1]
+                row = np.searchsorted(start, slots, side="right") - 1
+                delta = delta.astype(np.float64)
+            else:
+                row, slots = self._pair_slots()
+                delta = s["c_delta"].numpy()[slots].astype(np.float64)
+                m = delta > 0
+                row, slots = row[m], slots[m]
             parts.append(part(
                 row,
                 lambda: pid[self.pj.numpy()[slots]],
@@ -2762,14 +2770,17 @@ class Simulation:
 
         fields = ALL_FIELDS if fields is None else frozenset(fields)
         fr = Frame(step=self.step_count, time=self.time, dim=self.dim)
+        n = self.n
+        # (the arrays in the run's precision as they are: copies, no float64 round trip)
         if "id" in fields:
-            fr.id = self.ids().astype(np.int64)
+            fr.id = self.pid.numpy()[:n].astype(np.int64)
         if "position" in fields:
-            fr.position = self.positions()
+            fr.position = self.x.numpy()[:n].astype(self._np)
         if "velocity" in fields:
-            fr.velocity = self.velocities()
+            self._sync()
+            fr.velocity = self.v_sync.numpy()[:n].astype(self._np)
         if "radius" in fields:
-            fr.radius = self.radii()
+            fr.radius = self.rad.numpy()[:n].astype(self._np)
         if "spin" in fields:
             fr.spin = self.spins()
         if fields & set(CONTACT_FIELDS):
