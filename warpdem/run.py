@@ -464,7 +464,7 @@ class _FrameKeeper:
         return self.count % self.stride == 0
 
     def add(self, frame) -> None:
-        if self.count % self.stride == 0:
+        if self.due():
             self.frames.append(frame)
             if len(self.frames) > 2 * self.cap:
                 self.frames = self.frames[::2]
