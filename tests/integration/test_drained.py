@@ -105,7 +105,10 @@ def test_seed_silo_that_empties_ends_drained(tmp_path):
     the repose rule it ends drained, before the 8 s limit, with the steady window closed first."""
     from warpdem.measure.flow import trickle_rates as tr
 
+    # the trickle rule at the engine's default 1 % of the peak (the seed config stops at 10 %, which the
+    # trickle off the shoulders, 2-5 % of the peak, never reaches): the repose rule must end the run
     res = run_point("configs/hopper2d_seed.toml", ["particles.count=2000", "run.discharge_max_s=8",
+                                                   "run.drained_rate_fraction=0.01",
                                                    'numerics.device="cpu"'], tmp_path, "cpu")
     d = json.loads((tmp_path / "results.json").read_text())
     t = np.sort(np.loadtxt(tmp_path / "crossings.csv", delimiter=",", skiprows=1)[:, 1])
