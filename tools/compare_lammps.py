@@ -125,7 +125,7 @@ def run_lammps(pos, lo, hi, dt, steps, skin, ranks: int = 1) -> dict:
     }
 
 
-def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1) -> dict:
+def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1, force_pass: str | None = None) -> dict:
     import warp as wp
 
     from warpdem.engine import LinearContact, Scene, Simulation
@@ -142,7 +142,8 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1) 
         walls=(Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor"),),
     )
     sim = Simulation(
-        scene, pos, device="cpu", precision=precision, dt=dt, skin=skin, track_energy=False, cpu_threads=threads
+        scene, pos, device="cpu", precision=precision, dt=dt, skin=skin, track_energy=False, cpu_threads=threads,
+        force_pass=force_pass,
     )
     sim.advance(2)  # compile and first rebuild outside the timing
     t0 = time.perf_counter()
@@ -150,8 +151,10 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1) 
     loop = time.perf_counter() - t0
     return {
         "code": "warpdem",
-        "label": f"warpdem {precision} {threads} thread{'s' if threads > 1 else ''}",
+        "label": f"warpdem {precision} {threads} thread{'s' if threads > 1 else ''}"
+        + ("" if force_pass is None else f" {force_pass}"),
         "threads": threads,
+        "force_pass": sim.force_pass,
         "version": wp.__version__,
         "n": sim.n,
         "steps": steps,
@@ -176,12 +179,16 @@ def main(argv: list[str] | None = None) -> int:
         "--threads", type=int, nargs="+", default=[1], help="warpdem CPU threads (numerics.cpu_threads), each timed"
     )
     p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
+    p.add_argument(
+        "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full"),
+        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter)",
+    )
     p.add_argument("--json", metavar="FILE")
     a = p.parse_args(argv)
     from warpdem.bench import lattice
 
     rows = []
-    print(f"{'n':>8} {'steps':>6} {'code':>28} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")
+    print(f"{'n':>8} {'steps':>6} {'code':>36} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")
     for n in a.n:
         pos, lo, hi = lattice(2, n, D / 2)
         m = RHO * math.pi * (D / 2) ** 2
@@ -189,12 +196,13 @@ def main(argv: list[str] | None = None) -> int:
         skin = 0.2 * D
         # interleaved, LAMMPS first: every code sees the same machine load
         runs = [run_lammps(pos, lo, hi, dt, a.steps, skin, r) for r in sorted(set(a.lammps_ranks) | {1})]
-        runs += [run_warpdem(pos, lo, hi, dt, a.steps, skin, a.precision, t) for t in a.threads]
+        runs += [run_warpdem(pos, lo, hi, dt, a.steps, skin, a.precision, t, fp)
+                 for fp in a.force_pass for t in a.threads if t == 1 or fp in (None, "scatter")]
         base = runs[0]["particle_steps_per_s"]
         for r in runs:
             r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base
             print(
-                f"{r['n']:>8} {r['steps']:>6} {r['label']:>28} {r['loop_s']:>8.3f} {r['particle_steps_per_s']:>17.4g}"
+                f"{r['n']:>8} {r['steps']:>6} {r['label']:>36} {r['loop_s']:>8.3f} {r['particle_steps_per_s']:>17.4g}"
                 f" {r['ratio_over_lammps_1_rank']:>16.2f}"
             )
         wd1 = next((r for r in runs if r["code"] == "warpdem"), None)
