@@ -14,6 +14,8 @@
 #            blocks, the force passes, restarts, the arch measurement)                               (~4 min)
 #   PART=r:  profile_run on the seed hopper (1 s of discharge): host calls and GPU busy time      (~1 min)
 #   PART=d:  threads per block at 1e6 (2D and 3D bench) for each of BDS: bdN = this tree with WARPDEM_BLOCK_DIM=N
+#   PART=n:  (next session) the pairs pass against scatter at 12k and 1e5, the CUDA warm start
+#            (tools/bench_startup.py), the large rows 2D 1e7 and 3D 4e6                             (~4 min)
 #   PART=c:  the seed hopper's host time under cProfile (1 s of discharge), WARPDEM_CAPTURE_TAIL=${TAIL:-1}
 # _prev/ is made here by `git archive <commit> warpdem configs model | tar -x -C _prev`.
 # Every part packs into one tarball under $OUT.
@@ -42,7 +44,7 @@ bench() {  # $1 = prev / tail0 / tail1, rest bench args
 }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 export PYTHONPATH=/tmp/site:$PWD
-case "${PART:?set PART to x, s, b, k, c or t}" in
+case "${PART:?set PART to x, s, b, k, c, t, r, d or n}" in
 t)
   timeout 290 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_queued_blocks.py \
     tests/verification/test_rebuild_capture.py tests/verification/test_graph_blocks.py \
@@ -80,6 +82,13 @@ c)
   WARPDEM_CAPTURE_TAIL=${TAIL:-1} timeout 150 python3 tools/profile_run.py --device cuda:0 \
     --set run.discharge_max_s=1.0 --json "$W/prof_run.json" > "$W/prof_run.txt" 2>&1
   tail -40 "$W/prof_run.txt" | tee -a "$W/log.txt" | tail -30; pack ;;
+n)  # for the next session: the pairs pass at small N, the CUDA warm start, the large rows
+  bench new --dim 2 --n 12000 100000 --steps 400 --force-pass scatter pairs --json "$W/bench2_pairs.json" 2>&1 \
+    | log | tail -5; pack
+  timeout 200 python3 tools/bench_startup.py --device cuda:0 --repeat 2 --json "$W/startup_cuda.json" 2>&1 | log | tail -4
+  pack
+  bench new --dim 2 --n 10000000 --steps 200 --json "$W/bench_2d1e7.json" 2>&1 | log | tail -2; pack
+  bench new --dim 3 --n 4000000 --steps 200 --json "$W/bench_3d4e6.json" 2>&1 | log | tail -2; pack ;;
 d)  # threads per block at 1e6: the large rows for each of BDS (default "bd256 bd128 bd512 bd256 bd128 bd512")
   for C in ${BDS:-bd256 bd128 bd512 bd256 bd128 bd512}; do
     bench "$C" --dim 2 --n 1000000 --steps 400 --json "$W/bench2_${C}_$(date +%s%N).json" 2>&1 | log | tail -1
