@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Session 17 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md):
+#   PART=q:  tools/gpu_s16.sh PART=q (packed accumulators: CUDA tests, 2D bench 12k/1e6 p1 p0 p1 p0, 3D 1e6
+#            scatter packed or not against full), then tools/profile_step.py per kernel at 2D 1e6 and 3D 1e6
+#            with WARPDEM_PACKED_ACC 1 and 0, then the CUDA warm start under cProfile                (~5 min)
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+case "${PART:?set PART}" in
+q)
+  OUT=$OUT PART=q bash tools/gpu_s16.sh
+  W=/tmp/s17_q; mkdir -p "$W"
+  for C in p1 p0; do
+    WARPDEM_PACKED_ACC=${C#p} timeout 60 python3 tools/profile_step.py --device cuda:0 --dim 2 3 --n 1000000 \
+      --steps 200 --force-pass scatter --json "$W/prof_${C}.json" > "$W/prof_${C}.txt" 2>&1
+    grep -v "^Module" "$W/prof_${C}.txt" | tail -30
+  done
+  tar czf "$OUT/s17_q.tgz" -C "$W" .
+  timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 1 --json "$W/startup_cuda.json" \
+    --profile "$W/startup_cuda_prof.txt" 2>&1 | grep -v "^Module" | tail -5
+  head -60 "$W/startup_cuda_prof.txt"
+  tar czf "$OUT/s17_q.tgz" -C "$W" . ;;
+esac
