@@ -11,7 +11,7 @@ q)
   OUT=$OUT PART=q bash tools/gpu_s16.sh
   W=/tmp/s17_q; mkdir -p "$W"
   for C in p1 p0; do
-    WARPDEM_PACKED_ACC=${C#p} timeout 60 python3 tools/profile_step.py --device cuda:0 --dim 2 3 --n 1000000 \
+    WARPDEM_PACKED_ACC=${C#p} timeout 60 python3 tools/profile_step.py --device cuda:0 --dim 2 3 --n 100000 1000000 \
       --steps 200 --force-pass scatter --json "$W/prof_${C}.json" > "$W/prof_${C}.txt" 2>&1
     grep -v "^Module" "$W/prof_${C}.txt" | tail -30
   done
