@@ -2,7 +2,7 @@
 # Session 17 GPU rounds for issue 8 (run after the warp install of ../shared/gpu/README.md):
 #   PART=q:  tools/gpu_s16.sh PART=q (packed accumulators: CUDA tests, 2D bench 12k/1e6 p1 p0 p1 p0, 3D 1e6
 #            scatter packed or not against full), then tools/profile_step.py per kernel at 2D 1e6 and 3D 1e6
-#            with WARPDEM_PACKED_ACC 1 and 0, then the CUDA warm start under cProfile                (~5 min)
+#            with WARPDEM_PACKED_ACC 1 and 0, the CUDA warm start under cProfile, seed hopper p1 p0               (~7 min)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -11,7 +11,7 @@ q)
   OUT=$OUT PART=q bash tools/gpu_s16.sh
   W=/tmp/s17_q; mkdir -p "$W"
   for C in p1 p0; do
-    WARPDEM_PACKED_ACC=${C#p} timeout 60 python3 tools/profile_step.py --device cuda:0 --dim 2 3 --n 100000 1000000 \
+    WARPDEM_PACKED_ACC=${C#p} timeout 120 python3 tools/profile_step.py --device cuda:0 --dim 2 3 --n 100000 1000000 \
       --steps 200 --force-pass scatter --json "$W/prof_${C}.json" > "$W/prof_${C}.txt" 2>&1
     grep -v "^Module" "$W/prof_${C}.txt" | tail -30
   done
@@ -19,5 +19,14 @@ q)
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 1 --json "$W/startup_cuda.json" \
     --profile "$W/startup_cuda_prof.txt" 2>&1 | grep -v "^Module" | tail -5
   head -60 "$W/startup_cuda_prof.txt"
+  tar czf "$OUT/s17_q.tgz" -C "$W" .
+  for C in p1 p0; do  # the seed hopper to drained (12,000 discs, 2D scatter pass)
+    WARPDEM_PACKED_ACC=${C#p} timeout 100 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$C" \
+      configs/hopper2d_seed.toml > "$W/seed_$C.txt" 2>&1
+    python3 -c "import json; d=json.load(open('$W/seed_$C/results.json')); f=d['flow_rate'] or {}; \
+print('seed $C', d['status'], d['steps'], round(d['wall_s'], 1), round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', \
+f.get('particles_per_s'), d.get('energy', {}).get('residual_relative'))"
+    rm -rf "$W/seed_$C/frames" "$W/seed_$C"/*.mcap "$W/seed_$C"/*.rrd "$W/seed_$C"/*.png 2>/dev/null
+  done
   tar czf "$OUT/s17_q.tgz" -C "$W" . ;;
 esac
