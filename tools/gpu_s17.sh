@@ -3,6 +3,8 @@
 #   PART=q:  tools/gpu_s16.sh PART=q (packed accumulators: CUDA tests, 2D bench 12k/1e6 p1 p0 p1 p0, 3D 1e6
 #            scatter packed or not against full), then tools/profile_step.py per kernel at 2D 1e6 and 3D 1e6
 #            with WARPDEM_PACKED_ACC 1 and 0, the CUDA warm start under cProfile, seed hopper p1 p0               (~7 min)
+#   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
+#            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then the CUDA start of the CI scene      (~4 min)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -29,4 +31,13 @@ f.get('particles_per_s'), d.get('energy', {}).get('residual_relative'))"
     rm -rf "$W/seed_$C/frames" "$W/seed_$C"/*.mcap "$W/seed_$C"/*.rrd "$W/seed_$C"/*.png 2>/dev/null
   done
   tar czf "$OUT/s17_q.tgz" -C "$W" . ;;
+t)
+  W=/tmp/s17_t; mkdir -p "$W"
+  timeout 200 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 10000000 --steps 200 \
+    --json "$W/bench2.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
+  timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 --n 100000 1000000 4000000 --steps 200 \
+    --json "$W/bench3.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
+  timeout 150 python3 tools/bench_startup.py --device cuda:0 --repeat 2 --json "$W/startup_cuda.json" 2>&1 \
+    | grep -v "^Module" | tail -4
+  tar czf "$OUT/s17_t.tgz" -C "$W" . ;;
 esac
