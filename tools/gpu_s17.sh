@@ -20,6 +20,10 @@ q)
   tar czf "$OUT/s17_q.tgz" -C "$W" .
   timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 1 --json "$W/startup_cuda.json" \
     --profile "$W/startup_cuda_prof.txt" 2>&1 | grep -v "^Module" | tail -5
+  # the wheel goes in with pip --no-compile (../shared/gpu): the warm start again with warp's bytecode compiled
+  timeout 60 python3 -m compileall -q /tmp/site/warp > /dev/null 2>&1
+  timeout 120 python3 tools/bench_startup.py --device cuda:0 --repeat 1 --json "$W/startup_cuda_pyc.json" 2>&1 \
+    | grep -v "^Module" | tail -4
   head -60 "$W/startup_cuda_prof.txt"
   tar czf "$OUT/s17_q.tgz" -C "$W" .
   for C in p1 p0; do  # the seed hopper to drained (12,000 discs, 2D scatter pass)
