@@ -64,16 +64,18 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
 
 
 @pytest.mark.parametrize("energy", [True, False])
-def test_packed_accumulators_in_3d(device, monkeypatch, energy):
-    """3D with the scatter pass asked for: the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq] (12 floats, three
-    reductions) and [f, tq.x | tq.yz, 0, 0] (8), against the separate arrays on the bench's packing of
+@pytest.mark.parametrize("force_pass", ["scatter", "full"])
+def test_packed_accumulators_in_3d(device, monkeypatch, energy, force_pass):
+    """3D, the scatter pass (partner terms and own sums by vector reductions) and the full pass (each row's
+    record by vector stores, none zeroed by integrate): the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq]
+    (12 floats) and [f, tq.x | tq.yz, 0, 0] (8), against the separate arrays on the bench's packing of
     spheres on a floor (friction, damping; a rebuild forced every 10 steps): bit for bit on the CPU."""
     from warpdem.bench import build
 
     runs = []
     for flag in ("0", "1"):
         monkeypatch.setenv("WARPDEM_PACKED_ACC", flag)
-        sim = build(3, 300, device, "float32", track_energy=energy, force_pass="scatter", rebuild_every=10)
+        sim = build(3, 300, device, "float32", track_energy=energy, force_pass=force_pass, rebuild_every=10)
         assert sim.packed_acc == (flag == "1")
         for _ in range(3):
             sim.advance(200, store=True)
@@ -130,7 +132,8 @@ def test_packed_accumulators_restart_bit_identically(device, tmp_path):
 
 def test_packed_acc_is_asked_for(device, monkeypatch):
     """Off unless asked (``packed_acc=True`` or env WARPDEM_PACKED_ACC=1: not yet measured in the engine on a
-    GPU); never where it does not apply: float64, another pass, the contact books, Warp's deterministic mode."""
+    GPU); never where it does not apply: float64, the gather and records passes, and with the scatter pass the
+    contact books or Warp's deterministic mode (its reductions bypass it; the full pass stores plainly)."""
     monkeypatch.delenv("WARPDEM_PACKED_ACC", raising=False)
     sc, x, v, _ = silo_2d(LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4))
     assert not Simulation(sc, x, v, device=device).packed_acc
@@ -138,7 +141,9 @@ def test_packed_acc_is_asked_for(device, monkeypatch):
     assert Simulation(sc, x, v, device=device).packed_acc
     assert not Simulation(sc, x, v, device=device, packed_acc=False).packed_acc
     monkeypatch.delenv("WARPDEM_PACKED_ACC")
-    for kw in ({"precision": "float64"}, {"force_pass": "full"}, {"force_pass": "gather"}, {"books": "contact"},
+    for kw in ({"precision": "float64"}, {"force_pass": "gather"}, {"force_pass": "records"}, {"books": "contact"},
                {"deterministic": True}):
         assert not Simulation(sc, x, v, device=device, packed_acc=True, **kw).packed_acc, kw
     assert Simulation(sc, x, v, device=device, packed_acc=True).packed_acc
+    assert Simulation(sc, x, v, device=device, packed_acc=True, force_pass="full").packed_acc
+    assert Simulation(sc, x, v, device=device, packed_acc=True, force_pass="full", deterministic=True).packed_acc

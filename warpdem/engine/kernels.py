@@ -432,6 +432,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         alpha: scalar,
         ap: wp.array(dtype=vec),
         n_dev: wp.array(dtype=wp.int32),
+        acc: wp.array(dtype=wp.vec4f),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -449,14 +450,28 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         -alpha |F| sign(v_{n-1/2}) per component to the unbalanced force F = f + m g (and the
         same for the moment), its work over the step booked whole here into the damping book:
         -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
-        not carry its half kick either, so the balance closes at every step)."""
+        not carry its half kick either, so the balance closes at every step).
+        With the full pair list (``full``) nothing is zeroed: the full pass stores each row's sums.
+        Packed accumulators (``packed``): f, fd, fdt and tq come from the particle's record ``acc`` in
+        128-bit loads and are zeroed by 128-bit stores (the same values as through the strided views)."""
         i = wp.tid() + i0  # rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise)
         # n_dev[0]: the live count on the device (a captured block launches over the capacity)
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
-        vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        # the next force pass adds to f, fd, fdt, tq (scatter, pairs): zeroed here; the full pass stores each
+        # row's sums (no other thread adds to them), so with the full list they are left as they are
+        if wp.static(packed > 0):
+            f_i, fd_i, fdt_i, tq_i = load_rec(acc, i)
+            if wp.static(not full):
+                for g in range(wp.static(groups)):
+                    acc[wp.static(groups) * i + g] = wp.vec4f()
+        else:
+            f_i = f[i]
+            if wp.static(not full):
+                f[i] = vec()
+        vi = v[i] + dt * (f_i * inv_m[i] + gravity)
         if wp.static(local):
-            fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
+            fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
             vi = vi + dt * inv_m[i] * fl
             if wp.static(energy):
                 e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
@@ -464,9 +479,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         xi = x_old + dt * vi
         if wp.static(damped):
             if wp.static(local):
-                a_n = (f[i] + fl) * inv_m[i] + gravity
+                a_n = (f_i + fl) * inv_m[i] + gravity
             else:
-                a_n = f[i] * inv_m[i] + gravity
+                a_n = f_i * inv_m[i] + gravity
             if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
                 vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
                 ap[i] = a_n
@@ -474,22 +489,23 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
-        f[i] = vec()
         if wp.static(friction):
-            tq_i = tq[i]
+            if wp.static(packed == 0):
+                tq_i = tq[i]
+                if wp.static(not full):
+                    tq[i] = zero_spin()
             wi = w[i] + dt * inv_i[i] * tq_i
             if wp.static(local):
-                tl = laws.local_damping_torque(tq[i], w[i], alpha)
+                tl = laws.local_damping_torque(tq_i, w[i], alpha)
                 wi = wi + dt * inv_i[i] * tl
                 if wp.static(energy):
                     e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
                 if wp.static(local):
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
                 else:
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
             w[i] = wi
-            tq[i] = zero_spin()
             if wp.static(energy):
                 # every torque a contact exerts is dissipative (the tangential force's moment, rolling
                 # resistance), so the books' torque is the contact torque tq itself; only the contact
@@ -498,11 +514,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(cbooks):
                     tb = tdt[i]
                     tdt[i] = zero_spin()
-                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi)))
-                fdt[i] = vec()
+                if wp.static(packed == 0):
+                    fdt_i = fdt[i]
+                    if wp.static(not full):
+                        fdt[i] = vec()
+                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi)))
         if wp.static(energy):
-            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi))
-            fd[i] = vec()
+            if wp.static(packed == 0):
+                fd_i = fd[i]
+                if wp.static(not full):
+                    fd[i] = vec()
+            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi))
         out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
@@ -1528,6 +1550,58 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
 
+    @wp.func
+    def store_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
+        """Particle i's packed accumulator record set to force f, dissipative forces fd, fdt and torque t by
+        128-bit stores (the full pass: only row i's thread writes it)."""
+        rec = rec_t()
+        for q in range(wp.static(dim)):
+            rec[wp.static(o_f) + q] = f[q]
+        if wp.static(o_fd >= 0):
+            for q in range(wp.static(dim)):
+                rec[wp.static(o_fd) + q] = fd[q]
+        if wp.static(o_fdt >= 0):
+            for q in range(wp.static(dim)):
+                rec[wp.static(o_fdt) + q] = fdt[q]
+        if wp.static(o_tq >= 0):
+            if wp.static(dim == 2):
+                rec[wp.static(o_tq)] = t
+            else:
+                for q in range(3):
+                    rec[wp.static(o_tq) + q] = t[q]
+        for g in range(wp.static(groups)):
+            q = 4 * g
+            acc[wp.static(groups) * i + g] = wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3])
+
+    @wp.func
+    def load_rec(acc: wp.array(dtype=wp.vec4f), i: int):
+        """Particle i's packed accumulator record (the fields of :func:`acc_layout`) by 128-bit loads: its
+        force f, dissipative forces fd, fdt and torque t (zero where the layout has no such field)."""
+        rec = rec_t()
+        for g in range(wp.static(groups)):
+            r = acc[wp.static(groups) * i + g]
+            for q in range(4):
+                rec[4 * g + q] = r[q]
+        f = vec()
+        fd = vec()
+        fdt = vec()
+        t = zero_spin()
+        for q in range(wp.static(dim)):
+            f[q] = rec[wp.static(o_f) + q]
+        if wp.static(o_fd >= 0):
+            for q in range(wp.static(dim)):
+                fd[q] = rec[wp.static(o_fd) + q]
+        if wp.static(o_fdt >= 0):
+            for q in range(wp.static(dim)):
+                fdt[q] = rec[wp.static(o_fdt) + q]
+        if wp.static(o_tq >= 0):
+            if wp.static(dim == 2):
+                t = rec[wp.static(o_tq)]
+            else:
+                for q in range(3):
+                    t[q] = rec[wp.static(o_tq) + q]
+        return f, fd, fdt, t
+
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
@@ -2160,6 +2234,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdt[i] + fdti
+            elif wp.static(full and packed > 0):  # only this thread writes row i: its record by vector stores
+                store_rec(acc, i, fi, fdi, fdti, ti)
+                if wp.static(energy):
+                    e_damp[i] = e_damp[i] + ed
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + ef
             elif wp.static(gather or records or full):  # only this thread writes row i (records: gather_records adds
                 # the partners' terms after this launch): plain stores
                 f[i] = fi

@@ -264,8 +264,9 @@ class Simulation:
     packed_acc: keep each particle's force, dissipative forces and torque in one packed record
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
-        on sm_90: one transaction for four floats; the record: scene.acc_layout). Float32, the scatter pass
-        (2D, or 3D asked for with force_pass="scatter"), no contact books, no
+        on sm_90: one transaction for four floats; the record: scene.acc_layout), and ``integrate`` reads
+        (and zeroes) the record by 128-bit loads and stores. Float32, and either the full pass (which stores
+        each row's record by 128-bit stores) or the scatter pass without the contact books, without
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
         deterministic mode (the reductions bypass it). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
         off, until it has run in the engine on a GPU (its CUDA code is compiled and checked offline only;
@@ -350,9 +351,10 @@ class Simulation:
         packed = 0  # (not in Warp's deterministic mode: the vector reductions are plain float atomics)
         from warpdem.engine.checkpoint import deterministic_mode
 
-        if packed_acc and precision == "float32" and force_pass == "scatter" and not scene.rolling and not (
-            books == "contact" and track_energy
-        ) and deterministic_mode(deterministic) is None:
+        if packed_acc and precision == "float32" and (force_pass == "full" or (
+            force_pass == "scatter" and not scene.rolling and not (books == "contact" and track_energy)
+            and deterministic_mode(deterministic) is None
+        )):
             packed = acc_layout(d, track_energy, scene.friction)[1]
         self.packed_acc = packed > 0
         self.features = Features.of(
@@ -2069,6 +2071,7 @@ class Simulation:
             k.scalar(self.scene.local_damping),
             self.ap,
             self._n_dev,
+            self._acc,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
