@@ -1,4 +1,4 @@
-"""Issue 8, session 16: the packed accumulators (``Simulation(packed_acc=True)``, opt-in for now).
+"""Issue 8, sessions 16-17: the packed accumulators (``Simulation(packed_acc=...)``, the CUDA default).
 
 Each particle's force, dissipative forces and torque live in one record (2D [f, fd | fdt, tq, 0], 32
 bytes; 3D 48 bytes; shorter without the books or friction: scene.acc_layout) and f, fd, fdt, tq are
@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.verification.energy_books import assert_balance_closes
 from tests.verification.helpers import silo_2d
 from warpdem.engine import LinearContact, Simulation
 
@@ -28,14 +29,29 @@ def _silo(device: str, packed: bool, *, energy: bool = True, friction: float = 0
 
 
 def _run(sim: Simulation, steps: int = 3000) -> dict:
+    samples = [sim.diagnostics()]
     for _ in range(3):
         sim.advance(steps // 3, store=True)
+        samples.append(sim.diagnostics())
     order = np.argsort(sim.ids())
     return {
         "x": sim.positions()[order], "v": sim.velocities()[order], "w": sim.spins()[order] if sim.features.spin
         else None, "diag": sim.diagnostics(), "crossed": sim.crossings(), "removed": sim.removed_count,
-        "rebuilds": sim.rebuild_count,
+        "rebuilds": sim.rebuild_count, "samples": samples,
     }
+
+
+def _assert_same_sums(a: Simulation, b: Simulation) -> None:
+    """f, tq, fd, fdt of two simulations that evaluated the same positions, on CUDA: float atomics add a
+    particle's contact terms in any order, so the sums agree to float32 rounding of ~12 terms (relative
+    ~1e-6 of the largest); 1e-5 of the largest sum is the bound. A field in the wrong place of the record,
+    or a term lost, is off by the size of a contact force."""
+    for name in ("f", "tq", "fd", "fdt"):
+        fa, fb = getattr(a, name).numpy()[: a.n], getattr(b, name).numpy()[: b.n]
+        if fa.size:
+            scale = float(np.abs(fa).max())
+            assert scale > 0.0, name  # (the packing touches: the sums are of something)
+            np.testing.assert_allclose(fb, fa, rtol=0.0, atol=1e-5 * scale, err_msg=name)
 
 
 @pytest.mark.parametrize("energy, friction", [(True, 0.4), (False, 0.4), (True, 0.0)])
@@ -57,10 +73,14 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
         assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
         for u, w in zip(rb["crossed"], ra["crossed"], strict=True):
             np.testing.assert_array_equal(u, w)
-    else:  # float atomics in any order, amplified by the flow: the books to rounding growth
+    else:  # float atomics sum in any order, and the draining flow amplifies that (two runs of either layout
+        # differ by a few % in their books at 3000 steps): the same discharge to its spread, and each run's
+        # energy balance closes to 1 % of what it dissipated (the books are step-centred: O(dt^2) per unit
+        # dissipated), which a misplaced book field would break
         assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
-        e_a, e_b = ra["diag"]["energy_total_J"], rb["diag"]["energy_total_J"]
-        assert abs(e_b - e_a) <= 1e-3 * abs(e_a) + 1e-12
+        if energy:
+            assert_balance_closes(ra["samples"])
+            assert_balance_closes(rb["samples"])
 
 
 @pytest.mark.parametrize("energy", [True, False])
@@ -72,26 +92,34 @@ def test_packed_accumulators_in_3d(device, monkeypatch, energy, force_pass):
     spheres on a floor (friction, damping; a rebuild forced every 10 steps): bit for bit on the CPU."""
     from warpdem.bench import build
 
-    runs = []
+    runs, sims = [], []
     for flag in ("0", "1"):
         monkeypatch.setenv("WARPDEM_PACKED_ACC", flag)
         sim = build(3, 300, device, "float32", track_energy=energy, force_pass=force_pass, rebuild_every=10)
         assert sim.packed_acc == (flag == "1")
+        sims.append(sim)
+    exact = device == "cpu" or force_pass == "full"  # (the full pass stores its sums: no atomics on CUDA either)
+    if not exact:  # the construction's force pass saw the same lattice in both
+        _assert_same_sums(*sims)
+    for sim in sims:
+        samples = [sim.diagnostics()]
         for _ in range(3):
             sim.advance(200, store=True)
+            samples.append(sim.diagnostics())
         order = np.argsort(sim.ids())
-        runs.append((sim, sim.positions()[order], sim.velocities()[order], sim.spins()[order], sim.diagnostics()))
-    (a, xa, va, wa, da), (b, xb, vb, wb, db) = runs
+        runs.append((sim.positions()[order], sim.velocities()[order], sim.spins()[order], samples))
+    (xa, va, wa, sa), (xb, vb, wb, sb) = runs
+    a, b = sims
     assert b.features.packed == (12 if energy else 8) and b.rebuild_count >= 60
-    assert da["contacts"] > 300  # (the spheres touch the floor and each other: the sums are of something)
-    if device == "cpu":
+    assert sa[-1]["contacts"] > 300  # (the spheres touch the floor and each other: the sums are of something)
+    if exact:
         np.testing.assert_array_equal(xb, xa)
         np.testing.assert_array_equal(vb, va)
         np.testing.assert_array_equal(wb, wa)
-        assert db == da
-    else:
-        np.testing.assert_allclose(xb, xa, atol=1e-9)
-        assert abs(db["energy_total_J"] - da["energy_total_J"]) <= 1e-5 * abs(da["energy_total_J"])
+        assert sb == sa
+    elif energy:  # the packing's own chaos amplifies the atomics' order: each run's balance closes instead
+        assert_balance_closes(sa)
+        assert_balance_closes(sb)
 
 
 def test_packed_accumulators_with_cpu_threads(monkeypatch):
@@ -131,15 +159,18 @@ def test_packed_accumulators_restart_bit_identically(device, tmp_path):
 
 
 def test_packed_acc_is_asked_for(device, monkeypatch):
-    """Off unless asked (``packed_acc=True`` or env WARPDEM_PACKED_ACC=1: not yet measured in the engine on a
-    GPU); never where it does not apply: float64, the gather and records passes, and with the scatter pass the
-    contact books or Warp's deterministic mode (its reductions bypass it; the full pass stores plainly)."""
+    """On by default on CUDA (measured faster there), off on the CPU (slower); env WARPDEM_PACKED_ACC = 0 / 1
+    overrides the default, the argument overrides both; never where it does not apply: float64, the gather and
+    records passes, and with the scatter pass the contact books or Warp's deterministic mode (its reductions
+    bypass it; the full pass stores plainly)."""
     monkeypatch.delenv("WARPDEM_PACKED_ACC", raising=False)
     sc, x, v, _ = silo_2d(LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4))
-    assert not Simulation(sc, x, v, device=device).packed_acc
+    assert Simulation(sc, x, v, device=device).packed_acc == (device != "cpu")
     monkeypatch.setenv("WARPDEM_PACKED_ACC", "1")
     assert Simulation(sc, x, v, device=device).packed_acc
     assert not Simulation(sc, x, v, device=device, packed_acc=False).packed_acc
+    monkeypatch.setenv("WARPDEM_PACKED_ACC", "0")
+    assert not Simulation(sc, x, v, device=device).packed_acc
     monkeypatch.delenv("WARPDEM_PACKED_ACC")
     for kw in ({"precision": "float64"}, {"force_pass": "gather"}, {"force_pass": "records"}, {"books": "contact"},
                {"deterministic": True}):

@@ -269,9 +269,10 @@ class Simulation:
         each row's record by 128-bit stores) or the scatter pass without the contact books, without
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
         deterministic mode (the reductions bypass it). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
-        off, until it has run in the engine on a GPU (its CUDA code is compiled and checked offline only;
-        docs/performance.md, change 45). Results are bit-identical either way on the CPU
-        (tests/verification/test_packed_acc.py).
+        on CUDA (H100, 2D 1e6 discs with the books: 2.76e9 against 2.11e9 disc-steps/s; 3D scatter 1.8x;
+        the full pass and the seed hopper even: docs/performance.md, changes 45 and 46), off on the CPU
+        (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
+        the CPU (tests/verification/test_packed_acc.py).
     """
 
     def __init__(
@@ -345,9 +346,9 @@ class Simulation:
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
             )
         self.list_lanes = int(list_lanes)
-        if packed_acc is None:
+        if packed_acc is None:  # (default on CUDA: measured in docs/performance.md, changes 45 and 46)
             env = os.environ.get("WARPDEM_PACKED_ACC", "")
-            packed_acc = env == "1"  # (off until measured in the engine on a GPU: docs/performance.md, change 45)
+            packed_acc = env == "1" if env in ("0", "1") else wp.get_device(device).is_cuda
         packed = 0  # (not in Warp's deterministic mode: the vector reductions are plain float atomics)
         from warpdem.engine.checkpoint import deterministic_mode
 
