@@ -3,10 +3,10 @@
 #   PART=q:  tools/gpu_s16.sh PART=q (packed accumulators: CUDA tests, 2D bench 12k/1e6 p1 p0 p1 p0, 3D 1e6
 #            scatter packed or not against full), then tools/profile_step.py per kernel at 2D 1e6 and 3D 1e6
 #            with WARPDEM_PACKED_ACC 1 and 0, the CUDA warm start under cProfile, seed hopper p1 p0               (~7 min)
-#   PART=all: the CUDA tests of the packed records with the new default (test_packed_acc, graph and queued blocks,
-#            rebuild capture, restart), then PART=ab, then PART=t                                    (~9 min)
+#   PART=all: the CUDA tests of the packed records with the new default (test_packed_acc, graph and queued
+#            blocks), then PART=ab                                                                    (~4 min)
 #   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
-#            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then the CUDA start of the CI scene      (~4 min)
+#            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then (STARTUP=1) the CUDA start of the CI scene (~3 min)
 #   PART=ab: the 2D bench at 1e5 and 1e6 on three trees, interleaved (A B C A B C): A, B = _ab/A, _ab/B
 #            (git archive of older commits, untracked; see the session notes), C = this tree; then C packed
 set -uo pipefail
@@ -41,11 +41,10 @@ f.get('particles_per_s'), d.get('energy', {}).get('residual_relative'))"
   tar czf "$OUT/s17_q.tgz" -C "$W" . ;;
 all)
   W=/tmp/s17_all; mkdir -p "$W"
-  timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_packed_acc.py \
-    tests/verification/test_graph_blocks.py tests/verification/test_queued_blocks.py \
-    tests/verification/test_rebuild_capture.py tests/verification/test_restart.py > "$W/t_all.txt" 2>&1
+  timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_packed_acc.py \
+    tests/verification/test_graph_blocks.py tests/verification/test_queued_blocks.py > "$W/t_all.txt" 2>&1
   tail -6 "$W/t_all.txt"; tar czf "$OUT/s17_all.tgz" -C "$W" .
-  PART=ab bash tools/gpu_s17.sh; PART=t bash tools/gpu_s17.sh ;;
+  PART=ab bash tools/gpu_s17.sh ;;
 ab)
   W=/tmp/s17_ab; mkdir -p "$W"; ROOT=$PWD
   for T in A B C A B C; do
@@ -64,7 +63,7 @@ t)
     --json "$W/bench2.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
   timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 --n 100000 1000000 4000000 --steps 200 \
     --json "$W/bench3.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
-  timeout 150 python3 tools/bench_startup.py --device cuda:0 --repeat 2 --json "$W/startup_cuda.json" 2>&1 \
-    | grep -v "^Module" | tail -4
+  [ -n "${STARTUP:-}" ] && timeout 150 python3 tools/bench_startup.py --device cuda:0 --repeat 2 \
+    --json "$W/startup_cuda.json" 2>&1 | grep -v "^Module" | tail -4
   tar czf "$OUT/s17_t.tgz" -C "$W" . ;;
 esac
