@@ -44,10 +44,10 @@ all)
   timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_packed_acc.py \
     tests/verification/test_graph_blocks.py tests/verification/test_queued_blocks.py > "$W/t_all.txt" 2>&1
   tail -6 "$W/t_all.txt"; tar czf "$OUT/s17_all.tgz" -C "$W" .
-  PART=ab bash tools/gpu_s17.sh ;;
+  [ -n "${NO_AB:-}" ] || PART=ab bash tools/gpu_s17.sh ;;
 ab)
   W=/tmp/s17_ab; mkdir -p "$W"; ROOT=$PWD
-  for T in A B C A B C; do
+  for T in ${TREES:-A B C A B C}; do
     D=$ROOT; [ "$T" = C ] || D=$ROOT/_ab/$T
     ( cd "$D" && WARPDEM_PACKED_ACC=0 PYTHONPATH=/tmp/site:$D timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 \
       --n 100000 1000000 --steps 400 --json "$W/bench2_${T}_$(date +%s%N).json" 2>&1 | grep -v "^Module" | tail -2 \
