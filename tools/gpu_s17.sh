@@ -50,11 +50,11 @@ ab)
   for T in ${TREES:-A B C A B C}; do
     D=$ROOT; [ "$T" = C ] || D=$ROOT/_ab/$T
     ( cd "$D" && WARPDEM_PACKED_ACC=0 PYTHONPATH=/tmp/site:$D timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 \
-      --n 100000 1000000 --steps 400 --json "$W/bench2_${T}_$(date +%s%N).json" 2>&1 | grep -v "^Module" | tail -2 \
+      --n ${AB_N:-100000 1000000} --steps 400 --json "$W/bench2_${T}_$(date +%s%N).json" 2>&1 | grep -v "^Module" | tail -2 \
       | sed "s/^/$T /" )
     tar czf "$OUT/s17_ab.tgz" -C "$W" .
   done
-  WARPDEM_PACKED_ACC=1 timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 \
+  WARPDEM_PACKED_ACC=1 timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n ${AB_N:-100000 1000000} --steps 400 \
     --json "$W/bench2_Cp1.json" 2>&1 | grep -v "^Module" | tail -2 | sed "s/^/Cp1 /"
   tar czf "$OUT/s17_ab.tgz" -C "$W" . ;;
 t)
