@@ -7,8 +7,10 @@
 #            blocks), then PART=ab                                                                    (~4 min)
 #   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
 #            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then (STARTUP=1) the CUDA start of the CI scene (~3 min)
-#   PART=ab: the 2D bench at 1e5 and 1e6 on three trees, interleaved (A B C A B C): A, B = _ab/A, _ab/B
-#            (git archive of older commits, untracked; see the session notes), C = this tree; then C packed
+#   PART=ab: the 2D bench at 1e5 and 1e6 (AB_N) on the trees of TREES (default A B C A B C, interleaved):
+#            A, B = _ab/A, _ab/B, made here before the call (untracked, so they travel):
+#              mkdir -p _ab/A _ab/B && git archive 1a768f9 warpdem | tar -x -C _ab/A && git archive 540c345 warpdem | tar -x -C _ab/B
+#            C = this tree (WARPDEM_PACKED_ACC=0); then this tree packed
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"

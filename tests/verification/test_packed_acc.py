@@ -75,30 +75,30 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
             np.testing.assert_array_equal(u, w)
     else:  # float atomics sum in any order, and the draining flow amplifies that (two runs of either layout
         # differ by a few % in their books at 3000 steps): the same discharge to its spread, and each run's
-        # energy balance closes to 1 % of what it dissipated (the books are step-centred: O(dt^2) per unit
-        # dissipated), which a misplaced book field would break
+        # energy balance closes as the scene's discretisation allows. The books are step-centred, O(dt^2) per
+        # unit dissipated: at dt_fraction 0.2 this silo closes to 1.9 % of what it dissipated without friction
+        # and 0.44 % with it, the same for both layouts on the CPU; 3 % leaves room for another realisation of
+        # the flow, while a misplaced book field is off by the order of the whole dissipation
         assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
         if energy:
-            assert_balance_closes(ra["samples"])
-            assert_balance_closes(rb["samples"])
+            assert_balance_closes(ra["samples"], tol=0.03)
+            assert_balance_closes(rb["samples"], tol=0.03)
 
 
 @pytest.mark.parametrize("energy", [True, False])
-@pytest.mark.parametrize("force_pass", ["scatter", "full"])
-def test_packed_accumulators_in_3d(device, monkeypatch, energy, force_pass):
-    """3D, the scatter pass (partner terms and own sums by vector reductions) and the full pass (each row's
-    record by vector stores, none zeroed by integrate): the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq]
-    (12 floats) and [f, tq.x | tq.yz, 0, 0] (8), against the separate arrays on the bench's packing of
+def test_packed_accumulators_in_3d(device, monkeypatch, energy):
+    """3D with the scatter pass asked for: the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq] (12 floats, three
+    reductions) and [f, tq.x | tq.yz, 0, 0] (8), against the separate arrays on the bench's packing of
     spheres on a floor (friction, damping; a rebuild forced every 10 steps): bit for bit on the CPU."""
     from warpdem.bench import build
 
     runs, sims = [], []
     for flag in ("0", "1"):
         monkeypatch.setenv("WARPDEM_PACKED_ACC", flag)
-        sim = build(3, 300, device, "float32", track_energy=energy, force_pass=force_pass, rebuild_every=10)
+        sim = build(3, 300, device, "float32", track_energy=energy, force_pass="scatter", rebuild_every=10)
         assert sim.packed_acc == (flag == "1")
         sims.append(sim)
-    exact = device == "cpu" or force_pass == "full"  # (the full pass stores its sums: no atomics on CUDA either)
+    exact = device == "cpu"
     if not exact:  # the construction's force pass saw the same lattice in both
         _assert_same_sums(*sims)
     for sim in sims:
@@ -160,9 +160,9 @@ def test_packed_accumulators_restart_bit_identically(device, tmp_path):
 
 def test_packed_acc_is_asked_for(device, monkeypatch):
     """On by default on CUDA (measured faster there), off on the CPU (slower); env WARPDEM_PACKED_ACC = 0 / 1
-    overrides the default, the argument overrides both; never where it does not apply: float64, the gather and
-    records passes, and with the scatter pass the contact books or Warp's deterministic mode (its reductions
-    bypass it; the full pass stores plainly)."""
+    overrides the default, the argument overrides both; never where it does not apply: float64, the gather,
+    records and full passes (they add no float atomics), the contact books, Warp's deterministic mode (the
+    reductions bypass it)."""
     monkeypatch.delenv("WARPDEM_PACKED_ACC", raising=False)
     sc, x, v, _ = silo_2d(LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4))
     assert Simulation(sc, x, v, device=device).packed_acc == (device != "cpu")
@@ -172,9 +172,7 @@ def test_packed_acc_is_asked_for(device, monkeypatch):
     monkeypatch.setenv("WARPDEM_PACKED_ACC", "0")
     assert not Simulation(sc, x, v, device=device).packed_acc
     monkeypatch.delenv("WARPDEM_PACKED_ACC")
-    for kw in ({"precision": "float64"}, {"force_pass": "gather"}, {"force_pass": "records"}, {"books": "contact"},
+    for kw in ({"precision": "float64"}, {"force_pass": "full"}, {"force_pass": "gather"}, {"books": "contact"},
                {"deterministic": True}):
         assert not Simulation(sc, x, v, device=device, packed_acc=True, **kw).packed_acc, kw
     assert Simulation(sc, x, v, device=device, packed_acc=True).packed_acc
-    assert Simulation(sc, x, v, device=device, packed_acc=True, force_pass="full").packed_acc
-    assert Simulation(sc, x, v, device=device, packed_acc=True, force_pass="full", deterministic=True).packed_acc

@@ -432,14 +432,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         alpha: scalar,
         ap: wp.array(dtype=vec),
         n_dev: wp.array(dtype=wp.int32),
-        acc: wp.array(dtype=wp.vec4f),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
         dashpots' velocity estimate vd = v~_{n+1} (and wd for the spin when the tangential
         dashpot is on; error O(dt^2), see laws). Zeroes f (and torque) for the next
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
-        one, removes particles that leave the domain along a non-periodic axis.
+        one, removes particles that leave the domain along a non-periodic axis (with the full pair
+        list nothing is zeroed: the full pass stores each row's sums).
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt: the dissipative normal and tangential
@@ -450,28 +450,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         -alpha |F| sign(v_{n-1/2}) per component to the unbalanced force F = f + m g (and the
         same for the moment), its work over the step booked whole here into the damping book:
         -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
-        not carry its half kick either, so the balance closes at every step).
-        With the full pair list (``full``) nothing is zeroed: the full pass stores each row's sums.
-        Packed accumulators (``packed``): f, fd, fdt and tq come from the particle's record ``acc`` in
-        128-bit loads and are zeroed by 128-bit stores (the same values as through the strided views)."""
+        not carry its half kick either, so the balance closes at every step)."""
         i = wp.tid() + i0  # rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise)
         # n_dev[0]: the live count on the device (a captured block launches over the capacity)
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
-        # the next force pass adds to f, fd, fdt, tq (scatter, pairs): zeroed here; the full pass stores each
-        # row's sums (no other thread adds to them), so with the full list they are left as they are
-        if wp.static(packed > 0):
-            f_i, fd_i, fdt_i, tq_i = load_rec(acc, i)
-            if wp.static(not full):
-                for g in range(wp.static(groups)):
-                    acc[wp.static(groups) * i + g] = wp.vec4f()
-        else:
-            f_i = f[i]
-            if wp.static(not full):
-                f[i] = vec()
-        vi = v[i] + dt * (f_i * inv_m[i] + gravity)
+        vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
         if wp.static(local):
-            fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
+            fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
             vi = vi + dt * inv_m[i] * fl
             if wp.static(energy):
                 e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
@@ -479,9 +465,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         xi = x_old + dt * vi
         if wp.static(damped):
             if wp.static(local):
-                a_n = (f_i + fl) * inv_m[i] + gravity
+                a_n = (f[i] + fl) * inv_m[i] + gravity
             else:
-                a_n = f_i * inv_m[i] + gravity
+                a_n = f[i] * inv_m[i] + gravity
             if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
                 vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
                 ap[i] = a_n
@@ -489,23 +475,28 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
+        # the next scatter pass adds to f, fd, fdt and tq: zeroed here, each after its loads (a load the
+        # compiler cannot tell apart from an earlier store waits behind it: with the zeroing stores moved
+        # ahead, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full pass stores
+        # every row's sums, so with the full list nothing is zeroed
+        if wp.static(not full):
+            f[i] = vec()
         if wp.static(friction):
-            if wp.static(packed == 0):
-                tq_i = tq[i]
-                if wp.static(not full):
-                    tq[i] = zero_spin()
+            tq_i = tq[i]
             wi = w[i] + dt * inv_i[i] * tq_i
             if wp.static(local):
-                tl = laws.local_damping_torque(tq_i, w[i], alpha)
+                tl = laws.local_damping_torque(tq[i], w[i], alpha)
                 wi = wi + dt * inv_i[i] * tl
                 if wp.static(energy):
                     e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
                 if wp.static(local):
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
                 else:
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
             w[i] = wi
+            if wp.static(not full):
+                tq[i] = zero_spin()
             if wp.static(energy):
                 # every torque a contact exerts is dissipative (the tangential force's moment, rolling
                 # resistance), so the books' torque is the contact torque tq itself; only the contact
@@ -514,17 +505,13 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(cbooks):
                     tb = tdt[i]
                     tdt[i] = zero_spin()
-                if wp.static(packed == 0):
-                    fdt_i = fdt[i]
-                    if wp.static(not full):
-                        fdt[i] = vec()
-                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi)))
-        if wp.static(energy):
-            if wp.static(packed == 0):
-                fd_i = fd[i]
+                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi)))
                 if wp.static(not full):
-                    fd[i] = vec()
-            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi))
+                    fdt[i] = vec()
+        if wp.static(energy):
+            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi))
+            if wp.static(not full):
+                fd[i] = vec()
         out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
@@ -1550,58 +1537,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
 
-    @wp.func
-    def store_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
-        """Particle i's packed accumulator record set to force f, dissipative forces fd, fdt and torque t by
-        128-bit stores (the full pass: only row i's thread writes it)."""
-        rec = rec_t()
-        for q in range(wp.static(dim)):
-            rec[wp.static(o_f) + q] = f[q]
-        if wp.static(o_fd >= 0):
-            for q in range(wp.static(dim)):
-                rec[wp.static(o_fd) + q] = fd[q]
-        if wp.static(o_fdt >= 0):
-            for q in range(wp.static(dim)):
-                rec[wp.static(o_fdt) + q] = fdt[q]
-        if wp.static(o_tq >= 0):
-            if wp.static(dim == 2):
-                rec[wp.static(o_tq)] = t
-            else:
-                for q in range(3):
-                    rec[wp.static(o_tq) + q] = t[q]
-        for g in range(wp.static(groups)):
-            q = 4 * g
-            acc[wp.static(groups) * i + g] = wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3])
-
-    @wp.func
-    def load_rec(acc: wp.array(dtype=wp.vec4f), i: int):
-        """Particle i's packed accumulator record (the fields of :func:`acc_layout`) by 128-bit loads: its
-        force f, dissipative forces fd, fdt and torque t (zero where the layout has no such field)."""
-        rec = rec_t()
-        for g in range(wp.static(groups)):
-            r = acc[wp.static(groups) * i + g]
-            for q in range(4):
-                rec[4 * g + q] = r[q]
-        f = vec()
-        fd = vec()
-        fdt = vec()
-        t = zero_spin()
-        for q in range(wp.static(dim)):
-            f[q] = rec[wp.static(o_f) + q]
-        if wp.static(o_fd >= 0):
-            for q in range(wp.static(dim)):
-                fd[q] = rec[wp.static(o_fd) + q]
-        if wp.static(o_fdt >= 0):
-            for q in range(wp.static(dim)):
-                fdt[q] = rec[wp.static(o_fdt) + q]
-        if wp.static(o_tq >= 0):
-            if wp.static(dim == 2):
-                t = rec[wp.static(o_tq)]
-            else:
-                for q in range(3):
-                    t[q] = rec[wp.static(o_tq) + q]
-        return f, fd, fdt, t
-
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
@@ -2234,12 +2169,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdt[i] + fdti
-            elif wp.static(full and packed > 0):  # only this thread writes row i: its record by vector stores
-                store_rec(acc, i, fi, fdi, fdti, ti)
-                if wp.static(energy):
-                    e_damp[i] = e_damp[i] + ed
-                    if wp.static(friction):
-                        e_fric[i] = e_fric[i] + ef
             elif wp.static(gather or records or full):  # only this thread writes row i (records: gather_records adds
                 # the partners' terms after this launch): plain stores
                 f[i] = fi

@@ -264,13 +264,12 @@ class Simulation:
     packed_acc: keep each particle's force, dissipative forces and torque in one packed record
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
-        on sm_90: one transaction for four floats; the record: scene.acc_layout), and ``integrate`` reads
-        (and zeroes) the record by 128-bit loads and stores. Float32, and either the full pass (which stores
-        each row's record by 128-bit stores) or the scatter pass without the contact books, without
+        on sm_90: one transaction for four floats; the record: scene.acc_layout). Float32, the scatter pass
+        (2D, or 3D asked for with force_pass="scatter"; the full pass adds no atomics), no contact books, no
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
         deterministic mode (the reductions bypass it). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
-        on CUDA (H100, 2D 1e6 discs with the books: 2.76e9 against 2.11e9 disc-steps/s; 3D scatter 1.8x;
-        the full pass and the seed hopper even: docs/performance.md, changes 45 and 46), off on the CPU
+        on CUDA (H100, the scatter pass 1.30x faster in 2D at 1e6 discs with the books, 1.80x in 3D; the
+        seed hopper even: docs/performance.md, change 45), off on the CPU
         (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
         the CPU (tests/verification/test_packed_acc.py).
     """
@@ -352,10 +351,9 @@ class Simulation:
         packed = 0  # (not in Warp's deterministic mode: the vector reductions are plain float atomics)
         from warpdem.engine.checkpoint import deterministic_mode
 
-        if packed_acc and precision == "float32" and (force_pass == "full" or (
-            force_pass == "scatter" and not scene.rolling and not (books == "contact" and track_energy)
-            and deterministic_mode(deterministic) is None
-        )):
+        if packed_acc and precision == "float32" and force_pass == "scatter" and not scene.rolling and not (
+            books == "contact" and track_energy
+        ) and deterministic_mode(deterministic) is None:
             packed = acc_layout(d, track_energy, scene.friction)[1]
         self.packed_acc = packed > 0
         self.features = Features.of(
@@ -2072,7 +2070,6 @@ class Simulation:
             k.scalar(self.scene.local_damping),
             self.ap,
             self._n_dev,
-            self._acc,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
