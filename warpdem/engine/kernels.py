@@ -475,10 +475,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
         v[i] = vi
         x[i] = xi
-        # the next scatter pass adds to f, fd, fdt and tq: zeroed here, each after its loads (a load the
-        # compiler cannot tell apart from an earlier store waits behind it: with the zeroing stores moved
-        # ahead, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full pass stores
-        # every row's sums, so with the full list nothing is zeroed
+        # the next scatter pass adds to f, fd, fdt and tq: zeroed here, late, after the loads (the compiler
+        # may not move a load above a store to an array it cannot tell apart: with the zeroing stores moved
+        # ahead of the loads, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full
+        # pass stores every row's sums, so with the full list nothing is zeroed
         if wp.static(not full):
             f[i] = vec()
         if wp.static(friction):
