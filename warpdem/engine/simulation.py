@@ -268,8 +268,8 @@ class Simulation:
         (2D, or 3D asked for with force_pass="scatter"; the full pass adds no atomics), no contact books, no
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
         deterministic mode (the reductions bypass it). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
-        on CUDA (H100, the scatter pass 1.30x faster in 2D at 1e6 discs with the books, 1.80x in 3D; the
-        seed hopper even: docs/performance.md, change 45), off on the CPU
+        on CUDA (H100, 1e6 particles with the books: the force pass ~35 µs a step faster in 2D and ~500 µs
+        in 3D with force_pass="scatter"; the seed hopper even: docs/performance.md, change 45), off on the CPU
         (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
         the CPU (tests/verification/test_packed_acc.py).
     """
@@ -345,7 +345,7 @@ class Simulation:
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
             )
         self.list_lanes = int(list_lanes)
-        if packed_acc is None:  # (default on CUDA: measured in docs/performance.md, changes 45 and 46)
+        if packed_acc is None:  # (default on CUDA: measured in docs/performance.md, change 45)
             env = os.environ.get("WARPDEM_PACKED_ACC", "")
             packed_acc = env == "1" if env in ("0", "1") else wp.get_device(device).is_cuda
         packed = 0  # (not in Warp's deterministic mode: the vector reductions are plain float atomics)
