@@ -5,6 +5,9 @@
 #            with WARPDEM_PACKED_ACC 1 and 0, the CUDA warm start under cProfile, seed hopper p1 p0               (~7 min)
 #   PART=all: the CUDA tests of the packed records with the new default (test_packed_acc, graph and queued
 #            blocks), then PART=ab                                                                    (~4 min)
+#   PART=next: for the next session, each step packed into $OUT as it ends (calls may be cut short): the CUDA
+#            tests of the packed records, then PART=ab with TREES="B C" at 1e6 (B needs _ab/B, see PART=ab), then
+#            PART=t                                                                                    (~6 min)
 #   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
 #            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then (STARTUP=1) the CUDA start of the CI scene (~3 min)
 #   PART=ab: the 2D bench at 1e5 and 1e6 (AB_N) on the trees of TREES (default A B C A B C, interleaved):
@@ -47,6 +50,12 @@ all)
     tests/verification/test_graph_blocks.py tests/verification/test_queued_blocks.py > "$W/t_all.txt" 2>&1
   tail -6 "$W/t_all.txt"; tar czf "$OUT/s17_all.tgz" -C "$W" .
   [ -n "${NO_AB:-}" ] || PART=ab bash tools/gpu_s17.sh ;;
+next)
+  W=/tmp/s17_next; mkdir -p "$W"
+  timeout 90 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_packed_acc.py \
+    > "$W/t_packed.txt" 2>&1
+  tail -4 "$W/t_packed.txt"; tar czf "$OUT/s17_next.tgz" -C "$W" .
+  TREES="B C" AB_N=1000000 PART=ab bash tools/gpu_s17.sh; PART=t bash tools/gpu_s17.sh ;;
 ab)
   W=/tmp/s17_ab; mkdir -p "$W"; ROOT=$PWD
   for T in ${TREES:-A B C A B C}; do
