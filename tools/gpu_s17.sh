@@ -9,7 +9,8 @@
 #            tests of the packed records, then PART=ab with TREES="B C" at 1e6 (B needs _ab/B, see PART=ab), then
 #            PART=t                                                                                    (~6 min)
 #   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
-#            and 3D 1e5, 1e6, 4e6 (200 steps, books on), then (STARTUP=1) the CUDA start of the CI scene (~3 min)
+#            and 3D 1e5, 1e6, 4e6 (200 steps, books on), the pairs pass against scatter at 12k and 1e5 (small N:
+#            a thread per pair), then (STARTUP=1) the CUDA start of the CI scene                     (~4 min)
 #   PART=ab: the 2D bench at 1e5 and 1e6 (AB_N) on the trees of TREES (default A B C A B C, interleaved):
 #            A, B = _ab/A, _ab/B, made here before the call (untracked, so they travel):
 #              mkdir -p _ab/A _ab/B && git archive 1a768f9 warpdem | tar -x -C _ab/A && git archive 540c345 warpdem | tar -x -C _ab/B
@@ -74,6 +75,8 @@ t)
     --json "$W/bench2.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
   timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 --n 100000 1000000 4000000 --steps 200 \
     --json "$W/bench3.json" 2>&1 | grep -v "^Module" | tail -4; tar czf "$OUT/s17_t.tgz" -C "$W" .
+  timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 12000 100000 --steps 400 --force-pass scatter pairs \
+    --json "$W/bench2_pairs.json" 2>&1 | grep -v "^Module" | tail -5; tar czf "$OUT/s17_t.tgz" -C "$W" .
   [ -n "${STARTUP:-}" ] && timeout 150 python3 tools/bench_startup.py --device cuda:0 --repeat 2 \
     --json "$W/startup_cuda.json" 2>&1 | grep -v "^Module" | tail -4
   tar czf "$OUT/s17_t.tgz" -C "$W" . ;;

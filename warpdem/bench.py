@@ -271,6 +271,7 @@ def bench_one(
         "graph_block": sim.graph_block,
         "sync_every": sim.sync_every,
         "list_lanes": sim.list_lanes,  # rows per slice of the pair list (1: CSR; WARPDEM_LIST_LANES)
+        "packed_acc": sim.packed_acc,  # f, fd, fdt, tq in one record (the CUDA default; WARPDEM_PACKED_ACC)
         "setup_and_compile_s": setup_s,
         "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
     }
@@ -353,7 +354,7 @@ def run(a: argparse.Namespace) -> int:
     print(
         f"{'dim':>3} {'n':>10} {'device':>8} {'steps':>6} {'wall s':>8} {'particle-steps/s':>17} "
         f"{'contacts/p':>10} {'rebuilds':>8} {'graphs':>6} {'B/p-step':>8} {'of bound':>8} {'mem B/p':>8} "
-        f"{'pass':>7} {'thr':>3} {'books':>7} {'sync':>4}"
+        f"{'pass':>7} {'thr':>3} {'books':>7} {'sync':>4} {'acc':>6}"
     )
     for dim in a.dim:
         for n in a.n:
@@ -398,7 +399,8 @@ def _report(row: dict, bw: float, rows: list) -> None:
         f"{row['particle_steps_per_s']:>17.4g} {row['contacts_per_particle']:>10.2f} {row['rebuilds']:>8} "
         f"{row['graph_block'] if row['graphs'] else 'off':>6} {row['bytes_per_particle_step']:>8.0f} "
         f"{row['bound_fraction']:>8.1%} {row['memory_bytes_per_particle']:>8.0f} "
-        f"{row['force_pass']:>7} {row['cpu_threads']:>3} {row['books']:>7} {row['sync_every']:>4}",
+        f"{row['force_pass']:>7} {row['cpu_threads']:>3} {row['books']:>7} {row['sync_every']:>4} "
+        f"{'packed' if row['packed_acc'] else 'apart':>6}",
         flush=True,
     )
 

@@ -56,6 +56,8 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
     assert 0.0 < row["bound_fraction"] < 1.0  # a step cannot beat the copy bandwidth bound
     # the state alone (x, v, radius, 1/m in float32, id: 4 (2 d + 2) + 4 bytes) is a lower bound
     assert row["memory_bytes_per_particle"] >= 4 * (2 * dim + 2) + 4
+    # the accumulator layout that ran: packed records on CUDA with the scatter pass (the 2D default there)
+    assert row["packed_acc"] == (device != "cpu" and row["force_pass"] == "scatter")
 
 
 def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
