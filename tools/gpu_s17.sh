@@ -6,15 +6,14 @@
 #   PART=all: the CUDA tests of the packed records with the new default (test_packed_acc, graph and queued
 #            blocks), then PART=ab                                                                    (~4 min)
 #   PART=next: for the next session, each step packed into $OUT as it ends (calls may be cut short): the CUDA
-#            tests of the packed records, then PART=ab with TREES="B C" at 1e6 (B needs _ab/B, see PART=ab), then
-#            PART=t                                                                                    (~6 min)
+#            tests of the packed records, then PART=ab at 1e6, then PART=t                             (~6 min)
 #   PART=t:  the closing table on the defaults (env as given, e.g. WARPDEM_PACKED_ACC): the bench 2D 1e5, 1e6, 1e7
 #            and 3D 1e5, 1e6, 4e6 (200 steps, books on), the pairs pass against scatter at 12k and 1e5 (small N:
 #            a thread per pair), then (STARTUP=1) the CUDA start of the CI scene                     (~4 min)
-#   PART=ab: the 2D bench at 1e5 and 1e6 (AB_N) on the trees of TREES (default A B C A B C, interleaved):
-#            A, B = _ab/A, _ab/B, made here before the call (untracked, so they travel):
-#              mkdir -p _ab/A _ab/B && git archive 1a768f9 warpdem | tar -x -C _ab/A && git archive 540c345 warpdem | tar -x -C _ab/B
-#            C = this tree (WARPDEM_PACKED_ACC=0); then this tree packed
+#   PART=ab: tools/ab_trees.py run over the trees prepared here before the call (untracked, so they travel:
+#            python3 tools/ab_trees.py prepare 540c345 ...) and this one, the 2D bench at AB_N (default 1e5 1e6)
+#            with WARPDEM_PACKED_ACC=0, ROUNDS rounds (default 2); then this tree packed. (Session 17's A/B ran
+#            an earlier form of this part, with trees in _ab/A and _ab/B: see git history.)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -56,18 +55,14 @@ next)
   timeout 90 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_packed_acc.py \
     > "$W/t_packed.txt" 2>&1
   tail -4 "$W/t_packed.txt"; tar czf "$OUT/s17_next.tgz" -C "$W" .
-  TREES="B C" AB_N=1000000 PART=ab bash tools/gpu_s17.sh; PART=t bash tools/gpu_s17.sh ;;
+  AB_N=1000000 PART=ab bash tools/gpu_s17.sh; PART=t bash tools/gpu_s17.sh ;;
 ab)
-  W=/tmp/s17_ab; mkdir -p "$W"; ROOT=$PWD
-  for T in ${TREES:-A B C A B C}; do
-    D=$ROOT; [ "$T" = C ] || D=$ROOT/_ab/$T
-    ( cd "$D" && WARPDEM_PACKED_ACC=0 PYTHONPATH=/tmp/site:$D timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 \
-      --n ${AB_N:-100000 1000000} --steps 400 --json "$W/bench2_${T}_$(date +%s%N).json" 2>&1 | grep -v "^Module" | tail -2 \
-      | sed "s/^/$T /" )
-    tar czf "$OUT/s17_ab.tgz" -C "$W" .
-  done
+  W=/tmp/s17_ab; mkdir -p "$W"
+  timeout 400 python3 tools/ab_trees.py run --rounds "${ROUNDS:-2}" --env WARPDEM_PACKED_ACC=0 --json "$W/ab.json" \
+    -- --device cuda:0 --dim 2 --n ${AB_N:-100000 1000000} --steps 400 2>&1 | grep -v "^Module" | tail -8
+  tar czf "$OUT/s17_ab.tgz" -C "$W" .
   WARPDEM_PACKED_ACC=1 timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n ${AB_N:-100000 1000000} --steps 400 \
-    --json "$W/bench2_Cp1.json" 2>&1 | grep -v "^Module" | tail -2 | sed "s/^/Cp1 /"
+    --json "$W/bench2_packed.json" 2>&1 | grep -v "^Module" | tail -2 | sed "s/^/packed /"
   tar czf "$OUT/s17_ab.tgz" -C "$W" . ;;
 t)
   W=/tmp/s17_t; mkdir -p "$W"
