@@ -89,7 +89,8 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
 def test_packed_accumulators_in_3d(device, monkeypatch, energy):
     """3D with the scatter pass asked for: the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq] (12 floats, three
     reductions) and [f, tq.x | tq.yz, 0, 0] (8), against the separate arrays on the bench's packing of
-    spheres on a floor (friction, damping; a rebuild forced every 10 steps): bit for bit on the CPU."""
+    spheres on a floor (friction, damping; a rebuild forced every 10 steps): bit for bit on the CPU; on CUDA
+    the first force pass's sums to float32 rounding and each run's energy balance."""
     from warpdem.bench import build
 
     runs, sims = [], []
@@ -99,8 +100,7 @@ def test_packed_accumulators_in_3d(device, monkeypatch, energy):
         assert sim.packed_acc == (flag == "1")
         sims.append(sim)
     exact = device == "cpu"
-    if not exact:  # the construction's force pass saw the same lattice in both
-        _assert_same_sums(*sims)
+    _assert_same_sums(*sims)  # the construction's force pass saw the same lattice in both (on the CPU: equal)
     for sim in sims:
         samples = [sim.diagnostics()]
         for _ in range(3):
@@ -109,7 +109,7 @@ def test_packed_accumulators_in_3d(device, monkeypatch, energy):
         order = np.argsort(sim.ids())
         runs.append((sim.positions()[order], sim.velocities()[order], sim.spins()[order], samples))
     (xa, va, wa, sa), (xb, vb, wb, sb) = runs
-    a, b = sims
+    b = sims[1]
     assert b.features.packed == (12 if energy else 8) and b.rebuild_count >= 60
     assert sa[-1]["contacts"] > 300  # (the spheres touch the floor and each other: the sums are of something)
     if exact:
