@@ -39,20 +39,20 @@ f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get(
   tar czf "$OUT/s18_s.tgz" -C "$W" . ;;
 w2)
   W=/tmp/s18_w; mkdir -p "$W"
-  timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_cell_order_window.py \
-    > "$W/t_window.txt" 2>&1
-  tail -4 "$W/t_window.txt"; tar czf "$OUT/s18_w.tgz" -C "$W" .
+  [ -n "${NO_TESTS:-}" ] || { timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda \
+    tests/verification/test_cell_order_window.py > "$W/t_window.txt" 2>&1; tail -4 "$W/t_window.txt"; }
+  tar czf "$OUT/s18_w.tgz" -C "$W" .
   for R in $(seq 1 "${ROUNDS:-2}"); do
-    for C in 0,0 16,0 16,32 8,32; do
+    for C in ${W2_CONFIGS:-0,0 16,0 16,32 8,32}; do
       WARPDEM_CELL_TILE=${C%,*} WARPDEM_ACC_WINDOW=${C#*,} timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 \
-        --n ${W2_N:-100000 1000000} --steps 400 --json "$W/b2_${C/,/_}_r$R.json" 2>&1 | grep -v "^Module" | tail -2 \
+        --n ${W2_N:-100000 1000000} --steps 400 --json "$W/b2_${C/,/_}_r$R${TAG:-}.json" 2>&1 | grep -v "^Module" | tail -2 \
         | sed "s/^/tile,win $C r$R /"
       tar czf "$OUT/s18_w.tgz" -C "$W" .
     done
   done ;;
 w3)
   W=/tmp/s18_w3; mkdir -p "$W"
-  for C in scatter:0,0 scatter:4,0 scatter:4,64 scatter:8,64 full:0,0 full:4,0; do
+  for C in ${W3_CONFIGS:-scatter:0,0 scatter:4,0 scatter:4,64 scatter:8,64 full:0,0 full:4,0}; do
     P=${C%:*}; T=${C#*:}
     WARPDEM_CELL_TILE=${T%,*} WARPDEM_ACC_WINDOW=${T#*,} timeout 80 python3 -m warpdem bench --device cuda:0 --dim 3 \
       --n 1000000 --steps 200 --force-pass $P --json "$W/b3_${P}_${T/,/_}.json" 2>&1 | grep -v "^Module" | tail -1 \
