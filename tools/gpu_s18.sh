@@ -6,12 +6,11 @@
 #   PART=t:    tools/gpu_s17.sh PART=t, the closing table on the defaults                               (~4 min)
 #   PART=s:    the seed hopper to drained on the defaults, then the CUDA warm start of the CI scene with warp's
 #              bytecode compiled, its profile by own time and python -X importtime                     (~2 min)
-#   PART=w2:   the CUDA tests of the tiled order and the window (tests/verification/test_cell_order_window.py), then
-#              the 2D bench at 1e6 (and 1e5) over (WARPDEM_CELL_TILE, WARPDEM_ACC_WINDOW) = (0,0) (16,0) (16,32)
-#              (8,32), ROUNDS rounds interleaved (default 2)                                            (~3 min)
-#   PART=w3:   the 3D bench at 1e6: scatter (0,0) (4,0) (4,64) (8,64), full (0,0) (4,0)                  (~2 min)
-#   PART=ncu:  Nsight Compute (if the machine has it) on the force pass and integrate of the benchmark packing,
-#              tools/ncu_forces.py: 2D 1e6 (scatter, packed records) and 3D 1e6 (the full pass)           (~3 min)
+#   (PART=w2 / w3, the A/B of changes 47-48, the tiled cell order and the shared-memory window, ran by hand in
+#   session 18 and the changes were reverted: see docs/performance.md and git show daed0b2)
+#   PART=ncu:  Nsight Compute (/usr/local/cuda/bin/ncu on the H100 machine) on the force pass and integrate of the
+#              benchmark packing, tools/ncu_forces.py: 2D 1e6 (scatter, packed) and 3D 1e6 (the full pass): the
+#              sections of docs/gpu_s18/ncu/ (speed of light, memory, warp state, occupancy; ~8 s a dimension)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -37,39 +36,16 @@ f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get(
     > "$W/startup_tottime.txt" 2>&1; sed -n 1,70p "$W/startup_tottime.txt" | cut -c1-150
   python3 -X importtime -c "import warp, warpdem.run" 2> "$W/importtime.txt"; sort -t'|' -k2 -n "$W/importtime.txt" | tail -25
   tar czf "$OUT/s18_s.tgz" -C "$W" . ;;
-w2)
-  W=/tmp/s18_w; mkdir -p "$W"
-  [ -n "${NO_TESTS:-}" ] || { timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda \
-    tests/verification/test_cell_order_window.py > "$W/t_window.txt" 2>&1; tail -4 "$W/t_window.txt"; }
-  tar czf "$OUT/s18_w.tgz" -C "$W" .
-  for R in $(seq 1 "${ROUNDS:-2}"); do
-    for C in ${W2_CONFIGS:-0,0 16,0 16,32 8,32}; do
-      WARPDEM_CELL_TILE=${C%,*} WARPDEM_ACC_WINDOW=${C#*,} timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 \
-        --n ${W2_N:-100000 1000000} --steps 400 --json "$W/b2_${C/,/_}_r$R${TAG:-}.json" 2>&1 | grep -v "^Module" | tail -2 \
-        | sed "s/^/tile,win $C r$R /"
-      tar czf "$OUT/s18_w.tgz" -C "$W" .
-    done
-  done ;;
-w3)
-  W=/tmp/s18_w3; mkdir -p "$W"
-  for C in ${W3_CONFIGS:-scatter:0,0 scatter:4,0 scatter:4,64 scatter:8,64 full:0,0 full:4,0}; do
-    P=${C%:*}; T=${C#*:}
-    WARPDEM_CELL_TILE=${T%,*} WARPDEM_ACC_WINDOW=${T#*,} timeout 80 python3 -m warpdem bench --device cuda:0 --dim 3 \
-      --n 1000000 --steps 200 --force-pass $P --json "$W/b3_${P}_${T/,/_}.json" 2>&1 | grep -v "^Module" | tail -1 \
-      | sed "s/^/$P tile,win $T /"
-    tar czf "$OUT/s18_w3.tgz" -C "$W" .
-  done ;;
 ncu)
   W=/tmp/s18_ncu; mkdir -p "$W"
   NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
   echo "ncu: ${NCU:-none}"; [ -n "$NCU" ] || exit 0
   for D in 2 3; do
-    timeout 200 "$NCU" -k regex:"forces|integrate" --launch-skip 4 --launch-count 4 --set full \
-      -o "$W/ncu_${D}d" python3 tools/ncu_forces.py --dim $D --n 1000000 --warm 20 --steps 4 > "$W/ncu_${D}d.log" 2>&1
-    tail -3 "$W/ncu_${D}d.log"
-    timeout 60 "$NCU" -i "$W/ncu_${D}d.ncu-rep" --page details > "$W/ncu_${D}d.txt" 2>&1
-    grep -E "^  [a-z_]+|Duration|Memory Throughput|DRAM Throughput|L1/TEX Hit|L2 Hit|Compute \(SM\)|Achieved Occupancy|Registers Per|Issued Warp|No Eligible|Stall" \
-      "$W/ncu_${D}d.txt" | head -60
+    timeout 90 "$NCU" -k regex:"make_forces|integrate" --launch-skip 6 --launch-count 3 --section SpeedOfLight \
+      --section MemoryWorkloadAnalysis --section WarpStateStats --section Occupancy --section LaunchStats \
+      --section SchedulerStats python3 tools/ncu_forces.py --dim $D --n 1000000 --warm 10 --steps 4 > "$W/ncu${D}d.txt" 2>&1
+    grep -E "forces_|integrate_|Duration|DRAM Throughput|L1/TEX Hit|L2 Hit|Compute \(SM\) Thr|Achieved Occupancy|Registers Per|No Eligible" \
+      "$W/ncu${D}d.txt" | cut -c1-110 | head -40
     tar czf "$OUT/s18_ncu.tgz" -C "$W" .
   done ;;
 esac

@@ -18,6 +18,22 @@ import sys
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 
+def run(dim: int, n: int, device: str, precision: str = "float32", force_pass: str | None = None, warm: int = 20,
+        steps: int = 6) -> dict:
+    """Build the packing, run ``warm`` then ``steps`` steps with graphs off; what the profiled launches were of."""
+    import warp as wp
+
+    from warpdem.bench import build
+
+    sim = build(dim, n, device, precision, graphs=False, force_pass=force_pass)
+    sim.advance(warm)
+    wp.synchronize_device(device)
+    sim.advance(steps)
+    wp.synchronize_device(device)
+    return {"n": sim.n, "force_pass": sim.force_pass, "pairs": int(sim.n_pairs), "launched": dict(sim.launched),
+            "graph_captures": int(getattr(sim, "graph_captures", 0))}
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--dim", type=int, default=2, choices=(2, 3))
@@ -31,16 +47,9 @@ def main() -> int:
     import warp as wp
 
     wp.config.quiet = True
-    from warpdem.bench import build
-
-    sim = build(a.dim, a.n, a.device, a.precision, graphs=False, force_pass=a.force_pass)
-    sim.advance(a.warm)
-    wp.synchronize_device(a.device)
-    sim.advance(a.steps)
-    wp.synchronize_device(a.device)
-    n = sim.n
-    entries = int(sim.n_pairs)
-    print(f"n {n}  force pass {sim.force_pass}  pair-list entries {entries} ({entries / max(n, 1):.2f} a particle)")
+    r = run(a.dim, a.n, a.device, a.precision, a.force_pass, a.warm, a.steps)
+    print(f"n {r['n']}  force pass {r['force_pass']}  pair-list entries {r['pairs']} "
+          f"({r['pairs'] / max(r['n'], 1):.2f} a particle)")
     return 0
 
 

@@ -68,7 +68,7 @@ _STATIC = frozenset(
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
-        "queue_blocks", "defer_rebuild", "capture_tail", "packed_acc", "cell_tile", "_tile", "acc_window",
+        "queue_blocks", "defer_rebuild", "capture_tail", "packed_acc",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -197,7 +197,6 @@ def _run_params(sim) -> dict[str, Any]:
         "particles_capacity": int(sim.scene.count),
         "force_pass": sim.force_pass,
         "packed_acc": sim.packed_acc,  # (the arrays saved: the packed record or the separate ones)
-        "cell_tile": sim.cell_tile,  # (the rows' sort order at a rebuild; a restart may use another)
         "books": sim.books,
         "cpu_threads": sim.cpu_threads,  # not state: a restart may use another count (rounding-level change)
     }

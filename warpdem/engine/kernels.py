@@ -117,106 +117,6 @@ _RED_ADD4 = """
 def red_add4(a: wp.array(dtype=wp.vec4f), i: int, v: wp.vec4f): ...
 
 
-@wp.func
-def cell_index(c: wp.vec3i, dims: wp.vec3i, tile: wp.vec3i):
-    """The sort key of cell c, in [0, n_cells): row-major (x fastest) for tile[0] == 0; else the cells
-    in tiles of tile[0] x tile[1] cells of the x-y plane (the last tile of a row or column narrower),
-    each tile's cells row-major (x, y, then z), the tiles x fastest. A particle's partners then lie
-    about tile[0] (2D: tile[1] = the grid's height) or tile[0] x tile[1] (3D) rows away in the sorted
-    order instead of a grid row or plane: the scatter pass's partner loads and additions stay near the
-    rows of the same thread block."""
-    if tile[0] == 0:
-        return c[0] + dims[0] * (c[1] + dims[1] * c[2])
-    sx = tile[0]
-    sy = tile[1]
-    tx = c[0] // sx
-    ty = c[1] // sy
-    wx = wp.min(sx, dims[0] - tx * sx)
-    wy = wp.min(sy, dims[1] - ty * sy)
-    return (ty * sy * dims[0] + tx * sx * wy) * dims[2] + (c[2] * wy + c[1] - ty * sy) * wx + c[0] - tx * sx
-
-
-#: threads per block the window's shared memory is sized for (Warp's 256; a launch of more threads per block
-#: adds every term to the records directly, as without the window)
-WINDOW_BLOCK = 256
-
-
-@functools.cache
-def acc_window_native(packed: int, used: tuple[int, ...], halo: int):
-    """The scatter pass's shared-memory window (``Features.acc_window`` = ``halo``), one native function
-    ``win(mode, acc, i, j, rec)`` of a thread of row i: mode 0 waits for the block, zeroes its window and
-    waits again; mode 1 adds record ``rec`` (``packed`` floats, those at offsets ``used`` nonzero) to row j's, in
-    the window (shared-memory float atomics) when j lies within ``halo`` rows of the block's rows
-    [i - threadIdx.x, + blockDim.x), else to ``acc`` by 128-bit vector reductions; mode 2 waits for the
-    block and adds the window to ``acc`` (each thread a share of its rows, a vector reduction per 4 floats
-    of a row that got anything). Every thread of a block calls mode 0 once and mode 2 once (a row past the
-    live count too: the launch covers whole blocks). The sums are those of the direct reductions, in
-    another order. On the CPU (serial threads) mode 1 adds to the record and modes 0 and 2 do nothing."""
-    g = packed // 4
-    w = WINDOW_BLOCK + 2 * halo
-    adds = " ".join(f"atomicAdd(&win_buf[{q * w} + e], rec[{q}]);" for q in used)
-    v4 = 'asm volatile("red.global.add.v4.f32 [%0], {%1, %2, %3, %4};" :: "l"((float*)wp::address(acc, '
-    red = "".join(
-        f'{v4}{g} * j + {k})), "f"(rec[{4 * k}]), "f"(rec[{4 * k + 1}]), "f"(rec[{4 * k + 2}]),'
-        f' "f"(rec[{4 * k + 3}]) : "memory");\n'
-        for k in range(g)
-    )
-    flush = "".join(
-        f"{{ float a = win_buf[{4 * k * w} + e], b = win_buf[{(4 * k + 1) * w} + e],"
-        f" c = win_buf[{(4 * k + 2) * w} + e], d = win_buf[{(4 * k + 3) * w} + e];\n"
-        f"  if (a != 0.0f || b != 0.0f || c != 0.0f || d != 0.0f)\n"
-        f'    {v4}{g} * row + {k})), "f"(a), "f"(b), "f"(c), "f"(d) : "memory"); }}\n'
-        for k in range(g)
-    )
-    cpu = "".join(
-        f"{{ wp::vec4f* p = wp::address(acc, {g} * j + {k}); *p = *p + wp::vec4f(rec[{4 * k}], rec[{4 * k + 1}],"
-        f" rec[{4 * k + 2}], rec[{4 * k + 3}]); }}\n"
-        for k in range(g)
-    )
-    snippet = f"""
-#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
-    __shared__ float win_buf[{packed * w}];
-    const int nt = (int)blockDim.x;
-    const int t = (int)threadIdx.x;
-    const bool on = nt <= {WINDOW_BLOCK};
-    if (mode == 0) {{  // (the first wait: a grid-stride loop's last flush of this block may still be reading)
-        __syncthreads();
-        if (on) for (int e = t; e < {packed * w}; e += nt) win_buf[e] = 0.0f;
-        __syncthreads();
-        return;
-    }}
-    const int base = i - t - {halo};
-    if (mode == 1) {{
-        const int e = j - base;
-        if (on && e >= 0 && e < nt + {2 * halo}) {{ {adds} }}
-        else {{
-{red}        }}
-        return;
-    }}
-    __syncthreads();
-    if (!on) return;
-    const int cap = (int)(acc.shape[0] / {g});
-    for (int e = t; e < nt + {2 * halo}; e += nt) {{
-        const int row = base + e;
-        if (row < 0 || row >= cap) continue;
-{flush}    }}
-#elif defined(__CUDA_ARCH__)
-    if (mode == 1) {{
-        for (int q = 0; q < {packed}; ++q) atomicAdd(((float*)wp::address(acc, {g} * j)) + q, rec[q]);
-    }}
-#else
-    if (mode == 1) {{
-{cpu}    }}
-#endif
-"""
-    rec_t = wp.types.vector(packed, wp.float32)
-
-    def win(mode: int, acc: wp.array(dtype=wp.vec4f), i: int, j: int, rec: rec_t): ...
-
-    win.__name__ = win.__qualname__ = f"acc_win_{packed}_{halo}_{''.join(map(str, used))}"
-    return wp.func_native(snippet)(win)
-
-
 @functools.cache
 def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
@@ -324,7 +224,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if wp.static(dim == 3):
             cz = cell_coord(x[2], lo[2], inv_cell[2], dims[2])
         return wp.vec3i(cx, cy, cz)
-
 
     @wp.func
     def wrap_cell(c: int, n: int, periodic: int):
@@ -729,19 +628,19 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         lo: vec,
         inv_cell: vec,
         dims: wp.vec3i,
-        tile: wp.vec3i,
         keys: wp.array(dtype=wp.int32),
         vals: wp.array(dtype=wp.int32),
         rows: wp.array(dtype=wp.int32),
     ):
-        """Sort key = the cell's index (:func:`cell_index`); removed particles and the rows from ``rows[0]`` on (free
+        """Sort key = linear cell index; removed particles and the rows from ``rows[0]`` on (free
         rows: a captured rebuild launches over the capacity) get n_cells, sorted last in row order."""
         i = wp.tid()
         if i >= n:
             return
         key = dims[0] * dims[1] * dims[2]
         if dead[i] == 0 and i < rows[0]:
-            key = cell_index(cell_of(x[i], lo, inv_cell, dims), dims, tile)
+            c = cell_of(x[i], lo, inv_cell, dims)
+            key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
         keys[i] = key
         vals[i] = i
 
@@ -927,7 +826,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         box: vec,
         inv_cell: vec,
         dims: wp.vec3i,
-        tile: wp.vec3i,
         skin: scalar,
         cell_start: wp.array(dtype=wp.int32),
         cell_end: wp.array(dtype=wp.int32),
@@ -1036,7 +934,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     cx = wrap_cell(c[0] + dx, dims[0], int(wp.static(per[0])))
                     if cx < 0:
                         continue
-                    cell = cell_index(wp.vec3i(cx, cy, cz), dims, tile)
+                    cell = cx + dims[0] * (cy + dims[1] * cz)
                     s = cell_start[cell]
                     if s < 0:
                         continue
@@ -1615,15 +1513,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     o_f, o_fd, o_fdt, o_tq = (lay[name][0] if name in lay else -1 for name in ("f", "fd", "fdt", "tq"))
     groups = packed // 4
     rec_t = wp.types.vector(max(packed, 4), wp.float32)
-    halo = feat.acc_window if packed else 0
-    if halo:
-        used = tuple(sorted({o + q for o, w in lay.values() for q in range(w)}))
-        win = acc_window_native(packed, used, halo)
 
     @wp.func
-    def rec_of(f: vec, fd: vec, fdt: vec, t: spin_t):
-        """Force f, dissipative forces fd, fdt and torque t as a packed accumulator record (``packed`` floats,
-        the fields of :func:`acc_layout`)."""
+    def red_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
+        """Add force f, dissipative forces fd, fdt and torque t to particle i's packed accumulator record
+        (``packed`` floats, the fields of :func:`acc_layout`) by 128-bit vector reductions, one per 4 floats."""
         rec = rec_t()
         for q in range(wp.static(dim)):
             rec[wp.static(o_f) + q] = f[q]
@@ -1639,44 +1533,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 for q in range(3):
                     rec[wp.static(o_tq) + q] = t[q]
-        return rec
-
-    @wp.func
-    def red_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
-        """Add force f, dissipative forces fd, fdt and torque t to particle i's packed accumulator record
-        by 128-bit vector reductions, one per 4 floats."""
-        rec = rec_of(f, fd, fdt, t)
         for g in range(wp.static(groups)):
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
-
-    if halo:
-
-        @wp.func
-        def red_to(acc: wp.array(dtype=wp.vec4f), i: int, j: int, f: vec, fd: vec, fdt: vec, t: spin_t):
-            """Row i's thread adds f, fd, fdt, t to row j's record: through the block's window (win)."""
-            win(1, acc, i, j, rec_of(f, fd, fdt, t))
-
-        @wp.func
-        def win_open(acc: wp.array(dtype=wp.vec4f), i: int):
-            win(0, acc, i, i, rec_t())
-
-        @wp.func
-        def win_close(acc: wp.array(dtype=wp.vec4f), i: int):
-            win(2, acc, i, i, rec_t())
-
-    else:
-
-        @wp.func
-        def red_to(acc: wp.array(dtype=wp.vec4f), i: int, j: int, f: vec, fd: vec, fdt: vec, t: spin_t):
-            """Row i's thread adds f, fd, fdt, t to row j's record by vector reductions."""
-            red_rec(acc, j, f, fd, fdt, t)
 
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
         red4 = packed > 0 and not (gather or walls_only or records or full or cbooks)
-        swin = red4 and halo > 0  # the block's window in shared memory (acc_window_native)
         def forces(
             n: int,
             i0: int,
@@ -1815,11 +1679,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
-            if wp.static(swin):  # (the launch covers whole blocks: every thread opens and closes the window)
-                win_open(acc, i)
             if i >= n or i >= n_dev[0]:
-                if wp.static(swin):
-                    win_close(acc, i)
                 return
             xi = x[i]
             vi = v[i]
@@ -2016,7 +1876,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                     rec_fdt[c] = jfdt
                         if wp.static(red4):
                             if jhit != 0:
-                                red_to(acc, i, j, jf, jfd, jfdt, jt)
+                                red_rec(acc, j, jf, jfd, jfdt, jt)
                         continue
                     dist = wp.sqrt(dist2)
                     nrm = d / dist
@@ -2117,7 +1977,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 rec_fdt[c] = jfdt
                     elif wp.static(red4):  # the partner's terms in vector reductions (two in 2D, three in 3D)
-                        red_to(acc, i, j, -force, jfd, jfdt, jt)
+                        red_rec(acc, j, -force, jfd, jfdt, jt)
                     else:
                         wp.atomic_sub(f, j, force)
                     if wp.static(cbooks):
@@ -2321,13 +2181,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         e_fric[i] = e_fric[i] + ef
                         fdt[i] = fdti
             elif wp.static(red4):  # i's own sums: vector reductions (partners' threads add to the same records)
-                red_to(acc, i, i, fi, fdi, fdti, ti)
+                red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
                     e_damp[i] = e_damp[i] + ed
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + ef
-                if wp.static(swin):
-                    win_close(acc, i)
             else:
                 wp.atomic_add(f, i, fi)
                 if wp.static(friction):

@@ -551,10 +551,6 @@ class Features:
     # (acc_layout), 0 = separate arrays. The scatter pass adds a pair's partner terms and its owner's sums with
     # 128-bit vector reductions
     packed: int = 0
-    # with packed records on CUDA: the shared-memory window of the scatter pass, its halo in rows (0 = off).
-    # Each thread block adds the terms for rows within [first row - halo, last row + halo] into shared memory
-    # and adds the window to the records once at its end (kernels.acc_window_native)
-    acc_window: int = 0
 
     @property
     def walls(self) -> bool:
@@ -572,7 +568,7 @@ class Features:
     @staticmethod
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
-        list_lanes: int = 1, full_list: bool = False, packed: int = 0, acc_window: int = 0,
+        list_lanes: int = 1, full_list: bool = False, packed: int = 0,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -602,5 +598,4 @@ class Features:
             list_lanes=int(list_lanes),
             full_list=bool(full_list),
             packed=int(packed),
-            acc_window=int(acc_window) if packed else 0,
         )

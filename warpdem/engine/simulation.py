@@ -272,17 +272,6 @@ class Simulation:
         in 3D with force_pass="scatter"; the seed hopper even: docs/performance.md, change 45), off on the CPU
         (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
         the CPU (tests/verification/test_packed_acc.py).
-    cell_tile: the neighbour grid's sort order: 0 row-major (x fastest), or tiles of ``cell_tile`` cells
-        along x (2D: strips the grid's height; 3D: ``cell_tile`` x ``cell_tile`` columns), each tile's cells
-        row-major (kernels.cell_index), so that a particle's partners lie about ``cell_tile`` (2D) or
-        ``cell_tile``**2 (3D) rows away in the sorted order instead of a grid row or plane. Default
-        (``None``; env ``WARPDEM_CELL_TILE`` = an integer >= 0): 0. Only the order of the rows changes.
-    acc_window: with the packed records, the scatter pass's shared-memory window on CUDA (sm_90), its halo
-        in rows: each block of 256 threads adds the terms for rows within ``acc_window`` rows of its own into
-        shared memory and those to the records once at its end (kernels.acc_window_native), instead of a
-        vector reduction per pair. The partners must lie near in the sorted order: with ``cell_tile`` 16
-        (2D) or 4 (3D) and a halo of 32-64 rows, 96 % (2D) and 82 % (3D) of the benchmark packing's pair
-        terms do. Default (``None``; env ``WARPDEM_ACC_WINDOW``): 0 (off). The same sums in another order.
     """
 
     def __init__(
@@ -319,8 +308,6 @@ class Simulation:
         defer_rebuild: bool | None = None,
         capture_tail: bool | None = None,
         packed_acc: bool | None = None,
-        cell_tile: int | None = None,
-        acc_window: int | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -369,14 +356,6 @@ class Simulation:
         ) and deterministic_mode(deterministic) is None:
             packed = acc_layout(d, track_energy, scene.friction)[1]
         self.packed_acc = packed > 0
-        if acc_window is None:
-            env = os.environ.get("WARPDEM_ACC_WINDOW", "")
-            acc_window = int(env) if env.isdigit() else 0
-        if not isinstance(acc_window, (int, np.integer)) or isinstance(acc_window, bool) or not (
-            0 <= acc_window <= 512
-        ):
-            raise SceneError(f"acc_window must be an integer in 0 .. 512 (halo rows; 0: off), got {acc_window!r}")
-        self.acc_window = int(acc_window) if packed else 0
         self.features = Features.of(
             scene,
             precision,
@@ -386,7 +365,6 @@ class Simulation:
             list_lanes=self.list_lanes,
             full_list=force_pass == "full",
             packed=packed,
-            acc_window=self.acc_window,
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -526,13 +504,6 @@ class Simulation:
         if n_cells > 2**31 - 2:
             raise SceneError(f"neighbour grid of {n_cells} cells is too large for int32 indices")
         self._dims = wp.vec3i(*[int(v) for v in dims])
-        if cell_tile is None:
-            env = os.environ.get("WARPDEM_CELL_TILE", "")
-            cell_tile = int(env) if env.isdigit() else 0
-        if not isinstance(cell_tile, (int, np.integer)) or isinstance(cell_tile, bool) or cell_tile < 0:
-            raise SceneError(f"cell_tile must be an integer >= 0 (0: row-major cells), got {cell_tile!r}")
-        self.cell_tile = t = int(cell_tile)
-        self._tile = wp.vec3i(t, (t if d == 3 else int(dims[1])) if t else 0, 0)
         self._n_cells = n_cells
         # the sort keys lie in [0, n_cells] (n_cells: a removed particle): the radix sort need only
         # look at that many low bits (CUB: one pass per 8 bits; the seed hopper's 14 bits take 2 of 4)
@@ -1272,8 +1243,8 @@ class Simulation:
         vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
         self._launch("first_nonfinite", [rows, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad, self._rb_rows],
                      dim=rows)
-        self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._tile,
-                                   self._keys, self._vals, self._rb_rows], dim=rows)
+        self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys,
+                                   self._vals, self._rb_rows], dim=rows)
         if rows > 0:
             wp.utils.radix_sort_pairs(self._keys, self._vals, rows, end_bit=self._key_bits)
         self._cell_start.fill_(-1)
@@ -1335,7 +1306,6 @@ class Simulation:
             self._box,
             self._inv_cell,
             self._dims,
-            self._tile,
             k.scalar(self.skin),
             self._cell_start,
             self._cell_end,
@@ -1980,9 +1950,7 @@ class Simulation:
                 self._acc,
             ],
             key=key if gather or records or self._capturing else None,
-            # (the window of the packed records: whole blocks, the rows past n open and close it too)
-            **({"dim": -(-rows // self.block_dim) * self.block_dim if self.features.acc_window else rows}
-               if not threaded else {}),
+            **({"dim": rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
         if records:  # the partners' terms, summed per particle over its reverse row
