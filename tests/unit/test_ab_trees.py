@@ -3,20 +3,18 @@ regression of change 46). What it must get right: each run imports the tree it n
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pathlib
 
 import pytest
 
-_PATH = pathlib.Path(__file__).resolve().parents[2] / "tools" / "ab_trees.py"
+from tests.unit.tools_module import load_tool
+
 _BENCH = ["--device", "cpu", "--dim", "2", "--n", "200", "--steps", "5"]
 
 
 def _tool(ab: pathlib.Path):
-    spec = importlib.util.spec_from_file_location("ab_trees", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_tool("ab_trees")
     mod.AB = ab  # (a temporary folder, not the checkout's _ab/)
     return mod
 

@@ -4,20 +4,14 @@ compare different work (issue 8)."""
 
 from __future__ import annotations
 
-import importlib.util
-import pathlib
-
 import numpy as np
 import pytest
 
-_PATH = pathlib.Path(__file__).resolve().parents[2] / "tools" / "force_floor.py"
+from tests.unit.tools_module import load_tool
 
 
 def _floor():
-    spec = importlib.util.spec_from_file_location("force_floor", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("force_floor")
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -3,26 +3,16 @@ are not asserted)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-TOOL = ROOT / "tools" / "profile_run.py"
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("profile_run", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests.unit.tools_module import ROOT, load_tool
 
 
 def test_profile_run_books_every_rebuild_and_prints_the_profile(tmp_path, capsys):
     """The CI scene on the CPU, cut short: each rebuild of the run is timed once, the steps launched
     are at least the steps taken, and ``--cprofile`` prints cProfile's table sorted by own time."""
     out = tmp_path / "prof.json"
-    rc = _tool().main([
+    rc = load_tool("profile_run").main([
         str(ROOT / "configs" / "hopper2d_ci.toml"), "--device", "cpu", "--out", str(tmp_path / "run"),
         "--set", "run.settle_max_s=0.05", "--set", "run.discharge_max_s=0.15", "--set", "run.steady_skip_start_s=0.05",
         "--cprofile", "8", "--json", str(out),

@@ -2,23 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-TOOL = Path(__file__).resolve().parents[2] / "tools" / "profile_step.py"
-
-
-def _tool():
-    spec = importlib.util.spec_from_file_location("profile_step", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests.unit.tools_module import load_tool
 
 
 def test_host_timers_count_the_rebuilds_and_the_flag_reads(device):
     """On a packing at rest every rebuild is a forced one: steps / K of them, each timed once; the
     flag is read once per step (sync 1) or once per block (sync 8) plus once per rebuild's stop."""
-    prof = _tool()
+    prof = load_tool("profile_step")
     one = prof.profile(2, 400, device, 120, 20, 60, "float32", sync_every=1)
     assert one["host"]["rebuild"]["calls"] == 120 // 20
     assert one["host"]["read_status"]["calls"] == 120  # stepping one by one reads after every step
