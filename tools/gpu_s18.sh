@@ -8,6 +8,8 @@
 #              bytecode compiled, its profile by own time and python -X importtime                     (~2 min)
 #   (PART=w2 / w3, the A/B of changes 47-48, the tiled cell order and the shared-memory window, ran by hand in
 #   session 18 and the changes were reverted: see docs/performance.md and git show daed0b2)
+#   PART=bd:   the 2D bench at 1e6 with WARPDEM_BLOCK_DIM = 256, 96, 64, 256 (the register file holds 18 warps an SM
+#              of the 110-register scatter pass; blocks of 256 fit 16, of 64 or 96 fit 18)             (~1.5 min)
 #   PART=ncu:  Nsight Compute (/usr/local/cuda/bin/ncu on the H100 machine) on the force pass and integrate of the
 #              benchmark packing, tools/ncu_forces.py: 2D 1e6 (scatter, packed) and 3D 1e6 (the full pass): the
 #              sections of docs/gpu_s18/ncu/ (speed of light, memory, warp state, occupancy; ~8 s a dimension)
@@ -36,6 +38,13 @@ f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get(
     > "$W/startup_tottime.txt" 2>&1; sed -n 1,70p "$W/startup_tottime.txt" | cut -c1-150
   python3 -X importtime -c "import warp, warpdem.run" 2> "$W/importtime.txt"; sort -t'|' -k2 -n "$W/importtime.txt" | tail -25
   tar czf "$OUT/s18_s.tgz" -C "$W" . ;;
+bd)
+  W=/tmp/s18_bd; mkdir -p "$W"
+  for B in 256 96 64 256; do
+    WARPDEM_BLOCK_DIM=$B timeout 40 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+      --json "$W/b2_bd${B}_$RANDOM.json" 2>&1 | grep -v "^Module" | tail -1 | sed "s/^/block $B /"
+    tar czf "$OUT/s18_bd.tgz" -C "$W" .
+  done ;;
 ncu)
   W=/tmp/s18_ncu; mkdir -p "$W"
   NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
