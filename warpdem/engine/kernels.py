@@ -1784,9 +1784,36 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 fdti -= ft
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
-                for kk in range(row_len(start, pcnt, i)):
-                    c = start[i] + wp.static(lanes) * kk
-                    j = pj[c]
+                # the partner's state is loaded at the top of each pair, all at once, and the next pair's
+                # partner index one pair ahead: the loads of a pair wait on one memory round trip, not on
+                # three (index, then position and radius, then the rest after the contact test and the
+                # overlap guard's store, which no later load may pass). The pass is latency-bound on CUDA
+                # (docs/performance.md, change 49)
+                n_row = row_len(start, pcnt, i)
+                c_row = start[i]
+                j_next = int(0)
+                if n_row > 0:
+                    j_next = pj[c_row]
+                for kk in range(n_row):
+                    c = c_row + wp.static(lanes) * kk
+                    j = j_next
+                    if kk + 1 < n_row:
+                        j_next = pj[c + wp.static(lanes)]
+                    xj = x[j]
+                    rj = rad[j]
+                    vj = v[j]
+                    mj_inv = inv_m[j]
+                    wj = zero_spin()
+                    h_old = vec()
+                    if wp.static(friction):
+                        wj = w[j]
+                        h_old = hist[c]
+                    vdj = vec()
+                    wdj = zero_spin()
+                    if wp.static(damped):
+                        vdj = vd[j]
+                        if wp.static(tdamp):
+                            wdj = wd[j]
                     if wp.static(records or red4):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
                         jt = zero_spin()
@@ -1797,22 +1824,21 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         pf = vec()  # and this pair's records of it for the next pass
                         pt = vec()
                         pq = zero_spin()
-                        ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
+                        ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], vj))
                         if wp.static(friction):
-                            ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], v[j]) - spin_dot(bk_q[c], w[j])))
-                    d = min_image(xi - x[j], box)
-                    rj = rad[j]
+                            ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], vj) - spin_dot(bk_q[c], wj)))
+                    d = min_image(xi - xj, box)
                     rsum = ri + rj
                     dist2 = wp.dot(d, d)
                     if dist2 >= rsum * rsum or dist2 == scalar(0.0):
                         if wp.static(friction):
-                            h0 = hist[c]
+                            h0 = h_old
                             if wp.static(energy):
                                 if wp.static(hertz):
                                     if dist2 > scalar(0.0):
                                         dh = wp.sqrt(dist2)
                                         ef += wp.float64(laws.hertz_release_energy(
-                                            h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                                            h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
                                         ))
                                 else:
                                     ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
@@ -1822,7 +1848,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(energy):
                                 if dist2 > scalar(0.0):
                                     dr = wp.sqrt(dist2)
-                                    d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                                    d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
                                     kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
                                     ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
                             rhist[c] = zero_spin()
@@ -1834,15 +1860,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                 # overlap forming or just ended within the kick window: its dashpot share
                                 dist = wp.sqrt(dist2)
                                 nrm = d / dist
-                                m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                                m_eff = scalar(1.0) / (mi_inv + mj_inv)
                                 if wp.static(hertz):
                                     fn, ed_c = laws.hertz_window(
-                                        rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff,
+                                        rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff,
                                         ri * rj / rsum, dt,
                                     )
                                 else:
                                     fn, ed_c = laws.linear_window(
-                                        rsum - dist, wp.dot(vi - v[j], nrm), wp.dot(vdi - vd[j], nrm), kn, zn, m_eff, dt
+                                        rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff, dt
                                     )
                                 if fn != scalar(0.0):
                                     force = fn * nrm
@@ -1883,19 +1909,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     delta = rsum - dist
                     if delta > overlap_lim * scalar(2.0) * wp.min(ri, rj):
                         overlap_row[0] = i + 1
-                    m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-                    vrel = vi - v[j]
+                    m_eff = scalar(1.0) / (mi_inv + mj_inv)
+                    vrel = vi - vj
                     ci = -(ri - scalar(0.5) * delta) * nrm
                     cj = (rj - scalar(0.5) * delta) * nrm
-                    h_old = vec()
                     if wp.static(friction):
-                        vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
-                        h_old = hist[c]
+                        vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(wj, cj)
                     vrel_d = vrel
                     if wp.static(damped):
-                        vrel_d = vdi - vd[j]
+                        vrel_d = vdi - vdj
                         if wp.static(tdamp):
-                            vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
+                            vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wdj, cj)
                     fn, ft, h, fnd, ed_c, ef_c, e_el = response(
                         delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
                     )
@@ -1931,11 +1955,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             wp.atomic_add(tq, j, laws.moment(cj, -ft))
                     if wp.static(rolling):
                         # rolling resistance: torque on i, the opposite on j; work in the friction book
-                        w_rel = wi - w[j]
+                        w_rel = wi - wj
                         if wp.static(epsd):
                             r_eff = ri * rj / rsum
                             kr = rolling_stiffness(kn, delta, r_eff, mur)
-                            mj_inv = inv_m[j]
                             # inertia of each body about the contact point, in series
                             i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[i] + ri * ri / mi_inv)
                                                  + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
