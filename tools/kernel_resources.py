@@ -67,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="the force pass whose kernels are compiled (forces_<pass>, forces_store_<pass>)")
     p.add_argument("--list-lanes", type=int, default=1, help="rows per slice of the pair list (1: CSR)")
     p.add_argument("--json", metavar="FILE")
+    p.add_argument("--keep", metavar="DIR", help="keep each kernel's PTX and cubin in DIR/<dim>d_<books>_<kernel>/")
     a = p.parse_args(argv)
     import warp as wp
 
@@ -84,8 +85,13 @@ def main(argv: list[str] | None = None) -> int:
             for name in KERNELS:
                 if name.startswith("forces"):
                     name += suffix
-                with tempfile.TemporaryDirectory() as work:
+                if a.keep:
+                    work = os.path.join(a.keep, f"{dim}d_{'on' if energy else 'off'}_{name}")
+                    os.makedirs(work, exist_ok=True)
                     r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
+                else:
+                    with tempfile.TemporaryDirectory() as work:
+                        r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
                 r.update(dim=dim, books=energy, kernel=name, arch=a.arch, force_pass=a.force_pass,
                          list_lanes=a.list_lanes, maxreg_cap=int(
                     os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0))

@@ -117,6 +117,23 @@ _RED_ADD4 = """
 def red_add4(a: wp.array(dtype=wp.vec4f), i: int, v: wp.vec4f): ...
 
 
+#: add v to a[i] (float64) by a reduction, which returns nothing, so no thread waits on it (``red.global.add.f64``);
+#: a plain add on the CPU. Warp's atomic_add compiles to a generic-address ``atom`` that returns the old value
+_RED_ADD_F64 = """
+#if defined(__CUDA_ARCH__)
+    double* p = wp::address(a, i);
+    asm volatile("red.global.add.f64 [%0], %1;" :: "l"(p), "d"(v) : "memory");
+#else
+    double* p = wp::address(a, i);
+    *p = *p + v;
+#endif
+"""
+
+
+@wp.func_native(_RED_ADD_F64)
+def red_add_f64(a: wp.array(dtype=wp.float64), i: int, v: wp.float64): ...
+
+
 @functools.cache
 def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
@@ -391,6 +408,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             return scalar(2.25) * k * mur * mur * r_eff * r_eff
 
     # ------------------------------------------------------------------ integration
+    @wp.func
+    def book_add(book: wp.array(dtype=wp.float64), i: int, e: wp.float64):
+        """Add e [J] to particle i's energy book: a fire-and-forget reduction (RED on CUDA, a plain add on the
+        CPU). Every caller is its launch's only writer of book[i], so the sum is deterministic, as the
+        load-add-store's was; but no load waits at the end of the thread (docs/performance.md, change 51:
+        that load was one more memory round trip of every thread of the latency-bound passes)."""
+        red_add_f64(book, i, e)
+
     def integrate(
         n: int,
         i0: int,
@@ -456,11 +481,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
         vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
         if wp.static(local):
             fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
             vi = vi + dt * inv_m[i] * fl
             if wp.static(energy):
-                e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
+                de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
         x_old = x[i]
         xi = x_old + dt * vi
         if wp.static(damped):
@@ -488,7 +514,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 tl = laws.local_damping_torque(tq[i], w[i], alpha)
                 wi = wi + dt * inv_i[i] * tl
                 if wp.static(energy):
-                    e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
+                    de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
                 if wp.static(local):
                     wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
@@ -505,11 +531,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(cbooks):
                     tb = tdt[i]
                     tdt[i] = zero_spin()
-                e_fric[i] = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi)))
+                book_add(e_fric, i, -wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi))))
                 if wp.static(not full):
                     fdt[i] = vec()
         if wp.static(energy):
-            e_damp[i] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi))
+            book_add(e_damp, i, de - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi)))
             if wp.static(not full):
                 fd[i] = vec()
         out = int(0)
@@ -2187,10 +2213,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     tq[i] = tq[i] + ti
                 if wp.static(energy):
-                    e_damp[i] = e_damp[i] + ed
+                    book_add(e_damp, i, ed)
                     fd[i] = fd[i] + fdi
                     if wp.static(friction):
-                        e_fric[i] = e_fric[i] + ef
+                        book_add(e_fric, i, ef)
                         fdt[i] = fdt[i] + fdti
             elif wp.static(gather or records or full):  # only this thread writes row i (records: gather_records adds
                 # the partners' terms after this launch): plain stores
@@ -2198,29 +2224,29 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     tq[i] = ti
                 if wp.static(energy):
-                    e_damp[i] = e_damp[i] + ed
+                    book_add(e_damp, i, ed)
                     fd[i] = fdi
                     if wp.static(friction):
-                        e_fric[i] = e_fric[i] + ef
+                        book_add(e_fric, i, ef)
                         fdt[i] = fdti
             elif wp.static(red4):  # i's own sums: vector reductions (partners' threads add to the same records)
                 red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
-                    e_damp[i] = e_damp[i] + ed
+                    book_add(e_damp, i, ed)
                     if wp.static(friction):
-                        e_fric[i] = e_fric[i] + ef
+                        book_add(e_fric, i, ef)
             else:
                 wp.atomic_add(f, i, fi)
                 if wp.static(friction):
                     wp.atomic_add(tq, i, ti)
                 if wp.static(energy):
-                    e_damp[i] = e_damp[i] + ed
+                    book_add(e_damp, i, ed)
                     if wp.static(cbooks):  # no other thread adds to i's books: plain stores
                         fd[i] = fdi
                     else:
                         wp.atomic_add(fd, i, fdi)
                     if wp.static(friction):
-                        e_fric[i] = e_fric[i] + ef
+                        book_add(e_fric, i, ef)
                         if wp.static(cbooks):
                             fdt[i] = fdti
                             tdt[i] = tdti
@@ -2260,9 +2286,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             ed += wp.float64(scalar(0.5) * dt * wp.dot(bk_f[c], v[j]))
             if wp.static(friction):
                 ef += wp.float64(scalar(0.5) * dt * (wp.dot(bk_t[c], v[j]) - spin_dot(bk_q[c], w[j])))
-        e_damp[i] = e_damp[i] + ed
+        book_add(e_damp, i, ed)
         if wp.static(friction):
-            e_fric[i] = e_fric[i] + ef
+            book_add(e_fric, i, ef)
 
     # ------------------------------------------------------------------ diagnostics
     def particle_energy(
