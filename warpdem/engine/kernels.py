@@ -1563,6 +1563,35 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
 
+    @wp.func
+    def partner_state(
+        j: int,
+        c: int,
+        x: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        v: wp.array(dtype=vec),
+        inv_m: wp.array(dtype=scalar),
+        w: wp.array(dtype=spin_t),
+        hist: wp.array(dtype=vec),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
+    ):
+        """What the scatter pass reads of partner j and of slot c: position, radius, v_{n-1/2}, 1/m, spin,
+        the tangential spring (friction) and the dashpot estimates (damping; wd with the tangential dashpot);
+        zeros for what the scene has not."""
+        wj = zero_spin()
+        hj = vec()
+        if wp.static(friction):
+            wj = w[j]
+            hj = hist[c]
+        vdj = vec()
+        wdj = zero_spin()
+        if wp.static(damped):
+            vdj = vd[j]
+            if wp.static(tdamp):
+                wdj = wd[j]
+        return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
+
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
@@ -1810,36 +1839,48 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 fdti -= ft
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
-                # the partner's state is loaded at the top of each pair, all at once, and the next pair's
-                # partner index one pair ahead: the loads of a pair wait on one memory round trip, not on
-                # three (index, then position and radius, then the rest after the contact test and the
-                # overlap guard's store, which no later load may pass). The pass is latency-bound on CUDA
-                # (docs/performance.md, change 49)
+                # software-pipelined loads: the next pair's partner state (and spring) is loaded before this
+                # pair's law runs, and the partner index two pairs ahead, so a pair's loads wait on no memory
+                # round trip of their own (without this: index, then position and radius, then the rest after
+                # the contact test and the overlap guard's store, which no later load may pass). The pass is
+                # latency-bound on CUDA (docs/performance.md, changes 49-50)
                 n_row = row_len(start, pcnt, i)
                 c_row = start[i]
                 j_next = int(0)
+                j_after = int(0)
+                xn = vec()
+                rn = scalar(0.0)
+                vn = vec()
+                mn_inv = scalar(0.0)
+                wn = zero_spin()
+                hn = vec()
+                vdn = vec()
+                wdn = zero_spin()
                 if n_row > 0:
                     j_next = pj[c_row]
+                    xn, rn, vn, mn_inv, wn, hn, vdn, wdn = partner_state(
+                        j_next, c_row, x, rad, v, inv_m, w, hist, vd, wd
+                    )
+                    if n_row > 1:
+                        j_after = pj[c_row + wp.static(lanes)]
                 for kk in range(n_row):
                     c = c_row + wp.static(lanes) * kk
                     j = j_next
+                    xj = xn
+                    rj = rn
+                    vj = vn
+                    mj_inv = mn_inv
+                    wj = wn
+                    h_old = hn
+                    vdj = vdn
+                    wdj = wdn
                     if kk + 1 < n_row:
-                        j_next = pj[c + wp.static(lanes)]
-                    xj = x[j]
-                    rj = rad[j]
-                    vj = v[j]
-                    mj_inv = inv_m[j]
-                    wj = zero_spin()
-                    h_old = vec()
-                    if wp.static(friction):
-                        wj = w[j]
-                        h_old = hist[c]
-                    vdj = vec()
-                    wdj = zero_spin()
-                    if wp.static(damped):
-                        vdj = vd[j]
-                        if wp.static(tdamp):
-                            wdj = wd[j]
+                        j_next = j_after
+                        xn, rn, vn, mn_inv, wn, hn, vdn, wdn = partner_state(
+                            j_next, c + wp.static(lanes), x, rad, v, inv_m, w, hist, vd, wd
+                        )
+                        if kk + 2 < n_row:
+                            j_after = pj[c + wp.static(2 * lanes)]
                     if wp.static(records or red4):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
                         jt = zero_spin()
