@@ -1278,6 +1278,35 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     # ------------------------------------------------------------------ one pair (gather pass)
     @wp.func
+    def partner_state(
+        j: int,
+        c: int,
+        x: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        v: wp.array(dtype=vec),
+        inv_m: wp.array(dtype=scalar),
+        w: wp.array(dtype=spin_t),
+        hist: wp.array(dtype=vec),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=spin_t),
+    ):
+        """What the scatter pass reads of partner j and of slot c: position, radius, v_{n-1/2}, 1/m, spin,
+        the tangential spring (friction) and the dashpot estimates (damping; wd with the tangential dashpot);
+        zeros for what the scene has not."""
+        wj = zero_spin()
+        hj = vec()
+        if wp.static(friction):
+            wj = w[j]
+            hj = hist[c]
+        vdj = vec()
+        wdj = zero_spin()
+        if wp.static(damped):
+            vdj = vd[j]
+            if wp.static(tdamp):
+                wdj = wd[j]
+        return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
+
+    @wp.func
     def pair_eval(
         o: int,
         p: int,
@@ -1323,6 +1352,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(tdamp):
                 wdi = wd[o]
         j = p
+        # all of p's state (and the spring) loaded here, at once: one memory round trip, not two (position and
+        # radius, then the rest after the contact test; docs/performance.md, change 52)
+        xj, rj, vj, mj_inv, wj, h_old, vdj, wdj = partner_state(j, c, x, rad, v, inv_m, w, hist, vd, wd)
         touch = int(0)
         force = vec()
         t_o = zero_spin()
@@ -1337,18 +1369,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         nrm = vec()
         h = vec()
         rh = zero_spin()
-        d = min_image(xi - x[j], box)
-        rj = rad[j]
+        d = min_image(xi - xj, box)
         rsum = ri + rj
         dist2 = wp.dot(d, d)
         if dist2 >= rsum * rsum or dist2 == scalar(0.0):
             if wp.static(friction and energy):
-                h0 = hist[c]
+                h0 = h_old
                 if wp.static(hertz):
                     if dist2 > scalar(0.0):
                         dh = wp.sqrt(dist2)
                         ef += wp.float64(laws.hertz_release_energy(
-                            h0, kt, rsum - dh, wp.dot(vi - v[j], d / dh), ri * rj / rsum, dt
+                            h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
                         ))
                 else:
                     ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
@@ -1356,7 +1387,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 th0 = rhist[c]
                 if dist2 > scalar(0.0):
                     dr = wp.sqrt(dist2)
-                    d_old = rsum - dr + wp.dot(vi - v[j], d / dr) * dt  # the last step's overlap
+                    d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
                     kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
                     ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
             if wp.static(damped):
@@ -1364,15 +1395,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     # overlap forming or just ended within the kick window: its dashpot share
                     dist = wp.sqrt(dist2)
                     nrm_w = d / dist
-                    m_eff = scalar(1.0) / (mi_inv + inv_m[j])
+                    m_eff = scalar(1.0) / (mi_inv + mj_inv)
                     if wp.static(hertz):
                         fw, ed_c = laws.hertz_window(
-                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff,
+                            rsum - dist, wp.dot(vi - vj, nrm_w), wp.dot(vdi - vdj, nrm_w), kn, zn, m_eff,
                             ri * rj / rsum, dt,
                         )
                     else:
                         fw, ed_c = laws.linear_window(
-                            rsum - dist, wp.dot(vi - v[j], nrm_w), wp.dot(vdi - vd[j], nrm_w), kn, zn, m_eff, dt
+                            rsum - dist, wp.dot(vi - vj, nrm_w), wp.dot(vdi - vdj, nrm_w), kn, zn, m_eff, dt
                         )
                     if fw != scalar(0.0):
                         force = fw * nrm_w
@@ -1384,19 +1415,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             dist = wp.sqrt(dist2)
             nrm = d / dist
             delta = rsum - dist
-            m_eff = scalar(1.0) / (mi_inv + inv_m[j])
-            vrel = vi - v[j]
+            m_eff = scalar(1.0) / (mi_inv + mj_inv)
+            vrel = vi - vj
             ci = -(ri - scalar(0.5) * delta) * nrm
             cj = (rj - scalar(0.5) * delta) * nrm
-            h_old = vec()
             if wp.static(friction):
-                vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(w[j], cj)
-                h_old = hist[c]
+                vrel = vrel + laws.spin_velocity(wi, ci) - laws.spin_velocity(wj, cj)
             vrel_d = vrel
             if wp.static(damped):
-                vrel_d = vdi - vd[j]
+                vrel_d = vdi - vdj
                 if wp.static(tdamp):
-                    vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wd[j], cj)
+                    vrel_d = vrel_d + laws.spin_velocity(wdi, ci) - laws.spin_velocity(wdj, cj)
             fn, ft_c, h_new, fnd, ed_c, ef_c, e_c = response(
                 delta, nrm, vrel, vrel_d, h_old, kn, kt, zn, zt, mu, m_eff, ri * rj / rsum, dt
             )
@@ -1417,12 +1446,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 t_p = mp
             if wp.static(rolling):
                 # rolling resistance: torque on o, the opposite on p; work in the friction book
-                w_rel = wi - w[j]
+                w_rel = wi - wj
                 mr = zero_spin()
                 if wp.static(epsd):
                     r_eff = ri * rj / rsum
                     kr = rolling_stiffness(kn, delta, r_eff, mur)
-                    mj_inv = inv_m[j]
                     # inertia of each body about the contact point, in series
                     i_c = scalar(1.0) / (scalar(1.0) / (scalar(1.0) / inv_i[o] + ri * ri / mi_inv)
                                          + scalar(1.0) / (scalar(1.0) / inv_i[j] + rj * rj / mj_inv))
@@ -1562,35 +1590,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         for g in range(wp.static(groups)):
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
-
-    @wp.func
-    def partner_state(
-        j: int,
-        c: int,
-        x: wp.array(dtype=vec),
-        rad: wp.array(dtype=scalar),
-        v: wp.array(dtype=vec),
-        inv_m: wp.array(dtype=scalar),
-        w: wp.array(dtype=spin_t),
-        hist: wp.array(dtype=vec),
-        vd: wp.array(dtype=vec),
-        wd: wp.array(dtype=spin_t),
-    ):
-        """What the scatter pass reads of partner j and of slot c: position, radius, v_{n-1/2}, 1/m, spin,
-        the tangential spring (friction) and the dashpot estimates (damping; wd with the tangential dashpot);
-        zeros for what the scene has not."""
-        wj = zero_spin()
-        hj = vec()
-        if wp.static(friction):
-            wj = w[j]
-            hj = hist[c]
-        vdj = vec()
-        wdj = zero_spin()
-        if wp.static(damped):
-            vdj = vd[j]
-            if wp.static(tdamp):
-                wdj = wd[j]
-        return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
 
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
