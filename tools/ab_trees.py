@@ -61,6 +61,12 @@ def run(args: argparse.Namespace) -> int:
     trees = sorted(d for d in AB.iterdir() if (d / "warpdem").is_dir()) if AB.is_dir() else []
     if not trees:
         raise SystemExit("ab_trees: no prepared tree under _ab/ (run 'prepare' first)")
+    if args.trees:
+        missing = sorted(set(args.trees) - {d.name for d in trees})
+        if missing:
+            have = " ".join(d.name for d in trees)
+            raise SystemExit(f"ab_trees: --trees {' '.join(missing)}: not prepared (have: {have})")
+        trees = [d for d in trees if d.name in args.trees]
     named = [(d.name, d) for d in trees] + [("this", ROOT)]
     env = {}
     for item in args.env:
@@ -104,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--rounds", type=int, default=2)
     r.add_argument("--env", action="append", default=[], help="NAME=VALUE for every run (repeatable)")
     r.add_argument("--json", help="write the summary and every run's rows here")
+    r.add_argument("--trees", nargs="+", metavar="COMMIT", help="only these prepared trees (default: all of _ab/)")
     r.add_argument("bench", nargs=argparse.REMAINDER, help="after --: the arguments of 'warpdem bench'")
     a = ap.parse_args(argv)
     if a.cmd == "prepare":

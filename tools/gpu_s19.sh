@@ -13,12 +13,12 @@ case "${PART:?set PART}" in
 bd|s) bash tools/gpu_s18.sh ;;
 ab)
   W=/tmp/s19_ab; mkdir -p "$W"
-  timeout 100 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
+  [ -n "${AB_NOTEST:-}" ] || timeout 100 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
     tests/verification/test_packed_acc.py > "$W/t_cuda.txt" 2>&1
-  tail -3 "$W/t_cuda.txt"; tar czf "$OUT/s19_ab.tgz" -C "$W" .
+  tail -3 "$W/t_cuda.txt" 2>/dev/null; tar czf "$OUT/s19_ab.tgz" -C "$W" .
   for D in ${AB_DIMS:-2}; do
-    timeout 200 python3 tools/ab_trees.py run --rounds ${AB_ROUNDS:-2} --json "$W/ab${D}d.json" -- --device cuda:0 \
-      --dim $D --n ${AB_N:-1000000} --steps 400 2>&1 | grep -v "^Module" | tail -4
+    timeout ${AB_T:-280} python3 tools/ab_trees.py run --rounds ${AB_ROUNDS:-2} ${AB_TREES:+--trees $AB_TREES} --json "$W/ab${D}d_$RANDOM.json" -- --device cuda:0 \
+      --dim $D --n ${AB_N:-1000000} --steps 400 2>&1 | grep -v "^Module" | tail -8
     tar czf "$OUT/s19_ab.tgz" -C "$W" .
   done ;;
 d3)
