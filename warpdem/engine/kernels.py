@@ -1838,48 +1838,23 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 fdti -= ft
             elif wp.static(not walls_only):  # (walls_only: the pairs are pair_forces', launched before)
-                # software-pipelined loads: the next pair's partner state (and spring) is loaded before this
-                # pair's law runs, and the partner index two pairs ahead, so a pair's loads wait on no memory
-                # round trip of their own (without this: index, then position and radius, then the rest after
-                # the contact test and the overlap guard's store, which no later load may pass). The pass is
-                # latency-bound on CUDA (docs/performance.md, changes 49-50)
+                # the partner's state is loaded at the top of each pair, all at once, and the next pair's
+                # partner index one pair ahead: the loads of a pair wait on one memory round trip, not on
+                # three (index, then position and radius, then the rest after the contact test and the
+                # overlap guard's store, which no later load may pass). The pass is latency-bound on CUDA
+                # (docs/performance.md, change 49; loading the next pair's whole state ahead, change 50,
+                # gained nothing and took 127 registers instead of 108)
                 n_row = row_len(start, pcnt, i)
                 c_row = start[i]
                 j_next = int(0)
-                j_after = int(0)
-                xn = vec()
-                rn = scalar(0.0)
-                vn = vec()
-                mn_inv = scalar(0.0)
-                wn = zero_spin()
-                hn = vec()
-                vdn = vec()
-                wdn = zero_spin()
                 if n_row > 0:
                     j_next = pj[c_row]
-                    xn, rn, vn, mn_inv, wn, hn, vdn, wdn = partner_state(
-                        j_next, c_row, x, rad, v, inv_m, w, hist, vd, wd
-                    )
-                    if n_row > 1:
-                        j_after = pj[c_row + wp.static(lanes)]
                 for kk in range(n_row):
                     c = c_row + wp.static(lanes) * kk
                     j = j_next
-                    xj = xn
-                    rj = rn
-                    vj = vn
-                    mj_inv = mn_inv
-                    wj = wn
-                    h_old = hn
-                    vdj = vdn
-                    wdj = wdn
                     if kk + 1 < n_row:
-                        j_next = j_after
-                        xn, rn, vn, mn_inv, wn, hn, vdn, wdn = partner_state(
-                            j_next, c + wp.static(lanes), x, rad, v, inv_m, w, hist, vd, wd
-                        )
-                        if kk + 2 < n_row:
-                            j_after = pj[c + wp.static(2 * lanes)]
+                        j_next = pj[c + wp.static(lanes)]
+                    xj, rj, vj, mj_inv, wj, h_old, vdj, wdj = partner_state(j, c, x, rad, v, inv_m, w, hist, vd, wd)
                     if wp.static(records or red4):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
                         jt = zero_spin()
