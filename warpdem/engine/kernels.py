@@ -1775,16 +1775,23 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     n_own = start[i + 1] - start[i]
                     r0 = rev_start[i]
                     n_all = n_own + rev_start[i + 1] - r0
+                q_next = int(0)  # (full) the next slot's particle, loaded one pair ahead (change 53)
+                if wp.static(full):
+                    if n_all > 0:
+                        q_next = pj[start[i]]
                 for k in range(n_all):
                     c = int(0)
                     o = i
                     p = i
                     if wp.static(full):
                         c = start[i] + wp.static(lanes) * k
+                        q = q_next
+                        if k + 1 < n_all:
+                            q_next = pj[c + wp.static(lanes)]
                         if k < n_own:
-                            p = pj[c]
+                            p = q
                         else:
-                            o = pj[c]
+                            o = q
                     elif k < n_own:
                         c = start[i] + k
                         p = pj[c]
