@@ -56,6 +56,8 @@ FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
 #: the 3D full pass's register cap: with energy books it takes 141 registers (ptxas 12.9, sm_90:
 #: 12.5 % occupancy); capped at 128 it spills 20 B and runs at 25 % (H200, 1e6 spheres: bench
 #: 7.96e8 -> 1.07e9 sphere-steps/s; docs/performance.md, change 20). A cap changes no arithmetic.
+#: With changes 52-53 (session 19: the partner's state at once, the next index one pair ahead) it spills 48 B
+#: and runs 1.17x faster (H100, 1e6 spheres: 1.38e9 -> 1.62e9 over two A/B calls).
 FULL_MAXREG_3D = 128
 
 
