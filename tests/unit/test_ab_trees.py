@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import subprocess
 
 import pytest
 
@@ -50,3 +51,15 @@ def test_refuses_bad_input(tmp_path):
         tool.main(["run", "--rounds", "0", "--", *_BENCH])
     with pytest.raises(SystemExit, match="git archive"):
         tool.prepare(["no-such-commit-xyz"])
+    with pytest.raises(SystemExit, match=r"--trees nope: not prepared \(have: HEAD\)"):
+        tool.main(["run", "--trees", "nope", "--", *_BENCH])
+
+
+def test_trees_picks_the_prepared_trees_it_names(tmp_path):
+    tool = _tool(tmp_path / "_ab")
+    sha = subprocess.run(["git", "-C", str(tool.ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    tool.prepare(["HEAD", sha])  # two trees (of one commit, which any clone has, shallow or not)
+    out = tmp_path / "ab.json"
+    assert tool.main(["run", "--rounds", "1", "--trees", sha, "--json", str(out), "--", *_BENCH]) == 0
+    assert [r["tree"] for r in json.loads(out.read_text())["runs"]] == [sha, "this"]  # not HEAD
