@@ -32,13 +32,15 @@ def profile(
     precision: str,
     force_pass: str | None = None,
     sync_every: int = 1,
+    graphs: bool | None = None,
 ) -> dict:
     import warp as wp
 
     from warpdem.bench import build, run_sync_every, step_loop
 
     sync_every = run_sync_every(device, sync_every)
-    sim = build(dim, n, device, precision, force_pass=force_pass, sync_every=sync_every, rebuild_every=rebuild_every)
+    sim = build(dim, n, device, precision, graphs=graphs, force_pass=force_pass, sync_every=sync_every,
+                rebuild_every=rebuild_every)
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
@@ -53,6 +55,7 @@ def profile(
     agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     for r in results:
         name = r.name.split("(")[0] if r.name else "?"
+        name = name.replace("build_kernels__locals__", "").replace("make_forces__locals__", "")
         a = agg[f"{r.filter}:{name}"]
         a[0] += 1
         a[1] += r.elapsed
@@ -107,8 +110,13 @@ def main(argv: list[str] | None = None) -> int:
         help="default: the Simulation's",
     )
     p.add_argument("--sync-every", type=int, default=0, help="steps per host flag read (0: as a run, 16 on CUDA)")
+    p.add_argument(
+        "--graphs", choices=("on", "off"), default=None,
+        help="captured step blocks (default: the Simulation's; off shows every kernel on its own row)",
+    )
     p.add_argument("--json")
     a = p.parse_args(argv)
+    graphs = None if a.graphs is None else a.graphs == "on"
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -117,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     for dim in a.dim:
         for n in a.n:
             r = profile(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, a.force_pass,
-                        a.sync_every)
+                        a.sync_every, graphs)
             out.append(r)
             print(
                 f"\n== dim {dim}  n {r['n']}  steps {r['steps']}  wall {r['wall_ms']:.1f} ms  "

@@ -168,6 +168,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     lanes = feat.list_lanes  # pair list: 1 = CSR; L > 1 = sliced ELL (slot k of row i at start[i] + L k)
     full = feat.full_list  # full pair list: each pair in both rows (owner's slots first, ocnt[i] of them)
     packed = feat.packed  # floats per packed accumulator record (0: separate f, fd, fdt, tq; see Features)
+    first = feat.first_partner  # per row the first slot's partner beside the list (pfirst; put_pair)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -409,6 +410,47 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 k = scalar(2.0) * kn * wp.sqrt(r_eff * wp.max(delta, scalar(0.0)))
             return scalar(2.25) * k * mur * mur * r_eff * r_eff
 
+    # ------------------------------------------------------------------ packed accumulator records
+    lay, _ = acc_layout(dim, energy, friction)
+    o_f, o_fd, o_fdt, o_tq = (lay[name][0] if name in lay else -1 for name in ("f", "fd", "fdt", "tq"))
+    groups = packed // 4
+    rec_t = wp.types.vector(max(packed, 4), wp.float32)
+
+    @wp.func
+    def rec_read(acc: wp.array(dtype=wp.vec4f), i: int):
+        """Particle i's packed record (``packed`` floats, :func:`acc_layout`) by 128-bit loads, one per 4 floats:
+        force, dissipative normal and tangential forces, torque (zero where the layout has no field)."""
+        rec = rec_t()
+        for g in range(wp.static(groups)):
+            a4 = acc[wp.static(groups) * i + g]
+            for q in range(4):
+                rec[4 * g + q] = a4[q]
+        f = vec()
+        fd = vec()
+        fdt = vec()
+        t = zero_spin()
+        for q in range(wp.static(dim)):
+            f[q] = rec[wp.static(o_f) + q]
+        if wp.static(o_fd >= 0):
+            for q in range(wp.static(dim)):
+                fd[q] = rec[wp.static(o_fd) + q]
+        if wp.static(o_fdt >= 0):
+            for q in range(wp.static(dim)):
+                fdt[q] = rec[wp.static(o_fdt) + q]
+        if wp.static(o_tq >= 0):
+            if wp.static(dim == 2):
+                t = rec[wp.static(o_tq)]
+            else:
+                for q in range(3):
+                    t[q] = rec[wp.static(o_tq) + q]
+        return f, fd, fdt, t
+
+    @wp.func
+    def rec_zero(acc: wp.array(dtype=wp.vec4f), i: int):
+        """Zero particle i's packed record by 128-bit stores."""
+        for g in range(wp.static(groups)):
+            acc[wp.static(groups) * i + g] = wp.vec4f()
+
     # ------------------------------------------------------------------ integration
     @wp.func
     def book_add(book: wp.array(dtype=wp.float64), i: int, e: wp.float64):
@@ -459,6 +501,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         alpha: scalar,
         ap: wp.array(dtype=vec),
         n_dev: wp.array(dtype=wp.int32),
+        # the packed accumulator records (``packed``: f, fd, fdt, tq are views of them, read and zeroed here whole)
+        acc: wp.array(dtype=wp.vec4f),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -482,10 +526,24 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # n_dev[0]: the live count on the device (a captured block launches over the capacity)
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
-        vi = v[i] + dt * (f[i] * inv_m[i] + gravity)
+        # the accumulators, each read once (packed: the record in 128-bit loads, rec_read; change 55)
+        tq_i = zero_spin()
+        fd_i = vec()
+        fdt_i = vec()
+        if wp.static(packed > 0):
+            f_i, fd_i, fdt_i, tq_i = rec_read(acc, i)
+        else:
+            f_i = f[i]
+            if wp.static(friction):
+                tq_i = tq[i]
+            if wp.static(energy):
+                fd_i = fd[i]
+                if wp.static(friction):
+                    fdt_i = fdt[i]
+        vi = v[i] + dt * (f_i * inv_m[i] + gravity)
         de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
         if wp.static(local):
-            fl = laws.local_damping_force(f[i] + gravity / inv_m[i], v[i], alpha)
+            fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
             vi = vi + dt * inv_m[i] * fl
             if wp.static(energy):
                 de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
@@ -493,9 +551,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         xi = x_old + dt * vi
         if wp.static(damped):
             if wp.static(local):
-                a_n = (f[i] + fl) * inv_m[i] + gravity
+                a_n = (f_i + fl) * inv_m[i] + gravity
             else:
-                a_n = f[i] * inv_m[i] + gravity
+                a_n = f_i * inv_m[i] + gravity
             if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
                 vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
                 ap[i] = a_n
@@ -506,25 +564,31 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # the next scatter pass adds to f, fd, fdt and tq: zeroed here, late, after the loads (the compiler
         # may not move a load above a store to an array it cannot tell apart: with the zeroing stores moved
         # ahead of the loads, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full
-        # pass stores every row's sums, so with the full list nothing is zeroed
-        if wp.static(not full):
+        # pass stores every row's sums, so with the full list nothing is zeroed. Packed: the whole record
+        # by 128-bit stores (the strided views' 8- and 4-byte stores wrote each sector in parts)
+        if wp.static(packed > 0):
+            rec_zero(acc, i)
+        elif wp.static(not full):
             f[i] = vec()
+            if wp.static(friction):
+                tq[i] = zero_spin()
+            if wp.static(energy):
+                fd[i] = vec()
+                if wp.static(friction):
+                    fdt[i] = vec()
         if wp.static(friction):
-            tq_i = tq[i]
             wi = w[i] + dt * inv_i[i] * tq_i
             if wp.static(local):
-                tl = laws.local_damping_torque(tq[i], w[i], alpha)
+                tl = laws.local_damping_torque(tq_i, w[i], alpha)
                 wi = wi + dt * inv_i[i] * tl
                 if wp.static(energy):
                     de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
             if wp.static(tdamp):
                 if wp.static(local):
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq[i] + tl)
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
                 else:
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq[i]
+                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
             w[i] = wi
-            if wp.static(not full):
-                tq[i] = zero_spin()
             if wp.static(energy):
                 # every torque a contact exerts is dissipative (the tangential force's moment, rolling
                 # resistance), so the books' torque is the contact torque tq itself; only the contact
@@ -533,13 +597,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(cbooks):
                     tb = tdt[i]
                     tdt[i] = zero_spin()
-                book_add(e_fric, i, -wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], vi) + spin_dot(tb, wi))))
-                if wp.static(not full):
-                    fdt[i] = vec()
+                book_add(e_fric, i, -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi))))
         if wp.static(energy):
-            book_add(e_damp, i, de - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], vi)))
-            if wp.static(not full):
-                fd[i] = vec()
+            book_add(e_damp, i, de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi)))
         out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
@@ -798,10 +858,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         old_rhist: wp.array(dtype=spin_t),
         old_pcnt: wp.array(dtype=wp.int32),
         old_ocnt: wp.array(dtype=wp.int32),
+        pfirst: wp.array(dtype=wp.int32),
     ):
         """Write pair (i, j), the cnt-th of row i (n_own owned and n_oth other ones before it), into
         its slot of the new list (fill mode of :func:`pair_search`), its springs carried over from
-        the old list."""
+        the old list; the row's first slot's partner also into pfirst[i] (where the force passes read
+        it: no wait on start[i] before the first partner's index, docs/performance.md, change 54)."""
         kslot = cnt
         if wp.static(full):
             if owned:
@@ -811,6 +873,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         slot = base + wp.static(lanes) * kslot
         if slot < pj.shape[0]:
             pj[slot] = j
+            if wp.static(first):
+                if kslot == 0:
+                    pfirst[i] = j
             if wp.static(friction):
                 h = vec()
                 if wp.static(epsd):
@@ -890,6 +955,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         memo_cs: int,
         # set (nonzero) by ``guard_lists`` when a list outgrew its arrays: the fill pass writes nothing
         guard: wp.array(dtype=wp.int32),
+        # (fill mode, the scatter and full passes) per row the first slot's partner (put_pair)
+        pfirst: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. In fill mode the tangential history of a pair that existed
@@ -943,7 +1010,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     rj = rad[j]
                     owned = not (rj > ri or (rj == ri and j < i))
                     put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start, old_j,
-                             old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt)
+                             old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
                     cnt += 1
                     if wp.static(full):
                         if owned:
@@ -980,7 +1047,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         if wp.dot(d, d) < cut * cut:
                             if fill != 0:
                                 put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start,
-                                         old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt)
+                                         old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
                             elif cnt < memo_w:
                                 memo[i * memo_rs + cnt * memo_cs] = j
                             cnt += 1
@@ -1565,10 +1632,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     wp.atomic_add(e_fric, o, ef_c)
 
     # ------------------------------------------------------------------ forces
-    lay, _ = acc_layout(dim, energy, friction)
-    o_f, o_fd, o_fdt, o_tq = (lay[name][0] if name in lay else -1 for name in ("f", "fd", "fdt", "tq"))
-    groups = packed // 4
-    rec_t = wp.types.vector(max(packed, 4), wp.float32)
 
     @wp.func
     def red_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
@@ -1713,6 +1776,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             ocnt: wp.array(dtype=wp.int32),
             # the packed accumulator records (``packed``): f, fd, fdt and tq are strided views of them
             acc: wp.array(dtype=wp.vec4f),
+            # per row the first slot's partner, pj[start[i]] (scatter and full passes; written by put_pair)
+            pfirst: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1780,7 +1845,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 q_next = int(0)  # (full) the next slot's particle, loaded one pair ahead (change 53)
                 if wp.static(full):
                     if n_all > 0:
-                        q_next = pj[start[i]]
+                        if wp.static(first):
+                            q_next = pfirst[i]  # (= pj[start[i]], without the wait on start[i]: change 54)
+                        else:
+                            q_next = pj[start[i]]
                 for k in range(n_all):
                     c = int(0)
                     o = i
@@ -1857,7 +1925,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 c_row = start[i]
                 j_next = int(0)
                 if n_row > 0:
-                    j_next = pj[c_row]
+                    if wp.static(first):
+                        j_next = pfirst[i]  # (= pj[c_row], without the wait on start[i]: change 54)
+                    else:
+                        j_next = pj[c_row]
                 for kk in range(n_row):
                     c = c_row + wp.static(lanes) * kk
                     j = j_next

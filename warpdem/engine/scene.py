@@ -551,6 +551,9 @@ class Features:
     # (acc_layout), 0 = separate arrays. The scatter pass adds a pair's partner terms and its owner's sums with
     # 128-bit vector reductions
     packed: int = 0
+    # per row the first slot's partner kept beside the list (every force pass but the gather one: the pass
+    # loads it with the particle's own state, not after the row's start; docs/performance.md, change 54)
+    first_partner: bool = False
 
     @property
     def walls(self) -> bool:
@@ -568,7 +571,7 @@ class Features:
     @staticmethod
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
-        list_lanes: int = 1, full_list: bool = False, packed: int = 0,
+        list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -598,4 +601,5 @@ class Features:
             list_lanes=int(list_lanes),
             full_list=bool(full_list),
             packed=int(packed),
+            first_partner=bool(first_partner),
         )

@@ -365,6 +365,7 @@ class Simulation:
             list_lanes=self.list_lanes,
             full_list=force_pass == "full",
             packed=packed,
+            first_partner=force_pass != "gather",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -858,6 +859,8 @@ class Simulation:
         self._sell_total = wp.zeros(1, dtype=wp.int32) if fl and sl else self._empty(wp.int32)
         self.pj = wp.zeros(0, dtype=wp.int32)
         self.old_pj = wp.zeros(0, dtype=wp.int32)
+        # per row the first slot's partner (written by the fill pass; not double-buffered: nothing reads the old)
+        self.pair_first = wp.zeros(cap, dtype=wp.int32) if self.features.first_partner else self._empty(wp.int32)
         fr = self.features.friction
         self.hist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
         self.old_hist = wp.zeros(0, dtype=k.vec) if fr else self._empty(k.vec)
@@ -1637,6 +1640,8 @@ class Simulation:
                 inputs += [self.pair_cnt, self.old_pair_cnt, self.pair_ocnt, self.old_pair_ocnt, self._rb_pairs,
                            self.k.scalar(self._r_max), *memo]
             inputs.append(self._guard)
+            if pair_list:
+                inputs.append(self.pair_first)
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -1948,6 +1953,7 @@ class Simulation:
                 self.pair_cnt,
                 self.pair_ocnt,
                 self._acc,
+                self.pair_first,
             ],
             key=key if gather or records or self._capturing else None,
             **({"dim": rows} if not threaded else {}),
@@ -2070,6 +2076,7 @@ class Simulation:
             k.scalar(self.scene.local_damping),
             self.ap,
             self._n_dev,
+            self._acc,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
