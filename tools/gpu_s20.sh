@@ -12,12 +12,13 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 case "${PART:?set PART}" in
 p)
   W=/tmp/s20_p; mkdir -p "$W"
-  for D in ${P_DIMS:-2 3}; do
-    timeout 150 python3 tools/profile_step.py --graphs off --dim $D --n ${P_N:-1000000} --steps 200 \
-      --json "$W/prof${D}d.json" > "$W/prof${D}d.txt" 2>&1
-    grep -v "^Module" "$W/prof${D}d.txt" | tail -24
+  for D in ${P_DIMS:-2 3}; do for T in ${P_TREES:-.}; do  # (a tree of _ab/ with its tools/profile_step.py copied in)
+    tag=$(basename $(cd $T && pwd))
+    timeout 150 python3 $T/tools/profile_step.py --graphs off --dim $D --n ${P_N:-1000000} --steps 200 \
+      --json "$W/prof${D}d_$tag.json" > "$W/prof${D}d_$tag.txt" 2>&1
+    echo "== tree $tag"; grep -v "^Module" "$W/prof${D}d_$tag.txt" | grep -v "^host" | head -22
     tar czf "$OUT/s20_p.tgz" -C "$W" .
-  done ;;
+  done; done ;;
 tc)
   W=/tmp/s20_tc; mkdir -p "$W"
   timeout ${TC_T:-280} python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
