@@ -169,6 +169,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     full = feat.full_list  # full pair list: each pair in both rows (owner's slots first, ocnt[i] of them)
     packed = feat.packed  # floats per packed accumulator record (0: separate f, fd, fdt, tq; see Features)
     first = feat.first_partner  # per row the first slot's partner beside the list (pfirst; put_pair)
+    zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -526,7 +527,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # n_dev[0]: the live count on the device (a captured block launches over the capacity)
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
-        # the accumulators, each read once (packed: the record in 128-bit loads, rec_read; change 55)
+        # the accumulators (packed: the whole record here, in 128-bit loads, rec_read; change 55. Separate
+        # arrays: each where it is used, as before change 55, which ran 7 % slower on the CPU loaded up front)
         tq_i = zero_spin()
         fd_i = vec()
         fdt_i = vec()
@@ -534,12 +536,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             f_i, fd_i, fdt_i, tq_i = rec_read(acc, i)
         else:
             f_i = f[i]
-            if wp.static(friction):
-                tq_i = tq[i]
-            if wp.static(energy):
-                fd_i = fd[i]
-                if wp.static(friction):
-                    fdt_i = fdt[i]
         vi = v[i] + dt * (f_i * inv_m[i] + gravity)
         de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
         if wp.static(local):
@@ -568,15 +564,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # by 128-bit stores (the strided views' 8- and 4-byte stores wrote each sector in parts)
         if wp.static(packed > 0):
             rec_zero(acc, i)
-        elif wp.static(not full):
+        elif wp.static(zero_sep):
             f[i] = vec()
-            if wp.static(friction):
-                tq[i] = zero_spin()
-            if wp.static(energy):
-                fd[i] = vec()
-                if wp.static(friction):
-                    fdt[i] = vec()
         if wp.static(friction):
+            if wp.static(packed == 0):
+                tq_i = tq[i]
             wi = w[i] + dt * inv_i[i] * tq_i
             if wp.static(local):
                 tl = laws.local_damping_torque(tq_i, w[i], alpha)
@@ -589,6 +581,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 else:
                     wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
             w[i] = wi
+            if wp.static(zero_sep):
+                tq[i] = zero_spin()
             if wp.static(energy):
                 # every torque a contact exerts is dissipative (the tangential force's moment, rolling
                 # resistance), so the books' torque is the contact torque tq itself; only the contact
@@ -597,9 +591,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(cbooks):
                     tb = tdt[i]
                     tdt[i] = zero_spin()
+                if wp.static(packed == 0):
+                    fdt_i = fdt[i]
                 book_add(e_fric, i, -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi))))
+                if wp.static(zero_sep):
+                    fdt[i] = vec()
         if wp.static(energy):
+            if wp.static(packed == 0):
+                fd_i = fd[i]
             book_add(e_damp, i, de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi)))
+            if wp.static(zero_sep):
+                fd[i] = vec()
         out = int(0)
         if wp.static(not per[0]):
             if xi[0] < lo[0] or xi[0] > hi[0]:
