@@ -5,6 +5,7 @@
 #             200 steps, a rebuild forced every 20 (the bench's)                                       (~1.5 min)
 #   PART=tc:  the CUDA tests of the force passes, the packed records, the pair memo, the captured blocks and
 #             the books (-k cuda; TC_T seconds, default 280)                                            (~4.5 min)
+#   PART=q:   the CUDA tests of the force passes, the packed records and the first partner (-k cuda)   (~1.5 min)
 #   PART=ab, t, d3, s, bd: tools/gpu_s19.sh's parts (A/B of the prepared trees, the closing table, ...)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -25,5 +26,10 @@ tc)
     tests/verification/test_packed_acc.py tests/verification/test_pair_memo.py tests/verification/test_graph_blocks.py \
     tests/verification/test_feature_energy_books.py > "$W/t_cuda.txt" 2>&1
   tail -6 "$W/t_cuda.txt"; tar czf "$OUT/s20_tc.tgz" -C "$W" . ;;
+q)
+  W=/tmp/s20_q; mkdir -p "$W"
+  timeout ${Q_T:-120} python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
+    tests/verification/test_packed_acc.py tests/verification/test_pair_first.py > "$W/t_cuda.txt" 2>&1
+  tail -4 "$W/t_cuda.txt"; tar czf "$OUT/s20_q.tgz" -C "$W" . ;;
 *) bash tools/gpu_s19.sh ;;
 esac
