@@ -6,6 +6,9 @@
 #   PART=tc:  the CUDA tests of the force passes, the packed records, the pair memo, the captured blocks and
 #             the books (-k cuda; TC_T seconds, default 280)                                            (~4.5 min)
 #   PART=q:   the CUDA tests of the force passes, the packed records and the first partner (-k cuda)   (~1.5 min)
+#   PART=all: the measurements changes 54-55 still need, in one call of ~9 min: PART=ab with AB_DIMS="2 3"
+#             (the prepared _ab/4aafcde, session 19's tree, against this one), then PART=q, then PART=p on
+#             this tree and _ab/4aafcde (copy tools/profile_step.py into _ab/4aafcde/tools/ first)
 #   PART=ab, t, d3, s, bd: tools/gpu_s19.sh's parts (A/B of the prepared trees, the closing table, ...)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -31,5 +34,9 @@ q)
   timeout ${Q_T:-120} python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/verification/test_force_pass.py \
     tests/verification/test_packed_acc.py tests/verification/test_pair_first.py > "$W/t_cuda.txt" 2>&1
   tail -4 "$W/t_cuda.txt"; tar czf "$OUT/s20_q.tgz" -C "$W" . ;;
+all)
+  PART=ab AB_NOTEST=1 AB_DIMS="2 3" AB_T=${AB_T:-200} bash tools/gpu_s19.sh
+  PART=q bash "$0"
+  PART=p P_DIMS=2 P_TREES=". _ab/4aafcde" bash "$0" ;;
 *) bash tools/gpu_s19.sh ;;
 esac
