@@ -528,7 +528,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if i >= n or i >= n_dev[0] or dead[i] != 0:
             return
         # the accumulators (packed: the whole record here, in 128-bit loads, rec_read; change 55. Separate
-        # arrays: each where it is used, as before change 55, which ran 7 % slower on the CPU loaded up front)
+        # arrays: each where it is used, as before change 55)
         tq_i = zero_spin()
         fd_i = vec()
         fdt_i = vec()
@@ -957,7 +957,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         memo_cs: int,
         # set (nonzero) by ``guard_lists`` when a list outgrew its arrays: the fill pass writes nothing
         guard: wp.array(dtype=wp.int32),
-        # (fill mode, the scatter and full passes) per row the first slot's partner (put_pair)
+        # (fill mode; every force pass but the gather one) per row the first slot's partner (put_pair)
         pfirst: wp.array(dtype=wp.int32),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
@@ -1778,7 +1778,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             ocnt: wp.array(dtype=wp.int32),
             # the packed accumulator records (``packed``): f, fd, fdt and tq are strided views of them
             acc: wp.array(dtype=wp.vec4f),
-            # per row the first slot's partner, pj[start[i]] (scatter and full passes; written by put_pair)
+            # per row the first slot's partner, pj[start[i]] (every pass but the gather one; written by put_pair)
             pfirst: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
@@ -1847,10 +1847,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 q_next = int(0)  # (full) the next slot's particle, loaded one pair ahead (change 53)
                 if wp.static(full):
                     if n_all > 0:
-                        if wp.static(first):
-                            q_next = pfirst[i]  # (= pj[start[i]], without the wait on start[i]: change 54)
-                        else:
-                            q_next = pj[start[i]]
+                        q_next = pfirst[i]  # (= pj[start[i]], without the wait on start[i]: change 54)
                 for k in range(n_all):
                     c = int(0)
                     o = i
@@ -1927,10 +1924,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 c_row = start[i]
                 j_next = int(0)
                 if n_row > 0:
-                    if wp.static(first):
-                        j_next = pfirst[i]  # (= pj[c_row], without the wait on start[i]: change 54)
-                    else:
-                        j_next = pj[c_row]
+                    j_next = pfirst[i]  # (= pj[c_row], without the wait on start[i]: change 54)
                 for kk in range(n_row):
                     c = c_row + wp.static(lanes) * kk
                     j = j_next
