@@ -30,7 +30,6 @@ import math
 import operator
 import os
 import warnings
-import weakref
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -69,6 +68,9 @@ def _cpu_call(cmd: wp.Launch):
         fwd(bounds, ref)
 
     call.launch = cmd  # keeps the module and the arrays the struct points to alive
+    call.args = packed  # (and the struct itself)
+    # the entry point and its two arguments as addresses, for a call from native code (cpu_team)
+    call.native = (ctypes.cast(fwd, ctypes.c_void_p).value, ctypes.addressof(params[0]), ctypes.addressof(packed))
     return call
 
 
@@ -1035,10 +1037,12 @@ class Simulation:
         every thread runs its block's interior (rows at least span from a cut: all their writes
         stay inside the block). Phase 2: the rows within span of each cut (their writes stay
         within 2 span of it, so the zones of two cuts never meet), one zone per thread. One
-        wait per phase (a thread wake-up costs ~80 us on the 2-core VM: measured, see
-        docs/performance.md); no particle is written by two threads of a phase, so the result
-        does not depend on thread timing: a run is bit-reproducible for a given thread count
-        (it differs from one thread only in the order of some force sums, at rounding level).
+        hand-off per phase (the threads are a :class:`~warpdem.engine.cpu_team.CpuTeam`: workers
+        that spin in native code for their next kernel call, ~3 us a hand-off on the 2-core VM
+        against ~70 us through ``concurrent.futures``; see docs/performance.md). No particle is
+        written by two threads of a phase, so the result does not depend on thread timing: a run
+        is bit-reproducible for a given thread count (it differs from one thread only in the
+        order of some force sums, at rounding level).
         Used for the per-step scatter pass; output-step passes (the wall reactions sum over
         particles), the gather pass, moving or rotating walls (the wall-work book) and captured
         blocks run serially, as does a list whose span leaves no room for the blocks (a scene
@@ -1056,10 +1060,9 @@ class Simulation:
         self._chunks: tuple[list[tuple[int, int]], ...] | None = None
         self._rows: list[tuple[int, int]] | None = None  # integrate's blocks (no shared writes)
         if self.cpu_threads > 1 and not self.features.wall_work:
-            from concurrent.futures import ThreadPoolExecutor
+            from warpdem.engine.cpu_team import CpuTeam
 
-            self._pool = ThreadPoolExecutor(self.cpu_threads - 1, thread_name_prefix="warpdem-cpu")
-            weakref.finalize(self, self._pool.shutdown, wait=False)
+            self._pool = CpuTeam(self.cpu_threads - 1)
 
     def _plan_chunks(self) -> tuple[list[tuple[int, int]], ...] | None:
         """The threaded force pass's phases (see :meth:`_init_threads`): a list of row ranges
@@ -1085,9 +1088,9 @@ class Simulation:
         return None
 
     #: ``integrate`` is split over the threads only from this many rows per thread: it costs
-    #: ~8 ns a row on the 2-core VM, and one thread wake-up ~80 us, so a smaller split loses
-    #: (measured: 12,000 discs on 2 threads ran 5 % slower with it split, 1e5 faster).
-    INTEGRATE_ROWS_PER_THREAD = 25_000
+    #: ~8 ns a row on the 2-core VM and a hand-off to a spinning worker ~3 us (CpuTeam); with
+    #: ``concurrent.futures`` (~70 us a wake-up) 25,000 was the break-even.
+    INTEGRATE_ROWS_PER_THREAD = 2_000
 
     def _plan_rows(self) -> list[tuple[int, int]] | None:
         """``integrate``'s blocks: equal row ranges, one per thread (it writes only its own rows;
@@ -1100,7 +1103,7 @@ class Simulation:
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
 
     #: the neighbour rebuild's pair search is split over the threads from this many rows per
-    #: thread (~0.15 us a row and pass on the 2-core VM against ~80 us per thread wake-up); the
+    #: thread (~0.15 us a row and pass on the 2-core VM against ~3 us per hand-off); the
     #: wall search (~8 ns a row) from :attr:`INTEGRATE_ROWS_PER_THREAD`, as integrate
     SEARCH_ROWS_PER_THREAD = 2_000
 
@@ -1130,11 +1133,8 @@ class Simulation:
         return cmd
 
     def _run_parallel(self, calls: list) -> None:
-        """``calls[1:]`` on the thread pool and ``calls[0]`` on this thread; returns when all are done."""
-        futures = [self._pool.submit(call) for call in calls[1:]]
-        calls[0]()
-        for fut in futures:
-            fut.result()
+        """``calls[1:]`` on the team's workers and ``calls[0]`` on this thread; returns when all are done."""
+        self._pool.run(calls)
 
     def _launch_rows(self, name: str, make_inputs) -> None:
         """``integrate`` over :attr:`_rows`, block k on thread k (block k records its gauge events
@@ -1150,7 +1150,7 @@ class Simulation:
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the phases of :attr:`_chunks`: the
-        ranges of a phase on the thread pool and this thread, the phases one after another;
+        ranges of a phase on the team's workers and this thread, the phases one after another;
         ``params`` are set by name every step."""
         for p, ranges in enumerate(self._chunks):
             calls = []

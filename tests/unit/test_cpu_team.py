@@ -1,0 +1,119 @@
+"""Issue 8: the CPU threads' hand-off (:class:`warpdem.engine.cpu_team.CpuTeam`).
+
+The threaded force pass, integrate and searches give the serial physics (tests/verification/
+test_cpu_threads.py, which runs them through this team). Here the hand-off itself:
+- every call of every :meth:`CpuTeam.run` runs exactly once, on its rows, before ``run`` returns
+  (a lost, doubled or late job leaves a row count off its expected value);
+- a job sees what the host wrote before ``run`` (the flags' release/acquire order);
+- a parked worker (idle past ``park_s``) wakes for its next job, as does a team that never spins
+  (more threads than cores);
+- calls that are not direct kernel calls run on the host's thread, one after another;
+- a dropped team's workers end.
+Speed (the hand-off's round trip against ``concurrent.futures``) is timed by tools/cpu_team_probe.py.
+"""
+
+from __future__ import annotations
+
+import gc
+import threading
+import time
+
+import numpy as np
+import pytest
+import warp as wp
+
+from warpdem.engine.cpu_team import CpuTeam
+from warpdem.engine.simulation import _cpu_call
+
+
+@wp.kernel
+def _add(n: int, i0: int, a: wp.array(dtype=wp.int32), val: int):
+    i = wp.tid() + i0
+    a[i] = a[i] + val
+
+
+@wp.kernel
+def _copy_from(n: int, i0: int, src: wp.array(dtype=wp.int32), dst: wp.array(dtype=wp.int32)):
+    i = wp.tid() + i0
+    dst[i] = src[0]
+
+
+def _calls(kernel, rows: int, parts: int, *args):
+    """``parts`` direct calls of ``kernel`` over consecutive row blocks of ``rows``."""
+    cuts = [k * rows // parts for k in range(parts + 1)]
+    return [
+        _cpu_call(wp.launch(kernel, cuts[k + 1] - cuts[k], inputs=[cuts[k + 1], cuts[k], *args], device="cpu",
+                            record_cmd=True))
+        for k in range(parts)
+    ]
+
+
+@pytest.mark.parametrize("workers, park_s", [(1, None), (2, None), (1, 0.0), (3, 0.0)])
+def test_every_job_runs_once_per_run(workers, park_s):
+    a = wp.zeros(3000, dtype=wp.int32, device="cpu")
+    calls = [_calls(_add, 3000, workers + 1, a, k + 1)[k] for k in range(workers + 1)]  # block k adds k + 1
+    team = CpuTeam(workers, park_s=park_s)
+    rounds = 2000 if team.park_s > 0 else 200
+    for r in range(rounds):
+        team.run(calls if r % 3 else calls[: 1 + r % (workers + 1)])  # some runs use fewer workers
+    team.close()
+    per_block = np.array([sum(1 for r in range(rounds) if r % 3 or k < 1 + r % (workers + 1))
+                          for k in range(workers + 1)])
+    cuts = [k * 3000 // (workers + 1) for k in range(workers + 2)]
+    expected = np.concatenate([np.full(cuts[k + 1] - cuts[k], (k + 1) * per_block[k]) for k in range(workers + 1)])
+    np.testing.assert_array_equal(a.numpy(), expected)  # exact: integer adds, each job once
+
+
+def test_a_job_sees_the_hosts_writes_before_run():
+    src = wp.zeros(1, dtype=wp.int32, device="cpu")
+    dst = wp.zeros(2000, dtype=wp.int32, device="cpu")
+    calls = _calls(_copy_from, 2000, 2, src, dst)
+    s, d = src.numpy(), dst.numpy()
+    team = CpuTeam(1)
+    for r in range(1, 3001):
+        s[0] = r
+        team.run(calls)
+        assert d[0] == r and d[-1] == r, (r, d[0], d[-1])  # the worker's block is d[1000:]
+    team.close()
+
+
+def test_a_parked_worker_wakes_for_its_next_job():
+    a = wp.zeros(100, dtype=wp.int32, device="cpu")
+    calls = _calls(_add, 100, 2, a, 1)
+    team = CpuTeam(1, park_s=1e-4)
+    for _ in range(5):
+        team.run(calls)
+        deadline = time.perf_counter() + 2.0
+        while not team._sh.parked[0] and time.perf_counter() < deadline:
+            time.sleep(1e-3)
+        assert team._sh.parked[0], "the idle worker did not park"
+    team.run(calls)
+    team.close()
+    np.testing.assert_array_equal(a.numpy(), np.full(100, 6))
+
+
+def test_calls_that_are_not_kernel_calls_run_here_in_order():
+    seen = []
+    team = CpuTeam(2)
+    team.run([lambda: seen.append(threading.get_ident()), lambda: seen.append(1), lambda: seen.append(2)])
+    team.close()
+    assert seen == [threading.get_ident(), 1, 2]
+
+
+def test_more_calls_than_threads_is_an_error():
+    team = CpuTeam(1)
+    with pytest.raises(ValueError, match="3 calls for 2 threads"):
+        team.run([lambda: None] * 3)
+    team.close()
+    with pytest.raises(ValueError, match="at least one worker"):
+        CpuTeam(0)
+
+
+def test_a_dropped_team_stops_its_workers():
+    team = CpuTeam(2)
+    threads = list(team._threads)
+    del team
+    gc.collect()
+    for t in threads:
+        t.join(timeout=5.0)
+    assert not any(t.is_alive() for t in threads)
