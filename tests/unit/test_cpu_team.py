@@ -7,7 +7,8 @@ test_cpu_threads.py, which runs them through this team). Here the hand-off itsel
 - a job sees what the host wrote before ``run`` (the flags' release/acquire order);
 - a parked worker (idle past ``park_s``) wakes for its next job, as does a team that never spins
   (more threads than cores);
-- calls that are not direct kernel calls run on the host's thread, one after another;
+- a wait orders a step after another thread's signal, on the workers and on the host's thread
+  (where calls that are not direct kernel calls run the whole section);
 - a dropped team's workers end.
 Speed (the hand-off's round trip against ``concurrent.futures``) is timed by tools/cpu_team_probe.py.
 """
@@ -117,3 +118,36 @@ def test_a_dropped_team_stops_its_workers():
     for t in threads:
         t.join(timeout=5.0)
     assert not any(t.is_alive() for t in threads)
+
+
+def test_a_wait_orders_a_step_after_another_threads_signal():
+    """Worker 0 copies src into dst only after the host's first call wrote src and raised signal 0:
+    every round the copy sees the round's value (the host's second call also writes it first)."""
+    src = wp.zeros(1, dtype=wp.int32, device="cpu")
+    dst = wp.zeros(1000, dtype=wp.int32, device="cpu")
+    bump = _calls(_add, 1, 1, src, 1)[0]  # src[0] += 1
+    copy = _calls(_copy_from, 1000, 1, src, dst)[0]
+    team = CpuTeam(1)
+    for r in range(1, 2001):
+        team.run_ops([[("call", bump), ("signal", 0)], [("wait", 0), ("call", copy)]])
+        assert dst.numpy()[-1] == r, r
+    team.close()
+
+
+def test_programs_run_here_in_an_order_their_waits_allow():
+    order = []
+
+    class Call:  # not a direct kernel call: the section runs on the host's thread
+        def __init__(self, tag):
+            self.tag = tag
+
+        def __call__(self):
+            order.append(self.tag)
+
+    team = CpuTeam(1)
+    team.run_ops([[("call", Call("a0")), ("wait", 1), ("call", Call("a1"))],
+                  [("call", Call("b0")), ("signal", 1), ("call", Call("b1"))]])
+    assert order.index("a1") > order.index("b0") and order[0] == "a0"
+    with pytest.raises(RuntimeError, match="none raises"):
+        team.run_ops([[("wait", 1)], [("call", Call("c"))]])
+    team.close()

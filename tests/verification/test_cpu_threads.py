@@ -56,25 +56,45 @@ def _run(sim, steps: int = 400) -> None:
     step_loop(sim, steps, output_every=100)  # rebuilds (forced every 20) and output steps, as a hopper run
 
 
-def test_chunk_plan_is_race_free():
-    sim = _bed(2)
+def _steps_before(plan):
+    """(row range, signals raised after it, waits passed before it) for every rows step of a program."""
+    out, waited = [], set()
+    for i, step in enumerate(plan):
+        if step[0] == "wait":
+            waited.add(step[1])
+        elif step[0] == "rows":
+            later = {s[1] for s in plan[i + 1 :] if s[0] == "signal"}
+            out.append(((step[1], step[2]), later, set(waited)))
+    return out
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_chunk_plan_is_race_free(threads):
+    """Every row once; two steps of different threads that may run at once (no signal raised after
+    the one and waited for before the other) add forces to disjoint particles."""
+    sim = _bed(threads, n=4000)
     _run(sim, 40)
-    assert sim._chunks is not None
-    interiors, zones = sim._chunks
-    assert len(interiors) == 2 and len(zones) == 1  # one block per thread, one zone per cut
+    assert sim._chunks is not None and len(sim._chunks) == threads  # one program per thread
     start = sim.pair_start.numpy()[: sim.n + 1]
     pj = sim.pj.numpy()[: sim.n_pairs]
     rows = np.zeros(sim.n, dtype=int)
-    for phase in sim._chunks:
-        written = []
-        for a, b in phase:
+    steps = []
+    for t, plan in enumerate(sim._chunks):
+        for (a, b), later, waited in _steps_before(plan):
             rows[a:b] += 1
-            partners = pj[start[a] : start[b]]
-            written.append(set(range(a, b)) | set(partners.tolist()))  # rows a launch adds forces to
-        for k in range(len(written)):
-            for m in range(k):
-                assert not written[k] & written[m], "two launches of one phase write the same particle"
+            written = set(range(a, b)) | set(pj[start[a] : start[b]].tolist())  # rows the step adds forces to
+            steps.append((t, written, later, waited))
     assert np.all(rows == 1)  # every row once
+    ordered = 0
+    for k, (t1, w1, later1, waited1) in enumerate(steps):
+        for t2, w2, later2, waited2 in steps[:k]:
+            if t1 == t2:
+                continue  # one thread: in program order
+            if later1 & waited2 or later2 & waited1:
+                ordered += 1  # one waits for a signal the other raises after it
+                continue
+            assert not w1 & w2, "two steps that may run at once write the same particle"
+    assert ordered == threads - 1  # one ordered pair per cut: a zone after the next block's first rows
     assert sim.launched["forces"] > 0
 
 

@@ -15,10 +15,15 @@ so an idle Simulation costs no CPU; the host sets the Event when it posts to a p
 With more threads than cores a spinner would take the core from the thread with the work, so
 such a team parks at once (the hand-off then costs what the futures' does).
 
-Flags are int32, one 64-byte line each (no false sharing): line 2k is worker k's "go"
-counter, line 2k + 1 its "done" counter; ``want`` holds, on the same lines, the count each
-side waits for next. Job slot k (int64, one line): entry point, launch bounds and argument
-struct addresses, and a stop word.
+A section is one program per thread (:meth:`CpuTeam.run_ops`): kernel calls, and signals that
+one program raises and another waits for, so a thread can start on rows that another thread's
+first calls must have finished first (the force pass's zones, see Simulation._plan_chunks).
+
+Flags are int32, one 64-byte line each (no false sharing): line 2k is worker k's "go" counter,
+line 2k + 1 its "done" counter, lines 2W + s the signals (W workers, s = 0..W); ``want`` holds,
+on the same lines, the count the host or a worker waits for next. Job slot k (int64, 40 words): a
+stop word, then up to 8 ops of 4 words (call: entry point, launch bounds and argument struct
+addresses; signal: line; wait: line and count).
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ import weakref
 import warp as wp
 
 _LINE = 16  # int32 per 64-byte line
-_JOB = 8  # int64 per 64-byte line
+_JOB = 40  # int64 per job slot: a stop word, 7 spare, then 8 ops of 4 words
+_OPS = 8
 _SPIN = 1 << 14  # pause iterations a native wait spins before it returns to Python (~0.1-2 ms)
 
 _PAUSE = """
@@ -81,9 +87,24 @@ while (idle < spins) {
     }
     want.data[go] = target;
     idle = 0;
-    const long long* job = (const long long*)jobs.data + k * 8;
-    if (job[3]) return;  // stop
-    ((entry_t)job[0])((void*)job[1], (void*)job[2]);
+    const long long* job = (const long long*)jobs.data + k * 40;
+    if (job[0]) return;  // stop
+    for (int o = 0; o < 8; ++o) {
+        const long long* op = job + 8 + 4 * o;
+        if (op[0] == 1) {
+            ((entry_t)op[1])((void*)op[2], (void*)op[3]);
+        } else if (op[0] == 2) {
+            __atomic_fetch_add(&flags.data[op[1] * 16], 1, __ATOMIC_RELEASE);
+        } else if (op[0] == 3) {
+            while (__atomic_load_n(&flags.data[op[1] * 16], __ATOMIC_ACQUIRE) < (int)op[2]) {
+"""
+    + _PAUSE
+    + """
+            }
+        } else {
+            break;
+        }
+    }
     __atomic_fetch_add(&flags.data[done], 1, __ATOMIC_RELEASE);
 }
 #endif
@@ -144,7 +165,7 @@ class _Shared:
     team is collected and its finalizer stops them)."""
 
     def __init__(self, workers: int, park_s: float):
-        lines = 2 * workers
+        lines = 2 * workers + workers + 1  # go and done per worker, then one signal line per thread
         self.flags = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
         self.want = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
         self.ok = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
@@ -183,9 +204,31 @@ def _worker(sh: _Shared, k: int) -> None:
 def _stop(sh: _Shared) -> None:
     sh.stop = True
     for k in range(len(sh.events)):
-        sh.jobs_np[k * _JOB + 3] = 1
+        sh.jobs_np[k * _JOB] = 1
         sh.post[2 * k]()
         sh.events[k].set()
+
+
+def _run_here(programs: list[list[tuple]]) -> None:
+    """The programs of a section on this thread: each runs until a wait whose signal is not yet
+    raised, then the next, round after round. Every step that a wait orders after another runs
+    after it here too, so each particle's sums come in the order of the threaded section."""
+    pcs, raised = [0] * len(programs), set()
+    while any(pc < len(p) for pc, p in zip(pcs, programs, strict=True)):
+        moved = False
+        for t, prog in enumerate(programs):
+            while pcs[t] < len(prog):
+                op, c = prog[pcs[t]]
+                if op == "wait" and c not in raised:
+                    break
+                if op == "call":
+                    c()
+                elif op == "signal":
+                    raised.add(c)
+                pcs[t] += 1
+                moved = True
+        if not moved:
+            raise RuntimeError("CpuTeam: the section's programs wait for signals that none raises")
 
 
 class CpuTeam:
@@ -202,6 +245,7 @@ class CpuTeam:
         self.workers = workers
         self.park_s = park_s
         self._sh = sh = _Shared(workers, park_s)
+        self._raised = [0] * (workers + 1)  # times each signal was raised
         self._threads = [
             threading.Thread(target=_worker, args=(sh, k), name=f"warpdem-cpu-{k}", daemon=True) for k in range(workers)
         ]
@@ -214,29 +258,65 @@ class CpuTeam:
         of them); returns when all are done. ``calls[1:]`` must be direct kernel calls
         (:func:`warpdem.engine.simulation._cpu_call`, with ``native`` addresses); where one is
         not, all run here, one after another."""
+        self.run_ops([[("call", c)] for c in calls])
+
+    def run_ops(self, programs: list[list[tuple]]) -> None:
+        """One program per thread (``programs[0]`` on this thread, the others on workers 0, 1, ...),
+        each a list of ops run in order: ``("call", c)`` a direct kernel call, ``("signal", s)``
+        raise signal ``s`` (0 <= s <= workers), ``("wait", s)`` wait until signal ``s`` is raised
+        in this section (by another program). A wait needs its signal in the same section, once.
+        Returns when every program is done. Where a worker's call is not a direct kernel call,
+        all programs run here, in an order their waits allow (:func:`_run_here`)."""
         sh = self._sh
-        rest = calls[1:]
+        rest = programs[1:]
         if len(rest) > self.workers:
-            raise ValueError(f"CpuTeam.run got {len(calls)} calls for {self.workers + 1} threads")
-        if not all(hasattr(c, "native") for c in rest):
-            for call in calls:
-                call()
+            raise ValueError(f"CpuTeam.run got {len(programs)} calls for {self.workers + 1} threads")
+        if any(len(p) > _OPS for p in rest):
+            raise ValueError(f"CpuTeam programs hold at most {_OPS} ops a worker")
+        if not all(hasattr(c, "native") for p in rest for op, c in p if op == "call"):
+            _run_here(programs)
             return
-        for k, call in enumerate(rest):
-            sh.jobs_np[k * _JOB : k * _JOB + 3] = call.native
+        sig = 2 * self.workers  # the signal lines
+        for prog in programs:  # each signal is raised once per section: its count after this one
+            for op, s in prog:
+                if op == "signal":
+                    self._raised[s] += 1
+        for k, prog in enumerate(rest):
+            base = k * _JOB + 8
+            sh.jobs_np[base : base + 4 * _OPS] = 0
+            for o, (op, c) in enumerate(prog):
+                w = base + 4 * o
+                if op == "call":
+                    sh.jobs_np[w : w + 4] = (1, *c.native)
+                elif op == "signal":
+                    sh.jobs_np[w : w + 2] = (2, sig + c)
+                else:
+                    sh.jobs_np[w : w + 3] = (3, sig + c, self._raised[c])
             sh.post[2 * k]()
             if sh.parked[k]:
                 sh.events[k].set()
         try:
-            calls[0]()
+            for op, c in programs[0]:
+                if op == "call":
+                    c()
+                elif op == "signal":
+                    sh.post[sig + c]()
+                else:
+                    self._wait_line(sig + c, self._raised[c])
         finally:
             for k in range(len(rest)):
                 at = (2 * k + 1) * _LINE
-                sh.want_np[at] += 1
-                wait_done = sh.wait[2 * k + 1]
-                wait_done()
-                while not sh.ok_np[at]:
-                    wait_done()
+                self._wait_line(2 * k + 1, sh.want_np[at] + 1)
+
+    def _wait_line(self, line: int, target: int) -> None:
+        """Spin (natively, no GIL held) until flag ``line`` reaches ``target``."""
+        sh = self._sh
+        at = line * _LINE
+        sh.want_np[at] = target
+        wait = sh.wait[line]
+        wait()
+        while not sh.ok_np[at]:
+            wait()
 
     def close(self) -> None:
         """Stop the workers (they end at their next wake-up; the team is not usable after)."""

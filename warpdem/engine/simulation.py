@@ -1033,16 +1033,16 @@ class Simulation:
 
         The scatter pass writes to the partners j of every row i, and |j - i| <= span (the
         largest over the half list, rows in cell order). At every neighbour rebuild the rows
-        are cut into one block per thread (balanced by pairs), each longer than 4 span. Phase 1:
-        every thread runs its block's interior (rows at least span from a cut: all their writes
-        stay inside the block). Phase 2: the rows within span of each cut (their writes stay
-        within 2 span of it, so the zones of two cuts never meet), one zone per thread. One
-        hand-off per phase (the threads are a :class:`~warpdem.engine.cpu_team.CpuTeam`: workers
-        that spin in native code for their next kernel call, ~3 us a hand-off on the 2-core VM
-        against ~70 us through ``concurrent.futures``; see docs/performance.md). No particle is
-        written by two threads of a phase, so the result does not depend on thread timing: a run
-        is bit-reproducible for a given thread count (it differs from one thread only in the
-        order of some force sums, at rounding level).
+        are cut into one block per thread (balanced by pairs), each longer than 4 span. Each
+        thread runs its block in one section, in row order; the rows within span of a cut whose
+        writes meet the next block's first rows wait for those rows to be done, through a signal
+        between the two threads (:meth:`_plan_chunks`). The threads are a
+        :class:`~warpdem.engine.cpu_team.CpuTeam`: workers that spin in native code for their next
+        kernel call, ~3-5 us a hand-off on the 2-core VM against ~70 us through
+        ``concurrent.futures`` (docs/performance.md, change 56). No particle is written by two
+        threads at once, and each particle's sums are added in one order, so a run is
+        bit-reproducible for a given thread count (it differs from one thread only in the order
+        of some force sums, at rounding level).
         Used for the per-step scatter pass; output-step passes (the wall reactions sum over
         particles), the gather pass, moving or rotating walls (the wall-work book) and captured
         blocks run serially, as does a list whose span leaves no room for the blocks (a scene
@@ -1064,9 +1064,20 @@ class Simulation:
 
             self._pool = CpuTeam(self.cpu_threads - 1)
 
-    def _plan_chunks(self) -> tuple[list[tuple[int, int]], ...] | None:
-        """The threaded force pass's phases (see :meth:`_init_threads`): a list of row ranges
-        [a, b) per phase, or None (serial)."""
+    def _plan_chunks(self) -> list[list[tuple]] | None:
+        """The threaded force pass's programs (see :meth:`_init_threads`), one per thread: steps
+        ``("rows", a, b)`` (the pass over rows [a, b)), ``("signal", k)`` and ``("wait", k)``
+        (:meth:`CpuTeam.run_ops`); or None (serial).
+
+        Rows (cell order) are cut into T blocks [lo_k, hi_k) balanced by pairs. The scatter pass
+        writes to the partners j of a row i, |j - i| <= span. Thread k runs its block in order:
+        its first 2 span rows ("near": their writes reach down to lo_k - span), signal k, the
+        rows up to hi_k - 2 span, then, after thread k + 1's signal, its last 2 span rows (the
+        "zone" of the cut hi_k - span: writes within [hi_k - 3 span, hi_k + span)). The near
+        rows of block k + 1 are the only rows of another thread whose writes meet the zone's, and
+        they are done by then; every other pair of concurrent steps writes disjoint rows (blocks
+        longer than 4 span + 1). A particle written by two steps is thus always written in the
+        same order: a run is bit-reproducible for a given T."""
         n = self.n
         if n < 2:
             return None
@@ -1077,14 +1088,19 @@ class Simulation:
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
         for t in range(self.cpu_threads, 1, -1):
             cuts = np.searchsorted(cum, cum[-1] * np.arange(1, t) / t)
-            bounds = np.concatenate(([0], cuts, [n]))
-            if np.diff(bounds).min() > 4 * span + 1:
-                interiors = [
-                    (int(a) + (span if k > 0 else 0), int(b) - (span if k < t - 1 else 0))
-                    for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
-                ]
-                zones = [(int(c) - span, int(c) + span) for c in cuts if span > 0]
-                return interiors, zones
+            bounds = [0, *(int(c) for c in cuts), n]
+            if min(hi - lo for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)) > 4 * span + 1:
+                programs = []
+                for k in range(t):
+                    lo, hi = bounds[k], bounds[k + 1]
+                    near = lo + 2 * span if k > 0 else lo
+                    zone = hi - 2 * span if k < t - 1 else hi
+                    prog = [("rows", lo, near), ("signal", k)] if k > 0 else []
+                    prog.append(("rows", near, zone))
+                    if k < t - 1:
+                        prog += [("wait", k + 1), ("rows", zone, hi)]
+                    programs.append([p for p in prog if p[0] != "rows" or p[2] > p[1]])
+                return programs
         return None
 
     #: ``integrate`` is split over the threads only from this many rows per thread: it costs
@@ -1149,20 +1165,23 @@ class Simulation:
         self.launched[name] += 1
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
-        """A per-step kernel with signature (n, i0, ...) over the phases of :attr:`_chunks`: the
-        ranges of a phase on the team's workers and this thread, the phases one after another;
-        ``params`` are set by name every step."""
-        for p, ranges in enumerate(self._chunks):
-            calls = []
-            for c, (a, b) in enumerate(ranges):
-                cmd = self._range_launch(name, f"{name}@{p}.{c}", a, b, make_inputs)
+        """A per-step kernel with signature (n, i0, ...) over the programs of :attr:`_chunks`, one
+        per thread (program 0 on this thread); ``params`` are set by name every step."""
+        programs = []
+        for t, plan in enumerate(self._chunks):
+            prog = []
+            for i, step in enumerate(plan):
+                if step[0] != "rows":
+                    prog.append(step)
+                    continue
+                cmd = self._range_launch(name, f"{name}@{t}.{i}", step[1], step[2], make_inputs)
                 for pname, value in params.items():
                     cmd.set_param_by_name(pname, value)
                 if not params and not hasattr(cmd, "call"):
                     cmd.call = _cpu_call(cmd)
-                calls.append(getattr(cmd, "call", cmd.launch))
-            if calls:
-                self._run_parallel(calls)
+                prog.append(("call", getattr(cmd, "call", cmd.launch)))
+            programs.append(prog)
+        self._pool.run_ops(programs)
         self.launched[name] += 1
 
     def _status_views(self) -> None:
