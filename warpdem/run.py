@@ -162,6 +162,7 @@ class RunResult:
     particles: int = 0
     steps: int = 0
     rebuilds: int = 0  # neighbour-list rebuilds over the run
+    cpu_threads: int = 1  # the threads the run used (numerics.cpu_threads resolved; 1 on CUDA)
     books: dict[str, int] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)
     plots: dict[str, str] = field(default_factory=dict)
@@ -195,7 +196,7 @@ class RunResult:
                 "device": self.device,
                 # initial particle count x steps / wall time (an upper bound once grains leave)
                 "particle_steps_per_s": self.particles * self.steps / self.wall_s if self.wall_s > 0 else None,
-                "cpu_threads": self.config.numerics.cpu_threads,
+                "cpu_threads": self.cpu_threads,  # used (numerics.cpu_threads = 0 resolved to the cores)
                 "rebuilds": self.rebuilds,
                 "steps_per_rebuild": self.steps / self.rebuilds if self.rebuilds else None,
             },
@@ -438,6 +439,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             writers.close()
         res.steps = sim.step_count
         res.rebuilds = sim.rebuild_count
+        res.cpu_threads = sim.cpu_threads
         res.books = _books(res, sim, geom, reinjector)
         res.energy = _energy_balance(energy0, sim)
         res.wall_s = time.perf_counter() - t_wall0
