@@ -33,6 +33,7 @@ import threading
 import time
 import weakref
 
+import numpy as np
 import warp as wp
 
 _LINE = 16  # int32 per 64-byte line
@@ -231,6 +232,17 @@ def _run_here(programs: list[list[tuple]]) -> None:
             raise RuntimeError("CpuTeam: the section's programs wait for signals that none raises")
 
 
+class _Section:
+    """A section's programs, with the workers' job words packed (CpuTeam.section); ``workers`` is
+    None where the section runs on the host's thread."""
+
+    def __init__(self, programs: list[list[tuple]]):
+        self.programs = programs
+        self.workers: list | None = []
+        self.signals: list[int] = []
+        self.host: list[tuple] = []
+
+
 class CpuTeam:
     """``workers`` threads that run kernel calls handed to them by :meth:`run`, the host's thread
     being one more. ``park_s``: idle seconds after which a worker stops spinning and parks
@@ -267,46 +279,64 @@ class CpuTeam:
         in this section (by another program). A wait needs its signal in the same section, once.
         Returns when every program is done. Where a worker's call is not a direct kernel call,
         all programs run here, in an order their waits allow (:func:`_run_here`)."""
-        sh = self._sh
+        self.run_section(self.section(programs))
+
+    def section(self, programs: list[list[tuple]]) -> _Section:
+        """``programs`` (see :meth:`run_ops`) made ready to run again and again by :meth:`run_section`:
+        the workers' job words packed once (a step's section costs ~2 us of host time, not ~20)."""
         rest = programs[1:]
         if len(rest) > self.workers:
             raise ValueError(f"CpuTeam.run got {len(programs)} calls for {self.workers + 1} threads")
         if any(len(p) > _OPS for p in rest):
             raise ValueError(f"CpuTeam programs hold at most {_OPS} ops a worker")
+        sec = _Section(programs)
         if not all(hasattr(c, "native") for p in rest for op, c in p if op == "call"):
-            _run_here(programs)
-            return
+            sec.workers = None  # (runs here)
+            return sec
         sig = 2 * self.workers  # the signal lines
-        for prog in programs:  # each signal is raised once per section: its count after this one
-            for op, s in prog:
-                if op == "signal":
-                    self._raised[s] += 1
+        sec.signals = [c for prog in programs for op, c in prog if op == "signal"]
         for k, prog in enumerate(rest):
-            base = k * _JOB + 8
-            sh.jobs_np[base : base + 4 * _OPS] = 0
+            words = np.zeros(4 * _OPS, dtype=np.int64)
+            waits = []
             for o, (op, c) in enumerate(prog):
-                w = base + 4 * o
                 if op == "call":
-                    sh.jobs_np[w : w + 4] = (1, *c.native)
+                    words[4 * o : 4 * o + 4] = (1, *c.native)
                 elif op == "signal":
-                    sh.jobs_np[w : w + 2] = (2, sig + c)
+                    words[4 * o : 4 * o + 2] = (2, sig + c)
                 else:
-                    sh.jobs_np[w : w + 3] = (3, sig + c, self._raised[c])
-            sh.post[2 * k]()
+                    words[4 * o : 4 * o + 2] = (3, sig + c)
+                    waits.append((k * _JOB + 8 + 4 * o + 2, c))
+            sec.workers.append((k, k * _JOB + 8, words, waits))
+        sec.host = [(op, c if op == "call" else sig + c, c) for op, c in programs[0]]
+        return sec
+
+    def run_section(self, sec: _Section) -> None:
+        """Run a :meth:`section`; returns when every program is done."""
+        if sec.workers is None:
+            _run_here(sec.programs)
+            return
+        sh, raised = self._sh, self._raised
+        for s in sec.signals:  # each signal is raised once per section: its count after this one
+            raised[s] += 1
+        jobs, post = sh.jobs_np, sh.post
+        for k, base, words, waits in sec.workers:
+            jobs[base : base + 4 * _OPS] = words
+            for at, s in waits:
+                jobs[at] = raised[s]
+            post[2 * k]()
             if sh.parked[k]:
                 sh.events[k].set()
         try:
-            for op, c in programs[0]:
+            for op, c, s in sec.host:
                 if op == "call":
                     c()
                 elif op == "signal":
-                    sh.post[sig + c]()
+                    post[c]()
                 else:
-                    self._wait_line(sig + c, self._raised[c])
+                    self._wait_line(c, raised[s])
         finally:
-            for k in range(len(rest)):
-                at = (2 * k + 1) * _LINE
-                self._wait_line(2 * k + 1, sh.want_np[at] + 1)
+            for k, *_ in sec.workers:
+                self._wait_line(2 * k + 1, sh.want_np[(2 * k + 1) * _LINE] + 1)
 
     def _wait_line(self, line: int, target: int) -> None:
         """Spin (natively, no GIL held) until flag ``line`` reaches ``target``."""

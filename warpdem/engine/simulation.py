@@ -679,7 +679,7 @@ class Simulation:
         # step counts of the last rebuilds, oldest first (-1: none yet): where the next is due (_block_limit)
         self._rb_marks = np.full(self.REBUILD_MARKS, -1, dtype=np.int64)
         self.graph_captures = 0
-        self._hot: dict[str, wp.Launch] = {}
+        self._hot: dict[str, Any] = {}  # recorded launches (and the CPU threads' sections over them)
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._pool_specs: dict[str, tuple[Any, tuple[int, ...], tuple[int, ...]]] = {}  # see _pool_spec
         self._bad = wp.zeros(3, dtype=wp.int32)  # _check_finite: [first non-finite row, first too-fast row, rows]
@@ -1155,18 +1155,26 @@ class Simulation:
     def _launch_rows(self, name: str, make_inputs) -> None:
         """``integrate`` over :attr:`_rows`, block k on thread k (block k records its gauge events
         in segment k)."""
-        calls = []
-        for c, (a, b) in enumerate(self._rows):
-            cmd = self._range_launch(name, f"{name}@{c}", a, b, make_inputs, {"ev_blk": c} if self.gauge else None)
-            if not hasattr(cmd, "call"):
-                cmd.call = _cpu_call(cmd)
-            calls.append(cmd.call)
-        self._run_parallel(calls)
+        sec = self._hot.get(f"{name}@sec")
+        if sec is None:
+            calls = []
+            for c, (a, b) in enumerate(self._rows):
+                cmd = self._range_launch(name, f"{name}@{c}", a, b, make_inputs, {"ev_blk": c} if self.gauge else None)
+                if not hasattr(cmd, "call"):
+                    cmd.call = _cpu_call(cmd)
+                calls.append(cmd.call)
+            sec = self._hot[f"{name}@sec"] = self._pool.section([[("call", c)] for c in calls])
+        self._pool.run_section(sec)
         self.launched[name] += 1
 
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the programs of :attr:`_chunks`, one
         per thread (program 0 on this thread); ``params`` are set by name every step."""
+        sec = None if params else self._hot.get(f"{name}@sec")
+        if sec is not None:
+            self._pool.run_section(sec)
+            self.launched[name] += 1
+            return
         programs = []
         for t, plan in enumerate(self._chunks):
             prog = []
@@ -1181,7 +1189,10 @@ class Simulation:
                     cmd.call = _cpu_call(cmd)
                 prog.append(("call", getattr(cmd, "call", cmd.launch)))
             programs.append(prog)
-        self._pool.run_ops(programs)
+        sec = self._pool.section(programs)
+        if not params:  # (kept with the recorded launches: dropped with them)
+            self._hot[f"{name}@sec"] = sec
+        self._pool.run_section(sec)
         self.launched[name] += 1
 
     def _status_views(self) -> None:
