@@ -9,7 +9,7 @@ test_cpu_threads.py, which runs them through this team). Here the hand-off itsel
   (more threads than cores);
 - a wait orders a step after another thread's signal, on the workers and on the host's thread
   (where calls that are not direct kernel calls run the whole section);
-- a dropped team's workers end.
+- a dropped team's workers end, and a forked child (no workers there) runs its sections itself.
 Speed (the hand-off's round trip against ``concurrent.futures``) is timed by tools/cpu_team_probe.py.
 """
 
@@ -151,3 +151,28 @@ def test_programs_run_here_in_an_order_their_waits_allow():
     with pytest.raises(RuntimeError, match="none raises"):
         team.run_ops([[("wait", 1)], [("call", Call("c"))]])
     team.close()
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_a_forked_process_runs_the_section_itself():
+    """A forked child has no worker threads: its sections run on its own thread (no hang)."""
+    import os
+
+    a = wp.zeros(100, dtype=wp.int32, device="cpu")
+    calls = _calls(_add, 100, 2, a, 1)
+    team = CpuTeam(1)
+    team.run(calls)
+    pid = os.fork()
+    if pid == 0:  # the child: exit status 0 if its run completed with the right sums
+        import signal
+
+        signal.alarm(20)  # a child that hangs on the parent's workers dies instead
+        try:
+            team.run(calls)
+            os._exit(0 if np.all(a.numpy() == 2) else 1)
+        except BaseException:
+            os._exit(2)
+    _, status = os.waitpid(pid, 0)
+    team.close()
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
+    np.testing.assert_array_equal(a.numpy(), np.ones(100))  # the parent's array is its own

@@ -258,6 +258,7 @@ class CpuTeam:
         self.park_s = park_s
         self._sh = sh = _Shared(workers, park_s)
         self._raised = [0] * (workers + 1)  # times each signal was raised
+        self._pid = os.getpid()
         self._threads = [
             threading.Thread(target=_worker, args=(sh, k), name=f"warpdem-cpu-{k}", daemon=True) for k in range(workers)
         ]
@@ -311,8 +312,9 @@ class CpuTeam:
         return sec
 
     def run_section(self, sec: _Section) -> None:
-        """Run a :meth:`section`; returns when every program is done."""
-        if sec.workers is None:
+        """Run a :meth:`section`; returns when every program is done. In a process forked from the
+        one that made the team (its workers are not there) the section runs on this thread."""
+        if sec.workers is None or os.getpid() != self._pid:
             _run_here(sec.programs)
             return
         sh, raised = self._sh, self._raised

@@ -1057,7 +1057,7 @@ class Simulation:
         threads = int(cpu_threads) or _cpu_cores()
         self.cpu_threads = threads if self.device.is_cpu else 1
         self._pool = None
-        self._chunks: tuple[list[tuple[int, int]], ...] | None = None
+        self._chunks: list[list[tuple]] | None = None  # the force pass's programs, one per thread (_plan_chunks)
         self._rows: list[tuple[int, int]] | None = None  # integrate's blocks (no shared writes)
         if self.cpu_threads > 1 and not self.features.wall_work:
             from warpdem.engine.cpu_team import CpuTeam
