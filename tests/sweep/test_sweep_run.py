@@ -238,3 +238,26 @@ def test_a_recomputed_finished_task_does_not_run_again(killed_sweep, tmp_path):
     assert results_path(d).stat().st_mtime_ns == before
     # ... and the record is written again, so the directory is complete (the killed-worker race)
     assert json.loads((d / "sweep_task.json").read_text())["status"] == rec["status"]
+
+
+def test_a_point_runs_on_one_cpu_thread_unless_it_says_otherwise(tmp_path, monkeypatch):
+    """The cluster's workers are one process per core: a point built on the seed config (which asks
+    for one thread per core) runs on one CPU thread; a point that sets numerics.cpu_threads keeps it."""
+    import warpdem.run as run_module
+
+    seen = []
+
+    class Done:
+        status, device, wall_s = "finished", "cpu", 0.0
+
+    def fake_run(cfg, device=None, quiet=False):
+        seen.append(cfg.numerics.cpu_threads)
+        return Done()
+
+    monkeypatch.setattr(run_module, "run", fake_run)
+    seed = ROOT / "configs" / "hopper2d_seed.toml"
+    p = dict(load_sweep(CI_SWEEP).points[0].to_dict(), overrides=["scene.seed=7"])
+    run_point({"base": str(seed), "point": p, "run_dir": str(tmp_path / "a"), "device": "cpu"})
+    p2 = dict(p, overrides=[*p["overrides"], "numerics.cpu_threads=2"])
+    run_point({"base": str(seed), "point": p2, "run_dir": str(tmp_path / "b"), "device": "cpu"})
+    assert seen == [1, 2], [json.loads((tmp_path / d / "sweep_task.json").read_text()).get("error") for d in "ab"]

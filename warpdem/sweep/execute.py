@@ -182,7 +182,12 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     except (ImportError, ValueError):
         rec["worker"] = None
     try:
-        cfg = load_config(task["base"], [*point["overrides"], f"output.dir={toml_literal(str(run_dir))}"])
+        # the cluster's workers are single-threaded processes, one per core: a point's run takes one
+        # CPU thread (its own overrides may say otherwise), or the base's numerics.cpu_threads = 0 (one
+        # thread per core, as the seed config sets) would put a spinning team on every worker's cores
+        cfg = load_config(
+            task["base"], ["numerics.cpu_threads=1", *point["overrides"], f"output.dir={toml_literal(str(run_dir))}"]
+        )
         res = run(cfg, device=device, quiet=True)
         rec["status"] = res.status
         rec["device"] = res.device
