@@ -45,7 +45,36 @@ import warp as wp
 from warpdem.engine.laws import make_laws
 from warpdem.engine.scene import Features, acc_layout
 
-_OPTS = {"enable_backward": False}
+#: Every engine module's CPU build gets :data:`CPU_PREAMBLE` (Warp's ``extra_cpu_preamble``; CUDA builds are unchanged).
+_CPU_PREAMBLE = r"""
+namespace wp {
+// warpdem (warpdem/engine/kernels.py, CPU_PREAMBLE): 1D array element access without the negative-index wrap
+// of Warp's index() ("if (i < 0) i += shape[0]"). No warpdem kernel indexes from the end of an array, and the
+// wrap sits on every load's address chain: a sign shift, a mask and an add before the stride's multiply.
+// Removing it makes the 2D 12k scatter force pass 1.21x faster on one core (docs/performance.md, change 58).
+// These overloads are more specialised than array.h's (A<T> over any array kind), so they win for array_t.
+template <typename T> CUDA_CALLABLE inline T& warpdem_at(const array_t<T>& a, int i)
+{
+    return *data_at_byte_offset(a, size_t(i) * size_t(a.strides[0]));
+}
+template <typename T> inline CUDA_CALLABLE T* address(const array_t<T>& buf, int i) { return &warpdem_at(buf, i); }
+template <typename T> inline CUDA_CALLABLE void array_store(const array_t<T>& buf, int i, T value)
+{
+    warpdem_at(buf, i) = value;
+}
+template <typename T> inline CUDA_CALLABLE T atomic_add(const array_t<T>& buf, int i, T value)
+{
+    return atomic_add(&warpdem_at(buf, i), value);
+}
+template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, int i, T value)
+{
+    return atomic_add(&warpdem_at(buf, i), -value);
+}
+}  // namespace wp
+"""
+CPU_PREAMBLE = _CPU_PREAMBLE
+
+_OPTS = {"enable_backward": False, "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=_CPU_PREAMBLE)}
 
 
 #: CUDA register cap of the per-particle force kernels (``__maxnreg__``; 0: the compiler's choice),
