@@ -55,6 +55,21 @@ def _settle(sim: Simulation, weight: float, max_chunks: int, t_min: float = 0.0)
     return d
 
 
+def _window(sim: Simulation, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The vertical wall loads [N] (summed over walls) of the current stored step and of the next ``steps``
+    steps; the vertical momentum sum m v_n [kg m/s] and the kinetic energy [J] at the first and the last."""
+    m = sim.masses()
+    p, ke = [float(m @ sim.velocities()[:, 1])], [sim.diagnostics()["kinetic_energy_J"]]
+    loads = [float(sim.wall_forces()[:, 1].sum())]
+    for _ in range(steps):
+        sim.advance(1, store=True)
+        loads.append(float(sim.wall_forces()[:, 1].sum()))
+    m = sim.masses()  # (rows are re-sorted at rebuilds)
+    p.append(float(m @ sim.velocities()[:, 1]))
+    ke.append(sim.diagnostics()["kinetic_energy_J"])
+    return np.array(loads), np.array(p), np.array(ke)
+
+
 @functools.cache
 def _settled(device: str, mu: float):
     sim, weight = _packing(device, mu)
@@ -68,10 +83,22 @@ def test_packing_settles_at_friction_0_and_10(device, mu):
     assert d["kinetic_energy_J"] < 1e-6 * weight * D_MEAN, "did not settle in 60,000 steps"
     x = sim.positions()
     assert np.all(np.isfinite(x)) and sim.removed_count == 0
-    # static equilibrium: the walls carry the weight; residual = sum m a of the remaining
-    # vibration, bounded by sqrt(2 KE m_total) / (a contact time) ~ 1e-3 W at this KE
-    f = sim.wall_forces()
-    assert abs(f[:, 1].sum() / -weight - 1.0) <= 1e-3
+    # Static equilibrium: the walls carry the weight. One step's load is W + sum m a of the remaining
+    # vibration, which the settling test does not bound tightly (|sum m v| <= sqrt(2 KE m_total) = 3.7e-4 N s
+    # at its KE, over a contact time of ~0.6 ms: up to 3 % of W; measured 6e-4 on the CPU, 4.6e-3 on an H100).
+    # Over a window of N steps the leapfrog gives exactly sum m v_N - sum m v_0 = dt sum_k (R_k + R_{k+1})/2,
+    # R_k = -(wall load)_k - W (pair forces cancel), so the window's mean load is W to within
+    # |sum m v_N - sum m v_0| / (N dt W) <= 2 sqrt(2 KE_max m_total) / (N dt W): under 1e-3 for N dt >= 0.05 s
+    # (measured, cpu: 1.9e-6 at mu = 0, 2.2e-5 at mu = 10; the bound from the measured KE: 7.8e-4, 7.4e-4).
+    m_tot = weight / G
+    n_win = int(math.ceil(0.05 / sim.dt))
+    loads, p, ke = _window(sim, n_win)
+    res = -loads - weight
+    impulse = sim.dt * float(0.5 * (res[:-1] + res[1:]).sum())
+    assert abs((p[1] - p[0]) - impulse) <= 1e-9 * weight * n_win * sim.dt, (p[1] - p[0], impulse)
+    assert np.all(np.abs(p) <= np.sqrt(2.0 * ke * m_tot) * (1 + 1e-12))  # (Cauchy-Schwarz)
+    mean = float(0.5 * (loads[:-1] + loads[1:]).mean())
+    assert abs(mean / -weight - 1.0) <= 1e-3, f"vertical, window mean: {mean / -weight - 1:.3g}"
     c = sim.contacts()
     ft = np.linalg.norm(c["ft"], axis=1)
     if mu == 0.0:
