@@ -3,6 +3,8 @@ atomics without Warp's negative-index wrap. It must address exactly the elements
 strided views included (the packed accumulators' f, fd, fdt, tq are views with a record's stride), and leave
 CUDA builds alone. Exact comparisons: the probe kernel moves and adds values exactly representable in float32."""
 
+import os
+
 import numpy as np
 import warp as wp
 
@@ -48,9 +50,11 @@ def _run(kernel, device: str, n: int = 37):
 
 
 def test_the_preamble_is_in_the_cpu_build_only():
+    """(unless the measurement knob WARPDEM_CUDA_NOWRAP=1 asks for it on CUDA too)"""
     opts = kernels._OPTS["extra_build_options"]
     assert "warpdem_at" in opts.extra_cpu_preamble
-    assert opts.extra_cuda_preamble == ""
+    knob = os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1"
+    assert opts.extra_cuda_preamble == (kernels.CPU_PREAMBLE if knob else "")
 
 
 def test_preamble_addresses_what_warp_does(device):

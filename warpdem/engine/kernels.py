@@ -74,7 +74,14 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 """
 CPU_PREAMBLE = _CPU_PREAMBLE
 
-_OPTS = {"enable_backward": False, "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=_CPU_PREAMBLE)}
+#: measurement knob read once at import: ``WARPDEM_CUDA_NOWRAP=1`` gives the CUDA builds the same preamble. Off by
+#: default: on an H100 (session 22, two interleaved rounds) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 ->
+#: 1.812e9 sphere-steps/s) and 2D nothing (3.82e9 both), and the CUDA suite has not yet run through with it
+_CUDA_PREAMBLE = _CPU_PREAMBLE if os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1" else ""
+_OPTS = {
+    "enable_backward": False,
+    "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=_CPU_PREAMBLE, extra_cuda_preamble=_CUDA_PREAMBLE),
+}
 
 
 #: CUDA register cap of the per-particle force kernels (``__maxnreg__``; 0: the compiler's choice),
