@@ -1498,7 +1498,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
                     ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
             if wp.static(damped):
-                if dist2 > scalar(0.0):
+                if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
                     # overlap forming or just ended within the kick window: its dashpot share
                     dist = wp.sqrt(dist2)
                     nrm_w = d / dist
@@ -2009,7 +2009,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             c_delta[c] = scalar(0.0)
                             c_fn[c] = scalar(0.0)
                         if wp.static(damped):
-                            if dist2 > scalar(0.0):
+                            if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
                                 # overlap forming or just ended within the kick window: its dashpot share
                                 dist = wp.sqrt(dist2)
                                 nrm = d / dist

@@ -297,6 +297,17 @@ def make_laws(
         return frac
 
     @wp.func
+    def window_possible(dist: scalar, rsum: scalar, dv: vec, dt: scalar):
+        """False only where the kick window is closed for every normal (``window_fraction`` and the Hertz
+        ``quarter_mean`` are 0): the gap ``dist - rsum`` > 0 is at least |dv| dt/2, the largest |vn_d| dt/2
+        (|vn_d| = |dv . n| <= |dv|), with a margin of 1e-4 on the squares, far above the rounding of vn_d (the
+        gap is the negated delta the window laws get, to the bit). A pre-test without a division: the pass
+        then skips the normal and the window law for the separated pairs of the list (CPU 2D 12k scatter:
+        issue 8, change 59). Inputs: centre distance and radius sum [m], v~ difference [m/s], dt [s]."""
+        gap = dist - rsum
+        return gap <= scalar(0.0) or scalar(4.0) * gap * gap < wp.dot(dv, dv) * dt * dt * scalar(1.0001)
+
+    @wp.func
     def linear_window(delta: scalar, vn: scalar, vn_d: scalar, kn: scalar, zn: scalar, m_eff: scalar, dt: scalar):
         """Dashpot of a contact that is not overlapping at this step (``delta <= 0``) but
         whose overlap forms or ends inside the kick window (scheme (b) of the module doc):
@@ -614,6 +625,7 @@ def make_laws(
         linear_response=linear_response,
         linear_window=linear_window,
         window_fraction=window_fraction,
+        window_possible=window_possible,
         damping_coefficient=damping_coefficient,
         linear_normal=linear_normal,
         rotate_history=rotate_history,
