@@ -42,6 +42,9 @@ from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
 
+#: per (kernel, argument types) the ctypes struct class of its packed arguments and the field names (_cpu_call)
+_ARGS_STRUCTS: dict[tuple, tuple[type, list[str]]] = {}
+
 
 def _cpu_call(cmd: wp.Launch):
     """A recorded CPU launch as a direct call of the kernel's entry point, its ctypes argument
@@ -56,9 +59,14 @@ def _cpu_call(cmd: wp.Launch):
         params, fwd, args_spec = cmd.params, cmd.hooks.forward, cmd.kernel.adj.args
         if cmd.adjoint or cmd.block_dim > 1 or fwd is None or len(params) != len(args_spec) + 1:
             return cmd.launch
-        fields = [(a.label, type(params[1 + i])) for i, a in enumerate(args_spec)]
-        packed = type("WarpdemArgs", (ctypes.Structure,), {"_fields_": fields})()
-        for (label, _), value in zip(fields, params[1:], strict=True):
+        types = tuple(map(type, params[1:]))
+        struct, labels = _ARGS_STRUCTS.get((cmd.kernel, types), (None, None))
+        if struct is None:  # (a ctypes Structure class of ~90 fields costs ~0.3 ms to make: once per kernel)
+            labels = [a.label for a in args_spec]
+            struct = type("WarpdemArgs", (ctypes.Structure,), {"_fields_": list(zip(labels, types, strict=True))})
+            _ARGS_STRUCTS[(cmd.kernel, types)] = struct, labels
+        packed = struct()
+        for label, value in zip(labels, params[1:], strict=True):
             setattr(packed, label, value)
     except (AttributeError, TypeError):
         return cmd.launch
@@ -1134,17 +1142,27 @@ class Simulation:
         cuts = [k * n // t for k in range(t + 1)]
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
 
-    def _range_launch(self, name: str, ckey: str, a: int, b: int, make_inputs, fixed: dict | None = None):
+    def _range_launch(self, name: str, ckey: str, a: int, b: int, make_inputs, fixed: dict | None = None,
+                      has_params: bool = False):
         """The recorded launch of kernel ``name`` (signature (n, i0, ...)) over rows [a, b),
-        cached under ``ckey``; ``fixed`` parameters are set once at recording (the caller adds
-        the direct call, :func:`_cpu_call`, where no parameter changes afterwards)."""
+        cached under ``ckey`` until the next rebuild and kept in the launch pool across rebuilds
+        (:meth:`_pooled_launch`: the rows a, b are integers, set on the pooled launch; recording the
+        force kernel's ~90 arguments again cost ~0.9 ms of host time per block and rebuild, ~5 % of a
+        12k step on two threads, while the other thread waits); ``fixed`` parameters are set once
+        here, ``has_params``: the caller sets parameters every launch (not pooled). The caller adds
+        the direct call, :func:`_cpu_call`, where no parameter changes afterwards."""
         cmd = self._hot.get(ckey)
         if cmd is None:
             inputs = make_inputs()
             inputs[0], inputs[1] = b, a
-            cmd = wp.launch(getattr(self.k, name), dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
-            for pname, value in (fixed or {}).items():
-                cmd.set_param_by_name(pname, value)
+            if has_params:
+                cmd = wp.launch(getattr(self.k, name), dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+            else:
+                cmd = self._pooled_launch(name, ckey, inputs, b - a, False)
+            if fixed:
+                for pname, value in fixed.items():
+                    cmd.set_param_by_name(pname, value)
+                cmd.__dict__.pop("call", None)  # (packed before they were set)
             self._hot[ckey] = cmd
         return cmd
 
@@ -1182,7 +1200,9 @@ class Simulation:
                 if step[0] != "rows":
                     prog.append(step)
                     continue
-                cmd = self._range_launch(name, f"{name}@{t}.{i}", step[1], step[2], make_inputs)
+                cmd = self._range_launch(
+                    name, f"{name}@{t}.{i}", step[1], step[2], make_inputs, has_params=bool(params)
+                )
                 for pname, value in params.items():
                     cmd.set_param_by_name(pname, value)
                 if not params and not hasattr(cmd, "call"):
@@ -1675,13 +1695,12 @@ class Simulation:
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
-            kern = getattr(self.k, kernel)  # rows [a, b) per thread: each row writes only its own count and slots
+            # rows [a, b) per thread: each row writes only its own count and slots
+            def block(k: int, a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
+                cmd = self._pooled_launch(kernel, f"{kernel}@{fill}.{k}", [b, a] + inputs[2:], b - a, False)
+                return cmd.call
 
-            def block(a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
-                cmd = wp.launch(kern, dim=b - a, inputs=[b, a] + inputs[2:], device=self.device, record_cmd=True)
-                return _cpu_call(cmd)
-
-            self._run_parallel([block(a, b) for a, b in blocks])
+            self._run_parallel([block(k, a, b) for k, (a, b) in enumerate(blocks)])
             self.launched[kernel] += 1
 
         rows = args[0]
