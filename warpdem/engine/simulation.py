@@ -1695,12 +1695,16 @@ class Simulation:
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
-            # rows [a, b) per thread: each row writes only its own count and slots
-            def block(k: int, a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
-                cmd = self._pooled_launch(kernel, f"{kernel}@{fill}.{k}", [b, a] + inputs[2:], b - a, False)
-                return cmd.call
+            kern = getattr(self.k, kernel)  # rows [a, b) per thread: each row writes only its own count and slots
 
-            self._run_parallel([block(k, a, b) for k, (a, b) in enumerate(blocks)])
+            # (recorded afresh: pooled, as the per-step blocks are, the bench at 1e5 with a rebuild every 10 steps
+            # ran 0.94x, session 22; some of these arguments are new at every rebuild, so the pool missed and kept
+            # the old ones alive)
+            def block(a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
+                cmd = wp.launch(kern, dim=b - a, inputs=[b, a] + inputs[2:], device=self.device, record_cmd=True)
+                return _cpu_call(cmd)
+
+            self._run_parallel([block(a, b) for a, b in blocks])
             self.launched[kernel] += 1
 
         rows = args[0]
