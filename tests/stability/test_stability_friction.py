@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Scene, Simulation, domain, lattice_polydisperse, linear
+from tests.verification.helpers import Scene, Simulation, domain, lattice_polydisperse, linear, wall_load_window
 from warpdem.walls import Segment
 
 G = 9.81
@@ -55,21 +55,6 @@ def _settle(sim: Simulation, weight: float, max_chunks: int, t_min: float = 0.0)
     return d
 
 
-def _window(sim: Simulation, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The vertical wall loads [N] (summed over walls) of the current stored step and of the next ``steps``
-    steps; the vertical momentum sum m v_n [kg m/s] and the kinetic energy [J] at the first and the last."""
-    m = sim.masses()
-    p, ke = [float(m @ sim.velocities()[:, 1])], [sim.diagnostics()["kinetic_energy_J"]]
-    loads = [float(sim.wall_forces()[:, 1].sum())]
-    for _ in range(steps):
-        sim.advance(1, store=True)
-        loads.append(float(sim.wall_forces()[:, 1].sum()))
-    m = sim.masses()  # (rows are re-sorted at rebuilds)
-    p.append(float(m @ sim.velocities()[:, 1]))
-    ke.append(sim.diagnostics()["kinetic_energy_J"])
-    return np.array(loads), np.array(p), np.array(ke)
-
-
 @functools.cache
 def _settled(device: str, mu: float):
     sim, weight = _packing(device, mu)
@@ -92,7 +77,7 @@ def test_packing_settles_at_friction_0_and_10(device, mu):
     # (measured, cpu: 1.9e-6 at mu = 0, 2.2e-5 at mu = 10; the bound from the measured KE: 7.8e-4, 7.4e-4).
     m_tot = weight / G
     n_win = int(math.ceil(0.05 / sim.dt))
-    loads, p, ke = _window(sim, n_win)
+    loads, p, ke = wall_load_window(sim, n_win)
     res = -loads - weight
     impulse = sim.dt * float(0.5 * (res[:-1] + res[1:]).sum())
     assert abs((p[1] - p[0]) - impulse) <= 1e-9 * weight * n_win * sim.dt, (p[1] - p[0], impulse)

@@ -24,7 +24,7 @@ import functools
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Scene, Simulation, box_2d, domain, linear
+from tests.verification.helpers import Scene, Simulation, box_2d, domain, linear, wall_load_window
 
 G = 9.81
 R_SMALL, R_LARGE = 0.5e-3, 5e-3
@@ -90,21 +90,6 @@ def _packing_ke(sim) -> tuple[float, int]:
     return float(ke[~rattler].sum()), int(rattler.sum())
 
 
-def _window(sim, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """The wall loads [N] (summed over walls, vertical) of the current stored step and of the
-    next ``steps`` steps, and the vertical momentum sum m v_n [kg m/s] (synchronised) at the
-    first and the last of them."""
-    m = sim.masses()
-    p = [float(m @ sim.velocities()[:, 1])]
-    loads = [float(sim.wall_forces()[:, 1].sum())]
-    for _ in range(steps):
-        sim.advance(1, store=True)
-        loads.append(float(sim.wall_forces()[:, 1].sum()))
-    m = sim.masses()  # (rows are re-sorted at rebuilds)
-    p.append(float(m @ sim.velocities()[:, 1]))
-    return np.array(loads), np.array(p)
-
-
 @pytest.mark.parametrize("n_small", [200, pytest.param(1000, marks=pytest.mark.validation)])
 def test_size_ratio_10_packing_walls_carry_its_weight(device, n_small):
     sim, weight, (ke, rattlers) = _settled(device, n_small)
@@ -126,7 +111,7 @@ def test_size_ratio_10_packing_walls_carry_its_weight(device, n_small):
     f = sim.wall_forces()
     assert abs(f[:, 0].sum()) <= 1e-3 * weight
     n_win = 2000
-    loads, p = _window(sim, n_win)
+    loads, p, _ = wall_load_window(sim, n_win)
     res = -loads - weight
     impulse = sim.dt * float(0.5 * (res[:-1] + res[1:]).sum())
     assert abs((p[1] - p[0]) - impulse) <= 1e-9 * weight * n_win * sim.dt, (p[1] - p[0], impulse)

@@ -217,3 +217,19 @@ def check_device_default(monkeypatch, device: str, attr: str, env: str):
     monkeypatch.setenv(env, "1" if device == "cpu" else "0")
     assert getattr(Simulation(sc, x, v, device=device), attr) == (device == "cpu")
     return sc, x, v
+
+
+def wall_load_window(sim: Simulation, steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The vertical wall loads [N] (summed over walls) of the current stored step and of the next ``steps``
+    steps (each stored), and the vertical momentum sum m v_n [kg m/s] (synchronised) and the kinetic energy [J]
+    at the first and the last of them: the pieces of the impulse balance over the window."""
+    m = sim.masses()
+    p, ke = [float(m @ sim.velocities()[:, 1])], [sim.diagnostics()["kinetic_energy_J"]]
+    loads = [float(sim.wall_forces()[:, 1].sum())]
+    for _ in range(steps):
+        sim.advance(1, store=True)
+        loads.append(float(sim.wall_forces()[:, 1].sum()))
+    m = sim.masses()  # (rows are re-sorted at rebuilds)
+    p.append(float(m @ sim.velocities()[:, 1]))
+    ke.append(sim.diagnostics()["kinetic_energy_J"])
+    return np.array(loads), np.array(p), np.array(ke)
