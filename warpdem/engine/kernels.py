@@ -46,7 +46,7 @@ from warpdem.engine.laws import make_laws
 from warpdem.engine.scene import Features, acc_layout
 
 #: Every engine module's CPU build gets :data:`CPU_PREAMBLE` (Warp's ``extra_cpu_preamble``; CUDA builds are unchanged).
-_CPU_PREAMBLE = r"""
+CPU_PREAMBLE = r"""
 namespace wp {
 // warpdem (warpdem/engine/kernels.py, CPU_PREAMBLE): 1D array element access without the negative-index wrap
 // of Warp's index() ("if (i < 0) i += shape[0]"). No warpdem kernel indexes from the end of an array, and the
@@ -72,15 +72,14 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 }
 }  // namespace wp
 """
-CPU_PREAMBLE = _CPU_PREAMBLE
 
 #: measurement knob read once at import: ``WARPDEM_CUDA_NOWRAP=1`` gives the CUDA builds the same preamble. Off by
 #: default: on an H100 (session 22, two interleaved rounds) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 ->
 #: 1.812e9 sphere-steps/s) and 2D nothing (3.82e9 both), and the CUDA suite has not yet run through with it
-_CUDA_PREAMBLE = _CPU_PREAMBLE if os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1" else ""
+_CUDA_PREAMBLE = CPU_PREAMBLE if os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1" else ""
 _OPTS = {
     "enable_backward": False,
-    "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=_CPU_PREAMBLE, extra_cuda_preamble=_CUDA_PREAMBLE),
+    "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=CPU_PREAMBLE, extra_cuda_preamble=_CUDA_PREAMBLE),
 }
 
 
