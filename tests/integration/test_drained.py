@@ -106,10 +106,13 @@ def test_seed_silo_that_empties_ends_drained(tmp_path):
     from warpdem.measure.flow import trickle_rates as tr
 
     # the trickle rule at the engine's default 1 % of the peak (the seed config stops at 10 %, which the
-    # trickle off the shoulders, 2-5 % of the peak, never reaches): the repose rule must end the run
+    # trickle off the shoulders, 2-5 % of the peak, never reaches): the repose rule must end the run.
+    # One CPU thread: the seed config asks for one per core since session 21, and the discharge is chaotic, so
+    # another thread count sums some forces in another order and follows another path (on this 2-core VM, two
+    # threads: still trickling at the 8 s limit, session 22; one thread: drained 4.96 s after opening, as recorded)
     res = run_point("configs/hopper2d_seed.toml", ["particles.count=2000", "run.discharge_max_s=8",
                                                    "run.drained_rate_fraction=0.01",
-                                                   'numerics.device="cpu"'], tmp_path, "cpu")
+                                                   'numerics.device="cpu"', "numerics.cpu_threads=1"], tmp_path, "cpu")
     d = json.loads((tmp_path / "results.json").read_text())
     t = np.sort(np.loadtxt(tmp_path / "crossings.csv", delimiter=",", skiprows=1)[:, 1])
     t_end = res.t_end_s
