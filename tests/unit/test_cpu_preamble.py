@@ -1,7 +1,8 @@
 """The engine modules' CPU preamble (``warpdem.engine.kernels.CPU_PREAMBLE``): 1D array loads, stores and
 atomics without Warp's negative-index wrap. It must address exactly the elements Warp's own indexing does,
-strided views included (the packed accumulators' f, fd, fdt, tq are views with a record's stride), and leave
-CUDA builds alone. Exact comparisons: the probe kernel moves and adds values exactly representable in float32."""
+strided views included (the packed accumulators' f, fd, fdt, tq are views with a record's stride), on the CPU
+and (since session 23, unless WARPDEM_CUDA_NOWRAP=0) on CUDA. Exact comparisons: the probe kernel moves and adds
+values exactly representable in float32."""
 
 import os
 
@@ -49,12 +50,12 @@ def _run(kernel, device: str, n: int = 37):
     return idx, vals, dst.numpy(), abuf.numpy().reshape(n, 4)
 
 
-def test_the_preamble_is_in_the_cpu_build_only():
-    """(unless the measurement knob WARPDEM_CUDA_NOWRAP=1 asks for it on CUDA too)"""
+def test_the_preamble_is_in_both_builds_unless_turned_off():
+    """(CUDA builds drop it with WARPDEM_CUDA_NOWRAP=0)"""
     opts = kernels._OPTS["extra_build_options"]
     assert "warpdem_at" in opts.extra_cpu_preamble
-    knob = os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1"
-    assert opts.extra_cuda_preamble == (kernels.CPU_PREAMBLE if knob else "")
+    off = os.environ.get("WARPDEM_CUDA_NOWRAP", "1") == "0"
+    assert opts.extra_cuda_preamble == ("" if off else kernels.CPU_PREAMBLE)
 
 
 def test_preamble_addresses_what_warp_does(device):

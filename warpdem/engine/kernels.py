@@ -73,10 +73,10 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 }  // namespace wp
 """
 
-#: measurement knob read once at import: ``WARPDEM_CUDA_NOWRAP=1`` gives the CUDA builds the same preamble. Off by
-#: default: on an H100 (session 22, two interleaved rounds) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 ->
-#: 1.812e9 sphere-steps/s) and 2D nothing (3.82e9 both), and the CUDA suite has not yet run through with it
-_CUDA_PREAMBLE = CPU_PREAMBLE if os.environ.get("WARPDEM_CUDA_NOWRAP", "") == "1" else ""
+#: CUDA builds get the same preamble unless ``WARPDEM_CUDA_NOWRAP=0`` (read once at import). On an H100 (session 22,
+#: two interleaved rounds, as a knob) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 -> 1.812e9
+#: sphere-steps/s) and 2D nothing (3.82e9 both); on by default since session 23 (docs/performance.md, change 62)
+_CUDA_PREAMBLE = "" if os.environ.get("WARPDEM_CUDA_NOWRAP", "1") == "0" else CPU_PREAMBLE
 _OPTS = {
     "enable_backward": False,
     "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=CPU_PREAMBLE, extra_cuda_preamble=_CUDA_PREAMBLE),
@@ -169,6 +169,40 @@ _RED_ADD_F64 = """
 
 @wp.func_native(_RED_ADD_F64)
 def red_add_f64(a: wp.array(dtype=wp.float64), i: int, v: wp.float64): ...
+
+
+#: a per-row energy-book term v added to the book a [J] (float64): on CUDA summed over the rows of a warp (a shuffle
+#: tree, in a fixed order) and added by the warp's first lane to its own row's entry, one reduction a warp instead of
+#: one a row (issue 8, change 61). Only the books' total is a physical quantity: it is their sum over the rows and
+#: the removed particles (Simulation.diagnostics), which a reorder or a removal keeps. Every thread of a row
+#: i < ``limit`` must reach the call (no return before it); rows >= limit must have returned, and threads of a warp
+#: are consecutive rows (i0 = 0 on CUDA). Each entry has one writer a launch, so the sums are the same from run to
+#: run. On the CPU a plain add to row i (its kernels run rows serially; the threads own whole rows): bit-identical
+#: to a per-row book
+_WARP_BOOK = r"""
+#if defined(__CUDA_ARCH__)
+    const int lane = threadIdx.x & 31;
+    int cnt = min(32, (int)blockDim.x - (int)(threadIdx.x - lane));  // threads of this warp
+    cnt = min(cnt, limit - (i - lane));                            // ... whose rows are below the limit
+    const unsigned mask = cnt >= 32 ? 0xffffffffu : ((1u << cnt) - 1u);
+    double s = v;
+    for (int off = 16; off > 0; off >>= 1) {
+        const double o = __shfl_down_sync(mask, s, off);
+        if (lane + off < cnt) s += o;
+    }
+    if (lane == 0) {
+        double* p = wp::address(a, i);
+        asm volatile("red.global.add.f64 [%0], %1;" :: "l"(p), "d"(s) : "memory");
+    }
+#else
+    double* p = wp::address(a, i);
+    *p = *p + v;
+#endif
+"""
+
+
+@wp.func_native(_WARP_BOOK)
+def warp_book(a: wp.array(dtype=wp.float64), i: int, limit: int, v: wp.float64): ...
 
 
 @functools.cache
@@ -559,117 +593,126 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         -F_d . (v_{n-1/2} + v_{n+1/2}) dt/2 (the synchronised velocities of the diagnostics do
         not carry its half kick either, so the balance closes at every step)."""
         i = wp.tid() + i0  # rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise)
-        # n_dev[0]: the live count on the device (a captured block launches over the capacity)
-        if i >= n or i >= n_dev[0] or dead[i] != 0:
+        # n_dev[0]: the live count on the device (a captured block launches over the capacity). A removed particle's
+        # thread does not return: the books' warp sums (warp_book) take every row below the live count
+        if i >= n or i >= n_dev[0]:
             return
-        # the accumulators (packed: the whole record here, in 128-bit loads, rec_read; change 55. Separate
-        # arrays: each where it is used, as before change 55)
-        tq_i = zero_spin()
-        fd_i = vec()
-        fdt_i = vec()
-        if wp.static(packed > 0):
-            f_i, fd_i, fdt_i, tq_i = rec_read(acc, i)
-        else:
-            f_i = f[i]
-        vi = v[i] + dt * (f_i * inv_m[i] + gravity)
-        de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
-        if wp.static(local):
-            fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
-            vi = vi + dt * inv_m[i] * fl
-            if wp.static(energy):
-                de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
-        x_old = x[i]
-        xi = x_old + dt * vi
-        if wp.static(damped):
-            if wp.static(local):
-                a_n = (f_i + fl) * inv_m[i] + gravity
+        b_damp = wp.float64(0.0)  # this step's damping and friction book terms of particle i [J]
+        b_fric = wp.float64(0.0)
+        if dead[i] == 0:
+            # the accumulators (packed: the whole record here, in 128-bit loads, rec_read; change 55. Separate
+            # arrays: each where it is used, as before change 55)
+            tq_i = zero_spin()
+            fd_i = vec()
+            fdt_i = vec()
+            if wp.static(packed > 0):
+                f_i, fd_i, fdt_i, tq_i = rec_read(acc, i)
             else:
-                a_n = f_i * inv_m[i] + gravity
-            if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
-                vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
-                ap[i] = a_n
-            else:
-                vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
-        v[i] = vi
-        x[i] = xi
-        # the next scatter pass adds to f, fd, fdt and tq: zeroed here, late, after the loads (the compiler
-        # may not move a load above a store to an array it cannot tell apart: with the zeroing stores moved
-        # ahead of the loads, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full
-        # pass stores every row's sums, so with the full list nothing is zeroed. Packed: the whole record
-        # by 128-bit stores (the strided views' 8- and 4-byte stores wrote each sector in parts)
-        if wp.static(packed > 0):
-            rec_zero(acc, i)
-        elif wp.static(zero_sep):
-            f[i] = vec()
-        if wp.static(friction):
-            if wp.static(packed == 0):
-                tq_i = tq[i]
-            wi = w[i] + dt * inv_i[i] * tq_i
+                f_i = f[i]
+            vi = v[i] + dt * (f_i * inv_m[i] + gravity)
+            de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
             if wp.static(local):
-                tl = laws.local_damping_torque(tq_i, w[i], alpha)
-                wi = wi + dt * inv_i[i] * tl
+                fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
+                vi = vi + dt * inv_m[i] * fl
                 if wp.static(energy):
-                    de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
-            if wp.static(tdamp):
+                    de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
+            x_old = x[i]
+            xi = x_old + dt * vi
+            if wp.static(damped):
                 if wp.static(local):
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
+                    a_n = (f_i + fl) * inv_m[i] + gravity
                 else:
-                    wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
-            w[i] = wi
-            if wp.static(zero_sep):
-                tq[i] = zero_spin()
-            if wp.static(energy):
-                # every torque a contact exerts is dissipative (the tangential force's moment, rolling
-                # resistance), so the books' torque is the contact torque tq itself; only the contact
-                # books keep i's own side apart (the partner's comes from the per-contact records)
-                tb = tq_i
-                if wp.static(cbooks):
-                    tb = tdt[i]
-                    tdt[i] = zero_spin()
+                    a_n = f_i * inv_m[i] + gravity
+                if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
+                    vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
+                    ap[i] = a_n
+                else:
+                    vd[i] = vi + scalar(0.5) * dt * a_n  # v~_{n+1} = v_{n+1/2} + dt/2 a_n
+            v[i] = vi
+            x[i] = xi
+            # the next scatter pass adds to f, fd, fdt and tq: zeroed here, late, after the loads (the compiler
+            # may not move a load above a store to an array it cannot tell apart: with the zeroing stores moved
+            # ahead of the loads, session 17, the bench's 2D step at 1e6 ran 30 % slower on an H100). The full
+            # pass stores every row's sums, so with the full list nothing is zeroed. Packed: the whole record
+            # by 128-bit stores (the strided views' 8- and 4-byte stores wrote each sector in parts)
+            if wp.static(packed > 0):
+                rec_zero(acc, i)
+            elif wp.static(zero_sep):
+                f[i] = vec()
+            if wp.static(friction):
                 if wp.static(packed == 0):
-                    fdt_i = fdt[i]
-                book_add(e_fric, i, -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi))))
+                    tq_i = tq[i]
+                wi = w[i] + dt * inv_i[i] * tq_i
+                if wp.static(local):
+                    tl = laws.local_damping_torque(tq_i, w[i], alpha)
+                    wi = wi + dt * inv_i[i] * tl
+                    if wp.static(energy):
+                        de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
+                if wp.static(tdamp):
+                    if wp.static(local):
+                        wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
+                    else:
+                        wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
+                w[i] = wi
                 if wp.static(zero_sep):
-                    fdt[i] = vec()
-        if wp.static(energy):
-            if wp.static(packed == 0):
-                fd_i = fd[i]
-            book_add(e_damp, i, de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi)))
-            if wp.static(zero_sep):
-                fd[i] = vec()
-        out = int(0)
-        if wp.static(not per[0]):
-            if xi[0] < lo[0] or xi[0] > hi[0]:
-                out = int(1)
-        if wp.static(not per[1]):
-            if xi[1] < lo[1] or xi[1] > hi[1]:
-                out = int(1)
-        if wp.static(dim == 3 and not per[2]):
-            if xi[2] < lo[2] or xi[2] > hi[2]:
-                out = int(1)
-        if out != 0:
-            dead[i] = 1
-            flags[0] = 1
-            flags[1] = 1
-        d = xi - x_ref[i]
-        if wp.dot(d, d) > half_skin_sq:
-            flags[0] = 1
-        if wp.static(gauge):
-            if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
-                inside = int(1)
-                q2 = scalar(0.0)
-                for a in range(wp.static(dim)):
-                    if a != g_axis:
-                        if xi[a] < g_lo[a] or xi[a] > g_hi[a]:
-                            inside = int(0)
-                        q2 += (xi[a] - g_c[a]) * (xi[a] - g_c[a])
-                if g_r2 >= scalar(0.0) and q2 > g_r2:
-                    inside = int(0)
-                if inside != 0:  # block ev_blk's segment of ev_seg slots (one block unless threaded)
-                    slot = wp.atomic_add(ev_count, ev_blk, 1)
-                    if slot < ev_seg:
-                        ev_pid[ev_blk * ev_seg + slot] = pid[i]
-                        ev_step[ev_blk * ev_seg + slot] = step_dev[0] + 1  # the step being taken (tick counts it next)
+                    tq[i] = zero_spin()
+                if wp.static(energy):
+                    # every torque a contact exerts is dissipative (the tangential force's moment, rolling
+                    # resistance), so the books' torque is the contact torque tq itself; only the contact
+                    # books keep i's own side apart (the partner's comes from the per-contact records)
+                    tb = tq_i
+                    if wp.static(cbooks):
+                        tb = tdt[i]
+                        tdt[i] = zero_spin()
+                    if wp.static(packed == 0):
+                        fdt_i = fdt[i]
+                    b_fric = -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi)))
+                    if wp.static(zero_sep):
+                        fdt[i] = vec()
+            if wp.static(energy):
+                if wp.static(packed == 0):
+                    fd_i = fd[i]
+                b_damp = de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi))
+                if wp.static(zero_sep):
+                    fd[i] = vec()
+            out = int(0)
+            if wp.static(not per[0]):
+                if xi[0] < lo[0] or xi[0] > hi[0]:
+                    out = int(1)
+            if wp.static(not per[1]):
+                if xi[1] < lo[1] or xi[1] > hi[1]:
+                    out = int(1)
+            if wp.static(dim == 3 and not per[2]):
+                if xi[2] < lo[2] or xi[2] > hi[2]:
+                    out = int(1)
+            if out != 0:
+                dead[i] = 1
+                flags[0] = 1
+                flags[1] = 1
+            d = xi - x_ref[i]
+            if wp.dot(d, d) > half_skin_sq:
+                flags[0] = 1
+            if wp.static(gauge):
+                if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
+                    inside = int(1)
+                    q2 = scalar(0.0)
+                    for a in range(wp.static(dim)):
+                        if a != g_axis:
+                            if xi[a] < g_lo[a] or xi[a] > g_hi[a]:
+                                inside = int(0)
+                            q2 += (xi[a] - g_c[a]) * (xi[a] - g_c[a])
+                    if g_r2 >= scalar(0.0) and q2 > g_r2:
+                        inside = int(0)
+                    if inside != 0:  # block ev_blk's segment of ev_seg slots (one block unless threaded)
+                        slot = wp.atomic_add(ev_count, ev_blk, 1)
+                        if slot < ev_seg:
+                            ev_pid[ev_blk * ev_seg + slot] = pid[i]
+                            # the step being taken (tick counts it next)
+                            ev_step[ev_blk * ev_seg + slot] = step_dev[0] + 1
+        if wp.static(energy):  # (after the body: every row below the live count reaches these, see warp_book)
+            warp_book(e_damp, i, wp.min(n, n_dev[0]), b_damp)
+            if wp.static(friction):
+                warp_book(e_fric, i, wp.min(n, n_dev[0]), b_fric)
 
     @wp.func
     def forced_rebuild(step: int, every: int) -> bool:
@@ -1837,7 +1880,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
-            if i >= n or i >= n_dev[0]:
+            lim = wp.min(n, n_dev[0])  # (rows below it reach the books' warp_book at the end: no return before)
+            if i >= lim:
                 return
             xi = x[i]
             vi = v[i]
@@ -2339,10 +2383,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     tq[i] = tq[i] + ti
                 if wp.static(energy):
-                    book_add(e_damp, i, ed)
+                    warp_book(e_damp, i, lim, ed)
                     fd[i] = fd[i] + fdi
                     if wp.static(friction):
-                        book_add(e_fric, i, ef)
+                        warp_book(e_fric, i, lim, ef)
                         fdt[i] = fdt[i] + fdti
             elif wp.static(gather or records or full):  # only this thread writes row i (records: gather_records adds
                 # the partners' terms after this launch): plain stores
@@ -2350,29 +2394,29 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     tq[i] = ti
                 if wp.static(energy):
-                    book_add(e_damp, i, ed)
+                    warp_book(e_damp, i, lim, ed)
                     fd[i] = fdi
                     if wp.static(friction):
-                        book_add(e_fric, i, ef)
+                        warp_book(e_fric, i, lim, ef)
                         fdt[i] = fdti
             elif wp.static(red4):  # i's own sums: vector reductions (partners' threads add to the same records)
                 red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
-                    book_add(e_damp, i, ed)
+                    warp_book(e_damp, i, lim, ed)
                     if wp.static(friction):
-                        book_add(e_fric, i, ef)
+                        warp_book(e_fric, i, lim, ef)
             else:
                 wp.atomic_add(f, i, fi)
                 if wp.static(friction):
                     wp.atomic_add(tq, i, ti)
                 if wp.static(energy):
-                    book_add(e_damp, i, ed)
+                    warp_book(e_damp, i, lim, ed)
                     if wp.static(cbooks):  # no other thread adds to i's books: plain stores
                         fd[i] = fdi
                     else:
                         wp.atomic_add(fd, i, fdi)
                     if wp.static(friction):
-                        book_add(e_fric, i, ef)
+                        warp_book(e_fric, i, lim, ef)
                         if wp.static(cbooks):
                             fdt[i] = fdti
                             tdt[i] = tdti
