@@ -5,7 +5,11 @@
 #              2D and 3D at 1e6, 2 rounds                                                                 (~2.5 min)
 #   PART=p:    per-kernel profiles with captured blocks off (tools/profile_step.py --graphs off), 2D 1e5 / 1e6 and
 #              3D 1e6: what each pass costs                                                               (~1 min)
-#   PART=cuda: the whole suite's CUDA cases (pytest -k cuda), then the NOWRAP knob's friction residual     (~5 min)
+#   PART=q:    the CUDA tests of the changed kernels (warp_book, the preamble, the books, packed records, force
+#              passes)                                                                                    (~2 min)
+#   PART=env:  the 2D bench at 1e6 (400 steps) on this tree under register caps and block sizes, interleaved, R rounds:
+#              default / MAXREG=96 BD=64 / MAXREG=80 / BD=64; then 3D 1e6 with and without the CUDA preamble (~2.5 min)
+#   PART=cuda: the whole suite's CUDA cases (pytest -k cuda)                                              (~5 min)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -18,6 +22,25 @@ p)
       --json "$W/prof_$RANDOM.json" > "$W/prof_${a// /_}.txt" 2>&1
     grep -v "^Module" "$W/prof_${a// /_}.txt" | head -40
     tar czf "$OUT/s23_p.tgz" -C "$W" .
+  done ;;
+q)
+  W=/tmp/s23_q; mkdir -p "$W"
+  timeout 200 python3 -m pytest -q -p no:cacheprovider --tb=short -rf -k cuda tests/unit/test_warp_book.py \
+    tests/unit/test_cpu_preamble.py tests/verification/test_feature_energy_books.py tests/verification/test_packed_acc.py \
+    tests/verification/test_force_pass.py > "$W/t_q.txt" 2>&1
+  tail -8 "$W/t_q.txt"; tar czf "$OUT/s23_q.tgz" -C "$W" . ;;
+env)
+  W=/tmp/s23_e; mkdir -p "$W"
+  for r in $(seq ${R:-2}); do
+    for cfg in "X=0" "WARPDEM_FORCES_MAXREG=96 WARPDEM_BLOCK_DIM=64" "WARPDEM_FORCES_MAXREG=80" "WARPDEM_BLOCK_DIM=64"; do
+      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+        --json "$W/b2_${cfg// /_}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
+    done
+    for cfg in "X=0" "WARPDEM_CUDA_NOWRAP=0"; do
+      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 200 \
+        --json "$W/b3_${cfg// /_}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/$cfg: /"
+    done
+    tar czf "$OUT/s23_e.tgz" -C "$W" .
   done ;;
 cuda)
   W=/tmp/s23_c; mkdir -p "$W"
