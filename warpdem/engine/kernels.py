@@ -277,6 +277,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         return out
 
     @wp.func
+    def nonzero(h: vec):
+        """Whether any component of h is not zero (a spring that holds something; -0.0 counts as zero)."""
+        out = False
+        for q in range(wp.static(dim)):
+            if h[q] != scalar(0.0):
+                out = True
+        return out
+
+    @wp.func
     def min_image(d: vec, box: vec):
         """Minimum-image displacement along the periodic axes (box: domain lengths [m]).
 
@@ -2028,17 +2037,21 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     dist2 = wp.dot(d, d)
                     if dist2 >= rsum * rsum or dist2 == scalar(0.0):
                         if wp.static(friction):
+                            # a separated pair's spring is released once: most separated pairs of the list hold
+                            # none, and for them the release books nothing and the store writes what is there
+                            # (change 63: the results are unchanged to the bit)
                             h0 = h_old
-                            if wp.static(energy):
-                                if wp.static(hertz):
-                                    if dist2 > scalar(0.0):
-                                        dh = wp.sqrt(dist2)
-                                        ef += wp.float64(laws.hertz_release_energy(
-                                            h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
-                                        ))
-                                else:
-                                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
-                            hist[c] = vec()
+                            if nonzero(h0):
+                                if wp.static(energy):
+                                    if wp.static(hertz):
+                                        if dist2 > scalar(0.0):
+                                            dh = wp.sqrt(dist2)
+                                            ef += wp.float64(laws.hertz_release_energy(
+                                                h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
+                                            ))
+                                    else:
+                                        ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                                hist[c] = vec()
                         if wp.static(epsd):
                             th0 = rhist[c]
                             if wp.static(energy):
