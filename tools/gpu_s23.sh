@@ -7,8 +7,8 @@
 #              3D 1e6: what each pass costs                                                               (~1 min)
 #   PART=q:    the CUDA tests of the changed kernels (warp_book, the preamble, the books, packed records, force
 #              passes)                                                                                    (~2 min)
-#   PART=env:  the 2D bench at 1e6 (400 steps) on this tree under register caps and block sizes, interleaved, R rounds:
-#              default / MAXREG=96 BD=64 / MAXREG=80 / BD=64; then 3D 1e6 with and without the CUDA preamble (~2.5 min)
+#   PART=env:  this tree's knobs, interleaved, R rounds: 2D 1e6 (400 steps) default / WARP_BOOKS=0 (change 61 off) /
+#              CUDA_NOWRAP=0 (change 62 off) / MAXREG=96 with blocks of 64; 3D 1e6 (200 steps) the first three (~3 min)
 #   PART=cuda: the whole suite's CUDA cases (pytest -k cuda)                                              (~5 min)
 set -uo pipefail
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -32,11 +32,11 @@ q)
 env)
   W=/tmp/s23_e; mkdir -p "$W"
   for r in $(seq ${R:-2}); do
-    for cfg in "X=0" "WARPDEM_FORCES_MAXREG=96 WARPDEM_BLOCK_DIM=64" "WARPDEM_FORCES_MAXREG=80" "WARPDEM_BLOCK_DIM=64"; do
+    for cfg in "X=0" "WARPDEM_WARP_BOOKS=0" "WARPDEM_CUDA_NOWRAP=0" "WARPDEM_FORCES_MAXREG=96 WARPDEM_BLOCK_DIM=64"; do
       env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
         --json "$W/b2_${cfg// /_}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
     done
-    for cfg in "X=0" "WARPDEM_CUDA_NOWRAP=0"; do
+    for cfg in "X=0" "WARPDEM_WARP_BOOKS=0" "WARPDEM_CUDA_NOWRAP=0"; do
       env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 200 \
         --json "$W/b3_${cfg// /_}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/$cfg: /"
     done

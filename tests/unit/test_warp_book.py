@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from warpdem.engine.kernels import warp_book
+from warpdem.engine.kernels import WARP_BOOKS, warp_book
 
 
 @wp.kernel(module="unique", module_options={"enable_backward": False})
@@ -49,8 +49,8 @@ def test_the_books_total_is_the_sum_of_the_terms(device, limit, block_dim):
     # the partial sums, whose magnitudes are bounded by sum |t| (and the entry's start |s|)
     scale = np.abs(terms[:limit]).sum() + np.abs(start[:limit]).sum()
     assert abs(got.sum() - terms[:limit].sum()) <= 64 * 2.0**-53 * scale + 1e-300
-    if wp.get_device(device).is_cpu:
-        # the CPU adds each row's term to its own entry: the per-row books, bit for bit
+    if wp.get_device(device).is_cpu or not WARP_BOOKS:
+        # the CPU (and CUDA with WARPDEM_WARP_BOOKS=0) adds each row's term to its own entry: the per-row books
         assert np.array_equal(out[0][:limit], start[:limit] + terms[:limit])
     else:
         # CUDA: only each warp's first row holds a sum; every warp's sum is its rows' terms

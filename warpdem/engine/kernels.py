@@ -178,9 +178,10 @@ def red_add_f64(a: wp.array(dtype=wp.float64), i: int, v: wp.float64): ...
 #: i < ``limit`` must reach the call (no return before it); rows >= limit must have returned, and threads of a warp
 #: are consecutive rows (i0 = 0 on CUDA). Each entry has one writer a launch, so the sums are the same from run to
 #: run. On the CPU a plain add to row i (its kernels run rows serially; the threads own whole rows): bit-identical
-#: to a per-row book
-_WARP_BOOK = r"""
-#if defined(__CUDA_ARCH__)
+#: to a per-row book. ``WARPDEM_WARP_BOOKS=0`` (read once at import): each CUDA row adds its own term, by a
+#: reduction, as before change 61
+WARP_BOOKS = os.environ.get("WARPDEM_WARP_BOOKS", "1") != "0"
+_WARP_BOOK_CUDA = r"""
     const int lane = threadIdx.x & 31;
     int cnt = min(32, (int)blockDim.x - (int)(threadIdx.x - lane));  // threads of this warp
     cnt = min(cnt, limit - (i - lane));                            // ... whose rows are below the limit
@@ -194,7 +195,11 @@ _WARP_BOOK = r"""
         double* p = wp::address(a, i);
         asm volatile("red.global.add.f64 [%0], %1;" :: "l"(p), "d"(s) : "memory");
     }
-#else
+""" if WARP_BOOKS else r"""
+    double* p = wp::address(a, i);
+    asm volatile("red.global.add.f64 [%0], %1;" :: "l"(p), "d"(v) : "memory");
+"""
+_WARP_BOOK = "\n#if defined(__CUDA_ARCH__)" + _WARP_BOOK_CUDA + r"""#else
     double* p = wp::address(a, i);
     *p = *p + v;
 #endif
