@@ -291,6 +291,20 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         return out
 
     @wp.func
+    def spring_release(h0: vec, kt: scalar, dist2: scalar, rsum: scalar, vrel: vec, d: vec, r_eff: scalar, dt: scalar):
+        """The friction book's term [J, float64] of a tangential spring h0 released as its contact ends: k_t |xi|^2 / 2
+        (Hertz: k_t at the last step's overlap, ``laws.hertz_release_energy``; nothing for coincident centres).
+        d: the centres' separation, dist2 = |d|^2, vrel = v_i - v_j."""
+        e = wp.float64(0.0)
+        if wp.static(hertz):
+            if dist2 > scalar(0.0):
+                dh = wp.sqrt(dist2)
+                e = wp.float64(laws.hertz_release_energy(h0, kt, rsum - dh, wp.dot(vrel, d / dh), r_eff, dt))
+        else:
+            e = wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+        return e
+
+    @wp.func
     def min_image(d: vec, box: vec):
         """Minimum-image displacement along the periodic axes (box: domain lengths [m]).
 
@@ -1537,15 +1551,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         dist2 = wp.dot(d, d)
         if dist2 >= rsum * rsum or dist2 == scalar(0.0):
             if wp.static(friction and energy):
-                h0 = h_old
-                if wp.static(hertz):
-                    if dist2 > scalar(0.0):
-                        dh = wp.sqrt(dist2)
-                        ef += wp.float64(laws.hertz_release_energy(
-                            h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
-                        ))
-                else:
-                    ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
             if wp.static(epsd and energy):
                 th0 = rhist[c]
                 if dist2 > scalar(0.0):
@@ -2045,17 +2051,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             # a separated pair's spring is released once: most separated pairs of the list hold
                             # none, and for them the release books nothing and the store writes what is there
                             # (change 63: the results are unchanged to the bit)
-                            h0 = h_old
-                            if nonzero(h0):
+                            if nonzero(h_old):
                                 if wp.static(energy):
-                                    if wp.static(hertz):
-                                        if dist2 > scalar(0.0):
-                                            dh = wp.sqrt(dist2)
-                                            ef += wp.float64(laws.hertz_release_energy(
-                                                h0, kt, rsum - dh, wp.dot(vi - vj, d / dh), ri * rj / rsum, dt
-                                            ))
-                                    else:
-                                        ef += wp.float64(scalar(0.5) * kt * wp.dot(h0, h0))
+                                    ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
                                 hist[c] = vec()
                         if wp.static(epsd):
                             th0 = rhist[c]
