@@ -181,6 +181,9 @@ def red_add_f64(a: wp.array(dtype=wp.float64), i: int, v: wp.float64): ...
 #: to a per-row book. ``WARPDEM_WARP_BOOKS=0`` (read once at import): each CUDA row adds its own term, by a
 #: reduction, as before change 61
 WARP_BOOKS = os.environ.get("WARPDEM_WARP_BOOKS", "1") != "0"
+#: the packed records' books in integrate (issue 8, change 64; ``build_kernels``). ``WARPDEM_BOOKS_IN_INTEGRATE=0``
+#: (read once at import): the force pass books the first half of the work per contact, as before change 64
+BOOKS_IN_INTEGRATE = os.environ.get("WARPDEM_BOOKS_IN_INTEGRATE", "1") != "0"
 _WARP_BOOK_CUDA = r"""
     const int lane = threadIdx.x & 31;
     int cnt = min(32, (int)blockDim.x - (int)(threadIdx.x - lane));  // threads of this warp
@@ -221,8 +224,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     rolling = feat.rolling
     moving = feat.moving_walls
     epsd = feat.epsd
+    # the dissipative forces' whole work booked in integrate (change 64): with the packed records (whose force
+    # pass is the scatter pass's red4 branch alone) and walls at rest (a moving wall's share of that work is
+    # relative to its velocity; the packed records exclude rolling resistance). The pair sum of
+    # F_d . (v_i - v_j) dt/2 is the particle sum of F_d,i . v_i dt/2, so integrate takes both halves of the
+    # step's work from the summed fd, fdt, tq and v_{n-1/2}, v_{n+1/2}; the force pass books only the springs'
+    # energy changes, and it keeps no per-thread damping book (2D, sm_90: 112 -> 96 registers)
+    ib = BOOKS_IN_INTEGRATE and feat.track_energy and feat.packed > 0 and not (moving or feat.rotating_walls or rolling)
     laws = make_laws(
-        dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling, epsd
+        dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling, epsd,
+        work_books=not ib,
     )
     # the contact law of every pair and wall contact
     response = laws.hertz_response if hertz else laws.linear_response
@@ -637,13 +648,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 f_i, fd_i, fdt_i, tq_i = rec_read(acc, i)
             else:
                 f_i = f[i]
-            vi = v[i] + dt * (f_i * inv_m[i] + gravity)
+            v_o = v[i]  # v_{n-1/2}
+            vi = v_o + dt * (f_i * inv_m[i] + gravity)
             de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
             if wp.static(local):
-                fl = laws.local_damping_force(f_i + gravity / inv_m[i], v[i], alpha)
+                fl = laws.local_damping_force(f_i + gravity / inv_m[i], v_o, alpha)
                 vi = vi + dt * inv_m[i] * fl
                 if wp.static(energy):
-                    de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v[i] + vi))
+                    de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v_o + vi))
             x_old = x[i]
             xi = x_old + dt * vi
             if wp.static(damped):
@@ -670,12 +682,13 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(friction):
                 if wp.static(packed == 0):
                     tq_i = tq[i]
-                wi = w[i] + dt * inv_i[i] * tq_i
+                w_o = w[i]
+                wi = w_o + dt * inv_i[i] * tq_i
                 if wp.static(local):
-                    tl = laws.local_damping_torque(tq_i, w[i], alpha)
+                    tl = laws.local_damping_torque(tq_i, w_o, alpha)
                     wi = wi + dt * inv_i[i] * tl
                     if wp.static(energy):
-                        de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w[i] + wi))
+                        de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w_o + wi))
                 if wp.static(tdamp):
                     if wp.static(local):
                         wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
@@ -694,13 +707,19 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         tdt[i] = zero_spin()
                     if wp.static(packed == 0):
                         fdt_i = fdt[i]
-                    b_fric = -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi)))
+                    if wp.static(ib):  # both halves: v_{n-1/2} + v_{n+1/2}
+                        b_fric = -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, v_o + vi) + spin_dot(tb, w_o + wi)))
+                    else:
+                        b_fric = -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, vi) + spin_dot(tb, wi)))
                     if wp.static(zero_sep):
                         fdt[i] = vec()
             if wp.static(energy):
                 if wp.static(packed == 0):
                     fd_i = fd[i]
-                b_damp = de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi))
+                if wp.static(ib):
+                    b_damp = de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, v_o + vi))
+                else:
+                    b_damp = de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, vi))
                 if wp.static(zero_sep):
                     fd[i] = vec()
             out = int(0)
@@ -1760,6 +1779,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
         red4 = packed > 0 and not (gather or walls_only or records or full or cbooks)
+        if ib and not red4:  # (Simulation builds no other force pass with the packed records)
+            raise ValueError("the packed records' books (change 64) need the scatter pass on them (red4)")
         def forces(
             n: int,
             i0: int,
@@ -2091,7 +2112,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                     else:
                                         wp.atomic_sub(f, j, force)
                                     if wp.static(energy):
-                                        ed += ed_c
+                                        if wp.static(not ib):
+                                            ed += ed_c
                                         fdi += force
                                         if wp.static(cbooks):
                                             pf = force
@@ -2137,7 +2159,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     )
                     force = fn * nrm
                     if wp.static(energy):
-                        ed += ed_c
+                        if wp.static(not ib):
+                            ed += ed_c
                         fdn = fnd * nrm
                         fdi += fdn
                         if wp.static(cbooks):
@@ -2288,7 +2311,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                     force = fn * nrm
                                     fi += force
                                     if wp.static(energy):
-                                        ed += ed_c
+                                        if wp.static(not ib):
+                                            ed += ed_c
                                         fdi += force
                                         if wp.static(moving):
                                             ww += wp.float64(scalar(0.5) * dt * wp.dot(vw_t, force))
@@ -2324,7 +2348,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     )
                     force = fn * nrm
                     if wp.static(energy):
-                        ed += ed_c
+                        if wp.static(not ib):
+                            ed += ed_c
                         fdi += fnd * nrm
                     if wp.static(friction):
                         whist[c] = h
@@ -2418,7 +2443,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             elif wp.static(red4):  # i's own sums: vector reductions (partners' threads add to the same records)
                 red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
-                    warp_book(e_damp, i, lim, ed)
+                    if wp.static(not ib):  # (ib: integrate books the damping work whole)
+                        warp_book(e_damp, i, lim, ed)
                     if wp.static(friction):
                         warp_book(e_fric, i, lim, ef)
             else:
@@ -2493,11 +2519,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         v_sync: wp.array(dtype=vec),
         w_sync: wp.array(dtype=spin_t),
         pdiag: wp.array2d(dtype=wp.float64),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
     ):
         """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and particle i's energies in
         row i of pdiag: [3] kinetic (translation), [4] kinetic (rotation), [5] gravity
         potential -m g.x, [6] damping dissipated, [7] friction dissipated [J] (columns 0-2 are
-        the force pass's; ``reduce_rows`` sums the rows)."""
+        the force pass's; ``reduce_rows`` sums the rows). With the books in integrate (change 64) the
+        books up to t_n also take the first half of the coming step's work, -F_d . v_{n-1/2} dt/2 from the
+        summed fd, fdt and tq, which the force pass booked per contact before that change: the half kick
+        of v_n holds it, and the balance closes at every sample as before."""
         i = wp.tid()
         if i >= n:
             return
@@ -2518,8 +2549,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 pdiag[i, 4] = wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws))
         if wp.static(energy):
             pdiag[i, 6] = e_damp[i]
+            if wp.static(ib):
+                pdiag[i, 6] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], v[i]))
             if wp.static(friction):
                 pdiag[i, 7] = e_fric[i]
+                if wp.static(ib):
+                    pdiag[i, 7] = e_fric[i] - wp.float64(
+                        scalar(0.5) * dt * (wp.dot(fdt[i], v[i]) + spin_dot(tq[i], w[i]))
+                    )
 
     def reduce_rows(src: wp.array2d(dtype=wp.float64), n: int, chunk: int, dst: wp.array2d(dtype=wp.float64)):
         """dst[t] = the reduction of src rows [t*chunk, (t+1)*chunk) ∩ [0, n): column 1 (the
@@ -2582,6 +2619,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             vec=vec,
             spin_t=spin_t,
             vec3=vec3,
+            books_in_integrate=ib,  # (change 64: integrate books the dissipative forces' whole work)
         ),
         dict(
             integrate=lambda: _kernel(integrate, "integrate"),

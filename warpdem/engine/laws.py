@@ -193,6 +193,7 @@ def make_laws(
     local_damping: bool = False,
     rolling: bool = False,
     epsd: bool = False,
+    work_books: bool = True,
 ) -> SimpleNamespace:
     """Build the contact-law functions for one dimension, scalar type and feature set.
 
@@ -208,6 +209,10 @@ def make_laws(
     ``local_damping`` adds Cundall's local damping ``local_damping_force``/``local_damping_torque``;
     ``rolling`` the constant-torque rolling resistance ``rolling_torque``, with ``epsd`` the
     elastic-plastic spring-dashpot one, ``epsd_torque``.
+    ``work_books=False`` leaves the dissipative forces' work out of the responses' books: ``ed`` is 0
+    and ``ef`` holds only the tangential spring's energy change, for kernels whose ``integrate`` books
+    that work whole from each particle's summed dissipative forces and velocities (the pair sum
+    F_d . (v_i - v_j) is the particle sum F_d,i . v_i; issue 8, change 64).
     """
     vec = wp.types.vector(dim, scalar)
 
@@ -363,7 +368,9 @@ def make_laws(
             cn = frac * cn
         fn = linear_normal(delta, vn_d, kn, cn)
         fnd = fn - kn * delta
-        ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
+        ed = wp.float64(0.0)
+        if wp.static(work_books):
+            ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
         ft = vec()
         h = hist
         ef = wp.float64(0.0)
@@ -377,7 +384,12 @@ def make_laws(
                 ct = frac * damping_coefficient(zt, kt, m_eff)
                 vt_d = vrel_d - vn_d * nrm
             ft, h = linear_tangential(h, vt_d, kt, ct, mu, fn)
-            ef = wp.float64(-wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(hist, hist)))
+            if wp.static(work_books):
+                ef = wp.float64(
+                    -wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(hist, hist))
+                )
+            else:
+                ef = wp.float64(-scalar(0.5) * kt * (wp.dot(h, h) - wp.dot(hist, hist)))
             e_el += scalar(0.5) * kt * wp.dot(h, h)
         return fn, ft, h, fnd, ed, ef, e_el
 
@@ -464,7 +476,9 @@ def make_laws(
             if wp.static(clip_normal):
                 fn = wp.max(fn, scalar(0.0))
             fnd = fn - fel
-            ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
+            ed = wp.float64(0.0)
+            if wp.static(work_books):
+                ed = wp.float64(-fnd * vn * scalar(0.5) * dt)
             ft = vec()
             h = hist
             ef = wp.float64(0.0)
@@ -480,9 +494,13 @@ def make_laws(
                     vt_d = vrel_d - vn_d * nrm
                 ft, h = linear_tangential(h, vt_d, kt, ct, mu, fn)
                 kt_old = scalar(8.0) * gs * wp.sqrt(r_eff * wp.max(delta + vn * dt, scalar(0.0)))
-                ef = wp.float64(
-                    -wp.dot(ft, vt) * scalar(0.5) * dt - scalar(0.5) * (kt * wp.dot(h, h) - kt_old * wp.dot(hist, hist))
-                )
+                if wp.static(work_books):
+                    ef = wp.float64(
+                        -wp.dot(ft, vt) * scalar(0.5) * dt
+                        - scalar(0.5) * (kt * wp.dot(h, h) - kt_old * wp.dot(hist, hist))
+                    )
+                else:
+                    ef = wp.float64(-scalar(0.5) * (kt * wp.dot(h, h) - kt_old * wp.dot(hist, hist)))
                 e_el += scalar(0.5) * kt * wp.dot(h, h)
             return fn, ft, h, fnd, ed, ef, e_el
 

@@ -2706,6 +2706,8 @@ class Simulation:
                 self.v_sync,
                 self.w_sync,
                 self._ensure_pdiag(),
+                self.fd,
+                self.fdt,
             ],
         )
         self._reduce_diag()
