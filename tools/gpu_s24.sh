@@ -5,6 +5,8 @@
 #              passes, warp_book                                                                          (~2 min)
 #   PART=env:  this tree's knobs, interleaved, R rounds: 2D 1e6 (400 steps) default / BOOKS_IN_INTEGRATE=0 (change
 #              64 off) / blocks of 128 / blocks of 64; 3D 1e6 (200 steps) default / change 64 off          (~3 min)
+#   PART=env2: change 65, the force passes in blocks of 128: 2D 1e6 default / FORCES_BLOCK_DIM=0 (256) / 96 / 160 / both
+#              changes off; 3D 1e6 default / 256; R rounds; then 2D 1e7 default / 256                   (~5 min)
 #   PART=ab:   small N against the session-22 tree (_ab/d8c2d30, tools/ab_trees.py): 2D 1e5 (200 steps), 3 rounds;
 #              then the seed hopper to drained, this tree and _ab/d8c2d30 one after the other            (~3 min)
 #   PART=cuda: the whole suite's CUDA cases (pytest -k cuda; CT seconds)                                  (~5 min)
@@ -41,6 +43,25 @@ env)
     done
     tar czf "$OUT/s24_e.tgz" -C "$W" .
   done ;;
+env2)  # change 65: the force passes' own block size (default 128), against 256 and others; 2D 1e7 and 3D 1e6 too
+  W=/tmp/s24_e2; mkdir -p "$W"
+  for r in $(seq ${R:-2}); do
+    for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0" "WARPDEM_FORCES_BLOCK_DIM=96" "WARPDEM_FORCES_BLOCK_DIM=160" \
+        "WARPDEM_BOOKS_IN_INTEGRATE=0_WARPDEM_FORCES_BLOCK_DIM=0"; do
+      env ${cfg//_W/ W} timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+        --json "$W/b2_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
+    done
+    for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0"; do
+      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 200 \
+        --json "$W/b3_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/$cfg: /"
+    done
+    tar czf "$OUT/s24_e2.tgz" -C "$W" .
+  done
+  for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0"; do
+    env $cfg timeout 90 python3 -m warpdem bench --device cuda:0 --dim 2 --n 10000000 --steps 200 \
+      --json "$W/b2e7_${cfg//[= ]/_}.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
+  done
+  tar czf "$OUT/s24_e2.tgz" -C "$W" . ;;
 ab)
   W=/tmp/s24_ab; mkdir -p "$W"
   timeout 200 python3 tools/ab_trees.py run --rounds ${AB_ROUNDS:-3} --json "$W/ab2d_1e5.json" -- --device cuda:0 \

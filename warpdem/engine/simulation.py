@@ -547,11 +547,17 @@ class Simulation:
         self._synced = False  # _sync has run on the current state
         self.block_dim = 256  # threads per block of the CUDA launches (Warp's, unless WARPDEM_BLOCK_DIM)
         self._bd: dict[str, int] = {}
+        self._bd_forces: dict[str, int] = {}
         with wp.ScopedDevice(self.device):
             self._alloc_particles(scene, x0, velocities, spins, ids)
             self.block_dim = self._pick_block_dim()
             # (passed to CUDA launches only when asked for: a block size is a module variant of its own)
             self._bd = {"block_dim": self.block_dim} if self.device.is_cuda and self.block_dim != 256 else {}
+            # the force passes in blocks of 128 on CUDA (2D scatter with change 64's 96 registers: 20 warps an SM
+            # instead of 16; session 24, docs/performance.md, change 65); WARPDEM_FORCES_BLOCK_DIM overrides it
+            # (0: the other launches' block)
+            fb = self._pick_block_dim("WARPDEM_FORCES_BLOCK_DIM") if self.device.is_cuda else 0
+            self._bd_forces = {"block_dim": fb} if fb and fb != self.block_dim else self._bd
             self._alloc_walls(scene)
             self._alloc_gauge(gauge)
             self._alloc_contacts()
@@ -920,21 +926,20 @@ class Simulation:
         }
 
     # ================================================================== launching
-    def _pick_block_dim(self) -> int:
+    def _pick_block_dim(self, var: str = "WARPDEM_BLOCK_DIM") -> int:
         """Threads per block of the CUDA launches: Warp's 256, or env ``WARPDEM_BLOCK_DIM`` (32 .. 1024, a
         multiple of 32; 0: Warp's) for measurements. Fewer threads per block for small scenes gained
         nothing measurable on an H100 (12,000 discs at 32, 1e5 at 128; 1e6 at 128 and 512 against 256:
-        docs/performance.md, session 15), so nothing else sets it."""
-        env = os.environ.get("WARPDEM_BLOCK_DIM", "0")
+        docs/performance.md, session 15), so nothing else sets it. ``var="WARPDEM_FORCES_BLOCK_DIM"``: the
+        force passes' own, 128 unless set (0: as the others; session 24, change 65)."""
+        env = os.environ.get(var, "0" if var == "WARPDEM_BLOCK_DIM" else "128")
         try:
             forced = int(env)
         except ValueError:
             forced = -1
         if forced != 0 and not (32 <= forced <= 1024 and forced % 32 == 0):
-            raise SimulationError(
-                f"WARPDEM_BLOCK_DIM = {env!r}: allowed 0 (Warp's 256) or 32 .. 1024, a multiple of 32"
-            )
-        return forced or 256
+            raise SimulationError(f"{var} = {env!r}: allowed 0 (Warp's 256) or 32 .. 1024, a multiple of 32")
+        return forced or (256 if var == "WARPDEM_BLOCK_DIM" else 0)
 
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
         """Launch a kernel of the rebuild or an output step. On CUDA from the launch pool (the same
@@ -950,7 +955,8 @@ class Simulation:
             cmd = self._pooled_launch(name, name + "@once", inputs, n, False)
             getattr(cmd, "call", cmd.launch)()
         else:
-            wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device, **self._bd)
+            wp.launch(getattr(self.k, name), dim=n, inputs=inputs, device=self.device,
+                      **(self._bd_forces if name.startswith("forces") else self._bd))
         self.launched[name] += 1
 
     def _launch_hot(self, name: str, make_inputs, dim: int | None = None, key: str | None = None, **params) -> None:
@@ -994,7 +1000,7 @@ class Simulation:
         cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
         if cmd is None:
             cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True,
-                            **self._bd)
+                            **(self._bd_forces if name.startswith("forces") else self._bd))
             cmd.ints_dim = (ivals, dim)
             if self.LAUNCH_POOL > 0 and not has_params:
                 pool[pkey] = cmd
