@@ -94,8 +94,8 @@ def test_kernels_are_made_on_first_use_under_their_config(monkeypatch):
         _ = k.no_such_kernel
     det = deterministic_kernels(feat, wp.DeterministicMode.RUN_TO_RUN, 64)
     assert wp.config.deterministic != wp.DeterministicMode.RUN_TO_RUN  # (restored after the build)
-    assert det.forces_gather.module.options["deterministic"] == wp.DeterministicMode.RUN_TO_RUN
-    assert k.forces_gather.module.options["deterministic"] != wp.DeterministicMode.RUN_TO_RUN
+    assert det.forces_store.module.options["deterministic"] == wp.DeterministicMode.RUN_TO_RUN
+    assert k.forces_store.module.options["deterministic"] != wp.DeterministicMode.RUN_TO_RUN
     # a scatter-pass run never makes the other passes' kernels (a cleared cache: a fresh set)
     build_kernels.cache_clear()
     run = Simulation(sc, x, precision="float64", force_pass="scatter")

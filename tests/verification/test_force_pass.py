@@ -317,11 +317,15 @@ def _flipping_pair(device, force_pass):
     return Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.01, force_pass=force_pass)
 
 
-def test_full_list_flips_the_springs_with_the_owner(device):
+def test_full_list_flips_the_springs_with_the_owner(device, monkeypatch):
     """The one case the carry-over must negate: equal radii whose row order changes while they
     touch (the full list looks each copy up in its own old row and negates it when the pair's
-    owner changed). The run equals the scatter run, whose carry-over negates in the same case."""
+    owner changed). The run equals the scatter run, whose carry-over negates in the same case.
+    (The scatter run books per contact, as the full pass does: the books in integrate differ from them
+    by the construction's half step, test_books_in_integrate_are_the_contact_books.)"""
+    monkeypatch.setenv("WARPDEM_BOOKS_IN_INTEGRATE", "0")
     a, b = _flipping_pair(device, "scatter"), _flipping_pair(device, "full")
+    assert not a.features.books_in_integrate
     first = int(a.pid.numpy()[0])
     flipped = False
     for _ in range(40):
@@ -332,6 +336,39 @@ def test_full_list_flips_the_springs_with_the_owner(device):
     assert flipped, "the test never reached the case it tests (a change of owner with a loaded spring)"
     assert_same_run_up_to_rounding(a, b)
     np.testing.assert_allclose(b.spins(), a.spins(), rtol=1e-9, atol=1e-12)
+
+
+def test_books_in_integrate_are_the_contact_books(device, monkeypatch):
+    """Change 64: the scatter pass's books in integrate (the dissipative forces' work from each particle's
+    summed fd, fdt, tq and velocities) against the same pass booking the first half per contact, on the
+    sliding, rising pair (float64; the pair's bulk speed 0.3 m/s is ~40x its normal one, so the particle
+    sums cancel). The two differ by one term of the construction, whose force pass ran with v_0 before the
+    kick to v_{-1/2} (per contact: -F_d . v_0 dt/2; in integrate: -F_d . v_{-1/2} dt/2): the difference is
+    dt^2/4 sum_i (fd_i . a_i + fdt_i . a_i + tq_i alpha_i), constant from then on. It must equal that at every
+    sample to float64 rounding of the books (1e-9 of them, as assert_same_run_up_to_rounding), and the
+    trajectories must be the same to the bit (the books do not feed back)."""
+    sims = []
+    for flag in ("1", "0"):
+        monkeypatch.setenv("WARPDEM_BOOKS_IN_INTEGRATE", flag)
+        sims.append(_flipping_pair(device, "scatter"))
+    a, b = sims
+    assert a.features.books_in_integrate and not b.features.books_in_integrate
+    dt = a.dt
+    inv_m, inv_i = a.inv_m.numpy()[: a.n], a.inv_i.numpy()[: a.n]
+    acc = a.f.numpy()[: a.n] * inv_m[:, None] + a.scene.gravity  # a_0 (no gravity here)
+    alpha = a.tq.numpy()[: a.n] * inv_i
+    off_d = dt * dt / 4 * float(np.sum(a.fd.numpy()[: a.n] * acc))
+    off_f = dt * dt / 4 * float(np.sum(a.fdt.numpy()[: a.n] * acc) + np.sum(a.tq.numpy()[: a.n] * alpha))
+    assert off_d != 0.0 and off_f != 0.0  # (the pair touches at the start: the term is there)
+    for _ in range(40):
+        a.advance(5, store=True)
+        b.advance(5, store=True)
+        if device == "cpu":
+            np.testing.assert_array_equal(a.positions(), b.positions())
+        da, db = a.diagnostics(), b.diagnostics()
+        for key, off in (("damping_dissipated_J", off_d), ("friction_dissipated_J", off_f)):
+            assert da[key] - db[key] == pytest.approx(off, rel=1e-6, abs=1e-9 * abs(db[key])), key
+    assert db["damping_dissipated_J"] > 1e3 * abs(off_d)  # (the run dissipated: the books were compared)
 
 
 def _size_ratio_10():

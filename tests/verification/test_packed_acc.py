@@ -8,12 +8,6 @@ scatter pass adds a pair's partner terms and its owner's sums with 128-bit vecto
 order as the scalar atomics did (x - y is x + (-y) in IEEE arithmetic; the pad and the missing
 terms add zeros), so on the CPU, whose kernels run serially, the run is the same bit for bit. On
 CUDA float atomics sum in any order either way, so there the books are compared to rounding growth.
-
-Since change 64 (session 24) the packed records' ``integrate`` books the dissipative forces' work whole,
-from each particle's summed fd, fdt, tq and its velocities before and after the kick (the pair sum
-F_d . (v_i - v_j) is the particle sum F_d,i . v_i), and the force pass books only the springs' energy
-changes. The same work in another order of float32 sums: the trajectories stay the same bit for bit on the
-CPU, and the books agree to rounding (``_assert_same_diag``).
 """
 
 from __future__ import annotations
@@ -47,29 +41,6 @@ def _run(sim: Simulation, steps: int = 3000) -> dict:
     }
 
 
-#: the books of the two layouts (the same work, summed per pair in float64 or per particle in float32 dot
-#: products, change 64) agree to float32 rounding: each step's term carries ~1e-7 of the contact forces'
-#: power, more where the bulk velocity is larger than the relative one (the particle sums cancel), and the
-#: rounding of 3000 steps adds up at random. Measured: 3e-6 of what the 2D silo dissipated; in 3D 3e-8 of
-#: the packing's elastic energy, most of it from the construction's half step (whose 1e-10 J of work the
-#: particle sums give to 9 %, next to 4e-4 J of elastic energy). The bound is 1e-4 of the balance's scale
-#: (dissipated + kinetic + elastic energy): a lost half of the work is off by half of what was dissipated
-BOOKS_RTOL = 1e-4
-BOOK_KEYS = ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J")
-
-
-def _assert_same_diag(got: dict, want: dict) -> None:
-    """Diagnostics of two runs with the same trajectory: equal, except the books and the balance's total,
-    which agree to ``BOOKS_RTOL`` of the balance's scale."""
-    assert {k: v for k, v in got.items() if k not in BOOK_KEYS} == {
-        k: v for k, v in want.items() if k not in BOOK_KEYS}
-    scale = sum(abs(want[k]) for k in ("damping_dissipated_J", "friction_dissipated_J", "kinetic_energy_J",
-                                       "rotational_energy_J", "elastic_energy_J"))
-    assert want["damping_dissipated_J"] > 0.0  # (the run dissipated: the comparison compares something)
-    for key in BOOK_KEYS:
-        assert abs(got[key] - want[key]) <= BOOKS_RTOL * scale, (key, got[key], want[key])
-
-
 def _assert_same_sums(a: Simulation, b: Simulation) -> None:
     """f, tq, fd, fdt of two simulations that evaluated the same positions, on CUDA: float atomics add a
     particle's contact terms in any order, so the sums agree to float32 rounding of ~12 terms (relative
@@ -98,11 +69,7 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
         for key in ("x", "v", "w"):
             if ra[key] is not None:
                 np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
-        if energy:
-            assert b.k.books_in_integrate and not a.k.books_in_integrate
-            _assert_same_diag(rb["diag"], ra["diag"])
-        else:
-            assert rb["diag"] == ra["diag"]
+        assert rb["diag"] == ra["diag"]
         assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
         for u, w in zip(rb["crossed"], ra["crossed"], strict=True):
             np.testing.assert_array_equal(u, w)
@@ -149,11 +116,7 @@ def test_packed_accumulators_in_3d(device, monkeypatch, energy):
         np.testing.assert_array_equal(xb, xa)
         np.testing.assert_array_equal(vb, va)
         np.testing.assert_array_equal(wb, wa)
-        for u, w in zip(sb, sa, strict=True):
-            if energy:
-                _assert_same_diag(u, w)
-            else:
-                assert u == w
+        assert sb == sa
     elif energy:  # the packing's own chaos amplifies the atomics' order: each run's balance closes instead
         assert_balance_closes(sa)
         assert_balance_closes(sb)
@@ -174,7 +137,7 @@ def test_packed_accumulators_with_cpu_threads(monkeypatch):
         runs.append((sim.positions()[order], sim.spins()[order], sim.diagnostics()))
     np.testing.assert_array_equal(runs[1][0], runs[0][0])
     np.testing.assert_array_equal(runs[1][1], runs[0][1])
-    _assert_same_diag(runs[1][2], runs[0][2])
+    assert runs[1][2] == runs[0][2]
 
 
 def test_packed_accumulators_restart_bit_identically(device, tmp_path):

@@ -181,9 +181,6 @@ def red_add_f64(a: wp.array(dtype=wp.float64), i: int, v: wp.float64): ...
 #: to a per-row book. ``WARPDEM_WARP_BOOKS=0`` (read once at import): each CUDA row adds its own term, by a
 #: reduction, as before change 61
 WARP_BOOKS = os.environ.get("WARPDEM_WARP_BOOKS", "1") != "0"
-#: the packed records' books in integrate (issue 8, change 64; ``build_kernels``). ``WARPDEM_BOOKS_IN_INTEGRATE=0``
-#: (read once at import): the force pass books the first half of the work per contact, as before change 64
-BOOKS_IN_INTEGRATE = os.environ.get("WARPDEM_BOOKS_IN_INTEGRATE", "1") != "0"
 _WARP_BOOK_CUDA = r"""
     const int lane = threadIdx.x & 31;
     int cnt = min(32, (int)blockDim.x - (int)(threadIdx.x - lane));  // threads of this warp
@@ -224,13 +221,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     rolling = feat.rolling
     moving = feat.moving_walls
     epsd = feat.epsd
-    # the dissipative forces' whole work booked in integrate (change 64): with the packed records (whose force
-    # pass is the scatter pass's red4 branch alone) and walls at rest (a moving wall's share of that work is
-    # relative to its velocity; the packed records exclude rolling resistance). The pair sum of
-    # F_d . (v_i - v_j) dt/2 is the particle sum of F_d,i . v_i dt/2, so integrate takes both halves of the
-    # step's work from the summed fd, fdt, tq and v_{n-1/2}, v_{n+1/2}; the force pass books only the springs'
-    # energy changes, and it keeps no per-thread damping book (2D, sm_90: 112 -> 96 registers)
-    ib = BOOKS_IN_INTEGRATE and feat.track_energy and feat.packed > 0 and not (moving or feat.rotating_walls or rolling)
+    # the dissipative forces' whole work booked in integrate (change 64; Features.books_in_integrate: the scatter
+    # pass, walls at rest, no rolling resistance, no contact books). The pair sum of F_d . (v_i - v_j) dt/2 is
+    # the particle sum of F_d,i . v_i dt/2, so integrate takes both halves of the step's work from the summed
+    # fd, fdt, tq and v_{n-1/2}, v_{n+1/2}; the force pass books only the springs' energy changes, and it keeps
+    # no per-thread damping book (2D packed scatter pass, sm_90: 112 -> 96 registers)
+    ib = feat.books_in_integrate
     laws = make_laws(
         dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling, epsd,
         work_books=not ib,
@@ -1779,8 +1775,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
         red4 = packed > 0 and not (gather or walls_only or records or full or cbooks)
-        if ib and not red4:  # (Simulation builds no other force pass with the packed records)
-            raise ValueError("the packed records' books (change 64) need the scatter pass on them (red4)")
+        if ib and (gather or walls_only or records or full or cbooks):  # (Simulation launches only the scatter pass)
+            raise ValueError("the books in integrate (change 64) need the scatter pass")
         def forces(
             n: int,
             i0: int,
@@ -2452,7 +2448,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     wp.atomic_add(tq, i, ti)
                 if wp.static(energy):
-                    warp_book(e_damp, i, lim, ed)
+                    if wp.static(not ib):  # (ib: integrate books the damping work whole)
+                        warp_book(e_damp, i, lim, ed)
                     if wp.static(cbooks):  # no other thread adds to i's books: plain stores
                         fd[i] = fdi
                     else:

@@ -554,6 +554,11 @@ class Features:
     # per row the first slot's partner kept beside the list (every force pass but the gather one: the pass
     # loads it with the particle's own state, not after the row's start; docs/performance.md, change 54)
     first_partner: bool = False
+    # the dissipative forces' whole work booked in integrate (issue 8, change 64; the scatter pass, energy books
+    # on, no contact books, rolling resistance or moving walls): from each particle's summed fd, fdt, tq and its
+    # v_{n-1/2}, v_{n+1/2}, as the pair sum F_d . (v_i - v_j) is the particle sum F_d,i . v_i; the force pass
+    # books only the springs' energy changes
+    books_in_integrate: bool = False
 
     @property
     def walls(self) -> bool:
@@ -572,6 +577,7 @@ class Features:
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
+        books_in_integrate: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -602,4 +608,8 @@ class Features:
             full_list=bool(full_list),
             packed=int(packed),
             first_partner=bool(first_partner),
+            books_in_integrate=bool(
+                books_in_integrate and track_energy and not contact_books and not scene.rolling
+                and not any(w.motion is not None or w.rotation is not None for w in scene.walls)
+            ),
         )

@@ -376,6 +376,10 @@ class Simulation:
             full_list=force_pass == "full",
             packed=packed,
             first_partner=force_pass != "gather",
+            # (the scatter pass alone; WARPDEM_BOOKS_IN_INTEGRATE=0: the force pass books the first half of the
+            # work per contact, as before change 64)
+            books_in_integrate=force_pass == "scatter"
+            and os.environ.get("WARPDEM_BOOKS_IN_INTEGRATE", "1") != "0",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
