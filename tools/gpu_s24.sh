@@ -23,6 +23,11 @@ print('seed $L', d['status'], d['steps'], round(d['wall_s'], 2), round(1e6 * d['
 f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get('residual_relative'))"
   cp "$W/seed_$L/results.json" "$W/seed_${L}_results.json"; rm -rf "$W/seed_$L"
 }
+bench_row() {  # bench_row <dir> "<VAR=VALUE ...>" <dim> <n> <steps> <suffix>: one bench row, labelled by its knobs
+  local W=$1 cfg=$2 D=$3 N=$4 S=$5 X=$6
+  env $cfg timeout 90 python3 -m warpdem bench --device cuda:0 --dim "$D" --n "$N" --steps "$S" \
+    --json "$W/b${D}_${cfg//[= ]/_}$X.json" 2>&1 | grep -E "^ +$D " | sed "s/^/$cfg: /"
+}
 for P in ${PART:?set PART}; do case "$P" in
 q)
   W=/tmp/s24_q; mkdir -p "$W"
@@ -33,34 +38,20 @@ q)
 env)
   W=/tmp/s24_e; mkdir -p "$W"
   for r in $(seq ${R:-2}); do
-    for cfg in "X=0" "WARPDEM_BOOKS_IN_INTEGRATE=0" "WARPDEM_BLOCK_DIM=128" "WARPDEM_BLOCK_DIM=64"; do
-      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
-        --json "$W/b2_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
-    done
-    for cfg in "X=0" "WARPDEM_BOOKS_IN_INTEGRATE=0"; do
-      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 200 \
-        --json "$W/b3_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/$cfg: /"
-    done
+    for cfg in X=0 WARPDEM_BOOKS_IN_INTEGRATE=0 WARPDEM_BLOCK_DIM=128 WARPDEM_BLOCK_DIM=64; do
+      bench_row "$W" "$cfg" 2 1000000 400 "_$r"; done
+    for cfg in X=0 WARPDEM_BOOKS_IN_INTEGRATE=0; do bench_row "$W" "$cfg" 3 1000000 200 "_$r"; done
     tar czf "$OUT/s24_e.tgz" -C "$W" .
   done ;;
 env2)  # change 65: the force passes' own block size (default 128), against 256 and others; 2D 1e7 and 3D 1e6 too
   W=/tmp/s24_e2; mkdir -p "$W"
   for r in $(seq ${R:-2}); do
-    for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0" "WARPDEM_FORCES_BLOCK_DIM=96" "WARPDEM_FORCES_BLOCK_DIM=160" \
-        "WARPDEM_BOOKS_IN_INTEGRATE=0_WARPDEM_FORCES_BLOCK_DIM=0"; do
-      env ${cfg//_W/ W} timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
-        --json "$W/b2_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
-    done
-    for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0"; do
-      env $cfg timeout 60 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 200 \
-        --json "$W/b3_${cfg//[= ]/_}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/$cfg: /"
-    done
+    for cfg in X=0 WARPDEM_FORCES_BLOCK_DIM=0 WARPDEM_FORCES_BLOCK_DIM=96 WARPDEM_FORCES_BLOCK_DIM=160 \
+        "WARPDEM_BOOKS_IN_INTEGRATE=0 WARPDEM_FORCES_BLOCK_DIM=0"; do bench_row "$W" "$cfg" 2 1000000 400 "_$r"; done
+    for cfg in X=0 WARPDEM_FORCES_BLOCK_DIM=0; do bench_row "$W" "$cfg" 3 1000000 200 "_$r"; done
     tar czf "$OUT/s24_e2.tgz" -C "$W" .
   done
-  for cfg in "X=0" "WARPDEM_FORCES_BLOCK_DIM=0"; do
-    env $cfg timeout 90 python3 -m warpdem bench --device cuda:0 --dim 2 --n 10000000 --steps 200 \
-      --json "$W/b2e7_${cfg//[= ]/_}.json" 2>&1 | grep -E "^ +2 " | sed "s/^/$cfg: /"
-  done
+  for cfg in X=0 WARPDEM_FORCES_BLOCK_DIM=0; do bench_row "$W" "$cfg" 2 10000000 200 e7; done
   tar czf "$OUT/s24_e2.tgz" -C "$W" . ;;
 ab)
   W=/tmp/s24_ab; mkdir -p "$W"
