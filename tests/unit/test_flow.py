@@ -78,6 +78,20 @@ def test_error_bar_coverage(kind):
     assert c2 > 0.923 - 0.05, c2
 
 
+def test_error_bar_shrinks_as_root_window():
+    """The batch-means error bar of a stationary stream scales as 1/sqrt(window): over 60 seeds of a bursty
+    stream the median ratio err(0.25-1.0 s) / err(0.25-4.0 s) is sqrt(3.75 / 0.75) = 2.24. Each error bar is a
+    9-dof standard deviation (~24 % spread), so one pair scatters widely; the median of 60 ratios has a spread
+    of about 5 %, and the tolerance is 15 % (3 sigma)."""
+    rng = np.random.default_rng(2024)
+    ratios = []
+    for _ in range(60):
+        t = bursty(rng, 300.0, 0.0, 4.0)
+        short, long = run(t[t < 1.0], t_end=1.0), run(t, t_end=4.0)
+        ratios.append(short.particles_per_s_err / long.particles_per_s_err)
+    assert float(np.median(ratios)) == pytest.approx(math.sqrt(3.75 / 0.75), rel=0.15)
+
+
 def test_naive_poisson_error_would_undercover_bursty():
     """Sanity of the synthetic bursty stream: the sqrt(N) Poisson error is ~2x too small for it,
     which the batch-means error bar must not be (coverage test above)."""

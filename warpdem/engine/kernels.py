@@ -426,7 +426,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 d = x - p
                 dist = wp.length(d)
                 if dist > scalar(0.0):
-                    nrm = d / dist
+                    nrm = d * (scalar(1.0) / dist)
                     delta = r - dist
         if wp.static(has_pl):
             k = code - n_seg
@@ -440,7 +440,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 d = x - p
                 dist = wp.length(d)
                 if dist > scalar(0.0):
-                    nrm = d / dist
+                    nrm = d * (scalar(1.0) / dist)
                     delta = r - dist
         if wp.static(has_hp):
             k = code - n_seg - n_pl - n_rc
@@ -472,7 +472,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     dr = d - a * eq
                     dist = wp.length(dr)
                     if dist > scalar(0.0):
-                        nrm = dr / dist
+                        nrm = dr * (scalar(1.0) / dist)
                         delta = r - dist
         if wp.static(has_cy):
             k = code - n_seg - n_pl - n_rc - n_hp
@@ -1578,7 +1578,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
                     # overlap forming or just ended within the kick window: its dashpot share
                     dist = wp.sqrt(dist2)
-                    nrm_w = d / dist
+                    nrm_w = d * (scalar(1.0) / dist)
                     m_eff = scalar(1.0) / (mi_inv + mj_inv)
                     if wp.static(hertz):
                         fw, ed_c = laws.hertz_window(
@@ -1597,7 +1597,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         else:
             touch = int(1)
             dist = wp.sqrt(dist2)
-            nrm = d / dist
+            nrm = d * (scalar(1.0) / dist)
             delta = rsum - dist
             m_eff = scalar(1.0) / (mi_inv + mj_inv)
             vrel = vi - vj
@@ -2088,7 +2088,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
                                 # overlap forming or just ended within the kick window: its dashpot share
                                 dist = wp.sqrt(dist2)
-                                nrm = d / dist
+                                nrm = d * (scalar(1.0) / dist)
                                 m_eff = scalar(1.0) / (mi_inv + mj_inv)
                                 if wp.static(hertz):
                                     fn, ed_c = laws.hertz_window(
@@ -2135,7 +2135,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                 red_rec(acc, j, jf, jfd, jfdt, jt)
                         continue
                     dist = wp.sqrt(dist2)
-                    nrm = d / dist
+                    nrm = d * (scalar(1.0) / dist)
                     delta = rsum - dist
                     if delta > overlap_lim * scalar(2.0) * wp.min(ri, rj):
                         overlap_row[0] = i + 1

@@ -234,16 +234,38 @@ def make_laws(
             fn = wp.max(fn, scalar(0.0))
         return fn
 
-    @wp.func
-    def rotate_history(xi: vec, n: vec):
-        """Keep the tangential spring in the current contact plane as the contact turns:
-        project ``xi`` onto the plane normal to ``n`` and restore its length."""
-        proj = xi - wp.dot(xi, n) * n
-        lp = wp.length(proj)
-        out = proj
-        if lp > scalar(0.0):
-            out = proj * (wp.length(xi) / lp)
-        return out
+    if dim == 2:
+
+        @wp.func
+        def rotate_history(xi: vec, n: vec):
+            """Keep the tangential spring in the current contact plane as the contact turns:
+            project ``xi`` onto the plane normal to ``n`` and restore its length.
+
+            In 2D the plane is the line of the unit tangent t = (-n_y, n_x), so the projection restored to
+            |xi| is sign(xi . t) |xi| t: one square root and no division (the general form below takes two
+            and a division; the two agree to rounding; issue 8, change 66)."""
+            t = vec(-n[1], n[0])
+            s = wp.dot(xi, t)
+            out = vec()
+            if s != scalar(0.0):
+                lx = wp.length(xi)
+                if s < scalar(0.0):
+                    lx = -lx
+                out = lx * t
+            return out
+
+    else:
+
+        @wp.func
+        def rotate_history(xi: vec, n: vec):
+            """Keep the tangential spring in the current contact plane as the contact turns:
+            project ``xi`` onto the plane normal to ``n`` and restore its length."""
+            proj = xi - wp.dot(xi, n) * n
+            lp = wp.length(proj)
+            out = proj
+            if lp > scalar(0.0):
+                out = proj * (wp.length(xi) / lp)
+            return out
 
     @wp.func
     def linear_tangential(xi: vec, vt: vec, kt: scalar, ct: scalar, mu: scalar, fn: scalar):
@@ -256,9 +278,10 @@ def make_laws(
         """
         ft = -kt * xi - ct * vt
         cap = mu * wp.abs(fn)
-        lft = wp.length(ft)
+        lft2 = wp.dot(ft, ft)
         xi_new = xi
-        if lft > cap:
+        if lft2 > cap * cap:  # (squares: the sticking contact takes no square root; change 66)
+            lft = wp.sqrt(lft2)
             if lft > scalar(0.0):
                 ft = ft * (cap / lft)
             xi_new = -(ft + ct * vt) / kt

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Session 25 GPU rounds for issue 8 (after the warp install of ../shared/gpu/README.md); each part packs its results
+# into $OUT as it goes (calls may be cut short). PART takes several parts, run in order:
+#   PART=c1:   the CUDA cases of tests/integration tests/model tests/recording tests/stability        (~4 min)
+#   PART=c2:   the CUDA cases of tests/study tests/sweep tests/unit tests/verification                (~4 min)
+#   PART=ab:   the small-N bisect over changes 61-65 (_ab/<commit>, tools/ab_trees.py): 2D 12k (2,000 steps) and
+#              1e5 (1,000 steps), R rounds, trees d8c2d30 (before 61) 22d8c9a (61-62) 5cc016f (63) 0d76dfe (64)
+#              and this (65)                                                                           (~5 min)
+#   PART=knob: this tree's knobs at 2D 12k and 1e5, interleaved, R rounds: default / NOWRAP=0 (62 off) /
+#              WARP_BOOKS=0 (61 off) / BOOKS_IN_INTEGRATE=0 (64 off) / FORCES_BLOCK_DIM=0 (65 off) / all off  (~3 min)
+#   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
+#   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
+set -uo pipefail
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+seed() {  # seed <dir> <label> <PYTHONPATH head> [VAR=VALUE ...]: the seed hopper to drained, one summary line
+  local W=$1 L=$2 H=$3; shift 3
+  env "$@" PYTHONPATH=$H:/tmp/site:$PWD timeout 150 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$L" \
+    configs/hopper2d_seed.toml > "$W/seed_$L.txt" 2>&1
+  python3 -c "import json; d=json.load(open('$W/seed_$L/results.json')); f=d['flow_rate'] or {}; \
+print('seed $L', d['status'], d['steps'], round(d['wall_s'], 2), round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', \
+f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get('residual_relative'))"
+  cp "$W/seed_$L/results.json" "$W/seed_${L}_results.json"; rm -rf "$W/seed_$L"
+}
+bench_row() {  # bench_row <dir> "<VAR=VALUE ...>" <dim> <n> <steps> <suffix>: one bench row, labelled by its knobs
+  local W=$1 cfg=$2 D=$3 N=$4 S=$5 X=$6 lab=${2//[= ]/_}
+  env $cfg timeout 90 python3 -m warpdem bench --device cuda:0 --dim "$D" --n "$N" --steps "$S" \
+    --json "$W/b${D}_${N}_${lab}$X.json" 2>&1 | grep -E "^ +$D " | sed "s/^/$cfg: /"
+}
+cuda() {  # cuda <label> <dirs>: the CUDA cases of those test directories
+  local W=/tmp/s25_$1; mkdir -p "$W"
+  timeout ${CT:-540} python3 -m pytest -q -p no:cacheprovider --tb=short -rfs -o faulthandler_timeout=300 -k cuda \
+    $2 > "$W/t_cuda.txt" 2>&1
+  echo "pytest rc $?"; tail -25 "$W/t_cuda.txt"; cp "$W/t_cuda.txt" "$OUT/t_cuda_$1.txt"
+}
+for P in ${PART:?set PART}; do case "$P" in
+c1) cuda c1 "tests/integration tests/model tests/recording tests/stability" ;;
+c2) cuda c2 "tests/study tests/sweep tests/unit tests/verification" ;;
+ab)
+  W=/tmp/s25_ab; mkdir -p "$W"
+  for a in "12000 --steps 2000" "100000 --steps 1000"; do
+    timeout 300 python3 tools/ab_trees.py run --rounds ${R:-3} --json "$W/ab2d_${a%% *}.json" -- --device cuda:0 \
+      --dim 2 --n $a 2>&1 | grep -v "^Module" | tail -7
+    tar czf "$OUT/s25_ab.tgz" -C "$W" .
+  done ;;
+knob)
+  W=/tmp/s25_k; mkdir -p "$W"
+  for r in $(seq ${R:-3}); do
+    for a in "12000 2000" "100000 1000"; do
+      for cfg in X=0 WARPDEM_CUDA_NOWRAP=0 WARPDEM_WARP_BOOKS=0 WARPDEM_BOOKS_IN_INTEGRATE=0 WARPDEM_FORCES_BLOCK_DIM=0 \
+          "WARPDEM_CUDA_NOWRAP=0 WARPDEM_WARP_BOOKS=0 WARPDEM_BOOKS_IN_INTEGRATE=0 WARPDEM_FORCES_BLOCK_DIM=0"; do
+        bench_row "$W" "$cfg" 2 ${a% *} ${a#* } "_$r"; done; done
+    tar czf "$OUT/s25_k.tgz" -C "$W" .
+  done ;;
+seed)
+  W=/tmp/s25_s; mkdir -p "$W"
+  seed "$W" this "$PWD"; tar czf "$OUT/s25_s.tgz" -C "$W" .
+  if [ -n "${SEEDENV:-}" ]; then seed "$W" knobs "$PWD" $SEEDENV; tar czf "$OUT/s25_s.tgz" -C "$W" .; fi ;;
+t)
+  PART=t bash tools/gpu_s19.sh
+  cp /tmp/s19_t/*.json "$OUT/" 2>/dev/null; tar czf "$OUT/s25_t.tgz" -C /tmp/s19_t . ;;
+esac; done
