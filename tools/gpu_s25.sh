@@ -8,6 +8,8 @@
 #              and this (65)                                                                           (~5 min)
 #   PART=knob: this tree's knobs at 2D 12k and 1e5, interleaved, R rounds: default / NOWRAP=0 (62 off) /
 #              WARP_BOOKS=0 (61 off) / BOOKS_IN_INTEGRATE=0 (64 off) / FORCES_BLOCK_DIM=0 (65 off) / all off  (~3 min)
+#   PART=fp:   the force passes side by side at small N (bench --force-pass scatter gather pairs records full
+#              --repeat 3): 2D 12k and 1e5, 3D 12k                                                    (~2 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
 set -uo pipefail
@@ -51,6 +53,13 @@ knob)
           "WARPDEM_CUDA_NOWRAP=0 WARPDEM_WARP_BOOKS=0 WARPDEM_BOOKS_IN_INTEGRATE=0 WARPDEM_FORCES_BLOCK_DIM=0"; do
         bench_row "$W" "$cfg" 2 ${a% *} ${a#* } "_$r"; done; done
     tar czf "$OUT/s25_k.tgz" -C "$W" .
+  done ;;
+fp)
+  W=/tmp/s25_fp; mkdir -p "$W"
+  for a in "2 --n 12000 --steps 2000" "2 --n 100000 --steps 1000" "3 --n 12000 --steps 1000"; do
+    timeout 200 python3 -m warpdem bench --device cuda:0 --dim $a --force-pass scatter gather pairs records full \
+      --repeat 3 --json "$W/fp_${a%% *}_$RANDOM.json" 2>&1 | grep -E "^ +[23] "
+    tar czf "$OUT/s25_fp.tgz" -C "$W" .
   done ;;
 seed)
   W=/tmp/s25_s; mkdir -p "$W"
