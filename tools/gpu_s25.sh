@@ -10,6 +10,7 @@
 #              WARP_BOOKS=0 (61 off) / BOOKS_IN_INTEGRATE=0 (64 off) / FORCES_BLOCK_DIM=0 (65 off) / all off  (~3 min)
 #   PART=fp:   the force passes side by side at small N (bench --force-pass scatter gather pairs records full
 #              --repeat 3): 2D 12k and 1e5, 3D 12k                                                    (~2 min)
+#   PART=prof: per-kernel GPU time at 2D 12k and 1e5 (tools/profile_step.py, 1,000 steps)            (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
 set -uo pipefail
@@ -61,6 +62,11 @@ fp)
       --repeat 3 --json "$W/fp_${a%% *}_$RANDOM.json" 2>&1 | grep -E "^ +[23] "
     tar czf "$OUT/s25_fp.tgz" -C "$W" .
   done ;;
+prof)
+  W=/tmp/s25_p; mkdir -p "$W"
+  timeout 200 python3 tools/profile_step.py --dim 2 --n 12000 100000 --device cuda:0 --steps 1000 \
+    --json "$W/prof2d.json" > "$W/prof2d.txt" 2>&1; grep -v "^Module" "$W/prof2d.txt" | head -70
+  tar czf "$OUT/s25_p.tgz" -C "$W" . ;;
 seed)
   W=/tmp/s25_s; mkdir -p "$W"
   seed "$W" this "$PWD"; tar czf "$OUT/s25_s.tgz" -C "$W" .
