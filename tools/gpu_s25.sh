@@ -3,6 +3,7 @@
 # into $OUT as it goes (calls may be cut short). PART takes several parts, run in order:
 #   PART=c1:   the CUDA cases of tests/integration tests/model tests/recording tests/stability        (~4 min)
 #   PART=c2:   the CUDA cases of tests/study tests/sweep tests/unit tests/verification                (~4 min)
+#   PART=c2a / c2b: the same in two parts, tests/verification / tests/study tests/sweep tests/unit
 #   PART=ab:   the small-N bisect over changes 61-65 (_ab/<commit>, tools/ab_trees.py): 2D 12k (2,000 steps) and
 #              1e5 (1,000 steps), R rounds, trees d8c2d30 (before 61) 22d8c9a (61-62) 5cc016f (63) 0d76dfe (64)
 #              and this (65)                                                                           (~5 min)
@@ -32,13 +33,16 @@ bench_row() {  # bench_row <dir> "<VAR=VALUE ...>" <dim> <n> <steps> <suffix>: o
 }
 cuda() {  # cuda <label> <dirs>: the CUDA cases of those test directories
   local W=/tmp/s25_$1; mkdir -p "$W"
-  timeout ${CT:-540} python3 -m pytest -q -p no:cacheprovider --tb=short -rfs -o faulthandler_timeout=300 -k cuda \
-    $2 > "$W/t_cuda.txt" 2>&1
-  echo "pytest rc $?"; tail -25 "$W/t_cuda.txt"; cp "$W/t_cuda.txt" "$OUT/t_cuda_$1.txt"
+  timeout ${CT:-540} python3 -m pytest -v -p no:cacheprovider --tb=short -rfs -o faulthandler_timeout=300 -k cuda \
+    $2 > "$W/t_cuda.txt" 2>&1  # (-v: a cut run still names every test it finished)
+  echo "pytest rc $?"; grep -c PASSED "$W/t_cuda.txt"; grep -E "FAILED|ERROR" "$W/t_cuda.txt" | head; tail -12 "$W/t_cuda.txt"
+  cp "$W/t_cuda.txt" "$OUT/t_cuda_$1.txt"
 }
 for P in ${PART:?set PART}; do case "$P" in
 c1) cuda c1 "tests/integration tests/model tests/recording tests/stability" ;;
 c2) cuda c2 "tests/study tests/sweep tests/unit tests/verification" ;;
+c2a) cuda c2a "tests/verification" ;;
+c2b) cuda c2b "tests/study tests/sweep tests/unit" ;;
 ab)
   W=/tmp/s25_ab; mkdir -p "$W"
   for a in "12000 --steps 2000" "100000 --steps 1000"; do
