@@ -11,6 +11,7 @@
 #              WARP_BOOKS=0 (61 off) / BOOKS_IN_INTEGRATE=0 (64 off) / FORCES_BLOCK_DIM=0 (65 off) / all off  (~3 min)
 #   PART=fp:   the force passes side by side at small N (bench --force-pass scatter gather pairs records full
 #              --repeat 3): 2D 12k and 1e5, 3D 12k                                                    (~2 min)
+#   PART=x3:   3D scatter against full at 5e4, 1e5, 3e5 (where the 3D default's crossover lies)       (~1 min)
 #   PART=prof: per-kernel GPU time at 2D 12k and 1e5 (tools/profile_step.py, 1,000 steps)            (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
@@ -66,6 +67,11 @@ fp)
       --repeat 3 --json "$W/fp_${a%% *}_$RANDOM.json" 2>&1 | grep -E "^ +[23] "
     tar czf "$OUT/s25_fp.tgz" -C "$W" .
   done ;;
+x3)
+  W=/tmp/s25_x3; mkdir -p "$W"
+  timeout 150 python3 -m warpdem bench --device cuda:0 --dim 3 --n 50000 100000 300000 --steps 400 \
+    --force-pass scatter full --repeat 2 --json "$W/x3.json" 2>&1 | grep -E "^ +3 "
+  tar czf "$OUT/s25_x3.tgz" -C "$W" . ;;
 prof)
   W=/tmp/s25_p; mkdir -p "$W"
   timeout 200 python3 tools/profile_step.py --dim 2 --n 12000 100000 --device cuda:0 --steps 1000 \
