@@ -3,6 +3,7 @@
 # into $OUT as it goes (calls may be cut short). PART takes several parts, run in order:
 #   PART=c1:   the CUDA cases of tests/integration tests/model tests/recording tests/stability        (~4 min)
 #   PART=c2:   the CUDA cases of tests/study tests/sweep tests/unit tests/verification                (~4 min)
+#   PART=q25:  change 66's CUDA cases first: force passes, friction kinematics, oblique impacts, packed records
 #   PART=c2a / c2b: the same in two parts, tests/verification / tests/study tests/sweep tests/unit
 #   PART=ab:   the small-N bisect over changes 61-65 (_ab/<commit>, tools/ab_trees.py): 2D 12k (2,000 steps) and
 #              1e5 (1,000 steps), R rounds, trees d8c2d30 (before 61) 22d8c9a (61-62) 5cc016f (63) 0d76dfe (64)
@@ -43,6 +44,8 @@ for P in ${PART:?set PART}; do case "$P" in
 c1) cuda c1 "tests/integration tests/model tests/recording tests/stability" ;;
 c2) cuda c2 "tests/study tests/sweep tests/unit tests/verification" ;;
 c2a) cuda c2a "tests/verification" ;;
+q25) cuda q25 "tests/verification/test_force_pass.py tests/verification/test_friction_kinematics.py \
+  tests/verification/test_oblique_corner.py tests/verification/test_packed_acc.py tests/verification/test_normal_impact.py" ;;
 c2b) cuda c2b "tests/study tests/sweep tests/unit" ;;
 ab)
   W=/tmp/s25_ab; mkdir -p "$W"
