@@ -68,13 +68,21 @@ def _steps_before(plan):
     return out
 
 
-@pytest.mark.parametrize("threads", [2, 3])
-def test_chunk_plan_is_race_free(threads):
+def _span(sim) -> int:
+    start = sim.pair_start.numpy()[: sim.n + 1]
+    return int(np.abs(sim.pj.numpy()[: sim.n_pairs] - np.repeat(np.arange(sim.n), np.diff(start))).max())
+
+
+@pytest.mark.parametrize(("threads", "n"), [(2, 4000), (3, 4000), (2, 700)])
+def test_chunk_plan_is_race_free(threads, n):
     """Every row once; two steps of different threads that may run at once (no signal raised after
-    the one and waited for before the other) add forces to disjoint particles."""
-    sim = _bed(threads, n=4000)
+    the one and waited for before the other) add forces to disjoint particles. n = 700 on two threads:
+    blocks between 2 span and 4 span long, which only the end blocks' rule splits (change 67)."""
+    sim = _bed(threads, n=n)
     _run(sim, 40)
     assert sim._chunks is not None and len(sim._chunks) == threads  # one program per thread
+    if n == 700:
+        assert 2 * _span(sim) + 1 < n / 2 < 4 * _span(sim) + 1  # the case the end blocks' rule opened
     start = sim.pair_start.numpy()[: sim.n + 1]
     pj = sim.pj.numpy()[: sim.n_pairs]
     rows = np.zeros(sim.n, dtype=int)
@@ -98,23 +106,22 @@ def test_chunk_plan_is_race_free(threads):
     assert sim.launched["forces"] > 0
 
 
-def test_threads_bit_reproducible_and_equal_to_serial_up_to_rounding():
-    a, b, s = _bed(2), _bed(2), _bed(1)
+@pytest.mark.parametrize("n", [3000, 700])
+def test_threads_bit_reproducible_and_equal_to_serial_up_to_rounding(n):
+    a, b, s = _bed(2, n=n), _bed(2, n=n), _bed(1, n=n)
     for sim in (a, b, s):
         _run(sim)
-    assert a.cpu_threads == 2 and s.cpu_threads == 1 and s._chunks is None
+    assert a.cpu_threads == 2 and a._chunks is not None and s.cpu_threads == 1 and s._chunks is None
     for f in ("positions", "velocities", "spins"):
         assert getattr(a, f)().tobytes() == getattr(b, f)().tobytes(), f
     assert_same_run_up_to_rounding(s, a)
 
 
 def test_span_too_long_falls_back_to_one_thread():
-    """Few rows: the list's span leaves no room for two blocks longer than 4 span each."""
+    """Few rows: the list's span leaves no room for two blocks longer than 2 span each (two end blocks)."""
     sim = _bed(2, n=60)
     _run(sim, 40)
-    start = sim.pair_start.numpy()[: sim.n + 1]
-    span = np.abs(sim.pj.numpy()[: sim.n_pairs] - np.repeat(np.arange(sim.n), np.diff(start))).max()
-    assert 2 * (4 * span + 1) >= sim.n  # no plan can hold it
+    assert 2 * (2 * _span(sim) + 1) >= sim.n  # no plan can hold it
     assert sim._chunks is None
     ref = _bed(1, n=60)
     _run(ref, 40)
@@ -233,3 +240,24 @@ def test_threaded_neighbour_search_builds_the_serial_lists(monkeypatch):
         np.testing.assert_array_equal(getattr(threaded, name).numpy()[:m], getattr(serial, name).numpy()[:m])
     assert np.abs(serial.hist.numpy()[: serial.n_pairs]).max() > 0  # histories were carried (the test can see them)
     assert threaded.launched["pair_search"] > 0
+
+
+def test_plan_speedup_model():
+    """The plan's predicted speedup on uniform rows (work 1 a row): blocks of 4 span or more run fully in parallel
+    (2x on two threads); shorter ones make the zone wait for the next block's near rows: n / (4 span)."""
+    from warpdem.engine.simulation import Simulation
+
+    cum = np.arange(1, 1001, dtype=np.float64)
+    full = [[("rows", 0, 300), ("wait", 1), ("rows", 300, 500)], [("rows", 500, 700), ("signal", 1), ("rows", 700, 1000)]]
+    assert Simulation._plan_speedup(full, cum) == pytest.approx(2.0)  # span 100: blocks of 5 span
+    tight = [[("rows", 0, 100), ("wait", 1), ("rows", 100, 500)], [("rows", 500, 900), ("signal", 1), ("rows", 900, 1000)]]
+    assert Simulation._plan_speedup(tight, cum) == pytest.approx(1000 / 800)  # span 200: zone starts at 400
+
+
+def test_small_tight_scene_stays_serial():
+    """A bed whose blocks are under 4 span and whose predicted speedup is under FORCES_MIN_SPEEDUP runs the serial
+    pass (2D, 300 discs, 2 threads: predicted ~1.2x; such plans measured slower than one thread)."""
+    sim = _bed(2, n=300)
+    _run(sim, 40)
+    assert 2 * _span(sim) + 1 < sim.n / 2 < 4 * _span(sim) + 1  # a plan is race-free here ...
+    assert sim._chunks is None  # ... but not worth its waits

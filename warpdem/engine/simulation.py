@@ -1051,7 +1051,7 @@ class Simulation:
 
         The scatter pass writes to the partners j of every row i, and |j - i| <= span (the
         largest over the half list, rows in cell order). At every neighbour rebuild the rows
-        are cut into one block per thread (balanced by pairs), each longer than 4 span. Each
+        are cut into one block per thread (balanced by pairs), each longer than 4 span (the end blocks 2 span). Each
         thread runs its block in one section, in row order; the rows within span of a cut whose
         writes meet the next block's first rows wait for those rows to be done, through a signal
         between the two threads (:meth:`_plan_chunks`). The threads are a
@@ -1094,7 +1094,8 @@ class Simulation:
         "zone" of the cut hi_k - span: writes within [hi_k - 3 span, hi_k + span)). The near
         rows of block k + 1 are the only rows of another thread whose writes meet the zone's, and
         they are done by then; every other pair of concurrent steps writes disjoint rows (blocks
-        longer than 4 span + 1). A particle written by two steps is thus always written in the
+        longer than 4 span + 1; the first and the last block, with no near rows or no zone, longer
+        than 2 span + 1). A particle written by two steps is thus always written in the
         same order: a run is bit-reproducible for a given T."""
         n = self.n
         if n < 2:
@@ -1107,7 +1108,10 @@ class Simulation:
         for t in range(self.cpu_threads, 1, -1):
             cuts = np.searchsorted(cum, cum[-1] * np.arange(1, t) / t)
             bounds = [0, *(int(c) for c in cuts), n]
-            if min(hi - lo for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)) > 4 * span + 1:
+            # a block holds its near rows (all but the first) and its zone (all but the last), 2 span each, apart:
+            # the end blocks need only one of the two (with two threads 3D 12k spheres now split; change 67)
+            need = [2 * span * ((k > 0) + (k < t - 1)) + 1 for k in range(t)]
+            if all(hi - lo > m for lo, hi, m in zip(bounds[:-1], bounds[1:], need, strict=True)):
                 programs = []
                 for k in range(t):
                     lo, hi = bounds[k], bounds[k + 1]
@@ -1118,8 +1122,44 @@ class Simulation:
                     if k < t - 1:
                         prog += [("wait", k + 1), ("rows", zone, hi)]
                     programs.append([p for p in prog if p[0] != "rows" or p[2] > p[1]])
-                return programs
+                if self._plan_speedup(programs, cum) >= self.FORCES_MIN_SPEEDUP:
+                    return programs
         return None
+
+    #: the threaded force pass's plan is used only where its predicted speedup (:meth:`_plan_speedup`) is at
+    #: least this: a cut with blocks under 4 span makes the zone wait for the next block's near rows (3D, 3,000
+    #: spheres, 2 threads: predicted 1.23x, measured 0.86x on the 2-core VM; 12,000: predicted 1.99x, measured
+    #: 1.61x; change 67)
+    FORCES_MIN_SPEEDUP = 1.4
+
+    @staticmethod
+    def _plan_speedup(programs: list[list[tuple]], cum: np.ndarray) -> float:
+        """The threaded force pass's predicted speedup over one thread: the work (``cum``: the running sum of
+        each row's pairs + 1) over the longest program, where a ``wait`` holds its thread until the signal's
+        time (each thread signals after its first rows, before any wait, so the signal times come first)."""
+
+        def work(a: int, b: int) -> float:
+            return float(cum[b - 1] - (cum[a - 1] if a > 0 else 0))
+
+        sig = {}
+        for prog in programs:
+            t = 0.0
+            for op in prog:
+                if op[0] == "rows":
+                    t += work(op[1], op[2])
+                elif op[0] == "signal":
+                    sig[op[1]] = t
+                    break
+        finish = 0.0
+        for prog in programs:
+            t = 0.0
+            for op in prog:
+                if op[0] == "rows":
+                    t += work(op[1], op[2])
+                elif op[0] == "wait":
+                    t = max(t, sig[op[1]])
+            finish = max(finish, t)
+        return float(cum[-1]) / finish if finish > 0 else 1.0
 
     #: ``integrate`` is split over the threads only from this many rows per thread: it costs
     #: ~8 ns a row on the 2-core VM and a hand-off to a spinning worker ~3 us (CpuTeam); with
