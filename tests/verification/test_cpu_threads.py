@@ -248,9 +248,11 @@ def test_plan_speedup_model():
     from warpdem.engine.simulation import Simulation
 
     cum = np.arange(1, 1001, dtype=np.float64)
-    full = [[("rows", 0, 300), ("wait", 1), ("rows", 300, 500)], [("rows", 500, 700), ("signal", 1), ("rows", 700, 1000)]]
+    full = [[("rows", 0, 300), ("wait", 1), ("rows", 300, 500)],
+            [("rows", 500, 700), ("signal", 1), ("rows", 700, 1000)]]
     assert Simulation._plan_speedup(full, cum) == pytest.approx(2.0)  # span 100: blocks of 5 span
-    tight = [[("rows", 0, 100), ("wait", 1), ("rows", 100, 500)], [("rows", 500, 900), ("signal", 1), ("rows", 900, 1000)]]
+    tight = [[("rows", 0, 100), ("wait", 1), ("rows", 100, 500)],
+             [("rows", 500, 900), ("signal", 1), ("rows", 900, 1000)]]
     assert Simulation._plan_speedup(tight, cum) == pytest.approx(1000 / 800)  # span 200: zone starts at 400
 
 
