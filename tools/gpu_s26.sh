@@ -8,6 +8,7 @@
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
 #   PART=prof: per-kernel GPU time at 2D and 3D 1e6 (tools/profile_step.py, 200 steps)              (~1 min)
+#   PART=hprof: the host's Python time (cProfile) of the bench at 2D 12k, 4,000 steps               (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
 set -uo pipefail
@@ -66,6 +67,13 @@ prof)
       --json "$W/prof${d}d.json" > "$W/prof${d}d.txt" 2>&1; grep -v "^Module" "$W/prof${d}d.txt" | head -40
     tar czf "$OUT/s26_p.tgz" -C "$W" .
   done ;;
+hprof)
+  W=/tmp/s26_h; mkdir -p "$W"
+  timeout 150 python3 -m cProfile -o "$W/h12k.prof" -m warpdem bench --device cuda:0 --dim 2 --n 12000 --steps 4000 \
+    2>&1 | grep -E "^ +2 "
+  python3 -c "import pstats; s = pstats.Stats('$W/h12k.prof'); s.sort_stats('tottime').print_stats(30); \
+s.sort_stats('cumulative').print_stats('simulation.py', 30)" > "$W/h12k.txt" 2>&1
+  grep -v "^ *$" "$W/h12k.txt" | cut -c1-150 | head -75; tar czf "$OUT/s26_h.tgz" -C "$W" . ;;
 seed)
   W=/tmp/s26_s; mkdir -p "$W"
   seed "$W" this "$PWD"; tar czf "$OUT/s26_s.tgz" -C "$W" .

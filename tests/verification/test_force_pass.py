@@ -104,9 +104,8 @@ def test_gather_is_scatter_reordered(device, name, other):
 @pytest.mark.parametrize("books", [None, "contact"])
 @pytest.mark.parametrize("dim", [2, 3])
 def test_default_pass_and_layout_follow_device_and_dim(device, dim, books, monkeypatch):
-    """The defaults (measured, docs/performance.md changes 18 and 20): a 3D scene on CUDA runs the
-    full pass on 32-lane slices (the contact books are a scatter-pass option: they keep scatter);
-    2D scenes and the CPU run the scatter pass on CSR."""
+    """The defaults (measured, docs/performance.md changes 18 and 68): every scene runs the scatter
+    pass; a 3D scene on CUDA runs it on 32-lane slices, 2D scenes and the CPU on CSR."""
     monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
     monkeypatch.delenv("WARPDEM_LIST_LANES", raising=False)
     monkeypatch.delenv("WARPDEM_BOOKS", raising=False)
@@ -114,9 +113,9 @@ def test_default_pass_and_layout_follow_device_and_dim(device, dim, books, monke
     sc, x, v, gauge = make()
     sim = Simulation(sc, x, v, device=device, gauge=gauge, books=books)
     cuda3 = device != "cpu" and dim == 3
-    assert sim.force_pass == ("full" if cuda3 and books is None else "scatter")
+    assert sim.force_pass == "scatter"
     assert sim.list_lanes == (32 if cuda3 else 1)
-    assert sim.features.full_list == (sim.force_pass == "full")
+    assert not sim.features.full_list
 
 
 @pytest.mark.parametrize("force_pass", ["gather", "full"])

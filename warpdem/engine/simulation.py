@@ -198,11 +198,13 @@ class Simulation:
         ``"gpu_to_gpu"``): float atomics reduced in a fixed order, so CUDA reruns are bit-identical
         (CPU runs always are); costs time on CUDA, see docs/restart.md and
         :mod:`warpdem.engine.checkpoint`.
-    force_pass: default (``None``; env ``WARPDEM_FORCE_PASS`` overrides it): ``"full"`` for 3D scenes
-        on CUDA with the atomic books (H200, 1e6 spheres, its kernel capped at 128 registers: bench
-        1.27x scatter, 4e6: 1.23x; docs/performance.md, change 20), else ``"scatter"`` (2D on CUDA:
-        a tie at 1e6; the CPU: full is 0.55x). ``"scatter"`` computes each pair once from its
-        owner's thread and adds to the partner with float atomics;
+    force_pass: default (``None``; env ``WARPDEM_FORCE_PASS`` overrides it): ``"scatter"`` on both
+        devices in 2D and 3D (3D on an H200, side by side: 1.26x the full pass at 2e4 spheres, 1.04x at
+        1e5, 1.05x at 1e6, 1.04x at 4e6, with 23 % less memory; 2D on CUDA: a tie at 1e6; the CPU:
+        full is 0.55x; docs/performance.md, change 68. Through session 25 the 3D CUDA default was
+        the full pass, measured 1.27x at 1e6 before the scatter pass's packed accumulators, change 45).
+        ``"scatter"`` computes each pair once from its owner's thread and adds to the partner with
+        float atomics;
         ``"gather"`` has each particle's thread sum every pair it takes part in (its half-list row
         and a reverse row built at each rebuild), each pair evaluated from the owner's side by
         both threads so the two forces are exact negatives: no float atomics, twice the pair
@@ -331,8 +333,7 @@ class Simulation:
         if books not in ("contact", "atomic"):
             raise SceneError(f"books must be 'contact' or 'atomic', got {books!r}")
         if force_pass is None:
-            full = d == 3 and wp.get_device(device).is_cuda and books == "atomic"
-            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or ("full" if full else "scatter")
+            force_pass = os.environ.get("WARPDEM_FORCE_PASS", "") or "scatter"
         if force_pass not in FORCE_PASSES:
             raise SceneError(f"force_pass must be one of {', '.join(map(repr, FORCE_PASSES))}, got {force_pass!r}")
         self.books = books
