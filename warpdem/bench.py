@@ -203,6 +203,33 @@ def step_loop(sim, steps: int, output_every: int) -> None:
         done += block
 
 
+#: the most warm-up cycles (each ``output_every`` steps on the timed loop's schedule) the bench runs before
+#: it times: it stops at the first cycle that captured no new graph
+WARMUP_CYCLES = 4
+
+
+def captures(sim) -> int:
+    """Graphs the simulation has captured so far (deferred blocks, rebuilds and rebuild tails; 0 on the CPU)."""
+    return sim.graph_captures + sim.rebuild_captures
+
+
+def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES) -> int:
+    """Run the timed loop's schedule (:func:`step_loop`) for whole cycles of ``output_every`` steps
+    until a cycle captures no new graph (at most ``cycles``), so that the timed loop measures the
+    steady step and not the first capture of each block size and buffer set (each a few ms on
+    CUDA: at 1e5 discs they cost about a fifth of a 200-step loop, docs/performance.md, session 26).
+    Whole cycles keep the timed loop's phase against the output and the forced rebuilds. Returns
+    the steps run."""
+    steps = 0
+    for _ in range(max(1, cycles)):
+        before = captures(sim)
+        step_loop(sim, output_every, output_every)
+        steps += output_every
+        if captures(sim) == before:
+            break
+    return steps
+
+
 def run_sync_every(device: str, sync_every: int) -> int:
     """Steps per host flag read: ``sync_every``, or for 0 (auto) what a run does on ``device``
     (``numerics.sync_every = 0``: :data:`warpdem.run.CUDA_SYNC_EVERY` on CUDA, 1 on the CPU)."""
@@ -242,8 +269,11 @@ def bench_one(
     sim.advance(max(2, 2 * (sim.graph_block if sim.graphs else sim.sync_every)), store=True)
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
+    # then the timed loop's schedule until it captures nothing new (kept out of compile_s: not a compile)
+    warm = warm_up(sim, output_every)
+    wp.synchronize_device(device)
     contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
-    r0 = sim.rebuild_count
+    r0, c0 = sim.rebuild_count, captures(sim)
     t0 = time.perf_counter()
     step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
@@ -266,6 +296,8 @@ def bench_one(
         "steps_per_s": steps / wall,
         "contacts_per_particle": contacts,
         "rebuilds": sim.rebuild_count - r0,
+        "warmup_steps": warm,  # steps of the timed loop's schedule run before it (warm_up)
+        "captures_timed": captures(sim) - c0,  # graphs first captured inside the timed loop (0: steady)
         "graphs": sim.graphs,
         "track_energy": track_energy,
         "graph_block": sim.graph_block,

@@ -76,7 +76,46 @@ def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
     auto = CUDA_SYNC_EVERY if device.startswith("cuda") else 1
     assert [r["sync_every"] for r in rows] == [auto, 4]
     # the forced rebuilds (the packing at rest trips no displacement test) whatever the blocks:
-    # steps 5, 10, 15, 20 of the timed 20 (the bench's 2 warm-up steps come before)
+    # steps 5, 10, 15, 20 of the timed 20 (the bench's 2 warm-up steps and its warm-up cycles of
+    # output_every = 100 steps come before, so the phase is the same)
     assert [r["rebuilds"] for r in rows] == [4, 4], [r["rebuilds"] for r in rows]
+    assert all(r["warmup_steps"] % 100 == 0 and r["warmup_steps"] >= 100 for r in rows)
     sim = build(2, 300, device, "float32")
     assert sim.skin == pytest.approx(NumericsConfig.skin_fraction * 2.0 * float(sim.rad.numpy()[0]), rel=1e-6)
+
+
+class _CapturingSim:
+    """A stand-in for the bench's Simulation: each advance captures a graph while ``new`` lasts."""
+
+    def __init__(self, new: int) -> None:
+        self.new, self.graph_captures, self.rebuild_captures, self.steps, self.stores = new, 0, 0, 0, 0
+
+    def advance(self, steps: int, store: bool = False) -> None:
+        self.steps += steps
+        if self.new > 0:
+            self.new -= 1
+            self.graph_captures += 1
+
+    def diagnostics(self) -> dict:
+        self.stores += 1
+        return {}
+
+
+@pytest.mark.parametrize(("new", "cycles"), [(0, 1), (1, 2), (3, 4), (10, 4)])
+def test_warm_up_runs_until_a_cycle_captures_nothing(new, cycles):
+    """The warm-up runs whole output cycles of the timed schedule until one captures no new graph
+    (at most WARMUP_CYCLES): here each cycle is one advance, and the first ``new`` capture."""
+    from warpdem.bench import WARMUP_CYCLES, warm_up
+
+    assert WARMUP_CYCLES == 4
+    sim = _CapturingSim(new)
+    assert warm_up(sim, 50) == 50 * cycles == sim.steps
+    assert sim.stores == cycles  # one output (diagnostics) per cycle, as in the timed loop
+
+
+def test_bench_times_no_first_capture(tmp_path, device):
+    """The timed loop makes no graph of its own (on the CPU there are none; on CUDA the warm-up took them)."""
+    out = tmp_path / "b.json"
+    assert main(["--dim", "2", "--n", "400", "--steps", "200", "--device", device, "--json", str(out)]) == 0
+    row = json.loads(out.read_text())["results"][0]
+    assert row["captures_timed"] == 0 and row["warmup_steps"] >= 100
