@@ -250,6 +250,37 @@ def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
     assert any(1 in p for p in got), "the largest particle has contacts"
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_contact_list_on_the_shortest_periodic_grid(device, seed):
+    """A fully periodic 2D box just over twice the reach of the largest grain (2 r_max + skin, the
+    shortest the grid allows): 5 cells a side, 3 cells per reach for the largest grains, so the search's
+    neighbour cells wrap by up to 3 on both sides of a 5-cell axis (kernels' wrap_cell: one
+    compare-and-shift, docs/performance.md, change 69). The pairs equal the O(n^2) search's, after one
+    step and through several rebuilds."""
+    rng = np.random.default_rng(seed)
+    n, rmin, rmax = 24, 1e-3, 3e-3
+    r = rng.uniform(rmin, rmax, n)
+    r[0], r[1] = rmin, rmax
+    skin = 0.5 * rmin  # (the Simulation's default)
+    size = 2.02 * (2 * rmax + skin)
+    box = np.full(2, size)
+    x = rng.uniform(0.0, 1.0, (n, 2)) * box
+    sc = Scene(dim=2, radius=r, density=2500.0, contact=linear(5e3, 0.5, 0.3),
+               domain=domain(np.zeros(2), box, (True, True)), walls=(), gravity=np.zeros(2))
+    sim = Simulation(sc, x, rng.normal(size=(n, 2)) * 0.3, device=device, precision="float64",
+                     max_overlap_error=None)
+    assert list(sim._dims)[:2] == [5, 5]
+    for steps in (1, 300):
+        sim.advance(steps, store=True)
+        c = sim.contacts()
+        pair = c["j"] >= 0
+        got = {(min(a, b), max(a, b)) for a, b in zip(c["i"][pair].tolist(), c["j"][pair].tolist(), strict=True)}
+        want = _brute_pairs(sim.positions(), sim.radii(), sim.ids(), box, (True, True))
+        assert len(want) > 10
+        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+    assert sim.rebuild_count >= 3
+
+
 # ----------------------------------------------------------------------------- history carry-over
 @pytest.mark.parametrize("dim", [2, 3])
 def test_rebuilds_carry_tangential_history(device, dim):

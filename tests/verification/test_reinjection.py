@@ -57,3 +57,17 @@ def test_adding_beyond_capacity_is_refused(device):
     sim = _silo(device)
     with pytest.raises(SimulationError, match="capacity"):
         sim.add_particles(np.zeros((1, 2)) + 0.04, [0.001], [999])
+
+
+def test_adding_a_grain_larger_than_the_scene_s_largest_is_refused():
+    """The neighbour grid's cells, its reach and the periodic-length check are made for the scene's
+    largest radius: a larger added grain would miss contacts, so it is refused (naming the limit)."""
+    sim = _silo("cpu")
+    sim.advance(1)
+    while sim.removed_count < 1:
+        sim.advance(500)
+    gone = np.concatenate(sim.removed_ids)[:1]
+    with pytest.raises(SimulationError, match=r"at most the scene's largest radius r_max = 0\.001 m, got 0\.0011 m"):
+        sim.add_particles(np.array([[0.0, 0.04]]), [0.0011], gone)
+    sim.add_particles(np.array([[0.0, 0.04]]), [0.001], gone)  # the largest radius itself is fine
+    assert sim.removed_count - 1 == 60 - sim.n

@@ -352,10 +352,19 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     @wp.func
     def wrap_cell(c: int, n: int, periodic: int):
-        """Neighbour cell index along one axis; -1 when outside a non-periodic grid."""
+        """Neighbour cell index along one axis; -1 when outside a non-periodic grid.
+
+        The search asks only for c = c0 + d with c0 in [0, n) and |d| <= k, the cells per reach, and a
+        periodic axis holds n >= 2k - 1 >= k cells (its length exceeds twice the reach, checked when the
+        grid is made), so c lies in [-n, 2n) and one compare-and-shift wraps it: the same index as
+        ((c % n) + n) % n, without its two integer divisions per cell visited (~25 cycles each on x86;
+        they were most of the CPU pair search's time, docs/performance.md, change 69)."""
         out = c
         if periodic != 0:
-            out = ((c % n) + n) % n
+            if out < 0:
+                out = out + n
+            elif out >= n:
+                out = out - n
         elif c < 0 or c >= n:
             out = -1
         return out

@@ -2525,6 +2525,11 @@ class Simulation:
             raise SimulationError(f"cannot add {m} particles: {n} live, capacity {self.x.shape[0]}")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(r > 0)):
             raise SimulationError("added particles need finite positions/velocities and positive radii")
+        if r.max() > self._r_max:  # (the neighbour grid's reach and its periodic-length check are made for r_max)
+            raise SimulationError(
+                f"added particles' radii must be at most the scene's largest radius r_max = {self._r_max:.6g} m, "
+                f"got {r.max():.6g} m"
+            )
         live = self.x.numpy()[:n].astype(self._np)
         _refuse_coincident(
             np.concatenate([live, x.astype(self._np)]),
