@@ -1,0 +1,30 @@
+"""tools/time_rebuild.py: a rebuild's host time split by kernel (the pair and wall searches' count and fill
+passes apart), the parts inside the whole, and the argument check."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.unit.tools_module import load_tool
+
+
+def test_parts_are_inside_the_rebuild_and_the_searches_split():
+    tool = load_tool("time_rebuild")
+    r = tool.time_rebuild(2, 300, repeat=3)
+    calls = r["calls_per_rebuild"]
+    # one count and one fill pass of each search a rebuild, each under its own name
+    for name in ("pair_search#0", "pair_search#1", "wall_search#0", "wall_search#1", "radix_sort"):
+        assert calls[name] == 1.0, (name, calls)
+    parts = r["parts_us"]
+    assert parts["other"] >= 0.0  # the parts are timed inside the rebuild: they cannot add up to more
+    assert sum(parts.values()) == pytest.approx(r["rebuild_us"], rel=1e-9)
+    assert 0.0 < r["rebuild_min_us"] <= r["rebuild_us"]
+    for name, fast in r["parts_min_us"].items():
+        assert 0.0 < fast <= parts[name] * (1 + 1e-9), name
+
+
+def test_repeat_must_be_positive(capsys):
+    tool = load_tool("time_rebuild")
+    with pytest.raises(SystemExit):
+        tool.main(["--repeat", "0"])
+    assert "--repeat must be >= 1, got 0" in capsys.readouterr().err
