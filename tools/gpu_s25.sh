@@ -16,37 +16,14 @@
 #   PART=prof: per-kernel GPU time at 2D 12k and 1e5 (tools/profile_step.py, 1,000 steps)            (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
-set -uo pipefail
-export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-seed() {  # seed <dir> <label> <PYTHONPATH head> [VAR=VALUE ...]: the seed hopper to drained, one summary line
-  local W=$1 L=$2 H=$3; shift 3
-  env "$@" PYTHONPATH=$H:/tmp/site:$PWD timeout 150 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$L" \
-    configs/hopper2d_seed.toml > "$W/seed_$L.txt" 2>&1
-  python3 -c "import json; d=json.load(open('$W/seed_$L/results.json')); f=d['flow_rate'] or {}; \
-print('seed $L', d['status'], d['steps'], round(d['wall_s'], 2), round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', \
-f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get('residual_relative'))"
-  cp "$W/seed_$L/results.json" "$W/seed_${L}_results.json"; rm -rf "$W/seed_$L"
-}
+TAG=s25
+source "$(dirname "$0")/gpu_parts.sh"
 bench_row() {  # bench_row <dir> "<VAR=VALUE ...>" <dim> <n> <steps> <suffix>: one bench row, labelled by its knobs
   local W=$1 cfg=$2 D=$3 N=$4 S=$5 X=$6 lab=${2//[= ]/_}
   env $cfg timeout 90 python3 -m warpdem bench --device cuda:0 --dim "$D" --n "$N" --steps "$S" \
     --json "$W/b${D}_${N}_${lab}$X.json" 2>&1 | grep -E "^ +$D " | sed "s/^/$cfg: /"
 }
-cuda() {  # cuda <label> <dirs>: the CUDA cases of those test directories
-  local W=/tmp/s25_$1; mkdir -p "$W"
-  timeout ${CT:-540} python3 -m pytest -v -p no:cacheprovider --tb=short -rfs -o faulthandler_timeout=300 -k cuda \
-    $2 > "$W/t_cuda.txt" 2>&1  # (-v: a cut run still names every test it finished)
-  echo "pytest rc $?"; grep -c PASSED "$W/t_cuda.txt"; grep -E "FAILED|ERROR" "$W/t_cuda.txt" | head; tail -12 "$W/t_cuda.txt"
-  cp "$W/t_cuda.txt" "$OUT/t_cuda_$1.txt"
-}
 for P in ${PART:?set PART}; do case "$P" in
-c1) cuda c1 "tests/integration tests/model tests/recording tests/stability" ;;
-c2) cuda c2 "tests/study tests/sweep tests/unit tests/verification" ;;
-c2a) cuda c2a "tests/verification" ;;
-q25) cuda q25 "tests/verification/test_force_pass.py tests/verification/test_friction_kinematics.py \
-  tests/verification/test_oblique_corner.py tests/verification/test_packed_acc.py tests/verification/test_normal_impact.py" ;;
-c2b) cuda c2b "tests/study tests/sweep tests/unit" ;;
 ab)
   W=/tmp/s25_ab; mkdir -p "$W"
   for a in "12000 --steps 2000" "100000 --steps 1000"; do
@@ -87,4 +64,5 @@ seed)
 t)
   PART=t bash tools/gpu_s19.sh
   cp /tmp/s19_t/*.json "$OUT/" 2>/dev/null; tar czf "$OUT/s25_t.tgz" -C /tmp/s19_t . ;;
+*) common_part "$P" ;;
 esac; done

@@ -11,32 +11,9 @@
 #   PART=hprof: the host's Python time (cProfile) of the bench at 2D 12k, 4,000 steps               (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
-set -uo pipefail
-export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-seed() {  # seed <dir> <label> <PYTHONPATH head> [VAR=VALUE ...]: the seed hopper to drained, one summary line
-  local W=$1 L=$2 H=$3; shift 3
-  env "$@" PYTHONPATH=$H:/tmp/site:$PWD timeout 150 python3 -m warpdem run --device cuda:0 --quiet --out "$W/seed_$L" \
-    configs/hopper2d_seed.toml > "$W/seed_$L.txt" 2>&1
-  python3 -c "import json; d=json.load(open('$W/seed_$L/results.json')); f=d['flow_rate'] or {}; \
-print('seed $L', d['status'], d['steps'], round(d['wall_s'], 2), round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', \
-f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get('residual_relative'))"
-  cp "$W/seed_$L/results.json" "$W/seed_${L}_results.json"; rm -rf "$W/seed_$L"
-}
-cuda() {  # cuda <label> <dirs>: the CUDA cases of those test directories
-  local W=/tmp/s26_$1; mkdir -p "$W"
-  timeout ${CT:-540} python3 -m pytest -v -p no:cacheprovider --tb=short -rfs -o faulthandler_timeout=300 -k cuda \
-    $2 > "$W/t_cuda.txt" 2>&1  # (-v: a cut run still names every test it finished)
-  echo "pytest rc $?"; grep -c PASSED "$W/t_cuda.txt"; grep -E "FAILED|ERROR" "$W/t_cuda.txt" | head; tail -12 "$W/t_cuda.txt"
-  cp "$W/t_cuda.txt" "$OUT/t_cuda_$1.txt"
-}
+TAG=s26
+source "$(dirname "$0")/gpu_parts.sh"
 for P in ${PART:?set PART}; do case "$P" in
-c1) cuda c1 "tests/integration tests/model tests/recording tests/stability" ;;
-c2) cuda c2 "tests/study tests/sweep tests/unit tests/verification" ;;
-c2a) cuda c2a "tests/verification" ;;
-q25) cuda q25 "tests/verification/test_force_pass.py tests/verification/test_friction_kinematics.py \
-  tests/verification/test_oblique_corner.py tests/verification/test_packed_acc.py tests/verification/test_normal_impact.py" ;;
-c2b) cuda c2b "tests/study tests/sweep tests/unit" ;;
 x3)
   W=/tmp/s26_x3; mkdir -p "$W"
   for n in 20000 50000 100000 200000 500000; do
@@ -44,41 +21,5 @@ x3)
       --force-pass scatter full --repeat 2 --json "$W/x3_$n.json" 2>&1 | grep -E "^ +3 "
     tar czf "$OUT/s26_x3.tgz" -C "$W" .
   done ;;
-x2)
-  W=/tmp/s26_x2; mkdir -p "$W"
-  timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 300000 1000000 --steps 400 \
-    --force-pass scatter full --repeat 2 --json "$W/x2.json" 2>&1 | grep -E "^ +2 "
-  tar czf "$OUT/s26_x2.tgz" -C "$W" . ;;
-books)
-  W=/tmp/s26_b; mkdir -p "$W"
-  for r in $(seq ${R:-2}); do
-    for d in 2 3; do
-      for e in on off; do
-        timeout 120 python3 -m warpdem bench --device cuda:0 --dim $d --n 1000000 --steps 400 --energy $e \
-          --json "$W/b${d}_${e}_$r.json" 2>&1 | grep -E "^ +$d " | sed "s/^/energy $e: /"
-      done
-    done
-    tar czf "$OUT/s26_b.tgz" -C "$W" .
-  done ;;
-prof)
-  W=/tmp/s26_p; mkdir -p "$W"
-  for d in 2 3; do
-    timeout 200 python3 tools/profile_step.py --dim $d --n 1000000 --device cuda:0 --steps 200 \
-      --json "$W/prof${d}d.json" > "$W/prof${d}d.txt" 2>&1; grep -v "^Module" "$W/prof${d}d.txt" | head -40
-    tar czf "$OUT/s26_p.tgz" -C "$W" .
-  done ;;
-hprof)
-  W=/tmp/s26_h; mkdir -p "$W"
-  timeout 150 python3 -m cProfile -o "$W/h12k.prof" -m warpdem bench --device cuda:0 --dim 2 --n 12000 --steps 4000 \
-    2>&1 | grep -E "^ +2 "
-  python3 -c "import pstats; s = pstats.Stats('$W/h12k.prof'); s.sort_stats('tottime').print_stats(30); \
-s.sort_stats('cumulative').print_stats('simulation.py', 30)" > "$W/h12k.txt" 2>&1
-  grep -v "^ *$" "$W/h12k.txt" | cut -c1-150 | head -75; tar czf "$OUT/s26_h.tgz" -C "$W" . ;;
-seed)
-  W=/tmp/s26_s; mkdir -p "$W"
-  seed "$W" this "$PWD"; tar czf "$OUT/s26_s.tgz" -C "$W" .
-  if [ -n "${SEEDENV:-}" ]; then seed "$W" knobs "$PWD" $SEEDENV; tar czf "$OUT/s26_s.tgz" -C "$W" .; fi ;;
-t)
-  PART=t bash tools/gpu_s19.sh
-  cp /tmp/s19_t/*.json "$OUT/" 2>/dev/null; tar czf "$OUT/s26_t.tgz" -C /tmp/s19_t . ;;
+*) common_part "$P" ;;
 esac; done
