@@ -2525,7 +2525,9 @@ class Simulation:
             raise SimulationError(f"cannot add {m} particles: {n} live, capacity {self.x.shape[0]}")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(r > 0)):
             raise SimulationError("added particles need finite positions/velocities and positive radii")
-        if r.max() > self._r_max:  # (the neighbour grid's reach and its periodic-length check are made for r_max)
+        # (the neighbour grid's reach and its periodic-length check are made for r_max; compared in the run's
+        # precision, in which the kernels see both: a float32 copy of r_max itself is not larger)
+        if self._np(r.max()) > self._np(self._r_max):
             raise SimulationError(
                 f"added particles' radii must be at most the scene's largest radius r_max = {self._r_max:.6g} m, "
                 f"got {r.max():.6g} m"
