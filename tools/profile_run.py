@@ -63,8 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("_rebuild", "_integrate", "_forces", "_read_flag", "_read_status", "_run_block", "advance",
                  # queued blocks (queue_blocks): the loop, the wait for a block's read-back, the block's launches
                  "_run_queued", "_take", "_launch_block", "_settle", "_rebuild_deferred", "_rebuild_finish",
-                 # inside the rebuild: list building, the removed particles' books, launches
-                 "_check_finite", "_build_list", "_book_removed", "_launch"):
+                 # inside the rebuild: its count and fill halves, list building, the CPU threads' plan, the
+                 # removed particles' books, launches
+                 "_rebuild_count", "_rebuild_fill", "_check_finite", "_build_list", "_plan_chunks", "_book_removed",
+                 "_launch"):
         setattr(Simulation, name, timed(name, getattr(Simulation, name)))
     sort = wp.utils.radix_sort_pairs
     wp.utils.radix_sort_pairs = lambda *args, **kw: timed("radix_sort", lambda self: sort(*args, **kw))(None)
