@@ -7,6 +7,7 @@
 #   PART=c1:   the CUDA cases of tests/integration tests/model tests/recording tests/stability        (~1 min)
 #   PART=w:    the bench's warm-up (session 26): 2D 1e5 over 200 and 1,000 steps, 12k over 2,000; the
 #              JSON's captures_timed must be 0                                                        (~1 min)
+#   PART=wt:   the CUDA cases of tests/unit/test_bench.py (the warm-up's tests; never run on a GPU)    (~1 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -27,6 +28,7 @@ w)
   done
   python3 -c "import json, glob; [print(f, r['steps'], r['warmup_steps'], r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) \
 for r in json.load(open(f))['results']]"; tar czf "$OUT/s27_w.tgz" -C "$W" . ;;
+wt) cuda wt "tests/unit/test_bench.py" ;;
 x3)
   W=/tmp/s27_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do
