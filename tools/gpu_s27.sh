@@ -8,6 +8,9 @@
 #   PART=w:    the bench's warm-up (session 26): 2D 1e5 over 200 and 1,000 steps, 12k over 2,000; the
 #              JSON's captures_timed must be 0                                                        (~1 min)
 #   PART=wt:   the CUDA cases of tests/unit/test_bench.py (the warm-up's tests; never run on a GPU)    (~1 min)
+#   PART=sp:   the speculative rebuild (session 27): its CUDA tests (test_queued_blocks.py), then the bench
+#              2D 12k / 1e5 / 1e6 over 1,000 steps with WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds
+#              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -29,6 +32,18 @@ w)
   python3 -c "import json, glob; [print(f, r['steps'], r['warmup_steps'], r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) \
 for r in json.load(open(f))['results']]"; tar czf "$OUT/s27_w.tgz" -C "$W" . ;;
 wt) cuda wt "tests/unit/test_bench.py" ;;
+sp)
+  CT=200 cuda sp "tests/verification/test_queued_blocks.py"
+  W=/tmp/s27_sp; mkdir -p "$W"
+  for r in 1 2; do
+    for e in 0 1; do
+      WARPDEM_SPECULATE_REBUILD=$e timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 \
+        --n 12000 100000 1000000 --steps 1000 --json "$W/sp${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/spec $e: /"
+    done
+    tar czf "$OUT/s27_sp.tgz" -C "$W" .
+  done
+  python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
+r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
 x3)
   W=/tmp/s27_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do

@@ -19,14 +19,15 @@ from warpdem.engine import LinearContact
 
 
 def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default",
-          defer: bool | None = None) -> Simulation:
+          defer: bool | None = None, speculate: bool = False) -> Simulation:
     """The change-33 silo: 60 discs through a slot under a gate that opens at 1 ms, a gauge under
     it, friction history; ten of the grains that left are put back in at the top halfway."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
                      sync_every=sync_every, capture_blocks=captured, queue_blocks=queue, defer_rebuild=defer,
-                     capture_rebuild=True, capture_tail=True, deterministic=device != "cpu")
+                     capture_rebuild=True, capture_tail=True, speculate_rebuild=speculate,
+                     deterministic=device != "cpu")
     if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
         sim._ev_keep = sim._ev_seg - 1
     for _ in range(3):
@@ -131,6 +132,39 @@ def test_deferred_rebuild_grows_an_outgrown_list(device, monkeypatch):
     b = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
     assert b.list_regrows >= 5, b.list_regrows
     _assert_same(a, b)
+
+
+@pytest.mark.parametrize("outgrown", [False, True])
+@pytest.mark.parametrize("sync_every", [8, 16])
+def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, sync_every, outgrown):
+    """``speculate_rebuild`` (session 27): the deferred rebuild queued under the rebuild flag behind a
+    block that ends at the predicted rebuild, before the host reads that block, is the rebuild the
+    host launches after reading it: the same run bit for bit (deterministic mode), with the lists
+    also outgrowing their arrays (``guard_lists`` stops the device, the host grows and fills again)."""
+    if device == "cpu":
+        pytest.skip("speculation needs captured graphs (CUDA); on the CPU it is off whatever is asked")
+    if outgrown:
+        monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
+        monkeypatch.setattr(Simulation, "LIST_PAD", 0)
+    a = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True)
+    b = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True, speculate=True)
+    assert b.speculate_rebuild and not a.speculate_rebuild
+    # (most rebuilds come where predicted: the silo's intervals are ~5-9 steps)
+    assert b.speculated_rebuilds > b.rebuild_count // 4, (b.speculated_rebuilds, b.rebuild_count)
+    assert len(b._spec_graphs) <= b.REBUILD_GRAPHS
+    if outgrown:
+        assert b.list_regrows >= 5, b.list_regrows
+    _assert_same(a, b)
+
+
+def test_speculation_is_off_without_captured_graphs(device):
+    """On the CPU (no graphs), or without the captured tail, ``speculate_rebuild=True`` is off."""
+    law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
+    sc, x, v, _ = silo_2d(law, nx=4, ny=2, slot_half=3.0, gate_open_at=1.0e-3)
+    on = dict(sync_every=16, queue_blocks=True, capture_rebuild=True, capture_blocks=True)
+    assert Simulation(sc, x, v, device=device, speculate_rebuild=True, **on).speculate_rebuild == (device != "cpu")
+    assert not Simulation(sc, x, v, device=device, speculate_rebuild=True, capture_tail=False, **on).speculate_rebuild
+    assert not Simulation(sc, x, v, device=device, **on).speculate_rebuild  # (off by default until measured)
 
 
 @pytest.mark.parametrize("rows", [None, 0])

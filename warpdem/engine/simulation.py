@@ -273,6 +273,13 @@ class Simulation:
         set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
         the rebuild is deferred and captured on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
         step, issue 8 session 15). Results are bit-identical either way.
+    speculate_rebuild: with ``capture_tail`` on CUDA, queue the neighbour rebuild (its count part, tail and
+        the step's force pass, one captured graph) behind a queued block that is expected to stop for it,
+        under a device-side condition (the rebuild flag), before the host waits for that block: the device
+        rebuilds while the host reads the block's status, instead of idling until the host has read it
+        and launched the rebuild (:meth:`_speculate_rebuild`). The same launches in the same order.
+        Default (``None``; env ``WARPDEM_SPECULATE_REBUILD`` = 0 / 1): off until measured on a GPU
+        (issue 8, session 27).
     packed_acc: keep each particle's force, dissipative forces and torque in one packed record
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
@@ -319,6 +326,7 @@ class Simulation:
         queue_blocks: bool | None = None,
         defer_rebuild: bool | None = None,
         capture_tail: bool | None = None,
+        speculate_rebuild: bool | None = None,
         packed_acc: bool | None = None,
     ) -> None:
         self.scene = scene
@@ -456,6 +464,13 @@ class Simulation:
             capture_tail = env == "1" if env in ("0", "1") else True
         self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild and self.list_lanes == 1
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
+        # the rebuild queued under a device-side condition behind a block expected to stop for it (see
+        # _speculate_rebuild): off by default until measured; env WARPDEM_SPECULATE_REBUILD (0 / 1) overrides it
+        if speculate_rebuild is None:
+            env = os.environ.get("WARPDEM_SPECULATE_REBUILD", "")
+            speculate_rebuild = env == "1"
+        self.speculate_rebuild = bool(speculate_rebuild) and self.capture_tail and self.device.is_cuda
+        self.speculated_rebuilds = 0  # rebuilds run from a speculative graph (the block stopped for one)
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -720,6 +735,7 @@ class Simulation:
         self._tail_graphs: dict[tuple, tuple] = {}  # captured deferred-rebuild tails (see _tail_graph)
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
         self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
+        self._spec_graphs: dict[tuple, tuple] = {}  # conditional rebuilds (see _speculate_rebuild)
         self._rb_seeded = False
         self.rebuild_captures = 0
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
@@ -1600,6 +1616,97 @@ class Simulation:
         self.launched.update(entry[1])
         return entry[0]
 
+    def _speculate_rebuild(self) -> tuple | None:
+        """Queue the deferred rebuild (:meth:`_rebuild_deferred`'s count part, tail and force pass) behind
+        the block just queued, under the rebuild flag (``capture_if``: it runs only if that block stopped
+        for a rebuild; the count part clears the flag). One captured graph per identity of the arrays
+        before it, kept like the captured rebuilds. Its capture swaps the double buffers on the host as
+        a rebuild does: they are put back, and :meth:`_adopt_rebuild` applies them once the block's
+        status says the rebuild ran. Returns the graph's entry, or None where nothing was queued (the
+        rebuild's kernels not loaded yet, a rebuild still to finish, the capture refused: then off)."""
+        if not (self._rb_seeded and self._tail_seeded) or self.n <= 0:
+            return None
+        if self._rb_pending is not None:  # (its event precedes the block: waiting for it leaves the device busy)
+            self._rebuild_finish()
+            if self.n <= 0:
+                return None
+        if self._rb_table is None:
+            self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
+                                      device=self.device)
+        key = self._arrays_key()
+        entry = self._spec_graphs.get(key)
+        if entry is None:
+            entry = self._capture_speculation()
+            if entry is None:
+                return None
+            if len(self._spec_graphs) >= self.REBUILD_GRAPHS:
+                self._spec_graphs.pop(next(iter(self._spec_graphs)))
+            self._spec_graphs[key] = entry
+        self._rb_status.fill_(self.n)
+        wp.capture_launch(entry[0])
+        return entry
+
+    def _capture_speculation(self) -> tuple | None:
+        """Capture :meth:`_speculate_rebuild`'s conditional graph (see there); None if refused."""
+        cap = self.x.shape[0]
+        arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
+        launched = self.launched.copy()
+        out: dict[str, tuple] = {}
+
+        def body():
+            fills = self._rebuild_count(cap)
+            self._hot.clear()
+            self._rebuild_tail(*fills)
+            self._forces(store=False)
+            out["fills"] = fills
+
+        self._capturing = True
+        failed = None
+        try:
+            with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                wp.capture_if(self._flags, on_true=body)
+        except Exception as e:  # (a driver that refuses a node in a conditional body: run without speculating)
+            failed = e
+        finally:
+            self._capturing = False
+        after = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
+        swapped = {name: a for name, a in after.items() if arrays.get(name) is not a}
+        key_after = self._arrays_key()
+        for name in swapped:  # (the host's arrays stay those before the rebuild until it is known to have run)
+            if name in arrays:
+                setattr(self, name, arrays[name])
+        counted = self.launched - launched
+        self.launched = launched
+        self._hot.clear()
+        if failed is not None or "fills" not in out or any(name not in arrays for name in swapped):
+            self.speculate_rebuild = False
+            warnings.warn(f"the speculative rebuild could not be captured ({failed!r}): it is off for this run",
+                          RuntimeWarning, stacklevel=3)
+            return None
+        self.rebuild_captures += 1
+        return capture.graph, swapped, out["fills"], counted, key_after
+
+    def _adopt_rebuild(self, entry: tuple) -> None:
+        """The host's part of a speculative rebuild that ran (:meth:`_speculate_rebuild`): the swapped
+        arrays, and then what :meth:`_rebuild_deferred` does after its launches."""
+        _, swapped, (fill_pairs, fill_walls), counted, key_after = entry
+        n = self.n
+        for name, a in swapped.items():
+            setattr(self, name, a)
+        d = self.__dict__
+        d["_akey"], d["_akey_gen"] = key_after, d["_agen"]
+        self.launched.update(counted)
+        self._hot.clear()
+        self.speculated_rebuilds += 1
+        if self._rb_snap is None:
+            self._rb_snap = (wp.zeros(self._rb_table.shape, dtype=wp.float64, device="cpu", pinned=True),
+                             wp.Event(self.device))
+        table_h, event = self._rb_snap
+        wp.copy(table_h, self._rb_table)
+        wp.record_event(event)
+        self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
+        self._mark_rebuild()
+
     def _rebuild_finish(self) -> None:
         """Read a deferred rebuild's status (:meth:`_rebuild_deferred`) and do what the host does after
         a rebuild's sync: raise for a non-finite or too fast row, book the removed rows, take the live
@@ -2296,7 +2403,7 @@ class Simulation:
             finally:
                 self._deferred = False
 
-    def _settle(self, st: np.ndarray, counts: np.ndarray | None) -> None:
+    def _settle(self, st: np.ndarray, counts: np.ndarray | None, spec: tuple | None = None) -> None:
         """Take a deferred block's status ``st`` (read back: step counter, flags, ...): the steps it
         took, the gauge's crossings when due (``counts``: the event counts read with it; None: read
         here) and, when it stopped for one, the neighbour rebuild and that step's force pass."""
@@ -2307,7 +2414,9 @@ class Simulation:
         if self.gauge is not None:  # (the counts as read with the status: no sync of their own)
             self._drain_events(counts, keep=self._ev_keep)
         if st[1] != 0:
-            if self.defer_rebuild:
+            if spec is not None:  # (queued under the flag behind the block: it ran, see _speculate_rebuild)
+                self._adopt_rebuild(spec)
+            elif self.defer_rebuild:
                 self._rebuild_deferred()
             else:
                 self._rebuild()
@@ -2354,7 +2463,9 @@ class Simulation:
                     sched = self.step_count
             pending = queued
             if pending is not None and not self._queue_behind(sched):
-                self._settle(*self._take(pending))  # (it should stop for a rebuild: nothing queued behind it)
+                # (it should stop for a rebuild: nothing queued behind it but, speculating, the rebuild itself)
+                spec = self._speculate_rebuild() if self.speculate_rebuild else None
+                self._settle(*self._take(pending), spec=spec)
                 pending = None
                 sched = self.step_count
         if pending is not None:
