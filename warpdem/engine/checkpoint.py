@@ -68,7 +68,7 @@ _STATIC = frozenset(
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
-        "queue_blocks", "defer_rebuild", "capture_tail", "packed_acc",
+        "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -89,6 +89,8 @@ _SCRATCH = frozenset(
         "_lg_pid", "_lg_x", "_lg_v", "_lg_rad", "_lg_step", "_lg_time", "_lg_n",
         # a deferred rebuild's stop, read-back and pending finish (none between advances)
         "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded", "_rb_table",
+        # the speculative rebuilds' graphs and their count (Simulation._speculate_rebuild)
+        "_spec_graphs", "speculated_rebuilds",
         # threads per block of the CUDA launches (from the device and the capacity)
         "block_dim", "_bd", "_bd_forces",
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)
@@ -426,6 +428,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._rb_graphs.clear()
     sim._block_graphs.clear()
     sim._tail_graphs.clear()
+    sim._spec_graphs.clear()
     sim._synced = False
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None
