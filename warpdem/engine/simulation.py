@@ -1540,9 +1540,7 @@ class Simulation:
         non-finite or too fast) ``guard_lists`` stops the device: the fill passes write nothing and
         the live count on the device is 0, so every launch up to the host's read does nothing."""
         n = self.n
-        if self._rb_table is None:
-            self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
-                                      device=self.device)
+        self._make_rebuild_table()
         if self.capture_rebuild:
             fill_pairs, fill_walls = self._rebuild_launch_count()
         else:
@@ -1555,6 +1553,19 @@ class Simulation:
         else:
             self._rebuild_tail(fill_pairs, fill_walls)
             self._tail_seeded = True
+        self._queue_rebuild_status(fill_pairs, fill_walls, n)
+        if not tail:
+            self._forces(store=False)
+
+    def _make_rebuild_table(self) -> None:
+        """``pack_rebuild``'s table (status, guard, removed rows), made at the first deferred rebuild."""
+        if self._rb_table is None:
+            self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
+                                      device=self.device)
+
+    def _queue_rebuild_status(self, fill_pairs, fill_walls, n: int) -> None:
+        """After a deferred rebuild's launches (``n`` rows were in use): queue its table's copy to the host
+        with an event behind it, and leave the rest to :meth:`_rebuild_finish` at the next read."""
         if self._rb_snap is None:
             self._rb_snap = (wp.zeros(self._rb_table.shape, dtype=wp.float64, device="cpu", pinned=self.device.is_cuda),
                              wp.Event(self.device) if self.device.is_cuda else None)
@@ -1564,8 +1575,6 @@ class Simulation:
             wp.record_event(event)
         self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
         self._mark_rebuild()
-        if not tail:
-            self._forces(store=False)
 
     def _rebuild_tail(self, fill_pairs, fill_walls) -> None:
         """A deferred rebuild after its count part: ``guard_lists`` (stops the device where a list
@@ -1630,9 +1639,7 @@ class Simulation:
             self._rebuild_finish()
             if self.n <= 0:
                 return None
-        if self._rb_table is None:
-            self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
-                                      device=self.device)
+        self._make_rebuild_table()
         key = self._arrays_key()
         entry = self._spec_graphs.get(key)
         if entry is None:
@@ -1690,7 +1697,6 @@ class Simulation:
         """The host's part of a speculative rebuild that ran (:meth:`_speculate_rebuild`): the swapped
         arrays, and then what :meth:`_rebuild_deferred` does after its launches."""
         _, swapped, (fill_pairs, fill_walls), counted, key_after = entry
-        n = self.n
         for name, a in swapped.items():
             setattr(self, name, a)
         d = self.__dict__
@@ -1698,14 +1704,7 @@ class Simulation:
         self.launched.update(counted)
         self._hot.clear()
         self.speculated_rebuilds += 1
-        if self._rb_snap is None:
-            self._rb_snap = (wp.zeros(self._rb_table.shape, dtype=wp.float64, device="cpu", pinned=True),
-                             wp.Event(self.device))
-        table_h, event = self._rb_snap
-        wp.copy(table_h, self._rb_table)
-        wp.record_event(event)
-        self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
-        self._mark_rebuild()
+        self._queue_rebuild_status(fill_pairs, fill_walls, self.n)
 
     def _rebuild_finish(self) -> None:
         """Read a deferred rebuild's status (:meth:`_rebuild_deferred`) and do what the host does after
