@@ -90,7 +90,7 @@ _SCRATCH = frozenset(
         # a deferred rebuild's stop, read-back and pending finish (none between advances)
         "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded", "_rb_table",
         # the speculative rebuilds' graphs and their count (Simulation._speculate_rebuild)
-        "_spec_graphs", "speculated_rebuilds",
+        "_spec_graphs", "speculated_rebuilds", "_conditional", "_scan_sums",
         # threads per block of the CUDA launches (from the device and the capacity)
         "block_dim", "_bd", "_bd_forces",
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)

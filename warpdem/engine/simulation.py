@@ -736,6 +736,8 @@ class Simulation:
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
         self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
         self._spec_graphs: dict[tuple, tuple] = {}  # conditional rebuilds (see _speculate_rebuild)
+        self._conditional = False  # capturing a conditional body: no allocations (the list scans by scan.py)
+        self._scan_sums: list = []  # scan.py's scratch (made before the conditional capture)
         self._rb_seeded = False
         self.rebuild_captures = 0
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
@@ -1667,7 +1669,11 @@ class Simulation:
             self._forces(store=False)
             out["fills"] = fills
 
-        self._capturing = True
+        from warpdem.engine import scan  # (array_scan allocates CUB's storage: refused in a conditional body)
+
+        self._scan_sums = scan.scratch(cap + 1, self._scan_sums, self.device)
+        wp.load_module(scan, device=self.device, block_dim=scan.BLOCK)
+        self._capturing = self._conditional = True
         failed = None
         try:
             with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
@@ -1675,7 +1681,7 @@ class Simulation:
         except Exception as e:  # (a driver that refuses a node in a conditional body: run without speculating)
             failed = e
         finally:
-            self._capturing = False
+            self._capturing = self._conditional = False
         after = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
         swapped = {name: a for name, a in after.items() if arrays.get(name) is not a}
         key_after = self._arrays_key()
@@ -1877,7 +1883,7 @@ class Simulation:
             total.zero_()
             self._sell_w.zero_()  # (the scan runs over the whole array: the slices from n_sl on count 0)
             self._launch("sell_widths", [rows, lanes, counts, self._sell_w, total], dim=n_sl)
-            wp.utils.array_scan(self._sell_w, self._sell_start, inclusive=False)
+            self._exclusive_scan(self._sell_w, self._sell_start)
             self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
         elif rows > 0:
@@ -1886,7 +1892,7 @@ class Simulation:
             starts = getattr(self, start)
             if counts.shape[0] != starts.shape[0]:
                 counts, starts = counts[: rows + 1], starts[: rows + 1]
-            wp.utils.array_scan(counts, starts, inclusive=False)
+            self._exclusive_scan(counts, starts)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
 
         def fill(total: int | None) -> int | None:
@@ -1907,6 +1913,17 @@ class Simulation:
             return total
 
         return fill
+
+    def _exclusive_scan(self, counts: wp.array, starts: wp.array) -> None:
+        """``starts`` = the exclusive prefix sum of ``counts`` (int32, the whole array): Warp's CUB scan, or
+        in a conditional body, where it may not allocate, :func:`warpdem.engine.scan.exclusive_scan`
+        (the same integers)."""
+        if self._conditional:
+            from warpdem.engine import scan
+
+            scan.exclusive_scan(counts, starts, self._scan_sums, self.device)
+        else:
+            wp.utils.array_scan(counts, starts, inclusive=False)
 
     def _build_reverse(self) -> None:
         """The gather pass's reverse CSR of the half list (count - scan - fill - sort per row) and
