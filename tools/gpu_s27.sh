@@ -8,7 +8,7 @@
 #   PART=w:    the bench's warm-up (session 26): 2D 1e5 over 200 and 1,000 steps, 12k over 2,000; the
 #              JSON's captures_timed must be 0                                                        (~1 min)
 #   PART=wt:   the CUDA cases of tests/unit/test_bench.py (the warm-up's tests; never run on a GPU)    (~1 min)
-#   PART=sp:   the speculative rebuild (session 27): its CUDA tests (test_queued_blocks.py), then the bench
+#   PART=sp:   the speculative rebuild (session 27): its CUDA tests (test_scan.py, test_queued_blocks.py), then the bench
 #              2D 12k / 1e5 / 1e6 over 1,000 steps with WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds
 #              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
@@ -18,38 +18,38 @@
 #   PART=hprof: the host's Python time (cProfile) of the bench at 2D 12k, 4,000 steps               (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
-TAG=s27
+TAG=${TAG:-s27}  # (session 28 runs it as TAG=s28)
 source "$(dirname "$0")/gpu_parts.sh"
 for P in ${PART:?set PART}; do case "$P" in
 v1) cuda v1 "$(ls tests/verification/test_[c-f]*.py | tr '\n' ' ')" ;;
 v2) cuda v2 "$(ls tests/verification/test_[g-n]*.py | tr '\n' ' ')" ;;
 v3) cuda v3 "$(ls tests/verification/test_[o-z]*.py | tr '\n' ' ')" ;;
 w)
-  W=/tmp/s27_w; mkdir -p "$W"
+  W=/tmp/${TAG}_w; mkdir -p "$W"
   for a in "100000 --steps 200" "100000 --steps 1000" "12000 --steps 2000"; do
     timeout 120 python3 -m warpdem bench --device cuda:0 --dim 2 --n $a --json "$W/w_${a// /_}.json" 2>&1 | grep -E "^ +2 "
   done
   python3 -c "import json, glob; [print(f, r['steps'], r['warmup_steps'], r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) \
-for r in json.load(open(f))['results']]"; tar czf "$OUT/s27_w.tgz" -C "$W" . ;;
+for r in json.load(open(f))['results']]"; tar czf "$OUT/${TAG}_w.tgz" -C "$W" . ;;
 wt) cuda wt "tests/unit/test_bench.py" ;;
 sp)
-  CT=200 cuda sp "tests/verification/test_queued_blocks.py"
-  W=/tmp/s27_sp; mkdir -p "$W"
+  CT=200 cuda sp "tests/unit/test_scan.py tests/verification/test_queued_blocks.py"
+  W=/tmp/${TAG}_sp; mkdir -p "$W"
   for r in 1 2; do
     for e in 0 1; do
       WARPDEM_SPECULATE_REBUILD=$e timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 \
         --n 12000 100000 1000000 --steps 1000 --json "$W/sp${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/spec $e: /"
     done
-    tar czf "$OUT/s27_sp.tgz" -C "$W" .
+    tar czf "$OUT/${TAG}_sp.tgz" -C "$W" .
   done
   python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
 r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
 x3)
-  W=/tmp/s27_x3; mkdir -p "$W"
+  W=/tmp/${TAG}_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do
     timeout 150 python3 -m warpdem bench --device cuda:0 --dim 3 --n $n --steps 200 \
       --force-pass scatter full --repeat 2 --json "$W/x3_$n.json" 2>&1 | grep -E "^ +3 "
-    tar czf "$OUT/s27_x3.tgz" -C "$W" .
+    tar czf "$OUT/${TAG}_x3.tgz" -C "$W" .
   done ;;
 *) common_part "$P" ;;
 esac; done
