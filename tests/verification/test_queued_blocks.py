@@ -157,6 +157,36 @@ def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, syn
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize("outgrown", [False, True])
+def test_lists_scanned_by_tiles_are_the_lists_scanned_by_cub(device, monkeypatch, outgrown):
+    """The speculative rebuild's list scans (``warpdem.engine.scan``, change 71: a conditional body may not
+    allocate CUB's storage) give the rebuilds of ``wp.utils.array_scan``: the silo run with every list
+    scan done by tiles is the same run bit for bit, lists outgrowing their arrays too (on every device:
+    on the CPU this is the scan's only check inside a rebuild)."""
+    from warpdem.engine import scan
+
+    if outgrown:
+        monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
+        monkeypatch.setattr(Simulation, "LIST_PAD", 0)
+    a = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    calls = []
+
+    def tile_scan(self, counts, starts):
+        if not scan.enough(counts.shape[0], self._scan_sums):
+            assert not self._capturing, "the scratch must be made before a capture"
+            self._scan_sums = scan.scratch(counts.shape[0], self._scan_sums, self.device)
+        scan.exclusive_scan(counts, starts, self._scan_sums, self.device)
+        calls.append(counts.shape[0])
+
+    monkeypatch.setattr(Simulation, "_exclusive_scan", tile_scan)
+    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    # (each rebuild scans by tiles: launched eagerly, captured into the rebuild graphs, or replayed from them)
+    assert len(calls) >= 2 and b.rebuild_captures >= 1, (len(calls), b.rebuild_captures)
+    if outgrown:
+        assert b.list_regrows >= 5, b.list_regrows
+    _assert_same(a, b)
+
+
 def test_speculation_is_off_without_captured_graphs(device):
     """On the CPU (no graphs), or without the captured tail, ``speculate_rebuild=True`` is off."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)

@@ -50,13 +50,18 @@ def levels(m: int) -> list[int]:
     return out + [1]
 
 
+def enough(m: int, have: list[wp.array]) -> bool:
+    """Whether the scratch ``have`` holds scans of ``m`` counts."""
+    want = levels(m)
+    return len(have) >= len(want) and all(h.shape[0] >= w for h, w in zip(have, want, strict=False))
+
+
 def scratch(m: int, have: list[wp.array], device) -> list[wp.array]:
     """Scratch for scans of up to ``m`` counts: ``have`` where long enough, else new arrays (host only,
     never while a graph is captured)."""
-    want = levels(m)
-    if len(have) >= len(want) and all(h.shape[0] >= w for h, w in zip(have, want)):
+    if enough(m, have):
         return have
-    return [wp.zeros(w, dtype=wp.int32, device=device) for w in want]
+    return [wp.zeros(w, dtype=wp.int32, device=device) for w in levels(m)]
 
 
 def exclusive_scan(a: wp.array, out: wp.array, sums: list[wp.array], device) -> None:
