@@ -187,14 +187,18 @@ def test_lists_scanned_by_tiles_are_the_lists_scanned_by_cub(device, monkeypatch
     _assert_same(a, b)
 
 
-def test_speculation_is_off_without_captured_graphs(device):
-    """On the CPU (no graphs), or without the captured tail, ``speculate_rebuild=True`` is off."""
+def test_speculation_is_off_without_captured_graphs(device, monkeypatch):
+    """On the CPU (no graphs), or without the captured tail, ``speculate_rebuild=True`` is off; by default it
+    is on where it applies, and env ``WARPDEM_SPECULATE_REBUILD=0`` turns it off."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, _ = silo_2d(law, nx=4, ny=2, slot_half=3.0, gate_open_at=1.0e-3)
     on = dict(sync_every=16, queue_blocks=True, capture_rebuild=True, capture_blocks=True)
     assert Simulation(sc, x, v, device=device, speculate_rebuild=True, **on).speculate_rebuild == (device != "cpu")
     assert not Simulation(sc, x, v, device=device, speculate_rebuild=True, capture_tail=False, **on).speculate_rebuild
-    assert not Simulation(sc, x, v, device=device, **on).speculate_rebuild  # (off by default until measured)
+    # (the default: on where it applies, session 28; env WARPDEM_SPECULATE_REBUILD=0 turns it off)
+    assert Simulation(sc, x, v, device=device, **on).speculate_rebuild == (device != "cpu")
+    monkeypatch.setenv("WARPDEM_SPECULATE_REBUILD", "0")
+    assert not Simulation(sc, x, v, device=device, **on).speculate_rebuild
 
 
 @pytest.mark.parametrize("rows", [None, 0])

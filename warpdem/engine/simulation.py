@@ -278,8 +278,8 @@ class Simulation:
         under a device-side condition (the rebuild flag), before the host waits for that block: the device
         rebuilds while the host reads the block's status, instead of idling until the host has read it
         and launched the rebuild (:meth:`_speculate_rebuild`). The same launches in the same order.
-        Default (``None``; env ``WARPDEM_SPECULATE_REBUILD`` = 0 / 1): off until measured on a GPU
-        (issue 8, session 27).
+        Default (``None``; env ``WARPDEM_SPECULATE_REBUILD`` = 0 / 1 overrides it): on wherever it applies
+        (session 28, H100: the seed hopper 41.3 -> 35.3 us a step; the 2D bench 1.03x at 12k, 1.05x at 1e5).
     packed_acc: keep each particle's force, dissipative forces and torque in one packed record
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
@@ -465,10 +465,9 @@ class Simulation:
         self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild and self.list_lanes == 1
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         # the rebuild queued under a device-side condition behind a block expected to stop for it (see
-        # _speculate_rebuild): off by default until measured; env WARPDEM_SPECULATE_REBUILD (0 / 1) overrides it
+        # _speculate_rebuild): on by default (CUDA with the captured tail); env WARPDEM_SPECULATE_REBUILD (0 / 1)
         if speculate_rebuild is None:
-            env = os.environ.get("WARPDEM_SPECULATE_REBUILD", "")
-            speculate_rebuild = env == "1"
+            speculate_rebuild = os.environ.get("WARPDEM_SPECULATE_REBUILD", "") != "0"
         self.speculate_rebuild = bool(speculate_rebuild) and self.capture_tail and self.device.is_cuda
         self.speculated_rebuilds = 0  # rebuilds run from a speculative graph (the block stopped for one)
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
