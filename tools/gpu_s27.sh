@@ -11,6 +11,9 @@
 #   PART=sp:   the speculative rebuild (session 27): its CUDA tests (test_scan.py, test_queued_blocks.py), then the bench
 #              2D 12k / 1e5 / 1e6 over 1,000 steps with WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds
 #              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
+#   PART=sp3:  the speculative rebuild on the sliced list (session 29, change 73): the CUDA cases of
+#              test_queued_blocks.py, then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
+#              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -41,6 +44,18 @@ sp)
         --n 12000 100000 1000000 --steps 1000 --json "$W/sp${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/spec $e: /"
     done
     tar czf "$OUT/${TAG}_sp.tgz" -C "$W" .
+  done
+  python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
+r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
+sp3)
+  CT=200 cuda sp3 "tests/verification/test_queued_blocks.py"
+  W=/tmp/${TAG}_sp3; mkdir -p "$W"
+  for r in 1 2; do
+    for e in 0 1; do
+      WARPDEM_SPECULATE_REBUILD=$e timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 \
+        --n 100000 1000000 4000000 --steps 400 --json "$W/sp3${e}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/spec $e: /"
+    done
+    tar czf "$OUT/${TAG}_sp3.tgz" -C "$W" .
   done
   python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
 r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;

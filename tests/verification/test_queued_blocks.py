@@ -19,14 +19,15 @@ from warpdem.engine import LinearContact
 
 
 def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default",
-          defer: bool | None = None, speculate: bool = False) -> Simulation:
+          defer: bool | None = None, speculate: bool = False, lanes: int = 1, tail: bool = True) -> Simulation:
     """The change-33 silo: 60 discs through a slot under a gate that opens at 1 ms, a gauge under
-    it, friction history; ten of the grains that left are put back in at the top halfway."""
+    it, friction history; ten of the grains that left are put back in at the top halfway. ``lanes``:
+    the pair list's layout (1 CSR, 32 sliced ELL); ``tail``: the deferred rebuild's captured tail."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
                      sync_every=sync_every, capture_blocks=captured, queue_blocks=queue, defer_rebuild=defer,
-                     capture_rebuild=True, capture_tail=True, speculate_rebuild=speculate,
+                     capture_rebuild=True, capture_tail=tail, speculate_rebuild=speculate, list_lanes=lanes,
                      deterministic=device != "cpu")
     if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
         sim._ev_keep = sim._ev_seg - 1
@@ -134,20 +135,22 @@ def test_deferred_rebuild_grows_an_outgrown_list(device, monkeypatch):
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize("lanes", [1, 32])
 @pytest.mark.parametrize("outgrown", [False, True])
 @pytest.mark.parametrize("sync_every", [8, 16])
-def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, sync_every, outgrown):
+def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, sync_every, outgrown, lanes):
     """``speculate_rebuild`` (session 27): the deferred rebuild queued under the rebuild flag behind a
     block that ends at the predicted rebuild, before the host reads that block, is the rebuild the
     host launches after reading it: the same run bit for bit (deterministic mode), with the lists
-    also outgrowing their arrays (``guard_lists`` stops the device, the host grows and fills again)."""
+    also outgrowing their arrays (``guard_lists`` stops the device, the host grows and fills again), on a
+    CSR and on a sliced list (``lanes`` 32, the 3D default on CUDA: change 73)."""
     if device == "cpu":
         pytest.skip("speculation needs captured graphs (CUDA); on the CPU it is off whatever is asked")
     if outgrown:
         monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
         monkeypatch.setattr(Simulation, "LIST_PAD", 0)
-    a = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True)
-    b = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True, speculate=True)
+    a = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True, lanes=lanes)
+    b = _silo(device, queue=True, captured=True, sync_every=sync_every, defer=True, speculate=True, lanes=lanes)
     assert b.speculate_rebuild and not a.speculate_rebuild
     # (most rebuilds come where predicted: the silo's intervals are ~5-9 steps)
     assert b.speculated_rebuilds > b.rebuild_count // 4, (b.speculated_rebuilds, b.rebuild_count)
@@ -155,6 +158,37 @@ def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, syn
     if outgrown:
         assert b.list_regrows >= 5, b.list_regrows
     _assert_same(a, b)
+
+
+@pytest.mark.parametrize("outgrown", [False, True])
+def test_sliced_list_rebuilds_with_the_captured_tail_are_the_rebuilds_without(device, monkeypatch, outgrown):
+    """The captured tail on a sliced ELL list (``list_lanes`` 32, change 73): its fill passes, captured
+    over the capacity, look the old list up in rows up to the capacity, so its free rows must count no
+    pairs (the removed rows and those the ten grains put back in take). The same run bit for bit as
+    the fills launched over the live count, lists outgrowing their arrays too."""
+    if outgrown:
+        monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
+        monkeypatch.setattr(Simulation, "LIST_PAD", 0)
+    a = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32, tail=False)
+    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32)
+    assert b.capture_tail and not a.capture_tail and b.list_lanes == a.list_lanes == 32
+    assert 1 <= len(b._tail_graphs) <= b.TAIL_GRAPHS
+    if outgrown:
+        assert b.list_regrows >= 5, b.list_regrows
+    _assert_same(a, b)
+    # (the lookup's bound: free rows count no pairs once a list over the capacity is built, whatever they
+    # held; the grains here leave in free fall, with none, so counts are put there for the check)
+    cap, n, rebuilds = b.x.shape[0], b.n, b.rebuild_count
+    assert cap - n >= 10, (n, cap)
+    for cnt in (b.pair_cnt, b.old_pair_cnt):
+        c = cnt.numpy()
+        c[n:cap] = 7
+        cnt.assign(c)
+    b.advance(200)
+    assert b.rebuild_count >= rebuilds + 2  # (both buffers of the counts filled again)
+    n = b.n
+    np.testing.assert_array_equal(b.pair_cnt.numpy()[n:cap], 0)
+    np.testing.assert_array_equal(b.old_pair_cnt.numpy()[n:cap], 0)
 
 
 @pytest.mark.parametrize("outgrown", [False, True])
@@ -248,14 +282,15 @@ def test_deferred_rebuild_reports_a_non_finite_particle(device):
 
 
 def test_capture_tail_follows_the_deferred_captured_rebuild(device, monkeypatch):
-    """The captured tail (change 40) is on wherever the rebuild is deferred and captured on a CSR list
-    (the default on CUDA since it ran there, session 15), off elsewhere; env WARPDEM_CAPTURE_TAIL=0
-    turns it off."""
+    """The captured tail (change 40) is on wherever the rebuild is deferred and captured, on a CSR or
+    (change 73) a sliced list (the default on CUDA since it ran there, session 15), off elsewhere; env
+    WARPDEM_CAPTURE_TAIL=0 turns it off."""
     monkeypatch.delenv("WARPDEM_CAPTURE_TAIL", raising=False)
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law)
     on = dict(queue_blocks=True, defer_rebuild=True, capture_rebuild=True)
     assert Simulation(sc, x, v, device=device, **on).capture_tail
+    assert Simulation(sc, x, v, device=device, list_lanes=32, **on).capture_tail
     assert not Simulation(sc, x, v, device=device, capture_tail=False, **on).capture_tail
     assert not Simulation(sc, x, v, device=device, queue_blocks=True, defer_rebuild=False,
                           capture_rebuild=True).capture_tail

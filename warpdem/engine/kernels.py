@@ -1100,9 +1100,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         in the owner's orientation, looked up in i's old row (negated when the ownership of the
         pair changed: equal radii reordered)."""
         i = wp.tid() + i0
-        if i >= n or i >= n_live[0]:
+        if i >= n:
             return
         if fill != 0 and guard[0] != 0:
+            return
+        if i >= n_live[0]:
+            if wp.static(lanes > 1):
+                if fill != 0:  # a free row of a list built over the capacity is empty: the next rebuild's
+                    pcnt[i] = 0  # fill, captured, looks rows up to the capacity in it (Simulation._tail_graph)
             return
         xi = x[i]
         ri = rad[i]

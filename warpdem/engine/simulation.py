@@ -268,10 +268,10 @@ class Simulation:
         outgrew its arrays stops the device until the host has grown and filled it. Default (``None``;
         env ``WARPDEM_DEFER_REBUILD`` = 0 / 1): on where the blocks are queued, with the scatter or full
         pass and without the contact books or moving walls. Results are bit-identical either way.
-    capture_tail: with ``defer_rebuild`` and ``capture_rebuild`` on a CSR list, the deferred rebuild's
+    capture_tail: with ``defer_rebuild`` and ``capture_rebuild``, the deferred rebuild's
         tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
         set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
-        the rebuild is deferred and captured on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
+        the rebuild is deferred and captured, CSR or sliced list (change 73; the seed hopper on an H200: 63.6 -> 53.8 us a
         step, issue 8 session 15). Results are bit-identical either way.
     speculate_rebuild: with ``capture_tail`` on CUDA, queue the neighbour rebuild (its count part, tail and
         the step's force pass, one captured graph) behind a queued block that is expected to stop for it,
@@ -462,7 +462,7 @@ class Simulation:
         if capture_tail is None:
             env = os.environ.get("WARPDEM_CAPTURE_TAIL", "")
             capture_tail = env == "1" if env in ("0", "1") else True
-        self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild and self.list_lanes == 1
+        self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         # the rebuild queued under a device-side condition behind a block expected to stop for it (see
         # _speculate_rebuild): on by default (CUDA with the captured tail); env WARPDEM_SPECULATE_REBUILD (0 / 1)
@@ -1604,9 +1604,11 @@ class Simulation:
         Captured over the capacity, the fill passes look up the old list's rows up to the capacity
         instead of the last live count (the old list was built over the capacity too: its free rows
         are empty, as the rows beyond the live count were), so a count that changes as a hopper
-        drains needs no new graph. CSR lists only (``list_lanes`` = 1: a sliced list's free rows keep
-        the widths of an earlier list). The first tail runs eagerly (``_tail_seeded``), so that its kernels
-        are loaded before a capture, as the captured rebuilds' first rebuild does."""
+        drains needs no new graph. A sliced list (``list_lanes`` > 1) gives its free rows a count of 0
+        when it is filled over the capacity, as a CSR list's free rows have no slots (issue 8, change 73;
+        until then its free rows kept the counts of an earlier list and the tail was CSR only). The first
+        tail runs eagerly (``_tail_seeded``), so that its kernels are loaded before a capture, as the
+        captured rebuilds' first rebuild does."""
         key = ("tail", self._arrays_key())
         entry = self._tail_graphs.get(key)
         if entry is None:
