@@ -271,8 +271,8 @@ class Simulation:
     capture_tail: with ``defer_rebuild`` and ``capture_rebuild``, the deferred rebuild's
         tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
         set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
-        the rebuild is deferred and captured, CSR or sliced list (change 73; the seed hopper on an H200: 63.6 -> 53.8 us a
-        step, issue 8 session 15). Results are bit-identical either way.
+        the rebuild is deferred and captured, CSR or sliced list (change 73; the seed hopper on an H200:
+        63.6 -> 53.8 us a step, issue 8 session 15). Results are bit-identical either way.
     speculate_rebuild: with ``capture_tail`` on CUDA, queue the neighbour rebuild (its count part, tail and
         the step's force pass, one captured graph) behind a queued block that is expected to stop for it,
         under a device-side condition (the rebuild flag), before the host waits for that block: the device
