@@ -41,7 +41,7 @@ def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str)
     import warp as wp
 
     paths = wp.compile_aot_module(kernel.module, device=None, arch=arch, module_dir=work, use_ptx=True)
-    src = open(paths[0]).read()
+    src = open(paths[0]).read().rstrip("\0")  # (NVRTC's PTX ends in a NUL byte: ptxas 13 reads it as a line)
     if ptx_version:
         src = re.sub(r"^\.version [0-9.]+", f".version {ptx_version}", src, count=1, flags=re.M)
     ptx = os.path.join(work, "k.ptx")
