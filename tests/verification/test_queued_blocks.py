@@ -19,16 +19,18 @@ from warpdem.engine import LinearContact
 
 
 def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: str = "default",
-          defer: bool | None = None, speculate: bool = False, lanes: int = 1, tail: bool = True) -> Simulation:
+          defer: bool | None = None, speculate: bool = False, lanes: int = 1, tail: bool = True,
+          force_pass: str | None = None) -> Simulation:
     """The change-33 silo: 60 discs through a slot under a gate that opens at 1 ms, a gauge under
     it, friction history; ten of the grains that left are put back in at the top halfway. ``lanes``:
-    the pair list's layout (1 CSR, 32 sliced ELL); ``tail``: the deferred rebuild's captured tail."""
+    the pair list's layout (1 CSR, 32 sliced ELL); ``tail``: the deferred rebuild's captured tail;
+    ``force_pass``: None for the default (scatter)."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
     sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
                      sync_every=sync_every, capture_blocks=captured, queue_blocks=queue, defer_rebuild=defer,
                      capture_rebuild=True, capture_tail=tail, speculate_rebuild=speculate, list_lanes=lanes,
-                     deterministic=device != "cpu")
+                     force_pass=force_pass, deterministic=device != "cpu")
     if keep == "none":  # the crossings read at every read that finds one (the queued block taken too)
         sim._ev_keep = sim._ev_seg - 1
     for _ in range(3):
@@ -160,18 +162,22 @@ def test_speculative_rebuilds_are_the_deferred_rebuilds(device, monkeypatch, syn
     _assert_same(a, b)
 
 
+@pytest.mark.parametrize("force_pass", ["scatter", "full"])
 @pytest.mark.parametrize("outgrown", [False, True])
-def test_sliced_list_rebuilds_with_the_captured_tail_are_the_rebuilds_without(device, monkeypatch, outgrown):
+def test_sliced_list_rebuilds_with_the_captured_tail_are_the_rebuilds_without(device, monkeypatch, outgrown,
+                                                                              force_pass):
     """The captured tail on a sliced ELL list (``list_lanes`` 32, change 73): its fill passes, captured
     over the capacity, look the old list up in rows up to the capacity, so its free rows must count no
     pairs (the removed rows and those the ten grains put back in take). The same run bit for bit as
-    the fills launched over the live count, lists outgrowing their arrays too."""
+    the fills launched over the live count, lists outgrowing their arrays too, with the half list (scatter
+    pass) and the full list (full pass: each row's owned slots first, ``pair_ocnt``)."""
     if outgrown:
         monkeypatch.setattr(Simulation, "LIST_HEADROOM", 1.0)
         monkeypatch.setattr(Simulation, "LIST_PAD", 0)
-    a = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32, tail=False)
-    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32)
+    a = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32, tail=False, force_pass=force_pass)
+    b = _silo(device, queue=True, captured=True, sync_every=8, defer=True, lanes=32, force_pass=force_pass)
     assert b.capture_tail and not a.capture_tail and b.list_lanes == a.list_lanes == 32
+    assert b.force_pass == a.force_pass == force_pass
     assert 1 <= len(b._tail_graphs) <= b.TAIL_GRAPHS
     if outgrown:
         assert b.list_regrows >= 5, b.list_regrows
