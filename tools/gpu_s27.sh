@@ -14,6 +14,9 @@
 #   PART=sp3:  the speculative rebuild on the sliced list (session 29, change 73): the CUDA cases of
 #              test_queued_blocks.py, then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
 #              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
+#   PART=mr:   the force kernels' register cap (session 29; ptxas 13.0 offline, docs/cpu_s29: 2D books on 96
+#              registers, 80 with 40 B of spills; 3D 118): the bench at 1e6 over 400 steps, 2D with
+#              WARPDEM_FORCES_MAXREG unset / 80, 3D unset / 96 / 80, 2 rounds interleaved               (~4 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -59,6 +62,19 @@ sp3)
   done
   python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
 r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
+mr)
+  W=/tmp/${TAG}_mr; mkdir -p "$W"
+  for r in 1 2; do
+    for c in 0 80; do
+      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+        --json "$W/mr2_${c}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/maxreg $c: /"
+    done
+    for c in 0 96 80; do
+      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 400 \
+        --json "$W/mr3_${c}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/maxreg $c: /"
+    done
+    tar czf "$OUT/${TAG}_mr.tgz" -C "$W" .
+  done ;;
 x3)
   W=/tmp/${TAG}_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do
