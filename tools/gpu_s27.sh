@@ -15,8 +15,9 @@
 #              test_queued_blocks.py, then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
 #              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
 #   PART=mr:   the force kernels' register cap (session 29; ptxas 13.0 offline, docs/cpu_s29: 2D books on 96
-#              registers, 80 with 40 B of spills; 3D 118): the bench at 1e6 over 400 steps, 2D with
-#              WARPDEM_FORCES_MAXREG unset / 80, 3D unset / 96 / 80, 2 rounds interleaved               (~4 min)
+#              registers, 80 with 40 B of spills; 3D 118): the bench over 400 steps, 2D 1e5 and 1e6 with
+#              WARPDEM_FORCES_MAXREG unset / 80 / 72 (at 80, 1e5 discs fit one wave of blocks of 128 on
+#              132 SMs), 3D 1e6 unset / 96 / 80, 2 rounds interleaved                                   (~5 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -65,8 +66,8 @@ r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W
 mr)
   W=/tmp/${TAG}_mr; mkdir -p "$W"
   for r in 1 2; do
-    for c in 0 80; do
-      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+    for c in 0 80 72; do
+      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 \
         --json "$W/mr2_${c}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/maxreg $c: /"
     done
     for c in 0 96 80; do
