@@ -12,12 +12,14 @@
 #              2D 12k / 1e5 / 1e6 over 1,000 steps with WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds
 #              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
 #   PART=sp3:  the speculative rebuild on the sliced list (session 29, change 73): the CUDA cases of
-#              test_queued_blocks.py, then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
+#              test_queued_blocks.py and test_graph_blocks.py (change 74's fused tick), then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
 #              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
 #   PART=mr:   the force kernels' register cap (session 29; ptxas 13.0 offline, docs/cpu_s29: 2D books on 96
 #              registers, 80 with 40 B of spills; 3D 118): the bench over 400 steps, 2D 1e5 and 1e6 with
 #              WARPDEM_FORCES_MAXREG unset / 80 / 72 (at 80, 1e5 discs fit one wave of blocks of 128 on
 #              132 SMs), 3D 1e6 unset / 96 / 80, 2 rounds interleaved                                   (~5 min)
+#   PART=ft:   the fused tick (session 29, change 74): the bench 2D 12k / 1e5 / 1e6 over 1,000 steps with
+#              WARPDEM_FUSED_TICK=0 / 1, 2 rounds interleaved; then the seed hopper with it off and on    (~4 min)
 #   PART=x3:   3D scatter (the default since change 68) against full at 1e5, 1e6, 4e6 on this card   (~2 min)
 #   PART=x2:   2D scatter against full at 1e5 ... 1e6 (whether 2D has a crossover too)               (~1 min)
 #   PART=books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved       (~2 min)
@@ -52,7 +54,7 @@ sp)
   python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
 r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
 sp3)
-  CT=200 cuda sp3 "tests/verification/test_queued_blocks.py"
+  CT=240 cuda sp3 "tests/verification/test_queued_blocks.py tests/verification/test_graph_blocks.py"
   W=/tmp/${TAG}_sp3; mkdir -p "$W"
   for r in 1 2; do
     for e in 0 1; do
@@ -76,6 +78,16 @@ mr)
     done
     tar czf "$OUT/${TAG}_mr.tgz" -C "$W" .
   done ;;
+ft)
+  W=/tmp/${TAG}_ft; mkdir -p "$W"
+  for r in 1 2; do
+    for e in 0 1; do
+      WARPDEM_FUSED_TICK=$e timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 \
+        --n 12000 100000 1000000 --steps 1000 --json "$W/ft${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/fused $e: /"
+    done
+    tar czf "$OUT/${TAG}_ft.tgz" -C "$W" .
+  done
+  seed "$W" off "$PWD" WARPDEM_FUSED_TICK=0; seed "$W" on "$PWD" WARPDEM_FUSED_TICK=1; tar czf "$OUT/${TAG}_ft.tgz" -C "$W" . ;;
 x3)
   W=/tmp/${TAG}_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do

@@ -33,6 +33,12 @@ def _silo(device: str, graphs: bool, block: int, sync_every: int = 1, rebuild_ev
     )
 
 
+def _ticks(sim: Simulation) -> int:
+    """Deferred-sync steps ticked on the device: by ``tick_stop`` launches, or by the force pass itself
+    (the fused tick, change 74)."""
+    return sim.launched["tick_stop"] + sim.launched["tick_fused"]
+
+
 def _trace(sim: Simulation) -> dict:
     for _ in range(6):
         sim.advance(1000, store=True)
@@ -95,10 +101,42 @@ def test_deferred_sync_blocks_equal_single_steps(device, sync_every, captured):
     eager = _trace(_silo(device, graphs=False, block=32))
     sim = _silo(device, graphs=False, block=32, sync_every=sync_every, capture_blocks=captured)
     deferred = _trace(sim)
-    assert sim.launched["tick_stop"] >= 1000, "no deferred block ran: the test would not test them"
+    assert _ticks(sim) >= 1000, "no deferred block ran: the test would not test them"
     assert (sim.graph_captures > 0) == captured
     assert len(eager["crossed"][0]) >= 5 and eager["removed"] >= 5, (len(eager["crossed"][0]), eager["removed"])
     _assert_same_run(device, eager, deferred)
+
+
+@pytest.mark.parametrize("force_pass", ["scatter", "full"])
+@pytest.mark.parametrize("rebuild_every", [0, 20])
+def test_fused_tick_is_the_tick_stop_launch(device, monkeypatch, rebuild_every, force_pass):
+    """The fused tick (change 74): the force pass counts a deferred-sync step and stops the block where
+    integrate flagged a rebuild (a rebuild forced every 20 steps flagged by integrate's row 0), with no
+    ``tick_stop`` launch. The same run as with the launch (env WARPDEM_FUSED_TICK=0), bit for bit on the
+    CPU, with the same rebuilds on the same steps; blocks of 7 steps, captured (the CPU records them too)."""
+    def run(fused: bool):
+        monkeypatch.setenv("WARPDEM_FUSED_TICK", "1" if fused else "0")
+        law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+        scene, pos, vel, gauge = silo_2d(law)
+        sim = Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, sync_every=7, rebuild_every=rebuild_every,
+                         capture_blocks=True, force_pass=force_pass, deterministic=device != "cpu")
+        assert sim._fuse_tick == fused
+        return sim, _trace(sim)
+
+    a, fused = run(True)
+    b, launched = run(False)
+    assert a.launched["tick_stop"] == 0 and a.launched["tick_fused"] >= 5000, a.launched["tick_fused"]
+    assert b.launched["tick_fused"] == 0 and b.launched["tick_stop"] >= 5000, b.launched["tick_stop"]
+    assert a.launched["integrate"] == b.launched["integrate"]
+    if rebuild_every:
+        assert a.rebuild_count >= 6000 // 20
+    assert fused["rebuilds"] == launched["rebuilds"] and fused["steps"] == launched["steps"] == 6000
+    assert fused["removed"] == launched["removed"] >= 5
+    for key in ("ids", "x", "v"):
+        np.testing.assert_array_equal(fused[key], launched[key], err_msg=key)
+    for u, w in zip(fused["crossed"], launched["crossed"], strict=True):
+        np.testing.assert_array_equal(u, w)
+    assert fused["energy"] == launched["energy"]
 
 
 @pytest.mark.parametrize("keep", ["default", "none"])
@@ -135,7 +173,7 @@ def test_forced_rebuilds_fall_on_the_same_steps_in_blocks(device, schedule):
     else:
         sim = _silo(device, graphs=True, block=32, rebuild_every=23)
     other = _trace(sim)
-    assert sim.launched["tick_stop" if schedule == "deferred" else "tick"] >= 100, "no block ran"
+    assert (_ticks(sim) if schedule == "deferred" else sim.launched["tick"]) >= 100, "no block ran"
     _assert_same_run(device, eager, other)
 
 
@@ -165,11 +203,11 @@ def test_deferred_blocks_end_at_the_predicted_rebuild(device):
 
     sim = build(2, 400, device, "float32", sync_every=16, rebuild_every=20)
     sim.advance(100)  # (the marks of the last rebuilds fill: 5 forced rebuilds)
-    launched, ticks, steps = sim.launched["integrate"], sim.launched["tick_stop"], sim.step_count
+    launched, ticks, steps = sim.launched["integrate"], _ticks(sim), sim.step_count
     sim.advance(400)
     empty = (sim.launched["integrate"] - launched) - (sim.step_count - steps)
     assert sim.step_count - steps == 400 and empty == 0, empty
-    assert sim.launched["tick_stop"] - ticks == 400  # every step in a block (none one by one)
+    assert _ticks(sim) - ticks == 400  # every step in a block (none one by one)
 
 
 def test_rebuild_every_refused_when_bad():

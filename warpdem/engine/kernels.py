@@ -617,6 +617,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         n_dev: wp.array(dtype=wp.int32),
         # the packed accumulator records (``packed``: f, fd, fdt, tq are views of them, read and zeroed here whole)
         acc: wp.array(dtype=wp.vec4f),
+        # a deferred-sync step whose force pass counts it (the fused tick, see make_forces): a rebuild forced every
+        # ``every`` steps (forced_rebuild) is flagged here, by row 0; 0 elsewhere (tick / tick_stop flag it)
+        every: int,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -641,6 +644,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # thread does not return: the books' warp sums (warp_book) take every row below the live count
         if i >= n or i >= n_dev[0]:
             return
+        if every > 0:
+            if i == 0:
+                if forced_rebuild(step_dev[0] + 1, every):  # (the step being taken: the force pass counts it)
+                    flags[0] = 1
         b_damp = wp.float64(0.0)  # this step's damping and friction book terms of particle i [J]
         b_fric = wp.float64(0.0)
         if dead[i] == 0:
@@ -1909,6 +1916,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             acc: wp.array(dtype=wp.vec4f),
             # per row the first slot's partner, pj[start[i]] (every pass but the gather one; written by put_pair)
             pfirst: wp.array(dtype=wp.int32),
+            # the fused tick (``tick`` != 0: a deferred-sync step, integrate just ran): the rebuild flag and the
+            # device's step counter, as tick_stop takes them
+            flags: wp.array(dtype=wp.int32),
+            step_dev: wp.array(dtype=wp.int32),
+            tick: int,
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -1931,6 +1943,21 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
+            if tick != 0:
+                # tick_stop's work, here instead of a launch of its own (change 74): a step that integrate took
+                # (the live count not 0) is counted, and when it flagged a rebuild the live count goes to 0 (the
+                # host rebuilds and runs this pass). Every thread decides from the flag, which no thread changes
+                # here; row 0 writes the counter, which no other thread reads, and the live count only where
+                # every thread returns (one that reads the 0 returns too)
+                if n_dev[0] == 0:
+                    return
+                stop = flags[0] != 0
+                if i == 0:
+                    step_dev[0] = step_dev[0] + 1
+                    if stop:
+                        n_dev[0] = 0
+                if stop:
+                    return
             lim = wp.min(n, n_dev[0])  # (rows below it reach the books' warp_book at the end: no return before)
             if i >= lim:
                 return

@@ -440,6 +440,11 @@ class Simulation:
             env = os.environ.get("WARPDEM_CAPTURE_BLOCKS", "")
             capture_blocks = env == "1" if env in ("0", "1") else self.device.is_cuda
         self.capture_blocks = bool(capture_blocks) and self._pool is None
+        # a deferred-sync step's tick (count the step, stop the block for a rebuild) done by its force pass instead
+        # of a launch of its own (change 74): the scatter and full passes, one launch over all rows (not the CPU
+        # threads, whose blocks run side by side); env WARPDEM_FUSED_TICK=0 keeps tick_stop
+        self._fuse_tick = (self._pool is None and force_pass in ("scatter", "full")
+                           and os.environ.get("WARPDEM_FUSED_TICK", "") != "0")
         # one deferred block queued ahead of the host's read (see _run_queued): default on CUDA; env
         # WARPDEM_QUEUE_BLOCKS (0 / 1) overrides it
         if queue_blocks is None:
@@ -2050,7 +2055,9 @@ class Simulation:
             self._drop_hot("forces_store")
         return s
 
-    def _forces(self, store: bool = False) -> None:
+    def _forces(self, store: bool = False, tick: bool = False) -> None:
+        """The force pass (``store``: the contact records and diagnostics too); ``tick``: it also does
+        ``tick_stop``'s work for a deferred-sync step (``_fuse_tick``, the scatter and full passes)."""
         k = self.k
         kn, kt, zn, zt, mu = self._pair_params
         if store:
@@ -2085,6 +2092,8 @@ class Simulation:
         rows = self._graph_rows()
         if self._capturing:
             key = name + "@cap"
+        if tick:
+            key += "@tick"
         (self._launch_chunked if threaded else self._launch_hot)(
             name,
             lambda: [
@@ -2182,8 +2191,11 @@ class Simulation:
                 self.pair_ocnt,
                 self._acc,
                 self.pair_first,
+                self._flags,
+                self._step_dev,
+                int(tick),
             ],
-            key=key if gather or records or self._capturing else None,
+            key=key if gather or records or self._capturing or tick else None,
             **({"dim": rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
@@ -2255,7 +2267,9 @@ class Simulation:
             if store:
                 self._check_finite("output step")
 
-    def _integrate(self) -> None:
+    def _integrate(self, tick: bool = False) -> None:
+        """Integrate the step (``k.integrate``); ``tick``: a deferred-sync step whose force pass counts it
+        (``_fuse_tick``): a rebuild forced at this step is flagged here."""
         k = self.k
         g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         if self.features.gauge and not (self._capturing or self._deferred):
@@ -2305,11 +2319,13 @@ class Simulation:
             self.ap,
             self._n_dev,
             self._acc,
+            self.rebuild_every if tick else 0,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
         else:
-            self._launch_hot("integrate", inputs, dim=rows, key="integrate@cap" if self._capturing else None)
+            key = ("integrate@cap" if self._capturing else "integrate") + ("@tick" if tick else "")
+            self._launch_hot("integrate", inputs, dim=rows, key=key)
 
     def _forced_rebuild(self, step: int) -> bool:
         """The host's copy of the kernels' ``forced_rebuild``: ``step`` is a multiple of ``rebuild_every``."""
@@ -2538,7 +2554,13 @@ class Simulation:
 
     def _deferred_step(self) -> None:
         """One step of a deferred-sync block: integrate, ``tick_stop`` (counts the step, stops the block
-        on the device when it needs a rebuild), the force pass."""
+        on the device when it needs a rebuild), the force pass. With ``_fuse_tick`` (change 74) the force
+        pass does tick_stop's work (integrate flags a forced rebuild): two launches a step instead of three."""
+        if self._fuse_tick:
+            self._integrate(tick=True)
+            self._forces(store=False, tick=True)
+            self.launched["tick_fused"] += 1
+            return
         self._integrate()
         self._launch_hot("tick_stop", lambda: [self._step_dev, self._flags, self._n_dev, self.rebuild_every], dim=1)
         self._forces(store=False)
