@@ -442,9 +442,11 @@ class Simulation:
         self.capture_blocks = bool(capture_blocks) and self._pool is None
         # a deferred-sync step's tick (count the step, stop the block for a rebuild) done by its force pass instead
         # of a launch of its own (change 74): the scatter and full passes, one launch over all rows (not the CPU
-        # threads, whose blocks run side by side); env WARPDEM_FUSED_TICK=0 keeps tick_stop
-        self._fuse_tick = (self._pool is None and force_pass in ("scatter", "full")
-                           and os.environ.get("WARPDEM_FUSED_TICK", "") != "0")
+        # threads, whose blocks run side by side). Default on the CPU, where it is tested bit for bit; on CUDA off
+        # until it has run there (session 29 had no GPU); env WARPDEM_FUSED_TICK (0 / 1) overrides the default
+        env = os.environ.get("WARPDEM_FUSED_TICK", "")
+        fuse = env == "1" if env in ("0", "1") else self.device.is_cpu
+        self._fuse_tick = fuse and self._pool is None and force_pass in ("scatter", "full")
         # one deferred block queued ahead of the host's read (see _run_queued): default on CUDA; env
         # WARPDEM_QUEUE_BLOCKS (0 / 1) overrides it
         if queue_blocks is None:
