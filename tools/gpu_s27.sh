@@ -12,7 +12,7 @@
 #              2D 12k / 1e5 / 1e6 over 1,000 steps with WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds
 #              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
 #   PART=sp3:  the speculative rebuild on the sliced list (session 29, change 73): the CUDA cases of
-#              test_queued_blocks.py and test_graph_blocks.py (change 74's fused tick), then the bench 3D 1e5 / 1e6 / 4e6 over 400 steps with
+#              test_queued_blocks.py and test_graph_blocks.py (change 74's fused tick), then the bench 3D 1e5 / 1e6 over 400 steps with
 #              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
 #   PART=mr:   the force kernels' register cap (session 29; ptxas 13.0 offline, docs/cpu_s29: 2D books on 96
 #              registers, 80 with 40 B of spills; 3D 118): the bench over 400 steps, 2D 1e5 and 1e6 with
@@ -59,7 +59,7 @@ sp3)
   for r in 1 2; do
     for e in 0 1; do
       WARPDEM_SPECULATE_REBUILD=$e timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 \
-        --n 100000 1000000 4000000 --steps 400 --json "$W/sp3${e}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/spec $e: /"
+        --n 100000 1000000 --steps 400 --json "$W/sp3${e}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/spec $e: /"
     done
     tar czf "$OUT/${TAG}_sp3.tgz" -C "$W" .
   done
