@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU rounds shared by tools/gpu_s26.sh and later session scripts (sourced, with TAG set to the session's
-# tag, e.g. s27): the seed hopper and CUDA-test helpers, and the parts every session may run:
+# tag, e.g. s27): the seed hopper, A/B bench and CUDA-test helpers, and the parts every session may run:
 #   x2:    2D scatter against full at 1e5, 3e5, 1e6                                                  (~1 min)
 #   books: the energy books on / off side by side, 2D and 3D at 1e6, R rounds interleaved            (~2 min)
 #   prof:  per-kernel GPU time at 2D and 3D 1e6 (tools/profile_step.py, 200 steps)                   (~1 min)
@@ -19,6 +19,19 @@ seed() {  # seed <dir> <label> <PYTHONPATH head> [VAR=VALUE ...]: the seed hoppe
 print('seed $L', d['status'], d['steps'], round(d['wall_s'], 2), round(1e6 * d['wall_s'] / d['steps'], 1), 'us/step', \
 f.get('particles_per_s'), f.get('particles_per_s_err'), d.get('energy', {}).get('residual_relative'))"
   cp "$W/seed_$L/results.json" "$W/seed_${L}_results.json"; rm -rf "$W/seed_$L"
+}
+ab() {  # ab <label> <VAR> "<values>" <dim> "<N ...>" <steps>: the bench with VAR at each value, 2 rounds interleaved
+  local L=$1 V=$2 VALS=$3 D=$4 NS=$5 S=$6 W=/tmp/${TAG:?}_$1; mkdir -p "$W"
+  for r in 1 2; do
+    for e in $VALS; do
+      env "$V=$e" timeout 200 python3 -m warpdem bench --device cuda:0 --dim "$D" --n $NS --steps "$S" \
+        --json "$W/${L}${D}_${e}_$r.json" 2>&1 | grep -E "^ +$D " | sed "s/^/$V=$e: /"
+    done
+    tar czf "$OUT/${TAG}_$L.tgz" -C "$W" .
+  done
+  python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
+r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/${L}${D}_*.json')) \
+for r in json.load(open(f))['results']]"
 }
 cuda() {  # cuda <label> <dirs>: the CUDA cases of those test directories
   local W=/tmp/${TAG:?}_$1; mkdir -p "$W"

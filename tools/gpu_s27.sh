@@ -43,51 +43,17 @@ for r in json.load(open(f))['results']]"; tar czf "$OUT/${TAG}_w.tgz" -C "$W" . 
 wt) cuda wt "tests/unit/test_bench.py" ;;
 sp)
   CT=200 cuda sp "tests/unit/test_scan.py tests/verification/test_queued_blocks.py"
-  W=/tmp/${TAG}_sp; mkdir -p "$W"
-  for r in 1 2; do
-    for e in 0 1; do
-      WARPDEM_SPECULATE_REBUILD=$e timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 \
-        --n 12000 100000 1000000 --steps 1000 --json "$W/sp${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/spec $e: /"
-    done
-    tar czf "$OUT/${TAG}_sp.tgz" -C "$W" .
-  done
-  python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
-r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
+  ab sp WARPDEM_SPECULATE_REBUILD "0 1" 2 "12000 100000 1000000" 1000 ;;
 sp3)
   CT=240 cuda sp3 "tests/verification/test_queued_blocks.py tests/verification/test_graph_blocks.py"
-  W=/tmp/${TAG}_sp3; mkdir -p "$W"
-  for r in 1 2; do
-    for e in 0 1; do
-      WARPDEM_SPECULATE_REBUILD=$e timeout 200 python3 -m warpdem bench --device cuda:0 --dim 3 \
-        --n 100000 1000000 --steps 400 --json "$W/sp3${e}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/spec $e: /"
-    done
-    tar czf "$OUT/${TAG}_sp3.tgz" -C "$W" .
-  done
-  python3 -c "import json, glob; [print(f, r['n'], '%.4g' % r['particle_steps_per_s'], r['rebuilds'], \
-r.get('speculated_rebuilds'), r['captures_timed']) for f in sorted(glob.glob('$W/*.json')) for r in json.load(open(f))['results']]" ;;
+  ab sp3 WARPDEM_SPECULATE_REBUILD "0 1" 3 "100000 1000000" 400 ;;
 mr)
-  W=/tmp/${TAG}_mr; mkdir -p "$W"
-  for r in 1 2; do
-    for c in 0 80 72; do
-      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 \
-        --json "$W/mr2_${c}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/maxreg $c: /"
-    done
-    for c in 0 96 80; do
-      WARPDEM_FORCES_MAXREG=$c timeout 150 python3 -m warpdem bench --device cuda:0 --dim 3 --n 1000000 --steps 400 \
-        --json "$W/mr3_${c}_$r.json" 2>&1 | grep -E "^ +3 " | sed "s/^/maxreg $c: /"
-    done
-    tar czf "$OUT/${TAG}_mr.tgz" -C "$W" .
-  done ;;
+  ab mr WARPDEM_FORCES_MAXREG "0 80 72" 2 "100000 1000000" 400
+  ab mr WARPDEM_FORCES_MAXREG "0 96 80" 3 "1000000" 400 ;;
 ft)
-  W=/tmp/${TAG}_ft; mkdir -p "$W"
-  for r in 1 2; do
-    for e in 0 1; do
-      WARPDEM_FUSED_TICK=$e timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 \
-        --n 12000 100000 1000000 --steps 1000 --json "$W/ft${e}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/fused $e: /"
-    done
-    tar czf "$OUT/${TAG}_ft.tgz" -C "$W" .
-  done
-  seed "$W" off "$PWD" WARPDEM_FUSED_TICK=0; seed "$W" on "$PWD" WARPDEM_FUSED_TICK=1; tar czf "$OUT/${TAG}_ft.tgz" -C "$W" . ;;
+  ab ft WARPDEM_FUSED_TICK "0 1" 2 "12000 100000 1000000" 1000
+  W=/tmp/${TAG}_ft; seed "$W" off "$PWD" WARPDEM_FUSED_TICK=0; seed "$W" on "$PWD" WARPDEM_FUSED_TICK=1
+  tar czf "$OUT/${TAG}_ft.tgz" -C "$W" . ;;
 x3)
   W=/tmp/${TAG}_x3; mkdir -p "$W"
   for n in 100000 1000000 4000000; do
