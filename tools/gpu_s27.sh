@@ -13,7 +13,8 @@
 #              interleaved; then the seed hopper with it on (SEEDENV) against off                  (~4 min)
 #   PART=sp3:  the speculative rebuild on the sliced list (session 29, change 73): the CUDA cases of
 #              test_queued_blocks.py and test_graph_blocks.py (change 74's fused tick), then the bench 3D 1e5 / 1e6 over 400 steps with
-#              WARPDEM_SPECULATE_REBUILD=0 / 1, 2 rounds interleaved                                   (~4 min)
+#              WARPDEM_CAPTURE_TAIL=0 / 1 (the sliced list's tail, off on CUDA by default until measured;
+#              1 also lets it speculate), 2 rounds interleaved                                          (~4 min)
 #   PART=mr:   the force kernels' register cap (session 29; ptxas 13.0 offline, docs/cpu_s29: 2D books on 96
 #              registers, 80 with 40 B of spills; 3D 118): the bench over 400 steps, 2D 1e5 and 1e6 with
 #              WARPDEM_FORCES_MAXREG unset / 80 / 72 (at 80, 1e5 discs fit one wave of blocks of 128 on
@@ -46,7 +47,7 @@ sp)
   ab sp WARPDEM_SPECULATE_REBUILD "0 1" 2 "12000 100000 1000000" 1000 ;;
 sp3)
   CT=240 cuda sp3 "tests/verification/test_queued_blocks.py tests/verification/test_graph_blocks.py"
-  ab sp3 WARPDEM_SPECULATE_REBUILD "0 1" 3 "100000 1000000" 400 ;;
+  ab sp3 WARPDEM_CAPTURE_TAIL "0 1" 3 "100000 1000000" 400 ;;  # (1: the tail captured, and so speculation)
 mr)
   ab mr WARPDEM_FORCES_MAXREG "0 80 72" 2 "100000 1000000" 400
   ab mr WARPDEM_FORCES_MAXREG "0 96 80" 3 "1000000" 400 ;;

@@ -271,8 +271,9 @@ class Simulation:
     capture_tail: with ``defer_rebuild`` and ``capture_rebuild``, the deferred rebuild's
         tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
         set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
-        the rebuild is deferred and captured, CSR or sliced list (change 73; the seed hopper on an H200:
-        63.6 -> 53.8 us a step, issue 8 session 15). Results are bit-identical either way.
+        the rebuild is deferred and captured on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
+        step, issue 8 session 15); on a sliced list (change 73) on the CPU, and on CUDA only when asked
+        until it has run there. Results are bit-identical either way.
     speculate_rebuild: with ``capture_tail`` on CUDA, queue the neighbour rebuild (its count part, tail and
         the step's force pass, one captured graph) behind a queued block that is expected to stop for it,
         under a device-side condition (the rebuild flag), before the host waits for that block: the device
@@ -466,9 +467,11 @@ class Simulation:
         self.list_regrows = 0  # deferred rebuilds whose lists outgrew their arrays (grown, filled again)
         # the deferred rebuild's tail as a captured graph (see _tail_graph): default on where the rebuild
         # is deferred and captured; env WARPDEM_CAPTURE_TAIL (0 / 1) overrides it
+        # (a sliced list's tail since change 73: by default on the CPU, where it is tested bit for bit, and on CUDA
+        # only when asked until it has run there; session 29 had no GPU)
         if capture_tail is None:
             env = os.environ.get("WARPDEM_CAPTURE_TAIL", "")
-            capture_tail = env == "1" if env in ("0", "1") else True
+            capture_tail = env == "1" if env in ("0", "1") else (self.list_lanes == 1 or self.device.is_cpu)
         self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         # the rebuild queued under a device-side condition behind a block expected to stop for it (see
