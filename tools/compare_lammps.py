@@ -17,8 +17,21 @@ gamma_n = 2 zeta sqrt(kn / m_eff), with m_eff = m/2 between equal discs and m at
 warpdem's ``--threads`` (``numerics.cpu_threads``) splits the force pass over threads; LAMMPS'
 ``--lammps-ranks`` runs ``mpirun -np R lmp``. Every rate is also given over LAMMPS on one rank.
 
-This compares the step on a settled bed, not the whole hopper discharge (the slot and gate
-walls of the hopper have no one-line LAMMPS equivalent); state that when quoting it.
+``--scene bed`` (the default) compares the step on that settled bed. ``--scene hopper`` compares the
+seed hopper's discharge itself (``configs/hopper2d_seed.toml``: 12,000 discs of 2.27 mm, a 0.2 m silo,
+a 25 mm slot, kn = kt = 1e5 N/m, zeta = 0.1, mu = 0.5 on grains and walls, its dt and skin). warpdem
+fills the silo, settles it, opens the gate and lets it flow for ``--flow-s`` seconds (once; the state
+is kept in ``--state``, an .npz, and reused). Both codes then start from that state (positions,
+velocities, spins; tangential springs at zero in both) and run ``--steps`` steps of the discharge: side
+walls at x = +-0.1 m (LAMMPS ``wall/gran ... xplane``), the floor either side of the slot (warpdem's two
+segments; LAMMPS two ``wall/gran/region`` blocks 1e-5 m thick, ``side out``), grains leaving below the
+drop zone removed (LAMMPS: a fixed boundary, lost atoms ignored). The rate is particle-steps
+(the count at the start of every 100 steps, summed) per second of the loop, since grains leave as it
+runs. Two differences to state with it: warpdem clips the normal force at zero (the seed config's
+``clip_normal``; LAMMPS' Hookean pair does not), and warpdem runs as the seed run does (its crossing
+gauge at the slot, energy books with ``--books on``), LAMMPS with nothing but the step.
+
+    python tools/compare_lammps.py --scene hopper --steps 10000 --threads 1 2 [--state hopper_state.npz]
 """
 
 from __future__ import annotations
@@ -165,6 +178,177 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1, 
     }
 
 
+# ------------------------------------------------------------------ the seed hopper's discharge
+SEED_CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs", "hopper2d_seed.toml")
+FLOOR_THICKNESS_M = 1e-5  # LAMMPS' floor blocks: thin, so a grain in the slot meets their corner, not a face
+
+
+def hopper_state(path: str, flow_s: float) -> dict:
+    """The seed hopper flowing: filled, settled, gate open, ``flow_s`` [s] of discharge, on the CPU with
+    both cores (the seed config's ``cpu_threads = 0``). Kept in ``path`` (.npz) and read back if there."""
+    if os.path.exists(path):
+        st = dict(np.load(path))
+        print(f"hopper state from {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s "
+              f"({float(st['t_s'] - st['t_open_s']):.3g} s after the gate opened)")
+        return st
+    from warpdem.config import load_config
+    from warpdem.run import _settle_limit, build_simulation
+
+    cfg = load_config(SEED_CONFIG, ["output.progress=false", "output.dir=" + tempfile.mkdtemp()])
+    sim, geom = build_simulation(cfg, device="cpu")
+    limit = _settle_limit(cfg, sim)
+    t0 = time.perf_counter()
+    chunk = max(1, int(round(0.05 / sim.dt)))
+    while True:  # the run's settle rule: kinetic + rotational energy under the limit, or settle_max_s
+        sim.advance(chunk, store=True)
+        dg = sim.diagnostics()
+        ke = dg["kinetic_energy_J"] + dg["rotational_energy_J"]
+        print(f"\r  settling: t = {sim.time:.3f} s, KE {ke:.3g} J (limit {limit:.3g} J), "
+              f"{time.perf_counter() - t0:.0f} s", end="", flush=True)
+        if ke < limit or sim.time >= cfg.run.settle_max_s:
+            break
+    sim.set_wall_active("gate", False)
+    t_open = sim.time
+    while sim.time < t_open + flow_s - 0.5 * sim.dt:
+        sim.advance(chunk)
+        print(f"\r  discharging: {sim.time - t_open:.3f} of {flow_s} s, {sim.n} grains, "
+              f"{time.perf_counter() - t0:.0f} s        ", end="", flush=True)
+    print()
+    g = cfg.geometry
+    st = {
+        "position": sim.positions(), "velocity": sim.velocities(), "spin": sim.spins(),
+        "radius": sim.radii(), "dt_s": np.float64(sim.dt), "skin_m": np.float64(sim.skin),
+        "t_s": np.float64(sim.time), "t_open_s": np.float64(t_open),
+        "lo": np.asarray(geom.domain.lo, float), "hi": np.asarray(geom.domain.hi, float),
+        "half_width_m": np.float64(0.5 * g.width_m), "slot_center_m": np.float64(g.orifice_offset_m),
+        "slot_half_m": np.float64(0.5 * g.aperture_m), "precision": np.str_(cfg.numerics.precision),
+    }
+    np.savez(path, **st)
+    print(f"hopper state -> {path}: {sim.n} grains at t = {sim.time:.4g} s")
+    return st
+
+
+def lammps_hopper_input(st: dict, steps: int, workdir: str) -> str:
+    pos, vel, spin, rad = st["position"], st["velocity"], st["spin"], st["radius"]
+    lo, hi = st["lo"], st["hi"]
+    hw, xc, a = float(st["half_width_m"]), float(st["slot_center_m"]), float(st["slot_half_m"])
+    m = RHO * math.pi * float(rad.mean()) ** 2
+    gn_pair = 2 * ZETA * math.sqrt(KN / (m / 2))  # per unit effective mass (monodisperse: m_eff = m/2)
+    gn_wall = 2 * ZETA * math.sqrt(KN / m)
+    data = os.path.join(workdir, "data.lmp")
+    with open(data, "w") as fh:
+        fh.write(f"warpdem seed hopper, discharging\n\n{len(pos)} atoms\n1 atom types\n\n")
+        fh.write(f"{lo[0]:.17g} {hi[0]:.17g} xlo xhi\n{lo[1]:.17g} {hi[1]:.17g} ylo yhi\n-0.5 0.5 zlo zhi\n\n")
+        fh.write("Atoms # sphere\n\n")
+        for k, ((x, y), r) in enumerate(zip(pos, rad, strict=True), 1):
+            fh.write(f"{k} 1 {2 * r:.17g} {RHO:.17g} {x:.17g} {y:.17g} 0.0\n")
+        fh.write("\nVelocities\n\n")
+        for k, ((vx, vy), w) in enumerate(zip(vel, np.ravel(spin), strict=True), 1):
+            fh.write(f"{k} {vx:.17g} {vy:.17g} 0.0 0.0 0.0 {w:.17g}\n")
+    law = f"hooke/history {KN} {KT} {gn_wall:.17g} 0.0 {MU} 0"
+    return f"""units si
+dimension 2
+boundary f f p
+atom_style sphere
+atom_modify map array
+comm_modify vel yes
+read_data {data}
+set type 1 density/disc {RHO}
+pair_style gran/hooke/history {KN} {KT} {gn_pair:.17g} 0.0 {MU} 0
+pair_coeff * *
+fix integ all nve/sphere disc
+fix grav all gravity 9.81 vector 0 -1 0
+fix sides all wall/gran {law} xplane {-hw:.17g} {hw:.17g}
+region floor_left block {lo[0] - 1:.17g} {xc - a:.17g} {-FLOOR_THICKNESS_M} 0 -0.5 0.5 side out units box
+region floor_right block {xc + a:.17g} {hi[0] + 1:.17g} {-FLOOR_THICKNESS_M} 0 -0.5 0.5 side out units box
+fix floor_l all wall/gran/region {law} region floor_left
+fix floor_r all wall/gran/region {law} region floor_right
+fix twod all enforce2d
+neighbor {float(st["skin_m"]):.17g} bin
+neigh_modify delay 0 every 1 check yes
+timestep {float(st["dt_s"]):.17g}
+thermo_style custom step atoms
+thermo_modify lost ignore
+thermo 100
+run {steps}
+"""
+
+
+def run_lammps_hopper(st: dict, steps: int) -> dict:
+    exe = shutil.which("lmp") or shutil.which("lmp_serial")
+    if exe is None:
+        raise SystemExit("LAMMPS not found: apt-get install lammps (provides lmp)")
+    with tempfile.TemporaryDirectory() as wd:
+        inp = os.path.join(wd, "in.lmp")
+        with open(inp, "w") as fh:
+            fh.write(lammps_hopper_input(st, steps, wd))
+        out = subprocess.run([exe, "-in", inp, "-log", "none", "-echo", "none"], capture_output=True, text=True,
+                             env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=wd, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"LAMMPS failed:\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}")
+    m = re.search(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", out.stdout)
+    rows = re.findall(r"^\s*(\d+)\s+(\d+)\s*$", out.stdout, flags=re.M)
+    if not m or not rows:
+        raise SystemExit(f"could not parse LAMMPS output:\n{out.stdout[-2000:]}")
+    counts = {int(s): int(n) for s, n in rows}
+    ps = sum(counts[s] * min(100, steps - s) for s in sorted(counts) if s < steps)
+    loop = float(m.group(1))
+    return {"code": "LAMMPS", "label": "LAMMPS 1 rank", "ranks": 1, "n_start": len(st["radius"]),
+            "n_end": int(m.group(4)), "steps": steps, "loop_s": loop, "particle_steps": ps,
+            "particle_steps_per_s": ps / loop}
+
+
+def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool) -> dict:
+    import dataclasses
+
+    import warp as wp
+
+    from warpdem.config import load_config
+    from warpdem.run import build_simulation
+
+    wp.config.log_level = wp.LOG_WARNING
+    cfg = load_config(SEED_CONFIG, ["output.progress=false", "output.dir=" + tempfile.mkdtemp()])
+    proto, _ = build_simulation(cfg, device="cpu")  # the seed run's scene, gauge and numerics
+    scene = dataclasses.replace(proto.scene, radius=np.asarray(st["radius"], float),
+                                walls=tuple(w for w in proto.scene.walls if w.name != "gate"))
+    from warpdem.engine import Simulation
+
+    sim = Simulation(scene, st["position"], st["velocity"], np.ravel(st["spin"]), device="cpu",
+                     precision=str(st["precision"]), dt=float(st["dt_s"]), skin=float(st["skin_m"]),
+                     gauge=proto.gauge, track_energy=books, cpu_threads=threads)
+    del proto
+    sim.advance(2)  # compile and first rebuild outside the timing
+    ps = 0
+    t0 = time.perf_counter()
+    for s in range(0, steps, 100):
+        k = min(100, steps - s)
+        ps += sim.n * k
+        sim.advance(k)
+    loop = time.perf_counter() - t0
+    return {"code": "warpdem", "label": f"warpdem {st['precision']} {threads} thread{'s' if threads > 1 else ''}"
+            f", books {'on' if books else 'off'}", "threads": threads, "books": books, "version": wp.__version__,
+            "n_start": len(st["radius"]), "n_end": sim.n, "steps": steps, "loop_s": loop, "particle_steps": ps,
+            "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count}
+
+
+def main_hopper(a) -> int:
+    st = hopper_state(a.state, a.flow_s)
+    runs = [run_lammps_hopper(st, a.steps)]  # interleaved, LAMMPS first
+    runs += [run_warpdem_hopper(st, a.steps, t, b == "on") for b in a.books for t in a.threads]
+    base = runs[0]["particle_steps_per_s"]
+    print(f"{'code':>36} {'grains':>13} {'steps':>6} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")
+    for r in runs:
+        r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base
+        print(f"{r['label']:>36} {r['n_start']:>6}-{r['n_end']:<6} {r['steps']:>6} {r['loop_s']:>8.3f}"
+              f" {r['particle_steps_per_s']:>17.4g} {r['ratio_over_lammps_1_rank']:>16.2f}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"scene": "hopper", "state": os.path.abspath(a.state), "t_s": float(st["t_s"]),
+                       "t_open_s": float(st["t_open_s"]), "dt_s": float(st["dt_s"]), "skin_m": float(st["skin_m"]),
+                       "runs": runs}, fh, indent=1)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--n", type=int, nargs="+", default=[10000])
@@ -184,7 +368,21 @@ def main(argv: list[str] | None = None) -> int:
         help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter)",
     )
     p.add_argument("--json", metavar="FILE")
+    p.add_argument("--scene", choices=("bed", "hopper"), default="bed",
+                   help="bed: the settled-bed step (default); hopper: the seed hopper's discharge")
+    p.add_argument("--state", default="hopper_state.npz",
+                   help="hopper: the flowing state (.npz), made if missing and reused [default: %(default)s]")
+    p.add_argument("--flow-s", type=float, default=1.0,
+                   help="hopper: discharge time before the state is taken [s] (default %(default)s)")
+    p.add_argument("--books", nargs="+", choices=("on", "off"), default=["on"],
+                   help="hopper: warpdem's energy books, each timed (the seed run has them on)")
     a = p.parse_args(argv)
+    if a.steps < 1:
+        p.error(f"--steps must be >= 1, got {a.steps}")
+    if a.scene == "hopper":
+        if a.flow_s < 0:
+            p.error(f"--flow-s must be >= 0 s, got {a.flow_s}")
+        return main_hopper(a)
     from warpdem.bench import lattice
 
     rows = []
