@@ -44,8 +44,10 @@ def profile(
     sim.advance(50, store=True)
     sim.diagnostics()
     wp.synchronize_device(device)
-    # (_take: a queued block's read; _rebuild_deferred / _rebuild_finish: a rebuild read with the next block)
-    host = _host_timers(sim, ("_rebuild", "_rebuild_deferred", "_rebuild_finish", "_read_status", "_take"))
+    # (_take: a queued block's read; _rebuild_deferred / _rebuild_finish: a rebuild read with the next block;
+    # _adopt_rebuild: a speculative rebuild that ran on the device, queued behind its block)
+    host = _host_timers(sim, ("_rebuild", "_rebuild_deferred", "_adopt_rebuild", "_rebuild_finish", "_read_status",
+                              "_take"))
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     t0 = time.perf_counter()
     step_loop(sim, steps, output_every)

@@ -14,8 +14,10 @@ def test_host_timers_count_the_rebuilds_and_the_flag_reads(device):
     assert one["host"]["read_status"]["calls"] == 120  # stepping one by one reads after every step
     blocks = prof.profile(2, 400, device, 120, 20, 60, "float32", sync_every=8)
     h = blocks["host"]
-    assert h["rebuild"]["calls"] + h["rebuild_deferred"]["calls"] == 120 // 20  # (deferred: queue_blocks)
-    assert h["rebuild_finish"]["calls"] == h["rebuild_deferred"]["calls"]
+    # deferred: queue_blocks; adopted: a speculative rebuild (CUDA, speculate_rebuild), queued behind its block
+    late = h["rebuild_deferred"]["calls"] + h["adopt_rebuild"]["calls"]
+    assert h["rebuild"]["calls"] + late == 120 // 20
+    assert h["rebuild_finish"]["calls"] == late
     # blocks of 8 (7 before each output step) stopped at each of the 6 rebuilds: far fewer reads than steps
     # (with queue_blocks a block's read is _take; a block queued behind one read with it makes fewer reads)
     reads = blocks["host"]["read_status"]["calls"] + blocks["host"]["take"]["calls"]

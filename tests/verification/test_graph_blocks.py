@@ -140,13 +140,13 @@ def test_fused_tick_is_the_tick_stop_launch(device, monkeypatch, rebuild_every, 
 
 
 def test_fused_tick_default(device, monkeypatch):
-    """The fused tick is on by default on the CPU (tested bit for bit above), off on CUDA until it has run
-    there; env WARPDEM_FUSED_TICK (0 / 1) overrides the default; never with the CPU threads or the passes
+    """The fused tick is on by default on every device (tested bit for bit above on the CPU; on CUDA since it
+    ran there, session 31); env WARPDEM_FUSED_TICK=0 turns it off; never with the CPU threads or the passes
     that launch more than one force kernel."""
     monkeypatch.delenv("WARPDEM_FUSED_TICK", raising=False)
     law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
     scene, pos, vel, gauge = silo_2d(law)
-    assert Simulation(scene, pos, vel, device=device, dt=DT)._fuse_tick == (device == "cpu")
+    assert Simulation(scene, pos, vel, device=device, dt=DT)._fuse_tick
     assert not Simulation(scene, pos, vel, device=device, dt=DT, force_pass="records")._fuse_tick
     if device == "cpu":
         assert not Simulation(scene, pos, vel, device=device, dt=DT, cpu_threads=2)._fuse_tick

@@ -289,14 +289,14 @@ def test_deferred_rebuild_reports_a_non_finite_particle(device):
 
 def test_capture_tail_follows_the_deferred_captured_rebuild(device, monkeypatch):
     """The captured tail (change 40) is on wherever the rebuild is deferred and captured on a CSR list
-    (the default on CUDA since it ran there, session 15), off elsewhere; on a sliced list (change 73) by
-    default on the CPU, on CUDA when asked (not yet run there); env WARPDEM_CAPTURE_TAIL=0 turns it off."""
+    (the default on CUDA since it ran there, session 15) and on a sliced list (change 73; on CUDA since it
+    ran there, session 31), off elsewhere; env WARPDEM_CAPTURE_TAIL=0 turns it off."""
     monkeypatch.delenv("WARPDEM_CAPTURE_TAIL", raising=False)
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law)
     on = dict(queue_blocks=True, defer_rebuild=True, capture_rebuild=True)
     assert Simulation(sc, x, v, device=device, **on).capture_tail
-    assert Simulation(sc, x, v, device=device, list_lanes=32, **on).capture_tail == (device == "cpu")
+    assert Simulation(sc, x, v, device=device, list_lanes=32, **on).capture_tail
     assert Simulation(sc, x, v, device=device, list_lanes=32, capture_tail=True, **on).capture_tail
     assert not Simulation(sc, x, v, device=device, capture_tail=False, **on).capture_tail
     assert not Simulation(sc, x, v, device=device, queue_blocks=True, defer_rebuild=False,
@@ -305,6 +305,7 @@ def test_capture_tail_follows_the_deferred_captured_rebuild(device, monkeypatch)
                           capture_rebuild=False).capture_tail
     monkeypatch.setenv("WARPDEM_CAPTURE_TAIL", "0")
     assert not Simulation(sc, x, v, device=device, **on).capture_tail
+    assert not Simulation(sc, x, v, device=device, list_lanes=32, **on).capture_tail
 
 
 def test_queue_blocks_default_follows_the_device(device, monkeypatch):

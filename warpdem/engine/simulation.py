@@ -271,9 +271,10 @@ class Simulation:
     capture_tail: with ``defer_rebuild`` and ``capture_rebuild``, the deferred rebuild's
         tail (``guard_lists``, the fill passes, the step's force pass) as one captured graph per buffer
         set (:meth:`_tail_graph`). Default (``None``; env ``WARPDEM_CAPTURE_TAIL`` = 0 / 1): on wherever
-        the rebuild is deferred and captured on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
-        step, issue 8 session 15); on a sliced list (change 73) on the CPU, and on CUDA only when asked
-        until it has run there. Results are bit-identical either way.
+        the rebuild is deferred and captured, on a CSR list (the seed hopper on an H200: 63.6 -> 53.8 us a
+        step, issue 8 session 15) and on a sliced list (change 73; on an H100, session 31, with the
+        speculative rebuild it allows: 3D 1.04-1.09x at 1e5 spheres, 1.007x at 1e6). Results are
+        bit-identical either way.
     speculate_rebuild: with ``capture_tail`` on CUDA, queue the neighbour rebuild (its count part, tail and
         the step's force pass, one captured graph) behind a queued block that is expected to stop for it,
         under a device-side condition (the rebuild flag), before the host waits for that block: the device
@@ -443,10 +444,10 @@ class Simulation:
         self.capture_blocks = bool(capture_blocks) and self._pool is None
         # a deferred-sync step's tick (count the step, stop the block for a rebuild) done by its force pass instead
         # of a launch of its own (change 74): the scatter and full passes, one launch over all rows (not the CPU
-        # threads, whose blocks run side by side). Default on the CPU, where it is tested bit for bit; on CUDA off
-        # until it has run there (session 29 had no GPU); env WARPDEM_FUSED_TICK (0 / 1) overrides the default
-        env = os.environ.get("WARPDEM_FUSED_TICK", "")
-        fuse = env == "1" if env in ("0", "1") else self.device.is_cpu
+        # threads, whose blocks run side by side). Default on: tested bit for bit on the CPU; on an H100 (session 31)
+        # its CUDA tests pass and it is 1.00-1.03x on the 2D bench, 1.015x a step on the seed hopper; env
+        # WARPDEM_FUSED_TICK (0 / 1) overrides the default
+        fuse = os.environ.get("WARPDEM_FUSED_TICK", "") != "0"
         self._fuse_tick = fuse and self._pool is None and force_pass in ("scatter", "full")
         # one deferred block queued ahead of the host's read (see _run_queued): default on CUDA; env
         # WARPDEM_QUEUE_BLOCKS (0 / 1) overrides it
@@ -467,11 +468,9 @@ class Simulation:
         self.list_regrows = 0  # deferred rebuilds whose lists outgrew their arrays (grown, filled again)
         # the deferred rebuild's tail as a captured graph (see _tail_graph): default on where the rebuild
         # is deferred and captured; env WARPDEM_CAPTURE_TAIL (0 / 1) overrides it
-        # (a sliced list's tail since change 73: by default on the CPU, where it is tested bit for bit, and on CUDA
-        # only when asked until it has run there; session 29 had no GPU)
+        # (a sliced list's tail too since change 73, on CUDA by default since it ran there in session 31)
         if capture_tail is None:
-            env = os.environ.get("WARPDEM_CAPTURE_TAIL", "")
-            capture_tail = env == "1" if env in ("0", "1") else (self.list_lanes == 1 or self.device.is_cpu)
+            capture_tail = os.environ.get("WARPDEM_CAPTURE_TAIL", "") != "0"
         self.capture_tail = bool(capture_tail) and self.defer_rebuild and self.capture_rebuild
         self._tail_seeded = False  # the first tail runs eagerly: its kernels load outside any capture
         # the rebuild queued under a device-side condition behind a block expected to stop for it (see
