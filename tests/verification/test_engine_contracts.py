@@ -204,9 +204,11 @@ def _brute_pairs(x: np.ndarray, r: np.ndarray, ids: np.ndarray, box: np.ndarray,
     return {(min(a, b), max(a, b)) for a, b in zip(ids[i].tolist(), ids[j].tolist(), strict=True)}
 
 
+@pytest.mark.parametrize("sizes", ["1:10", "mono"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
-    """Radii log-uniform over 1:10 (the extremes included), random overlapping placement; 2D fully
+def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim, sizes):
+    """Radii log-uniform over 1:10 (the extremes included), or all equal (``mono``: every row of the
+    pair search skips the cells before its own), random overlapping placement; 2D fully
     periodic, 3D periodic along x and y between two Planes (one-sided: nothing escapes). The pairs
     and wall contacts in sim.contacts() are exactly the overlaps found by an O(n^2) numpy search,
     after one step and after the particles moved through several neighbour rebuilds."""
@@ -214,6 +216,8 @@ def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
     n, size = (500, 0.05) if dim == 2 else (1000, 0.03)
     r = 0.2e-3 * 10 ** rng.uniform(0.0, 1.0, n)
     r[0], r[1] = 0.2e-3, 2e-3  # ratio 10
+    if sizes == "mono":
+        r[:] = 1.2e-3 if dim == 2 else 0.9e-3
     box = np.full(dim, size)
     x = rng.uniform(0.0, 1.0, (n, dim)) * box
     if dim == 2:
@@ -248,6 +252,43 @@ def test_contact_list_equals_brute_force_for_1_to_10_sizes(device, dim):
     assert sim.rebuild_count >= 3 and sim.removed_count == 0
     assert dim == 2 or n_wall > 10, "wall contacts were checked"
     assert any(1 in p for p in got), "the largest particle has contacts"
+
+
+def test_contact_list_with_grains_added_below_the_smallest_radius(device):
+    """A monodisperse 2D box (periodic along x, open below) whose rows all skip the cells before their own in
+    the pair search, then 12 grains of a smaller radius added in the rows of 12 that left: the larger grains
+    own their pairs with them, wherever they lie, so the search must stop skipping (``add_particles`` lowers
+    the smallest radius on the device). The pairs equal the O(n^2) search's after the adding step and
+    through several rebuilds."""
+    rng = np.random.default_rng(7)
+    n, r0, size = 240, 1e-3, 0.04
+    r = np.full(n, r0)
+    x = rng.uniform(0.0, 1.0, (n, 2)) * size
+    v = rng.normal(size=(n, 2)) * 0.3
+    x[:12, 1] = -0.0095  # these 12 leave through the open bottom within a few steps: free rows
+    v[:12, 1] = -1.0
+    sc = Scene(dim=2, radius=r, density=2500.0, contact=linear(5e3, 0.5, 0.3),
+               domain=domain(np.array([0.0, -0.01]), np.array([size, size]), (True, False)), walls=(),
+               gravity=np.zeros(2))
+    sim = Simulation(sc, x, v, device=device, precision="float64", max_overlap_error=None)
+    sim.advance(20)
+    assert sim.n == n - 12
+    gone = np.concatenate(sim.removed_ids)
+    sim.add_particles(rng.uniform(0.1, 0.9, (12, 2)) * size, np.full(12, 0.4 * r0), gone)
+    box = np.array([size, size])
+    small = set(gone.tolist())
+    for steps in (1, 200):
+        sim.advance(steps, store=True)
+        c = sim.contacts()
+        pair = c["j"] >= 0
+        got = {(min(a, b), max(a, b)) for a, b in zip(c["i"][pair].tolist(), c["j"][pair].tolist(), strict=True)}
+        ids = sim.ids()
+        inside = sim.positions()[:, 1] >= 0.0  # (the brute force knows no open bottom: pairs above it only)
+        want = _brute_pairs(sim.positions()[inside], sim.radii()[inside], ids[inside], box, (True, False))
+        got = {p for p in got if all(q in set(ids[inside].tolist()) for q in p)}
+        assert sum(1 for p in want if small & set(p)) > 5, "pairs with the added grains are checked"
+        assert got == want, f"missing {sorted(want - got)[:5]}, extra {sorted(got - want)[:5]}"
+    assert sim.rebuild_count >= 3
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -1096,9 +1096,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         guard: wp.array(dtype=wp.int32),
         # (fill mode; every force pass but the gather one) per row the first slot's partner (put_pair)
         pfirst: wp.array(dtype=wp.int32),
+        # the smallest radius of the scene [m] (a device value: reinjection may lower it without a new capture)
+        r_min: wp.array(dtype=scalar),
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
-        r_i + r_j + skin. In fill mode the tangential history of a pair that existed
+        r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
+        linear cell index) is below i; the half list gives such a row j to i only if r_j < r_i. A
+        row of the smallest radius (every row of a monodisperse scene) skips those cells: the same
+        pairs in the same order, 4 of 9 cells (2D) or 13 of 27 (3D) not read. In fill mode the tangential
+        history of a pair that existed
         before the rebuild is looked up in the old list (either owner) and carried over.
         Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
         writes only its own count and slots.
@@ -1119,6 +1125,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         xi = x[i]
         ri = rad[i]
         c = cell_of(xi, lo, inv_cell, dims)
+        below = int(-1)  # cells with a lower linear index hold no partner of i (the docstring); -1: none skipped
+        if wp.static(not full):
+            if ri <= r_min[0]:
+                below = c[0] + dims[0] * (c[1] + dims[1] * c[2])
         reach = scalar(2.0) * ri + skin  # (the half list: i owns only partners no larger than itself)
         if wp.static(full):
             reach = ri + r_max + skin
@@ -1174,6 +1184,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if cx < 0:
                         continue
                     cell = cx + dims[0] * (cy + dims[1] * cz)
+                    if cell < below:
+                        continue
                     s = cell_start[cell]
                     if s < 0:
                         continue

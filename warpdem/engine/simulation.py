@@ -519,6 +519,10 @@ class Simulation:
         rmin = float(scene.radius.min()) if n else 1.0
         rmax = float(scene.radius.max()) if n else 1.0
         self._r_max = rmax  # (a full list's search reaches r_i + r_max + skin)
+        # the smallest radius on the device, in the run's precision (pair_search: its rows skip the cells before
+        # their own; lowered in place by add_particles, so a captured rebuild stays valid)
+        self._r_min = rmin
+        self._r_min_dev = wp.array(np.array([rmin], dtype=_np_scalar(precision)), device=device)
         self.skin = float(skin) if skin is not None else 0.5 * rmin
         if not (math.isfinite(self.skin) and self.skin > 0):
             raise SceneError(f"skin must be a positive length in m, got {skin!r}")
@@ -1864,7 +1868,7 @@ class Simulation:
                            self.k.scalar(self._r_max), *memo]
             inputs.append(self._guard)
             if pair_list:
-                inputs.append(self.pair_first)
+                inputs += [self.pair_first, self._r_min_dev]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
@@ -2693,6 +2697,9 @@ class Simulation:
             "added particles",
             SimulationError,
         )
+        if r.min() < self._r_min:  # (a smaller grain: its rows, not the others, skip cells in pair_search)
+            self._r_min = float(r.min())
+            self._r_min_dev.assign(np.array([self._r_min], dtype=self._np))
         sc = self.scene
         mass = sc.density * np.pi * r**2 * sc.thickness if d == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
         sl = slice(n, n + m)
