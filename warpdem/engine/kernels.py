@@ -1103,9 +1103,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
         linear cell index) is below i; the half list gives such a row j to i only if r_j < r_i. A
         row of the smallest radius (every row of a monodisperse scene) skips those cells: the same
-        pairs in the same order, 4 of 9 cells (2D) or 13 of 27 (3D) not read. In fill mode the tangential
-        history of a pair that existed
-        before the rebuild is looked up in the old list (either owner) and carried over.
+        pairs in the same order, 4 of 9 cells (2D) or 13 of 27 (3D) not read (change 75).
+        In fill mode the tangential history of a pair that existed before the rebuild is looked up
+        in the old list (either owner) and carried over.
         Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
         writes only its own count and slots.
         Full list (``full``): every partner within reach, the ones i owns in slots 0 .. ocnt[i]-1
