@@ -92,39 +92,42 @@ run {steps}
 """
 
 
-def run_lammps(pos, lo, hi, dt, steps, skin, ranks: int = 1) -> dict:
+LOOP_RE = r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms"
+
+
+def _run_lmp(write_input, ranks: int = 1) -> tuple[str, float, re.Match]:
+    """Run Debian's ``lmp`` on the input ``write_input(workdir)`` returns (one thread a rank; MPI for
+    ``ranks`` > 1) in a scratch directory: (stdout, process wall time [s], the match of its loop-time line)."""
     exe = shutil.which("lmp") or shutil.which("lmp_serial")
     if exe is None:
         raise SystemExit("LAMMPS not found: apt-get install lammps (provides lmp)")
     with tempfile.TemporaryDirectory() as wd:
         inp = os.path.join(wd, "in.lmp")
         with open(inp, "w") as fh:
-            fh.write(lammps_input(pos, lo, hi, dt, steps, skin, wd))
-        env = dict(os.environ, OMP_NUM_THREADS="1")
-        t0 = time.perf_counter()
+            fh.write(write_input(wd))
         cmd = [exe, "-in", inp, "-log", "none", "-echo", "none"]
         if ranks > 1:  # MPI domain decomposition (Debian's lmp is built with MPI)
             mpirun = shutil.which("mpirun")
             if mpirun is None:
                 raise SystemExit("--lammps-ranks > 1 needs mpirun")
             cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks), *cmd]
-        out = subprocess.run(
-            cmd,
-            capture_output=True,
-            text=True,
-            env=env,
-            cwd=wd,
-            check=False,
-        )
+        t0 = time.perf_counter()
+        out = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=wd,
+                             check=False)
         wall = time.perf_counter() - t0
     if out.returncode != 0:
         raise SystemExit(f"LAMMPS failed:\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}")
-    m = re.search(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", out.stdout)
+    m = re.search(LOOP_RE, out.stdout)
     if not m:
         raise SystemExit(f"could not parse LAMMPS output:\n{out.stdout[-2000:]}")
+    return out.stdout, wall, m
+
+
+def run_lammps(pos, lo, hi, dt, steps, skin, ranks: int = 1) -> dict:
+    stdout, wall, m = _run_lmp(lambda wd: lammps_input(pos, lo, hi, dt, steps, skin, wd), ranks)
     loop = float(m.group(1))
     n = int(m.group(4))
-    ver = re.search(r"LAMMPS \((.*?)\)", out.stdout)
+    ver = re.search(r"LAMMPS \((.*?)\)", stdout)
     return {
         "code": "LAMMPS",
         "label": f"LAMMPS {ranks} rank{'s' if ranks > 1 else ''}",
@@ -275,21 +278,10 @@ run {steps}
 
 
 def run_lammps_hopper(st: dict, steps: int) -> dict:
-    exe = shutil.which("lmp") or shutil.which("lmp_serial")
-    if exe is None:
-        raise SystemExit("LAMMPS not found: apt-get install lammps (provides lmp)")
-    with tempfile.TemporaryDirectory() as wd:
-        inp = os.path.join(wd, "in.lmp")
-        with open(inp, "w") as fh:
-            fh.write(lammps_hopper_input(st, steps, wd))
-        out = subprocess.run([exe, "-in", inp, "-log", "none", "-echo", "none"], capture_output=True, text=True,
-                             env=dict(os.environ, OMP_NUM_THREADS="1"), cwd=wd, check=False)
-    if out.returncode != 0:
-        raise SystemExit(f"LAMMPS failed:\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}")
-    m = re.search(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", out.stdout)
-    rows = re.findall(r"^\s*(\d+)\s+(\d+)\s*$", out.stdout, flags=re.M)
-    if not m or not rows:
-        raise SystemExit(f"could not parse LAMMPS output:\n{out.stdout[-2000:]}")
+    stdout, _, m = _run_lmp(lambda wd: lammps_hopper_input(st, steps, wd))
+    rows = re.findall(r"^\s*(\d+)\s+(\d+)\s*$", stdout, flags=re.M)  # thermo: step, atoms
+    if not rows:
+        raise SystemExit(f"no thermo rows in the LAMMPS output:\n{stdout[-2000:]}")
     counts = {int(s): int(n) for s, n in rows}
     ps = sum(counts[s] * min(100, steps - s) for s in sorted(counts) if s < steps)
     loop = float(m.group(1))
