@@ -188,12 +188,20 @@ FLOOR_THICKNESS_M = 1e-5  # LAMMPS' floor blocks: thin, so a grain in the slot m
 
 def hopper_state(path: str, flow_s: float) -> dict:
     """The seed hopper flowing: filled, settled, gate open, ``flow_s`` [s] of discharge, on the CPU with
-    both cores (the seed config's ``cpu_threads = 0``). Kept in ``path`` (.npz) and read back if there."""
+    both cores (the seed config's ``cpu_threads = 0``). Kept in ``path`` (.npz) with the config's SHA-256 and
+    ``flow_s``, and read back if both match (else made again: a changed seed config or flow time is never
+    compared from an old state)."""
+    import hashlib
+
+    with open(SEED_CONFIG, "rb") as fh:
+        sha = hashlib.sha256(fh.read()).hexdigest()
     if os.path.exists(path):
         st = dict(np.load(path))
-        print(f"hopper state from {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s "
-              f"({float(st['t_s'] - st['t_open_s']):.3g} s after the gate opened)")
-        return st
+        if str(st.get("config_sha256", "")) == sha and float(st.get("flow_s", -1.0)) == flow_s:
+            print(f"hopper state from {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s "
+                  f"({float(st['t_s'] - st['t_open_s']):.3g} s after the gate opened)")
+            return st
+        print(f"hopper state {path} is of another seed config or --flow-s: made again")
     from warpdem.config import load_config
     from warpdem.run import _settle_limit, build_simulation
 
@@ -225,6 +233,7 @@ def hopper_state(path: str, flow_s: float) -> dict:
         "lo": np.asarray(geom.domain.lo, float), "hi": np.asarray(geom.domain.hi, float),
         "half_width_m": np.float64(0.5 * g.width_m), "slot_center_m": np.float64(g.orifice_offset_m),
         "slot_half_m": np.float64(0.5 * g.aperture_m), "precision": np.str_(cfg.numerics.precision),
+        "config_sha256": np.str_(sha), "flow_s": np.float64(flow_s),
     }
     np.savez(path, **st)
     print(f"hopper state -> {path}: {sim.n} grains at t = {sim.time:.4g} s")
