@@ -28,6 +28,8 @@
 #   PART=hprof: the host's Python time (cProfile) of the bench at 2D 12k, 4,000 steps               (~1 min)
 #   PART=seed: the seed hopper to drained on this tree (and with SEEDENV's knobs, if set)              (~1 min each)
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
+#   PART=c75:  change 75 (session 31): the CUDA cases of the pair-list tests, then the bench 2D / 3D at 1e5 and
+#              1e6 with WARPDEM_SEARCH_SKIP=0 / 1, 2 rounds interleaved                                  (~5 min)
 TAG=${TAG:-s27}  # (session 28 runs it as TAG=s28)
 source "$(dirname "$0")/gpu_parts.sh"
 for P in ${PART:?set PART}; do case "$P" in
@@ -62,5 +64,11 @@ x3)
       --force-pass scatter full --repeat 2 --json "$W/x3_$n.json" 2>&1 | grep -E "^ +3 "
     tar czf "$OUT/${TAG}_x3.tgz" -C "$W" .
   done ;;
+c75)  # change 75 (session 31, CPU only so far): the pair search skipping the cells before its own; its CUDA tests,
+  # then the bench with WARPDEM_SEARCH_SKIP=0 (every row reads every cell) / 1 (the default), 2 rounds interleaved
+  CT=300 cuda c75 "tests/verification/test_engine_contracts.py tests/verification/test_pair_memo.py \
+    tests/verification/test_pair_first.py tests/verification/test_queued_blocks.py"
+  ab c75 WARPDEM_SEARCH_SKIP "0 1" 2 "100000 1000000" 400
+  ab c75 WARPDEM_SEARCH_SKIP "0 1" 3 "100000 1000000" 400 ;;
 *) common_part "$P" ;;
 esac; done

@@ -533,3 +533,15 @@ def test_sync_runs_once_per_state(device):
     assert sim.launched["particle_energy"] == before + 2 and not np.array_equal(v2, v1)
     sim._synced = False  # (a fresh sync of the same state: the memo returned what it gives)
     np.testing.assert_array_equal(sim.velocities(), v2)
+
+
+def test_search_skip_knob_keeps_every_row_reading_every_cell(device, monkeypatch):
+    """WARPDEM_SEARCH_SKIP=0 (a measurement knob for change 75) puts a smallest radius of 0 on the device, so
+    no row skips a cell. By default it is the scene's smallest radius."""
+    law = linear(5e3, 0.5, 0.3)
+    sc = Scene(dim=2, radius=np.full(4, 1e-3), density=2500.0, contact=law,
+               domain=domain(np.zeros(2), np.full(2, 0.02), (True, True)), walls=(), gravity=np.zeros(2))
+    x = np.array([[0.003, 0.003], [0.008, 0.003], [0.003, 0.008], [0.008, 0.008]])
+    assert Simulation(sc, x, device=device)._r_min_dev.numpy()[0] == np.float32(1e-3)
+    monkeypatch.setenv("WARPDEM_SEARCH_SKIP", "0")
+    assert Simulation(sc, x, device=device)._r_min_dev.numpy()[0] == 0.0

@@ -520,9 +520,12 @@ class Simulation:
         rmax = float(scene.radius.max()) if n else 1.0
         self._r_max = rmax  # (a full list's search reaches r_i + r_max + skin)
         # the smallest radius on the device, in the run's precision (pair_search: its rows skip the cells before
-        # their own; lowered in place by add_particles, so a captured rebuild stays valid)
+        # their own, change 75; lowered in place by add_particles, so a captured rebuild stays valid). Env
+        # WARPDEM_SEARCH_SKIP=0 puts 0 there: no row skips (the same lists; for measurements)
         self._r_min = rmin
-        self._r_min_dev = wp.array(np.array([rmin], dtype=_np_scalar(precision)), device=device)
+        self._search_skip = os.environ.get("WARPDEM_SEARCH_SKIP", "") != "0"
+        self._r_min_dev = wp.array(np.array([rmin if self._search_skip else 0.0], dtype=_np_scalar(precision)),
+                                   device=device)
         self.skin = float(skin) if skin is not None else 0.5 * rmin
         if not (math.isfinite(self.skin) and self.skin > 0):
             raise SceneError(f"skin must be a positive length in m, got {skin!r}")
@@ -2699,7 +2702,8 @@ class Simulation:
         )
         if r.min() < self._r_min:  # (a smaller grain: its rows, not the others, skip cells in pair_search)
             self._r_min = float(r.min())
-            self._r_min_dev.assign(np.array([self._r_min], dtype=self._np))
+            if self._search_skip:
+                self._r_min_dev.assign(np.array([self._r_min], dtype=self._np))
         sc = self.scene
         mass = sc.density * np.pi * r**2 * sc.thickness if d == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
         sl = slice(n, n + m)
