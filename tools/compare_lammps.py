@@ -32,6 +32,9 @@ runs. Two differences to state with it: warpdem clips the normal force at zero (
 gauge at the slot, energy books with ``--books on``), LAMMPS with nothing but the step.
 
     python tools/compare_lammps.py --scene hopper --steps 10000 --threads 1 2 [--state hopper_state.npz]
+        [--lammps-ranks 1 2]
+
+``--lammps-ranks`` works on both scenes (LAMMPS' own domain decomposition of the silo on the hopper).
 """
 
 from __future__ import annotations
@@ -286,15 +289,16 @@ run {steps}
 """
 
 
-def run_lammps_hopper(st: dict, steps: int) -> dict:
-    stdout, _, m = _run_lmp(lambda wd: lammps_hopper_input(st, steps, wd))
+def run_lammps_hopper(st: dict, steps: int, ranks: int = 1) -> dict:
+    stdout, _, m = _run_lmp(lambda wd: lammps_hopper_input(st, steps, wd), ranks)
     rows = re.findall(r"^\s*(\d+)\s+(\d+)\s*$", stdout, flags=re.M)  # thermo: step, atoms
     if not rows:
         raise SystemExit(f"no thermo rows in the LAMMPS output:\n{stdout[-2000:]}")
     counts = {int(s): int(n) for s, n in rows}
     ps = sum(counts[s] * min(100, steps - s) for s in sorted(counts) if s < steps)
     loop = float(m.group(1))
-    return {"code": "LAMMPS", "label": "LAMMPS 1 rank", "ranks": 1, "n_start": len(st["radius"]),
+    return {"code": "LAMMPS", "label": f"LAMMPS {ranks} rank{'s' if ranks > 1 else ''}", "ranks": ranks,
+            "n_start": len(st["radius"]),
             "n_end": int(m.group(4)), "steps": steps, "loop_s": loop, "particle_steps": ps,
             "particle_steps_per_s": ps / loop}
 
@@ -334,7 +338,7 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool) -> dict:
 
 def main_hopper(a) -> int:
     st = hopper_state(a.state, a.flow_s)
-    runs = [run_lammps_hopper(st, a.steps)]  # interleaved, LAMMPS first
+    runs = [run_lammps_hopper(st, a.steps, r) for r in sorted(set(a.lammps_ranks) | {1})]  # LAMMPS first
     runs += [run_warpdem_hopper(st, a.steps, t, b == "on") for b in a.books for t in a.threads]
     base = runs[0]["particle_steps_per_s"]
     print(f"{'code':>36} {'grains':>13} {'steps':>6} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")

@@ -35,6 +35,7 @@ owner writes the new history into a second buffer (the partner reads the current
 """
 
 import functools
+import hashlib
 import os
 import threading
 from collections.abc import Callable
@@ -73,13 +74,79 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 }  // namespace wp
 """
 
+#: Warp's CPU task loop (``warp._src.codegen.cpu_module_template_forward``, Warp 1.19) calls the kernel once a row with
+#: the launch's argument struct by pointer. The row's stores through the arrays' pointers may alias that struct as far
+#: as the compiler can tell, so it loads every argument again at every row: ~45 loads a row in ``integrate``, ~90 in
+#: the force pass (objdump of the cached objects, session 32). :data:`TASK_LOOP_LOCAL` runs the loop over a copy of
+#: the struct made once a launch, whose address never escapes: the compiler keeps the arguments in registers or
+#: spill slots and reloads only those a row uses. The same arithmetic in the same order (bit-identical results), for
+#: warpdem's modules only (those whose CPU preamble carries :data:`TASK_LOOP_MARKER`). Measured on the 2-core VM,
+#: the seed hopper's discharge: ``integrate`` 1.3-1.4x, the force pass 1.05-1.1x, a step 1.02-1.2x
+#: (docs/performance.md, change 76). ``WARPDEM_CPU_LOCAL_ARGS=0`` (read once at import) leaves Warp's loop as it is.
+_TASK_LOOP_WARP = """    for (size_t task_index = 0; task_index < dim->size; ++task_index)
+    {{
+        {name}_cpu_kernel_forward<wp_linear_contiguous>(*dim, task_index, _wp_args);
+    }}"""
+_TASK_LOOP_LOCAL = """    wp_args_{name} wp_local_args = *_wp_args;  // warpdem: one copy a launch
+    const wp::launch_bounds_t<{launch_ndim}> wp_local_dim = *dim;
+    for (size_t task_index = 0; task_index < wp_local_dim.size; ++task_index)
+    {{
+        {name}_cpu_kernel_forward<wp_linear_contiguous>(wp_local_dim, task_index, &wp_local_args);
+    }}"""
+#: the CPU preamble line that selects the local-argument task loop for a module. It also keys the kernel cache: Warp
+#: hashes a module's build options, the preamble included, and the line carries a digest of the loop's text, so
+#: neither Warp's loop nor an older version of this one is ever taken from the cache for it
+TASK_LOOP_MARKER = (
+    "// warpdem: CPU task loop over a local copy of the launch's arguments (kernels.TASK_LOOP_LOCAL) "
+    + hashlib.sha256(_TASK_LOOP_LOCAL.encode()).hexdigest()[:12]
+    + "\n"
+)
+
+
+def _install_task_loop_local() -> bool:
+    """Wrap Warp's ``codegen_module`` so that modules whose CPU preamble holds :data:`TASK_LOOP_MARKER` get the
+    task loop over a local copy of the arguments; False (nothing changed) where Warp's template is not the one
+    this was written against."""
+    try:
+        import warp._src.codegen as cg
+    except ImportError:
+        return False
+    template = getattr(cg, "cpu_module_template_forward", None)
+    original = getattr(cg, "codegen_module", None)
+    if getattr(original, "warpdem_task_loop", False):
+        return True
+    if not isinstance(template, str) or original is None or template.count(_TASK_LOOP_WARP) != 1:
+        return False
+    local = template.replace(_TASK_LOOP_WARP, _TASK_LOOP_LOCAL)
+
+    def codegen_module(kernel, device, options):
+        if device == "cpu" and TASK_LOOP_MARKER in ((options or {}) | kernel.options).get("extra_cpu_preamble", ""):
+            saved = cg.cpu_module_template_forward
+            cg.cpu_module_template_forward = local
+            try:
+                return original(kernel, device, options)
+            finally:
+                cg.cpu_module_template_forward = saved
+        return original(kernel, device, options)
+
+    codegen_module.warpdem_task_loop = True
+    cg.codegen_module = codegen_module
+    return True
+
+
+#: whether warpdem's CPU modules run the local-argument task loop (see :data:`_TASK_LOOP_LOCAL`)
+TASK_LOOP_LOCAL = os.environ.get("WARPDEM_CPU_LOCAL_ARGS", "1") != "0" and _install_task_loop_local()
+
 #: CUDA builds get the same preamble unless ``WARPDEM_CUDA_NOWRAP=0`` (read once at import). On an H100 (session 22,
 #: two interleaved rounds, as a knob) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 -> 1.812e9
 #: sphere-steps/s) and 2D nothing (3.82e9 both); on by default since session 23 (docs/performance.md, change 62)
 _CUDA_PREAMBLE = "" if os.environ.get("WARPDEM_CUDA_NOWRAP", "1") == "0" else CPU_PREAMBLE
 _OPTS = {
     "enable_backward": False,
-    "extra_build_options": wp.ModuleBuildOptions(extra_cpu_preamble=CPU_PREAMBLE, extra_cuda_preamble=_CUDA_PREAMBLE),
+    "extra_build_options": wp.ModuleBuildOptions(
+        extra_cpu_preamble=CPU_PREAMBLE + (TASK_LOOP_MARKER if TASK_LOOP_LOCAL else ""),
+        extra_cuda_preamble=_CUDA_PREAMBLE,
+    ),
 }
 
 
