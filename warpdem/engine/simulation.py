@@ -730,6 +730,7 @@ class Simulation:
         self.graph_captures = 0
         self._hot: dict[str, Any] = {}  # recorded launches (and the CPU threads' sections over them)
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
+        self._pool_scalars: dict[str, tuple[int, ...]] = {}  # per kernel its non-array arguments (_search_call)
         self._pool_specs: dict[str, tuple[Any, tuple[int, ...], tuple[int, ...]]] = {}  # see _pool_spec
         self._bad = wp.zeros(3, dtype=wp.int32)  # _check_finite: [first non-finite row, first too-fast row, rows]
         # the rebuild's one read-back: [first non-finite row, first too-fast row, live count, pair total,
@@ -1056,6 +1057,40 @@ class Simulation:
         if self.device.is_cpu and not has_params and not hasattr(cmd, "call"):
             cmd.call = _cpu_call(cmd)
         return cmd
+
+    def _search_call(self, name: str, key: str, inputs: list, dim: int):
+        """The direct call (:func:`_cpu_call`) of a rebuild search's block: a recorded launch from the pool, keyed
+        by its arrays only (a block's row range, the old list's rows and the search's mode change at most
+        rebuilds, and ``t_now`` at every one; they are set on the pooled launch, not keyed). Recording afresh
+        packed ~45 arguments per launch: ~0.57 ms of host time per rebuild for the hopper's 8 block launches on two
+        threads, and their direct calls ~0.15 ms more (session 32, change 77)."""
+        arrays, values, ints = self._pool_spec(name)
+        scal = self._pool_scalars.get(name)
+        if scal is None:
+            scal = self._pool_scalars[name] = tuple(sorted(values + ints))
+        new = [_arg_key(inputs[i]) for i in scal]
+        pool = self._launch_pool.setdefault(key, {})
+        akey = tuple(map(id, arrays(inputs)))
+        cmd = pool.get(akey) if self.LAUNCH_POOL > 0 else None
+        if cmd is None:
+            cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+            cmd.scal_dim = (new, dim)
+            if self.LAUNCH_POOL > 0:
+                pool[akey] = cmd
+                while len(pool) > self.LAUNCH_POOL:
+                    pool.pop(next(iter(pool)))
+        elif cmd.scal_dim != (new, dim):
+            old, old_dim = cmd.scal_dim
+            for i, v, v0 in zip(scal, new, old, strict=True):
+                if v != v0:
+                    cmd.set_param_at_index(i, inputs[i])
+            if dim != old_dim:
+                cmd.set_dim(dim)
+            cmd.scal_dim = (new, dim)
+            cmd.__dict__.pop("call", None)
+        if not hasattr(cmd, "call"):
+            cmd.call = _cpu_call(cmd)
+        return cmd.call
 
     def _pool_spec(self, name: str) -> tuple[Any, tuple[int, ...], tuple[int, ...]]:
         """For the launch pool of kernel ``name``: a getter of its array arguments (keyed by
@@ -1875,16 +1910,12 @@ class Simulation:
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
-            kern = getattr(self.k, kernel)  # rows [a, b) per thread: each row writes only its own count and slots
-
-            # (recorded afresh: pooled, as the per-step blocks are, the bench at 1e5 with a rebuild every 10 steps
-            # ran 0.94x, session 22; some of these arguments are new at every rebuild, so the pool missed and kept
-            # the old ones alive)
-            def block(a: int, b: int):  # the direct call: it runs without the GIL (wp.launch holds it)
-                cmd = wp.launch(kern, dim=b - a, inputs=[b, a] + inputs[2:], device=self.device, record_cmd=True)
-                return _cpu_call(cmd)
-
-            self._run_parallel([block(a, b) for a, b in blocks])
+            # rows [a, b) per thread: each row writes only its own count and slots; the direct call runs without
+            # the GIL (wp.launch holds it)
+            self._run_parallel([
+                self._search_call(kernel, f"{kernel}@{fill}.{k}", [b, a] + inputs[2:], b - a)
+                for k, (a, b) in enumerate(blocks)
+            ])
             self.launched[kernel] += 1
 
         rows = args[0]
