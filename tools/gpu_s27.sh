@@ -30,6 +30,7 @@
 #   PART=t:    the closing table on the defaults (tools/gpu_s19.sh PART=t)                             (~2.5 min)
 #   PART=c75:  change 75 (session 31): the CUDA cases of the pair-list tests, then the bench 2D / 3D at 1e5 and
 #              1e6 with WARPDEM_SEARCH_SKIP=0 / 1, 2 rounds interleaved                                  (~5 min)
+#   PART=c75s: the same on a short lease: test_pair_memo.py and test_pair_first.py, then 3D and 2D at 1e6 (~3 min)
 TAG=${TAG:-s27}  # (session 28 runs it as TAG=s28)
 source "$(dirname "$0")/gpu_parts.sh"
 for P in ${PART:?set PART}; do case "$P" in
@@ -70,5 +71,9 @@ c75)  # change 75 (session 31, CPU only so far): the pair search skipping the ce
     tests/verification/test_pair_first.py tests/verification/test_queued_blocks.py"
   ab c75 WARPDEM_SEARCH_SKIP "0 1" 2 "100000 1000000" 400
   ab c75 WARPDEM_SEARCH_SKIP "0 1" 3 "100000 1000000" 400 ;;
+c75s)  # change 75 on a short lease (session 32): two of its CUDA test files, then 3D and 2D at 1e6 only
+  CT=200 cuda c75s "tests/verification/test_pair_memo.py tests/verification/test_pair_first.py"
+  ab c75s WARPDEM_SEARCH_SKIP "0 1" 3 "1000000" 400
+  ab c75s WARPDEM_SEARCH_SKIP "0 1" 2 "1000000" 400 ;;
 *) common_part "$P" ;;
 esac; done
