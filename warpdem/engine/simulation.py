@@ -87,7 +87,7 @@ def _arg_key(a: Any) -> Any:
     set, see :meth:`Simulation._pool_spec`): a number or Warp scalar by its value, a Warp vector or
     matrix (a ctypes array) by its bytes (its type is fixed by the kernel's signature at that
     position; ``bytes`` takes 0.09 us where ``tuple`` took 1.6 us, ~17 vectors per rebuild)."""
-    if isinstance(a, int | float):
+    if isinstance(a, int | float | np.integer | np.floating):
         return a
     value = getattr(a, "value", None)
     if value is not None:
@@ -1021,7 +1021,9 @@ class Simulation:
     #: recorded launches kept per kernel across neighbour rebuilds (0: off, re-record after each)
     LAUNCH_POOL = int(os.environ.get("WARPDEM_LAUNCH_POOL", "4"))
 
-    def _pooled_launch(self, name: str, key: str, inputs: list, dim: int, has_params: bool) -> wp.Launch:
+    def _pooled_launch(
+        self, name: str, key: str, inputs: list, dim: int, has_params: bool, set_values: bool = False
+    ) -> wp.Launch:
         """The recorded launch of ``name`` for these inputs: from the pool when one was recorded
         with the same arrays (pointer and shape) and values, else a new recording (Warp packs the
         ~90 arguments of the force kernel in ~250 us of host time, a rebuild's largest host cost).
@@ -1034,8 +1036,15 @@ class Simulation:
         most :attr:`LAUNCH_POOL` per key, oldest out first."""
         pool = self._launch_pool.setdefault(key, {})
         arrays, values, ints = self._pool_spec(name)
-        pkey = (tuple(map(id, arrays(inputs))), tuple([_arg_key(inputs[i]) for i in values]))
-        ivals = tuple([inputs[i] for i in ints])
+        if set_values:  # (keyed by the arrays alone, every other argument set)
+            sets = self._pool_scalars.get(name)
+            if sets is None:
+                sets = self._pool_scalars[name] = tuple(sorted(values + ints))
+            pkey = tuple(map(id, arrays(inputs)))
+        else:
+            sets = ints
+            pkey = (tuple(map(id, arrays(inputs))), tuple([_arg_key(inputs[i]) for i in values]))
+        ivals = tuple([_arg_key(inputs[i]) for i in sets])
         cmd = pool.get(pkey) if self.LAUNCH_POOL > 0 and not has_params else None
         if cmd is None:
             cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True,
@@ -1047,9 +1056,9 @@ class Simulation:
                     pool.pop(next(iter(pool)))
         elif cmd.ints_dim != (ivals, dim):
             old_ivals, old_dim = cmd.ints_dim
-            for i, v, v0 in zip(ints, ivals, old_ivals, strict=True):
+            for i, v, v0 in zip(sets, ivals, old_ivals, strict=True):
                 if v != v0:
-                    cmd.set_param_at_index(i, v)
+                    cmd.set_param_at_index(i, inputs[i])
             if dim != old_dim:
                 cmd.set_dim(dim)
             cmd.ints_dim = (ivals, dim)
@@ -1064,33 +1073,7 @@ class Simulation:
         rebuilds, and ``t_now`` at every one; they are set on the pooled launch, not keyed). Recording afresh
         packed ~45 arguments per launch: ~0.57 ms of host time per rebuild for the hopper's 8 block launches on two
         threads, and their direct calls ~0.15 ms more (session 32, change 77)."""
-        arrays, values, ints = self._pool_spec(name)
-        scal = self._pool_scalars.get(name)
-        if scal is None:
-            scal = self._pool_scalars[name] = tuple(sorted(values + ints))
-        new = [_arg_key(inputs[i]) for i in scal]
-        pool = self._launch_pool.setdefault(key, {})
-        akey = tuple(map(id, arrays(inputs)))
-        cmd = pool.get(akey) if self.LAUNCH_POOL > 0 else None
-        if cmd is None:
-            cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
-            cmd.scal_dim = (new, dim)
-            if self.LAUNCH_POOL > 0:
-                pool[akey] = cmd
-                while len(pool) > self.LAUNCH_POOL:
-                    pool.pop(next(iter(pool)))
-        elif cmd.scal_dim != (new, dim):
-            old, old_dim = cmd.scal_dim
-            for i, v, v0 in zip(scal, new, old, strict=True):
-                if v != v0:
-                    cmd.set_param_at_index(i, inputs[i])
-            if dim != old_dim:
-                cmd.set_dim(dim)
-            cmd.scal_dim = (new, dim)
-            cmd.__dict__.pop("call", None)
-        if not hasattr(cmd, "call"):
-            cmd.call = _cpu_call(cmd)
-        return cmd.call
+        return self._pooled_launch(name, key, inputs, dim, False, set_values=True).call
 
     def _pool_spec(self, name: str) -> tuple[Any, tuple[int, ...], tuple[int, ...]]:
         """For the launch pool of kernel ``name``: a getter of its array arguments (keyed by
