@@ -109,8 +109,9 @@ def test_rebuild_guard_names_the_particle_not_its_row(device, tmp_path):
         domain=Domain([-0.01, -0.01], [0.05, 0.05]), walls=(Segment([-0.01, 0.0], [0.05, 0.0]),),
         gravity=np.zeros(2),
     )
-    for what, value, pattern in (("v", 1e3, r"particle id 7 moves .* more than half"),
-                                 ("x", np.nan, r"non-finite position or velocity of particle id 7")):
+    nonfinite = r"non-finite position or velocity of particle id 7"
+    for what, value, pattern in (("v", 1e3, r"particle id 7 moves .* more than half"), ("x", np.nan, nonfinite),
+                                 ("x", -np.inf, nonfinite), ("v", np.inf, nonfinite)):
         sim = Simulation(scene, x, device=device, state_dir=tmp_path)
         sim.advance(3)
         row = int(np.flatnonzero(sim.pid.numpy()[: sim.n] == 7)[0])

@@ -2702,13 +2702,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n or i >= rows[0]:
             return
-        bad = int(0)
+        xi = x[i]
+        vi = v[i]
+        # 0 x a is 0 for every finite a and NaN for an infinite or NaN one, so the sum of the zeroed components is 0
+        # exactly when all are finite (no overflow, unlike the components' own sum); four isfinite calls a row were
+        # 11 ns of this kernel's 13 ns a row on one CPU core (session 32)
+        z = scalar(0.0)
         for a in range(wp.static(dim)):
-            if not (wp.isfinite(x[i][a]) and wp.isfinite(v[i][a])):
-                bad = int(1)
-        if bad != 0:
+            z += scalar(0.0) * xi[a] + scalar(0.0) * vi[a]
+        if not (z == scalar(0.0)):
             wp.atomic_min(out, 0, i)
-        elif wp.dot(v[i], v[i]) > vmax2:
+        elif wp.dot(vi, vi) > vmax2:
             wp.atomic_min(out, 1, i)
 
     def guard_lists(
