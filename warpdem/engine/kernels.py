@@ -1165,6 +1165,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         pfirst: wp.array(dtype=wp.int32),
         # the smallest radius of the scene [m] (a device value: reinjection may lower it without a new capture)
         r_min: wp.array(dtype=scalar),
+        # nonzero (the CPU): the count pass of a half list writes the memo slot for every candidate and raises the
+        # count by the distance test, so no branch depends on the test (change 79); 0 (CUDA): only the partners
+        # are written, which keeps a warp's memo stores to the rows that have a partner
+        count_every: int,
     ):
         """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
         r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
@@ -1267,7 +1271,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                 continue
                         d = min_image(xi - x[j], box)
                         cut = ri + rj + skin
-                        if wp.dot(d, d) < cut * cut:
+                        inside = wp.dot(d, d) < cut * cut
+                        if wp.static(not full):
+                            if fill == 0 and count_every != 0:  # (the slot past the row's last partner is never read)
+                                if cnt < memo_w:
+                                    memo[i * memo_rs + cnt * memo_cs] = j
+                                cnt += wp.where(inside, 1, 0)
+                                continue
+                        if inside:
                             if fill != 0:
                                 put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start,
                                          old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)

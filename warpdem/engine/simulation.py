@@ -1889,7 +1889,7 @@ class Simulation:
                            self.k.scalar(self._r_max), *memo]
             inputs.append(self._guard)
             if pair_list:
-                inputs += [self.pair_first, self._r_min_dev]
+                inputs += [self.pair_first, self._r_min_dev, int(self.device.is_cpu)]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
