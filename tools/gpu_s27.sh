@@ -31,6 +31,8 @@
 #   PART=c75:  change 75 (session 31): the CUDA cases of the pair-list tests, then the bench 2D / 3D at 1e5 and
 #              1e6 with WARPDEM_SEARCH_SKIP=0 / 1, 2 rounds interleaved                                  (~5 min)
 #   PART=c75s: the same on a short lease: test_pair_memo.py and test_pair_first.py, then 3D and 2D at 1e6 (~3 min)
+#   PART=c79:  change 79 (session 32, CPU only): the branchless pair count on CUDA, WARPDEM_COUNT_EVERY=0 / 1
+#              (0 is CUDA's default), its CUDA list tests, then the bench 3D and 2D at 1e6               (~3 min)
 TAG=${TAG:-s27}  # (session 28 runs it as TAG=s28)
 source "$(dirname "$0")/gpu_parts.sh"
 for P in ${PART:?set PART}; do case "$P" in
@@ -75,5 +77,9 @@ c75s)  # change 75 on a short lease (session 32): two of its CUDA test files, th
   CT=200 cuda c75s "tests/verification/test_pair_memo.py tests/verification/test_pair_first.py"
   ab c75s WARPDEM_SEARCH_SKIP "0 1" 3 "1000000" 400
   ab c75s WARPDEM_SEARCH_SKIP "0 1" 2 "1000000" 400 ;;
+c79)  # change 79 on CUDA (session 33): the count pass writing every candidate's memo slot, against the branch
+  CT=200 WARPDEM_COUNT_EVERY=1 cuda c79 "tests/verification/test_pair_memo.py tests/verification/test_engine_contracts.py"
+  ab c79 WARPDEM_COUNT_EVERY "0 1" 3 "1000000" 400
+  ab c79 WARPDEM_COUNT_EVERY "0 1" 2 "1000000" 400 ;;
 *) common_part "$P" ;;
 esac; done

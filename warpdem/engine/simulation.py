@@ -524,6 +524,10 @@ class Simulation:
         # WARPDEM_SEARCH_SKIP=0 puts 0 there: no row skips (the same lists; for measurements)
         self._r_min = rmin
         self._search_skip = os.environ.get("WARPDEM_SEARCH_SKIP", "") != "0"
+        # the pair count pass without a branch on the distance test (change 79): on the CPU; env
+        # WARPDEM_COUNT_EVERY = 0 / 1 overrides it (the same lists; for measurements on CUDA)
+        env = os.environ.get("WARPDEM_COUNT_EVERY", "")
+        self._count_every = int(env != "0") if env else int(self.device.is_cpu)
         self._r_min_dev = wp.array(np.array([rmin if self._search_skip else 0.0], dtype=_np_scalar(precision)),
                                    device=device)
         self.skin = float(skin) if skin is not None else 0.5 * rmin
@@ -1889,7 +1893,7 @@ class Simulation:
                            self.k.scalar(self._r_max), *memo]
             inputs.append(self._guard)
             if pair_list:
-                inputs += [self.pair_first, self._r_min_dev, int(self.device.is_cpu)]
+                inputs += [self.pair_first, self._r_min_dev, self._count_every]
             if blocks is None:
                 self._launch(kernel, inputs, dim=args[0])
                 return
