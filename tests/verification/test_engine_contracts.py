@@ -20,7 +20,8 @@ from tests.verification.helpers import (
     lattice_polydisperse,
     linear,
 )
-from warpdem.engine import SceneError, SimulationError
+from warpdem.engine import LinearContact, SceneError, SimulationError
+from warpdem.walls import Segment
 
 
 def _pile(dim: int, n: int, mu: float, walls: bool, seed: int = 1, zeta: float = 0.3, zeta_t: float = 0.0):
@@ -190,6 +191,50 @@ def test_particles_leaving_the_domain_are_counted_and_removed(device):
     sim_p.run_until(0.05)
     assert sim_p.removed_count == 0 and sim_p.n == n
     assert np.all((sim_p.positions()[:, 0] >= 0.0) & (sim_p.positions()[:, 0] < 0.1))
+
+
+
+@pytest.mark.parametrize(("rolling", "force_pass"), [("none", "scatter"), ("epsd", "scatter"), ("none", "full"),
+                                                     ("none", "gather")])
+def test_a_particle_that_left_is_out_of_every_contact_until_removed(device, rolling, force_pass):
+    """A disc leaving through the floor is not removed at once: it is frozen, its radius set to
+    GONE_RADIUS, out of every contact, until the next rebuild or the last step of the advance
+    (so it forces no rebuild of its own; kernels.integrate, change 80). Disc B rides on disc A
+    (overlap 0.1 r) as both fall out at 0.5 m/s: once A is out, B must move as if A were gone.
+    One advance of 1800 steps (A removed at its end) against 1800 advances of one step (A
+    removed at the step after it left, as before change 80): the same B, bit for bit on the
+    CPU, the same books, and fewer rebuilds. With A still pushing, B would run into A's frozen
+    centre (the overlap guard stops the run). A wall 0.2 r beside both is a candidate of A's
+    after it left (with EPSD rolling resistance the wall law at A's radius would not be finite:
+    the books would turn NaN). The scatter pass tests the pair inline, the full and the gather
+    passes through pair_eval."""
+    r = 1e-3
+    law = LinearContact(kn=1e4, damping_ratio=0.1, friction=0.5, rolling_friction=0.1 if rolling == "epsd" else 0.0)
+    sc = Scene(
+        dim=2, radius=np.full(2, r), density=2500.0, contact=law,
+        domain=domain((-0.01, 0.0), (0.01, 0.02), (False, False)),
+        walls=(Segment([-2.2 * r, -0.01], [-2.2 * r, 0.02], name="side"),),
+        **({"rolling_model": "epsd"} if rolling == "epsd" else {}),
+    )
+    x = np.array([[-r, 0.2 * r], [-r, 2.1 * r]])  # (0.2 r from the wall: a candidate, not a contact)
+    v = np.array([[0.0, -0.5], [0.0, -0.5]])
+    kw = {"device": device, "precision": "float32", "dt": 2e-6, "track_energy": True, "force_pass": force_pass}
+    one, many = Simulation(sc, x, v, **kw), Simulation(sc, x, v, **kw)
+    one.advance(1800, store=True)
+    for k in range(1800):
+        many.advance(1, store=k == 1799)
+    for sim in (one, many):
+        assert sim.n == 1 and sim.removed_count == 1 and list(sim.ids()) == [1]
+    assert one.positions()[0, 1] < r  # B went through where A froze (A left at step ~200, at y = 0)
+    if device == "cpu":
+        np.testing.assert_array_equal(one.positions(), many.positions())
+        np.testing.assert_array_equal(one.velocities(), many.velocities())
+        assert one.removed_energy == many.removed_energy
+        assert one.diagnostics()["energy_total_J"] == many.diagnostics()["energy_total_J"]
+        assert np.isfinite(one.diagnostics()["friction_dissipated_J"])
+    else:
+        np.testing.assert_allclose(one.positions(), many.positions(), rtol=0, atol=1e-12)
+    assert one.rebuild_count < many.rebuild_count
 
 
 # ----------------------------------------------------------------------------- neighbour list

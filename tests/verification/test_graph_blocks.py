@@ -224,7 +224,8 @@ def test_deferred_blocks_end_at_the_predicted_rebuild(device):
     sim.advance(400)
     empty = (sim.launched["integrate"] - launched) - (sim.step_count - steps)
     assert sim.step_count - steps == 400 and empty == 0, empty
-    assert _ticks(sim) - ticks == 400  # every step in a block (none one by one)
+    # every step in a block but the advance's last, taken one by one (it removes what left the domain: change 80)
+    assert _ticks(sim) - ticks == 399
 
 
 def test_rebuild_every_refused_when_bad():

@@ -83,6 +83,11 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 #: warpdem's modules only (those whose CPU preamble carries :data:`TASK_LOOP_MARKER`). Measured on the 2-core VM,
 #: the seed hopper's discharge: ``integrate`` 1.3-1.4x, the force pass 1.05-1.1x, a step 1.02-1.2x
 #: (docs/performance.md, change 76). ``WARPDEM_CPU_LOCAL_ARGS=0`` (read once at import) leaves Warp's loop as it is.
+#: the radius a particle gets when it leaves the domain [m]: every contact test (r_i + r_j - dist, r_i - dist for a
+#: wall) comes out negative, so until the next rebuild removes it the particle takes part in no contact (no extra read
+#: per pair: the force pass reads the radii anyway; issue 8, change 80)
+GONE_RADIUS = -1.0e30
+
 _TASK_LOOP_WARP = """    for (size_t task_index = 0; task_index < dim->size; ++task_index)
     {{
         {name}_cpu_kernel_forward<wp_linear_contiguous>(*dim, task_index, _wp_args);
@@ -652,6 +657,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         inv_m: wp.array(dtype=scalar),
         inv_i: wp.array(dtype=scalar),
         dead: wp.array(dtype=wp.int32),
+        rad: wp.array(dtype=scalar),
         x_ref: wp.array(dtype=vec),
         pid: wp.array(dtype=wp.int32),
         gravity: vec,
@@ -687,14 +693,21 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # a deferred-sync step whose force pass counts it (the fused tick, see make_forces): a rebuild forced every
         # ``every`` steps (forced_rebuild) is flagged here, by row 0; 0 elsewhere (tick / tick_stop flag it)
         every: int,
+        # nonzero: a particle that leaves the domain also flags a rebuild, which removes it at the next step (the
+        # behaviour before change 80; a measurement knob, Simulation's WARPDEM_REMOVE_AT_ONCE)
+        remove_now: int,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
         dashpots' velocity estimate vd = v~_{n+1} (and wd for the spin when the tangential
         dashpot is on; error O(dt^2), see laws). Zeroes f (and torque) for the next
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
-        one, removes particles that leave the domain along a non-periodic axis (with the full pair
-        list nothing is zeroed: the full pass stores each row's sums).
+        one (with the full pair list nothing is zeroed: the full pass stores each row's sums).
+        A particle that leaves the domain along a non-periodic axis is marked for removal (dead,
+        flags[1]) and given the radius :data:`GONE_RADIUS`, which puts it out of every contact: it
+        stays, frozen, until the next rebuild removes it and forces no rebuild of its own
+        (:meth:`Simulation.advance` removes it at the latest at the advance's last step; issue 8,
+        change 80).
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt: the dissipative normal and tangential
@@ -811,10 +824,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(dim == 3 and not per[2]):
                 if xi[2] < lo[2] or xi[2] > hi[2]:
                     out = int(1)
-            if out != 0:
+            if out != 0:  # removed at the next rebuild; until then frozen and out of every contact
                 dead[i] = 1
-                flags[0] = 1
+                rad[i] = scalar(GONE_RADIUS)
                 flags[1] = 1
+                if remove_now != 0:
+                    flags[0] = 1
             d = xi - x_ref[i]
             if wp.dot(d, d) > half_skin_sq:
                 flags[0] = 1
@@ -1675,7 +1690,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         d = min_image(xi - xj, box)
         rsum = ri + rj
         dist2 = wp.dot(d, d)
-        if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+        # (rsum <= 0: a particle that left the domain, GONE_RADIUS; the square of its sum would not tell)
+        if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
             if wp.static(friction and energy):
                 ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
             if wp.static(epsd and energy):
@@ -2194,7 +2210,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     d = min_image(xi - xj, box)
                     rsum = ri + rj
                     dist2 = wp.dot(d, d)
-                    if dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                    # (rsum <= 0: a particle that left the domain, GONE_RADIUS; the square of its sum would not tell)
+                    if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
                         if wp.static(friction):
                             # a separated pair's spring is released once: most separated pairs of the list hold
                             # none, and for them the release books nothing and the store writes what is there
@@ -2379,7 +2396,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
                         nc_i += wp.float64(1.0)
             if wp.static(has_walls):
-                for c in range(wstart[i], wstart[i + 1]):
+                # (a particle that left the domain, radius GONE_RADIUS, touches no wall: its candidates are
+                # skipped, as the laws at a radius of -1e30 would not be finite)
+                wall_end = wstart[i + 1]
+                if ri < scalar(0.0):
+                    wall_end = wstart[i]
+                for c in range(wstart[i], wall_end):
                     code = cw[c]
                     # a moving wall: geometry in its frame, velocities relative to it (v_{n+1/2} against the
                     # wall at t - dt/2, the dashpot estimate v~_{n+1} against the wall at t)

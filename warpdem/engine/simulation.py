@@ -528,6 +528,9 @@ class Simulation:
         # WARPDEM_COUNT_EVERY = 0 / 1 overrides it (the same lists; for measurements on CUDA)
         env = os.environ.get("WARPDEM_COUNT_EVERY", "")
         self._count_every = int(env != "0") if env else int(self.device.is_cpu)
+        # a particle that leaves the domain is removed at the next rebuild, frozen and out of every contact until
+        # then (change 80); env WARPDEM_REMOVE_AT_ONCE=1 flags a rebuild for it at once, as before (measurements)
+        self._remove_now = int(os.environ.get("WARPDEM_REMOVE_AT_ONCE", "") == "1")
         self._r_min_dev = wp.array(np.array([rmin if self._search_skip else 0.0], dtype=_np_scalar(precision)),
                                    device=device)
         self.skin = float(skin) if skin is not None else 0.5 * rmin
@@ -1344,10 +1347,12 @@ class Simulation:
             self._overlap_failure(int(h[3]) - 1)
         return h
 
-    def _read_flag(self) -> int:
-        """flags[0] (rebuild needed) on the host; the overlap guard's row comes back with it (same
-        copy) and stops the run when set."""
-        return int(self._read_status()[1])
+    def _read_flag(self, removal: bool = False) -> int:
+        """flags[0] (rebuild needed) on the host, or with ``removal`` also flags[1] (a particle left the
+        domain since the last rebuild: integrate); the overlap guard's row comes back with it (same copy)
+        and stops the run when set."""
+        h = self._read_status()
+        return int(h[1] or (removal and h[2]))
 
     def _overlap_failure(self, row: int) -> None:
         """Stop: a contact overlaps more than ``max_overlap_error`` of the smaller diameter (the
@@ -2273,17 +2278,21 @@ class Simulation:
                 last = s == steps - 1
                 if self.n > 0 and (self.graphs or self.sync_every > 1):
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
-                    block = min(want, steps - s - (1 if store else 0), self._steps_to_next_opening())
+                    # (the last step one by one: there the particles that left the domain are removed)
+                    block = min(want, steps - s - 1, self._steps_to_next_opening())
                     if block >= (want if self.graphs else 2):
                         if self.queue_blocks:
-                            s += self._run_queued(steps - s - (1 if store else 0))
+                            s += self._run_queued(steps - s - 1)
                         else:
                             s += self._run_block(block)
                         continue
                 self._integrate()
                 self.step_count += 1
                 self.time = self.step_count * self.dt
-                if self.n > 0 and (self._read_flag() != 0 or self._forced_rebuild(self.step_count)):
+                # a particle that left the domain is frozen and out of every contact until the next rebuild
+                # (integrate; change 80); the advance's last step rebuilds for it, so that between advances
+                # (frames, diagnostics, checkpoints, reinjection) every particle is in the domain
+                if self.n > 0 and (self._read_flag(removal=last) != 0 or self._forced_rebuild(self.step_count)):
                     self._drain_events()
                     self._rebuild()
                 self._forces(store=store and last)
@@ -2317,6 +2326,7 @@ class Simulation:
             self.inv_m,
             self.inv_i,
             self.dead,
+            self.rad,
             self.x_ref,
             self.pid,
             self._gravity,
@@ -2349,6 +2359,7 @@ class Simulation:
             self._n_dev,
             self._acc,
             self.rebuild_every if tick else 0,
+            self._remove_now,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
