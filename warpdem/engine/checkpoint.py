@@ -68,7 +68,8 @@ _STATIC = frozenset(
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
-        "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every", "_remove_now",
+        "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every",
+        "_remove_now",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
