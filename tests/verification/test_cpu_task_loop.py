@@ -46,17 +46,19 @@ def _silo_run(threads: int) -> Simulation:
 
 
 def _cpu_source(kern) -> str:
-    """The CPU source Warp built (or found cached) for ``kern``'s module: the kernel cache's ``<id>/<id>.cpp``."""
+    """The CPU source Warp built (or found cached) for ``kern``'s module as a CPU launch loads it (block_dim 1):
+    the kernel cache's ``<id>/<id>.cpp`` of exactly that build. (Reading whichever of the block_dim 1 and default
+    builds was present made the result depend on what earlier runs had left in the cache: it failed on a clean
+    clone's CI in session 33. CPU launches use block_dim 1.)"""
     import os
 
-    kern.module.load(wp.get_device("cpu"))
-    for bd in (1, None):
-        ident = kern.module.get_module_identifier(bd)
-        path = os.path.join(wp.config.kernel_cache_dir, ident, ident + ".cpp")
-        if os.path.exists(path):
-            with open(path) as fh:
-                return fh.read()
-    raise AssertionError(f"no cached CPU source for {kern.key}")
+    kern.module.load(wp.get_device("cpu"), block_dim=1)
+    ident = kern.module.get_module_identifier(1)
+    path = os.path.join(wp.config.kernel_cache_dir, ident, ident + ".cpp")
+    if os.path.exists(path):
+        with open(path) as fh:
+            return fh.read()
+    raise AssertionError(f"no cached CPU source for {kern.key} at {path}")
 
 
 def test_engine_kernels_get_the_local_copy_and_other_modules_keep_warps_loop():
