@@ -46,7 +46,8 @@ def main() -> None:
     with open(out, "w") as fh:
         json.dump(rows, fh, indent=1)
     q = [r["Q_m2_s"] for r in rows if r["status"] == "time_limit"]
-    print(n, f"Q {statistics.fmean(q) * 1e3:.4f} +- {statistics.stdev(q) / math.sqrt(len(q)) * 1e3:.4f} e-3 m^2/s")
+    if len(q) > 1:
+        print(n, f"Q {statistics.fmean(q) * 1e3:.4f} +- {statistics.stdev(q) / math.sqrt(len(q)) * 1e3:.4f} e-3 m^2/s")
 
 
 if __name__ == "__main__":
