@@ -74,6 +74,11 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 }  // namespace wp
 """
 
+#: the radius a particle gets when it leaves the domain [m]: every contact test (r_i + r_j - dist, r_i - dist for a
+#: wall) comes out negative, so until the next rebuild removes it the particle takes part in no contact (no extra read
+#: per pair: the force pass reads the radii anyway; issue 8, change 80)
+GONE_RADIUS = -1.0e30
+
 #: Warp's CPU task loop (``warp._src.codegen.cpu_module_template_forward``, Warp 1.19) calls the kernel once a row with
 #: the launch's argument struct by pointer. The row's stores through the arrays' pointers may alias that struct as far
 #: as the compiler can tell, so it loads every argument again at every row: ~45 loads a row in ``integrate``, ~90 in
@@ -83,11 +88,6 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 #: warpdem's modules only (those whose CPU preamble carries :data:`TASK_LOOP_MARKER`). Measured on the 2-core VM,
 #: the seed hopper's discharge: ``integrate`` 1.3-1.4x, the force pass 1.05-1.1x, a step 1.02-1.2x
 #: (docs/performance.md, change 76). ``WARPDEM_CPU_LOCAL_ARGS=0`` (read once at import) leaves Warp's loop as it is.
-#: the radius a particle gets when it leaves the domain [m]: every contact test (r_i + r_j - dist, r_i - dist for a
-#: wall) comes out negative, so until the next rebuild removes it the particle takes part in no contact (no extra read
-#: per pair: the force pass reads the radii anyway; issue 8, change 80)
-GONE_RADIUS = -1.0e30
-
 _TASK_LOOP_WARP = """    for (size_t task_index = 0; task_index < dim->size; ++task_index)
     {{
         {name}_cpu_kernel_forward<wp_linear_contiguous>(*dim, task_index, _wp_args);
