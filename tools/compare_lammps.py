@@ -189,31 +189,32 @@ SEED_CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "co
 FLOOR_THICKNESS_M = 1e-5  # LAMMPS' floor blocks: thin, so a grain in the slot meets their corner, not a face
 
 
-def hopper_state(path: str, flow_s: float) -> dict:
-    """The seed hopper flowing: filled, settled, gate open, ``flow_s`` [s] of discharge, on the CPU with
-    both cores (the seed config's ``cpu_threads = 0``). Kept in ``path`` (.npz) with the config's SHA-256 and
-    ``flow_s``, and read back if both match (else made again: a changed seed config or flow time is never
-    compared from an old state)."""
-    import hashlib
+def _law(st: dict, wall: bool) -> tuple[float, float, float, float]:
+    """(kn [N/m], kt [N/m], zeta, mu) of the grains' or the walls' linear law in a state (the seed's constants
+    in a state that does not carry them)."""
+    pre = "wall_" if wall else ""
+    return tuple(float(st.get(pre + k, v)) for k, v in (("kn_N_m", KN), ("kt_N_m", KT), ("zeta", ZETA), ("mu", MU)))
 
-    with open(SEED_CONFIG, "rb") as fh:
-        sha = hashlib.sha256(fh.read()).hexdigest()
-    if os.path.exists(path):
-        st = dict(np.load(path))
-        if str(st.get("config_sha256", "")) == sha and float(st.get("flow_s", -1.0)) == flow_s:
-            print(f"hopper state from {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s "
-                  f"({float(st['t_s'] - st['t_open_s']):.3g} s after the gate opened)")
-            return st
-        print(f"hopper state {path} is of another seed config or --flow-s: made again")
+
+def flowing_state(config: str, overrides: list[str], flow_s: float) -> dict:
+    """A 2D silo config (linear law, monodisperse discs) filled, settled by the run's rule (kinetic + rotational
+    energy under its limit, or ``run.settle_max_s``), gate opened and ``flow_s`` [s] of discharge, on the CPU:
+    positions, velocities, spins, radii, the time step and skin, the silo's geometry and both laws."""
     from warpdem.config import load_config
     from warpdem.run import _settle_limit, build_simulation
 
-    cfg = load_config(SEED_CONFIG, ["output.progress=false", "output.dir=" + tempfile.mkdtemp()])
+    cfg = load_config(config, ["output.progress=false", "output.dir=" + tempfile.mkdtemp(), *overrides])
+    c, w = cfg.contact, cfg.contact.wall
+    if cfg.dim != 2 or c.model != "linear" or w.kn_N_m is None:
+        raise SystemExit(f"{config}: LAMMPS gets 2D discs with the linear law only (dim {cfg.dim}, model {c.model})")
     sim, geom = build_simulation(cfg, device="cpu")
+    if np.ptp(sim.radii()) > 0:
+        raise SystemExit(f"{config}: LAMMPS' damping here is for one disc size "
+                         f"(radii {np.ptp(sim.radii()):.3g} m apart)")
     limit = _settle_limit(cfg, sim)
     t0 = time.perf_counter()
     chunk = max(1, int(round(0.05 / sim.dt)))
-    while True:  # the run's settle rule: kinetic + rotational energy under the limit, or settle_max_s
+    while True:
         sim.advance(chunk, store=True)
         dg = sim.diagnostics()
         ke = dg["kinetic_energy_J"] + dg["rotational_energy_J"]
@@ -229,38 +230,64 @@ def hopper_state(path: str, flow_s: float) -> dict:
               f"{time.perf_counter() - t0:.0f} s        ", end="", flush=True)
     print()
     g = cfg.geometry
-    st = {
+    return {
         "position": sim.positions(), "velocity": sim.velocities(), "spin": sim.spins(),
         "radius": sim.radii(), "dt_s": np.float64(sim.dt), "skin_m": np.float64(sim.skin),
         "t_s": np.float64(sim.time), "t_open_s": np.float64(t_open),
         "lo": np.asarray(geom.domain.lo, float), "hi": np.asarray(geom.domain.hi, float),
         "half_width_m": np.float64(0.5 * g.width_m), "slot_center_m": np.float64(g.orifice_offset_m),
         "slot_half_m": np.float64(0.5 * g.aperture_m), "precision": np.str_(cfg.numerics.precision),
-        "config_sha256": np.str_(sha), "flow_s": np.float64(flow_s),
+        "flow_s": np.float64(flow_s), "config": np.str_(config), "overrides": np.array(overrides, dtype=str),
+        "rho_kg_m3": np.float64(cfg.particles.density_kg_m3),
+        "kn_N_m": np.float64(c.kn_N_m), "kt_N_m": np.float64(c.kt_N_m), "zeta": np.float64(c.damping_ratio),
+        "mu": np.float64(cfg.material.friction), "wall_kn_N_m": np.float64(w.kn_N_m),
+        "wall_kt_N_m": np.float64(w.kt_N_m), "wall_zeta": np.float64(w.damping_ratio),
+        "wall_mu": np.float64(w.friction),
     }
+
+
+def hopper_state(path: str, flow_s: float) -> dict:
+    """The seed hopper flowing (``flowing_state`` of the seed config, on both cores: its ``cpu_threads = 0``).
+    Kept in ``path`` (.npz) with the config's SHA-256 and ``flow_s``, and read back if both match (else made
+    again: a changed seed config or flow time is never compared from an old state)."""
+    import hashlib
+
+    with open(SEED_CONFIG, "rb") as fh:
+        sha = hashlib.sha256(fh.read()).hexdigest()
+    if os.path.exists(path):
+        st = dict(np.load(path))
+        if str(st.get("config_sha256", "")) == sha and float(st.get("flow_s", -1.0)) == flow_s:
+            print(f"hopper state from {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s "
+                  f"({float(st['t_s'] - st['t_open_s']):.3g} s after the gate opened)")
+            return st
+        print(f"hopper state {path} is of another seed config or --flow-s: made again")
+    st = flowing_state(SEED_CONFIG, [], flow_s)
+    st["config_sha256"] = np.str_(sha)
     np.savez(path, **st)
-    print(f"hopper state -> {path}: {sim.n} grains at t = {sim.time:.4g} s")
+    print(f"hopper state -> {path}: {len(st['radius'])} grains at t = {float(st['t_s']):.4g} s")
     return st
 
 
-def lammps_hopper_input(st: dict, steps: int, workdir: str) -> str:
+def lammps_hopper_input(st: dict, steps: int, workdir: str, thermo: int = 100) -> str:
     pos, vel, spin, rad = st["position"], st["velocity"], st["spin"], st["radius"]
     lo, hi = st["lo"], st["hi"]
     hw, xc, a = float(st["half_width_m"]), float(st["slot_center_m"]), float(st["slot_half_m"])
-    m = RHO * math.pi * float(rad.mean()) ** 2
-    gn_pair = 2 * ZETA * math.sqrt(KN / (m / 2))  # per unit effective mass (monodisperse: m_eff = m/2)
-    gn_wall = 2 * ZETA * math.sqrt(KN / m)
+    rho = float(st.get("rho_kg_m3", RHO))
+    (kn, kt, zeta, mu), (wkn, wkt, wzeta, wmu) = _law(st, False), _law(st, True)
+    m = rho * math.pi * float(rad.mean()) ** 2
+    gn_pair = 2 * zeta * math.sqrt(kn / (m / 2))  # per unit effective mass (monodisperse: m_eff = m/2)
+    gn_wall = 2 * wzeta * math.sqrt(wkn / m)
     data = os.path.join(workdir, "data.lmp")
     with open(data, "w") as fh:
-        fh.write(f"warpdem seed hopper, discharging\n\n{len(pos)} atoms\n1 atom types\n\n")
+        fh.write(f"warpdem silo, discharging\n\n{len(pos)} atoms\n1 atom types\n\n")
         fh.write(f"{lo[0]:.17g} {hi[0]:.17g} xlo xhi\n{lo[1]:.17g} {hi[1]:.17g} ylo yhi\n-0.5 0.5 zlo zhi\n\n")
         fh.write("Atoms # sphere\n\n")
         for k, ((x, y), r) in enumerate(zip(pos, rad, strict=True), 1):
-            fh.write(f"{k} 1 {2 * r:.17g} {RHO:.17g} {x:.17g} {y:.17g} 0.0\n")
+            fh.write(f"{k} 1 {2 * r:.17g} {rho:.17g} {x:.17g} {y:.17g} 0.0\n")
         fh.write("\nVelocities\n\n")
         for k, ((vx, vy), w) in enumerate(zip(vel, np.ravel(spin), strict=True), 1):
             fh.write(f"{k} {vx:.17g} {vy:.17g} 0.0 0.0 0.0 {w:.17g}\n")
-    law = f"hooke/history {KN} {KT} {gn_wall:.17g} 0.0 {MU} 0"
+    law = f"hooke/history {wkn} {wkt} {gn_wall:.17g} 0.0 {wmu} 0"
     return f"""units si
 dimension 2
 boundary f f p
@@ -268,8 +295,8 @@ atom_style sphere
 atom_modify map array
 comm_modify vel yes
 read_data {data}
-set type 1 density/disc {RHO}
-pair_style gran/hooke/history {KN} {KT} {gn_pair:.17g} 0.0 {MU} 0
+set type 1 density/disc {rho}
+pair_style gran/hooke/history {kn} {kt} {gn_pair:.17g} 0.0 {mu} 0
 pair_coeff * *
 fix integ all nve/sphere disc
 fix grav all gravity 9.81 vector 0 -1 0
@@ -284,26 +311,31 @@ neigh_modify delay 0 every 1 check yes
 timestep {float(st["dt_s"]):.17g}
 thermo_style custom step atoms
 thermo_modify lost ignore
-thermo 100
+thermo {thermo}
 run {steps}
 """
 
 
-def run_lammps_hopper(st: dict, steps: int, ranks: int = 1) -> dict:
-    stdout, _, m = _run_lmp(lambda wd: lammps_hopper_input(st, steps, wd), ranks)
+def run_lammps_hopper(st: dict, steps: int, ranks: int = 1, thermo: int = 100) -> dict:
+    """LAMMPS on the state's silo for ``steps`` steps; the grain count every ``thermo`` steps in ``counts``
+    ([step, grains] rows, step 0 first)."""
+    stdout, _, m = _run_lmp(lambda wd: lammps_hopper_input(st, steps, wd, thermo), ranks)
     rows = re.findall(r"^\s*(\d+)\s+(\d+)\s*$", stdout, flags=re.M)  # thermo: step, atoms
     if not rows:
         raise SystemExit(f"no thermo rows in the LAMMPS output:\n{stdout[-2000:]}")
     counts = {int(s): int(n) for s, n in rows}
-    ps = sum(counts[s] * min(100, steps - s) for s in sorted(counts) if s < steps)
+    ps = sum(counts[s] * min(thermo, steps - s) for s in sorted(counts) if s < steps)
     loop = float(m.group(1))
     return {"code": "LAMMPS", "label": f"LAMMPS {ranks} rank{'s' if ranks > 1 else ''}", "ranks": ranks,
             "n_start": len(st["radius"]),
             "n_end": int(m.group(4)), "steps": steps, "loop_s": loop, "particle_steps": ps,
-            "particle_steps_per_s": ps / loop}
+            "particle_steps_per_s": ps / loop, "counts": sorted([s_, n] for s_, n in counts.items())}
 
 
-def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool) -> dict:
+def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: int = 100) -> dict:
+    """warpdem on the state's silo (the state's config, the seed's if it names none: its scene without the gate,
+    its gauge) for 2 untimed steps and ``steps`` timed ones; the grain count every ``every`` steps in
+    ``counts`` ([step, grains] rows, counting the untimed two)."""
     import dataclasses
 
     import warp as wp
@@ -312,8 +344,9 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool) -> dict:
     from warpdem.run import build_simulation
 
     wp.config.log_level = wp.LOG_WARNING
-    cfg = load_config(SEED_CONFIG, ["output.progress=false", "output.dir=" + tempfile.mkdtemp()])
-    proto, _ = build_simulation(cfg, device="cpu")  # the seed run's scene, gauge and numerics
+    cfg = load_config(str(st.get("config", SEED_CONFIG)), ["output.progress=false", "output.dir=" + tempfile.mkdtemp(),
+                                                           *(str(o) for o in st.get("overrides", ()))])
+    proto, _ = build_simulation(cfg, device="cpu")  # the run's scene, gauge and numerics
     scene = dataclasses.replace(proto.scene, radius=np.asarray(st["radius"], float),
                                 walls=tuple(w for w in proto.scene.walls if w.name != "gate"))
     from warpdem.engine import Simulation
@@ -324,16 +357,18 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool) -> dict:
     del proto
     sim.advance(2)  # compile and first rebuild outside the timing
     ps = 0
+    counts = [[2, sim.n]]
     t0 = time.perf_counter()
-    for s in range(0, steps, 100):
-        k = min(100, steps - s)
+    for s in range(0, steps, every):
+        k = min(every, steps - s)
         ps += sim.n * k
         sim.advance(k)
+        counts.append([2 + s + k, sim.n])
     loop = time.perf_counter() - t0
     return {"code": "warpdem", "label": f"warpdem {st['precision']} {threads} thread{'s' if threads > 1 else ''}"
             f", books {'on' if books else 'off'}", "threads": threads, "books": books, "version": wp.__version__,
             "n_start": len(st["radius"]), "n_end": sim.n, "steps": steps, "loop_s": loop, "particle_steps": ps,
-            "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count}
+            "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count, "counts": counts}
 
 
 def main_hopper(a) -> int:

@@ -1,55 +1,89 @@
-"""Fill-height independence of the discharge rate (the hopper issue's check; Beverloo's law has no
-fill height in it): the CI silo held at two fill heights by reinjection (``run.reinject``), the
-same slot D = 5 d. Each run's steady rate has a batch-means standard error; the two rates must
-agree within 2 combined standard errors (a 2-sigma test: a true difference of zero passes it
-about 95 % of the time with normal errors, ~92 % with the Student t of 5 batches per rate; a
-fill-height effect larger than ~3 sigma fails it).
+"""The discharge rate against the fill height, slot D = 5 d, the CI silo (``configs/hopper2d_ci.toml``).
 
-About 40 s on this 2-core CPU for both runs (marked ``validation``); a few seconds on a GPU."""
+Beverloo's law has no fill height in it, but in this 2D scene the rate does depend on the fill (session 34,
+docs/results.md, "What the CI silo's rate follows"): it follows the pressure at the floor. That pressure
+grows with the fill until the walls' friction carries the extra weight (Janssen: it saturates over the length
+lambda = W / (2 mu_w K), about 0.1 m for this 0.1 m silo at mu_w = 1 and K ~ 0.5). LAMMPS on the same settled beds
+shows the same rise. Two checks follow from that, each marked ``validation``:
+
+1. Rough walls (mu_w = 1), held by reinjection (``run.reinject``), one seed: the rate at 2400 discs (0.38 m of
+   fill, ~3.8 lambda) and at 3600 (0.57 m, ~5.7 lambda) agree within 2 combined batch-means errors (the Janssen
+   pressures differ by ~2 %; over seeds the rates did by +1.8 +- 1.7 %). At 1200 discs (0.19 m, ~1.9 lambda,
+   ~13 % less pressure) the rate is lower by more than 2 combined errors (over 4 seeds it was 15 % lower, about
+   4 errors of one pair). About 6 min on this 2-core CPU.
+2. warpdem against LAMMPS (``tools/fill_lammps.py``; skipped without Debian's ``lmp``): the same 6 settled beds
+   at 600 and 2400 discs (4.7 D and 19 D), 0.6 s of discharge without reinjection each. At each fill the mean
+   over the beds of warpdem's rate over LAMMPS' minus 1 is zero within the 95 % Student-t band of 6 paired
+   seeds (2.571 standard errors), and that standard error is under 5 % (else the check could not fail). A
+   wrong fill dependence in either code shows at one fill or the other. About 3.5 min on this CPU.
+"""
 
 from __future__ import annotations
 
 import math
+import shutil
+import statistics
 
 import pytest
 
 from tests.integration.validation_log import gpu_first, record, run_point
+from tests.unit.tools_module import load_tool
 
-#: (particle count, name): 300 discs fill the 0.1 m silo to ~47 mm (2.4 D), 600 to ~94 mm (4.7 D)
-FILLS = ((300, "low"), (600, "high"))
+#: (particle count, name) in the 0.1 m silo with rough walls
+ROUGH = ((1200, "below"), (2400, "saturated"), (3600, "deeper"))
 T_RUN = 1.6  # [s] of discharge with reinjection per fill
+T_STUDENT_95_5DOF = 2.571  # two-sided 95 % quantile of Student's t with 5 degrees of freedom (6 seeds)
 
 
 @pytest.mark.validation
-def test_fill_height_does_not_change_the_flow_rate(device, tmp_path_factory):
+def test_the_rate_levels_off_once_the_walls_carry_the_extra_fill(device, tmp_path_factory):
     gpu_first(device)
-    rows = []
-    for n, name in FILLS:
+    rows = {}
+    for n, name in ROUGH:
         out = tmp_path_factory.mktemp(f"fill_{name}")
         res = run_point(
             "configs/hopper2d_ci.toml",
-            [f"particles.count={n}", f"run.discharge_max_s={T_RUN}", "run.reinject=true", "run.steady_batches=8"],
+            [f"particles.count={n}", f"run.discharge_max_s={T_RUN}", "run.reinject=true", "run.steady_batches=8",
+             "contact.wall.friction=1.0"],
             out,
             device,
         )
         fl = res.flow
         assert res.status == "time_limit" and fl.has_rate, (res.status, fl.note)
-        rows.append(
-            {
-                "particles": n,
-                "fill_height_m": res.config.fill_height_m,
-                "Q_m2_s": fl.q_m2_s,
-                "Q_stderr_m2_s": fl.q_err_m2_s,
-                "window_s": list(fl.window_s),
-                "window_events": fl.window_events,
-                "wall_s": res.wall_s,
-            }
-        )
-    (a, b) = rows
-    sigma = math.hypot(a["Q_stderr_m2_s"], b["Q_stderr_m2_s"])
-    diff = b["Q_m2_s"] - a["Q_m2_s"]
-    record("fill_height", {"device": device, "runs": rows, "diff_m2_s": diff, "combined_stderr_m2_s": sigma,
-                           "diff_over_sigma": diff / sigma})
-    assert abs(diff) < 2 * sigma, (rows, diff / sigma)
-    # the error bars are informative: each below 10 % of its rate (else the test could not fail)
-    assert a["Q_stderr_m2_s"] < 0.1 * a["Q_m2_s"] and b["Q_stderr_m2_s"] < 0.1 * b["Q_m2_s"]
+        # the error bars are informative: each below 10 % of its rate (else the test could not fail)
+        assert fl.q_err_m2_s < 0.1 * fl.q_m2_s, (n, fl.q_m2_s, fl.q_err_m2_s)
+        rows[name] = {"particles": n, "fill_height_m": res.config.fill_height_m, "Q_m2_s": fl.q_m2_s,
+                      "Q_stderr_m2_s": fl.q_err_m2_s, "window_s": list(fl.window_s),
+                      "window_events": fl.window_events, "wall_s": res.wall_s}
+
+    def z(a: str, b: str) -> float:  # (Q_b - Q_a) / combined standard error
+        ra, rb = rows[a], rows[b]
+        return (rb["Q_m2_s"] - ra["Q_m2_s"]) / math.hypot(ra["Q_stderr_m2_s"], rb["Q_stderr_m2_s"])
+
+    zs = {"saturated_to_deeper": z("saturated", "deeper"), "below_to_saturated": z("below", "saturated")}
+    record("fill_height", {"device": device, "wall_friction": 1.0, "runs": rows, "z": zs})
+    assert abs(zs["saturated_to_deeper"]) < 2.0, (rows, zs)
+    assert zs["below_to_saturated"] > 2.0, (rows, zs)
+
+
+@pytest.mark.validation
+@pytest.mark.skipif(shutil.which("lmp") is None and shutil.which("lmp_serial") is None, reason="needs LAMMPS (lmp)")
+def test_the_rate_follows_the_fill_as_in_lammps(tmp_path):
+    tool = load_tool("fill_lammps")
+    js = tmp_path / "fill_lammps.json"
+    assert tool.main(["--n", "600", "2400", "--seeds", "1-6", "--json", str(js)]) == 0
+    import json
+
+    doc = json.loads(js.read_text())
+    out = {}
+    for n in (600, 2400):
+        rel = [r["warpdem"]["Q_m2_s"] / r["LAMMPS"]["Q_m2_s"] - 1.0 for r in doc["rows"] if r["n"] == n]
+        assert len(rel) == 6
+        mean, se = statistics.fmean(rel), statistics.stdev(rel) / math.sqrt(len(rel))
+        out[n] = {"mean_rel_diff": mean, "stderr": se,
+                  "Q_LAMMPS_m2_s": statistics.fmean(r["LAMMPS"]["Q_m2_s"] for r in doc["rows"] if r["n"] == n),
+                  "Q_warpdem_m2_s": statistics.fmean(r["warpdem"]["Q_m2_s"] for r in doc["rows"] if r["n"] == n)}
+    record("fill_height_lammps", out)
+    for n, o in out.items():
+        assert o["stderr"] < 0.05, (n, o)
+        assert abs(o["mean_rel_diff"]) < T_STUDENT_95_5DOF * o["stderr"], (n, o)
