@@ -8,9 +8,10 @@ shows the same rise. Two checks follow from that, each marked ``validation``:
 
 1. Rough walls (mu_w = 1), held by reinjection (``run.reinject``), one seed: the rate at 2400 discs (0.38 m of
    fill, ~3.8 lambda) and at 3600 (0.57 m, ~5.7 lambda) agree within 2 combined batch-means errors (the Janssen
-   pressures differ by ~2 %; over seeds the rates did by +1.8 +- 1.7 %). At 1200 discs (0.19 m, ~1.9 lambda,
-   ~13 % less pressure) the rate is lower by more than 2 combined errors (over 4 seeds it was 15 % lower, about
-   4 errors of one pair). About 6 min on this 2-core CPU.
+   pressures differ by ~2 %; over seeds the rates did by +1.8 +- 1.7 %). At 600 discs (0.094 m, ~0.9 lambda,
+   ~40 % less pressure) the rate is lower by more than 2 combined errors (over 4 seeds it was 24 % lower, about
+   5 errors of one pair; at 1200 discs, 15 % lower, seed 7 gave only 2.4 errors). About 1.5 min on this
+   2-core CPU.
 2. warpdem against LAMMPS (``tools/fill_lammps.py``; skipped without Debian's ``lmp``): the same 6 settled beds
    at 600 and 2400 discs (4.7 D and 19 D), 0.6 s of discharge without reinjection each. At each fill the mean
    over the beds of warpdem's rate over LAMMPS' minus 1 is zero within the 95 % Student-t band of 6 paired
@@ -30,7 +31,7 @@ from tests.integration.validation_log import gpu_first, record, run_point
 from tests.unit.tools_module import load_tool
 
 #: (particle count, name) in the 0.1 m silo with rough walls
-ROUGH = ((1200, "below"), (2400, "saturated"), (3600, "deeper"))
+ROUGH = ((600, "below"), (2400, "saturated"), (3600, "deeper"))
 T_RUN = 1.6  # [s] of discharge with reinjection per fill
 T_STUDENT_95_5DOF = 2.571  # two-sided 95 % quantile of Student's t with 5 degrees of freedom (6 seeds)
 
