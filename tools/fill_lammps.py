@@ -30,17 +30,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import compare_lammps as cl  # noqa: E402
+from ab_removal import parse_seeds  # noqa: E402
 
 CONFIG = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "configs", "hopper2d_ci.toml")
-
-
-def seeds_of(text: str) -> list[int]:
-    """'1-4,7' -> [1, 2, 3, 4, 7]."""
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return out
 
 
 def rate_m2_s(counts: list[list[int]], dt_s: float, radius_m: float, skip_s: float) -> float:
@@ -75,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"need 0 <= --skip < --seconds, got --skip {a.skip} --seconds {a.seconds}")
     if a.every < 1:
         p.error(f"--every must be >= 1, got {a.every}")
-    seeds = seeds_of(a.seeds)
+    seeds = parse_seeds(a.seeds)
     rows = []
     t0 = time.perf_counter()
     for n in a.n:

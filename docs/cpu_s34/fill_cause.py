@@ -10,6 +10,7 @@ with its standard error over the seeds.
 
 import json
 import math
+import os
 import statistics
 import sys
 import tempfile
@@ -19,13 +20,8 @@ from pathlib import Path
 from warpdem.config import load_config
 from warpdem.run import run
 
-
-def seeds_of(text: str) -> list[int]:
-    out: list[int] = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return out
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+from ab_removal import parse_seeds  # noqa: E402
 
 
 def main() -> None:
@@ -47,7 +43,7 @@ def main() -> None:
             tomllib.loads(text)
             base = str(Path(tmp) / "ci_poly.toml")
             Path(base).write_text(text)
-        for seed in seeds_of(seeds):
+        for seed in parse_seeds(seeds):
             with tempfile.TemporaryDirectory() as dd:
                 cfg = load_config(base, [
                     f"particles.count={n}", "run.discharge_max_s=1.6", "run.reinject=true", "run.steady_batches=8",
