@@ -11,7 +11,8 @@ shows the same rise. Two checks follow from that, each marked ``validation``:
    pressures differ by ~2 %; over seeds the rates did by +1.8 +- 1.7 %). At 600 discs (0.094 m, ~0.9 lambda,
    ~40 % less pressure) the rate is lower by more than 2 combined errors (over 4 seeds it was 24 % lower, about
    5 errors of one pair; at 1200 discs, 15 % lower, seed 7 gave only 2.4 errors). About 1.5 min on this
-   2-core CPU.
+   2-core CPU. It runs the config's seed 7: at 3600 discs these soft contacts are near their limit while the
+   column settles, and seed 4 stopped there (a grain overlapped 0.4 d and the overlap guard ended the run).
 2. warpdem against LAMMPS (``tools/fill_lammps.py``; skipped without Debian's ``lmp``): the same 6 settled beds
    at 600 and 2400 discs (4.7 D and 19 D), 0.6 s of discharge without reinjection each. At each fill the mean
    over the beds of warpdem's rate over LAMMPS' minus 1 is zero within the 95 % Student-t band of 6 paired
