@@ -207,6 +207,13 @@ def flowing_state(config: str, overrides: list[str], flow_s: float) -> dict:
     c, w = cfg.contact, cfg.contact.wall
     if cfg.dim != 2 or c.model != "linear" or w.kn_N_m is None:
         raise SystemExit(f"{config}: LAMMPS gets 2D discs with the linear law only (dim {cfg.dim}, model {c.model})")
+    extras = {"contact.tangential_damping_ratio": c.tangential_damping_ratio, "contact.local_damping": c.local_damping,
+              "contact.rolling_friction": c.rolling_friction, "contact.wall.tangential_damping_ratio":
+              w.tangential_damping_ratio, "contact.wall.rolling_friction": w.rolling_friction}
+    extras = {k: v for k, v in extras.items() if v} | (
+        {"particles.thickness_m": cfg.particles.thickness_m} if cfg.particles.thickness_m != 1.0 else {})
+    if extras:  # LAMMPS' input here has no tangential dashpot, local damping or rolling, and discs of unit length
+        raise SystemExit(f"{config}: LAMMPS' silo here has none of {extras} (allowed: 0, and thickness_m = 1)")
     sim, geom = build_simulation(cfg, device="cpu")
     if np.ptp(sim.radii()) > 0:
         raise SystemExit(f"{config}: LAMMPS' damping here is for one disc size "

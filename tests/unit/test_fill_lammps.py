@@ -45,3 +45,15 @@ def test_the_summary_is_the_mean_and_its_standard_error():
     m, e = tool.summary([1.0, 2.0, 3.0, 4.0])
     assert m == 2.5 and e == pytest.approx(np.std([1, 2, 3, 4], ddof=1) / 2)
     assert tool.summary([5.0]) == (5.0, None)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("contact.tangential_damping_ratio=0.2", "contact.tangential_damping_ratio"),
+    ("particles.thickness_m=0.5", "particles.thickness_m"),
+])
+def test_a_silo_that_lammps_input_cannot_express_is_refused_by_name(override, key):
+    # compare_lammps' LAMMPS silo has no tangential dashpot and discs of unit length: a config with either
+    # would compare different physics, so the set-up stops before it builds anything and names the key
+    tool = load_tool("compare_lammps")
+    with pytest.raises(SystemExit, match=key):
+        tool.flowing_state(str(tool.SEED_CONFIG).replace("hopper2d_seed", "hopper2d_ci"), [override], 0.0)
