@@ -1690,8 +1690,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         d = min_image(xi - xj, box)
         rsum = ri + rj
         dist2 = wp.dot(d, d)
-        # (rsum <= 0: a particle that left the domain, GONE_RADIUS; the square of its sum would not tell)
-        if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+        # (rsum |rsum|: negative for a particle that left the domain, GONE_RADIUS, whose plain square would not tell)
+        if dist2 >= rsum * wp.abs(rsum) or dist2 == scalar(0.0):
             if wp.static(friction and energy):
                 ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
             if wp.static(epsd and energy):
@@ -2210,8 +2210,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     d = min_image(xi - xj, box)
                     rsum = ri + rj
                     dist2 = wp.dot(d, d)
-                    # (rsum <= 0: a particle that left the domain, GONE_RADIUS; the square of its sum would not tell)
-                    if rsum <= scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                    # (rsum |rsum|: negative for a particle that left the domain, GONE_RADIUS, whose plain square
+                    # would not tell)
+                    if dist2 >= rsum * wp.abs(rsum) or dist2 == scalar(0.0):
                         if wp.static(friction):
                             # a separated pair's spring is released once: most separated pairs of the list hold
                             # none, and for them the release books nothing and the store writes what is there
@@ -2709,20 +2710,27 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     )
 
     def reduce_rows(src: wp.array2d(dtype=wp.float64), n: int, chunk: int, dst: wp.array2d(dtype=wp.float64)):
-        """dst[t] = the reduction of src rows [t*chunk, (t+1)*chunk) ∩ [0, n): column 1 (the
-        largest overlap) by max, the others by sum. Repeated until one row is left: a fixed
-        summation order (the same result every run on every device, unlike float atomics)."""
-        t = wp.tid()
+        """dst[t, col] = the reduction of column col of src rows [t*chunk, (t+1)*chunk) ∩ [0, n): column 1
+        (the largest overlap) by max, the others by sum, in row order. Repeated until one row is left: a
+        fixed summation order (the same result every run on every device, unlike float atomics). One
+        thread per output row and column (launched over dst's rows times src's columns): a thread's loads
+        wait on each other through its sum, so a thread per row and all columns was a chain of chunk x 8
+        loads (56-68 us a pass on an H100 at 12k-1e5 discs, session 25's profile; issue 8, change 81); the
+        sums are the same to the bit."""
+        tid = wp.tid()
+        ncol = src.shape[1]
+        t = tid // ncol
+        col = tid - t * ncol
         r0 = t * chunk
         r1 = wp.min(r0 + chunk, n)
-        for col in range(src.shape[1]):
-            acc = wp.float64(0.0)
+        acc = wp.float64(0.0)
+        if col == 1:
             for r in range(r0, r1):
-                if col == 1:
-                    acc = wp.max(acc, src[r, col])
-                else:
-                    acc += src[r, col]
-            dst[t, col] = acc
+                acc = wp.max(acc, src[r, col])
+        else:
+            for r in range(r0, r1):
+                acc += src[r, col]
+        dst[t, col] = acc
 
     def first_nonfinite(
         n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32),

@@ -2916,7 +2916,7 @@ class Simulation:
 
     def _reduce_diag(self) -> None:
         """Sum rows [0, n) of the per-particle diagnostics into ``_diag`` (column 1 by max) in
-        passes of 64 rows per thread: a fixed order, no contended atomics."""
+        passes of 64 rows (a thread per output row and column): a fixed order, no contended atomics."""
         n, chunk = self.n, 64
         if n == 0:
             self._diag.zero_()
@@ -2930,7 +2930,7 @@ class Simulation:
             self._reduce_bufs = {n: bufs}
         src, m = self._pdiag, n
         for dst in bufs:
-            self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0])
+            self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0] * dst.shape[1])
             src, m = dst, dst.shape[0]
         wp.copy(self._diag, src.flatten() if bufs else src[0])
 
