@@ -37,16 +37,17 @@ def test_diagnostics_reduce_in_their_fixed_order_to_the_bit(device: str, n: int)
     rng = np.random.default_rng(11)
     lo, hi = np.zeros(2), np.full(2, 6e-3 * np.ceil(np.sqrt(n)))  # [m]: a lattice of ~6 mm, discs of 3.2-4.8 mm
     x, r = lattice_polydisperse(2, n, lo, hi, 1.6e-3, 2.4e-3, 5)
-    sc = Scene(dim=2, radius=r, density=1000.0, contact=linear(1e5, zeta=0.2, mu=0.5), domain=domain(lo, hi, (True, True)),
-               walls=(), gravity=np.array([0.0, -9.81]))
+    sc = Scene(dim=2, radius=r, density=1000.0, contact=linear(1e5, zeta=0.2, mu=0.5),
+               domain=domain(lo, hi, (True, True)), walls=(), gravity=np.array([0.0, -9.81]))
     v = rng.normal(size=(n, 2)) * 0.3  # [m/s]: the lattice's pairs meet within the steps below
     sim = Simulation(sc, x, v, device=device, precision="float64", max_overlap_error=None)
     sim.advance(400, store=True)
     d = sim.diagnostics()
     table = sim._pdiag.numpy()[: sim.n]
     assert table[:, 2].sum() > 0 and table[:, 1].max() > 0, "no contacts: the test would not read those columns"
-    chunks_with_values = np.count_nonzero(np.add.reduceat(table != 0.0, np.arange(0, len(table), CHUNK), axis=0), axis=0)
-    assert np.all(chunks_with_values >= 2), f"every column must take values from two chunks or more: {chunks_with_values}"
+    per_chunk = np.add.reduceat(table != 0.0, np.arange(0, len(table), CHUNK), axis=0)
+    chunks_with_values = np.count_nonzero(per_chunk, axis=0)
+    assert np.all(chunks_with_values >= 2), f"each column must take values from 2 chunks or more: {chunks_with_values}"
     want = tree_reduce(table)
     got = sim._diag.numpy().astype(np.float64)
     np.testing.assert_array_equal(got, want)  # the same adds in the same order: equal to the bit
