@@ -3,7 +3,9 @@
 Runs ``tools/compare_lammps.py``'s warpdem side of ``--scene hopper`` (10,000 steps of the flowing state) with
 each named method wrapped in a timer; on the CPU every launch returns when its kernel is done, so a method's
 time is its kernels' time plus its host work. Environment: STATE (the flowing state, .npz; made if missing),
-THREADS (2), BOOKS (1: the energy books on), METHODS (space-separated method names).
+THREADS (2), BOOKS (1: the energy books on), METHODS (space-separated method names),
+SEARCH_ROWS_PER_THREAD and INTEGRATE_ROWS_PER_THREAD (Simulation's thresholds for threading the rebuild's searches
+and integrate; a large value runs them on one thread).
 
     python3 docs/cpu_s35/hprof.py
     METHODS="_rebuild _rebuild_count _rebuild_fill _plan_chunks _build_list" python3 docs/cpu_s35/hprof.py
@@ -45,6 +47,9 @@ def main() -> None:
 
     for m in os.environ.get("METHODS", METHODS).split():
         wrap(m)
+    for attr in ("SEARCH_ROWS_PER_THREAD", "INTEGRATE_ROWS_PER_THREAD"):  # the threads' thresholds, to try others
+        if attr in os.environ:
+            setattr(S.Simulation, attr, int(os.environ[attr]))
     st = cl.hopper_state(os.environ.get("STATE", "/tmp/hop/state.npz"), 1.0)
     r = cl.run_warpdem_hopper(st, 10000, threads, books)
     print(r["label"], f"{r['particle_steps_per_s']:.3e}", f"loop {r['loop_s']:.2f} s", "rebuilds", r["rebuilds"])
