@@ -1330,6 +1330,9 @@ class Simulation:
         self._step_dev, self._flags, self._overlap_row = (
             self._status_dev[0:1], self._status_dev[1:3], self._status_dev[3:4]
         )
+        # on the CPU the host reads the status through one numpy view, made here: making it again at every
+        # step's read (wp.array.numpy) took 4-8 us of the seed hopper's ~1 ms step (session 36)
+        self._status_np = None if self.device.is_cuda else self._status_dev.numpy()
 
     def _read_status(self, events: bool = False) -> np.ndarray:
         """_status_dev on the host (a view on the CPU; on CUDA one copy into pinned memory and a sync);
@@ -1342,7 +1345,7 @@ class Simulation:
             wp.synchronize_device(self.device)
             h = self._status_host.numpy()
         else:
-            h = self._status_dev.numpy()
+            h = self._status_np
         if h[3]:
             self._overlap_failure(int(h[3]) - 1)
         return h
