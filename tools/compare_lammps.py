@@ -32,7 +32,11 @@ runs. Two differences to state with it: warpdem clips the normal force at zero (
 gauge at the slot, energy books with ``--books on``), LAMMPS with nothing but the step.
 
     python tools/compare_lammps.py --scene hopper --steps 10000 --threads 1 2 [--state hopper_state.npz]
-        [--lammps-ranks 1 2]
+        [--lammps-ranks 1 2] [--rounds 5]
+
+``--rounds R`` (hopper) repeats the whole comparison R times, LAMMPS first in each, and gives each warpdem
+variant's ratio to its own round's LAMMPS, then the ratios' median, range and the count at or above 2x. This
+VM's speed drifts by 25 % or more within minutes, so one round tells little.
 
 ``--lammps-ranks`` works on both scenes (LAMMPS' own domain decomposition of the silo on the hopper).
 """
@@ -378,21 +382,44 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
             "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count, "counts": counts}
 
 
+def round_summary(runs: list[dict], target: float = 2.0) -> list[dict]:
+    """Per warpdem label over the rounds: the ratios to the same round's LAMMPS on one rank, their median, range
+    and how many reach ``target``."""
+    out = []
+    for label in dict.fromkeys(r["label"] for r in runs if r["code"] == "warpdem"):
+        ratios = [r["ratio_over_lammps_1_rank"] for r in runs if r["label"] == label]
+        out.append({"label": label, "rounds": len(ratios), "ratios": ratios, "median": float(np.median(ratios)),
+                    "min": min(ratios), "max": max(ratios), "target": target,
+                    "at_or_above_target": sum(x >= target for x in ratios)})
+    return out
+
+
 def main_hopper(a) -> int:
     st = hopper_state(a.state, a.flow_s)
-    runs = [run_lammps_hopper(st, a.steps, r) for r in sorted(set(a.lammps_ranks) | {1})]  # LAMMPS first
-    runs += [run_warpdem_hopper(st, a.steps, t, b == "on") for b in a.books for t in a.threads]
-    base = runs[0]["particle_steps_per_s"]
-    print(f"{'code':>36} {'grains':>13} {'steps':>6} {'loop s':>8} {'particle-steps/s':>17} {'vs LAMMPS 1 rank':>16}")
-    for r in runs:
-        r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base
-        print(f"{r['label']:>36} {r['n_start']:>6}-{r['n_end']:<6} {r['steps']:>6} {r['loop_s']:>8.3f}"
-              f" {r['particle_steps_per_s']:>17.4g} {r['ratio_over_lammps_1_rank']:>16.2f}")
+    print(f"{'round':>5} {'code':>36} {'grains':>13} {'steps':>6} {'loop s':>8} {'particle-steps/s':>17}"
+          f" {'vs LAMMPS 1 rank':>16}")
+    runs = []
+    for k in range(a.rounds):  # each round: LAMMPS first, then every warpdem variant, under the same load
+        rnd = [run_lammps_hopper(st, a.steps, r) for r in sorted(set(a.lammps_ranks) | {1})]
+        rnd += [run_warpdem_hopper(st, a.steps, t, b == "on") for b in a.books for t in a.threads]
+        base = rnd[0]["particle_steps_per_s"]
+        for r in rnd:
+            r["round"] = k + 1
+            r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base
+            print(f"{k + 1:>5} {r['label']:>36} {r['n_start']:>6}-{r['n_end']:<6} {r['steps']:>6} {r['loop_s']:>8.3f}"
+                  f" {r['particle_steps_per_s']:>17.4g} {r['ratio_over_lammps_1_rank']:>16.2f}", flush=True)
+        runs += rnd
+    summary = round_summary(runs)
+    if a.rounds > 1:
+        print(f"\n{'code':>36} {'rounds':>6} {'median':>7} {'min':>6} {'max':>6} {'>= 2x':>6}  (vs LAMMPS 1 rank)")
+        for row in summary:
+            print(f"{row['label']:>36} {row['rounds']:>6} {row['median']:>7.2f} {row['min']:>6.2f} {row['max']:>6.2f}"
+                  f" {row['at_or_above_target']:>6}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"scene": "hopper", "state": os.path.abspath(a.state), "t_s": float(st["t_s"]),
                        "t_open_s": float(st["t_open_s"]), "dt_s": float(st["dt_s"]), "skin_m": float(st["skin_m"]),
-                       "runs": runs}, fh, indent=1)
+                       "rounds": a.rounds, "runs": runs, "summary": summary}, fh, indent=1)
     return 0
 
 
@@ -423,7 +450,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="hopper: discharge time before the state is taken [s] (default %(default)s)")
     p.add_argument("--books", nargs="+", choices=("on", "off"), default=["on"],
                    help="hopper: warpdem's energy books, each timed (the seed run has them on)")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="hopper: rounds, each timing LAMMPS and then every warpdem variant; with more than one, "
+                        "the ratios' median and range (default %(default)s)")
     a = p.parse_args(argv)
+    if a.rounds < 1:
+        p.error(f"--rounds must be >= 1, got {a.rounds}")
     if a.steps < 1:
         p.error(f"--steps must be >= 1, got {a.steps}")
     if a.scene == "hopper":

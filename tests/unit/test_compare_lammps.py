@@ -7,6 +7,7 @@ not asserted here: the tool measures it."""
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -57,3 +58,40 @@ def test_warpdem_silo_holds_the_floor_grains_and_drains_the_slot():
     r = tool.run_warpdem_hopper(_state(tool), STEPS, threads=1, books=False)
     assert (r["n_start"], r["n_end"]) == (3, 2)
     assert 2 * STEPS < r["particle_steps"] < 3 * STEPS
+
+
+def test_round_summary_groups_by_label():
+    """Each warpdem label's ratios over the rounds, in order, with their median, range and the count at 2x
+    (LAMMPS, the base, is no row)."""
+    tool = load_tool("compare_lammps")
+    runs = []
+    for k, (a, b) in enumerate([(2.0, 1.5), (2.5, 2.2), (1.8, 1.9)]):
+        runs += [{"code": "LAMMPS", "label": "LAMMPS 1 rank", "ratio_over_lammps_1_rank": 1.0, "round": k + 1},
+                 {"code": "warpdem", "label": "on", "ratio_over_lammps_1_rank": a, "round": k + 1},
+                 {"code": "warpdem", "label": "off", "ratio_over_lammps_1_rank": b, "round": k + 1}]
+    on, off = tool.round_summary(runs)
+    assert (on["label"], on["ratios"], on["median"], on["min"], on["max"]) == ("on", [2.0, 2.5, 1.8], 2.0, 1.8, 2.5)
+    assert on["at_or_above_target"] == 2 and off["at_or_above_target"] == 1 and off["median"] == 1.9
+
+
+@pytest.mark.skipif(shutil.which("lmp") is None and shutil.which("lmp_serial") is None, reason="needs LAMMPS (lmp)")
+def test_rounds_divide_by_their_own_lammps(tmp_path):
+    """--rounds 2: each round times LAMMPS first, and each warpdem ratio is over that round's LAMMPS."""
+    tool = load_tool("compare_lammps")
+    state = tmp_path / "state.npz"
+    import hashlib
+
+    with open(tool.SEED_CONFIG, "rb") as fh:  # (the tool's key for a state it may reuse: else it makes the seed's)
+        sha = hashlib.sha256(fh.read()).hexdigest()
+    np.savez(state, **_state(tool), config_sha256=np.str_(sha), flow_s=np.float64(1.0))
+    out = tmp_path / "r.json"
+    assert tool.main(["--scene", "hopper", "--state", str(state), "--steps", "200", "--rounds", "2",
+                      "--books", "off", "--json", str(out)]) == 0
+
+    d = json.loads(out.read_text())
+    assert d["rounds"] == 2 and [r["round"] for r in d["runs"]] == [1, 1, 2, 2]
+    for k in (1, 2):
+        lam, wd = (r for r in d["runs"] if r["round"] == k)
+        assert lam["code"] == "LAMMPS"
+        assert wd["ratio_over_lammps_1_rank"] == wd["particle_steps_per_s"] / lam["particle_steps_per_s"]
+    assert d["summary"][0]["ratios"] == [r["ratio_over_lammps_1_rank"] for r in d["runs"] if r["code"] == "warpdem"]
