@@ -7,6 +7,7 @@ not asserted here: the tool measures it."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 
@@ -79,15 +80,12 @@ def test_rounds_divide_by_their_own_lammps(tmp_path):
     """--rounds 2: each round times LAMMPS first, and each warpdem ratio is over that round's LAMMPS."""
     tool = load_tool("compare_lammps")
     state = tmp_path / "state.npz"
-    import hashlib
-
     with open(tool.SEED_CONFIG, "rb") as fh:  # (the tool's key for a state it may reuse: else it makes the seed's)
         sha = hashlib.sha256(fh.read()).hexdigest()
     np.savez(state, **_state(tool), config_sha256=np.str_(sha), flow_s=np.float64(1.0))
     out = tmp_path / "r.json"
     assert tool.main(["--scene", "hopper", "--state", str(state), "--steps", "200", "--rounds", "2",
                       "--books", "off", "--json", str(out)]) == 0
-
     d = json.loads(out.read_text())
     assert d["rounds"] == 2 and [r["round"] for r in d["runs"]] == [1, 1, 2, 2]
     for k in (1, 2):

@@ -1331,7 +1331,7 @@ class Simulation:
             self._status_dev[0:1], self._status_dev[1:3], self._status_dev[3:4]
         )
         # on the CPU the host reads the status through one numpy view, made here: making it again at every
-        # step's read (wp.array.numpy) took 4-8 us of the seed hopper's ~1 ms step (session 36)
+        # step's read (wp.array.numpy) took ~14 us of the seed hopper's ~1 ms step (session 36, change 82)
         self._status_np = None if self.device.is_cuda else self._status_dev.numpy()
 
     def _read_status(self, events: bool = False) -> np.ndarray:
