@@ -75,7 +75,8 @@ _STATIC = frozenset(
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
 _SCRATCH = frozenset(
     {
-        "_status_dev", "_status_np", "_status_host", "_graphs", "_capturing", "graph_captures", "_hot", "_reduce_bufs",
+        "_status_dev", "_status_np", "_status_host", "_status_host_np", "_graphs", "_capturing", "graph_captures",
+        "_hot", "_reduce_bufs",
         "_no_store", "_launch_pool", "_pool_specs", "_pool_scalars", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",

@@ -596,6 +596,129 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 k = scalar(2.0) * kn * wp.sqrt(r_eff * wp.max(delta, scalar(0.0)))
             return scalar(2.25) * k * mur * mur * r_eff * r_eff
 
+    # ------------------------------------------------------------------ contacts cut by a particle that leaves
+    # A particle that leaves the domain has its radius negated for one force pass (integrate), which takes it out of
+    # every contact and books the contacts' elastic energy once, at the leave step's positions; then it gets
+    # GONE_RADIUS until a rebuild removes it (a rebuild before that force pass books the same energy: cut_books)
+    normal_energy = laws.hertz_normal_energy if hertz else laws.linear_normal_energy
+
+    @wp.func
+    def left_now(r: scalar):
+        """Whether radius ``r`` marks a particle that left the domain at the last step (its radius negated)."""
+        return r < scalar(0.0) and r > scalar(0.5 * GONE_RADIUS)
+
+    @wp.func
+    def cut_pair(ri: scalar, rj: scalar):
+        """Whether the pair of radii ri, rj is a contact cut at this step: one of them left at the last step and
+        neither earlier (GONE_RADIUS: its contacts were cut then)."""
+        return (left_now(ri) or left_now(rj)) and wp.min(ri, rj) > scalar(0.5 * GONE_RADIUS)
+
+    @wp.func
+    def pair_cut_energy(
+        h0: vec, th0: spin_t, kn: scalar, kt: scalar, mur: scalar, ri: scalar, rj: scalar, d: vec, vrel: vec,
+        dt: scalar,
+    ):
+        """Elastic energy [J, float64] of the pair contact between radii |ri|, |rj| (one negated: cut_pair) at
+        centre separation d, relative velocity vrel = v_i - v_j: the normal spring's where the two still overlap
+        (laws' linear_normal_energy / hertz_normal_energy) and the tangential spring h0 and the EPSD rolling spring
+        th0 as their release books them when a contact ends (spring_release; k_r at the last step's overlap)."""
+        ra = wp.abs(ri)
+        rb = wp.abs(rj)
+        rs = ra + rb
+        re = ra * rb / rs
+        dist2 = wp.dot(d, d)
+        e = wp.float64(0.0)
+        # the normal spring's: the mean of its energies at this step's separation d and the last step's, d - dt vrel
+        # (the leapfrog's positions x_{n+1}, x_n): the trapezoid of the books' work (the energy at x_{n+1} alone
+        # leaves one step's change of it unbooked, ~1e-5 of it in docs/cpu_s36/cut_two_bodies.py)
+        dn = d - dt * vrel
+        dn2 = wp.dot(dn, dn)
+        if dn2 < rs * rs:
+            e += wp.float64(scalar(0.5) * normal_energy(rs - wp.sqrt(dn2), kn, re))
+        if dist2 < rs * rs:
+            e += wp.float64(scalar(0.5) * normal_energy(rs - wp.sqrt(dist2), kn, re))
+        if wp.static(friction):
+            e += spring_release(h0, kt, dist2, rs, vrel, d, re, dt)
+        if wp.static(epsd):
+            if dist2 > scalar(0.0):
+                dr = wp.sqrt(dist2)
+                kr0 = rolling_stiffness(kn, rs - dr + wp.dot(vrel, d / dr) * dt, re, mur)
+                e += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+        return e
+
+    @wp.func
+    def wall_cut_energy(
+        i: int,
+        ri: scalar,
+        xi: vec,
+        vi: vec,
+        dt: scalar,
+        wstart: wp.array(dtype=wp.int32),
+        cw: wp.array(dtype=wp.int32),
+        whist: wp.array(dtype=vec),
+        wrhist: wp.array(dtype=spin_t),
+        active: wp.array(dtype=wp.int32),
+        w_kn: wp.array(dtype=scalar),
+        w_kt: wp.array(dtype=scalar),
+        w_mur: wp.array(dtype=scalar),
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
+        n_seg: int,
+        n_pl: int,
+        n_rc: int,
+        n_hp: int,
+        t_now: scalar,
+        w_vel: wp.array(dtype=vec),
+        w_amp: wp.array(dtype=vec),
+        w_om: wp.array(dtype=scalar),
+    ):
+        """Elastic energy [J, float64] of particle i's wall contacts (radius ri > 0, the true one), cut as it left
+        the domain: per candidate the normal spring's where it overlaps an active wall, and the tangential and EPSD
+        rolling springs as the force pass releases them (k_t, k_r at the last step's overlap)."""
+        e = wp.float64(0.0)
+        for c in range(wstart[i], wstart[i + 1]):
+            code = cw[c]
+            xq = xi
+            vq = vi
+            if wp.static(moving):
+                xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
+                vq = vi - wall_vel(code, t_now - scalar(0.5) * dt, w_vel, w_amp, w_om)
+            nrm, delta = wall_gap(
+                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
+                n_seg, n_pl, n_rc, n_hp,
+            )
+            if active[code] != 0:  # (the normal spring's mean over x_n, x_{n+1}, as pair_cut_energy's)
+                nrm_o, delta_o = wall_gap(
+                    code, xq - dt * vq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a,
+                    cy_r, n_seg, n_pl, n_rc, n_hp,
+                )
+                if delta_o > scalar(0.0):
+                    e += wp.float64(scalar(0.5) * normal_energy(delta_o, w_kn[code], ri))
+                if delta > scalar(0.0):
+                    e += wp.float64(scalar(0.5) * normal_energy(delta, w_kn[code], ri))
+            if wp.static(friction):
+                h0 = whist[c]
+                if wp.static(hertz):
+                    e += wp.float64(laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vq, nrm), ri, dt))
+                else:
+                    e += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
+            if wp.static(epsd):
+                th0 = wrhist[c]
+                kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vq, nrm) * dt, ri, w_mur[code])
+                e += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+        return e
+
     # ------------------------------------------------------------------ packed accumulator records
     lay, _ = acc_layout(dim, energy, friction)
     o_f, o_fd, o_fdt, o_tq = (lay[name][0] if name in lay else -1 for name in ("f", "fd", "fdt", "tq"))
@@ -826,7 +949,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     out = int(1)
             if out != 0:  # removed at the next rebuild; until then frozen and out of every contact
                 dead[i] = 1
-                rad[i] = scalar(GONE_RADIUS)
+                if wp.static(energy):
+                    rad[i] = -rad[i]  # (for the next force pass, which books the cut contacts' energy: cut_pair)
+                else:
+                    rad[i] = scalar(GONE_RADIUS)
                 flags[1] = 1
                 if remove_now != 0:
                     flags[0] = 1
@@ -850,6 +976,22 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             ev_pid[ev_blk * ev_seg + slot] = pid[i]
                             # the step being taken (tick counts it next)
                             ev_step[ev_blk * ev_seg + slot] = step_dev[0] + 1
+        elif dead[i] == 1:
+            # left at the last step: the force pass since has put its cut contacts' elastic energy into the
+            # particle's force accumulator, f[0] (pair_cut_energy, wall_cut_energy), booked here into the damping
+            # book; from now on the particle is out of every contact (GONE_RADIUS) until a rebuild removes it
+            if wp.static(energy):
+                if wp.static(packed > 0):
+                    f_c, fd_c, fdt_c, tq_c = rec_read(acc, i)
+                    b_damp = wp.float64(f_c[0])
+                else:
+                    b_damp = wp.float64(f[i][0])
+                if wp.static(packed > 0):
+                    rec_zero(acc, i)
+                elif wp.static(zero_sep):
+                    f[i] = vec()
+            dead[i] = 2
+            rad[i] = scalar(GONE_RADIUS)
         if wp.static(energy):  # (after the body: every row below the live count reaches these, see warp_book)
             warp_book(e_damp, i, wp.min(n, n_dev[0]), b_damp)
             if wp.static(friction):
@@ -1655,7 +1797,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         on o and on p (also the books' torques), the dissipative normal force and the tangential
         force on o (books), the pair's damping and friction book terms [J], its elastic
         energy [J], overlap delta [m], F_n [N], normal n (p -> o), the new tangential history
-        and the new EPSD rolling spring (written by the owner only)."""
+        and the new EPSD rolling spring (written by the owner only); and for a contact cut because o or p left
+        the domain at the last step (cut_pair) which of them takes its elastic energy into its force accumulator
+        (1: o, 2: p; 0: not cut) and that energy [J] (pair_cut_energy)."""
         xi = x[o]
         vi = v[o]
         ri = rad[o]
@@ -1690,19 +1834,31 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         d = min_image(xi - xj, box)
         rsum = ri + rj
         dist2 = wp.dot(d, d)
-        # (rsum |rsum|: negative for a particle that left the domain, GONE_RADIUS, whose plain square would not tell)
-        if dist2 >= rsum * wp.abs(rsum) or dist2 == scalar(0.0):
+        e_cut = scalar(0.0)
+        cut = int(0)
+        # (the radii: negative for a particle that left the domain, negated at the last step or GONE_RADIUS)
+        if wp.min(ri, rj) < scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+            if wp.static(energy):
+                if cut_pair(ri, rj):  # its elastic energy, for the accumulator of the one that left (o where both did)
+                    cut = int(2)
+                    if ri < scalar(0.0):
+                        cut = int(1)
+                    th_c = zero_spin()
+                    if wp.static(epsd):
+                        th_c = rhist[c]
+                    e_cut = scalar(pair_cut_energy(h_old, th_c, kn, kt, mur, ri, rj, d, vi - vj, dt))
             if wp.static(friction and energy):
-                ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
+                if cut == 0:
+                    ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
             if wp.static(epsd and energy):
                 th0 = rhist[c]
-                if dist2 > scalar(0.0):
+                if dist2 > scalar(0.0) and cut == 0:
                     dr = wp.sqrt(dist2)
                     d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
                     kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
                     ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
             if wp.static(damped):
-                if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
+                if cut == 0 and dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
                     # overlap forming or just ended within the kick window: its dashpot share
                     dist = wp.sqrt(dist2)
                     nrm_w = d * (scalar(1.0) / dist)
@@ -1786,7 +1942,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         ef += wp.float64(-spin_dot(mr, w_rel) * scalar(0.5) * dt)
                 t_o = t_o + mr
                 t_p = t_p - mr
-        return touch, force, t_o, t_p, fdn, ft, ed, ef, e_el, delta, fn, nrm, h, rh
+        return touch, force, t_o, t_p, fdn, ft, ed, ef, e_el, delta, fn, nrm, h, rh, cut, e_cut
 
     # ------------------------------------------------------------------ pair-parallel pass ("pairs")
     def pair_owner(n: int, start: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32)):
@@ -1844,9 +2000,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             return
         o = owner[c]
         p = pj[c]
-        touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = pair_eval(
+        touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh, cut, e_cut = pair_eval(
             o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r, hist, rhist
         )
+        if wp.static(energy):
+            if cut != 0:  # a contact cut as o or p left: its energy into the accumulator of the one that did
+                jc = vec()
+                jc[0] = e_cut
+                if cut == 1:
+                    wp.atomic_add(f, o, jc)
+                else:
+                    wp.atomic_add(f, p, jc)
         if wp.static(friction):
             hist[c] = h
         if wp.static(epsd):
@@ -2130,12 +2294,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     else:
                         c = rev_c[r0 + k - n_own]
                         o = rev_o[r0 + k - n_own]
-                    touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh = (
+                    touch, force, t_o, t_p, fdn, ft, ed_c, ef_c, e_el, delta, fn, nrm, h, rh, cut, e_cut = (
                         pair_eval(
                             o, p, c, x, v, w, rad, inv_m, inv_i, vd, wd, box, dt, kn, kt, zn, zt, mu, mur, eta_r,
                             hist, rhist,
                         )
                     )
+                    if wp.static(energy):
+                        if (cut == 1 and o == i) or (cut == 2 and p == i):  # (i left: pair_eval)
+                            fi[0] = fi[0] + e_cut
                     if o == i:
                         fi += force
                         if wp.static(friction):
@@ -2210,62 +2377,85 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     d = min_image(xi - xj, box)
                     rsum = ri + rj
                     dist2 = wp.dot(d, d)
-                    # (rsum |rsum|: negative for a particle that left the domain, GONE_RADIUS, whose plain square
-                    # would not tell)
-                    if dist2 >= rsum * wp.abs(rsum) or dist2 == scalar(0.0):
-                        if wp.static(friction):
-                            # a separated pair's spring is released once: most separated pairs of the list hold
-                            # none, and for them the release books nothing and the store writes what is there
-                            # (change 63: the results are unchanged to the bit)
-                            if nonzero(h_old):
+                    # (the radii: negative for a particle that left the domain, negated at the last step or GONE_RADIUS)
+                    if wp.min(ri, rj) < scalar(0.0) or dist2 >= rsum * rsum or dist2 == scalar(0.0):
+                        cut = int(0)
+                        if wp.static(energy):
+                            if cut_pair(ri, rj):  # its elastic energy, into the accumulator of the one that left
+                                cut = int(1)  # (the owner where both did; integrate books it)
+                                th_c = zero_spin()
+                                if wp.static(epsd):
+                                    th_c = rhist[c]
+                                e_cut = scalar(pair_cut_energy(h_old, th_c, kn, kt, mur, ri, rj, d, vi - vj, dt))
+                                if ri < scalar(0.0):
+                                    fi[0] = fi[0] + e_cut
+                                else:
+                                    jc = vec()
+                                    jc[0] = e_cut
+                                    if wp.static(records or red4):
+                                        jf = jc
+                                        jhit = 1
+                                    else:
+                                        wp.atomic_add(f, j, jc)
+                                if wp.static(friction):
+                                    hist[c] = vec()
+                                if wp.static(epsd):
+                                    rhist[c] = zero_spin()
+                        if cut == 0:
+                            if wp.static(friction):
+                                # a separated pair's spring is released once: most separated pairs of the list hold
+                                # none, and for them the release books nothing and the store writes what is there
+                                # (change 63: the results are unchanged to the bit)
+                                if nonzero(h_old):
+                                    if wp.static(energy):
+                                        ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
+                                    hist[c] = vec()
+                            if wp.static(epsd):
+                                th0 = rhist[c]
                                 if wp.static(energy):
-                                    ef += spring_release(h_old, kt, dist2, rsum, vi - vj, d, ri * rj / rsum, dt)
-                                hist[c] = vec()
-                        if wp.static(epsd):
-                            th0 = rhist[c]
-                            if wp.static(energy):
-                                if dist2 > scalar(0.0):
-                                    dr = wp.sqrt(dist2)
-                                    d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
-                                    kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
-                                    ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
-                            rhist[c] = zero_spin()
+                                    if dist2 > scalar(0.0):
+                                        dr = wp.sqrt(dist2)
+                                        d_old = rsum - dr + wp.dot(vi - vj, d / dr) * dt  # the last step's overlap
+                                        kr0 = rolling_stiffness(kn, d_old, ri * rj / rsum, mur)
+                                        ef += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+                                rhist[c] = zero_spin()
                         if wp.static(store):
                             c_delta[c] = scalar(0.0)
                             c_fn[c] = scalar(0.0)
-                        if wp.static(damped):
-                            if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
-                                # overlap forming or just ended within the kick window: its dashpot share
-                                dist = wp.sqrt(dist2)
-                                nrm = d * (scalar(1.0) / dist)
-                                m_eff = scalar(1.0) / (mi_inv + mj_inv)
-                                if wp.static(hertz):
-                                    fn, ed_c = laws.hertz_window(
-                                        rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff,
-                                        ri * rj / rsum, dt,
-                                    )
-                                else:
-                                    fn, ed_c = laws.linear_window(
-                                        rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff, dt
-                                    )
-                                if fn != scalar(0.0):
-                                    force = fn * nrm
-                                    fi += force
-                                    if wp.static(records or red4):
-                                        jf = -force
-                                        jhit = 1
+                        if cut == 0:
+                            if wp.static(damped):
+                                if dist2 > scalar(0.0) and laws.window_possible(wp.sqrt(dist2), rsum, vdi - vdj, dt):
+                                    # overlap forming or just ended within the kick window: its dashpot share
+                                    dist = wp.sqrt(dist2)
+                                    nrm = d * (scalar(1.0) / dist)
+                                    m_eff = scalar(1.0) / (mi_inv + mj_inv)
+                                    if wp.static(hertz):
+                                        fn, ed_c = laws.hertz_window(
+                                            rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff,
+                                            ri * rj / rsum, dt,
+                                        )
                                     else:
-                                        wp.atomic_sub(f, j, force)
-                                    if wp.static(energy):
-                                        if wp.static(not ib):
-                                            ed += ed_c
-                                        fdi += force
-                                        if wp.static(cbooks):
-                                            pf = force
-                                        elif wp.static(records or red4):
-                                            jfd = -force
+                                        fn, ed_c = laws.linear_window(
+                                            rsum - dist, wp.dot(vi - vj, nrm), wp.dot(vdi - vdj, nrm), kn, zn, m_eff, dt
+                                        )
+                                    if fn != scalar(0.0):
+                                        force = fn * nrm
+                                        fi += force
+                                        if wp.static(records or red4):
+                                            jf = -force
+                                            jhit = 1
                                         else:
-                                            wp.atomic_sub(fd, j, force)
+                                            wp.atomic_sub(f, j, force)
+                                        if wp.static(energy):
+                                            if wp.static(not ib):
+                                                ed += ed_c
+                                            fdi += force
+                                            if wp.static(cbooks):
+                                                pf = force
+                                            elif wp.static(records or red4):
+                                                jfd = -force
+                                            else:
+                                                wp.atomic_sub(fd, j, force)
                         if wp.static(cbooks):
                             bk_f[c] = pf
                             if wp.static(friction):
@@ -2397,11 +2587,19 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         ov_i = wp.max(ov_i, wp.float64(delta / (scalar(2.0) * wp.min(ri, rj))))
                         nc_i += wp.float64(1.0)
             if wp.static(has_walls):
-                # (a particle that left the domain, radius GONE_RADIUS, touches no wall: its candidates are
-                # skipped, as the laws at a radius of -1e30 would not be finite)
+                # (a particle that left the domain, its radius negative, touches no wall: its candidates are
+                # skipped, as the laws at a radius of -1e30 would not be finite; at the step after it left, their
+                # elastic energy goes into its force accumulator, as its pairs' does)
                 wall_end = wstart[i + 1]
                 if ri < scalar(0.0):
                     wall_end = wstart[i]
+                    if wp.static(energy):
+                        if left_now(ri):
+                            fi[0] = fi[0] + scalar(wall_cut_energy(
+                                i, -ri, xi, vi, dt, wstart, cw, whist, wrhist, active, w_kn, w_kt, w_mur, seg_a, seg_b,
+                                pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r, n_seg, n_pl, n_rc,
+                                n_hp, t_now, w_vel, w_amp, w_om,
+                            ))
                 for c in range(wstart[i], wall_end):
                     code = cw[c]
                     # a moving wall: geometry in its frame, velocities relative to it (v_{n+1/2} against the
@@ -2653,6 +2851,98 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         if wp.static(friction):
             book_add(e_fric, i, ef)
 
+    def cut_books(
+        n: int,
+        rows: wp.array(dtype=wp.int32),
+        flags: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        box: vec,
+        dt: scalar,
+        kn: scalar,
+        kt: scalar,
+        mur: scalar,
+        start: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        pcnt: wp.array(dtype=wp.int32),
+        ocnt: wp.array(dtype=wp.int32),
+        hist: wp.array(dtype=vec),
+        rhist: wp.array(dtype=spin_t),
+        wstart: wp.array(dtype=wp.int32),
+        cw: wp.array(dtype=wp.int32),
+        whist: wp.array(dtype=vec),
+        wrhist: wp.array(dtype=spin_t),
+        active: wp.array(dtype=wp.int32),
+        w_kn: wp.array(dtype=scalar),
+        w_kt: wp.array(dtype=scalar),
+        w_mur: wp.array(dtype=scalar),
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
+        n_seg: int,
+        n_pl: int,
+        n_rc: int,
+        n_hp: int,
+        t_now: scalar,
+        w_vel: wp.array(dtype=vec),
+        w_amp: wp.array(dtype=vec),
+        w_om: wp.array(dtype=scalar),
+        e_damp: wp.array(dtype=wp.float64),
+    ):
+        """Energy books (track_energy), at a neighbour rebuild before the list is replaced, when a particle left
+        the domain since the last one (flags[1]): the contacts a particle cut by leaving at the last step (its
+        radius still negated: no force pass has seen it since) get their elastic energy booked, as the next force
+        pass would have (pair_cut_energy, wall_cut_energy), into the damping book of the particle that left (the
+        owner's where both did). Float atomics: a partner's row is another thread's (a plain launch on the CPU).
+        Rows below ``rows[0]`` (the rows in use: a captured rebuild launches over the capacity)."""
+        i = wp.tid()
+        if i >= n or i >= rows[0]:
+            return
+        if flags[1] == 0:
+            return
+        ri = rad[i]
+        if ri <= scalar(0.5 * GONE_RADIUS):  # (left earlier: its contacts were cut and booked then)
+            return
+        xi = x[i]
+        vi = v[i]
+        n_own = row_len(start, pcnt, i)
+        if wp.static(full):
+            n_own = ocnt[i]
+        for k in range(n_own):
+            c = start[i] + wp.static(lanes) * k
+            j = pj[c]
+            rj = rad[j]
+            if cut_pair(ri, rj):
+                h0 = vec()
+                if wp.static(friction):
+                    h0 = hist[c]
+                th0 = zero_spin()
+                if wp.static(epsd):
+                    th0 = rhist[c]
+                e = pair_cut_energy(h0, th0, kn, kt, mur, ri, rj, min_image(xi - x[j], box), vi - v[j], dt)
+                if ri < scalar(0.0):
+                    wp.atomic_add(e_damp, i, e)
+                else:
+                    wp.atomic_add(e_damp, j, e)
+        if wp.static(has_walls):
+            if left_now(ri):
+                wp.atomic_add(e_damp, i, wall_cut_energy(
+                    i, -ri, xi, vi, dt, wstart, cw, whist, wrhist, active, w_kn, w_kt, w_mur, seg_a, seg_b, pl_p, pl_n,
+                    rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r, n_seg, n_pl, n_rc, n_hp, t_now, w_vel, w_amp,
+                    w_om,
+                ))
+
     # ------------------------------------------------------------------ diagnostics
     def particle_energy(
         n: int,
@@ -2811,6 +3101,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             rev_fill=lambda: _kernel(rev_fill, "rev_fill"),
             rev_sort=lambda: _kernel(rev_sort, "rev_sort"),
             book_flush=lambda: _kernel(book_flush, "book_flush"),
+            cut_books=lambda: _kernel(cut_books, "cut_books"),
             pair_owner=lambda: _kernel(pair_owner, "pair_owner"),
             pair_forces=lambda: _kernel(pair_forces, "pair_forces"),
             forces_walls=lambda: _kernel(make_forces(False, False, True), "forces_walls"),

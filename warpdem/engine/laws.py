@@ -416,7 +416,13 @@ def make_laws(
             e_el += scalar(0.5) * kt * wp.dot(h, h)
         return fn, ft, h, fnd, ed, ef, e_el
 
-    hertz_response = hertz_release_energy = hertz_window = None
+    @wp.func
+    def linear_normal_energy(delta: scalar, kn: scalar, r_eff: scalar):
+        """Elastic energy kn delta^2 / 2 [J] of a linear normal spring at overlap ``delta`` [m] (``r_eff`` unused:
+        the signature of ``hertz_normal_energy``)."""
+        return scalar(0.5) * kn * delta * delta
+
+    hertz_response = hertz_release_energy = hertz_window = hertz_normal_energy = None
     if hertz:
 
         @wp.func
@@ -526,6 +532,12 @@ def make_laws(
                     ef = wp.float64(-scalar(0.5) * (kt * wp.dot(h, h) - kt_old * wp.dot(hist, hist)))
                 e_el += scalar(0.5) * kt * wp.dot(h, h)
             return fn, ft, h, fnd, ed, ef, e_el
+
+        @wp.func
+        def hertz_normal_energy(delta: scalar, es: scalar, r_eff: scalar):
+            """Elastic energy 2/5 k delta^{5/2} [J] of a Hertz contact at overlap ``delta`` [m], k = 4/3 E* sqrt(R*)
+            (``es`` = E* [Pa], ``r_eff`` = R* [m]): the ``e_el`` of ``hertz_response`` without the tangential spring."""
+            return scalar(0.4) * scalar(4.0 / 3.0) * es * wp.sqrt(r_eff * delta) * delta * delta
 
         @wp.func
         def hertz_release_energy(h0: vec, gs: scalar, delta: scalar, vn: scalar, r_eff: scalar, dt: scalar):
@@ -662,6 +674,8 @@ def make_laws(
         local_damping_torque=local_damping_torque,
         hertz_response=hertz_response,
         hertz_release_energy=hertz_release_energy,
+        hertz_normal_energy=hertz_normal_energy,
+        linear_normal_energy=linear_normal_energy,
         hertz_window=hertz_window,
         linear_response=linear_response,
         linear_window=linear_window,

@@ -729,6 +729,7 @@ class Simulation:
         self._n_dev = wp.zeros(1, dtype=wp.int32)  # the live count n on the device (captured blocks)
         self._go = wp.ones(1, dtype=wp.int32)  # captured blocks: 1 while the block's steps may run
         self._status_host = wp.zeros(4, dtype=wp.int32, device="cpu", pinned=self.device.is_cuda)
+        self._status_host_np = self._status_host.numpy()  # its numpy view, made once (as _status_np, change 83)
         self._graphs: dict[tuple, Any] = {}
         self._capturing = False
         self._deferred = False  # inside a deferred-sync block (see _run_block)
@@ -1343,7 +1344,7 @@ class Simulation:
             if events and self.gauge is not None:
                 wp.copy(self._ev_host, self.ev_count)
             wp.synchronize_device(self.device)
-            h = self._status_host.numpy()
+            h = self._status_host_np
         else:
             h = self._status_np
         if h[3]:
@@ -1403,6 +1404,20 @@ class Simulation:
         sort skip the rows from the new live count on). Every launch here takes its arrays and values from
         the state at the call (no host reads), so that it can be captured. Returns the lists' fill calls."""
         k, f = self.k, self.features
+        if rows > 0 and f.track_energy and not all(f.periodic) and self._cut_due():
+            # the contacts cut by a particle that left the domain at the last step, booked (no force pass saw it)
+            kn, kt, _, _, _ = self._pair_params
+            self._launch(
+                "cut_books",
+                [rows, self._rb_rows, self._flags, self.x, self.v, self.rad, self._box, k.scalar(self.dt),
+                 k.scalar(kn), k.scalar(kt), k.scalar(self.scene.contact.rolling_friction), self.pair_start, self.pj,
+                 self.pair_cnt, self.pair_ocnt, self.hist, self.rhist, self.wall_start, self.cw, self.whist,
+                 self.wrhist, self.w_active, self.w_kn, self.w_kt, self.w_mur, self.seg_a, self.seg_b, self.pl_p,
+                 self.pl_n, self.rc_c, self.rc_u, self.rc_v, self.hp_p, self.hp_n, self.hp_a, self.cy_p, self.cy_a,
+                 self.cy_r, self.n_seg, self.n_pl, self.n_rc, self.n_hp,
+                 k.scalar(self.time if f.moving_walls else 0.0), self.w_vel, self.w_amp, self.w_om, self.e_damp],
+                dim=rows,
+            )
         if rows > 0 and any(f.periodic):
             self._launch("wrap_periodic", [rows, self.x, self.x_ref, self._lo, self._box], dim=rows)
         # Rows are reordered over all of them: the removed particles (sorted last) end up in rows
@@ -1516,6 +1531,14 @@ class Simulation:
                 "wall_search", wargs, ("wall_start", "cw", "whist"), perm, extra=moving, rolling="wrhist", slot=4
             )
         return fill_pairs, fill_walls
+
+    def _cut_due(self) -> bool:
+        """Whether the rebuild launches ``cut_books``: on CUDA always (it reads the removal flag on the device, and
+        the launch may be captured); on the CPU only when a particle left the domain at the last step (dead = 1),
+        as its ~50 arguments take ~200 us to pack (the seed hopper, session 37), where the check takes ~10 us."""
+        if self.device.is_cuda:
+            return True
+        return bool(self._status_np[2]) and bool((self.dead.numpy()[: self.n] == 1).any())
 
     #: captured rebuilds kept (two alternate: the rebuild swaps the double buffers; more after a list grew)
     REBUILD_GRAPHS = 4

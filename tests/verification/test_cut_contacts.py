@@ -1,0 +1,138 @@
+"""The energy books across a particle that leaves the domain while in contact (docs/stability.md, "Contacts cut by
+a particle that leaves").
+
+A particle that leaves the domain is taken out of every contact at once. Its contacts' elastic energy is booked
+once, into the damping book of the particle that left (the leapfrog's trapezoid over the leave step's two positions
+for the normal spring; the tangential and EPSD rolling springs as their release books them). There are two booking
+sites:
+- the force pass after the leave step (kernels.pair_cut_energy, wall_cut_energy, through the force accumulator
+  and integrate);
+- a rebuild that comes first (kernels.cut_books), as at the last step of every advance.
+
+Before this, the whole elastic energy of the cut contacts left ``energy_total_J`` unbooked. In the two-disc case
+that was 0.59 % of the total, and all of the contact's elastic energy: ``docs/cpu_s36/cut_two_bodies.txt``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import Scene, Simulation, domain
+from warpdem.engine import LinearContact
+from warpdem.engine.scene import HertzContact
+from warpdem.walls import Plane, Segment
+
+R = 1e-3
+
+
+def _law(kind: str):
+    if kind == "hertz":
+        return HertzContact(youngs_modulus_Pa=1e8, poisson_ratio=0.3, friction=0.5), {"impact_speed_m_s": 1.0}
+    if kind == "epsd":
+        return LinearContact(kn=1e4, damping_ratio=0.0, friction=0.5, rolling_friction=0.1), {"rolling_model": "epsd"}
+    return LinearContact(kn=1e4, damping_ratio=0.0, friction=0.5), {}
+
+
+def _pair_scene(dim: int, kind: str) -> tuple:
+    """Disc B rides on disc A (overlap 0.05 r), sliding sideways (the tangential spring loads), both falling
+    out through the floor of an empty box at 0.5 m/s; no damping, no gravity. A leaves at step ~200 of 1e-7 s."""
+    law, extra = _law(kind)
+    lo = (-0.01, 0.0) if dim == 2 else (-0.01, 0.0, -0.01)
+    hi = (0.01, 0.02) if dim == 2 else (0.01, 0.02, 0.01)
+    sc = Scene(dim=dim, radius=np.full(2, R), density=2500.0, contact=law, domain=domain(lo, hi, (False,) * dim),
+               walls=(), **extra)
+    h = np.sqrt((1.95 * R) ** 2 - (0.3 * R) ** 2)
+    x = np.zeros((2, dim))
+    x[0, :2] = [-R, 0.01 * R]
+    x[1, :2] = [-R + 0.3 * R, 0.01 * R + h]
+    v = np.zeros((2, dim))
+    v[:, 1] = -0.5
+    v[1, 0] = 0.02
+    return sc, x, v
+
+
+def _wall_scene(dim: int, kind: str) -> tuple:
+    """One disc (sphere) pressed into a floor (overlap 0.05 r) and sliding along it at 0.5 m/s, its centre 0.002 r
+    from the box's side (x = 0.01 m), the floor reaching beyond it: it leaves at step ~40 (4e-6 s), still in
+    contact (the spring takes ~4e-5 s (Hertz) to ~1e-3 s (linear) to push it off the floor)."""
+    law, extra = _law(kind)
+    if dim == 2:
+        lo, hi = (-0.01, -0.01), (0.01, 0.01)
+        walls = (Segment([-0.02, 0.0], [0.02, 0.0], name="floor"),)
+    else:
+        lo, hi = (-0.01, -0.01, -0.01), (0.01, 0.01, 0.01)
+        walls = (Plane([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], name="floor"),)
+    sc = Scene(dim=dim, radius=np.full(1, R), density=2500.0, contact=law, domain=domain(lo, hi, (False,) * dim),
+               walls=walls, **extra)
+    x = np.zeros((1, dim))
+    x[0, :2] = [0.01 - 0.002 * R, 0.95 * R]
+    v = np.zeros((1, dim))
+    v[0, 0] = 0.5
+    return sc, x, v
+
+
+def _run(scene, x, v, device, one_advance: bool, steps: int, **kw) -> tuple[float, float, float, int]:
+    """(E_total at the start, at the end [J], the elastic energy at the start [J], particles left); one advance
+    of ``steps`` (the force pass books the cut) or ``steps`` advances of one step (the rebuild does)."""
+    kw = {"precision": "float64", **kw}
+    sim = Simulation(scene, x, v, device=device, dt=1e-7, track_energy=True, **kw)
+    sim.advance(1, store=True)
+    d0 = sim.diagnostics()
+    if one_advance:
+        sim.advance(steps, store=True)
+    else:
+        for k in range(steps):
+            sim.advance(1, store=k == steps - 1)
+    d = sim.diagnostics()
+    return d0["energy_total_J"], d["energy_total_J"], d0["elastic_energy_J"], sim.removed_count
+
+
+@pytest.mark.parametrize("one_advance", [True, False], ids=["force_pass", "rebuild"])
+@pytest.mark.parametrize(
+    ("dim", "kind", "force_pass", "books"),
+    [
+        (2, "linear", "scatter", "atomic"),
+        (2, "linear", "scatter", "contact"),
+        (2, "linear", "gather", "atomic"),
+        (2, "linear", "pairs", "atomic"),
+        (2, "linear", "records", "atomic"),
+        (2, "linear", "full", "atomic"),
+        (2, "epsd", "scatter", "atomic"),
+        (3, "hertz", "scatter", "atomic"),
+        (3, "hertz", "full", "atomic"),
+    ],
+)
+def test_the_books_close_across_a_pair_contact_cut_by_a_leaving_particle(device, dim, kind, force_pass, books,
+                                                                          one_advance):
+    """A leaves the domain while pressed into B; E_total before and after differ by much less than the contact's
+    elastic energy E_c. Tolerance 1e-4 E_c: measured here (float64) 6e-9 E_c linear and 2e-6 E_c Hertz, the
+    leapfrog's own drift over the 250 steps (Hertz: 4e-6 E_c before A leaves); unbooked, the gap was 1 E_c."""
+    sc, x, v = _pair_scene(dim, kind)
+    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 250, force_pass=force_pass, books=books)
+    assert left == 1 and e_el > 1e-6
+    assert abs(e1 - e0) < 1e-4 * e_el, (e1 - e0, e_el)
+
+
+@pytest.mark.parametrize("one_advance", [True, False], ids=["force_pass", "rebuild"])
+@pytest.mark.parametrize(("dim", "kind"), [(2, "linear"), (2, "epsd"), (3, "hertz")])
+def test_the_books_close_across_a_wall_contact_cut_by_a_leaving_particle(device, dim, kind, one_advance):
+    """The same for a wall contact: a disc pressed into a floor slides out of the box's side, still in contact.
+    Tolerance as above (1e-4 of the contact's elastic energy at the start)."""
+    sc, x, v = _wall_scene(dim, kind)
+    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 100)
+    assert left == 1 and e_el > 1e-7
+    assert abs(e1 - e0) < 1e-4 * e_el, (e1 - e0, e_el)
+
+
+@pytest.mark.parametrize("one_advance", [True, False], ids=["force_pass", "rebuild"])
+@pytest.mark.parametrize("packed", [True, False], ids=["packed", "separate"])
+def test_the_books_close_across_a_cut_contact_in_float32(device, packed, one_advance):
+    """The pair case in float32, with the force accumulators packed into one record (the CUDA default) or kept
+    apart: the energy reaches integrate through the record's force slot. Tolerance 1e-2 E_c: float32 positions
+    carry ~1e-7 relative error, 1e-8 m here, which moves the contact's energy (k delta ddelta, 5e-9 J) by ~4e-4
+    E_c a step."""
+    sc, x, v = _pair_scene(2, "linear")
+    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 250, precision="float32", packed_acc=packed)
+    assert left == 1 and e_el > 1e-6
+    assert abs(e1 - e0) < 1e-2 * e_el, (e1 - e0, e_el)
