@@ -197,8 +197,8 @@ def test_particles_leaving_the_domain_are_counted_and_removed(device):
 @pytest.mark.parametrize(("rolling", "force_pass"), [("none", "scatter"), ("epsd", "scatter"), ("none", "full"),
                                                      ("none", "gather")])
 def test_a_particle_that_left_is_out_of_every_contact_until_removed(device, rolling, force_pass):
-    """A disc leaving through the floor is not removed at once: it is frozen, its radius set to
-    GONE_RADIUS, out of every contact, until the next rebuild or the last step of the advance
+    """A disc leaving through the floor is not removed at once: it is frozen, its radius negated
+    (then GONE_RADIUS), out of every contact, until the next rebuild or the last step of the advance
     (so it forces no rebuild of its own; kernels.integrate, change 80). Disc B rides on disc A
     (overlap 0.1 r) as both fall out at 0.5 m/s: once A is out, B must move as if A were gone.
     One advance of 1800 steps (A removed at its end) against 1800 advances of one step (A

@@ -74,9 +74,10 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 }  // namespace wp
 """
 
-#: the radius a particle gets when it leaves the domain [m]: every contact test (r_i + r_j - dist, r_i - dist for a
-#: wall) comes out negative, so until the next rebuild removes it the particle takes part in no contact (no extra read
-#: per pair: the force pass reads the radii anyway; issue 8, change 80)
+#: the radius a particle gets when it leaves the domain [m] (with the energy books one force pass later: until then
+#: its radius is negated, cut_pair): every contact test (r_i + r_j - dist, r_i - dist for a wall) comes out negative,
+#: so until the next rebuild removes it the particle takes part in no contact (no extra read per pair: the force pass
+#: reads the radii anyway; issue 8, change 80)
 GONE_RADIUS = -1.0e30
 
 #: Warp's CPU task loop (``warp._src.codegen.cpu_module_template_forward``, Warp 1.19) calls the kernel once a row with
@@ -827,10 +828,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         force pass, flags a rebuild when a particle moved more than skin/2 since the last
         one (with the full pair list nothing is zeroed: the full pass stores each row's sums).
         A particle that leaves the domain along a non-periodic axis is marked for removal (dead,
-        flags[1]) and given the radius :data:`GONE_RADIUS`, which puts it out of every contact: it
-        stays, frozen, until the next rebuild removes it and forces no rebuild of its own
-        (:meth:`Simulation.advance` removes it at the latest at the advance's last step; issue 8,
-        change 80).
+        flags[1]) and taken out of every contact: it stays, frozen, until the next rebuild removes it
+        and forces no rebuild of its own (:meth:`Simulation.advance` removes it at the latest at the
+        advance's last step; issue 8, change 80). With the energy books its radius is negated for one
+        force pass, which books the contacts it cut (dead = 1, cut_pair; their energy comes back here
+        in f[0] and goes into the damping book), and then set to :data:`GONE_RADIUS` (dead = 2);
+        without them it gets GONE_RADIUS at once.
         Energy books: the leapfrog's kinetic energy changes by F_n . (v_{n-1/2} + v_{n+1/2}) dt/2,
         so the force pass books the dissipative forces' work with v_{n-1/2} dt/2 and this
         kernel adds the other half with v_{n+1/2} (fd, fdt: the dissipative normal and tangential
