@@ -30,7 +30,8 @@ def _law(kind: str):
     if kind == "hertz":
         return HertzContact(youngs_modulus_Pa=1e8, poisson_ratio=0.3, friction=0.5), {"impact_speed_m_s": 1.0}
     if kind == "epsd":
-        return LinearContact(kn=1e4, damping_ratio=0.0, friction=0.5, rolling_friction=0.1), {"rolling_model": "epsd"}
+        law = LinearContact(kn=1e4, damping_ratio=0.0, friction=0.5, rolling_friction=0.1)
+        return law, {"rolling_model": "epsd", "rolling_damping_ratio": 0.0}  # (undamped: the spring loads)
     return LinearContact(kn=1e4, damping_ratio=0.0, friction=0.5), {}
 
 
@@ -49,7 +50,9 @@ def _pair_scene(dim: int, kind: str) -> tuple:
     v = np.zeros((2, dim))
     v[:, 1] = -0.5
     v[1, 0] = 0.02
-    return sc, x, v
+    # (EPSD: B spun at 2e3 rad/s, which loads the rolling spring to ~0.04 rad in the 200 steps, below its cap:
+    # 4e-3 of the normal spring's energy)
+    return sc, x, v, (np.array([0.0, 2e3]) if dim == 2 else np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 2e3]]))
 
 
 def _wall_scene(dim: int, kind: str) -> tuple:
@@ -69,14 +72,16 @@ def _wall_scene(dim: int, kind: str) -> tuple:
     x[0, :2] = [0.01 - 0.002 * R, 0.95 * R]
     v = np.zeros((1, dim))
     v[0, 0] = 0.5
-    return sc, x, v
+    # (EPSD: spun at 5e4 rad/s against the floor, which loads the rolling spring to ~0.02 rad before it leaves,
+    # below its cap: 4e-3 of the normal spring's energy)
+    return sc, x, v, (np.array([5e4]) if dim == 2 else np.array([[0.0, 0.0, 5e4]]))
 
 
-def _run(scene, x, v, device, one_advance: bool, steps: int, **kw) -> tuple[float, float, float, int]:
+def _run(scene, x, v, w, device, one_advance: bool, steps: int, **kw) -> tuple[float, float, float, int]:
     """(E_total at the start, at the end [J], the elastic energy at the start [J], particles left); one advance
     of ``steps`` (the force pass books the cut) or ``steps`` advances of one step (the rebuild does)."""
     kw = {"precision": "float64", **kw}
-    sim = Simulation(scene, x, v, device=device, dt=1e-7, track_energy=True, **kw)
+    sim = Simulation(scene, x, v, w if scene.rolling else None, device=device, dt=1e-7, track_energy=True, **kw)
     sim.advance(1, store=True)
     d0 = sim.diagnostics()
     if one_advance:
@@ -106,10 +111,11 @@ def _run(scene, x, v, device, one_advance: bool, steps: int, **kw) -> tuple[floa
 def test_the_books_close_across_a_pair_contact_cut_by_a_leaving_particle(device, dim, kind, force_pass, books,
                                                                           one_advance):
     """A leaves the domain while pressed into B; E_total before and after differ by much less than the contact's
-    elastic energy E_c. Tolerance 1e-4 E_c: measured here (float64) 6e-9 E_c linear and 2e-6 E_c Hertz, the
-    leapfrog's own drift over the 250 steps (Hertz: 4e-6 E_c before A leaves); unbooked, the gap was 1 E_c."""
-    sc, x, v = _pair_scene(dim, kind)
-    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 250, force_pass=force_pass, books=books)
+    elastic energy E_c. Tolerance 1e-4 E_c: measured here (float64, every case) -6.3e-9 E_c linear and -1.5e-6 E_c
+    Hertz, the size of the leapfrog's own drift over the 250 steps (Hertz: 4e-6 E_c before A leaves); unbooked,
+    the gap was 1 E_c."""
+    sc, x, v, w = _pair_scene(dim, kind)
+    e0, e1, e_el, left = _run(sc, x, v, w, device, one_advance, 250, force_pass=force_pass, books=books)
     assert left == 1 and e_el > 1e-6
     assert abs(e1 - e0) < 1e-4 * e_el, (e1 - e0, e_el)
 
@@ -118,9 +124,10 @@ def test_the_books_close_across_a_pair_contact_cut_by_a_leaving_particle(device,
 @pytest.mark.parametrize(("dim", "kind"), [(2, "linear"), (2, "epsd"), (3, "hertz")])
 def test_the_books_close_across_a_wall_contact_cut_by_a_leaving_particle(device, dim, kind, one_advance):
     """The same for a wall contact: a disc pressed into a floor slides out of the box's side, still in contact.
-    Tolerance as above (1e-4 of the contact's elastic energy at the start)."""
-    sc, x, v = _wall_scene(dim, kind)
-    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 100)
+    Tolerance as above, 1e-4 of the contact's elastic energy at the start (measured: -2.2e-9 linear, -4.5e-6
+    Hertz)."""
+    sc, x, v, w = _wall_scene(dim, kind)
+    e0, e1, e_el, left = _run(sc, x, v, w, device, one_advance, 100)
     assert left == 1 and e_el > 1e-7
     assert abs(e1 - e0) < 1e-4 * e_el, (e1 - e0, e_el)
 
@@ -132,7 +139,7 @@ def test_the_books_close_across_a_cut_contact_in_float32(device, packed, one_adv
     apart: the energy reaches integrate through the record's force slot. Tolerance 1e-2 E_c: float32 positions
     carry ~1e-7 relative error, 1e-8 m here, which moves the contact's energy (k delta ddelta, 5e-9 J) by ~4e-4
     E_c a step."""
-    sc, x, v = _pair_scene(2, "linear")
-    e0, e1, e_el, left = _run(sc, x, v, device, one_advance, 250, precision="float32", packed_acc=packed)
+    sc, x, v, w = _pair_scene(2, "linear")
+    e0, e1, e_el, left = _run(sc, x, v, w, device, one_advance, 250, precision="float32", packed_acc=packed)
     assert left == 1 and e_el > 1e-6
     assert abs(e1 - e0) < 1e-2 * e_el, (e1 - e0, e_el)
