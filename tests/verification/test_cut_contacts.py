@@ -143,3 +143,46 @@ def test_the_books_close_across_a_cut_contact_in_float32(device, packed, one_adv
     e0, e1, e_el, left = _run(sc, x, v, w, device, one_advance, 250, precision="float32", packed_acc=packed)
     assert left == 1 and e_el > 1e-6
     assert abs(e1 - e0) < 1e-2 * e_el, (e1 - e0, e_el)
+
+
+def _gate_scene(dim: int, kind: str, open_at: float | None) -> tuple:
+    """One disc (sphere) pressed into a floor named "gate" (overlap 0.05 r), sliding along it at 0.5 m/s (EPSD: and
+    spun, as in _wall_scene), in the middle of the box; no gravity. The gate is switched off after 50 steps, while
+    the disc still presses into it (``open_at``: by the wall's own opening time)."""
+    law, extra = _law(kind)
+    lo, hi = ((-0.01, -0.01), (0.01, 0.01)) if dim == 2 else ((-0.01, -0.01, -0.01), (0.01, 0.01, 0.01))
+    if dim == 2:
+        walls = (Segment([-0.02, 0.0], [0.02, 0.0], name="gate", open_at=open_at),)
+    else:
+        walls = (Plane([0.0, 0.0, 0.0], [0.0, 1.0, 0.0], name="gate", open_at=open_at),)
+    sc = Scene(dim=dim, radius=np.full(1, R), density=2500.0, contact=law, domain=domain(lo, hi, (False,) * dim),
+               walls=walls, gravity=np.zeros(dim), **extra)
+    x = np.zeros((1, dim))
+    x[0, 1] = 0.95 * R
+    v = np.zeros((1, dim))
+    v[0, 0] = 0.5
+    return sc, x, v, (np.array([5e4]) if dim == 2 else np.array([[0.0, 0.0, 5e4]]))
+
+
+@pytest.mark.parametrize("how", ["set_wall_active", "open_at"])
+@pytest.mark.parametrize(("dim", "kind"), [(2, "linear"), (2, "epsd"), (3, "hertz")])
+def test_the_books_close_across_a_gate_switched_off_under_a_particle(device, dim, kind, how):
+    """Switching a wall off cuts its contacts; their elastic energy is booked (kernels.wall_off_books), and E_total
+    before and after differ by much less than the contact's energy E_c. Tolerance 1e-4 E_c, as above (measured:
+    -3.2e-9 E_c linear, -4.1e-6 E_c Hertz). Unbooked, the gap was 1 E_c: the CI silo's gate took 5.3e-4 J at its
+    opening, more than the whole discharge's drift (docs/stability.md). The contacts act until the force pass
+    before the switch's rebuild, so they are booked there; booked at the switch, one step early, Hertz is off by
+    one step's change of E_c (1.9e-3 E_c here, the disc being pushed off the gate at 0.4 m/s)."""
+    dt = 1e-7
+    sc, x, v, w = _gate_scene(dim, kind, 50.5 * dt if how == "open_at" else None)
+    sim = Simulation(sc, x, v, w if sc.rolling else None, device=device, precision="float64", dt=dt,
+                     track_energy=True)
+    sim.advance(1, store=True)
+    d0 = sim.diagnostics()
+    sim.advance(50, store=True)
+    if how == "set_wall_active":
+        sim.set_wall_active("gate", False)
+    sim.advance(50, store=True)
+    d = sim.diagnostics()
+    assert d["elastic_energy_J"] == 0.0 and d0["elastic_energy_J"] > 1e-7  # (the gate is off: no contact left)
+    assert abs(d["energy_total_J"] - d0["energy_total_J"]) < 1e-4 * d0["elastic_energy_J"]

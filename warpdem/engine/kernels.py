@@ -648,6 +648,78 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         return e
 
     @wp.func
+    def wall_contact_energy(
+        c: int,
+        code: int,
+        ri: scalar,
+        xi: vec,
+        vi: vec,
+        dt: scalar,
+        normal: bool,
+        whist: wp.array(dtype=vec),
+        wrhist: wp.array(dtype=spin_t),
+        w_kn: wp.array(dtype=scalar),
+        w_kt: wp.array(dtype=scalar),
+        w_mur: wp.array(dtype=scalar),
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
+        n_seg: int,
+        n_pl: int,
+        n_rc: int,
+        n_hp: int,
+        t_now: scalar,
+        w_vel: wp.array(dtype=vec),
+        w_amp: wp.array(dtype=vec),
+        w_om: wp.array(dtype=scalar),
+    ):
+        """Elastic energy [J, float64] of wall candidate slot c (wall ``code``) of a particle of radius ri > 0 at
+        xi moving at vi = v_{n+1/2}, as the contact is cut before the next force pass: with ``normal`` the normal
+        spring's where it overlaps, the mean of its energies at x_{n+1} and x_n = x_{n+1} - dt v_{n+1/2} (as
+        pair_cut_energy's); the tangential and EPSD rolling springs as the force pass releases them (k_t, k_r at
+        the last step's overlap)."""
+        xq = xi
+        vq = vi
+        if wp.static(moving):
+            xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
+            vq = vi - wall_vel(code, t_now - scalar(0.5) * dt, w_vel, w_amp, w_om)
+        nrm, delta = wall_gap(
+            code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
+            n_seg, n_pl, n_rc, n_hp,
+        )
+        e = wp.float64(0.0)
+        if normal:
+            nrm_o, delta_o = wall_gap(
+                code, xq - dt * vq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a,
+                cy_r, n_seg, n_pl, n_rc, n_hp,
+            )
+            if delta_o > scalar(0.0):
+                e += wp.float64(scalar(0.5) * normal_energy(delta_o, w_kn[code], ri))
+            if delta > scalar(0.0):
+                e += wp.float64(scalar(0.5) * normal_energy(delta, w_kn[code], ri))
+        if wp.static(friction):
+            h0 = whist[c]
+            if wp.static(hertz):
+                e += wp.float64(laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vq, nrm), ri, dt))
+            else:
+                e += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
+        if wp.static(epsd):
+            th0 = wrhist[c]
+            kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vq, nrm) * dt, ri, w_mur[code])
+            e += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
+        return e
+
+    @wp.func
     def wall_cut_energy(
         i: int,
         ri: scalar,
@@ -685,39 +757,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         w_om: wp.array(dtype=scalar),
     ):
         """Elastic energy [J, float64] of particle i's wall contacts (radius ri > 0, the true one), cut as it left
-        the domain: per candidate the normal spring's where it overlaps an active wall, and the tangential and EPSD
-        rolling springs as the force pass releases them (k_t, k_r at the last step's overlap)."""
+        the domain: wall_contact_energy of each candidate, the normal spring's on active walls only."""
         e = wp.float64(0.0)
         for c in range(wstart[i], wstart[i + 1]):
             code = cw[c]
-            xq = xi
-            vq = vi
-            if wp.static(moving):
-                xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
-                vq = vi - wall_vel(code, t_now - scalar(0.5) * dt, w_vel, w_amp, w_om)
-            nrm, delta = wall_gap(
-                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
-                n_seg, n_pl, n_rc, n_hp,
+            e += wall_contact_energy(
+                c, code, ri, xi, vi, dt, active[code] != 0, whist, wrhist, w_kn, w_kt, w_mur, seg_a, seg_b, pl_p,
+                pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r, n_seg, n_pl, n_rc, n_hp, t_now, w_vel,
+                w_amp, w_om,
             )
-            if active[code] != 0:  # (the normal spring's mean over x_n, x_{n+1}, as pair_cut_energy's)
-                nrm_o, delta_o = wall_gap(
-                    code, xq - dt * vq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a,
-                    cy_r, n_seg, n_pl, n_rc, n_hp,
-                )
-                if delta_o > scalar(0.0):
-                    e += wp.float64(scalar(0.5) * normal_energy(delta_o, w_kn[code], ri))
-                if delta > scalar(0.0):
-                    e += wp.float64(scalar(0.5) * normal_energy(delta, w_kn[code], ri))
-            if wp.static(friction):
-                h0 = whist[c]
-                if wp.static(hertz):
-                    e += wp.float64(laws.hertz_release_energy(h0, w_kt[code], delta, wp.dot(vq, nrm), ri, dt))
-                else:
-                    e += wp.float64(scalar(0.5) * w_kt[code] * wp.dot(h0, h0))
-            if wp.static(epsd):
-                th0 = wrhist[c]
-                kr0 = rolling_stiffness(w_kn[code], delta + wp.dot(vq, nrm) * dt, ri, w_mur[code])
-                e += wp.float64(scalar(0.5) * kr0 * spin_dot(th0, th0))
         return e
 
     # ------------------------------------------------------------------ packed accumulator records
@@ -2946,6 +2994,71 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     w_om,
                 ))
 
+    def wall_off_books(
+        n: int,
+        code: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        dt: scalar,
+        wstart: wp.array(dtype=wp.int32),
+        cw: wp.array(dtype=wp.int32),
+        whist: wp.array(dtype=vec),
+        wrhist: wp.array(dtype=spin_t),
+        w_kn: wp.array(dtype=scalar),
+        w_kt: wp.array(dtype=scalar),
+        w_mur: wp.array(dtype=scalar),
+        seg_a: wp.array(dtype=vec),
+        seg_b: wp.array(dtype=vec),
+        pl_p: wp.array(dtype=vec),
+        pl_n: wp.array(dtype=vec),
+        rc_c: wp.array(dtype=vec),
+        rc_u: wp.array(dtype=vec),
+        rc_v: wp.array(dtype=vec),
+        hp_p: wp.array(dtype=vec),
+        hp_n: wp.array(dtype=vec),
+        hp_a: wp.array(dtype=scalar),
+        cy_p: wp.array(dtype=vec),
+        cy_a: wp.array(dtype=vec),
+        cy_r: wp.array(dtype=scalar),
+        n_seg: int,
+        n_pl: int,
+        n_rc: int,
+        n_hp: int,
+        t_now: scalar,
+        w_vel: wp.array(dtype=vec),
+        w_amp: wp.array(dtype=vec),
+        w_om: wp.array(dtype=scalar),
+        e_damp: wp.array(dtype=wp.float64),
+    ):
+        """Energy books (track_energy), as wall ``code`` is switched off (a gate opening, between steps: after
+        integrate, before the next force pass): its contacts are cut, and their elastic energy
+        (wall_contact_energy) is booked into each particle's damping book; their springs are zeroed, so that
+        nothing is booked twice. A particle that left the domain (radius negative) is skipped: its contacts are
+        booked as it leaves."""
+        i = wp.tid()
+        if i >= n:
+            return
+        ri = rad[i]
+        if ri <= scalar(0.0):
+            return
+        xi = x[i]
+        vi = v[i]
+        e = wp.float64(0.0)
+        for c in range(wstart[i], wstart[i + 1]):
+            if cw[c] == code:
+                e += wall_contact_energy(
+                    c, code, ri, xi, vi, dt, True, whist, wrhist, w_kn, w_kt, w_mur, seg_a, seg_b, pl_p, pl_n, rc_c,
+                    rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r, n_seg, n_pl, n_rc, n_hp, t_now, w_vel, w_amp,
+                    w_om,
+                )
+                if wp.static(friction):
+                    whist[c] = vec()
+                if wp.static(epsd):
+                    wrhist[c] = zero_spin()
+        if e != wp.float64(0.0):
+            e_damp[i] = e_damp[i] + e
+
     # ------------------------------------------------------------------ diagnostics
     def particle_energy(
         n: int,
@@ -3105,6 +3218,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             rev_sort=lambda: _kernel(rev_sort, "rev_sort"),
             book_flush=lambda: _kernel(book_flush, "book_flush"),
             cut_books=lambda: _kernel(cut_books, "cut_books"),
+            wall_off_books=lambda: _kernel(wall_off_books, "wall_off_books"),
             pair_owner=lambda: _kernel(pair_owner, "pair_owner"),
             pair_forces=lambda: _kernel(pair_forces, "pair_forces"),
             forces_walls=lambda: _kernel(make_forces(False, False, True), "forces_walls"),

@@ -736,6 +736,7 @@ class Simulation:
         # step counts of the last rebuilds, oldest first (-1: none yet): where the next is due (_block_limit)
         self._rb_marks = np.full(self.REBUILD_MARKS, -1, dtype=np.int64)
         self.graph_captures = 0
+        self._walls_off: list[int] = []  # walls switched off since the last rebuild (their contacts booked there)
         self._hot: dict[str, Any] = {}  # recorded launches (and the CPU threads' sections over them)
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._pool_scalars: dict[str, tuple[int, ...]] = {}  # per kernel its non-array arguments (_search_call)
@@ -1380,6 +1381,8 @@ class Simulation:
         each read-back idles the GPU while the host catches up). With :attr:`capture_rebuild` the part
         before the sync is a captured graph (:meth:`_rebuild_captured`)."""
         n = self.n
+        if self._walls_off:
+            self._book_walls_off()
         if n > 0 and self.capture_rebuild:
             st, fills = self._rebuild_captured()
         else:
@@ -1412,9 +1415,7 @@ class Simulation:
                 [rows, self._rb_rows, self._flags, self.x, self.v, self.rad, self._box, k.scalar(self.dt),
                  k.scalar(kn), k.scalar(kt), k.scalar(self.scene.contact.rolling_friction), self.pair_start, self.pj,
                  self.pair_cnt, self.pair_ocnt, self.hist, self.rhist, self.wall_start, self.cw, self.whist,
-                 self.wrhist, self.w_active, self.w_kn, self.w_kt, self.w_mur, self.seg_a, self.seg_b, self.pl_p,
-                 self.pl_n, self.rc_c, self.rc_u, self.rc_v, self.hp_p, self.hp_n, self.hp_a, self.cy_p, self.cy_a,
-                 self.cy_r, self.n_seg, self.n_pl, self.n_rc, self.n_hp,
+                 self.wrhist, self.w_active, self.w_kn, self.w_kt, self.w_mur, *self._wall_geometry(),
                  k.scalar(self.time if f.moving_walls else 0.0), self.w_vel, self.w_amp, self.w_om, self.e_damp],
                 dim=rows,
             )
@@ -2302,7 +2303,8 @@ class Simulation:
             while s < steps:
                 self._open_due_walls()
                 last = s == steps - 1
-                if self.n > 0 and (self.graphs or self.sync_every > 1):
+                # (a step after a wall was switched off one by one: its rebuild books the cut contacts)
+                if self.n > 0 and (self.graphs or self.sync_every > 1) and not self._walls_off:
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
                     # (the last step one by one: there the particles that left the domain are removed)
                     block = min(want, steps - s - 1, self._steps_to_next_opening())
@@ -2694,6 +2696,7 @@ class Simulation:
         changed = False
         for code, w in enumerate(self.walls):
             if w.open_at is not None and self._wall_active_host[code] and self.time >= w.open_at:
+                self._walls_off.append(code)
                 self._wall_active_host[code] = 0
                 changed = True
         if changed:
@@ -2804,10 +2807,36 @@ class Simulation:
         codes = [c for c, w in enumerate(self.walls) if w.name == name]
         if not codes:
             raise KeyError(f"no wall named {name!r}; walls: {sorted({w.name for w in self.walls})}")
+        if not active:
+            self._walls_off += [c for c in codes if self._wall_active_host[c]]
         for c in codes:
             self._wall_active_host[c] = int(active)
         self.w_active.assign(self._wall_active_host)
         self._flags.fill_(1)
+
+    def _book_walls_off(self) -> None:
+        """The energy books, at the rebuild that drops the walls switched off since the last one (``_walls_off``;
+        the switch forces it at the next step, taken one by one): the elastic energy of their contacts, cut from
+        this step's force pass on, into the particles' damping books (``wall_off_books``). The contacts acted
+        until the last force pass, so the cut is the same as a leaving particle's at a rebuild (cut_books)."""
+        codes, self._walls_off = self._walls_off, []
+        if not (codes and self.features.track_energy and self.n > 0):
+            return
+        k = self.k
+        for code in codes:
+            self._launch(
+                "wall_off_books",
+                [self.n, code, self.x, self.v, self.rad, k.scalar(self.dt), self.wall_start, self.cw, self.whist,
+                 self.wrhist, self.w_kn, self.w_kt, self.w_mur, *self._wall_geometry(),
+                 k.scalar(self.time if self.features.moving_walls else 0.0), self.w_vel, self.w_amp, self.w_om,
+                 self.e_damp],
+            )
+
+    def _wall_geometry(self) -> list:
+        """The walls' geometry arguments of the kernels, in their order (segments, planes, rectangles, holed
+        planes, cylinders, then the four counts)."""
+        return [self.seg_a, self.seg_b, self.pl_p, self.pl_n, self.rc_c, self.rc_u, self.rc_v, self.hp_p, self.hp_n,
+                self.hp_a, self.cy_p, self.cy_a, self.cy_r, self.n_seg, self.n_pl, self.n_rc, self.n_hp]
 
     def _drain_events(self, counts: np.ndarray | None = None, keep: int = 0) -> None:
         """Move the gauge's crossings from the device buffers to the host lists. ``counts``: the
