@@ -736,7 +736,8 @@ class Simulation:
         # step counts of the last rebuilds, oldest first (-1: none yet): where the next is due (_block_limit)
         self._rb_marks = np.full(self.REBUILD_MARKS, -1, dtype=np.int64)
         self.graph_captures = 0
-        self._walls_off: list[int] = []  # walls switched off since the last rebuild (their contacts booked there)
+        # walls switched off since the last rebuild, with the energy books (their contacts are booked there)
+        self._walls_off: list[int] = []
         self._hot: dict[str, Any] = {}  # recorded launches (and the CPU threads' sections over them)
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._pool_scalars: dict[str, tuple[int, ...]] = {}  # per kernel its non-array arguments (_search_call)
@@ -2696,7 +2697,8 @@ class Simulation:
         changed = False
         for code, w in enumerate(self.walls):
             if w.open_at is not None and self._wall_active_host[code] and self.time >= w.open_at:
-                self._walls_off.append(code)
+                if self.features.track_energy:
+                    self._walls_off.append(code)
                 self._wall_active_host[code] = 0
                 changed = True
         if changed:
@@ -2807,7 +2809,7 @@ class Simulation:
         codes = [c for c, w in enumerate(self.walls) if w.name == name]
         if not codes:
             raise KeyError(f"no wall named {name!r}; walls: {sorted({w.name for w in self.walls})}")
-        if not active:
+        if not active and self.features.track_energy:
             self._walls_off += [c for c in codes if self._wall_active_host[c]]
         for c in codes:
             self._wall_active_host[c] = int(active)
@@ -2820,7 +2822,7 @@ class Simulation:
         this step's force pass on, into the particles' damping books (``wall_off_books``). The contacts acted
         until the last force pass, so the cut is the same as a leaving particle's at a rebuild (cut_books)."""
         codes, self._walls_off = self._walls_off, []
-        if not (codes and self.features.track_energy and self.n > 0):
+        if self.n <= 0:
             return
         k = self.k
         for code in codes:
