@@ -186,3 +186,22 @@ def test_the_books_close_across_a_gate_switched_off_under_a_particle(device, dim
     d = sim.diagnostics()
     assert d["elastic_energy_J"] == 0.0 and d0["elastic_energy_J"] > 1e-7  # (the gate is off: no contact left)
     assert abs(d["energy_total_J"] - d0["energy_total_J"]) < 1e-4 * d0["elastic_energy_J"]
+
+
+def test_a_checkpoint_between_a_gate_switch_and_its_rebuild_keeps_the_booking(tmp_path):
+    """The wall switched off waits for the next step's rebuild to be booked: a checkpoint taken in between keeps
+    it, so the restarted run books it too. Undamped, the damping book holds only the cut contact's energy, which is
+    the elastic energy at the switch to one step's change of it (~1e-6 of it here; tolerance 1e-4); and the
+    restarted run is the uninterrupted one to the bit (CPU)."""
+    sc, x, v, _ = _gate_scene(2, "linear", None)
+    a = Simulation(sc, x, v, device="cpu", precision="float64", dt=1e-7, track_energy=True)
+    a.advance(50, store=True)
+    e_el = a.diagnostics()["elastic_energy_J"]
+    a.set_wall_active("gate", False)
+    path = a.checkpoint(tmp_path / "gate.npz")
+    a.advance(20, store=True)
+    b = Simulation.from_checkpoint(path, device="cpu")
+    b.advance(20, store=True)
+    da, db = a.diagnostics(), b.diagnostics()
+    assert da["energy_total_J"] == db["energy_total_J"]
+    assert db["damping_dissipated_J"] == pytest.approx(e_el, rel=1e-4)

@@ -736,8 +736,9 @@ class Simulation:
         # step counts of the last rebuilds, oldest first (-1: none yet): where the next is due (_block_limit)
         self._rb_marks = np.full(self.REBUILD_MARKS, -1, dtype=np.int64)
         self.graph_captures = 0
-        # walls switched off since the last rebuild, with the energy books (their contacts are booked there)
-        self._walls_off: list[int] = []
+        # walls switched off since the last rebuild, with the energy books (their contacts are booked there; an
+        # array: a checkpoint keeps it)
+        self._walls_off = np.zeros(0, dtype=np.int64)
         self._hot: dict[str, Any] = {}  # recorded launches (and the CPU threads' sections over them)
         self._launch_pool: dict[str, dict[tuple, wp.Launch]] = {}  # see _pooled_launch
         self._pool_scalars: dict[str, tuple[int, ...]] = {}  # per kernel its non-array arguments (_search_call)
@@ -1382,7 +1383,7 @@ class Simulation:
         each read-back idles the GPU while the host catches up). With :attr:`capture_rebuild` the part
         before the sync is a captured graph (:meth:`_rebuild_captured`)."""
         n = self.n
-        if self._walls_off:
+        if self._walls_off.size:
             self._book_walls_off()
         if n > 0 and self.capture_rebuild:
             st, fills = self._rebuild_captured()
@@ -2305,7 +2306,7 @@ class Simulation:
                 self._open_due_walls()
                 last = s == steps - 1
                 # (a step after a wall was switched off one by one: its rebuild books the cut contacts)
-                if self.n > 0 and (self.graphs or self.sync_every > 1) and not self._walls_off:
+                if self.n > 0 and (self.graphs or self.sync_every > 1) and not self._walls_off.size:
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
                     # (the last step one by one: there the particles that left the domain are removed)
                     block = min(want, steps - s - 1, self._steps_to_next_opening())
@@ -2698,7 +2699,7 @@ class Simulation:
         for code, w in enumerate(self.walls):
             if w.open_at is not None and self._wall_active_host[code] and self.time >= w.open_at:
                 if self.features.track_energy:
-                    self._walls_off.append(code)
+                    self._walls_off = np.append(self._walls_off, code)
                 self._wall_active_host[code] = 0
                 changed = True
         if changed:
@@ -2810,7 +2811,8 @@ class Simulation:
         if not codes:
             raise KeyError(f"no wall named {name!r}; walls: {sorted({w.name for w in self.walls})}")
         if not active and self.features.track_energy:
-            self._walls_off += [c for c in codes if self._wall_active_host[c]]
+            on = [c for c in codes if self._wall_active_host[c]]
+            self._walls_off = np.append(self._walls_off, np.asarray(on, dtype=np.int64))
         for c in codes:
             self._wall_active_host[c] = int(active)
         self.w_active.assign(self._wall_active_host)
@@ -2821,11 +2823,11 @@ class Simulation:
         the switch forces it at the next step, taken one by one): the elastic energy of their contacts, cut from
         this step's force pass on, into the particles' damping books (``wall_off_books``). The contacts acted
         until the last force pass, so the cut is the same as a leaving particle's at a rebuild (cut_books)."""
-        codes, self._walls_off = self._walls_off, []
+        codes, self._walls_off = self._walls_off, np.zeros(0, dtype=np.int64)
         if self.n <= 0:
             return
         k = self.k
-        for code in codes:
+        for code in codes.tolist():
             self._launch(
                 "wall_off_books",
                 [self.n, code, self.x, self.v, self.rad, k.scalar(self.dt), self.wall_start, self.cw, self.whist,
