@@ -6,7 +6,10 @@ spill bytes, and the occupancy follows from the register file (65,536 registers 
 2,048 threads per SM on sm_80/sm_90, blocks of Warp's 256 threads). The kernels are those of
 ``warpdem bench``'s scene (2D discs / 3D spheres on a floor, linear law with damping, friction,
 energy books on or off). ``WARPDEM_FORCES_MAXREG=N`` caps the force kernels' registers (see
-warpdem.engine.kernels.FORCES_MAXREG).
+warpdem.engine.kernels.FORCES_MAXREG). The scene is built on the CPU but with CUDA's feature set: the packed
+accumulator records (``WARPDEM_PACKED_ACC=1``, CUDA's default; set it to 0 for the CPU's separate arrays). Until
+session 38 the tool compiled the CPU's variant, whose 2D scatter pass has 10 registers fewer than CUDA's
+(112 against 122 with the books, ptxas 12.9).
 
 ptxas is not part of Warp: ``python3 -m pip download --no-deps nvidia-cuda-nvcc-cu12 -d /tmp/nvcc``
 and unzip the wheel (``nvidia/cuda_nvcc/bin/ptxas``). A ptxas older than Warp's NVRTC refuses the
@@ -28,13 +31,17 @@ import tempfile
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 KERNELS = ("forces", "forces_store", "integrate", "pair_search", "pair_forces")
-REGS_PER_SM, THREADS_PER_SM, BLOCK = 65536, 2048, 256
+REGS_PER_SM, THREADS_PER_SM, BLOCK, FORCES_BLOCK = 65536, 2048, 256, 128
 
 
-def occupancy(regs: int) -> float:
-    """Resident threads per SM over the maximum, for blocks of 256 threads (register-limited)."""
-    blocks = min(REGS_PER_SM // max(regs * BLOCK, 1), THREADS_PER_SM // BLOCK)
-    return blocks * BLOCK / THREADS_PER_SM
+def occupancy(regs: int, block: int = BLOCK) -> float:
+    """Resident threads per SM over the maximum for blocks of ``block`` threads, as the register file limits it: a
+    warp's registers are allocated in units of 256 (sm_80/sm_90), and only whole blocks are resident. The force
+    passes run in blocks of 128 on CUDA (Simulation's WARPDEM_FORCES_BLOCK_DIM), the other kernels in Warp's 256."""
+    per_warp = -(-max(regs, 1) * 32 // 256) * 256
+    warps = REGS_PER_SM // per_warp
+    blocks = min(warps // (block // 32), THREADS_PER_SM // block)
+    return blocks * block / THREADS_PER_SM
 
 
 def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str) -> dict:
@@ -54,7 +61,7 @@ def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str)
     regs = int(re.search(r"Used (\d+) registers", r.stderr).group(1))
     spill_st = int(re.search(r"(\d+) bytes spill stores", r.stderr).group(1))
     spill_ld = int(re.search(r"(\d+) bytes spill loads", r.stderr).group(1))
-    return {"registers": regs, "spill_stores_B": spill_st, "spill_loads_B": spill_ld, "occupancy": occupancy(regs)}
+    return {"registers": regs, "spill_stores_B": spill_st, "spill_loads_B": spill_ld}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--keep", metavar="DIR", help="keep each kernel's PTX and cubin in DIR/<dim>d_<books>_<kernel>/")
     a = p.parse_args(argv)
+    os.environ.setdefault("WARPDEM_PACKED_ACC", "1")  # CUDA's feature set (module docstring)
     import warp as wp
 
     wp.config.quiet = True
@@ -76,11 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     from warpdem.bench import build
 
     rows = []
-    print(f"{'dim':>3} {'books':>5} {'kernel':<14} {'regs':>5} {'spill st B':>10} {'spill ld B':>10} {'occupancy':>9}")
+    print(f"{'dim':>3} {'books':>5} {'kernel':<14} {'regs':>5} {'spill st B':>10} {'spill ld B':>10} {'block':>5} "
+          f"{'occupancy':>9}")
     for dim in a.dim:
         for energy in (True, False):
-            k = build(dim, 500, "cpu", "float32", track_energy=energy, force_pass=a.force_pass,
-                      list_lanes=a.list_lanes).k
+            sim = build(dim, 500, "cpu", "float32", track_energy=energy, force_pass=a.force_pass,
+                        list_lanes=a.list_lanes)
+            k = sim.k
             suffix = "" if a.force_pass == "scatter" else "_" + a.force_pass
             for name in KERNELS:
                 if name.startswith("forces"):
@@ -92,12 +102,14 @@ def main(argv: list[str] | None = None) -> int:
                 else:
                     with tempfile.TemporaryDirectory() as work:
                         r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
+                block = FORCES_BLOCK if name.startswith("forces") else BLOCK
+                r.update(block=block, occupancy=occupancy(r["registers"], block))
                 r.update(dim=dim, books=energy, kernel=name, arch=a.arch, force_pass=a.force_pass,
-                         list_lanes=a.list_lanes, maxreg_cap=int(
+                         list_lanes=a.list_lanes, packed=sim.packed_acc, maxreg_cap=int(
                     os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0))
                 rows.append(r)
                 print(f"{dim:>3} {'on' if energy else 'off':>5} {name:<14} {r['registers']:>5} "
-                      f"{r['spill_stores_B']:>10} {r['spill_loads_B']:>10} {r['occupancy']:>9.1%}")
+                      f"{r['spill_stores_B']:>10} {r['spill_loads_B']:>10} {block:>5} {r['occupancy']:>9.1%}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
