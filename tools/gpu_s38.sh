@@ -12,6 +12,11 @@
 #   PART=fm:  the force pass with CUDA's fast math (approximate division and square root, no slow-path calls):
 #             this tree against _ab/nocut, _ab/fm (fast math in the force kernels) and _ab/fmnc (both); 2D 1e5 and
 #             1e6, 400 steps, 2 rounds                                                                (~3 min)
+#   PART=ncu: Nsight Compute on the 2D force pass and integrate at 1e6, books on and off (tools/ncu_forces.py; the
+#             memory tables for the L2's atomics and the source counters for the stalls)                 (~2 min)
+#   PART=vl:  change 86 (whole-element vector loads and stores on CUDA): its CUDA tests (packed records, first
+#             partner), then this tree against _ab/ (the tree before it), 2D 1e5 and 1e6, 400 steps, 2 rounds, and
+#             3D 1e6, 200 steps, 1 round                                                                (~3 min)
 #   PART=v1 v2 v3 c1 c2b t seed ...: the parts of tools/gpu_s37.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -33,6 +38,25 @@ nc) for cap in 0 96 80; do
     done ;;
 fm) timeout 400 python3 tools/ab_trees.py run --rounds 2 --json "$OUT/${TAG:?}_fm.json" -- \
       --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 2>&1 | tail -10 ;;
+ncu) W=/tmp/${TAG:?}_ncu; mkdir -p "$W"
+    NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+    echo "ncu: ${NCU:-none}"; [ -n "$NCU" ] || exit 0
+    for E in on off; do
+      WARPDEM_CAPTURE_REBUILD=0 timeout 150 "$NCU" -k regex:"make_forces|integrate" --launch-skip 6 --launch-count 2 \
+        --section SpeedOfLight --section MemoryWorkloadAnalysis --section MemoryWorkloadAnalysis_Tables \
+        --section WarpStateStats --section Occupancy --section LaunchStats --section SchedulerStats \
+        --section SourceCounters python3 tools/ncu_forces.py --dim 2 --n 1000000 --warm 10 --steps 4 --energy $E \
+        > "$W/ncu2d_$E.txt" 2>&1
+      grep -E "forces_|integrate_|Duration|DRAM Throughput|L1/TEX Hit|L2 Hit|L2 Cache Thr|Compute \(SM\) Thr|Achieved Occ|Registers Per|No Eligible|Stall" \
+        "$W/ncu2d_$E.txt" | cut -c1-120 | head -30
+      tar czf "$OUT/${TAG}_ncu.tgz" -C "$W" .
+    done ;;
+vl) timeout 90 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_acc.py \
+      tests/verification/test_pair_first.py 2>&1 | tail -3
+    timeout 200 python3 tools/ab_trees.py run --rounds 2 --json "$OUT/${TAG:?}_vl_2d.json" -- \
+      --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 2>&1 | tail -6
+    timeout 120 python3 tools/ab_trees.py run --rounds 1 --json "$OUT/${TAG:?}_vl_3d.json" -- \
+      --device cuda:0 --dim 3 --n 1000000 --steps 200 2>&1 | tail -3 ;;
 ab) timeout 500 python3 tools/ab_trees.py run --rounds "${R:-2}" --json "$OUT/${TAG:?}_ab_2d.json" -- \
       --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 2>&1 | tail -16 ;;
 ab7) timeout 500 python3 tools/ab_trees.py run --rounds "${R:-2}" --json "$OUT/${TAG:?}_ab_2d_1e7.json" -- \

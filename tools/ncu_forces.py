@@ -19,13 +19,13 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 
 def run(dim: int, n: int, device: str, precision: str = "float32", force_pass: str | None = None, warm: int = 20,
-        steps: int = 6) -> dict:
+        steps: int = 6, track_energy: bool = True) -> dict:
     """Build the packing, run ``warm`` then ``steps`` steps with graphs off; what the profiled launches were of."""
     import warp as wp
 
     from warpdem.bench import build
 
-    sim = build(dim, n, device, precision, graphs=False, force_pass=force_pass)
+    sim = build(dim, n, device, precision, graphs=False, force_pass=force_pass, track_energy=track_energy)
     sim.advance(warm)
     wp.synchronize_device(device)
     sim.advance(steps)
@@ -43,11 +43,12 @@ def main() -> int:
     p.add_argument("--force-pass", default=None, choices=(None, "scatter", "gather", "pairs", "full"))
     p.add_argument("--warm", type=int, default=20, help="steps before the profiled ones")
     p.add_argument("--steps", type=int, default=6)
+    p.add_argument("--energy", choices=("on", "off"), default="on", help="energy books (as warpdem bench --energy)")
     a = p.parse_args()
     import warp as wp
 
     wp.config.quiet = True
-    r = run(a.dim, a.n, a.device, a.precision, a.force_pass, a.warm, a.steps)
+    r = run(a.dim, a.n, a.device, a.precision, a.force_pass, a.warm, a.steps, a.energy == "on")
     print(f"n {r['n']}  force pass {r['force_pass']}  pair-list entries {r['pairs']} "
           f"({r['pairs'] / max(r['n'], 1):.2f} a particle)")
     return 0

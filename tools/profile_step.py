@@ -114,11 +114,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sync-every", type=int, default=0, help="steps per host flag read (0: as a run, 16 on CUDA)")
     p.add_argument(
         "--graphs", choices=("on", "off"), default=None,
-        help="captured step blocks (default: the Simulation's; off shows every kernel on its own row)",
+        help="captured step blocks (default: the Simulation's); off also takes the captured rebuild and the queued "
+        "blocks out (WARPDEM_CAPTURE_REBUILD=0, WARPDEM_CAPTURE_BLOCKS=0, WARPDEM_QUEUE_BLOCKS=0 unless set), so "
+        "that every kernel shows on its own row",
     )
     p.add_argument("--json")
     a = p.parse_args(argv)
     graphs = None if a.graphs is None else a.graphs == "on"
+    if graphs is False:  # (graphs=False alone leaves the rebuild captured and the speculated rebuild with it)
+        for var in ("WARPDEM_CAPTURE_REBUILD", "WARPDEM_CAPTURE_BLOCKS", "WARPDEM_QUEUE_BLOCKS"):
+            os.environ.setdefault(var, "0")
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING

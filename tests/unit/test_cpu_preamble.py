@@ -51,11 +51,13 @@ def _run(kernel, device: str, n: int = 37):
 
 
 def test_the_preamble_is_in_both_builds_unless_turned_off():
-    """(CUDA builds drop it with WARPDEM_CUDA_NOWRAP=0)"""
+    """(CUDA builds drop it with WARPDEM_CUDA_NOWRAP=0; they add the whole-element accesses, change 86, unless
+    WARPDEM_VEC_LDST=0)"""
     opts = kernels._OPTS["extra_build_options"]
     assert "warpdem_at" in opts.extra_cpu_preamble
     off = os.environ.get("WARPDEM_CUDA_NOWRAP", "1") == "0"
-    assert opts.extra_cuda_preamble == ("" if off else kernels.CPU_PREAMBLE)
+    vec = kernels._VEC_LDST if kernels.VEC_LDST else ""
+    assert opts.extra_cuda_preamble == ("" if off else kernels.CPU_PREAMBLE) + vec
 
 
 def test_preamble_addresses_what_warp_does(device):

@@ -147,6 +147,54 @@ TASK_LOOP_LOCAL = os.environ.get("WARPDEM_CPU_LOCAL_ARGS", "1") != "0" and _inst
 #: two interleaved rounds, as a knob) it gave 3D 1.03x (1e6: 1.622e9 -> 1.671e9; 4e6: 1.758e9 -> 1.812e9
 #: sphere-steps/s) and 2D nothing (3.82e9 both); on by default since session 23 (docs/performance.md, change 62)
 _CUDA_PREAMBLE = "" if os.environ.get("WARPDEM_CUDA_NOWRAP", "1") == "0" else CPU_PREAMBLE
+
+#: CUDA only: array elements of 2 or 4 float32 (vec2f, vec4f) and of 2 float64 (vec2d) loaded and stored whole, by one
+#: 64- or 128-bit access. Warp's vec_t is an array of its scalars, aligned as one scalar, so ``x[i]`` of a vec2f
+#: compiled to two 32-bit loads and a packed record's vec4f (rec_read, rec_zero) to four: each such access a warp
+#: makes is split into 2-4 instructions over the same sectors (Nsight Compute on the 2D bench at 1e6, session 38:
+#: 63 % of the force pass's sectors and 78 % of integrate's were "excessive"). These overloads of Warp's ``load`` and
+#: ``array_store`` (non-templates, so they win over Warp's) reinterpret the element as float2 / float4 / double2.
+#: They need the element aligned to its size: every such array is a CUDA allocation (256-byte aligned) or a view of
+#: one at a multiple of the element size (the packed records' views: offsets 0, 8, 16 B of a 32-byte record), whose
+#: elements are then aligned too. The same values are loaded and stored: results are unchanged to the bit.
+#: ``WARPDEM_VEC_LDST=0`` (read once at import) leaves Warp's accesses as they are (a measurement knob)
+VEC_LDST = os.environ.get("WARPDEM_VEC_LDST", "1") != "0"
+_VEC_LDST = r"""
+#if defined(__CUDA_ARCH__)
+namespace wp {
+// warpdem (warpdem/engine/kernels.py, VEC_LDST): whole-element loads and stores of vec2f, vec4f and vec2d
+inline __device__ vec_t<2, float> load(vec_t<2, float>* a)
+{
+    const float2 t = *reinterpret_cast<const float2*>(a);
+    return vec_t<2, float>(t.x, t.y);
+}
+inline __device__ vec_t<4, float> load(vec_t<4, float>* a)
+{
+    const float4 t = *reinterpret_cast<const float4*>(a);
+    return vec_t<4, float>(t.x, t.y, t.z, t.w);
+}
+inline __device__ vec_t<2, double> load(vec_t<2, double>* a)
+{
+    const double2 t = *reinterpret_cast<const double2*>(a);
+    return vec_t<2, double>(t.x, t.y);
+}
+inline __device__ void array_store(const array_t<vec_t<2, float>>& buf, int i, vec_t<2, float> value)
+{
+    *reinterpret_cast<float2*>(address(buf, i)) = make_float2(value.c[0], value.c[1]);
+}
+inline __device__ void array_store(const array_t<vec_t<4, float>>& buf, int i, vec_t<4, float> value)
+{
+    *reinterpret_cast<float4*>(address(buf, i)) = make_float4(value.c[0], value.c[1], value.c[2], value.c[3]);
+}
+inline __device__ void array_store(const array_t<vec_t<2, double>>& buf, int i, vec_t<2, double> value)
+{
+    *reinterpret_cast<double2*>(address(buf, i)) = make_double2(value.c[0], value.c[1]);
+}
+}  // namespace wp
+#endif
+"""
+if VEC_LDST:
+    _CUDA_PREAMBLE += _VEC_LDST
 _OPTS = {
     "enable_backward": False,
     "extra_build_options": wp.ModuleBuildOptions(
@@ -776,8 +824,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     @wp.func
     def rec_read(acc: wp.array(dtype=wp.vec4f), i: int):
-        """Particle i's packed record (``packed`` floats, :func:`acc_layout`) by 128-bit loads, one per 4 floats:
-        force, dissipative normal and tangential forces, torque (zero where the layout has no field)."""
+        """Particle i's packed record (``packed`` floats, :func:`acc_layout`) by 128-bit loads on CUDA, one per 4
+        floats (:data:`VEC_LDST`; Warp's own vec4f access makes four 32-bit ones): force, dissipative normal and
+        tangential forces, torque (zero where the layout has no field)."""
         rec = rec_t()
         for g in range(wp.static(groups)):
             a4 = acc[wp.static(groups) * i + g]
@@ -805,7 +854,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     @wp.func
     def rec_zero(acc: wp.array(dtype=wp.vec4f), i: int):
-        """Zero particle i's packed record by 128-bit stores."""
+        """Zero particle i's packed record by 128-bit stores on CUDA (:data:`VEC_LDST`)."""
         for g in range(wp.static(groups)):
             acc[wp.static(groups) * i + g] = wp.vec4f()
 
