@@ -17,6 +17,9 @@
 #   PART=vl:  change 86 (whole-element vector loads and stores on CUDA): its CUDA tests (packed records, first
 #             partner), then this tree against _ab/ (the tree before it), 2D 1e5 and 1e6, 400 steps, 2 rounds, and
 #             3D 1e6, 200 steps, 1 round                                                                (~3 min)
+#   PART=cb:  change 87 (the contact books on packed records, asked for): its CUDA tests and change 86's, then the
+#             2D bench at 1e6 and 1e7 with the books atomic (the default) and contact, packed, side by side
+#             (warpdem bench --books atomic contact --repeat 2)                                          (~4 min)
 #   PART=v1 v2 v3 c1 c2b t seed ...: the parts of tools/gpu_s37.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -57,6 +60,13 @@ vl) timeout 90 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verificati
       --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 2>&1 | tail -6
     timeout 120 python3 tools/ab_trees.py run --rounds 1 --json "$OUT/${TAG:?}_vl_3d.json" -- \
       --device cuda:0 --dim 3 --n 1000000 --steps 200 2>&1 | tail -3 ;;
+cb) timeout 150 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_acc.py \
+      tests/verification/test_vec_ldst.py 2>&1 | tail -3
+    for n in 1000000 10000000; do
+      WARPDEM_PACKED_ACC=1 timeout 200 python3 -m warpdem bench --device cuda:0 --dim 2 --n $n \
+        --steps $([ $n = 1000000 ] && echo 400 || echo 200) --books atomic contact --repeat 2 \
+        --json "$OUT/${TAG:?}_cb_$n.json" 2>&1 | grep -E "^ +2 "
+    done ;;
 ab) timeout 500 python3 tools/ab_trees.py run --rounds "${R:-2}" --json "$OUT/${TAG:?}_ab_2d.json" -- \
       --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 2>&1 | tail -16 ;;
 ab7) timeout 500 python3 tools/ab_trees.py run --rounds "${R:-2}" --json "$OUT/${TAG:?}_ab_2d_1e7.json" -- \

@@ -1,7 +1,7 @@
-"""Session 38, change 86: compile every kernel of many feature sets for an H100/H200 (sm_90 PTX through Warp's NVRTC,
-no GPU needed), to check that the whole-element load/store overloads (kernels.VEC_LDST) compile wherever Warp's own
-accesses did. Run: python3 docs/cpu_s38/aot_variants.py (a few minutes on the 2-core VM); prints one line a variant
-and the number of kernels that failed to compile."""
+"""Session 38, changes 86-87: compile every kernel of many feature sets for an H100/H200 (sm_90 PTX through Warp's
+NVRTC, no GPU needed), to check that the whole-element load/store overloads (kernels.VEC_LDST) compile wherever Warp's
+own accesses did, and the contact books on packed records (change 87). Run: python3 docs/cpu_s38/aot_variants.py
+(a few minutes on the 2-core VM); prints one line a variant and the number of kernels that failed to compile."""
 import itertools
 import os
 import sys
@@ -27,9 +27,13 @@ for dim, prec, packed, energy in itertools.product((2, 3), ("float32", "float64"
 EXTRA = [dict(hertz=True), dict(rolling=True, epsd=True, packed=0), dict(moving_walls=True),
          dict(rotating_walls=True, cylinders=True), dict(gauge=True), dict(local_damping=True), dict(dashpot3=True),
          dict(contact_books=True, books_in_integrate=False, packed=0), dict(tangential_damping=True, clip_normal=True),
+         dict(contact_books=True, books_in_integrate=False, packed=-1),  # (change 87: on packed records [f, tq])
          dict(full_list=True, list_lanes=32, books_in_integrate=False, packed=0)]
 firsts = [next(v for v in variants if v["dim"] == d and v["packed"] and v["track_energy"]) for d in (2, 3)]
 variants += [dict(v, **e) for v in firsts for e in EXTRA]
+for v in variants:
+    if v["packed"] == -1:
+        v["packed"] = acc_layout(v["dim"], False, True)[1]
 variants.append(dict(firsts[1], rects=True, holed=True))  # (rectangles and holed planes: 3D walls)
 fails = 0
 for v in variants:

@@ -85,6 +85,29 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
             assert_balance_closes(rb["samples"], tol=0.03)
 
 
+def test_packed_accumulators_with_the_contact_books(device):
+    """Change 87: the contact books on packed records, asked for. The record holds the force and torque alone
+    ([f, tq], 4 floats: one vector reduction a pair); fd, fdt and tdt stay arrays of their own, which each row's
+    thread stores. Against the contact books on the separate arrays, 3000 steps of the draining silo: bit for bit
+    on the CPU (the same terms in the same order), and on CUDA each run's energy balance closes."""
+    a = _silo(device, False, books="contact")
+    b = _silo(device, True, books="contact")
+    assert a.features.contact_books and b.features.contact_books
+    assert not a.packed_acc and b.packed_acc and b.features.packed == 4
+    assert b.f.ptr == b._acc.ptr and b.fd.is_contiguous and b.fdt.is_contiguous  # (fd, fdt: not in the record)
+    ra, rb = _run(a), _run(b)
+    assert ra["removed"] >= 5 and ra["rebuilds"] > 20
+    if device == "cpu":
+        for key in ("x", "v", "w"):
+            np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
+        assert rb["diag"] == ra["diag"]
+        assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
+    else:  # (the tolerance of test_packed_accumulators_give_the_same_run)
+        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
+        assert_balance_closes(ra["samples"], tol=0.03)
+        assert_balance_closes(rb["samples"], tol=0.03)
+
+
 @pytest.mark.parametrize("energy", [True, False])
 def test_packed_accumulators_in_3d(device, monkeypatch, energy):
     """3D with the scatter pass asked for: the records [f, fd.x | fd.yz, fdt.xy | fdt.z, tq] (12 floats, three
@@ -161,8 +184,9 @@ def test_packed_accumulators_restart_bit_identically(device, tmp_path):
 def test_packed_acc_is_asked_for(device, monkeypatch):
     """On by default on CUDA (measured faster there), off on the CPU (slower); env WARPDEM_PACKED_ACC = 0 / 1
     overrides the default, the argument overrides both; never where it does not apply: float64, the gather,
-    records and full passes (they add no float atomics), the contact books, Warp's deterministic mode (the
-    reductions bypass it)."""
+    records and full passes (they add no float atomics), Warp's deterministic mode (the reductions bypass it).
+    With the contact books only where asked for (change 87, not yet measured on a GPU): the default leaves them
+    unpacked on CUDA too."""
     monkeypatch.delenv("WARPDEM_PACKED_ACC", raising=False)
     sc, x, v, _ = silo_2d(LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4))
     assert Simulation(sc, x, v, device=device).packed_acc == (device != "cpu")
@@ -172,7 +196,10 @@ def test_packed_acc_is_asked_for(device, monkeypatch):
     monkeypatch.setenv("WARPDEM_PACKED_ACC", "0")
     assert not Simulation(sc, x, v, device=device).packed_acc
     monkeypatch.delenv("WARPDEM_PACKED_ACC")
-    for kw in ({"precision": "float64"}, {"force_pass": "full"}, {"force_pass": "gather"}, {"books": "contact"},
-               {"deterministic": True}):
+    for kw in ({"precision": "float64"}, {"force_pass": "full"}, {"force_pass": "gather"}, {"deterministic": True}):
         assert not Simulation(sc, x, v, device=device, packed_acc=True, **kw).packed_acc, kw
     assert Simulation(sc, x, v, device=device, packed_acc=True).packed_acc
+    assert not Simulation(sc, x, v, device=device, books="contact").packed_acc  # (the default, on CUDA too)
+    assert Simulation(sc, x, v, device=device, books="contact", packed_acc=True).packed_acc
+    monkeypatch.setenv("WARPDEM_PACKED_ACC", "1")
+    assert Simulation(sc, x, v, device=device, books="contact").packed_acc

@@ -817,7 +817,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         return e
 
     # ------------------------------------------------------------------ packed accumulator records
-    lay, _ = acc_layout(dim, energy, friction)
+    # (with the contact books the record holds f and tq alone: i's side of fd, fdt is stored by its own thread)
+    lay, _ = acc_layout(dim, energy and not cbooks, friction)
     o_f, o_fd, o_fdt, o_tq = (lay[name][0] if name in lay else -1 for name in ("f", "fd", "fdt", "tq"))
     groups = packed // 4
     rec_t = wp.types.vector(max(packed, 4), wp.float32)
@@ -1020,7 +1021,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if wp.static(cbooks):
                         tb = tdt[i]
                         tdt[i] = zero_spin()
-                    if wp.static(packed == 0):
+                    if wp.static(packed == 0 or cbooks):  # (the contact books: i's side, an array of its own)
                         fdt_i = fdt[i]
                     if wp.static(ib):  # both halves: v_{n-1/2} + v_{n+1/2}
                         b_fric = -wp.float64(scalar(0.5) * dt * (wp.dot(fdt_i, v_o + vi) + spin_dot(tb, w_o + wi)))
@@ -1029,7 +1030,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if wp.static(zero_sep):
                         fdt[i] = vec()
             if wp.static(energy):
-                if wp.static(packed == 0):
+                if wp.static(packed == 0 or cbooks):
                     fd_i = fd[i]
                 if wp.static(ib):
                     b_damp = de - wp.float64(scalar(0.5) * dt * wp.dot(fd_i, v_o + vi))
@@ -2165,7 +2166,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
-        red4 = packed > 0 and not (gather or walls_only or records or full or cbooks)
+        red4 = packed > 0 and not (gather or walls_only or records or full)
         if ib and (gather or walls_only or records or full or cbooks):  # (Simulation launches only the scatter pass)
             raise ValueError("the books in integrate (change 64) need the scatter pass")
         def forces(
@@ -2895,6 +2896,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         warp_book(e_damp, i, lim, ed)
                     if wp.static(friction):
                         warp_book(e_fric, i, lim, ef)
+                    if wp.static(cbooks):  # i's side of the books' second half, out of the record (change 87): no
+                        fd[i] = fdi  # other thread writes these rows, and every live row's thread stores them
+                        if wp.static(friction):
+                            fdt[i] = fdti
+                            tdt[i] = tdti
             else:
                 wp.atomic_add(f, i, fi)
                 if wp.static(friction):

@@ -286,9 +286,12 @@ class Simulation:
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
         on sm_90: one transaction for four floats; the record: scene.acc_layout). Float32, the scatter pass
-        (2D, or 3D asked for with force_pass="scatter"; the full pass adds no atomics), no contact books, no
+        (2D, or 3D asked for with force_pass="scatter"; the full pass adds no atomics), no
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
-        deterministic mode (the reductions bypass it). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
+        deterministic mode (the reductions bypass it). With the contact books (``books="contact"``) only where
+        asked for (True, or the env at 1; change 87, unmeasured on a GPU): the record then holds the force and
+        torque alone, one vector reduction a pair, and fd, fdt, tdt stay arrays of their own, i's side of the
+        books stored by its thread. Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
         on CUDA (H100, 1e6 particles with the books: the force pass ~35 µs a step faster in 2D and ~500 µs
         in 3D with force_pass="scatter"; the seed hopper even: docs/performance.md, change 45), off on the CPU
         (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
@@ -366,16 +369,20 @@ class Simulation:
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
             )
         self.list_lanes = int(list_lanes)
+        asked = packed_acc is not None
         if packed_acc is None:  # (default on CUDA: measured in docs/performance.md, change 45)
             env = os.environ.get("WARPDEM_PACKED_ACC", "")
-            packed_acc = env == "1" if env in ("0", "1") else wp.get_device(device).is_cuda
+            asked = env in ("0", "1")
+            packed_acc = env == "1" if asked else wp.get_device(device).is_cuda
         packed = 0  # (not in Warp's deterministic mode: the vector reductions are plain float atomics)
         from warpdem.engine.checkpoint import deterministic_mode
 
-        if packed_acc and precision == "float32" and force_pass == "scatter" and not scene.rolling and not (
-            books == "contact" and track_energy
+        cbooks = books == "contact" and track_energy and force_pass == "scatter"
+        # (the contact books on packed records, change 87: only where asked for, not yet measured on a GPU)
+        if packed_acc and precision == "float32" and force_pass == "scatter" and not scene.rolling and (
+            asked or not cbooks
         ) and deterministic_mode(deterministic) is None:
-            packed = acc_layout(d, track_energy, scene.friction)[1]
+            packed = acc_layout(d, track_energy and not cbooks, scene.friction)[1]
         self.packed_acc = packed > 0
         self.features = Features.of(
             scene,
@@ -781,7 +788,7 @@ class Simulation:
         f, k = self.features, self.k
         if not f.packed:
             return ()
-        lay, _ = acc_layout(self.dim, f.track_energy, f.friction)
+        lay, _ = acc_layout(self.dim, f.track_energy and not f.contact_books, f.friction)
         return tuple((name, off, k.spin_t if name == "tq" else k.vec) for name, (off, _w) in lay.items())
 
     def _acc_views(self) -> None:
