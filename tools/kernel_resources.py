@@ -16,6 +16,10 @@ and unzip the wheel (``nvidia/cuda_nvcc/bin/ptxas``). A ptxas older than Warp's 
 PTX version line; ``--ptx-version 8.8`` rewrites it (the kernels use nothing newer).
 
     python3 tools/kernel_resources.py --ptxas /tmp/nvcc/x/nvidia/cuda_nvcc/bin/ptxas --ptx-version 8.8 --json res.json
+
+``--nvdisasm PATH`` also counts each kernel's global loads and stores by width (32, 64, 128 bits) in its SASS:
+a vec2f or vec4f access that shows as 32-bit ones is split by component (change 86). pip's ``nvidia-cuda-nvdisasm``
+has it (``nvidia/cu13/bin/nvdisasm``); it must match ptxas's major version (``nvidia-cuda-nvcc`` 13 for ptxas 13).
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ def occupancy(regs: int, block: int = BLOCK) -> float:
     return blocks * block / THREADS_PER_SM
 
 
-def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str) -> dict:
+def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str, nvdisasm: str | None = None) -> dict:
     import warp as wp
 
     paths = wp.compile_aot_module(kernel.module, device=None, arch=arch, module_dir=work, use_ptx=True)
@@ -61,7 +65,25 @@ def resources(kernel, ptxas: str, arch: int, ptx_version: str | None, work: str)
     regs = int(re.search(r"Used (\d+) registers", r.stderr).group(1))
     spill_st = int(re.search(r"(\d+) bytes spill stores", r.stderr).group(1))
     spill_ld = int(re.search(r"(\d+) bytes spill loads", r.stderr).group(1))
-    return {"registers": regs, "spill_stores_B": spill_st, "spill_loads_B": spill_ld}
+    out = {"registers": regs, "spill_stores_B": spill_st, "spill_loads_B": spill_ld}
+    if nvdisasm:
+        out["global_access_widths"] = access_widths(nvdisasm, os.path.join(work, "k.cubin"))
+    return out
+
+
+def access_widths(nvdisasm: str, cubin: str) -> dict[str, int]:
+    """The global loads and stores of a cubin's SASS by width: {"LDG.32": n, "LDG.64": n, "LDG.128": n, "STG...",
+    "RED": n} (static instruction counts, not executed ones). A vec2f or vec4f access that shows as 32-bit ones is
+    split by component (docs/performance.md, change 86). nvdisasm must match ptxas's major version."""
+    r = subprocess.run([nvdisasm, cubin], capture_output=True, text=True)
+    if r.returncode:
+        raise SystemExit(f"kernel_resources: nvdisasm failed:\n{r.stderr[-800:]}")
+    counts: dict[str, int] = {}
+    for op, width in re.findall(r"\b(LDG|STG)\.E(?:\.(64|128|U8|S8|U16|S16))?", r.stdout):
+        key = f"{op}.{width or 32}"
+        counts[key] = counts.get(key, 0) + 1
+    counts["RED"] = len(re.findall(r"\bREDG?\.", r.stdout))
+    return dict(sorted(counts.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--force-pass", default="scatter", choices=("scatter", "records", "full"),
                    help="the force pass whose kernels are compiled (forces_<pass>, forces_store_<pass>)")
     p.add_argument("--list-lanes", type=int, default=1, help="rows per slice of the pair list (1: CSR)")
+    p.add_argument("--nvdisasm", metavar="PATH", help="also count the global loads and stores by width (nvdisasm of "
+                   "ptxas's major version; pip's nvidia-cuda-nvdisasm)")
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--keep", metavar="DIR", help="keep each kernel's PTX and cubin in DIR/<dim>d_<books>_<kernel>/")
     a = p.parse_args(argv)
@@ -98,10 +122,10 @@ def main(argv: list[str] | None = None) -> int:
                 if a.keep:
                     work = os.path.join(a.keep, f"{dim}d_{'on' if energy else 'off'}_{name}")
                     os.makedirs(work, exist_ok=True)
-                    r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
+                    r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work, a.nvdisasm)
                 else:
                     with tempfile.TemporaryDirectory() as work:
-                        r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work)
+                        r = resources(getattr(k, name), a.ptxas, a.arch, a.ptx_version, work, a.nvdisasm)
                 block = FORCES_BLOCK if name.startswith("forces") else BLOCK
                 r.update(block=block, occupancy=occupancy(r["registers"], block))
                 r.update(dim=dim, books=energy, kernel=name, arch=a.arch, force_pass=a.force_pass,
@@ -109,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                     os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0))
                 rows.append(r)
                 print(f"{dim:>3} {'on' if energy else 'off':>5} {name:<14} {r['registers']:>5} "
-                      f"{r['spill_stores_B']:>10} {r['spill_loads_B']:>10} {block:>5} {r['occupancy']:>9.1%}")
+                      f"{r['spill_stores_B']:>10} {r['spill_loads_B']:>10} {block:>5} {r['occupancy']:>9.1%}"
+                      + (f"  {r['global_access_widths']}" if a.nvdisasm else ""))
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
