@@ -275,6 +275,107 @@ _RED_ADD4 = """
 def red_add4(a: wp.array(dtype=wp.vec4f), i: int, v: wp.vec4f): ...
 
 
+#: the warp hand-over of the packed scatter pass (issue 8, change 88; ``Features.warp_merge``, CUDA). In the
+#: cell-sorted order a pair's partner j is often a row of the same warp a few rows on: in the 2D bench packing
+#: 56 % of the touching pairs have j - i in 1 .. 3 within one warp, and none a larger gap there (3D: 39 %).
+#: Such a partner's terms are not added to its record by vector reductions (two a pair in 2D with the books):
+#: the owner stores them in shared memory, in its own slot for that gap, and j's thread adds them to its own sums
+#: before it adds those to its record, with the vector reductions it makes anyway. Mode 1 (in the pair loop):
+#: i's terms r for partner j; where j is not such a row, the vector reductions of :func:`red_add4`; returns the
+#: slot's bit (1 << (j - i - 1)) or 0. Mode 2 (once a row, after the pair loop, where every thread of a row below
+#: ``limit`` arrives, as :func:`warp_book`'s callers do): row i's own sums r plus what rows i-1 .. i-3 left for it
+#: (``bits``: the slots this row filled), added to its record; returns 0. The adds are in a fixed order (own sums,
+#: then gaps 1, 2, 3), so the hand-over adds no run-to-run variation. Slots for blocks of up to WM_BLOCK threads
+#: (the force pass's 128); a larger block makes no hand-over. On the CPU (serial rows) mode 1 is the plain add of
+#: red_add4 and mode 2 the plain add of the own sums: bit for bit the packed pass without it
+WM_GAPS = 3
+WM_BLOCK = 128
+
+
+def _wm_snippet(groups: int) -> str:
+    """The body of ``warp_merge<groups>`` (records of 4 ``groups`` floats), see above."""
+    g = range(groups)
+    qr = [(q, f"r{q}") for q in g]
+    red = "".join(
+        f'        asm volatile("red.global.add.v4.f32 [%0], {{%1, %2, %3, %4}};" :: "l"(p + {4 * q}), "f"({r}[0]), '
+        f'"f"({r}[1]), "f"({r}[2]), "f"({r}[3]) : "memory");\n' for q, r in qr)
+    red_old = "".join(
+        f"        for (int e = 0; e < 4; ++e) atomicAdd(p + {4 * q} + e, {r}[e]);\n" for q, r in qr)
+    cpu = "".join(f"    {{ wp::vec4f* c = wp::address(a, {groups} * row + {q}); *c = *c + {r}; }}\n"
+                  for q, r in qr)
+    store = "".join(f"            s[{q}] = make_float4({r}[0], {r}[1], {r}[2], {r}[3]);\n"
+                    for q, r in qr)
+    own = "".join(f"    float4 t{q} = make_float4({r}[0], {r}[1], {r}[2], {r}[3]);\n" for q, r in qr)
+    take = "".join(f"                    t{q}.x += s[{q}].x; t{q}.y += s[{q}].y; t{q}.z += s[{q}].z; "
+                   f"t{q}.w += s[{q}].w;\n" for q in g)
+    red_own = "".join(
+        f'        asm volatile("red.global.add.v4.f32 [%0], {{%1, %2, %3, %4}};" :: "l"(p + {4 * q}), "f"(t{q}.x), '
+        f'"f"(t{q}.y), "f"(t{q}.z), "f"(t{q}.w) : "memory");\n' for q in g)
+    red_own_old = "".join(
+        f"        atomicAdd(p + {4 * q}, t{q}.x); atomicAdd(p + {4 * q} + 1, t{q}.y); atomicAdd(p + {4 * q} + 2, "
+        f"t{q}.z); atomicAdd(p + {4 * q} + 3, t{q}.w);\n" for q in g)
+    return f"""
+#if defined(__CUDA_ARCH__)
+    __shared__ float4 wm_s[{WM_BLOCK} * {WM_GAPS} * {groups}];
+    __shared__ int wm_b[{WM_BLOCK}];
+    const int lane = threadIdx.x & 31;
+    const bool slots = blockDim.x <= {WM_BLOCK};
+    if (mode == 1) {{
+        const int k = j - i;
+        if (slots && k >= 1 && k <= {WM_GAPS} && lane + k < 32 && threadIdx.x + k < blockDim.x && j < limit) {{
+            float4* s = wm_s + (threadIdx.x * {WM_GAPS} + (k - 1)) * {groups};
+{store}            return 1 << (k - 1);
+        }}
+        float* p = (float*)wp::address(a, {groups} * j);
+#if __CUDA_ARCH__ >= 900
+{red}#else
+{red_old}#endif
+        return 0;
+    }}
+{own}    if (slots) {{
+        int cnt = min(32, (int)blockDim.x - (int)(threadIdx.x - lane));
+        cnt = min(cnt, limit - (i - lane));
+        const unsigned mask = cnt >= 32 ? 0xffffffffu : ((1u << cnt) - 1u);
+        wm_b[threadIdx.x] = bits;
+        __syncwarp(mask);
+        for (int k = 1; k <= {WM_GAPS}; ++k) {{
+            if (lane >= k) {{
+                if ((wm_b[threadIdx.x - k] >> (k - 1)) & 1) {{
+                    const float4* s = wm_s + ((threadIdx.x - k) * {WM_GAPS} + (k - 1)) * {groups};
+{take}                }}
+            }}
+        }}
+        __syncwarp(mask);
+    }}
+    {{
+        float* p = (float*)wp::address(a, {groups} * i);
+#if __CUDA_ARCH__ >= 900
+{red_own}#else
+{red_own_old}#endif
+    }}
+    return 0;
+#else
+    const int row = mode == 1 ? j : i;
+{cpu}    return 0;
+#endif
+"""
+
+
+@wp.func_native(_wm_snippet(1))
+def warp_merge1(a: wp.array(dtype=wp.vec4f), mode: int, i: int, j: int, limit: int, bits: int,
+                r0: wp.vec4f) -> int: ...
+
+
+@wp.func_native(_wm_snippet(2))
+def warp_merge2(a: wp.array(dtype=wp.vec4f), mode: int, i: int, j: int, limit: int, bits: int,
+                r0: wp.vec4f, r1: wp.vec4f) -> int: ...
+
+
+@wp.func_native(_wm_snippet(3))
+def warp_merge3(a: wp.array(dtype=wp.vec4f), mode: int, i: int, j: int, limit: int, bits: int,
+                r0: wp.vec4f, r1: wp.vec4f, r2: wp.vec4f) -> int: ...
+
+
 #: add v to a[i] (float64) by a reduction, which returns nothing, so no thread waits on it (``red.global.add.f64``);
 #: a plain add on the CPU. Warp's atomic_add compiles to a generic-address ``atom`` that returns the old value
 _RED_ADD_F64 = """
@@ -2141,9 +2242,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     # ------------------------------------------------------------------ forces
 
     @wp.func
-    def red_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
-        """Add force f, dissipative forces fd, fdt and torque t to particle i's packed accumulator record
-        (``packed`` floats, the fields of :func:`acc_layout`) by 128-bit vector reductions, one per 4 floats."""
+    def rec_of(f: vec, fd: vec, fdt: vec, t: spin_t):
+        """Force f, dissipative forces fd, fdt and torque t as a packed record (the fields of :func:`acc_layout`)."""
         rec = rec_t()
         for q in range(wp.static(dim)):
             rec[wp.static(o_f) + q] = f[q]
@@ -2159,14 +2259,38 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 for q in range(3):
                     rec[wp.static(o_tq) + q] = t[q]
+        return rec
+
+    @wp.func
+    def red_rec(acc: wp.array(dtype=wp.vec4f), i: int, f: vec, fd: vec, fdt: vec, t: spin_t):
+        """Add force f, dissipative forces fd, fdt and torque t to particle i's packed accumulator record
+        (``packed`` floats, the fields of :func:`acc_layout`) by 128-bit vector reductions, one per 4 floats."""
+        rec = rec_of(f, fd, fdt, t)
         for g in range(wp.static(groups)):
             q = 4 * g
             red_add4(acc, wp.static(groups) * i + g, wp.vec4f(rec[q], rec[q + 1], rec[q + 2], rec[q + 3]))
+
+    @wp.func
+    def merge_rec(acc: wp.array(dtype=wp.vec4f), mode: int, i: int, j: int, limit: int, bits: int, rec: rec_t):
+        """The warp hand-over of the packed scatter pass (``warp_merge``, change 88): mode 1 gives row i's pair
+        terms ``rec`` to partner j, mode 2 adds row i's own sums ``rec`` and what it was handed (``bits``: the
+        slots i filled in mode 1) to its record; see :func:`warp_merge2`. Returns the slot's bit (mode 1) or 0."""
+        out = int(0)
+        if wp.static(groups == 1):
+            out = warp_merge1(acc, mode, i, j, limit, bits, wp.vec4f(rec[0], rec[1], rec[2], rec[3]))
+        elif wp.static(groups == 2):
+            out = warp_merge2(acc, mode, i, j, limit, bits, wp.vec4f(rec[0], rec[1], rec[2], rec[3]),
+                              wp.vec4f(rec[4], rec[5], rec[6], rec[7]))
+        else:
+            out = warp_merge3(acc, mode, i, j, limit, bits, wp.vec4f(rec[0], rec[1], rec[2], rec[3]),
+                              wp.vec4f(rec[4], rec[5], rec[6], rec[7]), wp.vec4f(rec[8], rec[9], rec[10], rec[11]))
+        return out
 
     def make_forces(store: bool, gather: bool = False, walls_only: bool = False, records: bool = False,
                     full: bool = False):
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
         red4 = packed > 0 and not (gather or walls_only or records or full)
+        wmerge = red4 and feat.warp_merge  # the partner terms of rows a few on in the warp handed over (change 88)
         if ib and (gather or walls_only or records or full or cbooks):  # (Simulation launches only the scatter pass)
             raise ValueError("the books in integrate (change 64) need the scatter pass")
         def forces(
@@ -2332,6 +2456,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             lim = wp.min(n, n_dev[0])  # (rows below it reach the books' warp_book at the end: no return before)
             if i >= lim:
                 return
+            wmb = int(0)  # (wmerge: the hand-over slots this row filled, merge_rec)
             xi = x[i]
             vi = v[i]
             ri = rad[i]
@@ -2572,7 +2697,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                     rec_fdt[c] = jfdt
                         if wp.static(red4):
                             if jhit != 0:
-                                red_rec(acc, j, jf, jfd, jfdt, jt)
+                                if wp.static(wmerge):
+                                    wmb = wmb | merge_rec(acc, 1, i, j, lim, 0, rec_of(jf, jfd, jfdt, jt))
+                                else:
+                                    red_rec(acc, j, jf, jfd, jfdt, jt)
                         continue
                     dist = wp.sqrt(dist2)
                     nrm = d * (scalar(1.0) / dist)
@@ -2671,7 +2799,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(friction):
                                 rec_fdt[c] = jfdt
                     elif wp.static(red4):  # the partner's terms in vector reductions (two in 2D, three in 3D)
-                        red_rec(acc, j, -force, jfd, jfdt, jt)
+                        if wp.static(wmerge):  # (or, for a row of this warp a few on, handed over: change 88)
+                            wmb = wmb | merge_rec(acc, 1, i, j, lim, 0, rec_of(-force, jfd, jfdt, jt))
+                        else:
+                            red_rec(acc, j, -force, jfd, jfdt, jt)
                     else:
                         wp.atomic_sub(f, j, force)
                     if wp.static(cbooks):
@@ -2890,7 +3021,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                         warp_book(e_fric, i, lim, ef)
                         fdt[i] = fdti
             elif wp.static(red4):  # i's own sums: vector reductions (partners' threads add to the same records)
-                red_rec(acc, i, fi, fdi, fdti, ti)
+                if wp.static(wmerge):  # with what rows i-3 .. i-1 of this warp handed over (change 88)
+                    merge_rec(acc, 2, i, 0, lim, wmb, rec_of(fi, fdi, fdti, ti))
+                else:
+                    red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
                     if wp.static(not ib):  # (ib: integrate books the damping work whole)
                         warp_book(e_damp, i, lim, ed)

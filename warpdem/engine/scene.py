@@ -559,6 +559,10 @@ class Features:
     # v_{n-1/2}, v_{n+1/2}, as the pair sum F_d . (v_i - v_j) is the particle sum F_d,i . v_i; the force pass
     # books only the springs' energy changes
     books_in_integrate: bool = False
+    # the warp hand-over (issue 8, change 88; packed scatter pass, CUDA by default): a pair's partner terms for a
+    # row of the same warp 1-3 rows on go through shared memory into that row's own record reductions instead of
+    # by vector reductions of their own (kernels.warp_merge2)
+    warp_merge: bool = False
 
     @property
     def walls(self) -> bool:
@@ -577,7 +581,7 @@ class Features:
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
-        books_in_integrate: bool = False,
+        books_in_integrate: bool = False, warp_merge: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -612,4 +616,5 @@ class Features:
                 books_in_integrate and track_energy and not contact_books and not scene.rolling
                 and not any(w.motion is not None or w.rotation is not None for w in scene.walls)
             ),
+            warp_merge=bool(warp_merge and packed),
         )

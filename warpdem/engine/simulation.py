@@ -289,9 +289,12 @@ class Simulation:
         (2D, or 3D asked for with force_pass="scatter"; the full pass adds no atomics), no
         rolling resistance (whose two torque terms would be summed in another order) and not in Warp's
         deterministic mode (the reductions bypass it). With the contact books (``books="contact"``) only where
-        asked for (True, or the env at 1; change 87, unmeasured on a GPU): the record then holds the force and
-        torque alone, one vector reduction a pair, and fd, fdt, tdt stay arrays of their own, i's side of the
-        books stored by its thread. Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
+        asked for (True, or the env at 1; change 87: 0.63x the atomic books on an H200 at 2D 1e6, so not a
+        default): the record then holds the force and torque alone, one vector reduction a pair, and fd, fdt,
+        tdt stay arrays of their own, i's side of the books stored by its thread. With the packed records on
+        CUDA a pair's partner terms for a row 1-3 rows on in the same warp are handed over in shared memory
+        and added with that row's own sums (``Features.warp_merge``, change 88: 1.04-1.05x on an H200; env
+        ``WARPDEM_WARP_MERGE`` = 0 turns it off, 1 builds it on the CPU too, where it is the plain pass). Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
         on CUDA (H100, 1e6 particles with the books: the force pass ~35 µs a step faster in 2D and ~500 µs
         in 3D with force_pass="scatter"; the seed hopper even: docs/performance.md, change 45), off on the CPU
         (2-5 % slower there: its sums are plain adds either way). Results are bit-identical either way on
@@ -398,6 +401,10 @@ class Simulation:
             # work per contact, as before change 64)
             books_in_integrate=force_pass == "scatter"
             and os.environ.get("WARPDEM_BOOKS_IN_INTEGRATE", "1") != "0",
+            # (change 88: on CUDA by default; WARPDEM_WARP_MERGE=0 off, =1 also on the CPU, where it is the plain
+            # packed pass, bit for bit)
+            warp_merge={"0": False, "1": True}.get(os.environ.get("WARPDEM_WARP_MERGE", ""),
+                                                   wp.get_device(device).is_cuda),
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
