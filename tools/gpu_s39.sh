@@ -7,6 +7,8 @@
 #   PART=wm:  change 88 (the warp hand-over of the packed scatter pass): its CUDA tests and the packed records',
 #             then the bench with WARPDEM_WARP_MERGE=0 and 1 interleaved: 2D 1e5 and 1e6 (400 steps, 2 rounds), 2D 1e7
 #             (200 steps, 1 round), 3D 1e6 (200 steps, 1 round)                                       (~6 min)
+#   PART=ps:  change 89 (the packed particle state, asked for): the 2D bench with WARPDEM_PACKED_STATE=0 and 1
+#             interleaved at 1e6 (400 steps, 2 rounds), each line into $OUT as it ends; then its CUDA tests (~3 min)
 #   PART=cb pr ab ...: the parts of tools/gpu_s38.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -34,5 +36,12 @@ wm) timeout 240 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verificat
       done; done
     done
     tar czf "$OUT/${TAG}_wm.tgz" -C "$W" . ;;
+ps) for r in 1 2; do for f in 0 1; do
+      WARPDEM_PACKED_STATE=$f timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+        --json "$OUT/${TAG:?}_ps_${f}_$r.json" 2>&1 | grep -E "^ +2 " | sed "s/^/packed state $f round $r: /" \
+        | tee -a "$OUT/${TAG}_ps.txt"
+    done; done
+    timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_state.py 2>&1 \
+      | tail -3 | tee -a "$OUT/${TAG}_ps.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s38.sh" ;;
 esac; done

@@ -179,11 +179,20 @@ def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(_canon(value), sort_keys=True).encode()).hexdigest()[:16]
 
 
+#: features that change how the kernels move the state, not what it means (changes 88-89): left out of the
+#: fingerprint, so a checkpoint restores across them (a CUDA run's on the CPU) and those written before them
+#: keep their fingerprint
+_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state"})
+
+
 def fingerprint(sim) -> dict[str, str]:
     """Hashes of everything a checkpoint's state is only valid for: each Scene field, the
-    compiled feature set, and the run parameters (dt, skin, precision, gauge, energy books)."""
+    compiled feature set (but :data:`_LAYOUT_FEATURES`), and the run parameters (dt, skin, precision, gauge,
+    energy books)."""
     out = {f"scene.{f.name}": _digest(getattr(sim.scene, f.name)) for f in dataclasses.fields(Scene)}
-    out["features"] = _digest(sim.features)
+    feat = sim.features
+    out["features"] = _digest(["Features", {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat)
+                                            if f.name not in _LAYOUT_FEATURES}])
     out["run"] = _digest([sim.dt, sim.skin, sim.precision, sim.gauge, sim.features.track_energy])
     return out
 
@@ -248,6 +257,9 @@ def _host_entries(sim) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str,
 
 def _device_arrays(sim) -> dict[str, wp.array]:
     views = {name for name, _, _ in sim._acc_fields()}  # (views of the packed _acc: saved as it)
+    # (the packed state, change 89: x, rad, inv_m and their rebuild buffers are saved and restored as the
+    # arrays they are views of, not the records _xs, _xs2, so a checkpoint does not depend on the layout)
+    views |= {"_xs", "_xs2"}
     return {name: a for name, a in vars(sim).items() if isinstance(a, wp.array) and name not in _SCRATCH | views}
 
 
@@ -382,8 +394,12 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     _check_compatible(sim, ck)
     dev = sim.device
     current = _device_arrays(sim)
+    packed = set(sim._state_fields())  # (views of the packed state: their records keep their place)
     for name, like in current.items():
-        setattr(sim, name, _to_warp(ck.arrays[f"dev/{name}"], like, dev))
+        if name in packed:
+            like.assign(ck.arrays[f"dev/{name}"].astype(np.float32))
+        else:
+            setattr(sim, name, _to_warp(ck.arrays[f"dev/{name}"], like, dev))
     # the per-step status: saved as its views, restored into the one buffer the host reads back
     status = np.concatenate([ck.arrays[f"dev/{name}"] for name in ("_step_dev", "_flags", "_overlap_row")])
     sim._status_dev.assign(status.astype(np.int32))

@@ -275,6 +275,25 @@ _RED_ADD4 = """
 def red_add4(a: wp.array(dtype=wp.vec4f), i: int, v: wp.vec4f): ...
 
 
+#: the packed particle state (issue 8, change 89; ``Features.packed_state``, 2D float32): x, rad and inv_m are
+#: strided views of one 16-byte record a particle, [x.x, x.y, r, 1/m] (Simulation._state_views). ``load_xr``
+#: reads the whole record at x[j]'s address, one 128-bit load on CUDA where the three arrays took three loads
+#: (and, for a partner off the warp's run of rows, three sectors instead of one); the CPU reads the same bytes
+_LOAD_XR = """
+#if defined(__CUDA_ARCH__)
+    const float4 q = *(const float4*)wp::address(x, j);
+    return wp::vec4f(q.x, q.y, q.z, q.w);
+#else
+    const float* q = (const float*)wp::address(x, j);
+    return wp::vec4f(q[0], q[1], q[2], q[3]);
+#endif
+"""
+
+
+@wp.func_native(_LOAD_XR)
+def load_xr(x: wp.array(dtype=wp.vec2f), j: int) -> wp.vec4f: ...
+
+
 #: the warp hand-over of the packed scatter pass (issue 8, change 88; ``Features.warp_merge``, CUDA). In the
 #: cell-sorted order a pair's partner j is often a row of the same warp a few rows on: in the 2D bench packing
 #: 56 % of the touching pairs have j - i in 1 .. 3 within one warp, and none a larger gap there (3D: 39 %).
@@ -472,6 +491,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     full = feat.full_list  # full pair list: each pair in both rows (owner's slots first, ocnt[i] of them)
     packed = feat.packed  # floats per packed accumulator record (0: separate f, fd, fdt, tq; see Features)
     first = feat.first_partner  # per row the first slot's partner beside the list (pfirst; put_pair)
+    pstate = feat.packed_state  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (load_xr; change 89)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     vec3 = wp.types.vector(3, scalar)
 
@@ -1966,6 +1986,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             vdj = vd[j]
             if wp.static(tdamp):
                 wdj = wd[j]
+        if wp.static(pstate):  # position, radius and 1/m in one record (change 89)
+            q = load_xr(x, j)
+            return vec(q[0], q[1]), q[2], v[j], q[3], wj, hj, vdj, wdj
         return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
 
     @wp.func
@@ -2457,10 +2480,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if i >= lim:
                 return
             wmb = int(0)  # (wmerge: the hand-over slots this row filled, merge_rec)
-            xi = x[i]
+            if wp.static(pstate):  # (change 89: one record)
+                qi = load_xr(x, i)
+                xi = vec(qi[0], qi[1])
+                ri = qi[2]
+                mi_inv = qi[3]
+            else:
+                xi = x[i]
+                ri = rad[i]
+                mi_inv = inv_m[i]
             vi = v[i]
-            ri = rad[i]
-            mi_inv = inv_m[i]
             wi = zero_spin()
             if wp.static(friction):
                 wi = w[i]

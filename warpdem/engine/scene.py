@@ -563,6 +563,9 @@ class Features:
     # row of the same warp 1-3 rows on go through shared memory into that row's own record reductions instead of
     # by vector reductions of their own (kernels.warp_merge2)
     warp_merge: bool = False
+    # the packed particle state (issue 8, change 89; 2D float32, asked for): x, rad and inv_m are strided views of
+    # one record [x.x, x.y, r, 1/m] a particle, which the scatter pass reads by one 128-bit load (kernels.load_xr)
+    packed_state: bool = False
 
     @property
     def walls(self) -> bool:
@@ -581,7 +584,7 @@ class Features:
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
-        books_in_integrate: bool = False, warp_merge: bool = False,
+        books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -617,4 +620,5 @@ class Features:
                 and not any(w.motion is not None or w.rotation is not None for w in scene.walls)
             ),
             warp_merge=bool(warp_merge and packed),
+            packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),
         )

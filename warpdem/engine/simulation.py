@@ -406,6 +406,8 @@ class Simulation:
             # packed pass, bit for bit)
             warp_merge={"0": False, "1": True}.get(os.environ.get("WARPDEM_WARP_MERGE", ""),
                                                    wp.get_device(device).is_cuda),
+            # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
+            packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -679,10 +681,16 @@ class Simulation:
             a = self._arr(data, dtype) if n else wp.zeros(cap, dtype=dtype)
             return a, wp.empty_like(a)
 
-        self.x, self.x2 = two(x0.astype(self._np), k.vec)
+        if f.packed_state:  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (change 89)
+            rec = np.zeros((cap, 4), dtype=np.float32)
+            rec[:n, :2], rec[:n, 2], rec[:n, 3] = x0, scene.radius, 1.0 / m
+            self._xs, self._xs2 = self._arr(rec, wp.vec4f), wp.zeros(cap, dtype=wp.vec4f)
+            self._state_views()
+        else:
+            self.x, self.x2 = two(x0.astype(self._np), k.vec)
+            self.rad, self.rad2 = two(scene.radius.astype(self._np), k.scalar)
+            self.inv_m, self.inv_m2 = two((1.0 / m).astype(self._np), k.scalar)
         self.v, self.v2 = two(vel.astype(self._np), k.vec)
-        self.rad, self.rad2 = two(scene.radius.astype(self._np), k.scalar)
-        self.inv_m, self.inv_m2 = two((1.0 / m).astype(self._np), k.scalar)
         self.pid, self.pid2 = two(pid, wp.int32)
         self.f = wp.zeros(cap, dtype=k.vec)
         self.x_ref = wp.zeros(cap, dtype=k.vec)
@@ -798,6 +806,25 @@ class Simulation:
             return ()
         lay, _ = acc_layout(self.dim, f.track_energy and not f.contact_books, f.friction)
         return tuple((name, off, k.spin_t if name == "tq" else k.vec) for name, (off, _w) in lay.items())
+
+    #: the views of the packed particle state (change 89): name, float offset in the record, base array
+    _STATE_VIEWS = (("x", 0, "_xs"), ("rad", 2, "_xs"), ("inv_m", 3, "_xs"), ("x2", 0, "_xs2"), ("rad2", 2, "_xs2"),
+                    ("inv_m2", 3, "_xs2"))
+
+    def _state_fields(self) -> tuple[str, ...]:
+        """The arrays that are views of the packed particle state (none without it)."""
+        return tuple(name for name, _, _ in self._STATE_VIEWS) if self.features.packed_state else ()
+
+    def _state_views(self) -> None:
+        """Point x, rad, inv_m (and their rebuild buffers x2, rad2, inv_m2) at their fields of the records
+        ``_xs`` (``_xs2``), 16 bytes a particle (strided views: every kernel and host read takes them as
+        before; the force pass reads the whole record, kernels.load_xr). Made again after a restore, which puts
+        back the records alone."""
+        k = self.k
+        for name, off, base in self._STATE_VIEWS:
+            b = getattr(self, base)
+            setattr(self, name, wp.array(ptr=b.ptr + 4 * off, dtype=k.vec if off == 0 else k.scalar,
+                                         shape=(b.shape[0],), strides=(16,), device=self.device))
 
     def _acc_views(self) -> None:
         """Point f, fd, fdt and tq (those the layout packs) at their fields of ``_acc`` (strided views:
@@ -1485,7 +1512,9 @@ class Simulation:
             ],
             dim=rows,
         )
-        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap"):
+        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap") + (
+            ("_xs",) if self.features.packed_state else ()
+        ):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
             setattr(self, a + "2", cur)
