@@ -41,6 +41,50 @@ def _run(sim: Simulation, steps: int = 3000) -> dict:
     }
 
 
+def _sampled(sim: Simulation, steps: int) -> tuple:
+    """Positions, velocities and spins by id after 3 blocks of ``steps`` steps, and the diagnostics before and
+    after each block."""
+    samples = [sim.diagnostics()]
+    for _ in range(3):
+        sim.advance(steps, store=True)
+        samples.append(sim.diagnostics())
+    order = np.argsort(sim.ids())
+    return sim.positions()[order], sim.velocities()[order], sim.spins()[order], samples
+
+
+def _assert_runs_agree(ra: tuple, rb: tuple, device: str, balance: bool) -> None:
+    """Two :func:`_sampled` runs of one scene: bit for bit on the CPU; on CUDA, where float atomics add in any
+    order and the packing's own chaos amplifies that, each run's energy balance closes (``balance``)."""
+    (xa, va, wa, sa), (xb, vb, wb, sb) = ra, rb
+    if device == "cpu":
+        np.testing.assert_array_equal(xb, xa)
+        np.testing.assert_array_equal(vb, va)
+        np.testing.assert_array_equal(wb, wa)
+        assert sb == sa
+    elif balance:
+        assert_balance_closes(sa)
+        assert_balance_closes(sb)
+
+
+def _assert_restart_continues(a: Simulation, tmp_path, device: str, between=None) -> Simulation:
+    """Checkpoint ``a`` after 1200 steps, run it 600 more, restore the checkpoint (after ``between()``, if given)
+    and run that 600: the restarted run is the uninterrupted one, bit for bit on the CPU (on CUDA to the
+    atomics' rounding growth over 600 steps). Returns the restored Simulation."""
+    a.advance(1200)
+    path = a.checkpoint(tmp_path / "restart.npz")
+    a.advance(600, store=True)
+    if between is not None:
+        between()
+    b = Simulation.from_checkpoint(path, device=device)
+    b.advance(600, store=True)
+    if device == "cpu":
+        np.testing.assert_array_equal(b.positions(), a.positions())
+        assert b.diagnostics() == a.diagnostics()
+    else:
+        np.testing.assert_allclose(b.positions(), a.positions(), atol=1e-4)
+    return b
+
+
 def _assert_same_sums(a: Simulation, b: Simulation) -> None:
     """f, tq, fd, fdt of two simulations that evaluated the same positions, on CUDA: float atomics add a
     particle's contact terms in any order, so the sums agree to float32 rounding of ~12 terms (relative
@@ -122,27 +166,12 @@ def test_packed_accumulators_in_3d(device, monkeypatch, energy):
         sim = build(3, 300, device, "float32", track_energy=energy, force_pass="scatter", rebuild_every=10)
         assert sim.packed_acc == (flag == "1")
         sims.append(sim)
-    exact = device == "cpu"
     _assert_same_sums(*sims)  # the construction's force pass saw the same lattice in both (on the CPU: equal)
-    for sim in sims:
-        samples = [sim.diagnostics()]
-        for _ in range(3):
-            sim.advance(200, store=True)
-            samples.append(sim.diagnostics())
-        order = np.argsort(sim.ids())
-        runs.append((sim.positions()[order], sim.velocities()[order], sim.spins()[order], samples))
-    (xa, va, wa, sa), (xb, vb, wb, sb) = runs
+    runs = [_sampled(sim, 200) for sim in sims]
     b = sims[1]
     assert b.features.packed == (12 if energy else 8) and b.rebuild_count >= 60
-    assert sa[-1]["contacts"] > 300  # (the spheres touch the floor and each other: the sums are of something)
-    if exact:
-        np.testing.assert_array_equal(xb, xa)
-        np.testing.assert_array_equal(vb, va)
-        np.testing.assert_array_equal(wb, wa)
-        assert sb == sa
-    elif energy:  # the packing's own chaos amplifies the atomics' order: each run's balance closes instead
-        assert_balance_closes(sa)
-        assert_balance_closes(sb)
+    assert runs[0][3][-1]["contacts"] > 300  # (the spheres touch the floor and each other: the sums are of something)
+    _assert_runs_agree(*runs, device, energy)
 
 
 def test_packed_accumulators_with_cpu_threads(monkeypatch):
@@ -167,18 +196,8 @@ def test_packed_accumulators_restart_bit_identically(device, tmp_path):
     """A checkpoint saves the packed record (not its views) and a restore makes the views again: the
     restarted run continues as the uninterrupted one, bit for bit on the CPU (after the restore the
     scatter pass must add into the record integrate reads)."""
-    a = _silo(device, True)
-    a.advance(1200)
-    path = a.checkpoint(tmp_path / "packed.npz")
-    a.advance(600, store=True)
-    b = Simulation.from_checkpoint(path, device=device)  # (the saved layout: packed)
+    b = _assert_restart_continues(_silo(device, True), tmp_path, device)  # (the saved layout: packed)
     assert b.packed_acc and b.f.ptr == b._acc.ptr and b.tq.ptr == b._acc.ptr + 24
-    b.advance(600, store=True)
-    if device == "cpu":
-        np.testing.assert_array_equal(b.positions(), a.positions())
-        assert b.diagnostics() == a.diagnostics()
-    else:
-        np.testing.assert_allclose(b.positions(), a.positions(), atol=1e-4)
 
 
 def test_packed_acc_is_asked_for(device, monkeypatch):

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from tests.verification.energy_books import assert_balance_closes
-from tests.verification.test_packed_acc import _assert_same_sums, _run, _silo
+from tests.verification.test_packed_acc import _assert_restart_continues, _assert_same_sums, _run, _silo
 from warpdem.bench import build
-from warpdem.engine import Simulation
 
 
 def test_packed_state_is_asked_for(device, monkeypatch):
@@ -69,18 +68,9 @@ def test_checkpoints_do_not_depend_on_the_packed_state(device, monkeypatch, tmp_
     CPU; on CUDA to the atomics' rounding growth over 600 steps)."""
     monkeypatch.setenv("WARPDEM_PACKED_STATE", write)
     a = _silo(device, True)
-    a.advance(1200)
-    path = a.checkpoint(tmp_path / "state.npz")
-    a.advance(600, store=True)
-    monkeypatch.setenv("WARPDEM_PACKED_STATE", read)
-    b = Simulation.from_checkpoint(path, device=device)
+    assert a.features.packed_state == (write == "1")
+    b = _assert_restart_continues(a, tmp_path, device, lambda: monkeypatch.setenv("WARPDEM_PACKED_STATE", read))
     assert b.features.packed_state == (read == "1")
-    b.advance(600, store=True)
-    if device == "cpu":
-        np.testing.assert_array_equal(b.positions(), a.positions())
-        assert b.diagnostics() == a.diagnostics()
-    else:
-        np.testing.assert_allclose(b.positions(), a.positions(), atol=1e-4)
 
 
 def test_added_particles_land_in_the_records(device, monkeypatch):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tests.verification.energy_books import assert_balance_closes
-from tests.verification.test_packed_acc import _assert_same_sums, _run, _silo
+from tests.verification.test_packed_acc import _assert_runs_agree, _assert_same_sums, _run, _sampled, _silo
 from warpdem.bench import build
 
 
@@ -60,23 +60,9 @@ def test_warp_merge_gives_the_same_sums(device, monkeypatch, dim, n, energy):
         sims.append(sim)
     assert _pairs_in_warp(sims[1]) > 0.2  # (the packing hands over: 2D ~0.5, 3D ~0.35 of the pairs)
     _assert_same_sums(*sims)
-    runs = []
-    for sim in sims:
-        samples = [sim.diagnostics()]
-        for _ in range(3):
-            sim.advance(100, store=True)
-            samples.append(sim.diagnostics())
-        order = np.argsort(sim.ids())
-        runs.append((sim.positions()[order], sim.velocities()[order], samples))
-    (xa, va, sa), (xb, vb, sb) = runs
-    assert sa[-1]["contacts"] > n  # (the packing touches)
-    if device == "cpu":
-        np.testing.assert_array_equal(xb, xa)
-        np.testing.assert_array_equal(vb, va)
-        assert sb == sa
-    elif energy:
-        assert_balance_closes(sa)
-        assert_balance_closes(sb)
+    runs = [_sampled(sim, 100) for sim in sims]
+    assert runs[0][3][-1]["contacts"] > n  # (the packing touches)
+    _assert_runs_agree(*runs, device, energy)
 
 
 @pytest.mark.parametrize("block", ["128", "256", "96"])
