@@ -41,6 +41,30 @@ def _run(sim: Simulation, steps: int = 3000) -> dict:
     }
 
 
+def _assert_drains_alike(ra: dict, rb: dict, device: str, balance: bool = True) -> None:
+    """Two :func:`_run` drains of the silo: bit for bit on the CPU (states, books, removals, rebuilds and gauge
+    crossings). On CUDA float atomics sum in any order, and the draining flow amplifies that (two runs of either
+    layout differ by a few % in their books at 3000 steps): the same discharge to its spread, and (``balance``)
+    each run's energy balance closes as the scene's discretisation allows. The books are step-centred, O(dt^2)
+    per unit dissipated: at dt_fraction 0.2 this silo closes to 1.9 % of what it dissipated without friction and
+    0.44 % with it, the same for both layouts on the CPU; 3 % leaves room for another realisation of the flow,
+    while a misplaced book field is off by the order of the whole dissipation."""
+    assert ra["removed"] >= 5 and ra["rebuilds"] > 20  # (the run drains: the comparison compares something)
+    if device == "cpu":
+        for key in ("x", "v", "w"):
+            if ra[key] is not None:
+                np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
+        assert rb["diag"] == ra["diag"]
+        assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
+        for u, w in zip(rb["crossed"], ra["crossed"], strict=True):
+            np.testing.assert_array_equal(u, w)
+    else:
+        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
+        if balance:
+            assert_balance_closes(ra["samples"], tol=0.03)
+            assert_balance_closes(rb["samples"], tol=0.03)
+
+
 def _sampled(sim: Simulation, steps: int) -> tuple:
     """Positions, velocities and spins by id after 3 blocks of ``steps`` steps, and the diagnostics before and
     after each block."""
@@ -107,26 +131,7 @@ def test_packed_accumulators_give_the_same_run(device, energy, friction):
     assert not a.packed_acc and b.packed_acc
     assert b.features.packed == (8 if energy and friction else 4)
     assert b.f.ptr == b._acc.ptr and not b.f.is_contiguous  # (the views are of the packed record)
-    ra, rb = _run(a), _run(b)
-    assert ra["removed"] >= 5 and ra["rebuilds"] > 20  # (the run drains: the comparison compares something)
-    if device == "cpu":
-        for key in ("x", "v", "w"):
-            if ra[key] is not None:
-                np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
-        assert rb["diag"] == ra["diag"]
-        assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
-        for u, w in zip(rb["crossed"], ra["crossed"], strict=True):
-            np.testing.assert_array_equal(u, w)
-    else:  # float atomics sum in any order, and the draining flow amplifies that (two runs of either layout
-        # differ by a few % in their books at 3000 steps): the same discharge to its spread, and each run's
-        # energy balance closes as the scene's discretisation allows. The books are step-centred, O(dt^2) per
-        # unit dissipated: at dt_fraction 0.2 this silo closes to 1.9 % of what it dissipated without friction
-        # and 0.44 % with it, the same for both layouts on the CPU; 3 % leaves room for another realisation of
-        # the flow, while a misplaced book field is off by the order of the whole dissipation
-        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
-        if energy:
-            assert_balance_closes(ra["samples"], tol=0.03)
-            assert_balance_closes(rb["samples"], tol=0.03)
+    _assert_drains_alike(_run(a), _run(b), device, balance=energy)
 
 
 def test_packed_accumulators_with_the_contact_books(device):
@@ -139,17 +144,7 @@ def test_packed_accumulators_with_the_contact_books(device):
     assert a.features.contact_books and b.features.contact_books
     assert not a.packed_acc and b.packed_acc and b.features.packed == 4
     assert b.f.ptr == b._acc.ptr and b.fd.is_contiguous and b.fdt.is_contiguous  # (fd, fdt: not in the record)
-    ra, rb = _run(a), _run(b)
-    assert ra["removed"] >= 5 and ra["rebuilds"] > 20
-    if device == "cpu":
-        for key in ("x", "v", "w"):
-            np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
-        assert rb["diag"] == ra["diag"]
-        assert rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
-    else:  # (the tolerance of test_packed_accumulators_give_the_same_run)
-        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
-        assert_balance_closes(ra["samples"], tol=0.03)
-        assert_balance_closes(rb["samples"], tol=0.03)
+    _assert_drains_alike(_run(a), _run(b), device)
 
 
 @pytest.mark.parametrize("energy", [True, False])

@@ -9,8 +9,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.energy_books import assert_balance_closes
-from tests.verification.test_packed_acc import _assert_restart_continues, _assert_same_sums, _run, _silo
+from tests.verification.test_packed_acc import (
+    _assert_drains_alike,
+    _assert_restart_continues,
+    _assert_same_sums,
+    _run,
+    _silo,
+)
 from warpdem.bench import build
 
 
@@ -38,16 +43,7 @@ def test_packed_state_drains_the_silo_as_before(device, monkeypatch):
         sim = _silo(device, True)
         assert sim.features.packed_state == (flag == "1")
         runs.append(_run(sim))
-    ra, rb = runs
-    assert ra["removed"] >= 5 and ra["rebuilds"] > 20
-    if device == "cpu":
-        for key in ("x", "v", "w"):
-            np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
-        assert rb["diag"] == ra["diag"] and rb["removed"] == ra["removed"] and rb["rebuilds"] == ra["rebuilds"]
-    else:
-        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
-        assert_balance_closes(ra["samples"], tol=0.03)
-        assert_balance_closes(rb["samples"], tol=0.03)
+    _assert_drains_alike(*runs, device)
 
 
 def test_packed_state_gives_the_same_first_sums(device, monkeypatch):

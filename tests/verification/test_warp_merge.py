@@ -12,8 +12,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.energy_books import assert_balance_closes
-from tests.verification.test_packed_acc import _assert_runs_agree, _assert_same_sums, _run, _sampled, _silo
+from tests.verification.test_packed_acc import (
+    _assert_drains_alike,
+    _assert_runs_agree,
+    _assert_same_sums,
+    _run,
+    _sampled,
+    _silo,
+)
 from warpdem.bench import build
 
 
@@ -79,13 +85,4 @@ def test_warp_merge_drains_the_silo(device, monkeypatch, block):
     monkeypatch.setenv("WARPDEM_WARP_MERGE", "1")
     b = _silo(device, True)
     assert b.features.warp_merge and not a.features.warp_merge
-    ra, rb = _run(a), _run(b)
-    assert ra["removed"] >= 5 and ra["rebuilds"] > 20
-    if device == "cpu":
-        for key in ("x", "v", "w"):
-            np.testing.assert_array_equal(rb[key], ra[key], err_msg=key)
-        assert rb["diag"] == ra["diag"]
-    else:
-        assert abs(rb["removed"] - ra["removed"]) <= max(2, 0.2 * ra["removed"])
-        assert_balance_closes(ra["samples"], tol=0.03)
-        assert_balance_closes(rb["samples"], tol=0.03)
+    _assert_drains_alike(_run(a), _run(b), device)
