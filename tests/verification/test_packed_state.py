@@ -1,6 +1,7 @@
 """Issue 8, change 89: the packed particle state (``Features.packed_state``, asked for by WARPDEM_PACKED_STATE=1;
 2D float32). x, rad and inv_m (and their rebuild buffers) are strided views of one 16-byte record a particle,
-[x.x, x.y, r, 1/m], which the force pass reads whole (``kernels.load_xr``: one 128-bit load on CUDA). The values
+[x.x, x.y, r, 1/m], and with damping v and the dashpot estimate vd of another, [v, v~]; the force pass reads
+each record whole (``kernels.load_xr``: one 128-bit load on CUDA). The values
 are the same floats in another place, so every run is the same bit for bit on the CPU and the force pass's sums
 the same to float32 rounding on CUDA (where float atomics add in any order)."""
 
@@ -26,6 +27,7 @@ def test_packed_state_is_asked_for(device, monkeypatch):
     sim = build(2, 300, device, "float32")
     assert sim.features.packed_state and not sim.x.is_contiguous
     assert sim.x.ptr == sim._xs.ptr and sim.rad.ptr == sim._xs.ptr + 8 and sim.inv_m.ptr == sim._xs.ptr + 12
+    assert sim.features.damping and sim.v.ptr == sim._vs.ptr and sim.vd.ptr == sim._vs.ptr + 8  # ([v, v~])
     rec = sim._xs.numpy()[: sim.n]
     np.testing.assert_array_equal(rec[:, :2], sim.positions())
     np.testing.assert_array_equal(rec[:, 2], sim.rad.numpy()[: sim.n])

@@ -257,9 +257,9 @@ def _host_entries(sim) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str,
 
 def _device_arrays(sim) -> dict[str, wp.array]:
     views = {name for name, _, _ in sim._acc_fields()}  # (views of the packed _acc: saved as it)
-    # (the packed state, change 89: x, rad, inv_m and their rebuild buffers are saved and restored as the
-    # arrays they are views of, not the records _xs, _xs2, so a checkpoint does not depend on the layout)
-    views |= {"_xs", "_xs2"}
+    # (the packed state, change 89: x, rad, inv_m, v, vd and their rebuild buffers are saved and restored as
+    # the arrays they are views of, not the records _xs, _vs, so a checkpoint does not depend on the layout)
+    views |= {"_xs", "_xs2", "_vs", "_vs2"}
     return {name: a for name, a in vars(sim).items() if isinstance(a, wp.array) and name not in _SCRATCH | views}
 
 

@@ -216,6 +216,12 @@ FORCES_MAXREG = int(os.environ.get("WARPDEM_FORCES_MAXREG", "0") or 0)
 #: and runs 1.17x faster (H100, 1e6 spheres: 1.38e9 -> 1.62e9 over two A/B calls).
 FULL_MAXREG_3D = 128
 
+#: the 2D scatter pass's register cap with the packed state and the energy books (change 89): its two record
+#: loads take it from 128 to 130 registers (ptxas 13.5, sm_90, the bench's features), which at blocks of 128
+#: threads fits 12 warps an SM instead of 16; capped at 128 it spills nothing. (Without the books it takes 88,
+#: and the cap would let it take 100: none there)
+PACKED_STATE_MAXREG = 128
+
 
 def _kernel(fn, name: str, maxreg: int = 0):
     cap = (FORCES_MAXREG if name.startswith("forces") else 0) if FORCES_MAXREG > 0 else maxreg
@@ -1983,12 +1989,20 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         vdj = vec()
         wdj = zero_spin()
         if wp.static(damped):
-            vdj = vd[j]
+            if wp.static(not pstate):
+                vdj = vd[j]
             if wp.static(tdamp):
                 wdj = wd[j]
-        if wp.static(pstate):  # position, radius and 1/m in one record (change 89)
+        if wp.static(pstate):  # position, radius and 1/m in one record; with damping v, v~ in another (change 89)
             q = load_xr(x, j)
-            return vec(q[0], q[1]), q[2], v[j], q[3], wj, hj, vdj, wdj
+            vj = vec()
+            if wp.static(damped):
+                p = load_xr(v, j)
+                vj = vec(p[0], p[1])
+                vdj = vec(p[2], p[3])
+            else:
+                vj = v[j]
+            return vec(q[0], q[1]), q[2], vj, q[3], wj, hj, vdj, wdj
         return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
 
     @wp.func
@@ -2480,23 +2494,30 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if i >= lim:
                 return
             wmb = int(0)  # (wmerge: the hand-over slots this row filled, merge_rec)
-            if wp.static(pstate):  # (change 89: one record)
+            vdi = vec()  # (the dashpot estimate v~_{n+1}: damping)
+            if wp.static(pstate):  # (change 89: one record; with damping v, v~ in another)
                 qi = load_xr(x, i)
                 xi = vec(qi[0], qi[1])
                 ri = qi[2]
                 mi_inv = qi[3]
+                if wp.static(damped):
+                    pi = load_xr(v, i)
+                    vi = vec(pi[0], pi[1])
+                    vdi = vec(pi[2], pi[3])
+                else:
+                    vi = v[i]
             else:
                 xi = x[i]
                 ri = rad[i]
                 mi_inv = inv_m[i]
-            vi = v[i]
+                vi = v[i]
             wi = zero_spin()
             if wp.static(friction):
                 wi = w[i]
-            vdi = vec()
             wdi = zero_spin()
             if wp.static(damped):
-                vdi = vd[i]
+                if wp.static(not pstate):
+                    vdi = vd[i]
                 if wp.static(tdamp):
                     wdi = wd[i]
             fi = vec()
@@ -3420,7 +3441,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             sell_starts=lambda: _kernel(sell_starts, "sell_starts"),
             pair_search=lambda: _kernel(pair_search, "pair_search"),
             wall_search=lambda: _kernel(wall_search, "wall_search"),
-            forces=lambda: _kernel(make_forces(False), "forces"),
+            forces=lambda: _kernel(make_forces(False), "forces", PACKED_STATE_MAXREG if pstate and energy else 0),
             forces_store=lambda: _kernel(make_forces(True), "forces_store"),
             forces_gather=lambda: _kernel(make_forces(False, True), "forces_gather"),
             forces_store_gather=lambda: _kernel(make_forces(True, True), "forces_store_gather"),

@@ -683,16 +683,21 @@ class Simulation:
             a = self._arr(data, dtype) if n else wp.zeros(cap, dtype=dtype)
             return a, wp.empty_like(a)
 
-        if f.packed_state:  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (change 89)
+        if f.packed_state:  # x, rad, inv_m (and v, vd): views of the records [x, r, 1/m], [v, v~] (change 89)
             rec = np.zeros((cap, 4), dtype=np.float32)
             rec[:n, :2], rec[:n, 2], rec[:n, 3] = x0, scene.radius, 1.0 / m
             self._xs, self._xs2 = self._arr(rec, wp.vec4f), wp.zeros(cap, dtype=wp.vec4f)
+            if f.damping:  # (v~ starts as v: see below)
+                rec = np.zeros((cap, 4), dtype=np.float32)
+                rec[:n, :2] = rec[:n, 2:] = vel
+                self._vs, self._vs2 = self._arr(rec, wp.vec4f), wp.zeros(cap, dtype=wp.vec4f)
             self._state_views()
         else:
             self.x, self.x2 = two(x0.astype(self._np), k.vec)
             self.rad, self.rad2 = two(scene.radius.astype(self._np), k.scalar)
             self.inv_m, self.inv_m2 = two((1.0 / m).astype(self._np), k.scalar)
-        self.v, self.v2 = two(vel.astype(self._np), k.vec)
+        if not (f.packed_state and f.damping):
+            self.v, self.v2 = two(vel.astype(self._np), k.vec)
         self.pid, self.pid2 = two(pid, wp.int32)
         self.f = wp.zeros(cap, dtype=k.vec)
         self.x_ref = wp.zeros(cap, dtype=k.vec)
@@ -726,7 +731,8 @@ class Simulation:
             self.tdt = self._empty(k.spin_t)
         # dashpot velocity estimates v~_{n+1} (written by integrate; v_0 for the first forces)
         if f.damping:
-            self.vd, self.vd2 = two(vel.astype(self._np), k.vec)
+            if not f.packed_state:
+                self.vd, self.vd2 = two(vel.astype(self._np), k.vec)
         else:
             self.vd = self.vd2 = self._empty(k.vec)
         if f.dashpot3:  # a_{n-1} for the third-order dashpot estimate; a free particle's at the start
@@ -809,23 +815,32 @@ class Simulation:
         lay, _ = acc_layout(self.dim, f.track_energy and not f.contact_books, f.friction)
         return tuple((name, off, k.spin_t if name == "tq" else k.vec) for name, (off, _w) in lay.items())
 
-    #: the views of the packed particle state (change 89): name, float offset in the record, base array
-    _STATE_VIEWS = (("x", 0, "_xs"), ("rad", 2, "_xs"), ("inv_m", 3, "_xs"), ("x2", 0, "_xs2"), ("rad2", 2, "_xs2"),
-                    ("inv_m2", 3, "_xs2"))
+    #: the views of the packed particle state (change 89): name, float offset in the record, base array, and
+    #: whether the field is a vector (else a scalar); the second record only with damping
+    _STATE_VIEWS = (("x", 0, "_xs", True), ("rad", 2, "_xs", False), ("inv_m", 3, "_xs", False),
+                    ("x2", 0, "_xs2", True), ("rad2", 2, "_xs2", False), ("inv_m2", 3, "_xs2", False),
+                    ("v", 0, "_vs", True), ("vd", 2, "_vs", True), ("v2", 0, "_vs2", True), ("vd2", 2, "_vs2", True))
+
+    def _state_spec(self) -> tuple[tuple[str, int, str, bool], ...]:
+        """The views of the packed particle state this Simulation has (none without it)."""
+        f = self.features
+        if not f.packed_state:
+            return ()
+        return tuple(e for e in self._STATE_VIEWS if f.damping or not e[2].startswith("_vs"))
 
     def _state_fields(self) -> tuple[str, ...]:
         """The arrays that are views of the packed particle state (none without it)."""
-        return tuple(name for name, _, _ in self._STATE_VIEWS) if self.features.packed_state else ()
+        return tuple(e[0] for e in self._state_spec())
 
     def _state_views(self) -> None:
         """Point x, rad, inv_m (and their rebuild buffers x2, rad2, inv_m2) at their fields of the records
-        ``_xs`` (``_xs2``), 16 bytes a particle (strided views: every kernel and host read takes them as
-        before; the force pass reads the whole record, kernels.load_xr). Made again after a restore, which puts
-        back the records alone."""
+        ``_xs`` (``_xs2``), 16 bytes a particle, and with damping v, vd (v2, vd2) at those of ``_vs``
+        (``_vs2``): strided views, which every kernel and host read takes as before, while the force pass reads
+        each record whole (kernels.load_xr). A restore writes into the views (checkpoint.restore)."""
         k = self.k
-        for name, off, base in self._STATE_VIEWS:
+        for name, off, base, is_vec in self._state_spec():
             b = getattr(self, base)
-            setattr(self, name, wp.array(ptr=b.ptr + 4 * off, dtype=k.vec if off == 0 else k.scalar,
+            setattr(self, name, wp.array(ptr=b.ptr + 4 * off, dtype=k.vec if is_vec else k.scalar,
                                          shape=(b.shape[0],), strides=(16,), device=self.device))
 
     def _acc_views(self) -> None:
@@ -1514,8 +1529,8 @@ class Simulation:
             ],
             dim=rows,
         )
-        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap") + (
-            ("_xs",) if self.features.packed_state else ()
+        for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap") + tuple(
+            sorted({e[2] for e in self._state_spec() if not e[2].endswith("2")})  # (the records: _xs, _vs)
         ):
             cur, alt = getattr(self, a), getattr(self, a + "2")
             setattr(self, a, alt)
