@@ -160,6 +160,7 @@ def device_bytes(sim) -> int:
 
     seen, total = set(), 0
     views = {name for name, _, _ in sim._acc_fields()}  # (strided views of the packed accumulators, _acc)
+    views |= set(sim._state_fields())  # (and of the packed state's records, _xs, _vs: change 89)
     for name, a in vars(sim).items():
         if name in views:
             continue

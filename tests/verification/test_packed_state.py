@@ -17,7 +17,7 @@ from tests.verification.test_packed_acc import (
     _run,
     _silo,
 )
-from warpdem.bench import build
+from warpdem.bench import build, device_bytes
 
 
 def test_packed_state_is_asked_for(device, monkeypatch):
@@ -31,6 +31,9 @@ def test_packed_state_is_asked_for(device, monkeypatch):
     rec = sim._xs.numpy()[: sim.n]
     np.testing.assert_array_equal(rec[:, :2], sim.positions())
     np.testing.assert_array_equal(rec[:, 2], sim.rad.numpy()[: sim.n])
+    monkeypatch.setenv("WARPDEM_PACKED_STATE", "0")
+    assert device_bytes(sim) == device_bytes(build(2, 300, device, "float32"))  # (the same bytes, in other places)
+    monkeypatch.setenv("WARPDEM_PACKED_STATE", "1")
     assert not build(3, 300, device, "float32").features.packed_state  # (2D float32 only)
     assert not build(2, 300, device, "float64").features.packed_state
 
