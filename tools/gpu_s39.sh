@@ -9,6 +9,10 @@
 #             (200 steps, 1 round), 3D 1e6 (200 steps, 1 round)                                       (~6 min)
 #   PART=ps:  change 89 (the packed particle state, asked for): the 2D bench with WARPDEM_PACKED_STATE=0 and 1
 #             interleaved at 1e6 (400 steps, 2 rounds), each line into $OUT as it ends; then its CUDA tests (~3 min)
+#   PART=rest: the CUDA cases of tests/verification that session 39's c2a call did not reach (test_rebuild_capture.py
+#             on) and of the packed state                                                             (~4 min)
+#   Next session, one call each after the install: PART=t (the H100 closing table), PART=ps, PART=rest, then
+#   PART="c1 c2b" (the rest of the CUDA suite)
 #   PART=cb pr ab ...: the parts of tools/gpu_s38.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -43,5 +47,9 @@ ps) for r in 1 2; do for f in 0 1; do
     done; done
     timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_state.py 2>&1 \
       | tail -3 | tee -a "$OUT/${TAG}_ps.txt" ;;
+rest) source "$(dirname "$0")/gpu_parts.sh"; CT=400 cuda rest "tests/verification/test_rebuild_capture.py \
+      tests/verification/test_reduce_diag.py tests/verification/test_reinjection.py tests/verification/test_restart.py \
+      tests/verification/test_rolling_resistance.py tests/verification/test_rotating_drum.py \
+      tests/verification/test_vec_ldst.py tests/verification/test_warp_merge.py tests/verification/test_packed_state.py" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s38.sh" ;;
 esac; done
