@@ -1966,6 +1966,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     # ------------------------------------------------------------------ one pair (gather pass)
     @wp.func
+    def packed_kin(j: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec)):
+        """Position, radius, v_{n-1/2}, 1/m and (damping) the dashpot estimate v~ of particle j from the packed
+        state's records [x, r, 1/m] and [v, v~] (change 89: x and v are views of them; kernels.load_xr)."""
+        q = load_xr(x, j)
+        if wp.static(damped):
+            p = load_xr(v, j)
+            return vec(q[0], q[1]), q[2], vec(p[0], p[1]), q[3], vec(p[2], p[3])
+        return vec(q[0], q[1]), q[2], v[j], q[3], vec()
+
+    @wp.func
     def partner_state(
         j: int,
         c: int,
@@ -1994,15 +2004,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(tdamp):
                 wdj = wd[j]
         if wp.static(pstate):  # position, radius and 1/m in one record; with damping v, v~ in another (change 89)
-            q = load_xr(x, j)
-            vj = vec()
-            if wp.static(damped):
-                p = load_xr(v, j)
-                vj = vec(p[0], p[1])
-                vdj = vec(p[2], p[3])
-            else:
-                vj = v[j]
-            return vec(q[0], q[1]), q[2], vj, q[3], wj, hj, vdj, wdj
+            xj, rj, vj, mj, vdj = packed_kin(j, x, v)
+            return xj, rj, vj, mj, wj, hj, vdj, wdj
         return x[j], rad[j], v[j], inv_m[j], wj, hj, vdj, wdj
 
     @wp.func
@@ -2496,16 +2499,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             wmb = int(0)  # (wmerge: the hand-over slots this row filled, merge_rec)
             vdi = vec()  # (the dashpot estimate v~_{n+1}: damping)
             if wp.static(pstate):  # (change 89: one record; with damping v, v~ in another)
-                qi = load_xr(x, i)
-                xi = vec(qi[0], qi[1])
-                ri = qi[2]
-                mi_inv = qi[3]
-                if wp.static(damped):
-                    pi = load_xr(v, i)
-                    vi = vec(pi[0], pi[1])
-                    vdi = vec(pi[2], pi[3])
-                else:
-                    vi = v[i]
+                xi, ri, vi, mi_inv, vdi = packed_kin(i, x, v)
             else:
                 xi = x[i]
                 ri = rad[i]
