@@ -282,9 +282,10 @@ def red_add4(a: wp.array(dtype=wp.vec4f), i: int, v: wp.vec4f): ...
 
 
 #: the packed particle state (issue 8, change 89; ``Features.packed_state``, 2D float32): x, rad and inv_m are
-#: strided views of one 16-byte record a particle, [x.x, x.y, r, 1/m] (Simulation._state_views). ``load_xr``
-#: reads the whole record at x[j]'s address, one 128-bit load on CUDA where the three arrays took three loads
-#: (and, for a partner off the warp's run of rows, three sectors instead of one); the CPU reads the same bytes
+#: strided views of one 16-byte record a particle, [x.x, x.y, r, 1/m], and with damping v, vd of another,
+#: [v.x, v.y, v~.x, v~.y] (Simulation._state_views). ``load_xr`` reads the whole record at x[j]'s (or v[j]'s)
+#: address, one 128-bit load on CUDA where the separate arrays took three loads (two) and, for a partner off the
+#: warp's run of rows, as many sectors; the CPU reads the same bytes
 _LOAD_XR = """
 #if defined(__CUDA_ARCH__)
     const float4 q = *(const float4*)wp::address(x, j);

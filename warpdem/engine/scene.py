@@ -564,7 +564,8 @@ class Features:
     # by vector reductions of their own (kernels.warp_merge2)
     warp_merge: bool = False
     # the packed particle state (issue 8, change 89; 2D float32, asked for): x, rad and inv_m are strided views of
-    # one record [x.x, x.y, r, 1/m] a particle, which the scatter pass reads by one 128-bit load (kernels.load_xr)
+    # one record [x.x, x.y, r, 1/m] a particle, and with damping v, vd of another [v, v~]; the scatter pass reads
+    # each by one 128-bit load (kernels.load_xr)
     packed_state: bool = False
 
     @property

@@ -296,7 +296,8 @@ class Simulation:
         and added with that row's own sums (``Features.warp_merge``, change 88: 1.04-1.05x on an H200; env
         ``WARPDEM_WARP_MERGE`` = 0 turns it off, 1 builds it on the CPU too, where it is the plain pass).
         ``WARPDEM_PACKED_STATE=1`` (2D float32; change 89, not yet measured on a GPU): x, rad and inv_m are
-        views of one 16-byte record a particle, which the force pass reads by one load.
+        views of one 16-byte record a particle, and with damping v and vd of another, which the force pass
+        reads by one load each.
         Default (``None``; env ``WARPDEM_PACKED_ACC`` = 0 / 1):
         on CUDA (H100, 1e6 particles with the books: the force pass ~35 µs a step faster in 2D and ~500 µs
         in 3D with force_pass="scatter"; the seed hopper even: docs/performance.md, change 45), off on the CPU
