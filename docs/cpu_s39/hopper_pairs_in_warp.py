@@ -1,8 +1,9 @@
 """Session 39, change 88: how much of the seed hopper's flowing packing the warp hand-over reaches. The hand-over
 takes a pair whose partner is 1-3 rows on in the owner's warp (kernels.warp_merge2); the bench lattice has 56 % of
 its pairs so. This counts the same on the seed hopper 1.05 s after the gate opened (tools/compare_lammps.py's
-state, /tmp/hop/state.npz: --flow-s 1.0, about 9,700 grains, polydisperse), in the cell-sorted order after a rebuild, over the half
-list and over its touching pairs. Run: python3 docs/cpu_s39/hopper_pairs_in_warp.py [STATE.npz]."""
+state, /tmp/hop/state.npz: --flow-s 1.0, about 9,700 grains, polydisperse), in the cell-sorted order after a
+rebuild, over the half list and over its touching pairs. Run: python3 docs/cpu_s39/hopper_pairs_in_warp.py
+[STATE.npz]."""
 import dataclasses
 import os
 import sys
