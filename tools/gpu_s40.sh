@@ -6,8 +6,9 @@
 #             3D 1e6 and 4e6 (200)                                                                     (~3 min)
 #   PART=ps:  change 89 (the packed particle state) against none, interleaved: 2D 1e6 (400 steps, 2 rounds),
 #             2D 1e7 (200 steps, 1 round); then its CUDA tests                                          (~4 min)
-#   PART=p5:  where a small step's time goes: tools/profile_step.py at 2D 1e5 (1,000 steps, a rebuild every 20),
-#             graphs on (the bench's schedule: wall against GPU busy) and off (every kernel on its own row) (~2 min)
+#   PART=p5:  where a step's time goes beyond its kernels: tools/profile_step.py, 2D, a rebuild every 20 steps,
+#             graphs on (the bench's schedule: wall against GPU busy) at 1e5 (1,000 steps) and 1e6 (400), then
+#             off at 1e5 (every kernel on its own row)                                                   (~3 min)
 #   PART=seed: the seed hopper to drained on this tree (tools/gpu_parts.sh)                              (~1 min)
 #   PART=rest, c1, c2b, ...: the parts of tools/gpu_s39.sh and the scripts it hands on to
 set -u
@@ -28,10 +29,11 @@ ps) for c in "1000000 400 1" "1000000 400 2" "10000000 200 1"; do
     done
     timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_state.py 2>&1 \
       | tail -3 | tee -a "$OUT/${TAG}_ps.txt" ;;
-p5) for g in on off; do
-      timeout 150 python3 tools/profile_step.py --dim 2 --n 100000 --device cuda:0 --steps 1000 --rebuild-every 20 \
-        --graphs $g --json "$OUT/${TAG:?}_p5_$g.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_$g.txt"
-      head -40 "$OUT/${TAG}_p5_$g.txt"
+p5) for c in "100000 on 1000" "1000000 on 400" "100000 off 1000"; do
+      set -- $c
+      timeout 150 python3 tools/profile_step.py --dim 2 --n $1 --device cuda:0 --steps $3 --rebuild-every 20 \
+        --graphs $2 --json "$OUT/${TAG:?}_p5_$1_$2.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_$1_$2.txt"
+      head -32 "$OUT/${TAG}_p5_$1_$2.txt"
     done ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
