@@ -9,6 +9,8 @@
 #   PART=p5:  where a step's time goes beyond its kernels: tools/profile_step.py, 2D, a rebuild every 20 steps,
 #             graphs on (the bench's schedule: wall against GPU busy) at 1e5 (1,000 steps) and 1e6 (400), then
 #             off at 1e5 (every kernel on its own row); the bench at 1e5 and 1e6 without forced rebuilds  (~4 min)
+#   PART=q:   the short form, for a call with little device time left: ps at 1e6 only (2 rounds), then the 1e5
+#             profile with graphs on and the bench without forced rebuilds                            (~4 min)
 #   PART=seed: the seed hopper to drained on this tree (tools/gpu_parts.sh)                              (~1 min)
 #   PART=rest, c1, c2b, ...: the parts of tools/gpu_s39.sh and the scripts it hands on to
 set -u
@@ -37,6 +39,16 @@ p5) for c in "100000 on 1000" "1000000 on 400" "100000 off 1000"; do
     done
     # the same bench without the forced rebuilds (only when needed: none in a settled packing): the per-step part
     timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 --rebuild-every 0 \
+      --json "$OUT/${TAG}_p5_norb.json" 2>&1 | grep -E "^ +2 " | tee -a "$OUT/${TAG}_p5_norb.txt" ;;
+q)  for r in 1 2; do for f in 0 1; do
+      WARPDEM_PACKED_STATE=$f timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
+        --json "$OUT/${TAG:?}_ps_1000000_${f}_$r.json" 2>&1 | grep -E "^ +2 " \
+        | sed "s/^/packed state $f round $r: /" | tee -a "$OUT/${TAG}_ps.txt"
+    done; done
+    timeout 100 python3 tools/profile_step.py --dim 2 --n 100000 --device cuda:0 --steps 1000 --rebuild-every 20 \
+      --graphs on --json "$OUT/${TAG}_p5_100000_on.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_100000_on.txt"
+    head -24 "$OUT/${TAG}_p5_100000_on.txt"
+    timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 --rebuild-every 0 \
       --json "$OUT/${TAG}_p5_norb.json" 2>&1 | grep -E "^ +2 " | tee -a "$OUT/${TAG}_p5_norb.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
