@@ -1,7 +1,7 @@
 """Session 40: where one CPU thread's time goes on the seed hopper's discharge (tools/compare_lammps.py's state,
 /tmp/hop/state.npz: --flow-s 1.0, about 9,700 grains), with the energy books on and off. Each launch of the
 Simulation is timed on the host (a CPU kernel runs in the launching thread, so the wall time of a launch is the
-kernel's). Run: python3 docs/cpu_s40/hopper_kernel_times.py [STEPS] (default 4000)."""
+kernel's); the two untimed steps before the loop are left out. Run: python3 docs/cpu_s40/hopper_kernel_times.py [STEPS] (default 4000)."""
 import collections
 import os
 import sys
@@ -24,6 +24,8 @@ def timed(fname: str) -> None:
     def f(self, name, *a, **k):
         t = time.perf_counter()
         r = orig(self, name, *a, **k)
+        if self.step_count < 2:  # (the two untimed steps: first launches, module loads)
+            return r
         T[name] += time.perf_counter() - t
         C[name] += 1
         return r
