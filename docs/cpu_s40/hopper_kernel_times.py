@@ -1,7 +1,8 @@
 """Session 40: where one CPU thread's time goes on the seed hopper's discharge (tools/compare_lammps.py's state,
 /tmp/hop/state.npz: --flow-s 1.0, about 9,700 grains), with the energy books on and off. Each launch of the
 Simulation is timed on the host (a CPU kernel runs in the launching thread, so the wall time of a launch is the
-kernel's); the two untimed steps before the loop are left out. Run: python3 docs/cpu_s40/hopper_kernel_times.py [STEPS] (default 4000)."""
+kernel's); the two untimed steps before the loop are left out.
+Run: python3 docs/cpu_s40/hopper_kernel_times.py [STEPS] (default 4000)."""
 import collections
 import os
 import sys
