@@ -15,41 +15,39 @@
 #   PART=rest, c1, c2b, ...: the parts of tools/gpu_s39.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+ps_ab() {  # ps_ab "<N steps round> ...": the 2D bench with WARPDEM_PACKED_STATE 0 and 1 side by side, per case
+  for c in "$@"; do
+    set -- $c
+    for f in 0 1; do
+      WARPDEM_PACKED_STATE=$f timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n $1 --steps $2 \
+        --json "$OUT/${TAG:?}_ps_$1_${f}_$3.json" 2>&1 | grep -E "^ +2 " \
+        | sed "s/^/packed state $f round $3: /" | tee -a "$OUT/${TAG}_ps.txt"
+    done
+  done
+}
+prof() {  # prof "<N graphs steps> ...": tools/profile_step.py, 2D, a rebuild every 20 steps, per case
+  for c in "$@"; do
+    set -- $c
+    timeout 150 python3 tools/profile_step.py --dim 2 --n $1 --device cuda:0 --steps $3 --rebuild-every 20 \
+      --graphs $2 --json "$OUT/${TAG:?}_p5_$1_$2.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_$1_$2.txt"
+    head -32 "$OUT/${TAG}_p5_$1_$2.txt"
+  done
+}
+norb() {  # the bench at 1e5 and 1e6 without the forced rebuilds (only when needed: none in a settled packing)
+  timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 --rebuild-every 0 \
+    --json "$OUT/${TAG:?}_p5_norb.json" 2>&1 | grep -E "^ +2 " | tee -a "$OUT/${TAG}_p5_norb.txt"
+}
 for P in ${PART:?set PART}; do case "$P" in
 t) for c in "2 100000 400" "2 1000000 400" "2 10000000 200" "3 1000000 200" "3 4000000 200"; do
       set -- $c
       timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
         --json "$OUT/${TAG:?}_t_$1_$2.json" 2>&1 | grep -E "^ +[23] " | tee -a "$OUT/${TAG}_t.txt"
     done ;;
-ps) for c in "1000000 400 1" "1000000 400 2" "10000000 200 1"; do
-      set -- $c
-      for f in 0 1; do
-        WARPDEM_PACKED_STATE=$f timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n $1 --steps $2 \
-          --json "$OUT/${TAG:?}_ps_$1_${f}_$3.json" 2>&1 | grep -E "^ +2 " \
-          | sed "s/^/packed state $f round $3: /" | tee -a "$OUT/${TAG}_ps.txt"
-      done
-    done
+ps) ps_ab "1000000 400 1" "1000000 400 2" "10000000 200 1"
     timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_packed_state.py 2>&1 \
       | tail -3 | tee -a "$OUT/${TAG}_ps.txt" ;;
-p5) for c in "100000 on 1000" "1000000 on 400" "100000 off 1000"; do
-      set -- $c
-      timeout 150 python3 tools/profile_step.py --dim 2 --n $1 --device cuda:0 --steps $3 --rebuild-every 20 \
-        --graphs $2 --json "$OUT/${TAG:?}_p5_$1_$2.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_$1_$2.txt"
-      head -32 "$OUT/${TAG}_p5_$1_$2.txt"
-    done
-    # the same bench without the forced rebuilds (only when needed: none in a settled packing): the per-step part
-    timeout 150 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 --rebuild-every 0 \
-      --json "$OUT/${TAG}_p5_norb.json" 2>&1 | grep -E "^ +2 " | tee -a "$OUT/${TAG}_p5_norb.txt" ;;
-q)  for r in 1 2; do for f in 0 1; do
-      WARPDEM_PACKED_STATE=$f timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 \
-        --json "$OUT/${TAG:?}_ps_1000000_${f}_$r.json" 2>&1 | grep -E "^ +2 " \
-        | sed "s/^/packed state $f round $r: /" | tee -a "$OUT/${TAG}_ps.txt"
-    done; done
-    timeout 100 python3 tools/profile_step.py --dim 2 --n 100000 --device cuda:0 --steps 1000 --rebuild-every 20 \
-      --graphs on --json "$OUT/${TAG}_p5_100000_on.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_p5_100000_on.txt"
-    head -24 "$OUT/${TAG}_p5_100000_on.txt"
-    timeout 100 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 1000000 --steps 400 --rebuild-every 0 \
-      --json "$OUT/${TAG}_p5_norb.json" 2>&1 | grep -E "^ +2 " | tee -a "$OUT/${TAG}_p5_norb.txt" ;;
+p5) prof "100000 on 1000" "1000000 on 400" "100000 off 1000"; norb ;;
+q)  ps_ab "1000000 400 1" "1000000 400 2"; prof "100000 on 1000"; norb ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
