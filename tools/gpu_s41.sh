@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Session 41 GPU rounds for issue 8 (after the warp install of ../shared/gpu/README.md; PYTHONPATH=/tmp/site:$PWD).
+# Every line goes into $OUT as it ends (a machine taken back mid-call still returns what it finished).
+# PART takes several parts, run in order:
+#   PART=rb:  where a forced rebuild's cost goes on the bench's default schedule (session 40's p5 profiled the
+#             opt-in graphs=on path, not the default): tools/time_rebuild.py --device cuda:0 (GPU time of the
+#             rebuild by kernel, eager, and whole as the bench runs it) at 2D 1e5 and 1e6; the bench at 2D 1e6
+#             with a rebuild forced every 20, 10 and 0 steps, two rounds interleaved (the wall cost per rebuild);
+#             tools/profile_step.py on the default schedule at 1e5 (1,000 steps) and 1e6 (400)        (~3 min)
+#   PART=t, ps, p5, q, seed, rest, c1, ...: the parts of tools/gpu_s40.sh and the scripts it hands on to
+set -u
+export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
+for P in ${PART:?set PART}; do case "$P" in
+rb) timeout 240 python3 tools/time_rebuild.py --device cuda:0 --dim 2 --n 100000 1000000 --repeat 20 \
+      --json "$OUT/${TAG:?}_rb_gpu.json" 2>&1 | grep -v "^Module" | tee -a "$OUT/${TAG}_rb.txt"
+    for r in 1 2; do for e in 20 10 0; do
+      timeout 120 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 --rebuild-every $e \
+        --json "$OUT/${TAG}_rb_bench_${e}_$r.json" 2>&1 | grep -E "^ +2 " \
+        | sed "s/^/rebuild every $e round $r: /" | tee -a "$OUT/${TAG}_rb.txt"
+    done; done
+    for c in "100000 1000" "1000000 400"; do
+      set -- $c
+      timeout 150 python3 tools/profile_step.py --dim 2 --n $1 --device cuda:0 --steps $2 --rebuild-every 20 \
+        --json "$OUT/${TAG}_rb_prof_$1.json" 2>&1 | grep -v "^Module" > "$OUT/${TAG}_rb_prof_$1.txt"
+      head -24 "$OUT/${TAG}_rb_prof_$1.txt"
+    done ;;
+*) PART="$P" bash "$(dirname "$0")/gpu_s40.sh" ;;
+esac; done
