@@ -114,9 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sync-every", type=int, default=0, help="steps per host flag read (0: as a run, 16 on CUDA)")
     p.add_argument(
         "--graphs", choices=("on", "off"), default=None,
-        help="captured step blocks (default: the Simulation's); off also takes the captured rebuild and the queued "
-        "blocks out (WARPDEM_CAPTURE_REBUILD=0, WARPDEM_CAPTURE_BLOCKS=0, WARPDEM_QUEUE_BLOCKS=0 unless set), so "
-        "that every kernel shows on its own row",
+        help="left out (the default): the Simulation's schedule, the bench's (queued captured blocks, the rebuild "
+        "speculated behind its block); on: the opt-in graphs=True path (one conditional graph a block, the rebuild "
+        "on the host, no queued blocks; not what the bench runs); off also takes the captured rebuild and the "
+        "queued blocks out (WARPDEM_CAPTURE_REBUILD=0, WARPDEM_CAPTURE_BLOCKS=0, WARPDEM_QUEUE_BLOCKS=0 unless "
+        "set), so that every kernel shows on its own row",
     )
     p.add_argument("--json")
     a = p.parse_args(argv)
