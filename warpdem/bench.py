@@ -161,6 +161,8 @@ def device_bytes(sim) -> int:
     seen, total = set(), 0
     views = {name for name, _, _ in sim._acc_fields()}  # (strided views of the packed accumulators, _acc)
     views |= set(sim._state_fields())  # (and of the packed state's records, _xs, _vs: change 89)
+    if getattr(sim, "cell_sort", "") == "count":
+        views.add("_cell_end")  # (the counting sort's cell ends: a view of its offsets, _cell_off)
     for name, a in vars(sim).items():
         if name in views:
             continue

@@ -8,13 +8,17 @@ import pytest
 from tests.unit.tools_module import load_tool
 
 
-def test_parts_are_inside_the_rebuild_and_the_searches_split():
+@pytest.mark.parametrize("sort", ["count", "radix"])
+def test_parts_are_inside_the_rebuild_and_the_searches_split(sort, monkeypatch):
+    monkeypatch.setenv("WARPDEM_CELL_SORT", sort)
     tool = load_tool("time_rebuild")
     r = tool.time_rebuild(2, 300, repeat=3)
     calls = r["calls_per_rebuild"]
-    # one count and one fill pass of each search a rebuild, each under its own name
-    for name in ("pair_search#0", "pair_search#1", "wall_search#0", "wall_search#1", "radix_sort"):
+    # one count and one fill pass of each search a rebuild, each under its own name, and the cell sort's passes
+    sorts = ("cell_keys_count", "cell_scatter", "cell_order") if sort == "count" else ("radix_sort", "cell_bounds")
+    for name in ("pair_search#0", "pair_search#1", "wall_search#0", "wall_search#1") + sorts:
         assert calls[name] == 1.0, (name, calls)
+    assert calls["scan"] == (3.0 if sort == "count" else 2.0)  # (the lists' scans, and the counting sort's)
     parts = r["parts_us"]
     assert parts["other"] >= 0.0  # the parts are timed inside the rebuild: they cannot add up to more
     assert sum(parts.values()) == pytest.approx(r["rebuild_us"], rel=1e-9)

@@ -88,9 +88,12 @@ def test_option_values():
 
 
 @pytest.mark.parametrize("scene", sorted(SCENES))
-def test_deterministic_option_changes_nothing_on_cpu(scene, tmp_path):
+def test_deterministic_option_changes_nothing_on_cpu(scene, tmp_path, monkeypatch):
     import warp as wp
 
+    # (the deterministic mode takes the radix cell sort, Simulation._pick_cell_sort: the plain run takes it too, so
+    # that the two launch the same kernels; the counting sort's permutation is the radix sort's, test_cell_sort.py)
+    monkeypatch.setenv("WARPDEM_CELL_SORT", "radix")
     plain = SCENES[scene]("cpu")
     det = SCENES[scene]("cpu", deterministic=True)
     # the option reached Warp: other kernel modules, built with the deterministic module option

@@ -69,7 +69,7 @@ _STATIC = frozenset(
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
         "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every",
-        "_remove_now",
+        "_remove_now", "cell_sort",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -81,6 +81,9 @@ _SCRATCH = frozenset(
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         "_memo", "_rb_rows", "_bad", "_rb_graphs", "_rb_seeded", "rebuild_captures", "_block_graphs",
+        # the cell sort's keys, permutation, counts and cell bounds (written and read within one rebuild; their
+        # shapes depend on Simulation.cell_sort, so a checkpoint restores across it)
+        "_keys", "_vals", "_rank", "_cell_cnt", "_cell_off", "_cell_start", "_cell_end",
         # this process's CPU threads (a restart may use another count; the chunks are planned again)
         "cpu_threads", "_pool", "_chunks", "_rows", "_ev_blocks", "_ev_seg", "_ev_keep",
         "_ev_host",

@@ -1324,6 +1324,78 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         keys[i] = key
         vals[i] = i
 
+    def cell_keys_count(
+        n: int,
+        x: wp.array(dtype=vec),
+        dead: wp.array(dtype=wp.int32),
+        lo: vec,
+        inv_cell: vec,
+        dims: wp.vec3i,
+        keys: wp.array(dtype=wp.int32),
+        rows: wp.array(dtype=wp.int32),
+        n_cells: int,
+        cnt: wp.array(dtype=wp.int32),
+        rank: wp.array(dtype=wp.int32),
+    ):
+        """The counting sort's first pass (``Simulation.cell_sort == "count"``): row i's key as
+        ``cell_keys`` gives it, and either its place among its cell's rows (``rank``, from an integer
+        atomic on the cell's count ``cnt[key]``: in no fixed order until ``cell_order``) or, for a
+        removed or free row (key n_cells), the flag ``cnt[n_cells + i] = 1``. ``cnt`` (n_cells + rows
+        + 1, zeroed) is then scanned: the live cells' offsets, then each removed row's place after the
+        live rows, in row order (as the stable radix sort leaves them)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        key = n_cells
+        if dead[i] == 0 and i < rows[0]:
+            c = cell_of(x[i], lo, inv_cell, dims)
+            key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
+        keys[i] = key
+        if key < n_cells:
+            rank[i] = wp.atomic_add(cnt, key, 1)
+        else:
+            cnt[n_cells + i] = 1
+
+    def cell_scatter(
+        n: int,
+        keys: wp.array(dtype=wp.int32),
+        n_cells: int,
+        off: wp.array(dtype=wp.int32),
+        rank: wp.array(dtype=wp.int32),
+        perm: wp.array(dtype=wp.int32),
+        alive: wp.array(dtype=wp.int32),
+    ):
+        """The counting sort's scatter: row i goes to ``perm[off[key] + rank[i]]`` (a live row) or
+        ``perm[off[n_cells + i]]`` (removed or free); ``off`` is the exclusive scan of
+        ``cell_keys_count``'s counts. alive[0] = the live count (off[n_cells])."""
+        i = wp.tid()
+        if i >= n:
+            return
+        key = keys[i]
+        if key < n_cells:
+            perm[off[key] + rank[i]] = i
+        else:
+            perm[off[n_cells + i]] = i
+        if i == 0:
+            alive[0] = off[n_cells]
+
+    def cell_order(n_cells: int, off: wp.array(dtype=wp.int32), perm: wp.array(dtype=wp.int32)):
+        """The counting sort's last pass: cell c's rows perm[off[c] .. off[c + 1] - 1] put in ascending
+        old row order (an insertion sort: a cell holds a few rows), so that the order does not depend on
+        the atomics' and is the stable radix sort's, row for row."""
+        c = wp.tid()
+        if c >= n_cells:
+            return
+        s = off[c]
+        e = off[c + 1]
+        for a in range(s + 1, e):
+            v = perm[a]
+            b = a - 1
+            while b >= s and perm[b] > v:
+                perm[b + 1] = perm[b]
+                b -= 1
+            perm[b + 1] = v
+
     def cell_bounds(
         n: int,
         keys: wp.array(dtype=wp.int32),
@@ -3431,6 +3503,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             kick=lambda: _kernel(kick, "kick"),
             cell_keys=lambda: _kernel(cell_keys, "cell_keys"),
             cell_bounds=lambda: _kernel(cell_bounds, "cell_bounds"),
+            cell_keys_count=lambda: _kernel(cell_keys_count, "cell_keys_count"),
+            cell_scatter=lambda: _kernel(cell_scatter, "cell_scatter"),
+            cell_order=lambda: _kernel(cell_order, "cell_order"),
             reorder=lambda: _kernel(reorder, "reorder"),
             sell_widths=lambda: _kernel(sell_widths, "sell_widths"),
             sell_starts=lambda: _kernel(sell_starts, "sell_starts"),

@@ -748,10 +748,20 @@ class Simulation:
         self._acc = wp.zeros(cap * f.packed // 4, dtype=wp.vec4f)  # (0 rows when not packed)
         self._acc_views()
         self.v_sync = wp.zeros(cap, dtype=k.vec)
-        self._keys = wp.zeros(2 * cap, dtype=wp.int32)
-        self._vals = wp.zeros(2 * cap, dtype=wp.int32)
-        self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
-        self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
+        self.cell_sort = self._pick_cell_sort(cap)
+        if self.cell_sort == "count":  # (see _pick_cell_sort; the cell bounds are views of the offsets)
+            m = self._n_cells + cap + 1
+            self._keys = wp.zeros(cap, dtype=wp.int32)
+            self._vals = wp.zeros(cap, dtype=wp.int32)  # (the permutation: old row of each new row)
+            self._rank = wp.zeros(cap, dtype=wp.int32)
+            self._cell_cnt = wp.zeros(m, dtype=wp.int32)
+            self._cell_off = wp.zeros(m, dtype=wp.int32)
+            self._cell_start, self._cell_end = self._cell_off, self._cell_off[1:]
+        else:  # (CUB's radix sort: keys and values twice the rows, its double buffers)
+            self._keys = wp.zeros(2 * cap, dtype=wp.int32)
+            self._vals = wp.zeros(2 * cap, dtype=wp.int32)
+            self._cell_start = wp.zeros(self._n_cells, dtype=wp.int32)
+            self._cell_end = wp.zeros(self._n_cells, dtype=wp.int32)
         # the per-step status on the device, read back by one copy (not two or three: docs/performance.md,
         # change 25): [step count, rebuild flag, removal flag, overlap row + 1], and views of it: _step_dev
         # (device copy of step_count: gauge stamps, blocks), _flags, _overlap_row (the overlap guard: row + 1
@@ -807,6 +817,27 @@ class Simulation:
         self._counts = wp.zeros(cap + 1, dtype=wp.int32)  # the pair search's row counts (read again by its fill)
         self._wcounts = wp.zeros(cap + 1, dtype=wp.int32) if self.features.walls else self._empty(wp.int32)
         self._memo = self._empty(wp.int32)  # the pair search's memo (MEMO_WIDTH; grown at the first rebuild)
+
+    #: the counting sort's scan runs over every cell and every row: it is the default while the grid has at most
+    #: this many cells a row (a sparse grid, such as a tall silo's empty cells, leaves CUB's radix sort of the rows)
+    CELL_SORT_MAX_RATIO = 4
+
+    def _pick_cell_sort(self, cap: int) -> str:
+        """How the rebuild sorts the rows by cell: "count" (:meth:`_rebuild_count`'s counting sort: an integer
+        atomic a row for its place in its cell, one scan over the cells and rows, a scatter, each cell's few rows
+        put back in their old order; it gives the cell bounds too) or "radix" (CUB's radix sort of the keys, then
+        ``cell_bounds``). Both give the same permutation, row for row. Env ``WARPDEM_CELL_SORT`` = count / radix
+        overrides the default: "count" while the grid has at most :attr:`CELL_SORT_MAX_RATIO` cells a row. In Warp's
+        deterministic mode always "radix" (that mode compiles no kernel that both adds to an array atomically and
+        writes it, as ``cell_keys_count`` does)."""
+        env = os.environ.get("WARPDEM_CELL_SORT", "")
+        if env and env not in ("count", "radix"):
+            raise SceneError(f"WARPDEM_CELL_SORT must be 'count' or 'radix' (or unset), got {env!r}")
+        if self.deterministic is not None:
+            return "radix"
+        if env:
+            return env
+        return "count" if self._n_cells <= self.CELL_SORT_MAX_RATIO * cap else "radix"
 
     def _acc_fields(self) -> tuple[tuple[str, int, Any], ...]:
         """The packed accumulator record's fields: (name, float offset, dtype); none when not packed."""
@@ -1488,13 +1519,25 @@ class Simulation:
         vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
         self._launch("first_nonfinite", [rows, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad, self._rb_rows],
                      dim=rows)
-        self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys,
-                                   self._vals, self._rb_rows], dim=rows)
-        if rows > 0:
-            wp.utils.radix_sort_pairs(self._keys, self._vals, rows, end_bit=self._key_bits)
-        self._cell_start.fill_(-1)
-        self._launch("cell_bounds", [rows, self._keys, self._n_cells, self._cell_start, self._cell_end,
-                                     self._rb_alive], dim=rows)
+        if self.cell_sort == "count":  # (see _pick_cell_sort: the same permutation as the radix sort's)
+            self._cell_cnt.zero_()
+            self._launch("cell_keys_count", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims,
+                                             self._keys, self._rb_rows, self._n_cells, self._cell_cnt, self._rank],
+                         dim=rows)
+            if rows > 0:
+                self._exclusive_scan(self._cell_cnt, self._cell_off)
+            self._launch("cell_scatter", [rows, self._keys, self._n_cells, self._cell_off, self._rank, self._vals,
+                                          self._rb_alive], dim=rows)
+            if rows > 0:
+                self._launch("cell_order", [self._n_cells, self._cell_off, self._vals], dim=self._n_cells)
+        else:
+            self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys,
+                                       self._vals, self._rb_rows], dim=rows)
+            if rows > 0:
+                wp.utils.radix_sort_pairs(self._keys, self._vals, rows, end_bit=self._key_bits)
+            self._cell_start.fill_(-1)
+            self._launch("cell_bounds", [rows, self._keys, self._n_cells, self._cell_start, self._cell_end,
+                                         self._rb_alive], dim=rows)
         # reorder into cell order (the removed last)
         self._launch(
             "reorder",
@@ -1806,7 +1849,8 @@ class Simulation:
 
         from warpdem.engine import scan  # (array_scan allocates CUB's storage: refused in a conditional body)
 
-        self._scan_sums = scan.scratch(cap + 1, self._scan_sums, self.device)
+        longest = self._cell_cnt.shape[0] if self.cell_sort == "count" else 0  # (the counting sort's scan)
+        self._scan_sums = scan.scratch(max(cap + 1, longest), self._scan_sums, self.device)
         wp.load_module(scan, device=self.device, block_dim=scan.BLOCK)
         self._capturing = self._conditional = True
         failed = None
