@@ -101,7 +101,9 @@ def test_counting_sort_drains_the_silo_as_before(device, monkeypatch):
 def test_counting_sort_runs_the_bench_as_before(device, dim, monkeypatch):
     """The bench packing, 200 steps with a rebuild forced every 20 (captured rebuilds and blocks on CUDA): the
     same rebuilds and pairs, and the same state bit for bit on the CPU. On CUDA the float atomics add in any order:
-    the positions agree to 1e-6 of a radius (float32 rounding of a settled packing's ~1e-8 m steps)."""
+    the positions agree to a few float32 ulp of the coordinates (1e-6 of the largest, ~8 ulp; an H100 gave 3 of
+    6000 coordinates 1 ulp apart after 200 steps), where a wrong order of the rows' sums or pairs moves discs by
+    the size of a contact's overlap."""
     out = []
     for mode in ("count", "radix"):
         monkeypatch.setenv("WARPDEM_CELL_SORT", mode)
@@ -114,7 +116,7 @@ def test_counting_sort_runs_the_bench_as_before(device, dim, monkeypatch):
         np.testing.assert_array_equal(xa, xb)
         assert da == db
     else:
-        np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-6 * 0.001135)
+        np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-6 * float(np.abs(xa).max()))
 
 
 @pytest.mark.parametrize("write,read", [("count", "radix"), ("radix", "count")])
