@@ -11,6 +11,9 @@
 #             test_rebuild_capture.py), then the bench with WARPDEM_CELL_SORT count and radix interleaved: 2D 1e6
 #             (400 steps, 2 rounds), 2D 1e5 (1,000 steps), 2D 1e7 (200), 3D 1e6 (200); then time_rebuild at
 #             2D 1e6 with the counting sort                                                            (~5 min)
+#   PART=idle: where the H100's idle ~6 % at 2D 1e6 goes: tools/profile_step.py on the default schedule at 1e6
+#             (400 steps), then the bench at 1e6 with diagnostics every 100 and every 400 steps, two rounds
+#             interleaved, and without forced rebuilds                                                  (~2 min)
 #   PART=t, ps, p5, q, seed, rest, c1, ...: the parts of tools/gpu_s40.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -40,5 +43,13 @@ cs) timeout 240 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verificat
     done
     WARPDEM_CELL_SORT=count timeout 120 python3 tools/time_rebuild.py --device cuda:0 --dim 2 --n 1000000 \
       --repeat 20 --json "$OUT/${TAG}_cs_rb.json" 2>&1 | grep -v "^Module" | tee -a "$OUT/${TAG}_cs.txt" ;;
+idle) timeout 100 python3 tools/profile_step.py --dim 2 --n 1000000 --device cuda:0 --steps 400 --rebuild-every 20 \
+      --json "$OUT/${TAG:?}_idle_prof.json" 2>&1 | grep -v "^Module" | head -16 | tee "$OUT/${TAG}_idle.txt"
+    for r in 1 2; do for o in 100 400; do
+      timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 --output-every $o 2>&1 \
+        | grep -E "^ +2 " | sed "s/^/output every $o round $r: /" | tee -a "$OUT/${TAG}_idle.txt"
+    done; done
+    timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 --rebuild-every 0 2>&1 \
+      | grep -E "^ +2 " | sed "s/^/no forced rebuilds: /" | tee -a "$OUT/${TAG}_idle.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s40.sh" ;;
 esac; done
