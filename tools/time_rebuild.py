@@ -239,11 +239,10 @@ def main(argv: list[str] | None = None) -> int:
 
     wp.config.quiet = True
     rows = []
-    if a.device != "cpu":
-        for dim in a.dim:
-            for n in a.n:
+    for dim in a.dim:
+        for n in a.n:
+            if a.device != "cpu":
                 r = time_rebuild_gpu(dim, n, a.device, a.repeat)
-                rows.append(r)
                 g = r["gpu_us"]
                 print(f"dim {dim}  n {r['n']}  {r['device']}  GPU us (median of {a.repeat}): "
                       + "  ".join(f"{k} {v:.1f}" for k, v in g.items()))
@@ -251,28 +250,21 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  {'eager rebuild part':32s} {'GPU us':>8} {'%':>6}")
                 for k, us in r["eager_parts_us"].items():
                     print(f"  {k:32s} {us:8.1f} {100 * us / g['eager']:6.1f}")
-        if a.json:
-            with open(a.json, "w") as fh:
-                json.dump({"results": rows}, fh, indent=1)
-            print(f"wrote {a.json}")
-        return 0
-    for dim in a.dim:
-        for n in a.n:
-            r = time_rebuild(dim, n, a.repeat, a.threads)
+            else:
+                r = time_rebuild(dim, n, a.repeat, a.threads)
+                print(f"dim {dim}  n {n}  threads {a.threads}: {r['rebuild_us']:.0f} us per rebuild (mean; "
+                      f"fastest {r['rebuild_min_us']:.0f} us)")
+                print(f"  {'part':28s} {'mean us':>9} {'% mean':>6} {'fastest us':>10}")
+                for k, us in r["parts_us"].items():
+                    fast = r["parts_min_us"].get(k)
+                    tail = "" if fast is None else f"{fast:10.0f}"
+                    print(f"  {k:28s} {us:9.0f} {100 * us / r['rebuild_us']:6.1f} {tail}")
             rows.append(r)
-            print(f"dim {dim}  n {n}  threads {a.threads}: {r['rebuild_us']:.0f} us per rebuild (mean; "
-                  f"fastest {r['rebuild_min_us']:.0f} us)")
-            print(f"  {'part':28s} {'mean us':>9} {'% mean':>6} {'fastest us':>10}")
-            for k, us in r["parts_us"].items():
-                fast = r["parts_min_us"].get(k)
-                tail = "" if fast is None else f"{fast:10.0f}"
-                print(f"  {k:28s} {us:9.0f} {100 * us / r['rebuild_us']:6.1f} {tail}")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"results": rows}, fh, indent=1)
         print(f"wrote {a.json}")
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

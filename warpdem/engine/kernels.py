@@ -1301,6 +1301,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         x_ref[i] = x_ref[i] + s
 
     # ------------------------------------------------------------------ neighbour grid
+    @wp.func
+    def sort_key(x: wp.array(dtype=vec), dead: wp.array(dtype=wp.int32), i: int, live: int, lo: vec, inv_cell: vec,
+                 dims: wp.vec3i) -> int:
+        """Row i's cell sort key: its linear cell index, or n_cells (sorted last, in row order) for a removed row
+        or a free one (i >= ``live``: a captured rebuild launches over the capacity)."""
+        if dead[i] == 0 and i < live:
+            c = cell_of(x[i], lo, inv_cell, dims)
+            return c[0] + dims[0] * (c[1] + dims[1] * c[2])
+        return dims[0] * dims[1] * dims[2]
+
     def cell_keys(
         n: int,
         x: wp.array(dtype=vec),
@@ -1317,11 +1327,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n:
             return
-        key = dims[0] * dims[1] * dims[2]
-        if dead[i] == 0 and i < rows[0]:
-            c = cell_of(x[i], lo, inv_cell, dims)
-            key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
-        keys[i] = key
+        keys[i] = sort_key(x, dead, i, rows[0], lo, inv_cell, dims)
         vals[i] = i
 
     def cell_keys_count(
@@ -1346,10 +1352,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n:
             return
-        key = n_cells
-        if dead[i] == 0 and i < rows[0]:
-            c = cell_of(x[i], lo, inv_cell, dims)
-            key = c[0] + dims[0] * (c[1] + dims[1] * c[2])
+        key = sort_key(x, dead, i, rows[0], lo, inv_cell, dims)
         keys[i] = key
         if key < n_cells:
             rank[i] = wp.atomic_add(cnt, key, 1)
