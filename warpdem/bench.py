@@ -276,7 +276,7 @@ def bench_one(
     warm = warm_up(sim, output_every)
     wp.synchronize_device(device)
     contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
-    r0, c0, s0 = sim.rebuild_count, captures(sim), sim.speculated_rebuilds
+    r0, c0, s0, q0 = sim.rebuild_count, captures(sim), sim.speculated_rebuilds, sim.queued_outputs
     t0 = time.perf_counter()
     step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
@@ -301,6 +301,9 @@ def bench_one(
         "rebuilds": sim.rebuild_count - r0,
         # of those, run from the graph queued behind the block before the host read it (WARPDEM_SPECULATE_REBUILD)
         "speculated_rebuilds": sim.speculated_rebuilds - s0,
+        # output steps whose last step and output came back by one wait (WARPDEM_QUEUE_OUTPUT; change 91)
+        "queue_output": sim.queue_output,
+        "queued_outputs": sim.queued_outputs - q0,
         "warmup_steps": warm,  # steps of the timed loop's schedule run before it (warm_up)
         "captures_timed": captures(sim) - c0,  # graphs first captured inside the timed loop (0: steady)
         "graphs": sim.graphs,

@@ -69,7 +69,7 @@ _STATIC = frozenset(
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
         "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every",
-        "_remove_now", "cell_sort",
+        "_remove_now", "cell_sort", "queue_output",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -96,6 +96,8 @@ _SCRATCH = frozenset(
         "_guard", "_rb_snap", "_rb_pending", "list_regrows", "_tail_graphs", "_tail_seeded", "_rb_table",
         # the speculative rebuilds' graphs and their count (Simulation._speculate_rebuild)
         "_spec_graphs", "speculated_rebuilds", "_conditional", "_scan_sums",
+        # the queued output's graphs, read-back and count, and the sums as read back (Simulation._last_queued)
+        "_out_graphs", "_out_snap", "queued_outputs", "queued_stops", "_diag_np", "_all_rows",
         # threads per block of the CUDA launches (from the device and the capacity)
         "block_dim", "_bd", "_bd_forces",
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)
@@ -450,6 +452,8 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._block_graphs.clear()
     sim._tail_graphs.clear()
     sim._spec_graphs.clear()
+    sim._out_graphs.clear()
+    sim._diag_np = None
     sim._synced = False
     sim._reduce_bufs = {}
     sim._chunks = sim._plan_chunks() if sim._pool is not None else None

@@ -2528,7 +2528,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             # per row the first slot's partner, pj[start[i]] (every pass but the gather one; written by put_pair)
             pfirst: wp.array(dtype=wp.int32),
             # the fused tick (``tick`` != 0: a deferred-sync step, integrate just ran): the rebuild flag and the
-            # device's step counter, as tick_stop takes them
+            # device's step counter, as tick_stop takes them; ``tick`` = 2: an advance's last step, queued
+            # (Simulation._last_queued), which also stops when a particle left the domain (flags[1])
             flags: wp.array(dtype=wp.int32),
             step_dev: wp.array(dtype=wp.int32),
             tick: int,
@@ -2560,13 +2561,18 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 # host rebuilds and runs this pass). Every thread decides from the flag, which no thread changes
                 # here; row 0 writes the counter, which no other thread reads, and the live count only where
                 # every thread returns (one that reads the 0 returns too)
+                # With ``tick`` = 2 a particle that left the domain stops the step too, and row 0 raises the rebuild
+                # flag for it (the rebuild queued behind the step runs under that flag): no thread's decision changes,
+                # as each takes flags[1] too
                 if n_dev[0] == 0:
                     return
-                stop = flags[0] != 0
+                stop = flags[0] != 0 or (tick == 2 and flags[1] != 0)
                 if i == 0:
                     step_dev[0] = step_dev[0] + 1
                     if stop:
                         n_dev[0] = 0
+                        if tick == 2:
+                            flags[0] = 1
                 if stop:
                     return
             lim = wp.min(n, n_dev[0])  # (rows below it reach the books' warp_book at the end: no return before)
@@ -3387,6 +3393,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         pdiag: wp.array2d(dtype=wp.float64),
         fd: wp.array(dtype=vec),
         fdt: wp.array(dtype=vec),
+        rows: wp.array(dtype=wp.int32),
     ):
         """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and particle i's energies in
         row i of pdiag: [3] kinetic (translation), [4] kinetic (rotation), [5] gravity
@@ -3394,9 +3401,15 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         the force pass's; ``reduce_rows`` sums the rows). With the books in integrate (change 64) the
         books up to t_n also take the first half of the coming step's work, -F_d . v_{n-1/2} dt/2 from the
         summed fd, fdt and tq, which the force pass booked per contact before that change: the half kick
-        of v_n holds it, and the balance closes at every sample as before."""
+        of v_n holds it, and the balance closes at every sample as before. Rows from ``rows[0]`` on (the live
+        count on the device, where the output is queued before the host knows it: a rebuild may have removed
+        rows) are zeroed whole, so that the sums over ``n`` rows are those over the live rows."""
         i = wp.tid()
         if i >= n:
+            return
+        if i >= rows[0]:
+            for c in range(8):
+                pdiag[i, c] = wp.float64(0.0)
             return
         m = scalar(1.0) / inv_m[i]
         vs = v[i] + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)

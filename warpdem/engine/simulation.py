@@ -282,6 +282,14 @@ class Simulation:
         and launched the rebuild (:meth:`_speculate_rebuild`). The same launches in the same order.
         Default (``None``; env ``WARPDEM_SPECULATE_REBUILD`` = 0 / 1 overrides it): on wherever it applies
         (session 28, H100: the seed hopper 41.3 -> 35.3 us a step; the 2D bench 1.03x at 12k, 1.05x at 1e5).
+    queue_output: with ``defer_rebuild`` and the fused tick, an advance's last step is queued as a block's
+        step is (:meth:`_last_queued`, change 91): its force pass stops it on the device when it needs a
+        rebuild or a particle left the domain, the rebuild is queued behind it under that flag (CUDA,
+        speculating), and with ``store`` the finite check and the diagnostics' sums are queued behind that,
+        all read back by one wait instead of the four reads (and the host's launches between them) of the
+        step run one by one. :meth:`diagnostics` then reads nothing. Default (``None``; env
+        ``WARPDEM_QUEUE_OUTPUT`` = 0 / 1 overrides it): on wherever it applies. Results are bit-identical
+        either way (tests/verification/test_queued_output.py).
     packed_acc: keep each particle's force, dissipative forces and torque in one packed record
         (``f``, ``fd``, ``fdt``, ``tq`` are strided views of ``_acc``), so that the scatter pass adds a
         pair's partner terms and its owner's sums with 128-bit vector reductions (``red.global.add.v4.f32``
@@ -340,6 +348,7 @@ class Simulation:
         capture_tail: bool | None = None,
         speculate_rebuild: bool | None = None,
         packed_acc: bool | None = None,
+        queue_output: bool | None = None,
     ) -> None:
         self.scene = scene
         self.dim = d = scene.dim
@@ -499,6 +508,15 @@ class Simulation:
             speculate_rebuild = os.environ.get("WARPDEM_SPECULATE_REBUILD", "") != "0"
         self.speculate_rebuild = bool(speculate_rebuild) and self.capture_tail and self.device.is_cuda
         self.speculated_rebuilds = 0  # rebuilds run from a speculative graph (the block stopped for one)
+        # an advance's last step and its output queued, read back by one wait (see _last_queued): on by default
+        # wherever it applies; env WARPDEM_QUEUE_OUTPUT (0 / 1) overrides it
+        if queue_output is None:
+            env = os.environ.get("WARPDEM_QUEUE_OUTPUT", "")
+            queue_output = env == "1" if env in ("0", "1") else True
+        self.queue_output = bool(queue_output) and self.defer_rebuild and self._fuse_tick
+        self._out_snap: tuple | None = None  # its read-back (made at first use): status, finite check, sums, event
+        self.queued_outputs = 0  # advances whose last step and output came back by one wait
+        self.queued_stops = 0  # queued last steps that stopped for a rebuild (forced, displacement or removal)
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -805,12 +823,17 @@ class Simulation:
         self._rb_graphs: dict[tuple, tuple] = {}  # captured rebuilds (see _rebuild_captured)
         self._block_graphs: dict[tuple, Any] = {}  # captured deferred blocks (see _block_graph)
         self._spec_graphs: dict[tuple, tuple] = {}  # conditional rebuilds (see _speculate_rebuild)
+        self._out_graphs: dict[tuple, tuple] = {}  # a queued output under the live count (see _output_graph)
         self._conditional = False  # capturing a conditional body: no allocations (the list scans by scan.py)
         self._scan_sums: list = []  # scan.py's scratch (made before the conditional capture)
         self._rb_seeded = False
         self.rebuild_captures = 0
         self._removed_rows = wp.zeros((0, 1), dtype=wp.float64)  # pack_removed's table (grown at use)
         self._diag = wp.zeros(8, dtype=wp.float64)
+        self._diag_np: np.ndarray | None = None  # _diag as read back with a queued output (see _last_queued)
+        # particle_energy's rows in use where the host knows them: every row below n (a queued output passes the
+        # live count on the device)
+        self._all_rows = wp.full(1, 2**31 - 1, dtype=wp.int32)
         self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
         self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
         self._reduce_bufs: dict[int, list[wp.array]] = {}
@@ -1741,18 +1764,25 @@ class Simulation:
             self._rb_table = wp.zeros((1 + self._removed_dev_rows(), max(8, self._removed_cols())), dtype=wp.float64,
                                       device=self.device)
 
-    def _queue_rebuild_status(self, fill_pairs, fill_walls, n: int) -> None:
+    def _queue_rebuild_status(self, fill_pairs, fill_walls, n: int, copied: bool = False) -> None:
         """After a deferred rebuild's launches (``n`` rows were in use): queue its table's copy to the host
-        with an event behind it, and leave the rest to :meth:`_rebuild_finish` at the next read."""
+        with an event behind it (``copied``: queued already, :meth:`_copy_rebuild_table`), and leave the rest
+        to :meth:`_rebuild_finish` at the next read."""
+        if not copied:
+            self._copy_rebuild_table()
+        self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
+        self._mark_rebuild()
+
+    def _copy_rebuild_table(self) -> None:
+        """Queue the copy of a deferred rebuild's table to the host (status, guard and removed rows: one copy,
+        ``pack_rebuild``), with an event behind it."""
         if self._rb_snap is None:
             self._rb_snap = (wp.zeros(self._rb_table.shape, dtype=wp.float64, device="cpu", pinned=self.device.is_cuda),
                              wp.Event(self.device) if self.device.is_cuda else None)
         table_h, event = self._rb_snap
-        wp.copy(table_h, self._rb_table)  # status, guard and removed rows: one copy (pack_rebuild)
+        wp.copy(table_h, self._rb_table)
         if event is not None:
             wp.record_event(event)
-        self._rb_pending = (fill_pairs, fill_walls, n, self.step_count)
-        self._mark_rebuild()
 
     def _rebuild_tail(self, fill_pairs, fill_walls) -> None:
         """A deferred rebuild after its count part: ``guard_lists`` (stops the device where a list
@@ -1805,14 +1835,15 @@ class Simulation:
         self.launched.update(entry[1])
         return entry[0]
 
-    def _speculate_rebuild(self) -> tuple | None:
+    def _speculate_rebuild(self, store: bool = False) -> tuple | None:
         """Queue the deferred rebuild (:meth:`_rebuild_deferred`'s count part, tail and force pass) behind
         the block just queued, under the rebuild flag (``capture_if``: it runs only if that block stopped
         for a rebuild; the count part clears the flag). One captured graph per identity of the arrays
         before it, kept like the captured rebuilds. Its capture swaps the double buffers on the host as
         a rebuild does: they are put back, and :meth:`_adopt_rebuild` applies them once the block's
         status says the rebuild ran. Returns the graph's entry, or None where nothing was queued (the
-        rebuild's kernels not loaded yet, a rebuild still to finish, the capture refused: then off)."""
+        rebuild's kernels not loaded yet, a rebuild still to finish, the capture refused: then off).
+        ``store``: the step's force pass is the storing one (an advance's last step, :meth:`_last_queued`)."""
         if not (self._rb_seeded and self._tail_seeded) or self.n <= 0:
             return None
         if self._rb_pending is not None:  # (its event precedes the block: waiting for it leaves the device busy)
@@ -1820,10 +1851,13 @@ class Simulation:
             if self.n <= 0:
                 return None
         self._make_rebuild_table()
-        key = self._arrays_key()
+        if store:  # (allocated outside the capture)
+            self._ensure_store()
+            self._prepare_output()
+        key = (self._arrays_key(), store)
         entry = self._spec_graphs.get(key)
         if entry is None:
-            entry = self._capture_speculation()
+            entry = self._capture_speculation(store)
             if entry is None:
                 return None
             if len(self._spec_graphs) >= self.REBUILD_GRAPHS:
@@ -1833,7 +1867,7 @@ class Simulation:
         wp.capture_launch(entry[0])
         return entry
 
-    def _capture_speculation(self) -> tuple | None:
+    def _capture_speculation(self, store: bool = False) -> tuple | None:
         """Capture :meth:`_speculate_rebuild`'s conditional graph (see there); None if refused."""
         cap = self.x.shape[0]
         arrays = {name: a for name, a in vars(self).items() if isinstance(a, wp.array)}
@@ -1844,7 +1878,9 @@ class Simulation:
             fills = self._rebuild_count(cap)
             self._hot.clear()
             self._rebuild_tail(*fills)
-            self._forces(store=False)
+            self._forces(store=store)
+            if store:  # the output's checks and sums of the rebuilt rows (see _last_queued)
+                self._output_kernels(cap)
             out["fills"] = fills
 
         from warpdem.engine import scan  # (array_scan allocates CUB's storage: refused in a conditional body)
@@ -1878,9 +1914,10 @@ class Simulation:
         self.rebuild_captures += 1
         return capture.graph, swapped, out["fills"], counted, key_after
 
-    def _adopt_rebuild(self, entry: tuple) -> None:
+    def _adopt_rebuild(self, entry: tuple, copied: bool = False) -> None:
         """The host's part of a speculative rebuild that ran (:meth:`_speculate_rebuild`): the swapped
-        arrays, and then what :meth:`_rebuild_deferred` does after its launches."""
+        arrays, and then what :meth:`_rebuild_deferred` does after its launches (``copied``: its table's copy
+        was queued behind the graph)."""
         _, swapped, (fill_pairs, fill_walls), counted, key_after = entry
         for name, a in swapped.items():
             setattr(self, name, a)
@@ -1889,13 +1926,14 @@ class Simulation:
         self.launched.update(counted)
         self._hot.clear()
         self.speculated_rebuilds += 1
-        self._queue_rebuild_status(fill_pairs, fill_walls, self.n)
+        self._queue_rebuild_status(fill_pairs, fill_walls, self.n, copied=copied)
 
-    def _rebuild_finish(self) -> None:
+    def _rebuild_finish(self, store: bool = False) -> bool:
         """Read a deferred rebuild's status (:meth:`_rebuild_deferred`) and do what the host does after
         a rebuild's sync: raise for a non-finite or too fast row, book the removed rows, take the live
         count and the lists' totals; where a list outgrew its arrays, grow it, fill again, restore the
-        live count on the device and run the rebuild step's force pass again (it did nothing)."""
+        live count on the device and run the rebuild step's force pass again (it did nothing; ``store``:
+        the storing pass). Returns whether it did."""
         fill_pairs, fill_walls, n, step = self._rb_pending
         self._rb_pending = None
         table_h, event = self._rb_snap
@@ -1913,11 +1951,12 @@ class Simulation:
             wp.copy(self._n_dev, self._rb_alive)
             self.list_regrows += 1
             self._hot.clear()
-            self._forces(store=False)
+            self._forces(store=store)
         self.n_pairs = st[5] if self.list_lanes > 1 or self.features.full_list else st[3]
         if fill_walls is not None:
             self.n_wall_contacts = st[4]
         self._n_old = n_alive
+        return bool(guard)
 
     def _rebuild_fill(self, n: int, st, fill_pairs, fill_walls) -> None:
         """The rebuild after its host sync: check, book the removed rows, fill the lists (grown where
@@ -2224,9 +2263,10 @@ class Simulation:
             self._drop_hot("forces_store")
         return s
 
-    def _forces(self, store: bool = False, tick: bool = False) -> None:
+    def _forces(self, store: bool = False, tick: int = 0) -> None:
         """The force pass (``store``: the contact records and diagnostics too); ``tick``: it also does
-        ``tick_stop``'s work for a deferred-sync step (``_fuse_tick``, the scatter and full passes)."""
+        ``tick_stop``'s work for a deferred-sync step (``_fuse_tick``, the scatter and full passes; 2: an
+        advance's last step, which stops for a particle that left the domain too, :meth:`_last_queued`)."""
         k = self.k
         kn, kt, zn, zt, mu = self._pair_params
         if store:
@@ -2262,7 +2302,7 @@ class Simulation:
         if self._capturing:
             key = name + "@cap"
         if tick:
-            key += "@tick"
+            key += "@tick" if tick == 1 else "@tick2"
         (self._launch_chunked if threaded else self._launch_hot)(
             name,
             lambda: [
@@ -2406,11 +2446,16 @@ class Simulation:
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
         self._synced = False
+        checked = False  # the last step queued with its checks (see _last_queued)
         with wp.ScopedDevice(self.device):
             s = 0
             while s < steps:
                 self._open_due_walls()
                 last = s == steps - 1
+                if last and self.queue_output and self.n > 0 and not self._walls_off.size:
+                    checked = self._last_queued(store)
+                    s += 1
+                    continue
                 # (a step after a wall was switched off one by one: its rebuild books the cut contacts)
                 if self.n > 0 and (self.graphs or self.sync_every > 1) and not self._walls_off.size:
                     want = self.graph_block if self.graphs else self._block_limit(self.sync_every)
@@ -2435,11 +2480,162 @@ class Simulation:
                 s += 1
             if store and steps == 0 and self._stored_step != self.step_count:
                 raise SimulationError("store needs at least one step (the forces of a step are stored as computed)")
+            if checked:
+                return
             self._drain_events()
             if self.n > 0 and int(self._overlap_row.numpy()[0]):
                 self._overlap_failure(int(self._overlap_row.numpy()[0]) - 1)
             if store:
                 self._check_finite("output step")
+
+    def _last_queued(self, store: bool) -> bool:
+        """An advance's last step queued as a deferred block's step is (``queue_output``, change 91): integrate
+        and the force pass (the storing one with ``store``) with the fused tick, which stops the step on the
+        device when it needs a neighbour rebuild or a particle left the domain (``tick`` = 2: there the
+        advance's last step removes it); behind it the rebuild under that flag (:meth:`_speculate_rebuild`, CUDA)
+        and, with ``store``, the output's finite check and sums (:meth:`_output_kernels`), then one wait for all
+        of it. Run one by one, the step read the device four times (the flag, the overlap guard, the finite
+        check, the sums), each after the host's launches that came before: ~580 us of an idle GPU an output
+        step at 2D 1e6 on an H100 (docs/performance.md, session 41). The same launches in the same order as
+        the step one by one, plus the output's. Returns whether the advance's closing checks are done (not
+        where the step stopped for a rebuild the host ran, or a list outgrew its arrays: then the output is
+        made again as one by one)."""
+        if self._rb_pending is not None:
+            self._rebuild_finish()
+        if self._step_dev_at != self.step_count:
+            self._step_dev.fill_(self.step_count)
+        self._step_dev_at = -1
+        self._deferred = True
+        try:
+            self._integrate(tick=True)
+            self._forces(store=store, tick=2)
+        finally:
+            self._deferred = False
+        self._snapshot(0)  # (the step's status, before the rebuild behind it clears its flag)
+        queued = store
+        if store:  # the output of the step if it did not stop (the live count not 0; before the rebuild restores it)
+            if self._capture_output():
+                graph = self._output_graph()
+                queued = graph is not None
+                if queued:
+                    wp.capture_launch(graph)
+            else:
+                self._output_kernels(self.n)
+        # if it stopped, the rebuild under the flag, with the output of the rebuilt rows (in its graph: they are in
+        # the other buffers, which the host takes when it knows the rebuild ran)
+        spec = self._speculate_rebuild(store=store) if self.speculate_rebuild else None
+        if spec is not None:  # (its table's copy behind it, read only if it ran: one wait for everything)
+            self._copy_rebuild_table()
+        if queued:
+            self._snapshot_output()
+        st, counts = self._take(0)
+        self.step_count = int(st[0])
+        self.time = self.step_count * self.dt
+        self._step_dev_at = self.step_count
+        self._drain_events(counts)
+        done = True
+        if st[1] != 0:
+            self.queued_stops += 1
+            if spec is not None:
+                self._adopt_rebuild(spec, copied=True)
+                done = not self._rebuild_finish(store=store)
+            else:
+                self._rebuild()
+                self._forces(store=store)
+                done = False
+        if store:
+            self._stored_step = self.step_count
+            done = done and queued and self._take_output()
+        return done
+
+    def _capture_output(self) -> bool:
+        """Whether the queued output (:meth:`_last_queued`) runs as a graph under the live count on the device
+        (CUDA with the speculative rebuild, whose graph holds the output of a step that stopped)."""
+        return self.speculate_rebuild and self.device.is_cuda
+
+    def _output_kernels(self, rows: int) -> None:
+        """The output's finite check and sums over ``rows`` rows, of which those from the live count on the
+        device on are skipped (the check) and zeroed (the sums: the same sums as over the live rows)."""
+        self._bad.fill_(rows)
+        vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
+        self._launch("first_nonfinite", [rows, self.x, self.v, self.k.scalar(vmax * vmax), self._bad[0:2],
+                                         self._n_dev], dim=rows)
+        self._queue_sums(rows, self._n_dev)
+
+    def _prepare_output(self) -> None:
+        """What a capture of :meth:`_output_kernels` over the capacity needs made before it: the per-particle
+        rows, the partial sums' buffers, the kernels' modules loaded (a capture loads none)."""
+        self._ensure_pdiag()
+        self._reduce_plan(self.x.shape[0])
+        for name in ("first_nonfinite", "particle_energy", "reduce_rows"):
+            wp.load_module(getattr(self.k, name).module, device=self.device, block_dim=self._bd.get("block_dim"))
+
+    def _output_graph(self):
+        """:meth:`_output_kernels` over the capacity as one captured graph under the live count on the device
+        (not 0: the step was taken; 0: it stopped for a rebuild, whose speculative graph makes the output).
+        Kept per identity of the arrays like the captured rebuilds."""
+        cap = self.x.shape[0]
+        key = ("output", self._arrays_key())
+        entry = self._out_graphs.get(key)
+        if entry is None:
+            self._prepare_output()
+            launched = self.launched.copy()
+            self._capturing = True
+            failed = None
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    wp.capture_if(self._n_dev, on_true=lambda: self._output_kernels(cap))
+            except Exception as e:  # (a driver that refuses a conditional node: the output read as one by one)
+                failed = e
+            finally:
+                self._capturing = False
+            if failed is not None:
+                self.launched = launched
+                self.queue_output = False
+                warnings.warn(f"the queued output could not be captured ({failed!r}): it is off for this run",
+                              RuntimeWarning, stacklevel=3)
+                return None
+            self.graph_captures += 1
+            if len(self._out_graphs) >= self.REBUILD_GRAPHS:
+                self._out_graphs.pop(next(iter(self._out_graphs)))
+            entry = self._out_graphs[key] = (capture.graph, self.launched - launched)
+            self.launched = launched
+        self.launched.update(entry[1])
+        return entry[0]
+
+    def _snapshot_output(self) -> None:
+        """Queue the copies of the status, the finite check and the sums into pinned host memory (CUDA), and an
+        event behind them."""
+        if self._out_snap is None:
+            pinned = self.device.is_cuda
+            self._out_snap = (wp.zeros(self._status_dev.shape[0], dtype=wp.int32, device="cpu", pinned=pinned),
+                              wp.zeros(2, dtype=wp.int32, device="cpu", pinned=pinned),
+                              wp.zeros(8, dtype=wp.float64, device="cpu", pinned=pinned),
+                              wp.Event(self.device) if self.device.is_cuda else None)
+        st, bad, diag, event = self._out_snap
+        wp.copy(st, self._status_dev)
+        wp.copy(bad, self._bad[0:2])
+        wp.copy(diag, self._diag)
+        if event is not None:
+            wp.record_event(event)
+
+    def _take_output(self) -> bool:
+        """Wait for the queued output (:meth:`_snapshot_output`) and take it: the overlap guard, the finite
+        check (raising as :meth:`_check_finite` does), the last good state, the sums; returns True."""
+        st, bad, diag, event = self._out_snap
+        if event is not None:
+            wp.synchronize_event(event)
+        h = st.numpy()
+        if h[3]:
+            self._overlap_failure(int(h[3]) - 1)
+        b = bad.numpy()
+        if int(b[0]) < self.n or int(b[1]) < self.n:
+            self._finite_error(int(b[0]), int(b[1]), self.n, "output step", self.pid, self.v)
+        self._keep_last_good()
+        self._diag_np = diag.numpy().copy()
+        self._synced = True
+        self.queued_outputs += 1
+        return True
 
     def _integrate(self, tick: bool = False) -> None:
         """Integrate the step (``k.integrate``); ``tick``: a deferred-sync step whose force pass counts it
@@ -3079,25 +3275,33 @@ class Simulation:
             self._drop_hot("forces_store")
         return self._pdiag
 
-    def _reduce_diag(self) -> None:
-        """Sum rows [0, n) of the per-particle diagnostics into ``_diag`` (column 1 by max) in
-        passes of 64 rows (a thread per output row and column): a fixed order, no contended atomics."""
-        n, chunk = self.n, 64
+    def _reduce_diag(self, n: int | None = None) -> None:
+        """Sum rows [0, n) (default: the live count) of the per-particle diagnostics into ``_diag`` (column 1
+        by max) in passes of 64 rows (a thread per output row and column): a fixed order, no contended atomics."""
+        n, chunk = self.n if n is None else n, 64
         if n == 0:
             self._diag.zero_()
             return
+        bufs = self._reduce_plan(n)
+        src, m = self._pdiag, n
+        for dst in bufs:
+            self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0] * dst.shape[1])
+            src, m = dst, dst.shape[0]
+        wp.copy(self._diag, src.flatten() if bufs else src[0])
+
+    def _reduce_plan(self, n: int, chunk: int = 64) -> list[wp.array]:
+        """The partial sums' buffers of :meth:`_reduce_diag` over ``n`` rows, made at first use; those over
+        the capacity are kept beside them (a captured output sums over the capacity: its graph holds them)."""
         bufs = self._reduce_bufs.get(n)
         if bufs is None:
             bufs, m = [], n
             while m > 1:
                 m = -(-m // chunk)
                 bufs.append(wp.zeros((m, 8), dtype=wp.float64, device=self.device))
-            self._reduce_bufs = {n: bufs}
-        src, m = self._pdiag, n
-        for dst in bufs:
-            self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0] * dst.shape[1])
-            src, m = dst, dst.shape[0]
-        wp.copy(self._diag, src.flatten() if bufs else src[0])
+            cap = self.x.shape[0]
+            self._reduce_bufs = {k: b for k, b in self._reduce_bufs.items() if k == cap}
+            self._reduce_bufs[n] = bufs
+        return bufs
 
     def _sync(self) -> None:
         """The synchronised velocities v_n, w_n (``v_sync``, ``w_sync``) and the summed diagnostics
@@ -3105,10 +3309,17 @@ class Simulation:
         restore makes a new one), as a sample reads the velocities and then the diagnostics."""
         if self._synced:
             return
+        self._queue_sums(self.n, self._all_rows)
+        self._synced = True
+
+    def _queue_sums(self, n: int, rows: wp.array) -> None:
+        """Launch ``particle_energy`` over ``n`` rows (those from ``rows[0]`` on zeroed) and the sums into
+        ``_diag``; no read."""
+        self._diag_np = None
         self._launch(
             "particle_energy",
             [
-                self.n,
+                n,
                 self.x,
                 self.v,
                 self.w,
@@ -3125,10 +3336,11 @@ class Simulation:
                 self._ensure_pdiag(),
                 self.fd,
                 self.fdt,
+                rows,
             ],
+            dim=n,
         )
-        self._reduce_diag()
-        self._synced = True
+        self._reduce_diag(n)
 
     def velocities(self) -> np.ndarray:
         """Synchronised velocities v_n [m/s], shape (n, dim)."""
@@ -3157,7 +3369,7 @@ class Simulation:
         """
         self._require_store("diagnostics")
         self._sync()
-        d = self._diag.numpy().astype(np.float64)
+        d = (self._diag_np if self._diag_np is not None else self._diag.numpy()).astype(np.float64)
         e_damp = d[6] + self._removed_dissipation[0]
         e_fric = d[7] + self._removed_dissipation[1]
         out = {
