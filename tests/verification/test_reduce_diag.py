@@ -43,7 +43,7 @@ def test_diagnostics_reduce_in_their_fixed_order_to_the_bit(device: str, n: int)
     sim = Simulation(sc, x, v, device=device, precision="float64", max_overlap_error=None)
     sim.advance(400, store=True)
     d = sim.diagnostics()
-    table = sim._pdiag.numpy()[: sim.n]
+    table = sim._pdiag.numpy().T[: sim.n]  # (a column a particle, change 92)
     assert table[:, 2].sum() > 0 and table[:, 1].max() > 0, "no contacts: the test would not read those columns"
     per_chunk = np.add.reduceat(table != 0.0, np.arange(0, len(table), CHUNK), axis=0)
     chunks_with_values = np.count_nonzero(per_chunk, axis=0)

@@ -3121,10 +3121,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if wp.static(wwork and energy):
                 if ww != wp.float64(0.0):
                     wp.atomic_add(wall_work, 0, ww)
-            if wp.static(store):  # per-particle rows, summed by reduce_rows (no contended atomics)
-                pdiag[i, 0] = el_i
-                pdiag[i, 1] = ov_i
-                pdiag[i, 2] = nc_i
+            if wp.static(store):  # per-particle columns, summed by reduce_rows (no contended atomics)
+                pdiag[0, i] = el_i
+                pdiag[1, i] = ov_i
+                pdiag[2, i] = nc_i
             if wp.static(walls_only):  # after pair_forces: no other thread of this launch writes row i
                 f[i] = f[i] + fi
                 if wp.static(friction):
@@ -3396,9 +3396,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         rows: wp.array(dtype=wp.int32),
     ):
         """Synchronised velocities v_n = v_{n-1/2} + dt/2 a_n and particle i's energies in
-        row i of pdiag: [3] kinetic (translation), [4] kinetic (rotation), [5] gravity
-        potential -m g.x, [6] damping dissipated, [7] friction dissipated [J] (columns 0-2 are
-        the force pass's; ``reduce_rows`` sums the rows). With the books in integrate (change 64) the
+        column i of pdiag (shape (8, capacity): a warp's rows store adjacent words): [3] kinetic (translation),
+        [4] kinetic (rotation), [5] gravity potential -m g.x, [6] damping dissipated, [7] friction dissipated
+        [J] (0-2 are the force pass's; ``reduce_rows`` sums over the particles). With the books in integrate (change 64) the
         books up to t_n also take the first half of the coming step's work, -F_d . v_{n-1/2} dt/2 from the
         summed fd, fdt and tq, which the force pass booked per contact before that change: the half kick
         of v_n holds it, and the balance closes at every sample as before. Rows from ``rows[0]`` on (the live
@@ -3409,56 +3409,59 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             return
         if i >= rows[0]:
             for c in range(8):
-                pdiag[i, c] = wp.float64(0.0)
+                pdiag[c, i] = wp.float64(0.0)
             return
         m = scalar(1.0) / inv_m[i]
         vs = v[i] + scalar(0.5) * dt * (f[i] * inv_m[i] + gravity)
         v_sync[i] = vs
-        pdiag[i, 3] = wp.float64(scalar(0.5) * m * wp.dot(vs, vs))
-        pdiag[i, 5] = wp.float64(-m * wp.dot(gravity, x[i]))
-        pdiag[i, 4] = wp.float64(0.0)
-        pdiag[i, 6] = wp.float64(0.0)
-        pdiag[i, 7] = wp.float64(0.0)
+        rot = wp.float64(0.0)
+        ed = wp.float64(0.0)
+        ef = wp.float64(0.0)
         if wp.static(friction):
             ws = w[i] + scalar(0.5) * dt * inv_i[i] * tq[i]
             w_sync[i] = ws
             if wp.static(dim == 2):
-                pdiag[i, 4] = wp.float64(scalar(0.5) / inv_i[i] * ws * ws)
+                rot = wp.float64(scalar(0.5) / inv_i[i] * ws * ws)
             else:
-                pdiag[i, 4] = wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws))
+                rot = wp.float64(scalar(0.5) / inv_i[i] * wp.dot(ws, ws))
         if wp.static(energy):
-            pdiag[i, 6] = e_damp[i]
+            ed = e_damp[i]
             if wp.static(ib):
-                pdiag[i, 6] = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], v[i]))
+                ed = e_damp[i] - wp.float64(scalar(0.5) * dt * wp.dot(fd[i], v[i]))
             if wp.static(friction):
-                pdiag[i, 7] = e_fric[i]
+                ef = e_fric[i]
                 if wp.static(ib):
-                    pdiag[i, 7] = e_fric[i] - wp.float64(
-                        scalar(0.5) * dt * (wp.dot(fdt[i], v[i]) + spin_dot(tq[i], w[i]))
-                    )
+                    ef = e_fric[i] - wp.float64(scalar(0.5) * dt * (wp.dot(fdt[i], v[i]) + spin_dot(tq[i], w[i])))
+        # (each written once: a quantity's column of a warp's rows is one 256-byte store)
+        pdiag[3, i] = wp.float64(scalar(0.5) * m * wp.dot(vs, vs))
+        pdiag[4, i] = rot
+        pdiag[5, i] = wp.float64(-m * wp.dot(gravity, x[i]))
+        pdiag[6, i] = ed
+        pdiag[7, i] = ef
 
     def reduce_rows(src: wp.array2d(dtype=wp.float64), n: int, chunk: int, dst: wp.array2d(dtype=wp.float64)):
-        """dst[t, col] = the reduction of column col of src rows [t*chunk, (t+1)*chunk) ∩ [0, n): column 1
-        (the largest overlap) by max, the others by sum, in row order. Repeated until one row is left: a
-        fixed summation order (the same result every run on every device, unlike float atomics). One
-        thread per output row and column (launched over dst's rows times src's columns): a thread's loads
-        wait on each other through its sum, so a thread per row and all columns was a chain of chunk x 8
-        loads (56-68 us a pass on an H100 at 12k-1e5 discs, session 25's profile; issue 8, change 81); the
-        sums are the same to the bit."""
+        """dst[col, t] = the reduction of row col of src over columns [t*chunk, (t+1)*chunk) ∩ [0, n) (one
+        column a particle: the quantities are rows, change 92): row 1 (the largest overlap) by max, the others
+        by sum, in column order. Repeated until one column is left: a fixed summation order (the same result
+        every run on every device, unlike float atomics). One thread per output column and quantity (launched
+        over dst's columns times src's rows; adjacent threads take adjacent chunks of one quantity): a thread's
+        loads wait on each other through its sum, so a thread per chunk and all quantities was a chain of
+        chunk x 8 loads (56-68 us a pass on an H100 at 12k-1e5 discs, session 25's profile; issue 8, change 81);
+        the sums are the same to the bit."""
         tid = wp.tid()
-        ncol = src.shape[1]
-        t = tid // ncol
-        col = tid - t * ncol
+        nt = dst.shape[1]
+        col = tid // nt
+        t = tid - col * nt
         r0 = t * chunk
         r1 = wp.min(r0 + chunk, n)
         acc = wp.float64(0.0)
         if col == 1:
             for r in range(r0, r1):
-                acc = wp.max(acc, src[r, col])
+                acc = wp.max(acc, src[col, r])
         else:
             for r in range(r0, r1):
-                acc += src[r, col]
-        dst[t, col] = acc
+                acc += src[col, r]
+        dst[col, t] = acc
 
     def first_nonfinite(
         n: int, x: wp.array(dtype=vec), v: wp.array(dtype=vec), vmax2: scalar, out: wp.array(dtype=wp.int32),

@@ -834,8 +834,9 @@ class Simulation:
         # particle_energy's rows in use where the host knows them: every row below n (a queued output passes the
         # live count on the device)
         self._all_rows = wp.full(1, 2**31 - 1, dtype=wp.int32)
-        self._pdiag: wp.array | None = None  # (cap, 8) per-particle diagnostic rows, allocated at first use
-        self._pdiag_none = wp.zeros((0, 8), dtype=wp.float64)
+        # (8, cap) per-particle diagnostics, a column a particle (change 92), allocated at first use
+        self._pdiag: wp.array | None = None
+        self._pdiag_none = wp.zeros((8, 0), dtype=wp.float64)
         self._reduce_bufs: dict[int, list[wp.array]] = {}
         self._counts = wp.zeros(cap + 1, dtype=wp.int32)  # the pair search's row counts (read again by its fill)
         self._wcounts = wp.zeros(cap + 1, dtype=wp.int32) if self.features.walls else self._empty(wp.int32)
@@ -3271,13 +3272,14 @@ class Simulation:
 
     def _ensure_pdiag(self) -> wp.array:
         if self._pdiag is None:
-            self._pdiag = wp.zeros((self.x.shape[0], 8), dtype=wp.float64, device=self.device)
+            self._pdiag = wp.zeros((8, self.x.shape[0]), dtype=wp.float64, device=self.device)
             self._drop_hot("forces_store")
         return self._pdiag
 
     def _reduce_diag(self, n: int | None = None) -> None:
-        """Sum rows [0, n) (default: the live count) of the per-particle diagnostics into ``_diag`` (column 1
-        by max) in passes of 64 rows (a thread per output row and column): a fixed order, no contended atomics."""
+        """Sum particles [0, n) (default: the live count) of the per-particle diagnostics (``_pdiag``, a column a
+        particle) into ``_diag`` (quantity 1 by max) in passes of 64 (a thread per output chunk and quantity): a
+        fixed order, no contended atomics."""
         n, chunk = self.n if n is None else n, 64
         if n == 0:
             self._diag.zero_()
@@ -3286,8 +3288,8 @@ class Simulation:
         src, m = self._pdiag, n
         for dst in bufs:
             self._launch("reduce_rows", [src, m, chunk, dst], dim=dst.shape[0] * dst.shape[1])
-            src, m = dst, dst.shape[0]
-        wp.copy(self._diag, src.flatten() if bufs else src[0])
+            src, m = dst, dst.shape[1]
+        wp.copy(self._diag, src.flatten())
 
     def _reduce_plan(self, n: int, chunk: int = 64) -> list[wp.array]:
         """The partial sums' buffers of :meth:`_reduce_diag` over ``n`` rows, made at first use; those over
@@ -3295,9 +3297,9 @@ class Simulation:
         bufs = self._reduce_bufs.get(n)
         if bufs is None:
             bufs, m = [], n
-            while m > 1:
+            while not bufs or m > 1:  # (at least one pass: the last is the (8, 1) column of the sums)
                 m = -(-m // chunk)
-                bufs.append(wp.zeros((m, 8), dtype=wp.float64, device=self.device))
+                bufs.append(wp.zeros((8, m), dtype=wp.float64, device=self.device))
             cap = self.x.shape[0]
             self._reduce_bufs = {k: b for k, b in self._reduce_bufs.items() if k == cap}
             self._reduce_bufs[n] = bufs
