@@ -8,6 +8,9 @@
 #             steps, 3 rounds), 2D 1e5 (1,000 steps), 2D 1e7 (200), 3D 1e6 (200)                       (~6 min)
 #   PART=qp:  tools/profile_step.py on the default schedule at 2D 1e6 (400 steps; GPU busy against wall), and
 #             the bench at 1e6 with diagnostics every 100 and every 400 steps, one round               (~2 min)
+#   PART=ab:  change 92 (the per-particle diagnostics a column a particle) against the tree before it (b5e7ecb: change
+#             91 alone), tools/ab_trees.py, 2D 1e6 (400 steps, 3 rounds) and 1e5 (1,000 steps, 2 rounds); needs
+#             `python3 tools/ab_trees.py prepare b5e7ecb` here first                                    (~4 min)
 #   PART=rb, cs, idle, t, ps, p5, q, seed, rest, c1, ...: the parts of tools/gpu_s41.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -15,7 +18,8 @@ for P in ${PART:?set PART}; do case "$P" in
 qt) timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_queued_output.py 2>&1 \
       | tail -15 | tee -a "$OUT/${TAG:?}_qt.txt"
     timeout 300 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_queued_blocks.py \
-      tests/verification/test_rebuild_capture.py tests/verification/test_cell_sort.py 2>&1 | tail -6 \
+      tests/verification/test_rebuild_capture.py tests/verification/test_cell_sort.py \
+      tests/verification/test_reduce_diag.py 2>&1 | tail -6 \
       | tee -a "$OUT/${TAG}_qt.txt" ;;
 qo) for c in "2 1000000 400 1" "2 1000000 400 2" "2 100000 1000 1" "2 1000000 400 3" "2 10000000 200 1" \
              "3 1000000 200 1"; do
@@ -35,5 +39,9 @@ qp) timeout 100 python3 tools/profile_step.py --dim 2 --n 1000000 --device cuda:
       timeout 60 python3 -m warpdem bench --device cuda:0 --dim 2 --n 1000000 --steps 400 --output-every $o 2>&1 \
         | grep -E "^ +2 " | sed "s/^/output every $o: /" | tee -a "$OUT/${TAG}_qp.txt"
     done ;;
+ab) timeout 280 python3 tools/ab_trees.py run --rounds 3 --json "$OUT/${TAG:?}_ab_1e6.json" -- --device cuda:0 --dim 2 \
+      --n 1000000 --steps 400 2>&1 | grep -v "^Module" | tail -8 | tee -a "$OUT/${TAG}_ab.txt"
+    timeout 200 python3 tools/ab_trees.py run --rounds 2 --json "$OUT/${TAG}_ab_1e5.json" -- --device cuda:0 --dim 2 \
+      --n 100000 --steps 1000 2>&1 | grep -v "^Module" | tail -8 | tee -a "$OUT/${TAG}_ab.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s41.sh" ;;
 esac; done
