@@ -3399,8 +3399,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         column i of pdiag (shape (8, capacity): a warp's rows store adjacent words): [3] kinetic (translation),
         [4] kinetic (rotation), [5] gravity potential -m g.x, [6] damping dissipated, [7] friction dissipated
         [J] (0-2 are the force pass's; ``reduce_rows`` sums over the particles). With the books in integrate
-        (change 64) the books up to t_n also take the first half of the coming step's work, -F_d . v_{n-1/2} dt/2 from the
-        summed fd, fdt and tq, which the force pass booked per contact before that change: the half kick
+        (change 64) the books up to t_n also take the first half of the coming step's work, -F_d . v_{n-1/2} dt/2
+        from the summed fd, fdt and tq, which the force pass booked per contact before that change: the half kick
         of v_n holds it, and the balance closes at every sample as before. Rows from ``rows[0]`` on (the live
         count on the device, where the output is queued before the host knows it: a rebuild may have removed
         rows) are zeroed whole, so that the sums over ``n`` rows are those over the live rows."""
