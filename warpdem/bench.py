@@ -212,8 +212,9 @@ WARMUP_CYCLES = 4
 
 
 def captures(sim) -> int:
-    """Graphs the simulation has captured so far (deferred blocks, rebuilds and rebuild tails; 0 on the CPU)."""
-    return sim.graph_captures + sim.rebuild_captures
+    """Graphs the simulation has captured so far (deferred blocks, rebuilds and rebuild tails, queued outputs; 0 on
+    the CPU)."""
+    return sim.graph_captures + sim.rebuild_captures + sim.output_captures
 
 
 def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES) -> int:

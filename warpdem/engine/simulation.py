@@ -517,6 +517,7 @@ class Simulation:
         self._out_snap: tuple | None = None  # its read-back (made at first use): status, finite check, sums, event
         self.queued_outputs = 0  # advances whose last step and output came back by one wait
         self.queued_stops = 0  # queued last steps that stopped for a rebuild (forced, displacement or removal)
+        self.output_captures = 0  # graphs of the queued output captured (see _output_graph)
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -2246,10 +2247,13 @@ class Simulation:
     # ================================================================== forces
     def _ensure_store(self) -> dict[str, wp.array]:
         k = self.k
-        cap_p = max(self.pj.shape[0], 1)
-        cap_w = max(self.cw.shape[0], 1)
+        # (both buffers of each list: a rebuild swaps them, also inside a captured rebuild, which may not allocate)
+        cap_p = max(self.pj.shape[0], self.old_pj.shape[0], 1)
+        cap_w = max(self.cw.shape[0], self.old_cw.shape[0], 1)
         s = self._store
         if s is None or s["c_delta"].shape[0] < cap_p or s["cw_delta"].shape[0] < cap_w:
+            if self._capturing:
+                raise SimulationError("the contact records must be made before a capture (_ensure_store)")
             s = {
                 "c_delta": wp.zeros(cap_p, dtype=k.scalar, device=self.device),
                 "c_fn": wp.zeros(cap_p, dtype=k.scalar, device=self.device),
@@ -2596,7 +2600,7 @@ class Simulation:
                 warnings.warn(f"the queued output could not be captured ({failed!r}): it is off for this run",
                               RuntimeWarning, stacklevel=3)
                 return None
-            self.graph_captures += 1
+            self.output_captures += 1
             if len(self._out_graphs) >= self.REBUILD_GRAPHS:
                 self._out_graphs.pop(next(iter(self._out_graphs)))
             entry = self._out_graphs[key] = (capture.graph, self.launched - launched)
