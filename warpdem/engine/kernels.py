@@ -1289,16 +1289,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n:
             return
-        xi = x[i]
-        s = vec()
-        if wp.static(per[0]):
-            s[0] = -box[0] * wp.floor((xi[0] - lo[0]) / box[0])
-        if wp.static(per[1]):
-            s[1] = -box[1] * wp.floor((xi[1] - lo[1]) / box[1])
-        if wp.static(dim == 3 and per[2]):
-            s[2] = -box[2] * wp.floor((xi[2] - lo[2]) / box[2])
-        x[i] = xi + s
-        x_ref[i] = x_ref[i] + s
+        wrap_row(i, x, x_ref, lo, box)
 
     # ------------------------------------------------------------------ neighbour grid
     @wp.func
@@ -1330,9 +1321,46 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         keys[i] = sort_key(x, dead, i, rows[0], lo, inv_cell, dims)
         vals[i] = i
 
+    @wp.func
+    def row_check(i: int, xi: vec, vi: vec, vmax2: scalar, out: wp.array(dtype=wp.int32)):
+        """``first_nonfinite``'s test of row i: out[0] = min(out[0], i) for a NaN or infinite position or
+        velocity, else out[1] = min(out[1], i) for a speed over sqrt(vmax2)."""
+        # 0 x a is 0 for every finite a and NaN for an infinite or NaN one, so the sum of the zeroed components is 0
+        # exactly when all are finite (no overflow, unlike the components' own sum); four isfinite calls a row were
+        # 11 ns of this kernel's 13 ns a row on one CPU core (session 32)
+        z = scalar(0.0)
+        for a in range(wp.static(dim)):
+            z += scalar(0.0) * xi[a] + scalar(0.0) * vi[a]
+        if not (z == scalar(0.0)):
+            wp.atomic_min(out, 0, i)
+        elif wp.dot(vi, vi) > vmax2:
+            wp.atomic_min(out, 1, i)
+
+    @wp.func
+    def wrap_row(i: int, x: wp.array(dtype=vec), x_ref: wp.array(dtype=vec), lo: vec, box: vec) -> vec:
+        """Row i's position wrapped into [lo, lo + box) along the periodic axes (x_ref shifted along), stored and
+        returned."""
+        xi = x[i]
+        s = vec()
+        if wp.static(per[0]):
+            s[0] = -box[0] * wp.floor((xi[0] - lo[0]) / box[0])
+        if wp.static(per[1]):
+            s[1] = -box[1] * wp.floor((xi[1] - lo[1]) / box[1])
+        if wp.static(dim == 3 and per[2]):
+            s[2] = -box[2] * wp.floor((xi[2] - lo[2]) / box[2])
+        xi = xi + s
+        x[i] = xi
+        x_ref[i] = x_ref[i] + s
+        return xi
+
     def cell_keys_count(
         n: int,
         x: wp.array(dtype=vec),
+        x_ref: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        box: vec,
+        vmax2: scalar,
+        bad: wp.array(dtype=wp.int32),
         dead: wp.array(dtype=wp.int32),
         lo: vec,
         inv_cell: vec,
@@ -1343,7 +1371,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         cnt: wp.array(dtype=wp.int32),
         rank: wp.array(dtype=wp.int32),
     ):
-        """The counting sort's first pass (``Simulation.cell_sort == "count"``): row i's key as
+        """The counting sort's first pass (``Simulation.cell_sort == "count"``), with the two row passes
+        before it (change 93: one read of x instead of three): row i wrapped along the periodic axes
+        (``wrap_periodic``), checked (``first_nonfinite`` into ``bad``, rows below ``rows[0]``), then its key as
         ``cell_keys`` gives it, and either its place among its cell's rows (``rank``, from an integer
         atomic on the cell's count ``cnt[key]``: in no fixed order until ``cell_order``) or, for a
         removed or free row (key n_cells), the flag ``cnt[n_cells + i] = 1``. ``cnt`` (n_cells + rows
@@ -1352,6 +1382,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n:
             return
+        if wp.static(per[0] or per[1] or (dim == 3 and per[2])):
+            wrap_row(i, x, x_ref, lo, box)
+        if i < rows[0]:
+            row_check(i, x[i], v[i], vmax2, bad)
         key = sort_key(x, dead, i, rows[0], lo, inv_cell, dims)
         keys[i] = key
         if key < n_cells:
@@ -3474,18 +3508,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         i = wp.tid()
         if i >= n or i >= rows[0]:
             return
-        xi = x[i]
-        vi = v[i]
-        # 0 x a is 0 for every finite a and NaN for an infinite or NaN one, so the sum of the zeroed components is 0
-        # exactly when all are finite (no overflow, unlike the components' own sum); four isfinite calls a row were
-        # 11 ns of this kernel's 13 ns a row on one CPU core (session 32)
-        z = scalar(0.0)
-        for a in range(wp.static(dim)):
-            z += scalar(0.0) * xi[a] + scalar(0.0) * vi[a]
-        if not (z == scalar(0.0)):
-            wp.atomic_min(out, 0, i)
-        elif wp.dot(vi, vi) > vmax2:
-            wp.atomic_min(out, 1, i)
+        row_check(i, x[i], v[i], vmax2, out)
 
     def guard_lists(
         status: wp.array(dtype=wp.int32), pair_cap: int, wall_cap: int, n_dev: wp.array(dtype=wp.int32),

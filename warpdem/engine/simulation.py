@@ -1537,16 +1537,14 @@ class Simulation:
                  k.scalar(self.time if f.moving_walls else 0.0), self.w_vel, self.w_amp, self.w_om, self.e_damp],
                 dim=rows,
             )
-        if rows > 0 and any(f.periodic):
-            self._launch("wrap_periodic", [rows, self.x, self.x_ref, self._lo, self._box], dim=rows)
         # Rows are reordered over all of them: the removed particles (sorted last) end up in rows
         # n_alive .. n-1, where their books are read.
         vmax = 0.5 * self.skin / self.dt  # more than half the skin per step: contacts could be missed
-        self._launch("first_nonfinite", [rows, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad, self._rb_rows],
-                     dim=rows)
         if self.cell_sort == "count":  # (see _pick_cell_sort: the same permutation as the radix sort's)
             self._cell_cnt.zero_()
-            self._launch("cell_keys_count", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims,
+            # (the wrap and the finite check in its first pass: change 93)
+            self._launch("cell_keys_count", [rows, self.x, self.x_ref, self.v, self._box, k.scalar(vmax * vmax),
+                                             self._rb_bad, self.dead, self._lo, self._inv_cell, self._dims,
                                              self._keys, self._rb_rows, self._n_cells, self._cell_cnt, self._rank],
                          dim=rows)
             if rows > 0:
@@ -1556,6 +1554,10 @@ class Simulation:
             if rows > 0:
                 self._launch("cell_order", [self._n_cells, self._cell_off, self._vals], dim=self._n_cells)
         else:
+            if rows > 0 and any(f.periodic):
+                self._launch("wrap_periodic", [rows, self.x, self.x_ref, self._lo, self._box], dim=rows)
+            self._launch("first_nonfinite", [rows, self.x, self.v, k.scalar(vmax * vmax), self._rb_bad,
+                                             self._rb_rows], dim=rows)
             self._launch("cell_keys", [rows, self.x, self.dead, self._lo, self._inv_cell, self._dims, self._keys,
                                        self._vals, self._rb_rows], dim=rows)
             if rows > 0:
