@@ -11,6 +11,9 @@
 #   PART=ab:  change 92 (the per-particle diagnostics a column a particle) against the tree before it (b5e7ecb: change
 #             91 alone), tools/ab_trees.py, 2D 1e6 (400 steps, 3 rounds) and 1e5 (1,000 steps, 2 rounds); needs
 #             `python3 tools/ab_trees.py prepare b5e7ecb` here first                                    (~4 min)
+#   PART=fin: the closing table on the defaults (changes 91-93 in): 2D 1e6 (400 steps), 1e5 (1,000), 1e7 (200), 3D 1e6
+#             (200), 2D 1e6 again, 3D 4e6 (200); then change 93's CUDA tests (the counting sort on the bench
+#             packing and its permutation)                                                              (~4 min)
 #   PART=rb, cs, idle, t, ps, p5, q, seed, rest, c1, ...: the parts of tools/gpu_s41.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -43,5 +46,14 @@ ab) timeout 280 python3 tools/ab_trees.py run --rounds 3 --json "$OUT/${TAG:?}_a
       --n 1000000 --steps 400 2>&1 | grep -v "^Module" | tail -8 | tee -a "$OUT/${TAG}_ab.txt"
     timeout 200 python3 tools/ab_trees.py run --rounds 2 --json "$OUT/${TAG}_ab_1e5.json" -- --device cuda:0 --dim 2 \
       --n 100000 --steps 1000 2>&1 | grep -v "^Module" | tail -8 | tee -a "$OUT/${TAG}_ab.txt" ;;
+fin) for c in "2 1000000 400 1" "2 100000 1000 1" "2 10000000 200 1" "3 1000000 200 1" "2 1000000 400 2" \
+              "3 4000000 200 1"; do
+      set -- $c
+      timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
+        --json "$OUT/${TAG:?}_fin_$1_$2_$4.json" 2>&1 | grep -E "^ +[23] " | sed "s/^/round $4: /" \
+        | tee -a "$OUT/${TAG}_fin.txt"
+    done
+    timeout 120 python3 -m pytest -q -p no:cacheprovider -k "cuda and (bench_as_before or radix_permutation)" \
+      tests/verification/test_cell_sort.py 2>&1 | tail -3 | tee -a "$OUT/${TAG}_fin.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s41.sh" ;;
 esac; done
