@@ -89,6 +89,7 @@ class _CapturingSim:
 
     def __init__(self, new: int) -> None:
         self.new, self.graph_captures, self.rebuild_captures, self.steps, self.stores = new, 0, 0, 0, 0
+        self.output_captures = 0  # (the queued outputs' graphs: change 91)
 
     def advance(self, steps: int, store: bool = False) -> None:
         self.steps += steps
