@@ -74,6 +74,21 @@ def assert_same_run_up_to_rounding(a: Simulation, b: Simulation, x_tol: float = 
             assert db[key] == pytest.approx(da[key], rel=rel, abs=1e-15), key
 
 
+def assert_same_silo_run(a: Simulation, b: Simulation, steps: int) -> None:
+    """Two runs of :func:`silo_2d` (a gauge, removals) are the same run to the bit: steps, rebuilds, removals,
+    the state, the removed ids and steps, the crossings (some of which must have been seen)."""
+    assert b.step_count == a.step_count == steps
+    assert b.rebuild_count == a.rebuild_count > 20
+    assert b.removed_count == a.removed_count >= 10
+    for get in ("ids", "positions", "velocities", "spins"):
+        np.testing.assert_array_equal(getattr(b, get)(), getattr(a, get)(), err_msg=get)
+    np.testing.assert_array_equal(np.concatenate(b.removed_ids), np.concatenate(a.removed_ids))
+    np.testing.assert_array_equal(np.concatenate(b.removed_steps), np.concatenate(a.removed_steps))
+    for u, w in zip(b.crossings(), a.crossings(), strict=True):
+        np.testing.assert_array_equal(u, w)
+        assert u.size >= 10  # (the gauge saw the grains leave: the comparison compares something)
+
+
 def state(sim: Simulation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions, synchronised velocities, spins) sorted by id."""
     return by_id(sim, sim.positions(), sim.velocities(), sim.spins())

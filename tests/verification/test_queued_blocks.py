@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, check_device_default, silo_2d
+from tests.verification.helpers import Simulation, assert_same_silo_run, check_device_default, silo_2d
 from warpdem.engine import LinearContact
 
 
@@ -45,17 +45,8 @@ def _silo(device: str, queue: bool, captured: bool, sync_every: int = 16, keep: 
 
 
 def _assert_same(a: Simulation, b: Simulation) -> None:
-    assert b.step_count == a.step_count == 3000
-    assert b.rebuild_count == a.rebuild_count > 20
-    assert b.removed_count == a.removed_count >= 10
-    for get in ("ids", "positions", "velocities", "spins"):
-        np.testing.assert_array_equal(getattr(b, get)(), getattr(a, get)(), err_msg=get)
-    np.testing.assert_array_equal(np.concatenate(b.removed_ids), np.concatenate(a.removed_ids))
-    np.testing.assert_array_equal(np.concatenate(b.removed_steps), np.concatenate(a.removed_steps))
+    assert_same_silo_run(a, b, 3000)
     assert b.diagnostics() == a.diagnostics()
-    for u, w in zip(b.crossings(), a.crossings(), strict=True):
-        np.testing.assert_array_equal(u, w)
-        assert u.size >= 10  # (the gauge saw the grains leave: the comparison compares something)
 
 
 @pytest.mark.parametrize("captured", [False, True])

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import Simulation, silo_2d
+from tests.verification.helpers import Simulation, assert_same_silo_run, silo_2d
 from warpdem.engine import LinearContact, SimulationError
 
 # (the silo's grains hit the floor at up to ~0.13 d of overlap: warned, not a failure here)
@@ -48,16 +48,7 @@ def _silo(device: str, queue_output: bool, sync_every: int = 8, store: bool = Tr
 
 
 def _assert_same(a: Simulation, b: Simulation) -> None:
-    assert b.step_count == a.step_count == 80 * 37
-    assert b.rebuild_count == a.rebuild_count > 20
-    assert b.removed_count == a.removed_count >= 10
-    for get in ("ids", "positions", "velocities", "spins"):
-        np.testing.assert_array_equal(getattr(b, get)(), getattr(a, get)(), err_msg=get)
-    np.testing.assert_array_equal(np.concatenate(b.removed_ids), np.concatenate(a.removed_ids))
-    np.testing.assert_array_equal(np.concatenate(b.removed_steps), np.concatenate(a.removed_steps))
-    for u, w in zip(b.crossings(), a.crossings(), strict=True):
-        np.testing.assert_array_equal(u, w)
-        assert u.size >= 10  # (the gauge saw the grains leave: the comparison compares something)
+    assert_same_silo_run(a, b, 80 * 37)
 
 
 @pytest.mark.parametrize("sync_every", [4, 16])

@@ -109,6 +109,15 @@ def _cpu_cores() -> int:
 FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full")
 
 
+def _keep(cache: dict, key: Any, entry: Any, limit: int) -> Any:
+    """Put a captured graph's ``entry`` into ``cache`` under ``key``, first dropping the oldest while ``limit``
+    are kept; returns the entry."""
+    while len(cache) >= limit:
+        cache.pop(next(iter(cache)))
+    cache[key] = entry
+    return entry
+
+
 class SimulationError(RuntimeError):
     """The run cannot continue (NaN/inf, buffer overflow that cannot be grown, ...)."""
 
@@ -1722,9 +1731,7 @@ class Simulation:
             swapped = {name: a for name, a in after.items() if arrays.get(name) is not a}
             # (the arrays key after the swaps: a replay from the same arrays ends with the same ones)
             entry = (capture.graph, swapped, fills, self.launched - launched, self._arrays_key())
-            if len(self._rb_graphs) >= self.REBUILD_GRAPHS:
-                self._rb_graphs.pop(next(iter(self._rb_graphs)))
-            self._rb_graphs[key] = entry
+            _keep(self._rb_graphs, key, entry, self.REBUILD_GRAPHS)
             self.rebuild_captures += 1
             wp.capture_launch(capture.graph)
         else:
@@ -1832,9 +1839,7 @@ class Simulation:
             finally:
                 self._capturing = False
             self.rebuild_captures += 1  # (part of the rebuild: counted with its captured count parts)
-            if len(self._tail_graphs) >= self.TAIL_GRAPHS:
-                self._tail_graphs.pop(next(iter(self._tail_graphs)))
-            entry = self._tail_graphs[key] = (capture.graph, self.launched - launched)
+            entry = _keep(self._tail_graphs, key, (capture.graph, self.launched - launched), self.TAIL_GRAPHS)
             self.launched = launched
         self.launched.update(entry[1])
         return entry[0]
@@ -1864,9 +1869,7 @@ class Simulation:
             entry = self._capture_speculation(store)
             if entry is None:
                 return None
-            if len(self._spec_graphs) >= self.REBUILD_GRAPHS:
-                self._spec_graphs.pop(next(iter(self._spec_graphs)))
-            self._spec_graphs[key] = entry
+            _keep(self._spec_graphs, key, entry, self.REBUILD_GRAPHS)
         self._rb_status.fill_(self.n)
         wp.capture_launch(entry[0])
         return entry
@@ -2603,9 +2606,7 @@ class Simulation:
                               RuntimeWarning, stacklevel=3)
                 return None
             self.output_captures += 1
-            if len(self._out_graphs) >= self.REBUILD_GRAPHS:
-                self._out_graphs.pop(next(iter(self._out_graphs)))
-            entry = self._out_graphs[key] = (capture.graph, self.launched - launched)
+            entry = _keep(self._out_graphs, key, (capture.graph, self.launched - launched), self.REBUILD_GRAPHS)
             self.launched = launched
         self.launched.update(entry[1])
         return entry[0]
@@ -2968,9 +2969,7 @@ class Simulation:
             finally:
                 self._capturing = self._deferred = False
             self.graph_captures += 1
-            if len(self._block_graphs) >= self.BLOCK_GRAPHS:
-                self._block_graphs.pop(next(iter(self._block_graphs)))
-            entry = self._block_graphs[key] = (capture.graph, self.launched - launched)
+            entry = _keep(self._block_graphs, key, (capture.graph, self.launched - launched), self.BLOCK_GRAPHS)
             self.launched = launched  # (counted below, as at every launch of the graph)
         self.launched.update(entry[1])  # the launches the graph makes, as if launched one by one
         return entry[0]
