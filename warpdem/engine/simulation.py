@@ -2548,7 +2548,9 @@ class Simulation:
             self.queued_stops += 1
             if spec is not None:
                 self._adopt_rebuild(spec, copied=True)
-                done = not self._rebuild_finish(store=store)
+                regrown = self._rebuild_finish(store=store)
+                # (without an output nothing read the rebuilt step's overlap guard: the closing checks do)
+                done = store and not regrown
             else:
                 self._rebuild()
                 self._forces(store=store)
