@@ -98,13 +98,15 @@ def test_queued_sums_are_the_sums_made_again(device):
 
 
 @pytest.mark.parametrize("what", ["nan", "fast"])
-def test_queued_output_reports_a_bad_particle(device, what):
+def test_queued_output_reports_a_bad_particle(device, what, tmp_path, monkeypatch):
     """A particle made non-finite (or faster than half the skin a step) just before an output step is
-    found by the queued finite check and named with the output step, and the last good state is the one
+    named (integrate flags a rebuild for it, whose check finds it first), and the last good state is the one
     before (as the check one by one does)."""
+    monkeypatch.chdir(tmp_path)  # (the last good state is written to the working directory)
     sim, _ = _silo(device, queue_output=True)
     sim.advance(1, store=True)
     good = sim.step_count
+    x_good = sim.x.numpy()[: sim.n].copy()  # (rows in the good step's order, as its copy holds them)
     row = 5
     pid = int(sim.ids()[row])
     v = sim.v.numpy()
@@ -115,6 +117,36 @@ def test_queued_output_reports_a_bad_particle(device, what):
         sim.advance(1, store=True)
     assert "output step" in str(err.value) or "neighbour rebuild" in str(err.value)
     assert sim._lg_step == good
+    np.testing.assert_array_equal(sim._lg_x.numpy()[: sim._lg_n], x_good)  # (not the bad step's state)
+
+
+def test_queued_check_keeps_no_bad_state(device, tmp_path, monkeypatch):
+    """The queued output's own verdict: where the device's check finds a bad row (forced here between the check
+    and ``keep_good``: a real one trips the rebuild's check first, above), the output step names it and the last
+    good state keeps the output before, which ``keep_good`` decided on the device without a host read."""
+    monkeypatch.chdir(tmp_path)
+    sim, _ = _silo(device, queue_output=True)
+    for _ in range(40):  # (an output step that does not stop for a rebuild: its check is the queued one)
+        queued = sim.queued_outputs
+        sim.advance(1, store=True)
+        if sim.queued_outputs > queued:
+            break
+    sums = Simulation._queue_sums
+
+    def bad_row_0(self, rows, live):  # (runs between first_nonfinite and keep_good)
+        sums(self, rows, live)
+        self._bad[0:1].fill_(0)
+
+    monkeypatch.setattr(Simulation, "_queue_sums", bad_row_0)
+    with pytest.raises(SimulationError, match=r"non-finite position or velocity of particle id \d+ .*output step"):
+        for _ in range(40):  # (a step that stops for a rebuild is checked by the host: passed, and kept)
+            good, n = sim.step_count, sim.n
+            x_good = sim.x.numpy()[:n].copy()
+            stops = sim.queued_stops
+            sim.advance(1, store=True)
+            assert sim.queued_stops > stops, "a step that ran through must have been reported"
+    assert sim._lg_step == good and sim._lg_n == n
+    np.testing.assert_array_equal(sim._lg_x.numpy()[:n], x_good)
 
 
 def test_queue_output_follows_the_deferred_rebuild(device, monkeypatch):

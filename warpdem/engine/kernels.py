@@ -3510,6 +3510,36 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             return
         row_check(i, x[i], v[i], vmax2, out)
 
+    def keep_good(
+        n: int,
+        rows: wp.array(dtype=wp.int32),
+        bad: wp.array(dtype=wp.int32),
+        overlap_row: wp.array(dtype=wp.int32),
+        pid: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        rad: wp.array(dtype=scalar),
+        lg_pid: wp.array(dtype=wp.int32),
+        lg_x: wp.array(dtype=vec),
+        lg_v: wp.array(dtype=vec),
+        lg_rad: wp.array(dtype=scalar),
+    ):
+        """The last good state's copy of row i (id, position, velocity, radius) where the output step passed its
+        checks on the device: no row below ``rows[0]`` (the live count) non-finite or too fast (``bad``, as
+        ``first_nonfinite`` left it) and the overlap guard not set. Queued behind the output's check, before the
+        host reads it (Simulation._output_kernels): where a check failed nothing is copied, and the copy holds
+        the state of the last output that passed."""
+        i = wp.tid()
+        live = rows[0]
+        if i >= n or i >= live:
+            return
+        if bad[0] < live or bad[1] < live or overlap_row[0] != 0:
+            return
+        lg_pid[i] = pid[i]
+        lg_x[i] = x[i]
+        lg_v[i] = v[i]
+        lg_rad[i] = rad[i]
+
     def guard_lists(
         status: wp.array(dtype=wp.int32), pair_cap: int, wall_cap: int, n_dev: wp.array(dtype=wp.int32),
         guard: wp.array(dtype=wp.int32),
@@ -3576,6 +3606,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             particle_energy=lambda: _kernel(particle_energy, "particle_energy"),
             reduce_rows=lambda: _kernel(reduce_rows, "reduce_rows"),
             first_nonfinite=lambda: _kernel(first_nonfinite, "first_nonfinite"),
+            keep_good=lambda: _kernel(keep_good, "keep_good"),
             guard_lists=lambda: _kernel(guard_lists, "guard_lists"),
         ),
     )

@@ -2573,13 +2573,17 @@ class Simulation:
         self._launch("first_nonfinite", [rows, self.x, self.v, self.k.scalar(vmax * vmax), self._bad[0:2],
                                          self._n_dev], dim=rows)
         self._queue_sums(rows, self._n_dev)
+        # the last good state where the checks passed (decided on the device: no copies after the host's read)
+        self._launch("keep_good", [rows, self._n_dev, self._bad[0:2], self._overlap_row, self.pid, self.x, self.v,
+                                   self.rad, *self._last_good_arrays()], dim=rows)
 
     def _prepare_output(self) -> None:
         """What a capture of :meth:`_output_kernels` over the capacity needs made before it: the per-particle
         rows, the partial sums' buffers, the kernels' modules loaded (a capture loads none)."""
         self._ensure_pdiag()
         self._reduce_plan(self.x.shape[0])
-        for name in ("first_nonfinite", "particle_energy", "reduce_rows"):
+        self._last_good_arrays()
+        for name in ("first_nonfinite", "particle_energy", "reduce_rows", "keep_good"):
             wp.load_module(getattr(self.k, name).module, device=self.device, block_dim=self._bd.get("block_dim"))
 
     def _output_graph(self):
@@ -2641,7 +2645,7 @@ class Simulation:
         b = bad.numpy()
         if int(b[0]) < self.n or int(b[1]) < self.n:
             self._finite_error(int(b[0]), int(b[1]), self.n, "output step", self.pid, self.v)
-        self._keep_last_good()
+        self._lg_step, self._lg_time, self._lg_n = self.step_count, self.time, self.n  # (copied: keep_good)
         self._diag_np = diag.numpy().copy()
         self._synced = True
         self.queued_outputs += 1
@@ -3213,15 +3217,22 @@ class Simulation:
         back only on failure. (Kept on the host before, the copies took ~3.5 ms per output step at
         1e6 discs on the H100: 8 % of the bench's step at an output every 100 steps; session 14.)"""
         n = self.n
+        for (_, live), dst in zip(self._LAST_GOOD, self._last_good_arrays(), strict=True):
+            if n > 0:
+                wp.copy(dst, getattr(self, live), count=n)
+        self._lg_step, self._lg_time, self._lg_n = self.step_count, self.time, n
+
+    def _last_good_arrays(self) -> list[wp.array]:
+        """The last good state's device arrays (id, position, velocity, radius), made to the live arrays' shapes."""
+        out = []
         for name, live in self._LAST_GOOD:
             src = getattr(self, live)
             dst = getattr(self, name, None)
             if dst is None or dst.shape != src.shape:
                 dst = wp.empty(src.shape, dtype=src.dtype, device=self.device)
                 setattr(self, name, dst)
-            if n > 0:
-                wp.copy(dst, src, count=n)
-        self._lg_step, self._lg_time, self._lg_n = self.step_count, self.time, n
+            out.append(dst)
+        return out
 
     def _finite_error(self, bad: int, fast: int, n: int, where: str, pid_rows: wp.array, v_rows: wp.array) -> None:
         """Raise for the first non-finite (``bad`` < ``n``) or else too-fast (``fast``) row of the ``n``
