@@ -161,3 +161,75 @@ def test_queue_output_follows_the_deferred_rebuild(device, monkeypatch):
     assert not Simulation(sc, x, v, device=device, queue_blocks=True, defer_rebuild=False).queue_output
     monkeypatch.setenv("WARPDEM_QUEUE_OUTPUT", "0")
     assert not Simulation(sc, x, v, device=device, **on).queue_output
+
+
+def _bench_pair(device: str, monkeypatch):
+    """Two bench packings (2D, 2,000 discs) with the queued blocks and output on, a rebuild forced every 23 steps
+    (not at the outputs every 100: on the CPU a step that stops for a rebuild is run by the host, with nothing
+    queued ahead)."""
+    from warpdem.bench import build
+
+    monkeypatch.setenv("WARPDEM_QUEUE_BLOCKS", "1")
+    sims = [build(2, 2000, device, "float32", sync_every=16, rebuild_every=23) for _ in range(2)]
+    assert all(s.queue_output for s in sims)
+    return sims
+
+
+def test_run_is_the_advances_and_their_outputs(device, monkeypatch):
+    """``Simulation.run`` (change 95: each interval's first block queued behind the output before its read)
+    is advancing an interval at a time and reading the diagnostics: the same outputs and the same state to the
+    bit on the CPU (on CUDA the float atomics sum in any order: the same steps and rebuilds)."""
+    a, b = _bench_pair(device, monkeypatch)
+    got, want = [], []
+    for _ in range(4):
+        a.advance(100, store=True)
+        want.append(a.diagnostics())
+    a.advance(30)
+    b.run(430, 100, on_output=got.append)
+    assert b.step_count == a.step_count == 430 and b.rebuild_count == a.rebuild_count >= 18
+    assert b.blocks_ahead == 4 and a.blocks_ahead == 0  # (behind each output: the last is followed by 30 steps)
+    assert len(got) == 4
+    if device == "cpu":
+        assert got == want
+        np.testing.assert_array_equal(b.positions(), a.positions())
+    else:
+        assert [g["contacts"] for g in got] == [w["contacts"] for w in want]
+
+
+def test_run_through_the_silo_is_the_silo_advanced(device):
+    """The change-33 silo (removals, a gauge, rebuilds at every phase) by ``run`` in intervals of 37 steps is the
+    silo advanced 37 steps at a time, outputs and all."""
+    runs = []
+    for by_run in (False, True):
+        sim, diags = _silo(device, queue_output=True)  # 80 x 37 steps, then the intervals compared here
+        start = len(diags)
+        if by_run:
+            sim.run(20 * 37, 37, on_output=diags.append)
+        else:
+            for _ in range(20):
+                sim.advance(37, store=True)
+                diags.append(sim.diagnostics())
+        runs.append((sim, diags[start:]))
+    (a, da), (b, db) = runs
+    assert b.blocks_ahead >= 5, b.blocks_ahead
+    assert len(db) == len(da) == 20 and db == da
+    assert_same_silo_run(a, b, 100 * 37)
+
+
+def test_on_output_may_not_read_the_state(device, monkeypatch):
+    """While ``on_output`` runs the device is past the output: reading the state there is refused by name, and
+    the block queued ahead is taken on the way out, so the simulation goes on from a known step."""
+    a, b = _bench_pair(device, monkeypatch)
+
+    def reads(diag):
+        b.positions()
+
+    with pytest.raises(SimulationError, match="positions inside Simulation.run's on_output"):
+        b.run(300, 100, on_output=reads)
+    assert b._pre is None and not b._in_output and b.step_count >= 100
+    a.advance(b.step_count, store=True)
+    b.advance(300 - b.step_count % 300, store=True)
+    a.advance(300 - a.step_count % 300, store=True)
+    assert b.step_count == a.step_count
+    if device == "cpu":
+        np.testing.assert_array_equal(b.positions(), a.positions())
