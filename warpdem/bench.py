@@ -230,10 +230,11 @@ def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES, ahead: bool = F
     Whole cycles keep the timed loop's phase against the output and the forced rebuilds. Returns
     the steps run."""
     steps = 0
+    span = 2 * output_every if ahead else output_every  # (a run of one interval queues nothing ahead)
     for _ in range(max(1, cycles)):
         before = captures(sim)
-        step_loop(sim, output_every, output_every, ahead)
-        steps += output_every
+        step_loop(sim, span, output_every, ahead)
+        steps += span
         if captures(sim) == before:
             break
     return steps

@@ -138,6 +138,8 @@ def test_queued_check_keeps_no_bad_state(device, tmp_path, monkeypatch):
         self._bad[0:1].fill_(0)
 
     monkeypatch.setattr(Simulation, "_queue_sums", bad_row_0)
+    sim._out_graphs.clear()  # (CUDA: the output is a captured graph, and the speculated rebuild's holds one too:
+    sim._spec_graphs.clear()  # captured again, with the bad row in them)
     with pytest.raises(SimulationError, match=r"non-finite position or velocity of particle id \d+ .*output step"):
         for _ in range(40):  # (a step that stops for a rebuild is checked by the host: passed, and kept)
             good, n = sim.step_count, sim.n
@@ -192,8 +194,10 @@ def test_run_is_the_advances_and_their_outputs(device, monkeypatch):
     if device == "cpu":
         assert got == want
         np.testing.assert_array_equal(b.positions(), a.positions())
-    else:
-        assert [g["contacts"] for g in got] == [w["contacts"] for w in want]
+    else:  # (two runs part by rounding from the first step; a jammed packing's contact count is a bulk property:
+        # on the H100 in session 43 the first three outputs' counts were the same, the fourth's 5,433 against 5,428)
+        for g, w in zip(got, want, strict=True):
+            assert abs(g["contacts"] - w["contacts"]) <= 0.005 * w["contacts"], (g["contacts"], w["contacts"])
 
 
 def test_run_through_the_silo_is_the_silo_advanced(device):

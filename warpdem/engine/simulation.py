@@ -531,7 +531,7 @@ class Simulation:
         # Simulation.run's block queued behind an output before the host reads it (change 95): the steps of the
         # advance to come (0: none), the queued block's (read-back slot, steps), and whether on_output is running
         self._ahead = 0
-        self._pre: tuple[int, int] | None = None
+        self._pre: tuple[int, int, tuple | None] | None = None
         self._in_output = False
         self.blocks_ahead = 0  # blocks queued behind an output before its read
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
@@ -2594,7 +2594,9 @@ class Simulation:
         self._step_dev_at = -1
         self._launch_block(block)
         self._snapshot(1)
-        self._pre = (1, block)
+        # (a block that should stop for a rebuild has the rebuild speculated behind it, as _run_queued does)
+        spec = self._speculate_rebuild() if self.speculate_rebuild and not self._queue_behind(now + block) else None
+        self._pre = (1, block, spec)
         self.blocks_ahead += 1
 
     def _settle_pre(self, quiet: bool = False) -> None:
@@ -2604,7 +2606,7 @@ class Simulation:
         if pre is None:
             return
         try:
-            self._settle(*self._take(pre[0]))
+            self._settle(*self._take(pre[0]), spec=pre[2])
             if self._rb_pending is not None:
                 self._rebuild_finish()
             self._step_dev_at = self.step_count
@@ -2911,6 +2913,9 @@ class Simulation:
         start = self.step_count
         end = start + budget
         pre, self._pre = self._pre, None
+        if pre is not None and pre[2] is not None:  # (it should stop: taken with its speculated rebuild first)
+            self._settle(*self._take(pre[0]), spec=pre[2])
+            self._step_dev_at, pre = self.step_count, None
         if pre is not None:  # (queued behind the last output, before its read: Simulation.run)
             sched, slot, pending = start + pre[1], pre[0] ^ 1, pre[0]
         else:
