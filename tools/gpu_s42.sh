@@ -14,9 +14,8 @@
 #   PART=fin: the closing table on the defaults (changes 91-93 in): 2D 1e6 (400 steps), 1e5 (1,000), 1e7 (200), 3D 1e6
 #             (200), 2D 1e6 again, 3D 4e6 (200); then change 93's CUDA tests (the counting sort on the bench
 #             packing and its permutation)                                                              (~4 min)
-#   PART=oa:  changes 94-95 (prepared in session 42, not yet run on a GPU): their CUDA tests (test_queued_output.py),
-#             then `warpdem bench --output-ahead` (Simulation.run) against the plain loop, interleaved: 2D 1e6 (400
-#             steps, 3 rounds), 2D 1e5 (1,000), 3D 1e6 (200)                                           (~5 min)
+#   PART=oa:  change 94's CUDA tests (test_queued_output.py). Session 43 also timed change 95 (`--output-ahead`,
+#             0.993x on an H200) here; it was taken out, and its bench rows with it                     (~1 min)
 #   PART=rb, cs, idle, t, ps, p5, q, seed, rest, c1, ...: the parts of tools/gpu_s41.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -59,14 +58,6 @@ fin) for c in "2 1000000 400 1" "2 100000 1000 1" "2 10000000 200 1" "3 1000000 
     timeout 120 python3 -m pytest -q -p no:cacheprovider -k "cuda and (bench_as_before or radix_permutation)" \
       tests/verification/test_cell_sort.py 2>&1 | tail -3 | tee -a "$OUT/${TAG}_fin.txt" ;;
 oa) timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_queued_output.py 2>&1 \
-      | tail -8 | tee -a "$OUT/${TAG:?}_oa.txt"
-    for c in "2 1000000 400 1" "2 1000000 400 2" "2 100000 1000 1" "2 1000000 400 3" "3 1000000 200 1"; do
-      set -- $c
-      for m in ahead plain; do
-        timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
-          $([ $m = ahead ] && echo --output-ahead) --json "$OUT/${TAG}_oa_$1_$2_${m}_$4.json" 2>&1 \
-          | grep -E "^ +[23] " | sed "s/^/$m round $4: /" | tee -a "$OUT/${TAG}_oa.txt"
-      done
-    done ;;
+      | tail -8 | tee -a "$OUT/${TAG:?}_oa.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s41.sh" ;;
 esac; done

@@ -192,15 +192,10 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 28, repeats: int = 5) -> floa
     return 2 * n * 4 / best
 
 
-def step_loop(sim, steps: int, output_every: int, ahead: bool = False) -> None:
+def step_loop(sim, steps: int, output_every: int) -> None:
     """The benchmark's schedule: ``steps`` steps, diagnostics stored every ``output_every``; the
     neighbour rebuilds are the Simulation's (its ``rebuild_every``, forced on the device where the
-    step falls in a block, as a flowing hopper's displacement test trips). ``ahead``: the same schedule
-    by :meth:`Simulation.run`, which queues each interval's first block before the host reads the output
-    before it (change 95; the run loop's samples read frames, which it does not queue yet)."""
-    if ahead:
-        sim.run(steps, output_every)
-        return
+    step falls in a block, as a flowing hopper's displacement test trips)."""
     done = 0
     while done < steps:
         block = min(output_every - done % output_every, steps - done)
@@ -222,7 +217,7 @@ def captures(sim) -> int:
     return sim.graph_captures + sim.rebuild_captures + sim.output_captures
 
 
-def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES, ahead: bool = False) -> int:
+def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES) -> int:
     """Run the timed loop's schedule (:func:`step_loop`) for whole cycles of ``output_every`` steps
     until a cycle captures no new graph (at most ``cycles``), so that the timed loop measures the
     steady step and not the first capture of each block size and buffer set (each a few ms on
@@ -230,11 +225,10 @@ def warm_up(sim, output_every: int, cycles: int = WARMUP_CYCLES, ahead: bool = F
     Whole cycles keep the timed loop's phase against the output and the forced rebuilds. Returns
     the steps run."""
     steps = 0
-    span = 2 * output_every if ahead else output_every  # (a run of one interval queues nothing ahead)
     for _ in range(max(1, cycles)):
         before = captures(sim)
-        step_loop(sim, span, output_every, ahead)
-        steps += span
+        step_loop(sim, output_every, output_every)
+        steps += output_every
         if captures(sim) == before:
             break
     return steps
@@ -265,7 +259,6 @@ def bench_one(
     cpu_threads: int = 1,
     books: str | None = None,
     sync_every: int = 1,
-    output_ahead: bool = False,
 ) -> dict:
     import warp as wp
 
@@ -281,13 +274,12 @@ def bench_one(
     wp.synchronize_device(device)
     setup_s = time.perf_counter() - t0
     # then the timed loop's schedule until it captures nothing new (kept out of compile_s: not a compile)
-    warm = warm_up(sim, output_every, ahead=output_ahead)
+    warm = warm_up(sim, output_every)
     wp.synchronize_device(device)
     contacts = sim.diagnostics()["contacts"] / max(sim.n, 1)
     r0, c0, s0, q0 = sim.rebuild_count, captures(sim), sim.speculated_rebuilds, sim.queued_outputs
-    a0 = sim.blocks_ahead
     t0 = time.perf_counter()
-    step_loop(sim, steps, output_every, output_ahead)
+    step_loop(sim, steps, output_every)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     return {
@@ -313,9 +305,6 @@ def bench_one(
         # output steps whose last step and output came back by one wait (WARPDEM_QUEUE_OUTPUT; change 91)
         "queue_output": sim.queue_output,
         "queued_outputs": sim.queued_outputs - q0,
-        # the timed loop by Simulation.run (--output-ahead; change 95) and its blocks queued before an output's read
-        "output_ahead": output_ahead,
-        "blocks_ahead": sim.blocks_ahead - a0,
         "warmup_steps": warm,  # steps of the timed loop's schedule run before it (warm_up)
         "captures_timed": captures(sim) - c0,  # graphs first captured inside the timed loop (0: steady)
         "graphs": sim.graphs,
@@ -378,11 +367,6 @@ def _options(p: argparse.ArgumentParser) -> None:
         "block of K steps; 0, the default: as a run does, 16 on CUDA and 1 on the CPU); several: side by side",
     )
     p.add_argument("--repeat", type=int, default=1, help="time each case K times, interleaved, and keep the fastest")
-    p.add_argument(
-        "--output-ahead", action="store_true",
-        help="run the timed loop by Simulation.run: each interval's first block queued before the host reads the "
-        "output before it (change 95; off: advance and diagnostics, as the run loop samples)",
-    )
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 
 
@@ -428,7 +412,7 @@ def run(a: argparse.Namespace) -> int:
                     try:
                         r = bench_one(dim, n, a.device, a.steps, a.rebuild_every, a.output_every, a.precision, graphs,
                                       a.graph_block, a.energy == "on", force_pass=fp, cpu_threads=nt, books=bk,
-                                      sync_every=se, output_ahead=a.output_ahead)
+                                      sync_every=se)
                     except SceneError as e:  # a combination the engine refuses: say so, time the others
                         skipped.add(case)
                         print(f"skipped: dim {dim}, n {n}, force pass {fp or 'default'}, threads {nt}, books "

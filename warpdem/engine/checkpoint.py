@@ -97,9 +97,7 @@ _SCRATCH = frozenset(
         # the speculative rebuilds' graphs and their count (Simulation._speculate_rebuild)
         "_spec_graphs", "speculated_rebuilds", "_conditional", "_scan_sums",
         # the queued output's graphs, read-back and count, and the sums as read back (Simulation._last_queued)
-        "_out_graphs", "_out_snap", "queued_outputs", "queued_stops", "output_captures",
-        # Simulation.run's block queued ahead of an output's read (none between runs)
-        "_ahead", "_pre", "_in_output", "blocks_ahead", "_diag_np", "_all_rows",
+        "_out_graphs", "_out_snap", "queued_outputs", "queued_stops", "output_captures", "_diag_np", "_all_rows",
         # threads per block of the CUDA launches (from the device and the capacity)
         "block_dim", "_bd", "_bd_forces",
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)

@@ -31,7 +31,6 @@ import operator
 import os
 import warnings
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -528,12 +527,6 @@ class Simulation:
         self.queued_outputs = 0  # advances whose last step and output came back by one wait
         self.queued_stops = 0  # queued last steps that stopped for a rebuild (forced, displacement or removal)
         self.output_captures = 0  # graphs of the queued output captured (see _output_graph)
-        # Simulation.run's block queued behind an output before the host reads it (change 95): the steps of the
-        # advance to come (0: none), the queued block's (read-back slot, steps), and whether on_output is running
-        self._ahead = 0
-        self._pre: tuple[int, int, tuple | None] | None = None
-        self._in_output = False
-        self.blocks_ahead = 0  # blocks queued behind an output before its read
         self._snaps: list[tuple] | None = None  # the queued blocks' two read-back slots (made at first use)
         self._step_dev_at = -1  # the step count the device's counter is known to hold (-1: not known)
         self.queued_blocks = 0  # blocks launched while the one before was not read yet
@@ -2462,9 +2455,6 @@ class Simulation:
         the same as stepping one by one (the same launches in the same order)."""
         if steps < 0:
             raise ValueError(f"steps must be >= 0, got {steps}")
-        self._not_in_output("advance")
-        if self._pre is not None and steps - 1 < self._pre[1]:  # (too short to take the block queued ahead)
-            self._settle_pre()
         self._synced = False
         checked = False  # the last step queued with its checks (see _last_queued)
         with wp.ScopedDevice(self.device):
@@ -2567,52 +2557,8 @@ class Simulation:
                 done = False
         if store:
             self._stored_step = self.step_count
-            done = done and queued
-            if done and self._ahead:  # (Simulation.run: the next advance's first block, behind the output)
-                self._queue_ahead(self._ahead)
-            if done:
-                try:
-                    self._take_output()
-                except SimulationError:
-                    self._settle_pre(quiet=True)
-                    raise
+            done = done and queued and self._take_output()
         return done
-
-    def _queue_ahead(self, steps: int) -> None:
-        """Queue the first block of the advance to come (``steps`` long, its last step run apart) behind an
-        output, before the host reads the output (:meth:`run`, change 95): the device runs it while the host
-        takes the output and runs ``on_output``. Its read-back goes to slot 1; the advance takes it as the block
-        :meth:`_run_queued` had queued itself. Not where it could take fewer than two steps."""
-        if self.n <= 0 or not self.queue_blocks or self._walls_off.size or self._pre is not None:
-            return
-        now = self.step_count
-        block = min(self._block_limit(self.sync_every, now=now), steps - 1, self._steps_to_next_opening(now))
-        if block < 2:
-            return
-        if self._step_dev_at != now:
-            self._step_dev.fill_(now)
-        self._step_dev_at = -1
-        self._launch_block(block)
-        self._snapshot(1)
-        # (a block that should stop for a rebuild has the rebuild speculated behind it, as _run_queued does)
-        spec = self._speculate_rebuild() if self.speculate_rebuild and not self._queue_behind(now + block) else None
-        self._pre = (1, block, spec)
-        self.blocks_ahead += 1
-
-    def _settle_pre(self, quiet: bool = False) -> None:
-        """Take a block queued ahead (:meth:`_queue_ahead`) that no advance took: its status and, where it stopped,
-        its rebuild. ``quiet``: on the way out of an error, whose report this must not replace."""
-        pre, self._pre = self._pre, None
-        if pre is None:
-            return
-        try:
-            self._settle(*self._take(pre[0]), spec=pre[2])
-            if self._rb_pending is not None:
-                self._rebuild_finish()
-            self._step_dev_at = self.step_count
-        except SimulationError:
-            if not quiet:
-                raise
 
     def _capture_output(self) -> bool:
         """Whether the queued output (:meth:`_last_queued`) runs as a graph under the live count on the device
@@ -2912,17 +2858,10 @@ class Simulation:
         :meth:`_run_block`, plus those of the blocks that did nothing."""
         start = self.step_count
         end = start + budget
-        pre, self._pre = self._pre, None
-        if pre is not None and pre[2] is not None:  # (it should stop: taken with its speculated rebuild first)
-            self._settle(*self._take(pre[0]), spec=pre[2])
-            self._step_dev_at, pre = self.step_count, None
-        if pre is not None:  # (queued behind the last output, before its read: Simulation.run)
-            sched, slot, pending = start + pre[1], pre[0] ^ 1, pre[0]
-        else:
-            if self._step_dev_at != self.step_count:
-                self._step_dev.fill_(self.step_count)
-            self._step_dev_at = -1  # (counted on by the device from here)
-            sched, slot, pending = start, 0, None
+        if self._step_dev_at != self.step_count:
+            self._step_dev.fill_(self.step_count)
+        self._step_dev_at = -1  # (counted on by the device from here)
+        sched, slot, pending = start, 0, None
         while self.n > 0:
             block = min(self._block_limit(self.sync_every, now=sched), end - sched, self._steps_to_next_opening(sched))
             if block < 2:
@@ -3064,45 +3003,6 @@ class Simulation:
         self._go.fill_(1)
         wp.capture_launch(graph)
 
-    def run(self, steps: int, output_every: int, on_output: Callable[[dict[str, float]], Any] | None = None) -> None:
-        """Advance ``steps`` steps with an output (a stored step, :meth:`diagnostics`) every ``output_every`` steps
-        from here, handing each output's diagnostics to ``on_output``. Where the queued output applies
-        (``queue_output``), the next interval's first block is queued behind each output before the host reads
-        it (change 95), so the device runs on while the host takes the output and runs ``on_output``: the
-        same steps and outputs as advancing ``output_every`` steps at a time and reading the diagnostics. While
-        ``on_output`` runs the device state is past the output's, so ``on_output`` may not call the simulation
-        (it raises SimulationError); it gets the output's diagnostics (a dict), read back with it."""
-        if steps < 0 or output_every < 1:
-            raise ValueError(f"run needs steps >= 0 and output_every >= 1, got steps={steps}, "
-                             f"output_every={output_every}")
-        self._not_in_output("run")
-        done = 0
-        try:
-            while done < steps:
-                block = min(output_every - done % output_every, steps - done)
-                store = (done + block) % output_every == 0
-                self._ahead = min(output_every, steps - done - block) if store else 0
-                self.advance(block, store=store)
-                self._ahead = 0
-                done += block
-                if store:
-                    diag = self.diagnostics()
-                    if on_output is not None:
-                        self._in_output = True
-                        try:
-                            on_output(diag)
-                        finally:
-                            self._in_output = False
-        finally:
-            self._ahead = 0
-            self._settle_pre()
-
-    def _not_in_output(self, what: str) -> None:
-        """Refuse ``what`` while :meth:`run`'s ``on_output`` runs: the device is running the next block."""
-        if self._in_output:
-            raise SimulationError(f"{what} inside Simulation.run's on_output: the device is already running the next "
-                                  "steps (on_output gets the output's diagnostics; read the state after run returns)")
-
     def run_until(self, t_end: float, *, store: bool = False) -> None:
         """Advance to the first step at or after ``t_end`` [s]."""
         steps = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
@@ -3149,7 +3049,6 @@ class Simulation:
         energy is booked as ``injected_energy`` so the energy balance still closes. The
         arrays hold at most the initial particle count.
         """
-        self._not_in_output("add_particles")
         d, n = self.dim, self.n
         r = np.asarray(radii, dtype=np.float64).reshape(-1)
         m = r.size
@@ -3222,7 +3121,6 @@ class Simulation:
 
     def set_wall_active(self, name: str, active: bool) -> None:
         """Switch the walls called ``name`` on or off now (a gate opening an orifice)."""
-        self._not_in_output("set_wall_active")
         codes = [c for c, w in enumerate(self.walls) if w.name == name]
         if not codes:
             raise KeyError(f"no wall named {name!r}; walls: {sorted({w.name for w in self.walls})}")
@@ -3289,7 +3187,6 @@ class Simulation:
 
     def crossings(self) -> tuple[np.ndarray, np.ndarray]:
         """Gauge crossings so far: (particle ids, times [s]) in the order recorded."""
-        self._not_in_output("crossings")
         self._drain_events()
         if not self._events_pid:
             return np.zeros(0, dtype=np.int32), np.zeros(0)
@@ -3379,20 +3276,16 @@ class Simulation:
 
     def ids(self) -> np.ndarray:
         """Particle ids, shape (n,) int32, in the current (cell-sorted) order."""
-        self._not_in_output("ids")
         return self.pid.numpy()[: self.n].copy()
 
     def positions(self) -> np.ndarray:
         """Positions [m], shape (n, dim), float64 copy."""
-        self._not_in_output("positions")
         return self.x.numpy()[: self.n].astype(np.float64)
 
     def radii(self) -> np.ndarray:
-        self._not_in_output("radii")
         return self.rad.numpy()[: self.n].astype(np.float64)
 
     def masses(self) -> np.ndarray:
-        self._not_in_output("masses")
         return 1.0 / self.inv_m.numpy()[: self.n].astype(np.float64)
 
     def _ensure_pdiag(self) -> wp.array:
@@ -3471,13 +3364,11 @@ class Simulation:
 
     def velocities(self) -> np.ndarray:
         """Synchronised velocities v_n [m/s], shape (n, dim)."""
-        self._not_in_output("velocities")
         self._sync()
         return self.v_sync.numpy()[: self.n].astype(np.float64)
 
     def spins(self) -> np.ndarray:
         """Synchronised angular velocities [rad/s]: (n,) in 2D, (n, 3) in 3D (zeros if frictionless)."""
-        self._not_in_output("spins")
         if not self.features.spin:
             return np.zeros(self.n) if self.dim == 2 else np.zeros((self.n, 3))
         self._sync()
@@ -3486,7 +3377,6 @@ class Simulation:
     def wall_forces(self) -> np.ndarray:
         """Force exerted by the particles on each wall [N], shape (n_walls, dim), from the
         last stored step; walls in :attr:`walls` order."""
-        self._not_in_output("wall_forces")
         self._require_store("wall_forces")
         return self.wall_force.numpy().astype(np.float64).reshape(-1, self.dim)
 
@@ -3551,7 +3441,6 @@ class Simulation:
         particle-wall; see :class:`warpdem.frame.Frame` for the fields (j = -1 - wall code).
         ``fields``: the contact fields wanted (default all of ``i, j, point, normal, fn, ft``); only
         those are read back and returned (a frame that needs no contact points reads no positions)."""
-        self._not_in_output("contacts")
         from warpdem.frame import CONTACT_FIELDS
 
         self._require_store("contacts")
@@ -3632,7 +3521,6 @@ class Simulation:
         """A host snapshot with the requested fields (default: all). Float arrays are in the
         run's precision (float32 or float64), exactly what a recorder stores, so a quantity
         measured live on a frame equals the same measurement on its replay."""
-        self._not_in_output("frame")
         from warpdem.frame import ALL_FIELDS, CONTACT_FIELDS
 
         fields = ALL_FIELDS if fields is None else frozenset(fields)
@@ -3678,7 +3566,6 @@ class Simulation:
     def checkpoint(self, path: str | os.PathLike, *, extra: dict[str, Any] | None = None) -> str:
         """Write the whole state to ``path`` (one .npz, atomic rename; ``extra``: JSON the caller
         wants back); see :func:`warpdem.engine.checkpoint.save`. Returns the path."""
-        self._not_in_output("checkpoint")
         from warpdem.engine import checkpoint
 
         return checkpoint.save(self, path, extra=extra)
