@@ -22,14 +22,15 @@ from warpdem.engine import LinearContact, SimulationError
 pytestmark = pytest.mark.filterwarnings("ignore:max overlap")
 
 
-def _silo(device: str, queue_output: bool, sync_every: int = 8, store: bool = True, speculate: bool = True):
+def _silo(device: str, queue_output: bool, sync_every: int = 8, store: bool = True, speculate: bool = True,
+          precision: str = "float64"):
     """The change-33 silo (60 discs through a slot under a gate that opens at 1 ms, a gauge under it,
     friction history), advanced in runs of 37 steps so that the last steps fall at every phase of its
     rebuilds (~every 5-9 steps) and of the grains' leaving; ten of those that left are put back at the top
     halfway. Returns the simulation and the diagnostics after every advance (``store``)."""
     law = LinearContact(kn=1e4, kt=1e4, damping_ratio=0.3, friction=0.4)
     sc, x, v, gauge = silo_2d(law, nx=10, ny=6, slot_half=3.0, gate_open_at=1.0e-3)
-    sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, gauge=gauge,
+    sim = Simulation(sc, x, v, device=device, precision=precision, dt_fraction=0.2, gauge=gauge,
                      sync_every=sync_every, capture_blocks=True, queue_blocks=True, defer_rebuild=True,
                      capture_rebuild=True, speculate_rebuild=speculate, queue_output=queue_output,
                      deterministic=device != "cpu")

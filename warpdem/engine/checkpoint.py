@@ -81,6 +81,8 @@ _SCRATCH = frozenset(
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         "_memo", "_rb_rows", "_bad", "_rb_graphs", "_rb_seeded", "rebuild_captures", "_block_graphs",
+        # the displacement bound's slots (change 97): not saved; a restored state tests every row until its rebuild
+        "_dslots", "_dbound",
         # the cell sort's keys, permutation, counts and cell bounds (written and read within one rebuild; their
         # shapes depend on Simulation.cell_sort, so a checkpoint restores across it)
         "_keys", "_vals", "_rank", "_cell_cnt", "_cell_off", "_cell_start", "_cell_end",
@@ -410,6 +412,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._status_dev.assign(status.astype(np.int32))
     sim._status_views()
     sim._acc_views()
+    sim._disp_unknown()  # (x_ref as saved, the displacement bound not: every row tested until the next rebuild)
     if ck.meta["has_store"]:
         k, old = sim.k, sim._store or {}
         sim._store = {}

@@ -458,6 +458,66 @@ _WARP_BOOK = "\n#if defined(__CUDA_ARCH__)" + _WARP_BOOK_CUDA + r"""#else
 def warp_book(a: wp.array(dtype=wp.float64), i: int, limit: int, v: wp.float64): ...
 
 
+#: slots of the displacement bound (``Features.disp_bound``, change 97): float32 bits (uint32; non-negative floats
+#: order as their bits), each the largest bound a warp noted there since the last rebuild, which zeroes them
+DISP_SLOTS = 16
+
+#: the displacement bound B: the largest of the slots, read whole by each thread (four 128-bit loads on CUDA,
+#: broadcast within a warp), so that no lane depends on another having read
+_DISP_READ = """
+#if defined(__CUDA_ARCH__)
+    const uint4* p = (const uint4*)wp::address(slots, 0);
+    unsigned b = 0u;
+    for (int k = 0; k < 4; ++k) {
+        const uint4 q = p[k];
+        b = max(b, max(max(q.x, q.y), max(q.z, q.w)));
+    }
+    return __uint_as_float(b);
+#else
+    unsigned b = 0u;
+    for (int k = 0; k < 16; ++k) {
+        const unsigned q = *wp::address(slots, k);
+        b = q > b ? q : b;
+    }
+    float f;
+    memcpy(&f, &b, sizeof(f));
+    return f;
+#endif
+"""
+
+
+@wp.func_native(_DISP_READ)
+def disp_read(slots: wp.array(dtype=wp.uint32)) -> wp.float32: ...
+
+
+#: note a row's bound ``ub`` >= 0: on CUDA the warp's largest (``__reduce_max_sync`` over the lanes here) by a
+#: reduction of its first lane into slot (warp index mod DISP_SLOTS), which returns nothing (``red.global.max``);
+#: on the CPU (kernels run serially) slot 0 kept as the largest. A bound that is not finite notes +inf
+_DISP_NOTE = """
+    float u = ub;
+    if (!(u <= 3.4028234e38f)) u = __builtin_huge_valf();
+#if defined(__CUDA_ARCH__)
+    unsigned bits = __float_as_uint(u);
+    const unsigned m = __activemask();
+    bits = __reduce_max_sync(m, bits);
+    if ((threadIdx.x & 31) == (unsigned)(__ffs(m) - 1)) {
+        const unsigned w = ((blockIdx.x * blockDim.x + threadIdx.x) >> 5) & 15u;
+        unsigned* p = wp::address(slots, (int)w);
+        asm volatile("red.global.max.u32 [%0], %1;" :: "l"(p), "r"(bits) : "memory");
+    }
+#else
+    unsigned bits;
+    memcpy(&bits, &u, sizeof(bits));
+    unsigned* p = wp::address(slots, 0);
+    if (bits > *p) *p = bits;
+#endif
+"""
+
+
+@wp.func_native(_DISP_NOTE)
+def disp_note(slots: wp.array(dtype=wp.uint32), ub: wp.float32): ...
+
+
 @functools.cache
 def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read top to bottom)
     dim = feat.dim
@@ -499,6 +559,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     packed = feat.packed  # floats per packed accumulator record (0: separate f, fd, fdt, tq; see Features)
     first = feat.first_partner  # per row the first slot's partner beside the list (pfirst; put_pair)
     pstate = feat.packed_state  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (load_xr; change 89)
+    disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     vec3 = wp.types.vector(3, scalar)
 
@@ -1046,6 +1107,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # nonzero: a particle that leaves the domain also flags a rebuild, which removes it at the next step (the
         # behaviour before change 80; a measurement knob, Simulation's WARPDEM_REMOVE_AT_ONCE)
         remove_now: int,
+        # the displacement bound (``disp_bound``, change 97): its slots (DISP_SLOTS), the bound B [m] the last force
+        # pass took from them, and the bound above which a row tests its displacement: (1 - 1e-5) skin/2 [m]
+        dslots: wp.array(dtype=wp.uint32),
+        dbound: wp.array(dtype=wp.float32),
+        disp_thr: wp.float32,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -1185,9 +1251,24 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 flags[1] = 1
                 if remove_now != 0:
                     flags[0] = 1
-            d = xi - x_ref[i]
-            if wp.dot(d, d) > half_skin_sq:
-                flags[0] = 1
+            if wp.static(disp_bound):
+                # (change 97) |x_{n+1} - x_ref| <= B + |x_{n+1} - x_n|, B the bound on every row's displacement since
+                # the last rebuild up to x_n (taken from the slots by the last force pass: none of this launch's
+                # notes, which would chain); the sum inflated by 1e-6 so that float rounding cannot make it smaller
+                # than the true one. Only a row whose bound passes (1 - 1e-5) skin/2 reads x_ref for the test, the
+                # same test as without the bound: the same rebuild steps, to the bit, and no 8-byte load a row a
+                # step otherwise (1.8 % of the 2D 1e6 step on an H100, session 43)
+                dx = xi - x_old
+                ub = (dbound[0] + wp.float32(wp.sqrt(wp.dot(dx, dx)))) * wp.float32(1.000001)
+                if ub > disp_thr:
+                    d = xi - x_ref[i]
+                    if wp.dot(d, d) > half_skin_sq:
+                        flags[0] = 1
+                disp_note(dslots, ub)
+            else:
+                d = xi - x_ref[i]
+                if wp.dot(d, d) > half_skin_sq:
+                    flags[0] = 1
             if wp.static(gauge):
                 if x_old[g_axis] >= g_level and xi[g_axis] < g_level:
                     inside = int(1)
@@ -2567,6 +2648,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             flags: wp.array(dtype=wp.int32),
             step_dev: wp.array(dtype=wp.int32),
             tick: int,
+            # the displacement bound (``disp_bound``, change 97): row 0 takes B, the largest of the slots that this
+            # step's integrate noted in, for the next step's integrate (which reads it and notes in the slots)
+            dslots: wp.array(dtype=wp.uint32),
+            dbound: wp.array(dtype=wp.float32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -2589,6 +2674,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
+            if wp.static(disp_bound):
+                if i == 0:  # (also where the step was stopped: integrate noted nothing, B stays)
+                    dbound[0] = disp_read(dslots)
             if tick != 0:
                 # tick_stop's work, here instead of a launch of its own (change 74): a step that integrate took
                 # (the live count not 0) is counted, and when it flagged a rebuild the live count goes to 0 (the

@@ -567,6 +567,10 @@ class Features:
     # one record [x.x, x.y, r, 1/m] a particle, and with damping v, vd of another [v, v~]; the scatter pass reads
     # each by one 128-bit load (kernels.load_xr)
     packed_state: bool = False
+    # the displacement bound (issue 8, change 97; CUDA by default, WARPDEM_DISP_BOUND): integrate keeps a bound B on
+    # every row's displacement since the last rebuild (B + this step's, the largest of a warp noted in a slot) and
+    # tests a row against x_ref only where its bound passes skin/2: the same rebuilds, without reading x_ref a step
+    disp_bound: bool = False
 
     @property
     def walls(self) -> bool:
@@ -586,6 +590,7 @@ class Features:
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
+        disp_bound: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -622,4 +627,5 @@ class Features:
             ),
             warp_merge=bool(warp_merge and packed),
             packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),
+            disp_bound=bool(disp_bound),
         )

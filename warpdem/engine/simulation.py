@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from warpdem.engine.kernels import build_kernels
+from warpdem.engine.kernels import DISP_SLOTS, build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
@@ -429,6 +429,11 @@ class Simulation:
                                                    wp.get_device(device).is_cuda),
             # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
             packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
+            # (change 97: on CUDA by default; WARPDEM_DISP_BOUND=0 off, =1 also on the CPU with one thread, whose
+            # serial kernels keep the bound in one slot: the CPU threads would race for it)
+            disp_bound={"0": False, "1": True}.get(os.environ.get("WARPDEM_DISP_BOUND", ""),
+                                                   wp.get_device(device).is_cuda)
+            and (wp.get_device(device).is_cuda or cpu_threads == 1),
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -730,6 +735,9 @@ class Simulation:
         self.pid, self.pid2 = two(pid, wp.int32)
         self.f = wp.zeros(cap, dtype=k.vec)
         self.x_ref = wp.zeros(cap, dtype=k.vec)
+        # the displacement bound's slots (change 97; zeroed with x_ref's reset at every rebuild, see integrate)
+        self._dslots = wp.zeros(DISP_SLOTS, dtype=wp.uint32)
+        self._dbound = wp.zeros(1, dtype=wp.float32)  # B [m]: the slots' largest, taken by each force pass
         self.dead = wp.zeros(cap, dtype=wp.int32)
         if f.spin:
             if spins is None:
@@ -1621,6 +1629,8 @@ class Simulation:
         else:
             self._n_dev.fill_(0)
         self._flags.zero_()
+        if self.features.disp_bound:  # (x_ref is x now: no row has moved since)
+            self._dslots.zero_()
         # pair list and wall-candidate list: count and scan over the old rows (the search skips rows
         # >= the live count on the device), read back, grow, fill (history carried over)
         sargs = [
@@ -2413,6 +2423,8 @@ class Simulation:
                 self._flags,
                 self._step_dev,
                 int(tick),
+                self._dslots,
+                self._dbound,
             ],
             key=key if gather or records or self._capturing or tick else None,
             **({"dim": rows} if not threaded else {}),
@@ -2706,12 +2718,21 @@ class Simulation:
             self._acc,
             self.rebuild_every if tick else 0,
             self._remove_now,
+            self._dslots,
+            self._dbound,
+            wp.float32(0.5 * self.skin * (1.0 - 1e-5)),
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
         else:
             key = ("integrate@cap" if self._capturing else "integrate") + ("@tick" if tick else "")
             self._launch_hot("integrate", inputs, dim=rows, key=key)
+
+    def _disp_unknown(self) -> None:
+        """Set the displacement bound to +inf (change 97): every row tests its displacement against x_ref until the
+        next rebuild, as where the bound is not known (a state restored from a checkpoint)."""
+        self._dslots.fill_(0x7F800000)
+        self._dbound.fill_(np.inf)
 
     def _forced_rebuild(self, step: int) -> bool:
         """The host's copy of the kernels' ``forced_rebuild``: ``step`` is a multiple of ``rebuild_every``."""

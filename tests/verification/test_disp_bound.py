@@ -1,0 +1,95 @@
+"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; CUDA by default, ``WARPDEM_DISP_BOUND``).
+
+Integrate keeps B, a bound on every row's displacement since the last rebuild: a row's bound is B plus its
+own step's displacement (inflated by 1e-6 against rounding), and the largest of a warp's goes into one of
+``DISP_SLOTS`` slots, whose largest is the next step's B; a rebuild zeroes them. Only a row whose bound
+passes skin/2 reads x_ref for the usual test. The bound is a bound (the triangle inequality), so the same
+rows are flagged at the same steps: the same run to the bit, on the CPU (one thread: its serial kernels keep
+one slot) and on CUDA in deterministic mode, and a restart from a checkpoint (which does not keep the bound:
+every row is tested until the next rebuild) is the run it left."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import assert_same_silo_run
+from tests.verification.test_queued_output import _silo
+from warpdem.engine.kernels import DISP_SLOTS
+
+pytestmark = pytest.mark.filterwarnings("ignore:max overlap")
+
+
+def _bound(sim) -> float:
+    return float(sim._dslots.numpy().view(np.float32).max())
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_the_bound_gives_the_same_run(device, monkeypatch, precision):
+    """The change-33 silo (a gate, grains leaving and put back, ~590 displacement rebuilds in 2,960 steps):
+    with and without the bound, the same outputs and the same run to the bit."""
+    runs = []
+    for on in ("0", "1"):
+        monkeypatch.setenv("WARPDEM_DISP_BOUND", on)
+        sim, diags = _silo(device, queue_output=True, precision=precision)
+        assert sim.features.disp_bound == (on == "1")
+        runs.append((sim, diags))
+    (a, da), (b, db) = runs
+    assert db == da
+    assert_same_silo_run(a, b, 80 * 37)
+    assert b.rebuild_count > 400  # (the displacement test decides them: rebuild_every is off)
+
+
+def test_the_bound_bounds_every_displacement(device, monkeypatch):
+    """Step by step: B >= the largest |x - x_ref| (the test it stands in for is never skipped where it
+    could trip), and B <= the sum of the steps' largest displacements since the last rebuild (+1e-5 a step:
+    it is not a bound that only ever says "test")."""
+    monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
+    sim, _ = _silo(device, queue_output=False, store=False)
+    path, checked, below = None, 0, 0  # (path: from the first rebuild seen on)
+    for _ in range(300):
+        x0, rebuilds = sim.positions(), sim.rebuild_count
+        ids0 = sim.ids()
+        sim.advance(1)
+        x, ids = sim.positions(), sim.ids()
+        b = _bound(sim)
+        if sim.rebuild_count != rebuilds:  # (x_ref reset at the rebuild, after this step's integrate)
+            assert b == 0.0
+            path = 0.0
+            continue
+        assert np.array_equal(ids, ids0)  # (no rebuild: the rows kept their particles)
+        true = np.sqrt(((x - sim.x_ref.numpy()[: sim.n].astype(np.float64)) ** 2).sum(1)).max()
+        assert true <= b * (1 + 1e-6), (true, b)
+        if path is None:
+            continue
+        path = (path + np.sqrt(((x - x0) ** 2).sum(1)).max()) * (1 + 1e-5)
+        assert b <= path * (1 + 1e-5) + 1e-12, (b, path)
+        checked += 1
+        below += b < 0.5 * sim.skin
+    assert checked > 100 and below > 20  # (steps where the bound spared the rows the test)
+
+
+def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path):
+    """A restored state does not know the bound: its slots say +inf (every row tested) until its first rebuild,
+    and the run it continues is the run it left, to the bit."""
+    from tests.verification.test_restart import _opts
+    from tests.verification.test_restart import _silo as restart_silo
+    from warpdem.engine import Simulation
+
+    monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
+    a = restart_silo(device, **_opts(device))
+    a.advance(500)
+    path = a.checkpoint(tmp_path / "c.npz")
+    b = Simulation.from_checkpoint(path, device=device, **_opts(device))
+    assert b.features.disp_bound and np.all(b._dslots.numpy() == np.float32(np.inf).view(np.uint32))
+    assert b._dslots.shape == (DISP_SLOTS,)
+    rebuilds = b.rebuild_count
+    while b.rebuild_count == rebuilds:
+        a.advance(1)
+        b.advance(1)
+    assert _bound(b) < np.inf
+    a.advance(700)
+    b.advance(700)
+    np.testing.assert_array_equal(b.positions(), a.positions())
+    np.testing.assert_array_equal(b.velocities(), a.velocities())
+    assert b.rebuild_count == a.rebuild_count and b.removed_count == a.removed_count
