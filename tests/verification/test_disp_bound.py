@@ -1,4 +1,5 @@
-"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; CUDA by default, ``WARPDEM_DISP_BOUND``).
+"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; ``WARPDEM_DISP_BOUND=1``, opt-in until it
+has run on a GPU).
 
 Integrate keeps B, a bound on every row's displacement since the last rebuild: a row's bound is B plus its
 own step's displacement (inflated by 1e-6 against rounding), and the largest of a warp's goes into one of

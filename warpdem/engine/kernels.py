@@ -470,7 +470,8 @@ _DISP_READ = """
     unsigned b = 0u;
     for (int k = 0; k < 4; ++k) {
         const uint4 q = p[k];
-        b = max(b, max(max(q.x, q.y), max(q.z, q.w)));
+        const unsigned a = q.x > q.y ? q.x : q.y, c = q.z > q.w ? q.z : q.w, e = a > c ? a : c;
+        b = e > b ? e : b;
     }
     return __uint_as_float(b);
 #else
@@ -494,20 +495,24 @@ def disp_read(slots: wp.array(dtype=wp.uint32)) -> wp.float32: ...
 #: reduction of its first lane into slot (warp index mod DISP_SLOTS), which returns nothing (``red.global.max``);
 #: on the CPU (kernels run serially) slot 0 kept as the largest. A bound that is not finite notes +inf
 _DISP_NOTE = """
-    float u = ub;
-    if (!(u <= 3.4028234e38f)) u = __builtin_huge_valf();
 #if defined(__CUDA_ARCH__)
-    unsigned bits = __float_as_uint(u);
+    unsigned bits = ub <= 3.4028234e38f ? __float_as_uint(ub) : 0x7f800000u;
     const unsigned m = __activemask();
+#if __CUDA_ARCH__ >= 800
     bits = __reduce_max_sync(m, bits);
     if ((threadIdx.x & 31) == (unsigned)(__ffs(m) - 1)) {
+#else
+    {
+#endif
         const unsigned w = ((blockIdx.x * blockDim.x + threadIdx.x) >> 5) & 15u;
         unsigned* p = wp::address(slots, (int)w);
         asm volatile("red.global.max.u32 [%0], %1;" :: "l"(p), "r"(bits) : "memory");
     }
 #else
+    float u = ub;
     unsigned bits;
     memcpy(&bits, &u, sizeof(bits));
+    if (!(u <= 3.4028234e38f)) bits = 0x7f800000u;
     unsigned* p = wp::address(slots, 0);
     if (bits > *p) *p = bits;
 #endif
@@ -1257,7 +1262,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 # notes, which would chain); the sum inflated by 1e-6 so that float rounding cannot make it smaller
                 # than the true one. Only a row whose bound passes (1 - 1e-5) skin/2 reads x_ref for the test, the
                 # same test as without the bound: the same rebuild steps, to the bit, and no 8-byte load a row a
-                # step otherwise (1.8 % of the 2D 1e6 step on an H100, session 43)
+                # step otherwise (the load alone: 1.8 % of the 2D 1e6 step on an H100, session 43)
                 dx = xi - x_old
                 ub = (dbound[0] + wp.float32(wp.sqrt(wp.dot(dx, dx)))) * wp.float32(1.000001)
                 if ub > disp_thr:

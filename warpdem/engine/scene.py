@@ -567,9 +567,9 @@ class Features:
     # one record [x.x, x.y, r, 1/m] a particle, and with damping v, vd of another [v, v~]; the scatter pass reads
     # each by one 128-bit load (kernels.load_xr)
     packed_state: bool = False
-    # the displacement bound (issue 8, change 97; CUDA by default, WARPDEM_DISP_BOUND): integrate keeps a bound B on
-    # every row's displacement since the last rebuild (B + this step's, the largest of a warp noted in a slot) and
-    # tests a row against x_ref only where its bound passes skin/2: the same rebuilds, without reading x_ref a step
+    # the displacement bound (issue 8, change 97; WARPDEM_DISP_BOUND=1, not yet run on a GPU): integrate keeps a
+    # bound B on every row's displacement since the last rebuild (B + this step's, the largest of a warp noted in a
+    # slot) and tests a row against x_ref only where its bound passes skin/2: the same rebuilds, no x_ref load a step
     disp_bound: bool = False
 
     @property

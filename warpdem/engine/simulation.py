@@ -429,10 +429,10 @@ class Simulation:
                                                    wp.get_device(device).is_cuda),
             # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
             packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
-            # (change 97: on CUDA by default; WARPDEM_DISP_BOUND=0 off, =1 also on the CPU with one thread, whose
-            # serial kernels keep the bound in one slot: the CPU threads would race for it)
-            disp_bound={"0": False, "1": True}.get(os.environ.get("WARPDEM_DISP_BOUND", ""),
-                                                   wp.get_device(device).is_cuda)
+            # (change 97: asked for by WARPDEM_DISP_BOUND=1, on CUDA and on the CPU with one thread, whose serial
+            # kernels keep the bound in one slot (the CPU threads would race for it). Opt-in until it has run on a
+            # GPU: session 43 measured the x_ref load it saves, 1.8 % at 2D 1e6 on an H100, not the change itself)
+            disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1"
             and (wp.get_device(device).is_cuda or cpu_threads == 1),
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
