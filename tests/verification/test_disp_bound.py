@@ -94,3 +94,24 @@ def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path
     np.testing.assert_array_equal(b.positions(), a.positions())
     np.testing.assert_array_equal(b.velocities(), a.velocities())
     assert b.rebuild_count == a.rebuild_count and b.removed_count == a.removed_count
+
+
+def test_a_checkpoint_restores_across_the_bound(device, monkeypatch, tmp_path):
+    """The bound changes how integrate finds a rebuild, not what the state means: a checkpoint written without
+    it restores with it (its fingerprint leaves it out, as a CUDA run's restores on the CPU) and continues the
+    same run."""
+    from tests.verification.test_restart import _opts
+    from tests.verification.test_restart import _silo as restart_silo
+    from warpdem.engine import Simulation
+
+    monkeypatch.setenv("WARPDEM_DISP_BOUND", "0")
+    a = restart_silo(device, **_opts(device))
+    a.advance(400)
+    path = a.checkpoint(tmp_path / "c.npz")
+    monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
+    b = Simulation.from_checkpoint(path, device=device, **_opts(device))
+    assert b.features.disp_bound and not a.features.disp_bound
+    a.advance(600)
+    b.advance(600)
+    np.testing.assert_array_equal(b.positions(), a.positions())
+    assert b.rebuild_count == a.rebuild_count > 0

@@ -186,10 +186,10 @@ def _digest(value: Any) -> str:
     return hashlib.sha256(json.dumps(_canon(value), sort_keys=True).encode()).hexdigest()[:16]
 
 
-#: features that change how the kernels move the state, not what it means (changes 88-89): left out of the
-#: fingerprint, so a checkpoint restores across them (a CUDA run's on the CPU) and those written before them
-#: keep their fingerprint
-_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state"})
+#: features that change how the kernels move the state, not what it means (changes 88-89; 97, the displacement
+#: bound, which decides the same rebuilds): left out of the fingerprint, so a checkpoint restores across them (a
+#: CUDA run's on the CPU) and those written before them keep their fingerprint
+_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound"})
 
 
 def fingerprint(sim) -> dict[str, str]:
