@@ -7,7 +7,7 @@
 #             2D 1e5 (1,000), 2D 1e7 (200), 3D 1e6 (200), 3D 4e6 (200); then the seed hopper to drained with
 #             each                                                                                       (~5 min)
 #   PART=dbt: change 97's CUDA tests (test_disp_bound.py), then those of the restarts, the queued output and
-#             blocks and the captured rebuilds, which run with it on CUDA                                (~4 min)
+#             blocks and the captured rebuilds with it on (WARPDEM_DISP_BOUND=1: opt-in until this has run) (~4 min)
 #   PART=oa, fin, qt, rb, seed, ...: tools/gpu_s42.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -24,7 +24,7 @@ db) for c in "2 1000000 400 1" "2 1000000 400 2" "2 100000 1000 1" "2 1000000 40
     source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG}_seed; mkdir -p "$W"
     for e in 1 0; do seed "$W" "db$e" "" WARPDEM_DISP_BOUND=$e | tee -a "$OUT/${TAG}_db.txt"; done
     cp "$W"/seed_*_results.json "$OUT/" ;;
-dbt) timeout 500 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_disp_bound.py \
+dbt) WARPDEM_DISP_BOUND=1 timeout 500 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_disp_bound.py \
        tests/verification/test_restart.py tests/verification/test_queued_output.py \
        tests/verification/test_queued_blocks.py tests/verification/test_rebuild_capture.py 2>&1 | tail -12 \
        | tee -a "$OUT/${TAG:?}_dbt.txt" ;;
