@@ -735,9 +735,11 @@ class Simulation:
         self.pid, self.pid2 = two(pid, wp.int32)
         self.f = wp.zeros(cap, dtype=k.vec)
         self.x_ref = wp.zeros(cap, dtype=k.vec)
-        # the displacement bound's slots (change 97; zeroed with x_ref's reset at every rebuild, see integrate)
-        self._dslots = wp.zeros(DISP_SLOTS, dtype=wp.uint32)
-        self._dbound = wp.zeros(1, dtype=wp.float32)  # B [m]: the slots' largest, taken by each force pass
+        # the displacement bound's slots (change 97; zeroed with x_ref's reset at every rebuild, see integrate) and
+        # B [m], the slots' largest, taken by each force pass; empty without the bound
+        on = self.features.disp_bound
+        self._dslots = wp.zeros(DISP_SLOTS, dtype=wp.uint32) if on else self._empty(wp.uint32)
+        self._dbound = wp.zeros(1, dtype=wp.float32) if on else self._empty(wp.float32)
         self.dead = wp.zeros(cap, dtype=wp.int32)
         if f.spin:
             if spins is None:
@@ -2731,8 +2733,9 @@ class Simulation:
     def _disp_unknown(self) -> None:
         """Set the displacement bound to +inf (change 97): every row tests its displacement against x_ref until the
         next rebuild, as where the bound is not known (a state restored from a checkpoint)."""
-        self._dslots.fill_(0x7F800000)
-        self._dbound.fill_(np.inf)
+        if self.features.disp_bound:
+            self._dslots.fill_(0x7F800000)
+            self._dbound.fill_(np.inf)
 
     def _forced_rebuild(self, step: int) -> bool:
         """The host's copy of the kernels' ``forced_rebuild``: ``step`` is a multiple of ``rebuild_every``."""
