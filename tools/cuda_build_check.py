@@ -8,7 +8,10 @@ the H100 and H200). It catches what only a GPU session found before: a native CU
 compile (session 43: change 97's ``__builtin_huge_valf``, which NVRTC lacks). It does not run anything.
 
     python tools/cuda_build_check.py [--dim 2 3] [--arch 90] [--disp-bound] [--kernels integrate forces ...]
-        [--json FILE]
+        [--config configs/hopper2d_seed.toml ...] [--json FILE]
+
+``--config``: the feature sets of those hopper configs too (their walls, gauge, contact law, precision), made
+as on CUDA the same way.
 
 Prints a table (kernel, feature set, result, seconds) and exits 1 if any kernel failed to compile.
 """
@@ -31,21 +34,36 @@ KERNELS = ("integrate", "forces", "forces_store", "pair_search", "wall_search", 
            "guard_lists", "cut_books", "kick")
 
 
-def cuda_features(dim: int, disp_bound: bool):
-    """The bench scene's Features as a CUDA Simulation makes them (built on the CPU: the packed accumulators and
-    the warp hand-over asked for, 3D's 32-lane sliced list set)."""
-    from warpdem.bench import build
+def as_on_cuda(f, disp_bound: bool):
+    """CPU-built Features ``f`` as a CUDA Simulation of the same scene makes them: the packed accumulators and the
+    warp hand-over where the scatter pass takes them (float32, no rolling resistance, no contact books), 3D's
+    32-lane sliced list, and the displacement bound as asked."""
     from warpdem.engine.scene import acc_layout
 
-    sim = build(dim, 500, "cpu", "float32")
-    f = sim.features
+    packs = f.precision == "float32" and not f.rolling and not f.contact_books and not f.full_list
     return dataclasses.replace(
-        f, packed=acc_layout(dim, f.track_energy and not f.contact_books, f.friction)[1], warp_merge=True,
-        list_lanes=32 if dim == 3 else 1, disp_bound=disp_bound,
+        f, packed=acc_layout(f.dim, f.track_energy and not f.contact_books, f.friction)[1] if packs else 0,
+        warp_merge=packs, list_lanes=32 if f.dim == 3 and not f.full_list else 1, disp_bound=disp_bound,
     )
 
 
-def check(dims, arch: int, disp_bound: bool, kernels) -> list[dict]:
+def cuda_features(dim: int, disp_bound: bool):
+    """The bench scene's Features as a CUDA Simulation makes them (see :func:`as_on_cuda`)."""
+    from warpdem.bench import build
+
+    return as_on_cuda(build(dim, 500, "cpu", "float32").features, disp_bound)
+
+
+def config_features(path: str, disp_bound: bool):
+    """A hopper config's Features as a CUDA Simulation makes them (the scene built on the CPU)."""
+    from warpdem.config import load_config
+    from warpdem.run import build_simulation
+
+    sim, _ = build_simulation(load_config(path), device="cpu")
+    return as_on_cuda(sim.features, disp_bound)
+
+
+def check(dims, arch: int, disp_bound: bool, kernels, configs=()) -> list[dict]:
     import warp as wp
 
     from warpdem.engine.kernels import build_kernels
@@ -53,9 +71,12 @@ def check(dims, arch: int, disp_bound: bool, kernels) -> list[dict]:
     wp.config.quiet = True
     wp.init()
     rows = []
+    sets = [(f"bench {d}D", lambda d=d: cuda_features(d, disp_bound)) for d in dims]
+    sets += [(os.path.basename(c), lambda c=c: config_features(c, disp_bound)) for c in configs]
     with tempfile.TemporaryDirectory() as out:
-        for dim in dims:
-            feat = cuda_features(dim, disp_bound)
+        for label, make in sets:
+            feat = make()
+            dim = feat.dim
             k = build_kernels(feat)
             for name in kernels:
                 t0 = time.perf_counter()
@@ -64,9 +85,9 @@ def check(dims, arch: int, disp_bound: bool, kernels) -> list[dict]:
                     ok, err = True, ""
                 except Exception as e:  # (NVRTC's message is printed by Warp above the table)
                     ok, err = False, f"{type(e).__name__}: {e}"
-                rows.append({"kernel": name, "dim": dim, "disp_bound": disp_bound, "arch": arch, "ok": ok,
-                             "error": err, "seconds": time.perf_counter() - t0})
-                print(f"{name:>18} {dim}D sm_{arch} {'ok' if ok else 'FAILED':>7} {rows[-1]['seconds']:7.1f} s "
+                rows.append({"kernel": name, "set": label, "dim": dim, "disp_bound": disp_bound, "arch": arch,
+                             "ok": ok, "error": err, "seconds": time.perf_counter() - t0})
+                print(f"{name:>18} {label:>24} sm_{arch} {'ok' if ok else 'FAILED':>7} {rows[-1]['seconds']:7.1f} s "
                       f"{err[:80]}", flush=True)
     return rows
 
@@ -77,9 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100, H200)")
     p.add_argument("--disp-bound", action="store_true", help="with change 97's displacement bound")
     p.add_argument("--kernels", nargs="+", default=list(KERNELS))
+    p.add_argument("--config", nargs="+", default=[], help="hopper configs whose feature sets to check too")
     p.add_argument("--json", help="write the rows as JSON to FILE")
     a = p.parse_args(argv)
-    rows = check(a.dim, a.arch, a.disp_bound, a.kernels)
+    rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
