@@ -16,7 +16,7 @@ import pytest
 
 from tests.verification.helpers import assert_same_silo_run
 from tests.verification.test_queued_output import _silo
-from warpdem.engine.kernels import DISP_SLOTS
+from warpdem.engine.kernels import DISP_SLOTS, DISP_STRIDE
 
 pytestmark = pytest.mark.filterwarnings("ignore:max overlap")
 
@@ -83,7 +83,7 @@ def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path
     path = a.checkpoint(tmp_path / "c.npz")
     b = Simulation.from_checkpoint(path, device=device, **_opts(device))
     assert b.features.disp_bound and np.all(b._dslots.numpy() == np.float32(np.inf).view(np.uint32))
-    assert b._dslots.shape == (DISP_SLOTS,)
+    assert b._dslots.shape == (DISP_SLOTS * DISP_STRIDE,)
     rebuilds = b.rebuild_count
     while b.rebuild_count == rebuilds:
         a.advance(1)

@@ -459,27 +459,26 @@ def warp_book(a: wp.array(dtype=wp.float64), i: int, limit: int, v: wp.float64):
 
 
 #: slots of the displacement bound (``Features.disp_bound``, change 97): float32 bits (uint32; non-negative floats
-#: order as their bits), each the largest bound a warp noted there since the last rebuild, which zeroes them
-DISP_SLOTS = 16
+#: order as their bits), each the largest bound a warp noted there since the last rebuild, which zeroes them.
+#: Slot k is word k * DISP_STRIDE: each its own 128-byte line. (Session 44: 16 slots in one line cost 2 ns a warp
+#: on an H200, the warps' reductions to one line running one at a time: 0.75x at 2D 1e6.)
+DISP_SLOTS = 128
+DISP_STRIDE = 32
+assert (DISP_SLOTS, DISP_STRIDE) == (128, 32)  # (the snippets below spell them out)
 
-#: the displacement bound B: the largest of the slots, read whole by each thread (four 128-bit loads on CUDA,
-#: broadcast within a warp), so that no lane depends on another having read
+#: the displacement bound B: the largest of the slots, read by one thread (row 0 of the force pass; on CUDA the
+#: loop unrolled, so its loads are in flight together; on the CPU slot 0, the only one noted in)
 _DISP_READ = """
 #if defined(__CUDA_ARCH__)
-    const uint4* p = (const uint4*)wp::address(slots, 0);
     unsigned b = 0u;
-    for (int k = 0; k < 4; ++k) {
-        const uint4 q = p[k];
-        const unsigned a = q.x > q.y ? q.x : q.y, c = q.z > q.w ? q.z : q.w, e = a > c ? a : c;
-        b = e > b ? e : b;
+#pragma unroll
+    for (int k = 0; k < 128; ++k) {
+        const unsigned q = *wp::address(slots, k * 32);
+        b = q > b ? q : b;
     }
     return __uint_as_float(b);
 #else
-    unsigned b = 0u;
-    for (int k = 0; k < 16; ++k) {
-        const unsigned q = *wp::address(slots, k);
-        b = q > b ? q : b;
-    }
+    const unsigned b = *wp::address(slots, 0);  // (the CPU's serial kernels note in slot 0 only)
     float f;
     memcpy(&f, &b, sizeof(f));
     return f;
@@ -504,9 +503,9 @@ _DISP_NOTE = """
 #else
     {
 #endif
-        const unsigned w = ((blockIdx.x * blockDim.x + threadIdx.x) >> 5) & 15u;
-        unsigned* p = wp::address(slots, (int)w);
-        asm volatile("red.global.max.u32 [%0], %1;" :: "l"(p), "r"(bits) : "memory");
+        const unsigned w = ((blockIdx.x * blockDim.x + threadIdx.x) >> 5) & 127u;
+        unsigned* p = wp::address(slots, (int)(w * 32u));
+        asm volatile("red.global.max.u32 [%0], %1;" :: "l"(p), "r"(bits));
     }
 #else
     float u = ub;

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from warpdem.engine.kernels import DISP_SLOTS, build_kernels
+from warpdem.engine.kernels import DISP_SLOTS, DISP_STRIDE, build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
@@ -738,7 +738,7 @@ class Simulation:
         # the displacement bound's slots (change 97; zeroed with x_ref's reset at every rebuild, see integrate) and
         # B [m], the slots' largest, taken by each force pass; empty without the bound
         on = self.features.disp_bound
-        self._dslots = wp.zeros(DISP_SLOTS, dtype=wp.uint32) if on else self._empty(wp.uint32)
+        self._dslots = wp.zeros(DISP_SLOTS * DISP_STRIDE, dtype=wp.uint32) if on else self._empty(wp.uint32)
         self._dbound = wp.zeros(1, dtype=wp.float32) if on else self._empty(wp.float32)
         self.dead = wp.zeros(cap, dtype=wp.int32)
         if f.spin:
