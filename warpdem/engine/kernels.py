@@ -466,16 +466,27 @@ DISP_SLOTS = 128
 DISP_STRIDE = 32
 assert (DISP_SLOTS, DISP_STRIDE) == (128, 32)  # (the snippets below spell them out)
 
-#: the displacement bound B: the largest of the slots, read by one thread (row 0 of the force pass; on CUDA the
-#: loop unrolled, so its loads are in flight together; on the CPU slot 0, the only one noted in)
+#: the displacement bound B: the largest of the slots, read by the rows of warp 0 of the force pass together (on
+#: CUDA each active lane reads every nact-th slot from its lane index on, 4 loads in a full warp, and the warp
+#: takes the largest: a one-thread read of all 128, unrolled, took the force pass to 254 registers and spills);
+#: on the CPU slot 0, the only one noted in. The active lanes must be lanes 0 .. nact-1 (warp 0 of a launch)
 _DISP_READ = """
 #if defined(__CUDA_ARCH__)
+    const unsigned m = __activemask();
+    const unsigned nact = __popc(m);
     unsigned b = 0u;
-#pragma unroll
-    for (int k = 0; k < 128; ++k) {
-        const unsigned q = *wp::address(slots, k * 32);
+    for (unsigned k = threadIdx.x & 31u; k < 128u; k += nact) {
+        const unsigned q = *wp::address(slots, (int)(k * 32u));
         b = q > b ? q : b;
     }
+#if __CUDA_ARCH__ >= 800
+    b = __reduce_max_sync(m, b);
+#else
+    for (int o = 16; o > 0; o >>= 1) {
+        const unsigned q = __shfl_xor_sync(m, b, o);
+        b = q > b ? q : b;
+    }
+#endif
     return __uint_as_float(b);
 #else
     const unsigned b = *wp::address(slots, 0);  // (the CPU's serial kernels note in slot 0 only)
@@ -2679,8 +2690,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
             if wp.static(disp_bound):
-                if i == 0:  # (also where the step was stopped: integrate noted nothing, B stays)
-                    dbound[0] = disp_read(dslots)
+                if i < 32:  # (warp 0 on CUDA, whose lanes read the slots together; also where the step was
+                    bnd = disp_read(dslots)  # stopped: integrate noted nothing, B stays)
+                    if i == 0:
+                        dbound[0] = bnd
             if tick != 0:
                 # tick_stop's work, here instead of a launch of its own (change 74): a step that integrate took
                 # (the live count not 0) is counted, and when it flagged a rebuild the live count goes to 0 (the
