@@ -1,13 +1,14 @@
-"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; ``WARPDEM_DISP_BOUND=1``, opt-in until it
-has run on a GPU).
+"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; ``WARPDEM_DISP_BOUND=1``, opt-in: on an
+H200 in session 44 it lost 0.90x at 2D 1e6, docs/performance.md).
 
 Integrate keeps B, a bound on every row's displacement since the last rebuild: a row's bound is B plus its
 own step's displacement (inflated by 1e-6 against rounding), and the largest of a warp's goes into one of
 ``DISP_SLOTS`` slots, whose largest is the next step's B; a rebuild zeroes them. Only a row whose bound
 passes skin/2 reads x_ref for the usual test. The bound is a bound (the triangle inequality), so the same
-rows are flagged at the same steps: the same run to the bit, on the CPU (one thread: its serial kernels keep
-one slot) and on CUDA in deterministic mode, and a restart from a checkpoint (which does not keep the bound:
-every row is tested until the next rebuild) is the run it left."""
+rows are flagged at the same steps: the same run to the bit as with every row tested (on the CPU, one
+thread, whose serial kernels keep one slot, also as without the bound; on CUDA in deterministic mode), and a
+restart from a checkpoint (which does not keep the bound: every row is tested until the next rebuild) is the
+run it left."""
 
 from __future__ import annotations
 
@@ -25,19 +26,33 @@ def _bound(sim) -> float:
     return float(sim._dslots.numpy().view(np.float32).max())
 
 
+def _run(device, monkeypatch, on: str, every_row: bool = False, **kw):
+    """The change-33 silo with WARPDEM_DISP_BOUND = ``on``; ``every_row``: the bound's kernels with every row
+    testing its displacement (Simulation._disp_frac < 0)."""
+    from warpdem.engine import Simulation
+
+    monkeypatch.setenv("WARPDEM_DISP_BOUND", on)
+    monkeypatch.setattr(Simulation, "_disp_frac", -1.0 if every_row else 1.0 - 1e-5)
+    sim, diags = _silo(device, **kw)
+    assert sim.features.disp_bound == (on == "1")
+    return sim, diags
+
+
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_the_bound_gives_the_same_run(device, monkeypatch, precision):
     """The change-33 silo (a gate, grains leaving and put back, ~590 displacement rebuilds in 2,960 steps):
-    with and without the bound, the same outputs and the same run to the bit."""
-    runs = []
-    for on in ("0", "1"):
-        monkeypatch.setenv("WARPDEM_DISP_BOUND", on)
-        sim, diags = _silo(device, queue_output=True, precision=precision)
-        assert sim.features.disp_bound == (on == "1")
-        runs.append((sim, diags))
-    (a, da), (b, db) = runs
-    assert db == da
-    assert_same_silo_run(a, b, 80 * 37)
+    with the bound, the same outputs and the same run to the bit as with every row tested every step, in the
+    same kernels; on the CPU also as without the bound's kernels. (On CUDA a kernel variant without the bound
+    may round otherwise, as change 96's did in session 43, and did in one of session 44's variants of this
+    one: there the comparison is the one that holds by construction.)"""
+    kw = dict(queue_output=True, precision=precision)
+    b, db = _run(device, monkeypatch, "1", **kw)
+    refs = [_run(device, monkeypatch, "1", every_row=True, **kw)]
+    if device == "cpu":
+        refs.append(_run(device, monkeypatch, "0", **kw))
+    for a, da in refs:
+        assert db == da
+        assert_same_silo_run(a, b, 80 * 37)
     assert b.rebuild_count > 400  # (the displacement test decides them: rebuild_every is off)
 
 
@@ -99,7 +114,8 @@ def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path
 def test_a_checkpoint_restores_across_the_bound(device, monkeypatch, tmp_path):
     """The bound changes how integrate finds a rebuild, not what the state means: a checkpoint written without
     it restores with it (its fingerprint leaves it out, as a CUDA run's restores on the CPU) and continues the
-    same run."""
+    same run: on the CPU the run without the bound, on CUDA (where the kernels without it may round otherwise)
+    the restored run with every row tested."""
     from tests.verification.test_restart import _opts
     from tests.verification.test_restart import _silo as restart_silo
     from warpdem.engine import Simulation
@@ -111,6 +127,10 @@ def test_a_checkpoint_restores_across_the_bound(device, monkeypatch, tmp_path):
     monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
     b = Simulation.from_checkpoint(path, device=device, **_opts(device))
     assert b.features.disp_bound and not a.features.disp_bound
+    if device != "cpu":
+        monkeypatch.setattr(Simulation, "_disp_frac", -1.0)
+        a = Simulation.from_checkpoint(path, device=device, **_opts(device))
+        assert a.features.disp_bound
     a.advance(600)
     b.advance(600)
     np.testing.assert_array_equal(b.positions(), a.positions())

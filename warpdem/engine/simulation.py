@@ -322,6 +322,12 @@ class Simulation:
         the CPU (tests/verification/test_packed_acc.py).
     """
 
+    #: the displacement bound's threshold (change 97) as a fraction of skin/2: a row whose bound passes it tests
+    #: its displacement against x_ref. Below 1 against float rounding; a negative value has every row test (the
+    #: bound's kernels with the test of every row: tests/verification/test_disp_bound.py compares the two on CUDA,
+    #: where a kernel variant without the bound may round differently)
+    _disp_frac: float = 1.0 - 1e-5
+
     def __init__(
         self,
         scene: Scene,
@@ -2722,7 +2728,7 @@ class Simulation:
             self._remove_now,
             self._dslots,
             self._dbound,
-            wp.float32(0.5 * self.skin * (1.0 - 1e-5)),
+            wp.float32(0.5 * self.skin * self._disp_frac),
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
