@@ -9,28 +9,39 @@
 #   PART=dbp:  where change 97's cost is: tools/profile_step.py at 2D 1e6 with WARPDEM_DISP_BOUND 1 and 0 (each
 #              kernel's GPU time; session 44: 0.90x at 2D 1e6 with the bound never passing skin/2 in the bench, so
 #              no row read x_ref: its overhead, not its saving, set the step)                          (~1 min)
+#   PART=mfr:  change 98 (1/m, 1/I from the radius in the scatter pass and integrate) against the loads,
+#              WARPDEM_MASS_FROM_RADIUS 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper   (~2.5 min)
+#   PART=mfrt: change 98's CUDA tests (test_mass_from_radius.py: the same run to the bit, deterministic mode) (~1 min)
 #   PART=dbt1: change 97's own CUDA tests (test_disp_bound.py)                                       (~1 min)
 #   other parts: tools/gpu_s43.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
-for P in ${PART:?set PART}; do case "$P" in
-db3) for c in "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1"; do
-      set -- $c
-      for e in 1 0; do
-        WARPDEM_DISP_BOUND=$e timeout 100 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
-          --json "$OUT/${TAG:?}_db_$1_$2_${e}_$4.json" 2>&1 | grep -E "^ +[23] " \
-          | sed "s/^/disp_bound $e round $4: /" | tee -a "$OUT/${TAG}_db.txt"
-      done
+source "$(dirname "$0")/gpu_parts.sh"
+# abv <label> <VAR> <"dim n steps round" ...>: the bench with VAR = 1 then 0 at each, then the seed hopper with each
+abv() {
+  local L=$1 V=$2 W=/tmp/${TAG:?}_$1_seed; shift 2; mkdir -p "$W"
+  for c in "$@"; do
+    set -- $c
+    for e in 1 0; do
+      env "$V=$e" timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
+        --json "$OUT/${TAG}_${L}_$1_$2_${e}_$4.json" 2>&1 | grep -E "^ +[23] " \
+        | sed "s/^/$V $e round $4: /" | tee -a "$OUT/${TAG}_${L}.txt"
     done
-    source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG}_seed; mkdir -p "$W"
-    for e in 1 0; do seed "$W" "db$e" "" WARPDEM_DISP_BOUND=$e | tee -a "$OUT/${TAG}_db.txt"; done ;;
+  done
+  for e in 1 0; do seed "$W" "$L$e" "" "$V=$e" | tee -a "$OUT/${TAG}_${L}.txt"; done
+}
+for P in ${PART:?set PART}; do case "$P" in
+db3) abv db WARPDEM_DISP_BOUND "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
+mfr) abv mfr WARPDEM_MASS_FROM_RADIUS "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "2 10000000 200 1" \
+       "3 1000000 200 1" "2 1000000 400 3" ;;
 dbp) for c in "1 1" "0 1" "1 2" "0 2"; do
-      set -- $c; e=$1
-      WARPDEM_DISP_BOUND=$e timeout 120 python3 tools/profile_step.py --dim 2 --n 1000000 --steps 200 \
-        --json "$OUT/${TAG:?}_dbp_${e}_$2.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"|Devices|Kernel cache" \
-        | sed "s/^/disp_bound $e: /" | tee -a "$OUT/${TAG}_dbp.txt"
+      set -- $c
+      WARPDEM_DISP_BOUND=$1 timeout 120 python3 tools/profile_step.py --dim 2 --n 1000000 --steps 200 \
+        --json "$OUT/${TAG:?}_dbp_$1_$2.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"|Devices|Kernel cache" \
+        | sed "s/^/disp_bound $1: /" | tee -a "$OUT/${TAG}_dbp.txt"
     done ;;
-dbt1) timeout 300 python3 -m pytest -q -p no:cacheprovider -k cuda tests/verification/test_disp_bound.py 2>&1 \
-        | tail -6 | tee -a "$OUT/${TAG:?}_dbt1.txt" ;;
+mfrt|dbt1) F=test_mass_from_radius; [ "$P" = dbt1 ] && F=test_disp_bound
+    timeout 300 python3 -m pytest -q -p no:cacheprovider -k cuda "tests/verification/$F.py" 2>&1 \
+      | tail -6 | tee -a "$OUT/${TAG:?}_$P.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s43.sh" ;;
 esac; done

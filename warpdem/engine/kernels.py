@@ -576,7 +576,38 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     pstate = feat.packed_state  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (load_xr; change 89)
     disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
+    mfr = feat.mass_from_radius  # 1/m, 1/I from r in the scatter pass and integrate (change 98)
     vec3 = wp.types.vector(3, scalar)
+
+    # ------------------------------------------------------------------ 1/m and 1/I from the radius (change 98)
+    # One density a scene: 1/m = c_m / r^2, 1/I = c_i / r^4 (2D discs), c_m / r^3 and c_i / r^5 (3D spheres), with
+    # (c_m, c_i) = Scene.inverse_mass_coefficients(); |r|, as a particle that left has its radius negated for one
+    # force pass. scene.inverse_mass_inertia fills inv_m, inv_i by these operations in this order: the same bits
+    if dim == 2:
+
+        @wp.func
+        def inv_mass(r: scalar, cm: scalar):
+            a = wp.abs(r)
+            return cm / (a * a)
+
+        @wp.func
+        def inv_inertia(r: scalar, ci: scalar):
+            a = wp.abs(r)
+            r2 = a * a
+            return ci / (r2 * r2)
+
+    else:
+
+        @wp.func
+        def inv_mass(r: scalar, cm: scalar):
+            a = wp.abs(r)
+            return cm / ((a * a) * a)
+
+        @wp.func
+        def inv_inertia(r: scalar, ci: scalar):
+            a = wp.abs(r)
+            r2 = a * a
+            return ci / ((r2 * a) * r2)
 
     # ------------------------------------------------------------------ geometry funcs
     if dim == 2:
@@ -1127,6 +1158,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         dslots: wp.array(dtype=wp.uint32),
         dbound: wp.array(dtype=wp.float32),
         disp_thr: wp.float32,
+        # 1/m = c_m / r^d, 1/I = c_i / r^(d+2) (``mass_from_radius``, change 98: from rad[i], not inv_m, inv_i)
+        m_c: scalar,
+        i_c: scalar,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -1174,20 +1208,29 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 f_i = f[i]
             v_o = v[i]  # v_{n-1/2}
-            vi = v_o + dt * (f_i * inv_m[i] + gravity)
+            im = scalar(0.0)  # 1/m [1/kg] (change 98: from the radius, one 4-byte load for 1/m and 1/I)
+            ii = scalar(0.0)  # 1/I [1/(kg m^2)] (friction)
+            if wp.static(mfr):
+                r_i = rad[i]
+                im = inv_mass(r_i, m_c)
+                if wp.static(friction):
+                    ii = inv_inertia(r_i, i_c)
+            else:
+                im = inv_m[i]
+            vi = v_o + dt * (f_i * im + gravity)
             de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
             if wp.static(local):
-                fl = laws.local_damping_force(f_i + gravity / inv_m[i], v_o, alpha)
-                vi = vi + dt * inv_m[i] * fl
+                fl = laws.local_damping_force(f_i + gravity / im, v_o, alpha)
+                vi = vi + dt * im * fl
                 if wp.static(energy):
                     de = de - wp.float64(scalar(0.5) * dt * wp.dot(fl, v_o + vi))
             x_old = x[i]
             xi = x_old + dt * vi
             if wp.static(damped):
                 if wp.static(local):
-                    a_n = (f_i + fl) * inv_m[i] + gravity
+                    a_n = (f_i + fl) * im + gravity
                 else:
-                    a_n = f_i * inv_m[i] + gravity
+                    a_n = f_i * im + gravity
                 if wp.static(dashpot3):  # v~_{n+1} = v_{n+1/2} + dt/2 a_n + 3/8 dt (a_n - a_{n-1}) (laws)
                     vd[i] = vi + scalar(0.5) * dt * a_n + scalar(0.375) * dt * (a_n - ap[i])
                     ap[i] = a_n
@@ -1208,17 +1251,19 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(packed == 0):
                     tq_i = tq[i]
                 w_o = w[i]
-                wi = w_o + dt * inv_i[i] * tq_i
+                if wp.static(not mfr):
+                    ii = inv_i[i]
+                wi = w_o + dt * ii * tq_i
                 if wp.static(local):
                     tl = laws.local_damping_torque(tq_i, w_o, alpha)
-                    wi = wi + dt * inv_i[i] * tl
+                    wi = wi + dt * ii * tl
                     if wp.static(energy):
                         de = de - wp.float64(scalar(0.5) * dt * spin_dot(tl, w_o + wi))
                 if wp.static(tdamp):
                     if wp.static(local):
-                        wd[i] = wi + scalar(0.5) * dt * inv_i[i] * (tq_i + tl)
+                        wd[i] = wi + scalar(0.5) * dt * ii * (tq_i + tl)
                     else:
-                        wd[i] = wi + scalar(0.5) * dt * inv_i[i] * tq_i
+                        wd[i] = wi + scalar(0.5) * dt * ii * tq_i
                 w[i] = wi
                 if wp.static(zero_sep):
                     tq[i] = zero_spin()
@@ -2667,6 +2712,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             # step's integrate noted in, for the next step's integrate (which reads it and notes in the slots)
             dslots: wp.array(dtype=wp.uint32),
             dbound: wp.array(dtype=wp.float32),
+            # 1/m = c_m / r^d (``mass_from_radius``, change 98: the own row's and the partners', from rad)
+            m_c: scalar,
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -2724,7 +2771,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 xi = x[i]
                 ri = rad[i]
-                mi_inv = inv_m[i]
+                if wp.static(mfr):  # (change 98: from the radius, no inv_m load)
+                    mi_inv = inv_mass(ri, m_c)
+                else:
+                    mi_inv = inv_m[i]
                 vi = v[i]
             wi = zero_spin()
             if wp.static(friction):
@@ -2852,6 +2902,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if kk + 1 < n_row:
                         j_next = pj[c + wp.static(lanes)]
                     xj, rj, vj, mj_inv, wj, h_old, vdj, wdj = partner_state(j, c, x, rad, v, inv_m, w, hist, vd, wd)
+                    if wp.static(mfr):  # (change 98: from the radius; the compiler drops partner_state's inv_m load)
+                        mj_inv = inv_mass(rj, m_c)
                     if wp.static(records or red4):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
                         jt = zero_spin()

@@ -38,7 +38,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.kernels import DISP_SLOTS, DISP_STRIDE, build_kernels
-from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
+from warpdem.engine.scene import Features, Scene, SceneError, acc_layout, inverse_mass_inertia
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
 
@@ -328,6 +328,10 @@ class Simulation:
     #: where a kernel variant without the bound may round differently)
     _disp_frac: float = 1.0 - 1e-5
 
+    #: fill inv_m, inv_i by the kernels' formula also without ``mass_from_radius`` (change 98): the loading kernels
+    #: then see the computing kernels' values (tests/verification/test_mass_from_radius.py compares the two runs)
+    _radius_formula: bool = False
+
     def __init__(
         self,
         scene: Scene,
@@ -436,10 +440,12 @@ class Simulation:
             # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
             packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
             # (change 97: asked for by WARPDEM_DISP_BOUND=1, on CUDA and on the CPU with one thread, whose serial
-            # kernels keep the bound in one slot (the CPU threads would race for it). Opt-in until it has run on a
-            # GPU: session 43 measured the x_ref load it saves, 1.8 % at 2D 1e6 on an H100, not the change itself)
+            # kernels keep the bound in one slot (the CPU threads would race for it). Opt-in: it saves the x_ref
+            # load, 1.8 % at 2D 1e6 on an H100 (session 43), but costs more: 0.90x there on an H200 (session 44))
             disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1"
             and (wp.get_device(device).is_cuda or cpu_threads == 1),
+            # (change 98: asked for by WARPDEM_MASS_FROM_RADIUS=1; not yet measured on a GPU)
+            mass_from_radius=os.environ.get("WARPDEM_MASS_FROM_RADIUS", "") == "1",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -716,8 +722,8 @@ class Simulation:
         cap = max(n, 1)
         vel = np.zeros((n, d)) if velocities is None else np.asarray(velocities, dtype=np.float64).reshape(n, d)
         pid = np.arange(n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32).reshape(n)
-        m = scene.mass
-        inertia = scene.inertia
+        self._mass_c = scene.inverse_mass_coefficients()  # (c_m, c_i): 1/m = c_m / r^2 (2D) or / r^3, ...
+        inv_m0, inv_i0 = self._inverse_masses(scene.radius)
 
         def two(data, dtype):
             a = self._arr(data, dtype) if n else wp.zeros(cap, dtype=dtype)
@@ -725,7 +731,7 @@ class Simulation:
 
         if f.packed_state:  # x, rad, inv_m (and v, vd): views of the records [x, r, 1/m], [v, v~] (change 89)
             rec = np.zeros((cap, 4), dtype=np.float32)
-            rec[:n, :2], rec[:n, 2], rec[:n, 3] = x0, scene.radius, 1.0 / m
+            rec[:n, :2], rec[:n, 2], rec[:n, 3] = x0, scene.radius, inv_m0
             self._xs, self._xs2 = self._arr(rec, wp.vec4f), wp.zeros(cap, dtype=wp.vec4f)
             if f.damping:  # (v~ starts as v: see below)
                 rec = np.zeros((cap, 4), dtype=np.float32)
@@ -735,7 +741,7 @@ class Simulation:
         else:
             self.x, self.x2 = two(x0.astype(self._np), k.vec)
             self.rad, self.rad2 = two(scene.radius.astype(self._np), k.scalar)
-            self.inv_m, self.inv_m2 = two((1.0 / m).astype(self._np), k.scalar)
+            self.inv_m, self.inv_m2 = two(inv_m0, k.scalar)
         if not (f.packed_state and f.damping):
             self.v, self.v2 = two(vel.astype(self._np), k.vec)
         self.pid, self.pid2 = two(pid, wp.int32)
@@ -754,7 +760,7 @@ class Simulation:
                 w0 = np.asarray(spins, dtype=np.float64).reshape((n,) if d == 2 else (n, 3))
             self.w, self.w2 = two(w0.astype(self._np), k.spin_t)
             self.tq = wp.zeros(cap, dtype=k.spin_t)
-            self.inv_i, self.inv_i2 = two((1.0 / inertia).astype(self._np), k.scalar)
+            self.inv_i, self.inv_i2 = two(inv_i0, k.scalar)
             self.w_sync = wp.zeros(cap, dtype=k.spin_t)
         else:
             self.w = self.w2 = self.tq = self.w_sync = self._empty(k.spin_t)
@@ -2433,6 +2439,7 @@ class Simulation:
                 int(tick),
                 self._dslots,
                 self._dbound,
+                k.scalar(self._mass_c[0]),
             ],
             key=key if gather or records or self._capturing or tick else None,
             **({"dim": rows} if not threaded else {}),
@@ -2729,12 +2736,27 @@ class Simulation:
             self._dslots,
             self._dbound,
             wp.float32(0.5 * self.skin * self._disp_frac),
+            k.scalar(self._mass_c[0]),
+            k.scalar(self._mass_c[1]),
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
         else:
             key = ("integrate@cap" if self._capturing else "integrate") + ("@tick" if tick else "")
             self._launch_hot("integrate", inputs, dim=rows, key=key)
+
+    def _inverse_masses(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """1/m [1/kg] and 1/I [1/(kg m^2)] of radii ``r`` [m] (float64, shape (n,)) in the run's precision, for
+        inv_m and inv_i: with ``mass_from_radius`` (change 98; or ``_radius_formula``) by the kernels' own
+        operations (``scene.inverse_mass_inertia``), so that the arrays hold what the kernels compute, else as
+        1/m and 1/I of the scene's masses in float64, rounded once (every run before change 98; the two differ
+        by an ulp or so)."""
+        if self.features.mass_from_radius or self._radius_formula:
+            return inverse_mass_inertia(self.dim, r.astype(self._np), *self._mass_c)
+        sc = self.scene
+        mass = sc.density * np.pi * r**2 * sc.thickness if self.dim == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
+        inertia = (0.5 if self.dim == 2 else 0.4) * mass * r**2
+        return (1.0 / mass).astype(self._np), (1.0 / inertia).astype(self._np)
 
     def _disp_unknown(self) -> None:
         """Set the displacement bound to +inf (change 97): every row tests its displacement against x_ref until the
@@ -3111,13 +3133,14 @@ class Simulation:
                 self._r_min_dev.assign(np.array([self._r_min], dtype=self._np))
         sc = self.scene
         mass = sc.density * np.pi * r**2 * sc.thickness if d == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
+        inv_mass, inv_inertia = self._inverse_masses(r)
         sl = slice(n, n + m)
         self.x[sl].assign(x.astype(self._np))
         self.x_ref[sl].assign(x.astype(self._np))
         self.v[sl].assign(v.astype(self._np))
         self.f[sl].zero_()
         self.rad[sl].assign(r.astype(self._np))
-        self.inv_m[sl].assign((1.0 / mass).astype(self._np))
+        self.inv_m[sl].assign(inv_mass)
         self.pid[sl].assign(pid)
         self.dead[sl].zero_()
         if self.vd.shape[0]:  # (integrate rewrites them before the next forces)
@@ -3127,10 +3150,9 @@ class Simulation:
         if self.wd.shape[0]:
             self.wd[sl].zero_()
         if self.features.spin:
-            inertia = (0.5 if d == 2 else 0.4) * mass * r**2
             self.w[sl].zero_()
             self.tq[sl].zero_()
-            self.inv_i[sl].assign((1.0 / inertia).astype(self._np))
+            self.inv_i[sl].assign(inv_inertia)
         if self.features.track_energy:
             self.e_damp[sl].zero_()
             if self.features.friction:
