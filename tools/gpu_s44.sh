@@ -2,13 +2,14 @@
 # Session 44 GPU rounds for issue 8 (after the warp install of ../shared/gpu/README.md; PYTHONPATH=/tmp/site:$PWD).
 # Every line goes into $OUT as it ends (a machine taken back mid-call still returns what it finished).
 # PART takes several parts, run in order:
-#   PART=db:   change 97 as now (128 slots a 128-byte line each, read by warp 0 of the force pass; session 44 on an
-#              H200: 16 slots in one line 0.75x at 2D 1e6, this 0.90x) against the test every step, WARPDEM_DISP_BOUND 1 and 0 interleaved: as tools/gpu_s43.sh
-#              PART=db (2D 1e6 x 3, 1e5, 1e7, 3D 1e6, 4e6, the seed hopper with each)           (~2.5 min)
-#   PART=db3:  the same, shorter (session 44's third machine: 2D 1e6 x 2, 1e5, 3D 1e6, the seed hopper)  (~1.5 min)
+#   PART=db:   change 97 as now (layout 4: a slot a warp, no shared slots; session 44 on an H200: layouts 1-3,
+#              shared slots, lost 0.75x / 0.60x / 0.90x at 2D 1e6) against the test every step, WARPDEM_DISP_BOUND
+#              1 and 0 interleaved: as tools/gpu_s43.sh PART=db (2D 1e6 x 3, 1e5, 1e7, 3D 1e6, 4e6, the seed
+#              hopper with each)                                                                  (~2.5 min)
+#   PART=db3:  the same, shorter (2D 1e6 x 2, 1e5, 3D 1e6, the seed hopper)                       (~1.5 min)
 #   PART=dbp:  where change 97's cost is: tools/profile_step.py at 2D 1e6 with WARPDEM_DISP_BOUND 1 and 0 (each
-#              kernel's GPU time; session 44: 0.90x at 2D 1e6 with the bound never passing skin/2 in the bench, so
-#              no row read x_ref: its overhead, not its saving, set the step)                          (~1 min)
+#              kernel's GPU time; session 44: layout 3 0.90x at 2D 1e6 with the bound never passing skin/2 in the
+#              bench, so no row read x_ref: its overhead, not its saving, set the step)                (~1 min)
 #   PART=mfr:  change 98 (1/m, 1/I from the radius in the scatter pass and integrate) against the loads,
 #              WARPDEM_MASS_FROM_RADIUS 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper   (~2.5 min)
 #   PART=mfrt: change 98's CUDA tests (test_mass_from_radius.py: the same run to the bit, deterministic mode) (~1 min)

@@ -1,14 +1,13 @@
-"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; ``WARPDEM_DISP_BOUND=1``, opt-in: on an
-H200 in session 44 it lost 0.90x at 2D 1e6, docs/performance.md).
+"""Issue 8, change 97: the displacement bound (``Features.disp_bound``; ``WARPDEM_DISP_BOUND=1``, opt-in: its
+layouts 1-3 lost 0.75x-0.90x at 2D 1e6 on an H200 in session 44, docs/performance.md; layout 4 is this one).
 
-Integrate keeps B, a bound on every row's displacement since the last rebuild: a row's bound is B plus its
-own step's displacement (inflated by 1e-6 against rounding), and the largest of a warp's goes into one of
-``DISP_SLOTS`` slots, whose largest is the next step's B; a rebuild zeroes them. Only a row whose bound
-passes skin/2 reads x_ref for the usual test. The bound is a bound (the triangle inequality), so the same
-rows are flagged at the same steps: the same run to the bit as with every row tested (on the CPU, one
-thread, whose serial kernels keep one slot, also as without the bound; on CUDA in deterministic mode), and a
-restart from a checkpoint (which does not keep the bound: every row is tested until the next rebuild) is the
-run it left."""
+Integrate keeps per slot a bound on its rows' displacements since the last rebuild (a slot a warp of 32 rows on
+CUDA, a slot a row on the CPU): a row's bound is its slot's plus its own step's displacement (inflated by 1e-6
+against rounding), and the slot takes the largest of its rows'; a rebuild zeroes the slots. Only a row whose
+bound passes skin/2 reads x_ref for the usual test. The bound is a bound (the triangle inequality), so the same
+rows are flagged at the same steps: the same run to the bit as with every row tested (on the CPU also as without
+the bound; on CUDA in deterministic mode), and a restart from a checkpoint (which does not keep the bound: every
+row is tested until the next rebuild) is the run it left."""
 
 from __future__ import annotations
 
@@ -17,13 +16,19 @@ import pytest
 
 from tests.verification.helpers import assert_same_silo_run
 from tests.verification.test_queued_output import _silo
-from warpdem.engine.kernels import DISP_SLOTS, DISP_STRIDE
 
 pytestmark = pytest.mark.filterwarnings("ignore:max overlap")
 
 
-def _bound(sim) -> float:
-    return float(sim._dslots.numpy().view(np.float32).max())
+def _groups(sim) -> np.ndarray:
+    """Each live row's slot: its warp's on CUDA, its own on the CPU (kernels.disp_load)."""
+    i = np.arange(sim.n)
+    return i >> 5 if sim.device.is_cuda else i
+
+
+def _bounds(sim) -> np.ndarray:
+    """The bound each live row is tested with [m], float64."""
+    return sim._dslots.numpy().view(np.float32)[_groups(sim)].astype(np.float64)
 
 
 def _run(device, monkeypatch, on: str, every_row: bool = False, **kw):
@@ -57,32 +62,35 @@ def test_the_bound_gives_the_same_run(device, monkeypatch, precision):
 
 
 def test_the_bound_bounds_every_displacement(device, monkeypatch):
-    """Step by step: B >= the largest |x - x_ref| (the test it stands in for is never skipped where it
-    could trip), and B <= the sum of the steps' largest displacements since the last rebuild (+1e-5 a step:
-    it is not a bound that only ever says "test")."""
+    """Step by step, row by row: a row's bound >= its |x - x_ref| (the test it stands in for is never skipped where
+    it could trip), and <= the sum over the steps since the last rebuild of its slot's rows' largest displacement
+    (+1e-5 a step: it is not a bound that only ever says "test")."""
     monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
     sim, _ = _silo(device, queue_output=False, store=False)
-    path, checked, below = None, 0, 0  # (path: from the first rebuild seen on)
+    path, checked, below = None, 0, 0  # (path: per slot, from the first rebuild seen on)
     for _ in range(300):
         x0, rebuilds = sim.positions(), sim.rebuild_count
         ids0 = sim.ids()
         sim.advance(1)
         x, ids = sim.positions(), sim.ids()
-        b = _bound(sim)
+        b = _bounds(sim)
+        g = _groups(sim)
         if sim.rebuild_count != rebuilds:  # (x_ref reset at the rebuild, after this step's integrate)
-            assert b == 0.0
-            path = 0.0
+            assert np.all(b == 0.0)
+            path = np.zeros(g.max() + 1)
             continue
         assert np.array_equal(ids, ids0)  # (no rebuild: the rows kept their particles)
-        true = np.sqrt(((x - sim.x_ref.numpy()[: sim.n].astype(np.float64)) ** 2).sum(1)).max()
-        assert true <= b * (1 + 1e-6), (true, b)
+        true = np.sqrt(((x - sim.x_ref.numpy()[: sim.n].astype(np.float64)) ** 2).sum(1))
+        assert np.all(true <= b * (1 + 1e-6)), (true - b).max()
         if path is None:
             continue
-        path = (path + np.sqrt(((x - x0) ** 2).sum(1)).max()) * (1 + 1e-5)
-        assert b <= path * (1 + 1e-5) + 1e-12, (b, path)
+        step = np.zeros_like(path)
+        np.maximum.at(step, g, np.sqrt(((x - x0) ** 2).sum(1)))
+        path = (path + step) * (1 + 1e-5)
+        assert np.all(b <= path[g] * (1 + 1e-5) + 1e-12), (b - path[g]).max()
         checked += 1
-        below += b < 0.5 * sim.skin
-    assert checked > 100 and below > 20  # (steps where the bound spared the rows the test)
+        below += np.mean(b < 0.5 * sim.skin) > 0.5
+    assert checked > 100 and below > 20  # (steps where the bound spared most rows the test)
 
 
 def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path):
@@ -98,12 +106,12 @@ def test_restart_tests_every_row_until_the_rebuild(device, monkeypatch, tmp_path
     path = a.checkpoint(tmp_path / "c.npz")
     b = Simulation.from_checkpoint(path, device=device, **_opts(device))
     assert b.features.disp_bound and np.all(b._dslots.numpy() == np.float32(np.inf).view(np.uint32))
-    assert b._dslots.shape == (DISP_SLOTS * DISP_STRIDE,)
+    assert b._dslots.shape == (b.x.shape[0],)  # (a slot a row: the capacity; CUDA uses the first 1/32)
     rebuilds = b.rebuild_count
     while b.rebuild_count == rebuilds:
         a.advance(1)
         b.advance(1)
-    assert _bound(b) < np.inf
+    assert np.all(_bounds(b) < np.inf)
     a.advance(700)
     b.advance(700)
     np.testing.assert_array_equal(b.positions(), a.positions())

@@ -82,7 +82,7 @@ _SCRATCH = frozenset(
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",
         "_memo", "_rb_rows", "_bad", "_rb_graphs", "_rb_seeded", "rebuild_captures", "_block_graphs",
         # the displacement bound's slots (change 97): not saved; a restored state tests every row until its rebuild
-        "_dslots", "_dbound",
+        "_dslots",
         # the cell sort's keys, permutation, counts and cell bounds (written and read within one rebuild; their
         # shapes depend on Simulation.cell_sort, so a checkpoint restores across it)
         "_keys", "_vals", "_rank", "_cell_cnt", "_cell_off", "_cell_start", "_cell_end",

@@ -458,38 +458,16 @@ _WARP_BOOK = "\n#if defined(__CUDA_ARCH__)" + _WARP_BOOK_CUDA + r"""#else
 def warp_book(a: wp.array(dtype=wp.float64), i: int, limit: int, v: wp.float64): ...
 
 
-#: slots of the displacement bound (``Features.disp_bound``, change 97): float32 bits (uint32; non-negative floats
-#: order as their bits), each the largest bound a warp noted there since the last rebuild, which zeroes them.
-#: Slot k is word k * DISP_STRIDE: each its own 128-byte line. (Session 44: 16 slots in one line cost 2 ns a warp
-#: on an H200, the warps' reductions to one line running one at a time: 0.75x at 2D 1e6.)
-DISP_SLOTS = 128
-DISP_STRIDE = 32
-assert (DISP_SLOTS, DISP_STRIDE) == (128, 32)  # (the snippets below spell them out)
-
-#: the displacement bound B: the largest of the slots, read by the rows of warp 0 of the force pass together (on
-#: CUDA each active lane reads every nact-th slot from its lane index on, 4 loads in a full warp, and the warp
-#: takes the largest: a one-thread read of all 128, unrolled, took the force pass to 254 registers and spills);
-#: on the CPU slot 0, the only one noted in. The active lanes must be lanes 0 .. nact-1 (warp 0 of a launch)
-_DISP_READ = """
+#: the displacement bound (``Features.disp_bound``, change 97), layout 4 (session 44): one slot of float32 bits
+#: (uint32; non-negative floats order as their bits) per warp of rows on CUDA (slot i >> 5: warp w's rows are rows
+#: 32w .. 32w+31 at every step between two rebuilds) and per row on the CPU (slot i), each a bound on its rows'
+#: displacements since the last rebuild, which zeroes the slots. No global reduction and no two warps on one slot
+#: (layouts 1-3 reduced every warp's bound into 16 or 128 shared slots: 0.75x to 0.90x at 2D 1e6 on an H200)
+_DISP_LOAD = """
 #if defined(__CUDA_ARCH__)
-    const unsigned m = __activemask();
-    const unsigned nact = __popc(m);
-    unsigned b = 0u;
-    for (unsigned k = threadIdx.x & 31u; k < 128u; k += nact) {
-        const unsigned q = *wp::address(slots, (int)(k * 32u));
-        b = q > b ? q : b;
-    }
-#if __CUDA_ARCH__ >= 800
-    b = __reduce_max_sync(m, b);
+    return __uint_as_float(*wp::address(slots, i >> 5));
 #else
-    for (int o = 16; o > 0; o >>= 1) {
-        const unsigned q = __shfl_xor_sync(m, b, o);
-        b = q > b ? q : b;
-    }
-#endif
-    return __uint_as_float(b);
-#else
-    const unsigned b = *wp::address(slots, 0);  // (the CPU's serial kernels note in slot 0 only)
+    const unsigned b = *wp::address(slots, i);
     float f;
     memcpy(&f, &b, sizeof(f));
     return f;
@@ -497,13 +475,13 @@ _DISP_READ = """
 """
 
 
-@wp.func_native(_DISP_READ)
-def disp_read(slots: wp.array(dtype=wp.uint32)) -> wp.float32: ...
+@wp.func_native(_DISP_LOAD)
+def disp_load(slots: wp.array(dtype=wp.uint32), i: int) -> wp.float32: ...
 
 
-#: note a row's bound ``ub`` >= 0: on CUDA the warp's largest (``__reduce_max_sync`` over the lanes here) by a
-#: reduction of its first lane into slot (warp index mod DISP_SLOTS), which returns nothing (``red.global.max``);
-#: on the CPU (kernels run serially) slot 0 kept as the largest. A bound that is not finite notes +inf
+#: note row i's bound ``ub`` >= 0 in its slot, as a maximum: on CUDA the warp's largest (``__reduce_max_sync`` over
+#: the lanes here) by a reduction of its first lane (``red.global.max``: lanes that reach this apart, diverged, each
+#: raise it, never lower it); on the CPU the row's own slot. A bound that is not finite notes +inf
 _DISP_NOTE = """
 #if defined(__CUDA_ARCH__)
     unsigned bits = ub <= 3.4028234e38f ? __float_as_uint(ub) : 0x7f800000u;
@@ -514,8 +492,7 @@ _DISP_NOTE = """
 #else
     {
 #endif
-        const unsigned w = ((blockIdx.x * blockDim.x + threadIdx.x) >> 5) & 127u;
-        unsigned* p = wp::address(slots, (int)(w * 32u));
+        unsigned* p = wp::address(slots, i >> 5);
         asm volatile("red.global.max.u32 [%0], %1;" :: "l"(p), "r"(bits));
     }
 #else
@@ -523,14 +500,14 @@ _DISP_NOTE = """
     unsigned bits;
     memcpy(&bits, &u, sizeof(bits));
     if (!(u <= 3.4028234e38f)) bits = 0x7f800000u;
-    unsigned* p = wp::address(slots, 0);
+    unsigned* p = wp::address(slots, i);
     if (bits > *p) *p = bits;
 #endif
 """
 
 
 @wp.func_native(_DISP_NOTE)
-def disp_note(slots: wp.array(dtype=wp.uint32), ub: wp.float32): ...
+def disp_note(slots: wp.array(dtype=wp.uint32), i: int, ub: wp.float32): ...
 
 
 @functools.cache
@@ -1153,10 +1130,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # nonzero: a particle that leaves the domain also flags a rebuild, which removes it at the next step (the
         # behaviour before change 80; a measurement knob, Simulation's WARPDEM_REMOVE_AT_ONCE)
         remove_now: int,
-        # the displacement bound (``disp_bound``, change 97): its slots (DISP_SLOTS), the bound B [m] the last force
-        # pass took from them, and the bound above which a row tests its displacement: (1 - 1e-5) skin/2 [m]
+        # the displacement bound (``disp_bound``, change 97): its slots (a warp's rows' bound on CUDA, a row's on the
+        # CPU: disp_load) and the bound above which a row tests its displacement: (1 - 1e-5) skin/2 [m]
         dslots: wp.array(dtype=wp.uint32),
-        dbound: wp.array(dtype=wp.float32),
         disp_thr: wp.float32,
         # 1/m = c_m / r^d, 1/I = c_i / r^(d+2) (``mass_from_radius``, change 98: from rad[i], not inv_m, inv_i)
         m_c: scalar,
@@ -1312,19 +1288,20 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if remove_now != 0:
                     flags[0] = 1
             if wp.static(disp_bound):
-                # (change 97) |x_{n+1} - x_ref| <= B + |x_{n+1} - x_n|, B the bound on every row's displacement since
-                # the last rebuild up to x_n (taken from the slots by the last force pass: none of this launch's
-                # notes, which would chain); the sum inflated by 1e-6 so that float rounding cannot make it smaller
-                # than the true one. Only a row whose bound passes (1 - 1e-5) skin/2 reads x_ref for the test, the
-                # same test as without the bound: the same rebuild steps, to the bit, and no 8-byte load a row a
-                # step otherwise (the load alone: 1.8 % of the 2D 1e6 step on an H100, session 43)
+                # (change 97) |x_{n+1} - x_ref| <= B + |x_{n+1} - x_n|, B the slot's bound on its rows' displacements
+                # since the last rebuild up to x_n (a warp's rows on CUDA: one 4-byte load a warp; the row's own on
+                # the CPU). A lane that reads the slot after another lane's note this step gets a larger B, still a
+                # bound. The sum is inflated by 1e-6 so that float rounding cannot make it smaller than the true one.
+                # Only a row whose bound passes (1 - 1e-5) skin/2 reads x_ref for the test, the same test as without
+                # the bound: the same rebuild steps, to the bit, and no 8-byte load a row a step otherwise (the load
+                # alone: 1.8 % of the 2D 1e6 step on an H100, session 43)
                 dx = xi - x_old
-                ub = (dbound[0] + wp.float32(wp.sqrt(wp.dot(dx, dx)))) * wp.float32(1.000001)
+                ub = (disp_load(dslots, i) + wp.float32(wp.sqrt(wp.dot(dx, dx)))) * wp.float32(1.000001)
                 if ub > disp_thr:
                     d = xi - x_ref[i]
                     if wp.dot(d, d) > half_skin_sq:
                         flags[0] = 1
-                disp_note(dslots, ub)
+                disp_note(dslots, i, ub)
             else:
                 d = xi - x_ref[i]
                 if wp.dot(d, d) > half_skin_sq:
@@ -2708,10 +2685,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             flags: wp.array(dtype=wp.int32),
             step_dev: wp.array(dtype=wp.int32),
             tick: int,
-            # the displacement bound (``disp_bound``, change 97): row 0 takes B, the largest of the slots that this
-            # step's integrate noted in, for the next step's integrate (which reads it and notes in the slots)
-            dslots: wp.array(dtype=wp.uint32),
-            dbound: wp.array(dtype=wp.float32),
             # 1/m = c_m / r^d (``mass_from_radius``, change 98: the own row's and the partners', from rad)
             m_c: scalar,
         ):
@@ -2736,11 +2709,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
-            if wp.static(disp_bound):
-                if i < 32:  # (warp 0 on CUDA, whose lanes read the slots together; also where the step was
-                    bnd = disp_read(dslots)  # stopped: integrate noted nothing, B stays)
-                    if i == 0:
-                        dbound[0] = bnd
             if tick != 0:
                 # tick_stop's work, here instead of a launch of its own (change 74): a step that integrate took
                 # (the live count not 0) is counted, and when it flagged a rebuild the live count goes to 0 (the

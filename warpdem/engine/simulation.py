@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
-from warpdem.engine.kernels import DISP_SLOTS, DISP_STRIDE, build_kernels
+from warpdem.engine.kernels import build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError, acc_layout, inverse_mass_inertia
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
@@ -439,11 +439,10 @@ class Simulation:
                                                    wp.get_device(device).is_cuda),
             # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
             packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
-            # (change 97: asked for by WARPDEM_DISP_BOUND=1, on CUDA and on the CPU with one thread, whose serial
-            # kernels keep the bound in one slot (the CPU threads would race for it). Opt-in: it saves the x_ref
-            # load, 1.8 % at 2D 1e6 on an H100 (session 43), but costs more: 0.90x there on an H200 (session 44))
-            disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1"
-            and (wp.get_device(device).is_cuda or cpu_threads == 1),
+            # (change 97: asked for by WARPDEM_DISP_BOUND=1. Opt-in: it saves the x_ref load, 1.8 % at 2D 1e6 on an
+            # H100 (session 43); its layouts 1-3 cost more, 0.90x at best on an H200 (session 44); layout 4, a slot
+            # a warp, is not yet measured. On the CPU a slot a row: no gain, for the tests)
+            disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1",
             # (change 98: asked for by WARPDEM_MASS_FROM_RADIUS=1; not yet measured on a GPU)
             mass_from_radius=os.environ.get("WARPDEM_MASS_FROM_RADIUS", "") == "1",
         )
@@ -747,11 +746,10 @@ class Simulation:
         self.pid, self.pid2 = two(pid, wp.int32)
         self.f = wp.zeros(cap, dtype=k.vec)
         self.x_ref = wp.zeros(cap, dtype=k.vec)
-        # the displacement bound's slots (change 97; zeroed with x_ref's reset at every rebuild, see integrate) and
-        # B [m], the slots' largest, taken by each force pass; empty without the bound
+        # the displacement bound's slots (change 97: a warp's rows' bound on CUDA, a row's on the CPU, float32 bits;
+        # zeroed with x_ref's reset at every rebuild, see integrate); empty without the bound
         on = self.features.disp_bound
-        self._dslots = wp.zeros(DISP_SLOTS * DISP_STRIDE, dtype=wp.uint32) if on else self._empty(wp.uint32)
-        self._dbound = wp.zeros(1, dtype=wp.float32) if on else self._empty(wp.float32)
+        self._dslots = wp.zeros(cap, dtype=wp.uint32) if on else self._empty(wp.uint32)
         self.dead = wp.zeros(cap, dtype=wp.int32)
         if f.spin:
             if spins is None:
@@ -2437,8 +2435,6 @@ class Simulation:
                 self._flags,
                 self._step_dev,
                 int(tick),
-                self._dslots,
-                self._dbound,
                 k.scalar(self._mass_c[0]),
             ],
             key=key if gather or records or self._capturing or tick else None,
@@ -2734,7 +2730,6 @@ class Simulation:
             self.rebuild_every if tick else 0,
             self._remove_now,
             self._dslots,
-            self._dbound,
             wp.float32(0.5 * self.skin * self._disp_frac),
             k.scalar(self._mass_c[0]),
             k.scalar(self._mass_c[1]),
@@ -2763,7 +2758,6 @@ class Simulation:
         next rebuild, as where the bound is not known (a state restored from a checkpoint)."""
         if self.features.disp_bound:
             self._dslots.fill_(0x7F800000)
-            self._dbound.fill_(np.inf)
 
     def _forced_rebuild(self, step: int) -> bool:
         """The host's copy of the kernels' ``forced_rebuild``: ``step`` is a multiple of ``rebuild_every``."""
