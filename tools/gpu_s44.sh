@@ -13,23 +13,26 @@
 #   PART=mfr:  change 98 (1/m, 1/I from the radius in the scatter pass and integrate) against the loads,
 #              WARPDEM_MASS_FROM_RADIUS 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper   (~2.5 min)
 #   PART=mfrt: change 98's CUDA tests (test_mass_from_radius.py: the same run to the bit, deterministic mode) (~1 min)
+#   PART=both: changes 97 and 98 together against neither: 2D 1e6 x 3, 1e5, 3D 1e6, the seed hopper    (~2 min)
 #   PART=dbt1: change 97's own CUDA tests (test_disp_bound.py)                                       (~1 min)
 #   other parts: tools/gpu_s43.sh and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 source "$(dirname "$0")/gpu_parts.sh"
-# abv <label> <VAR> <"dim n steps round" ...>: the bench with VAR = 1 then 0 at each, then the seed hopper with each
+# abv <label> "<VAR ...>" <"dim n steps round" ...>: the bench with every VAR = 1 then every VAR = 0 at each, then
+# the seed hopper with each
 abv() {
-  local L=$1 V=$2 W=/tmp/${TAG:?}_$1_seed; shift 2; mkdir -p "$W"
+  local L=$1 V=$2 W=/tmp/${TAG:?}_$1_seed e v; shift 2; mkdir -p "$W"
+  envs() { for v in $V; do printf '%s=%s\n' "$v" "$1"; done; }
   for c in "$@"; do
     set -- $c
     for e in 1 0; do
-      env "$V=$e" timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
+      env $(envs $e) timeout 150 python3 -m warpdem bench --device cuda:0 --dim $1 --n $2 --steps $3 \
         --json "$OUT/${TAG}_${L}_$1_$2_${e}_$4.json" 2>&1 | grep -E "^ +[23] " \
-        | sed "s/^/$V $e round $4: /" | tee -a "$OUT/${TAG}_${L}.txt"
+        | sed "s/^/$L $e round $4: /" | tee -a "$OUT/${TAG}_${L}.txt"
     done
   done
-  for e in 1 0; do seed "$W" "$L$e" "" "$V=$e" | tee -a "$OUT/${TAG}_${L}.txt"; done
+  for e in 1 0; do seed "$W" "$L$e" "" $(envs $e) | tee -a "$OUT/${TAG}_${L}.txt"; done
 }
 for P in ${PART:?set PART}; do case "$P" in
 db3) abv db WARPDEM_DISP_BOUND "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
@@ -41,6 +44,8 @@ dbp) for c in "1 1" "0 1" "1 2" "0 2"; do
         --json "$OUT/${TAG:?}_dbp_$1_$2.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"|Devices|Kernel cache" \
         | sed "s/^/disp_bound $1: /" | tee -a "$OUT/${TAG}_dbp.txt"
     done ;;
+both) abv both "WARPDEM_DISP_BOUND WARPDEM_MASS_FROM_RADIUS" "2 1000000 400 1" "2 100000 1000 1" \
+       "2 1000000 400 2" "3 1000000 200 1" "2 1000000 400 3" ;;
 mfrt|dbt1) F=test_mass_from_radius; [ "$P" = dbt1 ] && F=test_disp_bound
     timeout 300 python3 -m pytest -q -p no:cacheprovider -k cuda "tests/verification/$F.py" 2>&1 \
       | tail -6 | tee -a "$OUT/${TAG:?}_$P.txt" ;;
