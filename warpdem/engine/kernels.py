@@ -554,6 +554,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     mfr = feat.mass_from_radius  # 1/m, 1/I from r in the scatter pass and integrate (change 98)
+    rbreak = feat.remap_break  # the fill pass's history lookup stops at the match (change 99)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ 1/m and 1/I from the radius (change 98)
@@ -1717,6 +1718,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(epsd):
                                 rh = sgn * old_rhist[q]
                             found = int(1)
+                            if wp.static(rbreak):  # (a pair is at most once in a row)
+                                break
                     if wp.static(not full):  # (a full list has the pair in both rows)
                         if found == 0:
                             for kq in range(row_len(old_start, old_pcnt, oj)):
@@ -1725,6 +1728,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                     h = -old_hist[q]
                                     if wp.static(epsd):
                                         rh = -old_rhist[q]
+                                    if wp.static(rbreak):
+                                        break
                 hist[slot] = h
                 if wp.static(epsd):
                     rhist[slot] = rh

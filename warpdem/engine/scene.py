@@ -599,6 +599,9 @@ class Features:
     # scatter pass and integrate compute them from r (one density a scene: Scene.inverse_mass_coefficients) instead
     # of loading inv_m, inv_i; the arrays hold the same values (Simulation fills them by the same formula)
     mass_from_radius: bool = False
+    # the history lookup of the rebuild's fill pass stops at the old slot that matches (issue 8, change 99;
+    # WARPDEM_REMAP_BREAK=1, not yet run on a GPU): a pair is at most once in a row, so the same springs carry over
+    remap_break: bool = False
 
     @property
     def walls(self) -> bool:
@@ -618,7 +621,7 @@ class Features:
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
-        disp_bound: bool = False, mass_from_radius: bool = False,
+        disp_bound: bool = False, mass_from_radius: bool = False, remap_break: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -657,4 +660,5 @@ class Features:
             packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),
             disp_bound=bool(disp_bound),
             mass_from_radius=bool(mass_from_radius and not packed_state),
+            remap_break=bool(remap_break),
         )
