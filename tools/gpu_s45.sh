@@ -7,10 +7,12 @@
 #   PART=rbr:  change 99's rebuild: tools/time_rebuild.py on cuda:0 at 2D 1e6 and 3D 1e6, 1 and 0 (GPU time of
 #              each kernel of a forced rebuild; on the CPU the fill pass went 0.85x in 2D, 0.73x in 3D)        (~1 min)
 #   PART=rbt:  change 99's CUDA tests (test_remap_break.py: the same run to the bit, deterministic mode)      (~1 min)
+#   PART=mr:   changes 98 and 99 together against neither: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper    (~2.5 min)
 #   other parts: tools/gpu_s44.sh (mfr, mfrt, db, db3, dbt1, dbp, both) and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 for P in ${PART:?set PART}; do case "$P" in
+mr) PART=abv_mr bash "$(dirname "$0")/gpu_s44.sh" ;;
 rb) PART=abv_rb bash "$(dirname "$0")/gpu_s44.sh" ;;
 rbr) for e in 1 0; do
       WARPDEM_REMAP_BREAK=$e timeout 150 python3 tools/time_rebuild.py --device cuda:0 --dim 2 3 --n 1000000 \
