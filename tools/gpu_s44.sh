@@ -44,7 +44,8 @@ dbp) for c in "1 1" "0 1" "1 2" "0 2"; do
         --json "$OUT/${TAG:?}_dbp_$1_$2.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"|Devices|Kernel cache" \
         | sed "s/^/disp_bound $1: /" | tee -a "$OUT/${TAG}_dbp.txt"
     done ;;
-abv_rb) abv rb WARPDEM_REMAP_BREAK "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
+abv_rb) abv rb WARPDEM_REMAP_BREAK "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" \
+       "2 10000000 200 1" "2 1000000 400 3" ;;
 abv_mr) abv mr "WARPDEM_MASS_FROM_RADIUS WARPDEM_REMAP_BREAK" "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" \
        "2 10000000 200 1" "3 1000000 200 1" "2 1000000 400 3" ;;
 both) abv both "WARPDEM_DISP_BOUND WARPDEM_MASS_FROM_RADIUS" "2 1000000 400 1" "2 100000 1000 1" \

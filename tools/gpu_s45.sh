@@ -3,7 +3,7 @@
 # Every line goes into $OUT as it ends (a machine taken back mid-call still returns what it finished).
 # PART takes several parts, run in order:
 #   PART=rb:   change 99 (the fill pass's history lookup stops at the match) against the whole-row lookup,
-#              WARPDEM_REMAP_BREAK 1 and 0 interleaved: 2D 1e6 x 2, 1e5, 3D 1e6, the seed hopper           (~2 min)
+#              WARPDEM_REMAP_BREAK 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper   (~2.5 min)
 #   PART=rbr:  change 99's rebuild: tools/time_rebuild.py on cuda:0 at 2D 1e6 and 3D 1e6, 1 and 0 (GPU time of
 #              each kernel of a forced rebuild; on the CPU the fill pass went 0.85x in 2D, 0.73x in 3D)        (~1 min)
 #   PART=rbt:  change 99's CUDA tests (test_remap_break.py: the same run to the bit, deterministic mode)      (~1 min)

@@ -1,5 +1,5 @@
 """Issue 8, change 99: the rebuild's fill pass stops its history lookup at the old slot that matches
-(``Features.remap_break``; ``WARPDEM_REMAP_BREAK=1``, opt-in until it has run on a GPU).
+(``Features.remap_break``; the default since session 45, ``WARPDEM_REMAP_BREAK=0`` reads the whole row).
 
 A pair is at most once in a row of the old list (half list: in its owner's row; full list: once in each row), so
 the lookup that stops at the first match carries over the same springs as the one that reads the whole row: the

@@ -599,8 +599,9 @@ class Features:
     # scatter pass and integrate compute them from r (one density a scene: Scene.inverse_mass_coefficients) instead
     # of loading inv_m, inv_i; the arrays hold the same values (Simulation fills them by the same formula)
     mass_from_radius: bool = False
-    # the history lookup of the rebuild's fill pass stops at the old slot that matches (issue 8, change 99;
-    # WARPDEM_REMAP_BREAK=1, not yet run on a GPU): a pair is at most once in a row, so the same springs carry over
+    # the history lookup of the rebuild's fill pass stops at the old slot that matches (issue 8, change 99; on by
+    # default in Simulation, WARPDEM_REMAP_BREAK=0 off): a pair is at most once in a row, so the same springs carry
+    # over
     remap_break: bool = False
 
     @property

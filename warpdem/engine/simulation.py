@@ -445,8 +445,9 @@ class Simulation:
             disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1",
             # (change 98: asked for by WARPDEM_MASS_FROM_RADIUS=1; not yet measured on a GPU)
             mass_from_radius=os.environ.get("WARPDEM_MASS_FROM_RADIUS", "") == "1",
-            # (change 99: asked for by WARPDEM_REMAP_BREAK=1; the same lists and springs, not yet measured on a GPU)
-            remap_break=os.environ.get("WARPDEM_REMAP_BREAK", "") == "1",
+            # (change 99: the same lists and springs, by default; 1.011-1.014x at 2D 1e6 on an H200, session 45;
+            # WARPDEM_REMAP_BREAK=0 reads the whole row, as before)
+            remap_break=os.environ.get("WARPDEM_REMAP_BREAK", "1") != "0",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
