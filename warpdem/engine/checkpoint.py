@@ -69,7 +69,7 @@ _STATIC = frozenset(
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
         "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
         "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every",
-        "_remove_now", "cell_sort", "queue_output", "_mass_c",
+        "_remove_now", "cell_sort", "queue_output",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -187,10 +187,10 @@ def _digest(value: Any) -> str:
 
 
 #: features that change how the kernels move the state, not what it means (changes 88-89; 97, the displacement
-#: bound, which decides the same rebuilds; 98, the masses from the radii, the same numbers as the arrays): left
-#: out of the fingerprint, so a checkpoint restores across them (a CUDA run's on the CPU) and those written before
-#: them keep their fingerprint
-_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "mass_from_radius"})
+#: bound, which decides the same rebuilds; 99, the fill pass's lookup that stops at the match, the same springs):
+#: left out of the fingerprint, so a checkpoint restores across them (a CUDA run's on the CPU) and those written
+#: before them keep their fingerprint
+_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap_break"})
 
 
 def fingerprint(sim) -> dict[str, str]:

@@ -553,39 +553,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     pstate = feat.packed_state  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (load_xr; change 89)
     disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
-    mfr = feat.mass_from_radius  # 1/m, 1/I from r in the scatter pass and integrate (change 98)
     rbreak = feat.remap_break  # the fill pass's history lookup stops at the match (change 99)
     vec3 = wp.types.vector(3, scalar)
-
-    # ------------------------------------------------------------------ 1/m and 1/I from the radius (change 98)
-    # One density a scene: 1/m = c_m / r^2, 1/I = c_i / r^4 (2D discs), c_m / r^3 and c_i / r^5 (3D spheres), with
-    # (c_m, c_i) = Scene.inverse_mass_coefficients(); |r|, as a particle that left has its radius negated for one
-    # force pass. scene.inverse_mass_inertia fills inv_m, inv_i by these operations in this order: the same bits
-    if dim == 2:
-
-        @wp.func
-        def inv_mass(r: scalar, cm: scalar):
-            a = wp.abs(r)
-            return cm / (a * a)
-
-        @wp.func
-        def inv_inertia(r: scalar, ci: scalar):
-            a = wp.abs(r)
-            r2 = a * a
-            return ci / (r2 * r2)
-
-    else:
-
-        @wp.func
-        def inv_mass(r: scalar, cm: scalar):
-            a = wp.abs(r)
-            return cm / ((a * a) * a)
-
-        @wp.func
-        def inv_inertia(r: scalar, ci: scalar):
-            a = wp.abs(r)
-            r2 = a * a
-            return ci / ((r2 * a) * r2)
 
     # ------------------------------------------------------------------ geometry funcs
     if dim == 2:
@@ -1135,9 +1104,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # CPU: disp_load) and the bound above which a row tests its displacement: (1 - 1e-5) skin/2 [m]
         dslots: wp.array(dtype=wp.uint32),
         disp_thr: wp.float32,
-        # 1/m = c_m / r^d, 1/I = c_i / r^(d+2) (``mass_from_radius``, change 98: from rad[i], not inv_m, inv_i)
-        m_c: scalar,
-        i_c: scalar,
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -1185,15 +1151,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 f_i = f[i]
             v_o = v[i]  # v_{n-1/2}
-            im = scalar(0.0)  # 1/m [1/kg] (change 98: from the radius, one 4-byte load for 1/m and 1/I)
-            ii = scalar(0.0)  # 1/I [1/(kg m^2)] (friction)
-            if wp.static(mfr):
-                r_i = rad[i]
-                im = inv_mass(r_i, m_c)
-                if wp.static(friction):
-                    ii = inv_inertia(r_i, i_c)
-            else:
-                im = inv_m[i]
+            im = inv_m[i]  # 1/m [1/kg]
             vi = v_o + dt * (f_i * im + gravity)
             de = wp.float64(0.0)  # this step's damping book terms of particle i [J] (energy), added once, at the end
             if wp.static(local):
@@ -1228,8 +1186,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(packed == 0):
                     tq_i = tq[i]
                 w_o = w[i]
-                if wp.static(not mfr):
-                    ii = inv_i[i]
+                ii = inv_i[i]  # 1/I [1/(kg m^2)]
                 wi = w_o + dt * ii * tq_i
                 if wp.static(local):
                     tl = laws.local_damping_torque(tq_i, w_o, alpha)
@@ -2690,8 +2647,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             flags: wp.array(dtype=wp.int32),
             step_dev: wp.array(dtype=wp.int32),
             tick: int,
-            # 1/m = c_m / r^d (``mass_from_radius``, change 98: the own row's and the partners', from rad)
-            m_c: scalar,
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -2744,10 +2699,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             else:
                 xi = x[i]
                 ri = rad[i]
-                if wp.static(mfr):  # (change 98: from the radius, no inv_m load)
-                    mi_inv = inv_mass(ri, m_c)
-                else:
-                    mi_inv = inv_m[i]
+                mi_inv = inv_m[i]
                 vi = v[i]
             wi = zero_spin()
             if wp.static(friction):
@@ -2875,8 +2827,6 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     if kk + 1 < n_row:
                         j_next = pj[c + wp.static(lanes)]
                     xj, rj, vj, mj_inv, wj, h_old, vdj, wdj = partner_state(j, c, x, rad, v, inv_m, w, hist, vd, wd)
-                    if wp.static(mfr):  # (change 98: from the radius; the compiler drops partner_state's inv_m load)
-                        mj_inv = inv_mass(rj, m_c)
                     if wp.static(records or red4):  # what this pair gives the partner j (force, torque, books' forces)
                         jf = vec()
                         jt = zero_spin()

@@ -345,16 +345,6 @@ class Scene:
         f = 0.5 if self.dim == 2 else 0.4
         return f * self.mass * self.radius**2
 
-    def inverse_mass_coefficients(self) -> tuple[float, float]:
-        """(c_m, c_i) with 1/m = c_m / r^2 and 1/I = c_i / r^4 (2D: a disc of the scene's thickness, c_m =
-        1/(rho pi t), c_i = 2 c_m), or 1/m = c_m / r^3 and 1/I = c_i / r^5 (3D: c_m = 3/(4 pi rho), c_i = 5/2
-        c_m). :func:`inverse_mass_inertia` evaluates them as the kernels do (``inv_mass``, ``inv_inertia``)."""
-        if self.dim == 2:
-            cm = 1.0 / (self.density * math.pi * self.thickness)
-            return cm, 2.0 * cm
-        cm = 3.0 / (4.0 * math.pi * self.density)
-        return cm, 2.5 * cm
-
     def wall_contact(self, wall: Wall) -> ContactLaw:
         return self.wall_contacts.get(wall.material, self.contact)
 
@@ -524,20 +514,6 @@ def acc_layout(dim: int, energy: bool, friction: bool) -> tuple[dict[str, tuple[
     return fields, -(-off // 4) * 4
 
 
-def inverse_mass_inertia(dim: int, r: np.ndarray, cm: float, ci: float) -> tuple[np.ndarray, np.ndarray]:
-    """1/m [1/kg] and 1/I [1/(kg m^2)] of radii ``r`` (shape (n,)) from :meth:`Scene.inverse_mass_coefficients`,
-    in r's dtype and by the kernels' operations in their order (``inv_mass``, ``inv_inertia`` of
-    ``kernels.build_kernels``: r2 = r r; 2D c_m / r2 and c_i / (r2 r2); 3D r3 = r2 r, c_m / r3 and c_i / (r3 r2)),
-    so that arrays filled by it and the kernels' own values are the same to the bit (issue 8, change 98)."""
-    t = r.dtype.type
-    r = np.abs(r)
-    r2 = r * r
-    if dim == 2:
-        return t(cm) / r2, t(ci) / (r2 * r2)
-    r3 = r2 * r
-    return t(cm) / r3, t(ci) / (r3 * r2)
-
-
 @dataclass(frozen=True)
 class Features:
     """The discrete switches a scene compiles into its kernels (hashable; one kernel
@@ -595,10 +571,6 @@ class Features:
     # bound B on every row's displacement since the last rebuild (B + this step's, the largest of a warp noted in a
     # slot) and tests a row against x_ref only where its bound passes skin/2: the same rebuilds, no x_ref load a step
     disp_bound: bool = False
-    # 1/m and 1/I from the radius (issue 8, change 98; WARPDEM_MASS_FROM_RADIUS=1, not yet run on a GPU): the
-    # scatter pass and integrate compute them from r (one density a scene: Scene.inverse_mass_coefficients) instead
-    # of loading inv_m, inv_i; the arrays hold the same values (Simulation fills them by the same formula)
-    mass_from_radius: bool = False
     # the history lookup of the rebuild's fill pass stops at the old slot that matches (issue 8, change 99; on by
     # default in Simulation, WARPDEM_REMAP_BREAK=0 off): a pair is at most once in a row, so the same springs carry
     # over
@@ -622,7 +594,7 @@ class Features:
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
-        disp_bound: bool = False, mass_from_radius: bool = False, remap_break: bool = False,
+        disp_bound: bool = False, remap_break: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -660,6 +632,5 @@ class Features:
             warp_merge=bool(warp_merge and packed),
             packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),
             disp_bound=bool(disp_bound),
-            mass_from_radius=bool(mass_from_radius and not packed_state),
             remap_break=bool(remap_break),
         )

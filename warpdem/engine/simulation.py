@@ -38,7 +38,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine.kernels import build_kernels
-from warpdem.engine.scene import Features, Scene, SceneError, acc_layout, inverse_mass_inertia
+from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
 
@@ -328,10 +328,6 @@ class Simulation:
     #: where a kernel variant without the bound may round differently)
     _disp_frac: float = 1.0 - 1e-5
 
-    #: fill inv_m, inv_i by the kernels' formula also without ``mass_from_radius`` (change 98): the loading kernels
-    #: then see the computing kernels' values (tests/verification/test_mass_from_radius.py compares the two runs)
-    _radius_formula: bool = False
-
     def __init__(
         self,
         scene: Scene,
@@ -443,8 +439,6 @@ class Simulation:
             # H100 (session 43); its layouts 1-3 cost more, 0.90x at best on an H200 (session 44); layout 4, a slot
             # a warp, is not yet measured. On the CPU a slot a row: no gain, for the tests)
             disp_bound=os.environ.get("WARPDEM_DISP_BOUND", "") == "1",
-            # (change 98: asked for by WARPDEM_MASS_FROM_RADIUS=1; not yet measured on a GPU)
-            mass_from_radius=os.environ.get("WARPDEM_MASS_FROM_RADIUS", "") == "1",
             # (change 99: the same lists and springs, by default; 1.011-1.014x at 2D 1e6 on an H200, session 45;
             # WARPDEM_REMAP_BREAK=0 reads the whole row, as before)
             remap_break=os.environ.get("WARPDEM_REMAP_BREAK", "1") != "0",
@@ -724,7 +718,6 @@ class Simulation:
         cap = max(n, 1)
         vel = np.zeros((n, d)) if velocities is None else np.asarray(velocities, dtype=np.float64).reshape(n, d)
         pid = np.arange(n, dtype=np.int32) if ids is None else np.asarray(ids, dtype=np.int32).reshape(n)
-        self._mass_c = scene.inverse_mass_coefficients()  # (c_m, c_i): 1/m = c_m / r^2 (2D) or / r^3, ...
         inv_m0, inv_i0 = self._inverse_masses(scene.radius)
 
         def two(data, dtype):
@@ -2438,7 +2431,6 @@ class Simulation:
                 self._flags,
                 self._step_dev,
                 int(tick),
-                k.scalar(self._mass_c[0]),
             ],
             key=key if gather or records or self._capturing or tick else None,
             **({"dim": rows} if not threaded else {}),
@@ -2734,8 +2726,6 @@ class Simulation:
             self._remove_now,
             self._dslots,
             wp.float32(0.5 * self.skin * self._disp_frac),
-            k.scalar(self._mass_c[0]),
-            k.scalar(self._mass_c[1]),
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
@@ -2745,12 +2735,7 @@ class Simulation:
 
     def _inverse_masses(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """1/m [1/kg] and 1/I [1/(kg m^2)] of radii ``r`` [m] (float64, shape (n,)) in the run's precision, for
-        inv_m and inv_i: with ``mass_from_radius`` (change 98; or ``_radius_formula``) by the kernels' own
-        operations (``scene.inverse_mass_inertia``), so that the arrays hold what the kernels compute, else as
-        1/m and 1/I of the scene's masses in float64, rounded once (every run before change 98; the two differ
-        by an ulp or so)."""
-        if self.features.mass_from_radius or self._radius_formula:
-            return inverse_mass_inertia(self.dim, r.astype(self._np), *self._mass_c)
+        inv_m and inv_i: 1/m and 1/I of the scene's masses in float64, rounded once."""
         sc = self.scene
         mass = sc.density * np.pi * r**2 * sc.thickness if self.dim == 2 else sc.density * 4.0 / 3.0 * np.pi * r**3
         inertia = (0.5 if self.dim == 2 else 0.4) * mass * r**2
