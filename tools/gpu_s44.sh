@@ -32,7 +32,7 @@ abv() {
         | sed "s/^/$L $e round $4: /" | tee -a "$OUT/${TAG}_${L}.txt"
     done
   done
-  for e in 1 0; do seed "$W" "$L$e" "" $(envs $e) | tee -a "$OUT/${TAG}_${L}.txt"; done
+  [ -n "${NOSEED:-}" ] || for e in 1 0; do seed "$W" "$L$e" "" $(envs $e) | tee -a "$OUT/${TAG}_${L}.txt"; done
 }
 for P in ${PART:?set PART}; do case "$P" in
 db3) abv db WARPDEM_DISP_BOUND "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
@@ -48,6 +48,8 @@ abv_rb) abv rb WARPDEM_REMAP_BREAK "2 1000000 400 1" "2 100000 1000 1" "2 100000
        "2 10000000 200 1" "2 1000000 400 3" ;;
 abv_mr) abv mr "WARPDEM_MASS_FROM_RADIUS WARPDEM_REMAP_BREAK" "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" \
        "2 10000000 200 1" "3 1000000 200 1" "2 1000000 400 3" ;;
+abv_ss) abv ss WARPDEM_SPLIT_SEARCH "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" \
+       "2 1000000 400 3" ;;
 both) abv both "WARPDEM_DISP_BOUND WARPDEM_MASS_FROM_RADIUS" "2 1000000 400 1" "2 100000 1000 1" \
        "2 1000000 400 2" "3 1000000 200 1" "2 1000000 400 3" ;;
 mfrt|dbt1) F=test_mass_from_radius; [ "$P" = dbt1 ] && F=test_disp_bound

@@ -554,6 +554,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     rbreak = feat.remap_break  # the fill pass's history lookup stops at the match (change 99)
+    split = feat.split_search  # the pair search's count pass its own kernel (pair_count; change 100)
     vec3 = wp.types.vector(3, scalar)
 
     # ------------------------------------------------------------------ geometry funcs
@@ -1691,187 +1692,200 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(epsd):
                     rhist[slot] = rh
 
-    def pair_search(
-        n: int,
-        i0: int,
-        x: wp.array(dtype=vec),
-        rad: wp.array(dtype=scalar),
-        lo: vec,
-        box: vec,
-        inv_cell: vec,
-        dims: wp.vec3i,
-        skin: scalar,
-        cell_start: wp.array(dtype=wp.int32),
-        cell_end: wp.array(dtype=wp.int32),
-        counts: wp.array(dtype=wp.int32),
-        # fill mode only:
-        start: wp.array(dtype=wp.int32),
-        pj: wp.array(dtype=wp.int32),
-        hist: wp.array(dtype=vec),
-        perm: wp.array(dtype=wp.int32),
-        old_start: wp.array(dtype=wp.int32),
-        old_j: wp.array(dtype=wp.int32),
-        old_hist: wp.array(dtype=vec),
-        n_old: int,
-        fill: int,
-        # EPSD rolling springs (epsd): carried over like the tangential history
-        rhist: wp.array(dtype=spin_t),
-        old_rhist: wp.array(dtype=spin_t),
-        # the live count on the device (rows beyond it hold particles removed at this rebuild)
-        n_live: wp.array(dtype=wp.int32),
-        # sliced ELL (lanes > 1): the row counts of the new list (written in fill mode) and of the old one
-        pcnt: wp.array(dtype=wp.int32),
-        old_pcnt: wp.array(dtype=wp.int32),
-        # full list (``full``): the owned slots per row of the new list (written in count mode) and of the
-        # old one, and the owned-pair total (added in count mode)
-        ocnt: wp.array(dtype=wp.int32),
-        old_ocnt: wp.array(dtype=wp.int32),
-        own_total: wp.array(dtype=wp.int32),
-        r_max: scalar,  # the largest radius [m] (a full list's row reaches its largest partners)
-        # the count pass's partners per row (the first memo_w of each, at i memo_rs + k memo_cs): the
-        # fill pass of a row that has no more reads them instead of searching the cells again
-        memo: wp.array(dtype=wp.int32),
-        memo_w: int,
-        memo_rs: int,
-        memo_cs: int,
-        # set (nonzero) by ``guard_lists`` when a list outgrew its arrays: the fill pass writes nothing
-        guard: wp.array(dtype=wp.int32),
-        # (fill mode; every force pass but the gather one) per row the first slot's partner (put_pair)
-        pfirst: wp.array(dtype=wp.int32),
-        # the smallest radius of the scene [m] (a device value: reinjection may lower it without a new capture)
-        r_min: wp.array(dtype=scalar),
-        # nonzero (the CPU): the count pass of a half list writes the memo slot for every candidate and raises the
-        # count by the distance test, so no branch depends on the test (change 79); 0 (CUDA): only the partners
-        # are written, which keeps a warp's memo stores to the rows that have a partner
-        count_every: int,
-    ):
-        """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
-        r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
-        linear cell index) is below i; the half list gives such a row j to i only if r_j < r_i. A
-        row of the smallest radius (every row of a monodisperse scene) skips those cells: the same
-        pairs in the same order, 4 of 9 cells (2D) or 13 of 27 (3D) not read (change 75).
-        In fill mode the tangential history of a pair that existed before the rebuild is looked up
-        in the old list (either owner) and carried over.
-        Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
-        writes only its own count and slots.
-        Full list (``full``): every partner within reach, the ones i owns in slots 0 .. ocnt[i]-1
-        of its row and the others after them; each slot carries its own copy of the pair's springs
-        in the owner's orientation, looked up in i's old row (negated when the ownership of the
-        pair changed: equal radii reordered)."""
-        i = wp.tid() + i0
-        if i >= n:
-            return
-        if fill != 0 and guard[0] != 0:
-            return
-        if i >= n_live[0]:
-            if wp.static(lanes > 1):
-                if fill != 0:  # a free row of a list built over the capacity is empty: the next rebuild's
-                    pcnt[i] = 0  # fill, captured, looks rows up to the capacity in it (Simulation._tail_graph)
-            return
-        xi = x[i]
-        ri = rad[i]
-        c = cell_of(xi, lo, inv_cell, dims)
-        below = int(-1)  # cells with a lower linear index hold no partner of i (the docstring); -1: none skipped
-        if wp.static(not full):
-            if ri <= r_min[0]:
-                below = c[0] + dims[0] * (c[1] + dims[1] * c[2])
-        reach = scalar(2.0) * ri + skin  # (the half list: i owns only partners no larger than itself)
-        if wp.static(full):
-            reach = ri + r_max + skin
-        kx = int(wp.ceil(reach * inv_cell[0]))
-        ky = int(wp.ceil(reach * inv_cell[1]))
-        kz = int(0)
-        if wp.static(dim == 3):
-            kz = int(wp.ceil(reach * inv_cell[2]))
-        # along a periodic axis visit each cell once even when the grid is short
-        nx = span(kx, dims[0], int(wp.static(per[0])))
-        ny = span(ky, dims[1], int(wp.static(per[1])))
-        nz = span(kz, dims[2], int(wp.static(per[2])))
-        cnt = int(0)
-        base = int(0)
-        if fill != 0:
-            base = start[i]
-        n_own = int(0)  # full list: owned pairs seen so far; the partners' copies start at ocnt[i]
-        n_oth = int(0)
-        o_end = int(0)
-        if wp.static(full):
-            if fill != 0:
-                o_end = ocnt[i]
-        oi = int(0)
-        if wp.static(friction):
-            if fill != 0:
-                oi = perm[i]
-        if fill != 0:
-            m = counts[i]
-            if m <= memo_w:  # every partner of the row is in the memo, in the search's order: no search
-                nz = int(0)
-                for k in range(m):
-                    j = memo[i * memo_rs + k * memo_cs]
-                    rj = rad[j]
-                    owned = not (rj > ri or (rj == ri and j < i))
-                    put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start, old_j,
-                             old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
-                    cnt += 1
-                    if wp.static(full):
-                        if owned:
-                            n_own += 1
-                        else:
-                            n_oth += 1
-        for dz in range(-kz, -kz + nz):
-            cz = wrap_cell(c[2] + dz, dims[2], int(wp.static(per[2])))
-            if cz < 0:
-                continue
-            for dy in range(-ky, -ky + ny):
-                cy = wrap_cell(c[1] + dy, dims[1], int(wp.static(per[1])))
-                if cy < 0:
-                    continue
-                for dx in range(-kx, -kx + nx):
-                    cx = wrap_cell(c[0] + dx, dims[0], int(wp.static(per[0])))
-                    if cx < 0:
-                        continue
-                    cell = cx + dims[0] * (cy + dims[1] * cz)
-                    if cell < below:
-                        continue
-                    s = cell_start[cell]
-                    if s < 0:
-                        continue
-                    e = cell_end[cell]
-                    for j in range(s, e):
-                        if j == i:
-                            continue
+    def make_pair_search(mode: int):
+        """The pair search kernel: ``mode`` -1 both passes (the ``fill`` argument picks), 0 the count pass alone,
+        1 the fill pass alone (change 100: the count pass without the fill's history lookup and writes, in fewer
+        registers; the launch passes ``fill`` either way)."""
+
+        def pair_search(
+            n: int,
+            i0: int,
+            x: wp.array(dtype=vec),
+            rad: wp.array(dtype=scalar),
+            lo: vec,
+            box: vec,
+            inv_cell: vec,
+            dims: wp.vec3i,
+            skin: scalar,
+            cell_start: wp.array(dtype=wp.int32),
+            cell_end: wp.array(dtype=wp.int32),
+            counts: wp.array(dtype=wp.int32),
+            # fill mode only:
+            start: wp.array(dtype=wp.int32),
+            pj: wp.array(dtype=wp.int32),
+            hist: wp.array(dtype=vec),
+            perm: wp.array(dtype=wp.int32),
+            old_start: wp.array(dtype=wp.int32),
+            old_j: wp.array(dtype=wp.int32),
+            old_hist: wp.array(dtype=vec),
+            n_old: int,
+            fill: int,
+            # EPSD rolling springs (epsd): carried over like the tangential history
+            rhist: wp.array(dtype=spin_t),
+            old_rhist: wp.array(dtype=spin_t),
+            # the live count on the device (rows beyond it hold particles removed at this rebuild)
+            n_live: wp.array(dtype=wp.int32),
+            # sliced ELL (lanes > 1): the row counts of the new list (written in fill mode) and of the old one
+            pcnt: wp.array(dtype=wp.int32),
+            old_pcnt: wp.array(dtype=wp.int32),
+            # full list (``full``): the owned slots per row of the new list (written in count mode) and of the
+            # old one, and the owned-pair total (added in count mode)
+            ocnt: wp.array(dtype=wp.int32),
+            old_ocnt: wp.array(dtype=wp.int32),
+            own_total: wp.array(dtype=wp.int32),
+            r_max: scalar,  # the largest radius [m] (a full list's row reaches its largest partners)
+            # the count pass's partners per row (the first memo_w of each, at i memo_rs + k memo_cs): the
+            # fill pass of a row that has no more reads them instead of searching the cells again
+            memo: wp.array(dtype=wp.int32),
+            memo_w: int,
+            memo_rs: int,
+            memo_cs: int,
+            # set (nonzero) by ``guard_lists`` when a list outgrew its arrays: the fill pass writes nothing
+            guard: wp.array(dtype=wp.int32),
+            # (fill mode; every force pass but the gather one) per row the first slot's partner (put_pair)
+            pfirst: wp.array(dtype=wp.int32),
+            # the smallest radius of the scene [m] (a device value: reinjection may lower it without a new capture)
+            r_min: wp.array(dtype=scalar),
+            # nonzero (the CPU): the count pass of a half list writes the memo slot for every candidate and raises the
+            # count by the distance test, so no branch depends on the test (change 79); 0 (CUDA): only the partners
+            # are written, which keeps a warp's memo stores to the rows that have a partner
+            count_every: int,
+        ):
+            """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
+            r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
+            linear cell index) is below i; the half list gives such a row j to i only if r_j < r_i. A
+            row of the smallest radius (every row of a monodisperse scene) skips those cells: the same
+            pairs in the same order, 4 of 9 cells (2D) or 13 of 27 (3D) not read (change 75).
+            In fill mode the tangential history of a pair that existed before the rebuild is looked up
+            in the old list (either owner) and carried over.
+            Rows i0 .. n-1 (a block of the CPU threads; i0 = 0 otherwise) below n_live[0]: each row
+            writes only its own count and slots.
+            Full list (``full``): every partner within reach, the ones i owns in slots 0 .. ocnt[i]-1
+            of its row and the others after them; each slot carries its own copy of the pair's springs
+            in the owner's orientation, looked up in i's old row (negated when the ownership of the
+            pair changed: equal radii reordered)."""
+            # the pass: 0 count, 1 fill (``mode`` 0 or 1: compiled in, and the other pass's code left out, change 100)
+            fl = fill
+            if wp.static(mode == 0):
+                fl = 0
+            if wp.static(mode == 1):
+                fl = 1
+            i = wp.tid() + i0
+            if i >= n:
+                return
+            if fl != 0 and guard[0] != 0:
+                return
+            if i >= n_live[0]:
+                if wp.static(lanes > 1):
+                    if fl != 0:  # a free row of a list built over the capacity is empty: the next rebuild's
+                        pcnt[i] = 0  # fill, captured, looks rows up to the capacity in it (Simulation._tail_graph)
+                return
+            xi = x[i]
+            ri = rad[i]
+            c = cell_of(xi, lo, inv_cell, dims)
+            below = int(-1)  # cells with a lower linear index hold no partner of i (the docstring); -1: none skipped
+            if wp.static(not full):
+                if ri <= r_min[0]:
+                    below = c[0] + dims[0] * (c[1] + dims[1] * c[2])
+            reach = scalar(2.0) * ri + skin  # (the half list: i owns only partners no larger than itself)
+            if wp.static(full):
+                reach = ri + r_max + skin
+            kx = int(wp.ceil(reach * inv_cell[0]))
+            ky = int(wp.ceil(reach * inv_cell[1]))
+            kz = int(0)
+            if wp.static(dim == 3):
+                kz = int(wp.ceil(reach * inv_cell[2]))
+            # along a periodic axis visit each cell once even when the grid is short
+            nx = span(kx, dims[0], int(wp.static(per[0])))
+            ny = span(ky, dims[1], int(wp.static(per[1])))
+            nz = span(kz, dims[2], int(wp.static(per[2])))
+            cnt = int(0)
+            base = int(0)
+            if fl != 0:
+                base = start[i]
+            n_own = int(0)  # full list: owned pairs seen so far; the partners' copies start at ocnt[i]
+            n_oth = int(0)
+            o_end = int(0)
+            if wp.static(full):
+                if fl != 0:
+                    o_end = ocnt[i]
+            oi = int(0)
+            if wp.static(friction):
+                if fl != 0:
+                    oi = perm[i]
+            if fl != 0:
+                m = counts[i]
+                if m <= memo_w:  # every partner of the row is in the memo, in the search's order: no search
+                    nz = int(0)
+                    for k in range(m):
+                        j = memo[i * memo_rs + k * memo_cs]
                         rj = rad[j]
                         owned = not (rj > ri or (rj == ri and j < i))
-                        if wp.static(not full):
-                            if not owned:
+                        put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start, old_j,
+                                 old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
+                        cnt += 1
+                        if wp.static(full):
+                            if owned:
+                                n_own += 1
+                            else:
+                                n_oth += 1
+            for dz in range(-kz, -kz + nz):
+                cz = wrap_cell(c[2] + dz, dims[2], int(wp.static(per[2])))
+                if cz < 0:
+                    continue
+                for dy in range(-ky, -ky + ny):
+                    cy = wrap_cell(c[1] + dy, dims[1], int(wp.static(per[1])))
+                    if cy < 0:
+                        continue
+                    for dx in range(-kx, -kx + nx):
+                        cx = wrap_cell(c[0] + dx, dims[0], int(wp.static(per[0])))
+                        if cx < 0:
+                            continue
+                        cell = cx + dims[0] * (cy + dims[1] * cz)
+                        if cell < below:
+                            continue
+                        s = cell_start[cell]
+                        if s < 0:
+                            continue
+                        e = cell_end[cell]
+                        for j in range(s, e):
+                            if j == i:
                                 continue
-                        d = min_image(xi - x[j], box)
-                        cut = ri + rj + skin
-                        inside = wp.dot(d, d) < cut * cut
-                        if wp.static(not full):
-                            if fill == 0 and count_every != 0:  # (the slot past the row's last partner is never read)
-                                if cnt < memo_w:
+                            rj = rad[j]
+                            owned = not (rj > ri or (rj == ri and j < i))
+                            if wp.static(not full):
+                                if not owned:
+                                    continue
+                            d = min_image(xi - x[j], box)
+                            cut = ri + rj + skin
+                            inside = wp.dot(d, d) < cut * cut
+                            if wp.static(not full):
+                                if fl == 0 and count_every != 0:  # (the slot past the row's last partner is never read)
+                                    if cnt < memo_w:
+                                        memo[i * memo_rs + cnt * memo_cs] = j
+                                    cnt += wp.where(inside, 1, 0)
+                                    continue
+                            if inside:
+                                if fl != 0:
+                                    put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start,
+                                             old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
+                                elif cnt < memo_w:
                                     memo[i * memo_rs + cnt * memo_cs] = j
-                                cnt += wp.where(inside, 1, 0)
-                                continue
-                        if inside:
-                            if fill != 0:
-                                put_pair(i, j, owned, cnt, n_own, n_oth, o_end, base, oi, pj, hist, perm, old_start,
-                                         old_j, old_hist, n_old, rhist, old_rhist, old_pcnt, old_ocnt, pfirst)
-                            elif cnt < memo_w:
-                                memo[i * memo_rs + cnt * memo_cs] = j
-                            cnt += 1
-                            if wp.static(full):
-                                if owned:
-                                    n_own += 1
-                                else:
-                                    n_oth += 1
-        if fill == 0:
-            counts[i] = cnt
-            if wp.static(full):
-                ocnt[i] = n_own
-                wp.atomic_add(own_total, 0, n_own)
-        elif wp.static(lanes > 1):
-            pcnt[i] = cnt
+                                cnt += 1
+                                if wp.static(full):
+                                    if owned:
+                                        n_own += 1
+                                    else:
+                                        n_oth += 1
+            if fl == 0:
+                counts[i] = cnt
+                if wp.static(full):
+                    ocnt[i] = n_own
+                    wp.atomic_add(own_total, 0, n_own)
+            elif wp.static(lanes > 1):
+                pcnt[i] = cnt
+
+        return pair_search
 
     def wall_search(
         n: int,
@@ -3661,7 +3675,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             reorder=lambda: _kernel(reorder, "reorder"),
             sell_widths=lambda: _kernel(sell_widths, "sell_widths"),
             sell_starts=lambda: _kernel(sell_starts, "sell_starts"),
-            pair_search=lambda: _kernel(pair_search, "pair_search"),
+            pair_search=lambda: _kernel(make_pair_search(1 if split else -1), "pair_search"),
+            pair_count=lambda: _kernel(make_pair_search(0), "pair_search"),
             wall_search=lambda: _kernel(wall_search, "wall_search"),
             forces=lambda: _kernel(make_forces(False), "forces", PACKED_STATE_MAXREG if pstate and energy else 0),
             forces_store=lambda: _kernel(make_forces(True), "forces_store"),

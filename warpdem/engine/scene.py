@@ -575,6 +575,9 @@ class Features:
     # default in Simulation, WARPDEM_REMAP_BREAK=0 off): a pair is at most once in a row, so the same springs carry
     # over
     remap_break: bool = False
+    # the pair search's count pass compiled as its own kernel (issue 8, change 100; WARPDEM_SPLIT_SEARCH=1, not yet
+    # run on a GPU): without the fill pass's code it needs fewer registers (sm_90) and so more rows run at once
+    split_search: bool = False
 
     @property
     def walls(self) -> bool:
@@ -594,7 +597,7 @@ class Features:
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
-        disp_bound: bool = False, remap_break: bool = False,
+        disp_bound: bool = False, remap_break: bool = False, split_search: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -633,4 +636,5 @@ class Features:
             packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),
             disp_bound=bool(disp_bound),
             remap_break=bool(remap_break),
+            split_search=bool(split_search),
         )

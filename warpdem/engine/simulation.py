@@ -442,6 +442,8 @@ class Simulation:
             # (change 99: the same lists and springs, by default; 1.011-1.014x at 2D 1e6 on an H200, session 45;
             # WARPDEM_REMAP_BREAK=0 reads the whole row, as before)
             remap_break=os.environ.get("WARPDEM_REMAP_BREAK", "1") != "0",
+            # (change 100: asked for by WARPDEM_SPLIT_SEARCH=1; the same lists, not yet measured on a GPU)
+            split_search=os.environ.get("WARPDEM_SPLIT_SEARCH", "") == "1",
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
@@ -2086,6 +2088,8 @@ class Simulation:
         blocks = self._search_blocks(kernel)
 
         def launch(fill: int) -> None:
+            # (change 100: the count pass of the pair list its own kernel, where split)
+            name = "pair_count" if pair_list and fill == 0 and self.features.split_search else kernel
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
@@ -2099,12 +2103,12 @@ class Simulation:
             if pair_list:
                 inputs += [self.pair_first, self._r_min_dev, self._count_every]
             if blocks is None:
-                self._launch(kernel, inputs, dim=args[0])
+                self._launch(name, inputs, dim=args[0])
                 return
             # rows [a, b) per thread: each row writes only its own count and slots; the direct call runs without
             # the GIL (wp.launch holds it)
             self._run_parallel([
-                self._search_call(kernel, f"{kernel}@{fill}.{k}", [b, a] + inputs[2:], b - a)
+                self._search_call(name, f"{kernel}@{fill}.{k}", [b, a] + inputs[2:], b - a)
                 for k, (a, b) in enumerate(blocks)
             ])
             self.launched[kernel] += 1
