@@ -104,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
         for r in wp.timing_end():
             name = (r.name.split("(")[0] if r.name else "?").replace("forward kernel build_kernels__locals__", "")
+            name = name.replace("make_pair_search__locals__", "")
             g = agg[f"{r.filter}:{name}"]
             g[0] += 1
             g[1] += r.elapsed

@@ -57,7 +57,8 @@ def profile(
     agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     for r in results:
         name = r.name.split("(")[0] if r.name else "?"
-        name = name.replace("build_kernels__locals__", "").replace("make_forces__locals__", "")
+        name = name.replace("build_kernels__locals__", "").replace("make_forces__locals__", "").replace(
+            "make_pair_search__locals__", "")
         a = agg[f"{r.filter}:{name}"]
         a[0] += 1
         a[1] += r.elapsed

@@ -56,7 +56,8 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
             t0 = time.perf_counter()
             out = fn(*a, **k)
             dt = time.perf_counter() - t0
-            name = label or getattr(a[0], "key", str(a[0])).replace("build_kernels__locals__", "")
+            name = label or getattr(a[0], "key", str(a[0])).replace("build_kernels__locals__", "").replace(
+                "make_pair_search__locals__", "")
             if "_search" in name:  # count, then fill
                 k = seen[name]
                 seen[name] = k + 1
