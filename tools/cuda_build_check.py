@@ -29,7 +29,8 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 #: the kernels of the default CUDA step, rebuild and output (every one with a native CUDA snippet among them)
-KERNELS = ("integrate", "forces", "forces_store", "pair_search", "pair_count", "wall_search", "reorder",
+KERNELS = ("integrate", "forces", "forces_store", "pair_search", "pair_count", "wall_search", "wall_count",
+           "reorder",
            "cell_keys_count", "cell_scatter", "cell_order", "particle_energy", "reduce_rows", "first_nonfinite",
            "keep_good", "guard_lists", "cut_books", "kick")
 

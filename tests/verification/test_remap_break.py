@@ -39,6 +39,7 @@ def test_the_bench_with_a_rebuild_every_5_steps_is_the_same_to_the_bit(device, m
     np.testing.assert_array_equal(b.w.numpy()[: b.n], a.w.numpy()[: a.n])
     ha, hb = a.hist.numpy(), b.hist.numpy()
     np.testing.assert_array_equal(hb, ha)
+    np.testing.assert_array_equal(b.whist.numpy(), a.whist.numpy())  # (the floor's springs: the wall search's lookup)
     assert b.diagnostics() == a.diagnostics()
     # (the comparison has springs to compare: the settling packing's contacts carry tangential history, so a
     # lookup that lost or mixed them would differ; measured on the CPU: 2.8-8.3 nonzero springs a particle)

@@ -1,5 +1,5 @@
-"""Issue 8, change 100: the pair search's count pass compiled as its own kernel (``Features.split_search``;
-``WARPDEM_SPLIT_SEARCH=1``, opt-in until it has run on a GPU).
+"""Issue 8, change 100: the pair and wall searches' count passes compiled as kernels of their own
+(``Features.split_search``; ``WARPDEM_SPLIT_SEARCH=1``, opt-in until it has run on a GPU).
 
 The count pass and the fill pass were one kernel, the pass picked by an argument, so the count pass was compiled
 with the fill pass's code (the history lookup, the slot writes) and its registers (sm_90: 56, 50 % occupancy).
@@ -33,6 +33,8 @@ def _same(a, b):
     np.testing.assert_array_equal(b.w.numpy()[: b.n], a.w.numpy()[: a.n])
     np.testing.assert_array_equal(b.pair_start.numpy()[: b.n + 1], a.pair_start.numpy()[: a.n + 1])
     np.testing.assert_array_equal(b.hist.numpy(), a.hist.numpy())
+    np.testing.assert_array_equal(b.wall_start.numpy()[: b.n + 1], a.wall_start.numpy()[: a.n + 1])
+    np.testing.assert_array_equal(b.whist.numpy(), a.whist.numpy())
     assert b.diagnostics() == a.diagnostics()
 
 
@@ -45,7 +47,8 @@ def test_the_bench_with_a_rebuild_every_5_steps_is_the_same_to_the_bit(device, m
     a = _bench(device, monkeypatch, "0", dim, force_pass)
     b = _bench(device, monkeypatch, "1", dim, force_pass)
     _same(a, b)
-    assert a.launched["pair_count"] == 0 and b.launched["pair_count"] >= 40
+    assert a.launched["pair_count"] == a.launched["wall_count"] == 0
+    assert b.launched["pair_count"] >= 40 and b.launched["wall_count"] >= 40  # (the floor: a wall list)
 
 
 def test_the_cpu_threads_blocks_are_the_same_run(monkeypatch):

@@ -1887,98 +1887,111 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
         return pair_search
 
-    def wall_search(
-        n: int,
-        i0: int,
-        x: wp.array(dtype=vec),
-        rad: wp.array(dtype=scalar),
-        skin: scalar,
-        active: wp.array(dtype=wp.int32),
-        n_walls: int,
-        seg_a: wp.array(dtype=vec),
-        seg_b: wp.array(dtype=vec),
-        pl_p: wp.array(dtype=vec),
-        pl_n: wp.array(dtype=vec),
-        rc_c: wp.array(dtype=vec),
-        rc_u: wp.array(dtype=vec),
-        rc_v: wp.array(dtype=vec),
-        hp_p: wp.array(dtype=vec),
-        hp_n: wp.array(dtype=vec),
-        hp_a: wp.array(dtype=scalar),
-        cy_p: wp.array(dtype=vec),
-        cy_a: wp.array(dtype=vec),
-        cy_r: wp.array(dtype=scalar),
-        n_seg: int,
-        n_pl: int,
-        n_rc: int,
-        n_hp: int,
-        counts: wp.array(dtype=wp.int32),
-        start: wp.array(dtype=wp.int32),
-        cw: wp.array(dtype=wp.int32),
-        hist: wp.array(dtype=vec),
-        perm: wp.array(dtype=wp.int32),
-        old_start: wp.array(dtype=wp.int32),
-        old_w: wp.array(dtype=wp.int32),
-        old_hist: wp.array(dtype=vec),
-        n_old: int,
-        fill: int,
-        # moving walls: motion per wall and the time of the positions [s]
-        w_vel: wp.array(dtype=vec),
-        w_amp: wp.array(dtype=vec),
-        w_om: wp.array(dtype=scalar),
-        t_now: scalar,
-        # EPSD rolling springs (epsd)
-        rhist: wp.array(dtype=spin_t),
-        old_rhist: wp.array(dtype=spin_t),
-        n_live: wp.array(dtype=wp.int32),
-        guard: wp.array(dtype=wp.int32),  # (as in pair_search)
-    ):
-        """Count or write the active walls within skin of particle i (history carried over).
-        A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1
-        below the live count n_live[0]."""
-        i = wp.tid() + i0
-        if i >= n or i >= n_live[0]:
-            return
-        if fill != 0 and guard[0] != 0:
-            return
-        xi = x[i]
-        ri = rad[i]
-        cnt = int(0)
-        base = int(0)
-        if fill != 0:
-            base = start[i]
-        for code in range(n_walls):
-            if active[code] == 0:
-                continue
-            xq = xi
-            if wp.static(moving):
-                xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
-            nrm, delta = wall_gap(
-                code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
-                n_seg, n_pl, n_rc, n_hp,
-            )
-            if delta > -skin:
-                if fill != 0:
-                    slot = base + cnt
-                    if slot < cw.shape[0]:
-                        cw[slot] = code
-                        if wp.static(friction):
-                            h = vec()
-                            if wp.static(epsd):
-                                rh = zero_spin()
-                            oi = perm[i]
-                            if oi < n_old:
-                                for q in range(old_start[oi], old_start[oi + 1]):
-                                    if old_w[q] == code:
-                                        h = old_hist[q]
-                                        if wp.static(epsd):
-                                            rh = old_rhist[q]
-                            hist[slot] = h
-                            if wp.static(epsd):
-                                rhist[slot] = rh
-                cnt += 1
-        if fill == 0:
-            counts[i] = cnt
+    def make_wall_search(mode: int):
+        """The wall search kernel: ``mode`` -1 both passes (the ``fill`` argument picks), 0 the count pass alone
+        (``wall_count``), 1 the fill pass alone (change 100, as :func:`make_pair_search`)."""
+
+        def wall_search(
+            n: int,
+            i0: int,
+            x: wp.array(dtype=vec),
+            rad: wp.array(dtype=scalar),
+            skin: scalar,
+            active: wp.array(dtype=wp.int32),
+            n_walls: int,
+            seg_a: wp.array(dtype=vec),
+            seg_b: wp.array(dtype=vec),
+            pl_p: wp.array(dtype=vec),
+            pl_n: wp.array(dtype=vec),
+            rc_c: wp.array(dtype=vec),
+            rc_u: wp.array(dtype=vec),
+            rc_v: wp.array(dtype=vec),
+            hp_p: wp.array(dtype=vec),
+            hp_n: wp.array(dtype=vec),
+            hp_a: wp.array(dtype=scalar),
+            cy_p: wp.array(dtype=vec),
+            cy_a: wp.array(dtype=vec),
+            cy_r: wp.array(dtype=scalar),
+            n_seg: int,
+            n_pl: int,
+            n_rc: int,
+            n_hp: int,
+            counts: wp.array(dtype=wp.int32),
+            start: wp.array(dtype=wp.int32),
+            cw: wp.array(dtype=wp.int32),
+            hist: wp.array(dtype=vec),
+            perm: wp.array(dtype=wp.int32),
+            old_start: wp.array(dtype=wp.int32),
+            old_w: wp.array(dtype=wp.int32),
+            old_hist: wp.array(dtype=vec),
+            n_old: int,
+            fill: int,
+            # moving walls: motion per wall and the time of the positions [s]
+            w_vel: wp.array(dtype=vec),
+            w_amp: wp.array(dtype=vec),
+            w_om: wp.array(dtype=scalar),
+            t_now: scalar,
+            # EPSD rolling springs (epsd)
+            rhist: wp.array(dtype=spin_t),
+            old_rhist: wp.array(dtype=spin_t),
+            n_live: wp.array(dtype=wp.int32),
+            guard: wp.array(dtype=wp.int32),  # (as in pair_search)
+        ):
+            """Count or write the active walls within skin of particle i (history carried over).
+            A moving wall is tested in its own frame: the particle at x - u(t_now). Rows i0 .. n-1
+            below the live count n_live[0]."""
+            fl = fill  # the pass: 0 count, 1 fill (``mode`` 0 or 1: compiled in, as in make_pair_search)
+            if wp.static(mode == 0):
+                fl = 0
+            if wp.static(mode == 1):
+                fl = 1
+            i = wp.tid() + i0
+            if i >= n or i >= n_live[0]:
+                return
+            if fl != 0 and guard[0] != 0:
+                return
+            xi = x[i]
+            ri = rad[i]
+            cnt = int(0)
+            base = int(0)
+            if fl != 0:
+                base = start[i]
+            for code in range(n_walls):
+                if active[code] == 0:
+                    continue
+                xq = xi
+                if wp.static(moving):
+                    xq = xi - wall_disp(code, t_now, w_vel, w_amp, w_om)
+                nrm, delta = wall_gap(
+                    code, xq, ri, seg_a, seg_b, pl_p, pl_n, rc_c, rc_u, rc_v, hp_p, hp_n, hp_a, cy_p, cy_a, cy_r,
+                    n_seg, n_pl, n_rc, n_hp,
+                )
+                if delta > -skin:
+                    if fl != 0:
+                        slot = base + cnt
+                        if slot < cw.shape[0]:
+                            cw[slot] = code
+                            if wp.static(friction):
+                                h = vec()
+                                if wp.static(epsd):
+                                    rh = zero_spin()
+                                oi = perm[i]
+                                if oi < n_old:
+                                    for q in range(old_start[oi], old_start[oi + 1]):
+                                        if old_w[q] == code:
+                                            h = old_hist[q]
+                                            if wp.static(epsd):
+                                                rh = old_rhist[q]
+                                            if wp.static(rbreak):  # (a wall is at most once in a row; change 99)
+                                                break
+                                hist[slot] = h
+                                if wp.static(epsd):
+                                    rhist[slot] = rh
+                    cnt += 1
+            if fl == 0:
+                counts[i] = cnt
+
+        return wall_search
 
     # ------------------------------------------------------------------ reverse list (gather pass)
     def rev_count(
@@ -3677,7 +3690,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             sell_starts=lambda: _kernel(sell_starts, "sell_starts"),
             pair_search=lambda: _kernel(make_pair_search(1 if split else -1), "pair_search"),
             pair_count=lambda: _kernel(make_pair_search(0), "pair_search"),
-            wall_search=lambda: _kernel(wall_search, "wall_search"),
+            wall_search=lambda: _kernel(make_wall_search(1 if split else -1), "wall_search"),
+            wall_count=lambda: _kernel(make_wall_search(0), "wall_search"),
             forces=lambda: _kernel(make_forces(False), "forces", PACKED_STATE_MAXREG if pstate and energy else 0),
             forces_store=lambda: _kernel(make_forces(True), "forces_store"),
             forces_gather=lambda: _kernel(make_forces(False, True), "forces_gather"),

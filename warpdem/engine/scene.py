@@ -575,8 +575,9 @@ class Features:
     # default in Simulation, WARPDEM_REMAP_BREAK=0 off): a pair is at most once in a row, so the same springs carry
     # over
     remap_break: bool = False
-    # the pair search's count pass compiled as its own kernel (issue 8, change 100; WARPDEM_SPLIT_SEARCH=1, not yet
-    # run on a GPU): without the fill pass's code it needs fewer registers (sm_90) and so more rows run at once
+    # the pair and wall searches' count passes compiled as kernels of their own (issue 8, change 100;
+    # WARPDEM_SPLIT_SEARCH=1, not yet run on a GPU): without the fill pass's code the count pass needs fewer
+    # registers (sm_90: the pair search 38-40, not 56) and so more rows run at once
     split_search: bool = False
 
     @property

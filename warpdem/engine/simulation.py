@@ -2088,8 +2088,8 @@ class Simulation:
         blocks = self._search_blocks(kernel)
 
         def launch(fill: int) -> None:
-            # (change 100: the count pass of the pair list its own kernel, where split)
-            name = "pair_count" if pair_list and fill == 0 and self.features.split_search else kernel
+            # (change 100: a list's count pass its own kernel, where split)
+            name = kernel.replace("_search", "_count") if fill == 0 and self.features.split_search else kernel
             bufs = [getattr(self, start), getattr(self, idx), getattr(self, hist), perm]
             olds = [getattr(self, "old_" + start), getattr(self, "old_" + idx), getattr(self, "old_" + hist)]
             roll = [getattr(self, rolling), getattr(self, "old_" + rolling)] if rolling else []
