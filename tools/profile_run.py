@@ -16,11 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from collections import defaultdict
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+#: a kernel's key less its factories' prefixes (``build_kernels__locals__make_pair_search__locals__pair_search``:
+#: ``pair_search``)
+_FACTORY = re.compile(r"build_kernels__locals__|make_\w+?__locals__")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,8 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     if gpu:
         agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
         for r in wp.timing_end():
-            name = (r.name.split("(")[0] if r.name else "?").replace("forward kernel build_kernels__locals__", "")
-            name = name.replace("make_pair_search__locals__", "")
+            name = _FACTORY.sub("", (r.name.split("(")[0] if r.name else "?").replace("forward kernel ", ""))
             g = agg[f"{r.filter}:{name}"]
             g[0] += 1
             g[1] += r.elapsed

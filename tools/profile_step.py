@@ -15,11 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from collections import defaultdict
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+#: a kernel's key less its factories' prefixes (``build_kernels__locals__make_pair_search__locals__pair_search``:
+#: ``pair_search``)
+_FACTORY = re.compile(r"build_kernels__locals__|make_\w+?__locals__")
 
 
 def profile(
@@ -57,8 +62,7 @@ def profile(
     agg: dict[str, list[float]] = defaultdict(lambda: [0, 0.0])
     for r in results:
         name = r.name.split("(")[0] if r.name else "?"
-        name = name.replace("build_kernels__locals__", "").replace("make_forces__locals__", "").replace(
-            "make_pair_search__locals__", "")
+        name = _FACTORY.sub("", name)
         a = agg[f"{r.filter}:{name}"]
         a[0] += 1
         a[1] += r.elapsed

@@ -28,12 +28,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from collections import defaultdict
 
 # (appended: a PYTHONPATH tree, such as _ab/<commit>, comes first)
 sys.path.append(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+#: a kernel's key less its factories' prefixes (``build_kernels__locals__make_pair_search__locals__pair_search``:
+#: ``pair_search``)
+_FACTORY = re.compile(r"build_kernels__locals__|make_\w+?__locals__")
 
 
 def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> dict:
@@ -56,8 +61,7 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
             t0 = time.perf_counter()
             out = fn(*a, **k)
             dt = time.perf_counter() - t0
-            name = label or getattr(a[0], "key", str(a[0])).replace("build_kernels__locals__", "").replace(
-                "make_pair_search__locals__", "")
+            name = label or _FACTORY.sub("", getattr(a[0], "key", str(a[0])))
             if "_search" in name:  # count, then fill
                 k = seen[name]
                 seen[name] = k + 1
