@@ -458,6 +458,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--rounds must be >= 1, got {a.rounds}")
     if a.steps < 1:
         p.error(f"--steps must be >= 1, got {a.steps}")
+    if a.json:  # (its folder made before the rounds, not after them: a long run's rows are not lost to a path)
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
+        except OSError as e:
+            p.error(f"--json {a.json!r}: cannot make its folder ({e})")
     if a.scene == "hopper":
         if a.flow_s < 0:
             p.error(f"--flow-s must be >= 0 s, got {a.flow_s}")

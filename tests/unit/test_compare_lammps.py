@@ -93,3 +93,14 @@ def test_rounds_divide_by_their_own_lammps(tmp_path):
         assert lam["code"] == "LAMMPS"
         assert wd["ratio_over_lammps_1_rank"] == wd["particle_steps_per_s"] / lam["particle_steps_per_s"]
     assert d["summary"][0]["ratios"] == [r["ratio_over_lammps_1_rank"] for r in d["runs"] if r["code"] == "warpdem"]
+
+
+def test_the_json_folder_is_made_before_the_rounds(tmp_path, monkeypatch):
+    """A --json path in a folder not yet made: made before the (long) rounds run, so their rows are not lost when
+    the run ends (session 45 lost one to it)."""
+    tool = load_tool("compare_lammps")
+    out = tmp_path / "not" / "yet" / "rows.json"
+    seen = []
+    monkeypatch.setattr(tool, "main_hopper", lambda a: seen.append(out.parent.is_dir()) or 0)
+    assert tool.main(["--scene", "hopper", "--json", str(out)]) == 0
+    assert seen == [True]
