@@ -32,7 +32,12 @@ abv() {
         | sed "s/^/$L $e round $4: /" | tee -a "$OUT/${TAG}_${L}.txt"
     done
   done
-  [ -n "${NOSEED:-}" ] || for e in 1 0; do seed "$W" "$L$e" "" $(envs $e) | tee -a "$OUT/${TAG}_${L}.txt"; done
+  # (the seed hopper twice each, interleaved: a run's wall_s includes the compiles of the kernels it is the first to
+  # load, so the first pair is cold where the two variants share kernels; session 45: the first run of each pair
+  # was 11-24 % slower whichever ran first. The second pair, "w", is the warm comparison)
+  [ -n "${NOSEED:-}" ] || for e in 1 0 1w 0w; do
+    seed "$W" "$L$e" "" $(envs ${e%w}) | tee -a "$OUT/${TAG}_${L}.txt"
+  done
 }
 for P in ${PART:?set PART}; do case "$P" in
 db3) abv db WARPDEM_DISP_BOUND "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
