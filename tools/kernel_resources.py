@@ -35,7 +35,7 @@ import tempfile
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 KERNELS = ("forces", "forces_store", "integrate", "pair_search", "pair_count", "wall_search", "wall_count",
-           "pair_forces")
+           "pair_forces", "reorder", "cell_keys_count", "cell_scatter")
 REGS_PER_SM, THREADS_PER_SM, BLOCK, FORCES_BLOCK = 65536, 2048, 256, 128
 
 
