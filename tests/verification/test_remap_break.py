@@ -4,7 +4,7 @@
 A pair is at most once in a row of the old list (half list: in its owner's row; full list: once in each row), so
 the lookup that stops at the first match carries over the same springs as the one that reads the whole row: the
 same run, to the bit, with the half list (both rows read when the ownership changed at the reorder) and the full
-one."""
+one, and with EPSD rolling springs in a polydisperse pile."""
 
 from __future__ import annotations
 
@@ -45,3 +45,33 @@ def test_the_bench_with_a_rebuild_every_5_steps_is_the_same_to_the_bit(device, m
     # lookup that lost or mixed them would differ; measured on the CPU: 2.8-8.3 nonzero springs a particle)
     nonzero = np.count_nonzero(np.any(ha != 0, axis=-1) if ha.ndim > 1 else ha != 0)
     assert nonzero > a.n
+
+
+def test_a_polydisperse_pile_with_rolling_springs_is_the_same_to_the_bit(device, monkeypatch):
+    """A polydisperse 3D pile with EPSD rolling resistance and a thin skin (rebuilds every few steps, ownership
+    by radius: both rows of the half list read): the lookup that stops carries the same tangential and rolling
+    springs, pair and wall, as the whole-row one."""
+    from tests.verification.helpers import box_3d_planes, domain, lattice_polydisperse
+    from warpdem.engine import LinearContact, Scene, Simulation
+
+    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
+    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.2)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
+               domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
+    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    runs = []
+    for on in ("0", "1"):
+        monkeypatch.setenv("WARPDEM_REMAP_BREAK", on)
+        sim = Simulation(sc, x, v, device=device, precision="float64", dt_fraction=0.2, skin=1e-4,
+                         deterministic=device != "cpu")
+        assert sim.features.remap_break == (on == "1") and sim.features.epsd
+        sim.advance(1500)
+        runs.append(sim)
+    a, b = runs
+    assert a.rebuild_count == b.rebuild_count > 5
+    np.testing.assert_array_equal(b.positions(), a.positions())
+    np.testing.assert_array_equal(b.w.numpy()[: b.n], a.w.numpy()[: a.n])
+    for name in ("hist", "rhist", "whist", "wrhist"):
+        np.testing.assert_array_equal(getattr(b, name).numpy(), getattr(a, name).numpy(), err_msg=name)
+    assert np.count_nonzero(a.rhist.numpy()) > 0  # (rolling springs to carry)
