@@ -433,7 +433,7 @@ class Simulation:
             # packed pass, bit for bit)
             warp_merge={"0": False, "1": True}.get(os.environ.get("WARPDEM_WARP_MERGE", ""),
                                                    wp.get_device(device).is_cuda),
-            # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; not yet measured on a GPU)
+            # (change 89: asked for by WARPDEM_PACKED_STATE=1, 2D float32; 0.979-0.985x on an H200, session 41)
             packed_state=os.environ.get("WARPDEM_PACKED_STATE", "") == "1",
             # (change 97: asked for by WARPDEM_DISP_BOUND=1. Opt-in: it saves the x_ref load, 1.8 % at 2D 1e6 on an
             # H100 (session 43); its layouts 1-3 cost more, 0.90x at best on an H200 (session 44); layout 4, a slot
