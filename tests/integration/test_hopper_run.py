@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -131,6 +132,13 @@ def test_results_books_and_balances_are_exact(ci_run):
     if fc is not None:
         assert c["force_chain_height_vs_S0"] == pytest.approx((fc - m["S0_m"]) / m["S0_m"], rel=1e-12)
     assert d["perf"]["particle_steps_per_s"] == pytest.approx(d["particles"] * d["steps"] / d["perf"]["wall_s"])
+    # the deepest overlap is the deepest of series.csv's rows (the same diagnostics steps), inside the guard's bound
+    with open(out / "series.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    deepest = max(float(r["max_overlap_over_d"]) for r in rows)
+    ct = d["contacts"]
+    assert ct["max_overlap_over_d"] == pytest.approx(deepest, rel=1e-6) and 0.0 < deepest < ct["error_over_d"]
+    assert ct["warn_over_d"] == 0.05 and ct["error_over_d"] == 0.4
 
 
 def test_plots_are_valid_pngs(ci_run):
