@@ -165,7 +165,7 @@ class RunResult:
     cpu_threads: int = 1  # the threads the run used (numerics.cpu_threads resolved; 1 on CUDA)
     books: dict[str, int] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)
-    contacts: dict[str, Any] = field(default_factory=dict)  # the deepest overlap seen and its bounds (_contacts)
+    overlap: dict[str, Any] = field(default_factory=dict)  # the deepest overlap seen and its bounds (_overlap)
     plots: dict[str, str] = field(default_factory=dict)
     note: str = ""
     out_dir: Path | None = None
@@ -191,7 +191,7 @@ class RunResult:
             "model": _model_keys(self.model),
             "comparison": comparison(self),
             "energy": self.energy,
-            "contacts": self.contacts,
+            "overlap": self.overlap,
             "plots": self.plots,
             "perf": {
                 "wall_s": self.wall_s,
@@ -444,19 +444,19 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         res.cpu_threads = sim.cpu_threads
         res.books = _books(res, sim, geom, reinjector)
         res.energy = _energy_balance(energy0, sim)
-        res.contacts = _contacts(sim)
+        res.overlap = _overlap(sim)
         res.wall_s = time.perf_counter() - t_wall0
         _write_outputs(res, series, sim, geom, snapshot)
     return res
 
 
-def _contacts(sim) -> dict[str, Any]:
+def _overlap(sim) -> dict[str, Any]:
     """The deepest contact overlap the run saw, over the smaller grain's diameter (a wall's: the grain's), at its
     diagnostics steps (every output row; ``Simulation.max_overlap_seen``), beside the level that warns and the one
     that stops the run. Soft contacts (the seed's kn = 1e5 N/m) squeeze grains and the warning is given once, so
     the deepest value is kept here."""
     return {
-        "max_overlap_over_d": float(sim.max_overlap_seen),
+        "max_over_d": float(sim.max_overlap_seen),
         "warn_over_d": float(sim.max_overlap_warn),
         "error_over_d": None if sim.max_overlap_error is None else float(sim.max_overlap_error),
     }

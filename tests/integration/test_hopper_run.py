@@ -136,8 +136,8 @@ def test_results_books_and_balances_are_exact(ci_run):
     with open(out / "series.csv") as fh:
         rows = list(csv.DictReader(fh))
     deepest = max(float(r["max_overlap_over_d"]) for r in rows)
-    ct = d["contacts"]
-    assert ct["max_overlap_over_d"] == pytest.approx(deepest, rel=1e-6) and 0.0 < deepest < ct["error_over_d"]
+    ct = d["overlap"]
+    assert ct["max_over_d"] == pytest.approx(deepest, rel=1e-6) and 0.0 < deepest < ct["error_over_d"]
     assert ct["warn_over_d"] == 0.05 and ct["error_over_d"] == 0.4
 
 
