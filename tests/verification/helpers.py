@@ -176,6 +176,17 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- small silo
+def epsd_pile_3d() -> tuple[Scene, np.ndarray, np.ndarray]:
+    """A frictional polydisperse 3D pile (40 spheres of 0.8-1.2 mm in a 12 x 12 x 30 mm plane box) with EPSD
+    rolling resistance, and random initial velocities (0.2 m/s rms): (scene, positions, velocities)."""
+    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
+    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.2)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
+               domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
+    return sc, x, np.random.default_rng(4).normal(size=x.shape) * 0.2
+
+
 def silo_2d(
     contact: LinearContact,
     *,

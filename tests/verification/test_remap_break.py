@@ -51,15 +51,10 @@ def test_a_polydisperse_pile_with_rolling_springs_is_the_same_to_the_bit(device,
     """A polydisperse 3D pile with EPSD rolling resistance and a thin skin (rebuilds every few steps, ownership
     by radius: both rows of the half list read): the lookup that stops carries the same tangential and rolling
     springs, pair and wall, as the whole-row one."""
-    from tests.verification.helpers import box_3d_planes, domain, lattice_polydisperse
-    from warpdem.engine import LinearContact, Scene, Simulation
+    from tests.verification.helpers import epsd_pile_3d
+    from warpdem.engine import Simulation
 
-    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
-    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
-    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.2)
-    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
-               domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
-    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    sc, x, v = epsd_pile_3d()
     runs = []
     for on in ("0", "1"):
         monkeypatch.setenv("WARPDEM_REMAP_BREAK", on)

@@ -31,7 +31,15 @@ import numpy as np
 import pytest
 
 from tests.verification.energy_books import assert_balance_closes, books
-from tests.verification.helpers import Scene, Simulation, box_3d_planes, by_id, domain, lattice_polydisperse
+from tests.verification.helpers import (
+    Scene,
+    Simulation,
+    box_3d_planes,
+    by_id,
+    domain,
+    epsd_pile_3d,
+    lattice_polydisperse,
+)
 from warpdem.engine import LinearContact, SceneError
 from warpdem.walls import Plane, Segment
 
@@ -197,12 +205,7 @@ def test_epsd_rolling_springs_survive_rebuilds_and_books_close(device):
     history) and a skin so large the list is never rebuilt. The trajectories agree to rounding
     (a rolling spring lost at a rebuild would change them at once); the energy balance closes,
     the rolling spring's energy inside the elastic energy and its losses in the friction book."""
-    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
-    x, r = lattice_polydisperse(3, 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
-    law = LinearContact(kn=333.0, damping_ratio=0.3, friction=0.5, rolling_friction=0.2)
-    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=box_3d_planes(lo, hi),
-               domain=domain(lo - 0.01, hi + 0.01), rolling_model="epsd")
-    v = np.random.default_rng(4).normal(size=x.shape) * 0.2
+    sc, x, v = epsd_pile_3d()
     # on CUDA the float atomics sum in a different order every step, and the pile's chaos amplifies
     # that to 3.5e-5 m over 6000 steps (measured on the H100): with Warp's deterministic mode the
     # order is fixed per run, as on the CPU, and only the reordering at rebuilds differs
