@@ -10,10 +10,7 @@
 #   PART=dbp:  where change 97's cost is: tools/profile_step.py at 2D 1e6 with WARPDEM_DISP_BOUND 1 and 0 (each
 #              kernel's GPU time; session 44: layout 3 0.90x at 2D 1e6 with the bound never passing skin/2 in the
 #              bench, so no row read x_ref: its overhead, not its saving, set the step)                (~1 min)
-#   PART=mfr:  change 98 (1/m, 1/I from the radius in the scatter pass and integrate) against the loads,
-#              WARPDEM_MASS_FROM_RADIUS 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper   (~2.5 min)
-#   PART=mfrt: change 98's CUDA tests (test_mass_from_radius.py: the same run to the bit, deterministic mode) (~1 min)
-#   PART=both: changes 97 and 98 together against neither: 2D 1e6 x 3, 1e5, 3D 1e6, the seed hopper    (~2 min)
+#   (change 98's parts mfr, mfrt, both and session 45's mr are gone with it: it lost ~0.94x on an H200, session 45)
 #   PART=dbt1: change 97's own CUDA tests (test_disp_bound.py)                                       (~1 min)
 #   other parts: tools/gpu_s43.sh and the scripts it hands on to
 set -u
@@ -41,8 +38,6 @@ abv() {
 }
 for P in ${PART:?set PART}; do case "$P" in
 db3) abv db WARPDEM_DISP_BOUND "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" ;;
-mfr) abv mfr WARPDEM_MASS_FROM_RADIUS "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "2 10000000 200 1" \
-       "3 1000000 200 1" "2 1000000 400 3" ;;
 dbp) for c in "1 1" "0 1" "1 2" "0 2"; do
       set -- $c
       WARPDEM_DISP_BOUND=$1 timeout 120 python3 tools/profile_step.py --dim 2 --n 1000000 --steps 200 \
@@ -51,14 +46,10 @@ dbp) for c in "1 1" "0 1" "1 2" "0 2"; do
     done ;;
 abv_rb) abv rb WARPDEM_REMAP_BREAK "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" \
        "2 10000000 200 1" "2 1000000 400 3" ;;
-abv_mr) abv mr "WARPDEM_MASS_FROM_RADIUS WARPDEM_REMAP_BREAK" "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" \
-       "2 10000000 200 1" "3 1000000 200 1" "2 1000000 400 3" ;;
 abv_ss) abv ss WARPDEM_SPLIT_SEARCH "2 1000000 400 1" "2 100000 1000 1" "2 1000000 400 2" "3 1000000 200 1" \
        "2 1000000 400 3" ;;
 abv_ssq) abv ss WARPDEM_SPLIT_SEARCH "2 1000000 400 1" "3 1000000 200 1" "2 1000000 400 2" ;;
-both) abv both "WARPDEM_DISP_BOUND WARPDEM_MASS_FROM_RADIUS" "2 1000000 400 1" "2 100000 1000 1" \
-       "2 1000000 400 2" "3 1000000 200 1" "2 1000000 400 3" ;;
-mfrt|dbt1) F=test_mass_from_radius; [ "$P" = dbt1 ] && F=test_disp_bound
+dbt1) F=test_disp_bound
     timeout 300 python3 -m pytest -q -p no:cacheprovider -k cuda "tests/verification/$F.py" 2>&1 \
       | tail -6 | tee -a "$OUT/${TAG:?}_$P.txt" ;;
 *) PART="$P" bash "$(dirname "$0")/gpu_s43.sh" ;;

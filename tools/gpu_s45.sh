@@ -7,18 +7,16 @@
 #   PART=rbr:  change 99's rebuild: tools/time_rebuild.py on cuda:0 at 2D 1e6 and 3D 1e6, 1 and 0 (GPU time of
 #              each kernel of a forced rebuild; on the CPU the fill pass went 0.85x in 2D, 0.73x in 3D)        (~1 min)
 #   PART=rbt:  change 99's CUDA tests (test_remap_break.py: the same run to the bit, deterministic mode)      (~1 min)
-#   PART=mr:   changes 98 and 99 together against neither: 2D 1e6 x 3, 1e5, 1e7, 3D 1e6, the seed hopper    (~2.5 min)
 #   PART=ss:   change 100 (the pair search's count pass its own kernel: 38-40 registers, not 56) against one
 #              kernel, WARPDEM_SPLIT_SEARCH 1 and 0 interleaved: 2D 1e6 x 3, 1e5, 3D 1e6 (NOSEED=1: no seed hopper)
 #                                                                                                      (~1.5 min)
 #   PART=ssq:  as ss, short: 2D 1e6 x 2, 3D 1e6, no seed hopper (a call with little device time left)  (~1 min)
 #   PART=ssr:  change 100's rebuild: tools/time_rebuild.py on cuda:0 at 2D 1e6 and 3D 1e6, 1 and 0       (~1 min)
 #   PART=sst:  change 100's CUDA tests (test_split_search.py: the same run to the bit, deterministic mode)  (~1 min)
-#   other parts: tools/gpu_s44.sh (mfr, mfrt, db, db3, dbt1, dbp, both) and the scripts it hands on to
+#   other parts: tools/gpu_s44.sh (db, db3, dbt1, dbp) and the scripts it hands on to
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
 for P in ${PART:?set PART}; do case "$P" in
-mr) PART=abv_mr bash "$(dirname "$0")/gpu_s44.sh" ;;
 ss|ssq) NOSEED=1 PART=abv_$P bash "$(dirname "$0")/gpu_s44.sh" ;;
 rb) PART=abv_rb bash "$(dirname "$0")/gpu_s44.sh" ;;
 rbr|ssr) V=WARPDEM_REMAP_BREAK; [ "$P" = ssr ] && V=WARPDEM_SPLIT_SEARCH
