@@ -188,9 +188,10 @@ def _digest(value: Any) -> str:
 
 #: features that change how the kernels move the state, not what it means (changes 88-89; 97, the displacement
 #: bound, which decides the same rebuilds; 99, the fill pass's lookup that stops at the match, the same springs;
-#: 100, the count pass its own kernel): left out of the fingerprint, so a checkpoint restores across them (a CUDA
-#: run's on the CPU) and those written before them keep their fingerprint
-_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap_break", "split_search"})
+#: 100, the count pass its own kernel; 101, the force pass's register cap): left out of the fingerprint, so a
+#: checkpoint restores across them (a CUDA run's on the CPU) and those written before them keep their fingerprint
+_LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap_break", "split_search",
+                              "forces_cap"})
 
 
 def fingerprint(sim) -> dict[str, str]:

@@ -36,6 +36,7 @@ owner writes the new history into a second buffer (the partner reads the current
 
 import functools
 import hashlib
+import math
 import os
 import threading
 from collections.abc import Callable
@@ -221,6 +222,45 @@ FULL_MAXREG_3D = 128
 #: threads fits 12 warps an SM instead of 16; capped at 128 it spills nothing. (Without the books it takes 88,
 #: and the cap would let it take 100: none there)
 PACKED_STATE_MAXREG = 128
+
+
+#: change 101 (issue 8; ``WARPDEM_WAVE_FIT=1``, opt-in until measured on a GPU): the 2D scatter pass with the
+#: energy books takes 123 registers (ptxas 13.4, sm_90), so an SM holds 16 warps, 4 blocks of 128; capped at
+#: 80 (176 B of spill stores) it holds 24, 6 blocks. At 1e5 rows on 132 SMs that is 1.48 waves against 0.99:
+#: the second wave's ~2 blocks an SM are too few to hide the loads' latency and take about as long as the first
+#: (docs/performance.md, "Session 46"). ``WAVE_FIT_SPILL`` is the capped pass's cost per row relative to the
+#: default where the waves are full (session 38: 0.945x at 1e6 with a cap of 80, so 1.06).
+WAVE_FIT_REGS = 123
+WAVE_FIT_CAP = 80
+WAVE_FIT_SPILL = 1.06
+#: rows a block of the force passes (the launch's block_dim on CUDA)
+FORCES_BLOCK = 128
+
+
+def blocks_per_sm(regs: int, block: int = FORCES_BLOCK, regs_per_sm: int = 65536, max_warps: int = 64) -> int:
+    """Blocks of ``block`` threads an SM holds at ``regs`` registers a thread (sm_90: registers allocated in
+    units of 256 a warp, 64 K registers and 64 warps an SM), by the register file alone."""
+    per_warp = -(-regs * 32 // 256) * 256
+    warps = min(regs_per_sm // per_warp, max_warps)
+    return warps // (block // 32)
+
+
+def wave_fit_cap(rows: int, sms: int, regs: int = WAVE_FIT_REGS, cap: int = WAVE_FIT_CAP,
+                 spill: float = WAVE_FIT_SPILL, block: int = FORCES_BLOCK) -> int:
+    """The register cap for a force pass over ``rows`` rows on ``sms`` SMs: ``cap`` where its waves cost less,
+    else 0 (the compiler's choice). A pass of w waves costs ceil(w) times a full wave's time (the last wave runs
+    about as long as a full one), and a full wave's time is its rows (bandwidth-bound) times ``spill`` for the
+    capped pass: so the cost per row is ceil(w) / w, times ``spill`` capped. 132 SMs: 1e5 rows 80 (1.48 waves ->
+    0.99), 2e5 and 1e6 rows 0, and where both are one wave (fewer than ~67,000 rows) 0."""
+    if rows <= 0 or sms <= 0:
+        return 0
+    blocks = -(-rows // block)
+
+    def cost(r: int, factor: float) -> float:
+        w = blocks / (blocks_per_sm(r, block) * sms)
+        return math.ceil(w) / w * factor
+
+    return cap if cost(cap, spill) < cost(regs, 1.0) else 0
 
 
 def _kernel(fn, name: str, maxreg: int = 0):
@@ -3692,7 +3732,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             pair_count=lambda: _kernel(make_pair_search(0), "pair_search"),
             wall_search=lambda: _kernel(make_wall_search(1 if split else -1), "wall_search"),
             wall_count=lambda: _kernel(make_wall_search(0), "wall_search"),
-            forces=lambda: _kernel(make_forces(False), "forces", PACKED_STATE_MAXREG if pstate and energy else 0),
+            forces=lambda: _kernel(make_forces(False), "forces",
+                                   feat.forces_cap or (PACKED_STATE_MAXREG if pstate and energy else 0)),
             forces_store=lambda: _kernel(make_forces(True), "forces_store"),
             forces_gather=lambda: _kernel(make_forces(False, True), "forces_gather"),
             forces_store_gather=lambda: _kernel(make_forces(True, True), "forces_store_gather"),

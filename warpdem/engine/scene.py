@@ -579,6 +579,10 @@ class Features:
     # WARPDEM_SPLIT_SEARCH=1, not yet run on a GPU): without the fill pass's code the count pass needs fewer
     # registers (sm_90: the pair search 38-40, not 56) and so more rows run at once
     split_search: bool = False
+    # the plain force pass's CUDA register cap (issue 8, change 101; WARPDEM_WAVE_FIT=1, not yet run on a GPU; 0:
+    # the compiler's choice): where the rows fill the SMs' last wave only in part, a cap that fits more blocks an
+    # SM runs them in fewer waves (kernels.wave_fit_cap). The same arithmetic: only the registers differ
+    forces_cap: int = 0
 
     @property
     def walls(self) -> bool:
@@ -598,7 +602,7 @@ class Features:
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
         list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
-        disp_bound: bool = False, remap_break: bool = False, split_search: bool = False,
+        disp_bound: bool = False, remap_break: bool = False, split_search: bool = False, forces_cap: int = 0,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -638,4 +642,5 @@ class Features:
             disp_bound=bool(disp_bound),
             remap_break=bool(remap_break),
             split_search=bool(split_search),
+            forces_cap=int(forces_cap),
         )

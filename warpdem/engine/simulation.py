@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from warpdem.engine import kernels as _kernels
 from warpdem.engine.kernels import build_kernels
 from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
@@ -116,6 +117,21 @@ def _keep(cache: dict, key: Any, entry: Any, limit: int) -> Any:
         cache.pop(next(iter(cache)))
     cache[key] = entry
     return entry
+
+
+def _wave_fit(dev, dim: int, rows: int, packed: int, track_energy: bool, force_pass: str) -> int:
+    """The plain force pass's register cap under ``WARPDEM_WAVE_FIT=1`` (change 101; 0 otherwise): on CUDA, for
+    the 2D packed scatter pass with the energy books in blocks of 128, whose 123 registers the rule in
+    :func:`warpdem.engine.kernels.wave_fit_cap` was worked out for; ``dev`` the Warp device (``is_cuda``,
+    ``sm_count``), ``rows`` the scene's count."""
+    if os.environ.get("WARPDEM_WAVE_FIT", "") != "1":
+        return 0
+    block = os.environ.get("WARPDEM_FORCES_BLOCK_DIM", "") or str(_kernels.FORCES_BLOCK)
+    if not dev.is_cuda or dim != 2 or not packed or not track_energy or force_pass != "scatter":
+        return 0
+    if block != str(_kernels.FORCES_BLOCK) or os.environ.get("WARPDEM_PACKED_STATE", "") == "1":
+        return 0
+    return _kernels.wave_fit_cap(int(rows), int(dev.sm_count))
 
 
 class SimulationError(RuntimeError):
@@ -444,6 +460,8 @@ class Simulation:
             remap_break=os.environ.get("WARPDEM_REMAP_BREAK", "1") != "0",
             # (change 100: asked for by WARPDEM_SPLIT_SEARCH=1; the same lists, not yet measured on a GPU)
             split_search=os.environ.get("WARPDEM_SPLIT_SEARCH", "") == "1",
+            # (change 101: asked for by WARPDEM_WAVE_FIT=1; the register cap that runs the rows in fewer waves)
+            forces_cap=_wave_fit(wp.get_device(device), d, n, packed, track_energy, force_pass),
         )
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
