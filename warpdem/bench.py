@@ -313,6 +313,8 @@ def bench_one(
         "sync_every": sim.sync_every,
         "list_lanes": sim.list_lanes,  # rows per slice of the pair list (1: CSR; WARPDEM_LIST_LANES)
         "packed_acc": sim.packed_acc,  # f, fd, fdt, tq in one record (the CUDA default; WARPDEM_PACKED_ACC)
+        # the plain force pass's CUDA register cap (0: the compiler's choice; WARPDEM_WAVE_FIT, change 101)
+        "forces_cap": sim.features.forces_cap,
         "setup_and_compile_s": setup_s,
         "compile_s": setup_s,  # setup of the packing + kernel compile (cold or warm cache: run twice to see)
     }

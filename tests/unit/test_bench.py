@@ -58,6 +58,7 @@ def test_bench_json_has_the_issue_keys(tmp_path, device, dim):
     assert row["memory_bytes_per_particle"] >= 4 * (2 * dim + 2) + 4
     # the accumulator layout that ran: packed records on CUDA with the scatter pass (the 2D default there)
     assert row["packed_acc"] == (device != "cpu" and row["force_pass"] == "scatter")
+    assert row["forces_cap"] == 0  # (a cap only where WARPDEM_WAVE_FIT=1 asks and the waves gain: not 400 rows)
 
 
 def test_bench_syncs_and_skin_follow_a_run(tmp_path, device):
