@@ -229,7 +229,8 @@ PACKED_STATE_MAXREG = 128
 #: 80 (176 B of spill stores) it holds 24, 6 blocks. At 1e5 rows on 132 SMs that is 1.48 waves against 0.99:
 #: the second wave's ~2 blocks an SM are too few to hide the loads' latency and take about as long as the first
 #: (docs/performance.md, "Session 46"). ``WAVE_FIT_SPILL`` is the capped pass's cost per row relative to the
-#: default where the waves are full (session 38: 0.945x at 1e6 with a cap of 80, so 1.06).
+#: default where the waves are full (session 38: 0.945x at 1e6 with a cap of 80, so 1.06). The registers are a
+#: count, not a law: recount them (``tools/kernel_resources.py --dim 2``) when the pass changes.
 WAVE_FIT_REGS = 123
 WAVE_FIT_CAP = 80
 WAVE_FIT_SPILL = 1.06

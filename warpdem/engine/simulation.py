@@ -1143,7 +1143,7 @@ class Simulation:
         nothing measurable on an H100 (12,000 discs at 32, 1e5 at 128; 1e6 at 128 and 512 against 256:
         docs/performance.md, session 15), so nothing else sets it. ``var="WARPDEM_FORCES_BLOCK_DIM"``: the
         force passes' own, 128 unless set (0: as the others; session 24, change 65)."""
-        env = os.environ.get(var, "0" if var == "WARPDEM_BLOCK_DIM" else "128")
+        env = os.environ.get(var, "0" if var == "WARPDEM_BLOCK_DIM" else str(_kernels.FORCES_BLOCK))
         try:
             forced = int(env)
         except ValueError:
