@@ -76,6 +76,8 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  steady_end_mass_fraction [0.3], steady_batches [10], steady_min_events [50]
     [output]     dir ["runs/<scene.name>", the run directory], progress [true], quiet [false,
                  no console output at all], series_every_s [0.01, time-series CSV],
+                 energy_books [true: the dissipation books and the run's energy balance; false: a
+                 faster step (one CPU thread ~1.2x on the seed hopper), no balance, no energy_total_J],
                  mcap = true | [output.mcap], rerun = true | [output.rerun] (absent/false: off)
     [output.mcap] / [output.rerun]  streams [["particles","contacts","scalars"]],
                  one of every_steps | every_s [0.01], t_start_s [0.0], t_end_s [none],
@@ -369,6 +371,9 @@ class OutputConfig:
     progress: bool = True
     quiet: bool = False
     series_every_s: float = 0.01
+    # the energy books (dissipated by damping and friction, carried out, injected) and so the run's energy balance;
+    # off, the force pass and integrate do not book them: a faster step, no balance in results.json
+    energy_books: bool = True
     mcap: McapConfig | None = None
     rerun: RerunConfig | None = None
 
@@ -673,7 +678,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
         "steady_batches",
         "steady_min_events",
     ),
-    "output": ("dir", "progress", "quiet", "series_every_s", "mcap", "rerun"),
+    "output": ("dir", "progress", "quiet", "series_every_s", "energy_books", "mcap", "rerun"),
     "output.mcap": _REC_KEYS + ("compression", "chunk_size_bytes", "foxglove"),
     "output.rerun": _REC_KEYS + ("spawn", "connect", "viewer_port"),
 }
@@ -1254,6 +1259,7 @@ def _output(t: _Tab, scene: SceneConfig) -> OutputConfig:
         progress=t.bool("progress", True),
         quiet=t.bool("quiet", False),
         series_every_s=t.float("series_every_s", 0.01, gt=0.0),
+        energy_books=t.bool("energy_books", True),
         mcap=_recorder(t.data.get("mcap", False), t.key("mcap"), t.source, scene.dim, McapConfig),
         rerun=_recorder(t.data.get("rerun", False), t.key("rerun"), t.source, scene.dim, RerunConfig),
     )

@@ -135,6 +135,7 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         dt_fraction=n.dt_fraction or 0.05,
         skin=n.skin_fraction * cfg.particles.size.d_max_m,
         gauge=gauge,
+        track_energy=cfg.output.energy_books,
         state_dir=cfg.output.dir,
         max_overlap_error=n.max_overlap_error,
         cpu_threads=n.cpu_threads,
@@ -342,7 +343,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         while True:
             _advance_to(sim, sim.step_count + sample, writers, interrupted)
             diag = sim.diagnostics()
-            series.append(_row("settle", diag, 0))
+            series.append(_row("settle", diag, 0, cfg.output.energy_books))
             prog.update(sim, 0, None)
             ke = diag["kinetic_energy_J"] + diag["rotational_energy_J"]
             if ke < ke_limit or sim.time >= cfg.run.settle_max_s:
@@ -378,7 +379,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
             # full contacts only for a frame the keeper keeps for forcechains.png
             frame = sim.frame(_SAMPLE_FIELDS | (_KEPT_FIELDS if keeper.due() else frozenset()))
             diag = sim.diagnostics()
-            row = _row("discharge", diag, n_seen)
+            row = _row("discharge", diag, n_seen, cfg.output.energy_books)
             row["injected"] = sim.injected_count
             arch = _arch(frame, geom)
             row["arch_height_m"] = arch.get("height_m", float("nan"))
@@ -443,7 +444,8 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         res.rebuilds = sim.rebuild_count
         res.cpu_threads = sim.cpu_threads
         res.books = _books(res, sim, geom, reinjector)
-        res.energy = _energy_balance(energy0, sim)
+        res.energy = _energy_balance(energy0, sim) if cfg.output.energy_books else {
+            "reason": "not kept: output.energy_books = false (no dissipation books, so no balance)"}
         res.overlap = _overlap(sim)
         res.wall_s = time.perf_counter() - t_wall0
         _write_outputs(res, series, sim, geom, snapshot)
@@ -643,7 +645,9 @@ def _advance_to(sim, target: int, writers, interrupted) -> None:
             raise _Interrupted
 
 
-def _row(phase: str, diag: dict[str, float], crossed: int) -> dict[str, float]:
+def _row(phase: str, diag: dict[str, float], crossed: int, books: bool = True) -> dict[str, float]:
+    """A series.csv row; without the energy books (``output.energy_books = false``) no ``energy_total_J``: the
+    diagnostics' total then leaves out the energy dissipated and is no balance."""
     keys = (
         "time_s",
         "particles",
@@ -656,7 +660,7 @@ def _row(phase: str, diag: dict[str, float], crossed: int) -> dict[str, float]:
         "max_overlap_over_d",
     )
     row: dict[str, Any] = {"phase": phase}
-    row.update({k: float(diag[k]) for k in keys})
+    row.update({k: float(diag[k]) for k in keys if books or k != "energy_total_J"})
     row["crossed"] = crossed
     return row
 
