@@ -77,7 +77,7 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
     [output]     dir ["runs/<scene.name>", the run directory], progress [true], quiet [false,
                  no console output at all], series_every_s [0.01, time-series CSV],
                  energy_books [true: the dissipation books and the run's energy balance; false: a
-                 faster step (one CPU thread ~1.2x on the seed hopper), no balance, no energy_total_J],
+                 faster step (one CPU thread 1.14-1.18x on the seed hopper), no balance, no energy_total_J],
                  mcap = true | [output.mcap], rerun = true | [output.rerun] (absent/false: off)
     [output.mcap] / [output.rerun]  streams [["particles","contacts","scalars"]],
                  one of every_steps | every_s [0.01], t_start_s [0.0], t_end_s [none],
