@@ -343,7 +343,8 @@ def run_lammps_hopper(st: dict, steps: int, ranks: int = 1, thermo: int = 100) -
             "particle_steps_per_s": ps / loop, "counts": sorted([s_, n] for s_, n in counts.items())}
 
 
-def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: int = 100) -> dict:
+def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: int = 100,
+                       force_pass: str | None = None) -> dict:
     """warpdem on the state's silo (the state's config, the seed's if it names none: its scene without the gate,
     its gauge) for 2 untimed steps and ``steps`` timed ones; the grain count every ``every`` steps in
     ``counts`` ([step, grains] rows, counting the untimed two)."""
@@ -364,7 +365,7 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
 
     sim = Simulation(scene, st["position"], st["velocity"], np.ravel(st["spin"]), device="cpu",
                      precision=str(st["precision"]), dt=float(st["dt_s"]), skin=float(st["skin_m"]),
-                     gauge=proto.gauge, track_energy=books, cpu_threads=threads)
+                     gauge=proto.gauge, track_energy=books, cpu_threads=threads, force_pass=force_pass)
     del proto
     sim.advance(2)  # compile and first rebuild outside the timing
     ps = 0
@@ -377,7 +378,8 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
         counts.append([2 + s + k, sim.n])
     loop = time.perf_counter() - t0
     return {"code": "warpdem", "label": f"warpdem {st['precision']} {threads} thread{'s' if threads > 1 else ''}"
-            f", books {'on' if books else 'off'}", "threads": threads, "books": books, "version": wp.__version__,
+            f", books {'on' if books else 'off'}" + ("" if force_pass is None else f", {force_pass}"),
+            "threads": threads, "books": books, "force_pass": sim.force_pass, "version": wp.__version__,
             "n_start": len(st["radius"]), "n_end": sim.n, "steps": steps, "loop_s": loop, "particle_steps": ps,
             "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count, "counts": counts}
 
@@ -401,7 +403,8 @@ def main_hopper(a) -> int:
     runs = []
     for k in range(a.rounds):  # each round: LAMMPS first, then every warpdem variant, under the same load
         rnd = [run_lammps_hopper(st, a.steps, r) for r in sorted(set(a.lammps_ranks) | {1})]
-        rnd += [run_warpdem_hopper(st, a.steps, t, b == "on") for b in a.books for t in a.threads]
+        rnd += [run_warpdem_hopper(st, a.steps, t, b == "on", force_pass=fp) for b in a.books for t in a.threads
+                for fp in a.force_pass if fp != "lanes" or (t == 1 and b == "off")]
         base = rnd[0]["particle_steps_per_s"]
         for r in rnd:
             r["round"] = k + 1
@@ -438,8 +441,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
     p.add_argument(
-        "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full"),
-        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter)",
+        "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full", "lanes"),
+        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter; the hopper's "
+             "lanes pass runs one thread with --books off only)",
     )
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--scene", choices=("bed", "hopper"), default="bed",

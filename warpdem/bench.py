@@ -134,7 +134,8 @@ def min_bytes_per_particle_step(
     the slot index 4 and 2 (d + q) s (228 B per disc, 620 B per sphere; the books' records come on
     top, as the books do everywhere here). The full list (``"full"``) holds each pair twice, index and
     springs' copy in both rows, and the owned count per row: 4 + per contact 2 (4 + 2 d s) (204 B per
-    disc, 476 B per sphere)."""
+    disc, 476 B per sphere). The lane pass (``"lanes"``, 2D) writes each particle's two records of eight
+    floats (the second for the dashpots) and reads them back: 4 x 8 s more per particle (268 B per disc)."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4
@@ -150,6 +151,8 @@ def min_bytes_per_particle_step(
     elif force_pass == "full":  # each pair in both rows: its index and its springs' copy read + written twice
         per_particle += 4
         per_contact *= 2
+    elif force_pass == "lanes":  # the records A and B (8 floats each) written, then read back
+        per_particle += 4 * 8 * s
     return per_particle + contacts_per_particle * per_contact
 
 
@@ -341,7 +344,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-pass",
         nargs="+",
-        choices=("scatter", "gather", "pairs", "records", "full"),
+        choices=("scatter", "gather", "pairs", "records", "full", "lanes"),
         default=[None],
         help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
     )

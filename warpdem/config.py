@@ -61,7 +61,11 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  distribution a smaller value keeps the small grains' pair lists short],
                  max_overlap_error [0.4: stop when a contact overlaps more than this fraction of
                  the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
-                 device ["auto" | "cpu" | "cuda" | "cuda:N"]
+                 device ["auto" | "cpu" | "cuda" | "cuda:N"], force_pass ["auto": the lane pass
+                 (eight contacts a vector) on the CPU for a 2D float32 scene with the linear law,
+                 no rolling resistance, output.energy_books = false and one thread, else the
+                 scatter pass; or "scatter" | "lanes" | "gather" | "pairs" | "records" | "full",
+                 see Simulation's force_pass]
     [run]        one of settle_ke_ratio [1e-4] | settle_ke_J: settling ends when the kinetic
                  energy falls below settle_ke_J, or below settle_ke_ratio * N * m_mean * g *
                  d_mean; settle_max_s [2.0]; discharge_max_s [10.0, after the gate opens];
@@ -315,6 +319,9 @@ class NumericsConfig:
     # steps per host sync without graphs (the rebuild test read back once per block); 0: auto, 64 on CUDA
     # (the seed hopper on an H100: 98.7 s against 112.0 s stepping one by one), 1 on CPU (a sync costs nothing there)
     sync_every: int = 0
+    # the force pass: "auto" (the lane pass on the CPU where it applies, else the scatter pass; measured: the seed
+    # hopper on one thread, books off, 1.45-1.74x the scatter pass, docs/performance.md change 102) or one by name
+    force_pass: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -663,7 +670,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
     ),
     "numerics": (
         "dt_s", "dt_fraction", "precision", "skin_fraction", "max_overlap_error", "device", "cpu_threads",
-        "graph_block", "sync_every",
+        "graph_block", "sync_every", "force_pass",
     ),
     "run": (
         "settle_ke_ratio",
@@ -1150,6 +1157,8 @@ def _numerics(t: _Tab) -> NumericsConfig:
         cpu_threads=t.int("cpu_threads", 1, ge=0),
         graph_block=t.int("graph_block", 0, ge=0),
         sync_every=t.int("sync_every", 0, ge=0),
+        force_pass=t.str("force_pass", "auto", choices=("auto", "scatter", "lanes", "gather", "pairs", "records",
+                                                        "full")),
     )
 
 

@@ -142,8 +142,21 @@ def build_simulation(cfg: Config, *, device: str | None = None):
         graphs=n.graph_block > 0,
         graph_block=max(n.graph_block, 1),
         sync_every=n.sync_every or (CUDA_SYNC_EVERY if str(dev).startswith("cuda") else 1),
+        force_pass=_force_pass(n, scene, dev, cfg.output.energy_books),
     )
     return sim, geom
+
+
+def _force_pass(n, scene, device, energy_books: bool) -> str | None:
+    """numerics.force_pass resolved: "auto" is the lane pass on the CPU where it covers the scene (2D float32,
+    the linear law, no rolling resistance, no energy books, one thread), else the Simulation's default (None)."""
+    if n.force_pass != "auto":
+        return n.force_pass
+    from warpdem.engine.simulation import lanes_refusals
+
+    if str(device) == "cpu" and not lanes_refusals(scene, n.precision, energy_books, n.cpu_threads, None):
+        return "lanes"
+    return None
 
 
 # ------------------------------------------------------------------ result
@@ -164,6 +177,7 @@ class RunResult:
     steps: int = 0
     rebuilds: int = 0  # neighbour-list rebuilds over the run
     cpu_threads: int = 1  # the threads the run used (numerics.cpu_threads resolved; 1 on CUDA)
+    force_pass: str = "scatter"  # the force pass the run used (numerics.force_pass resolved)
     books: dict[str, int] = field(default_factory=dict)
     energy: dict[str, Any] = field(default_factory=dict)
     overlap: dict[str, Any] = field(default_factory=dict)  # the deepest overlap seen and its bounds (_overlap)
@@ -200,6 +214,7 @@ class RunResult:
                 # initial particle count x steps / wall time (an upper bound once grains leave)
                 "particle_steps_per_s": self.particles * self.steps / self.wall_s if self.wall_s > 0 else None,
                 "cpu_threads": self.cpu_threads,  # used (numerics.cpu_threads = 0 resolved to the cores)
+                "force_pass": self.force_pass,  # used (numerics.force_pass = "auto" resolved)
                 "rebuilds": self.rebuilds,
                 "steps_per_rebuild": self.steps / self.rebuilds if self.rebuilds else None,
             },
@@ -443,6 +458,7 @@ def run(cfg: Config, *, device: str | None = None, quiet: bool | None = None) ->
         res.steps = sim.step_count
         res.rebuilds = sim.rebuild_count
         res.cpu_threads = sim.cpu_threads
+        res.force_pass = sim.force_pass
         res.books = _books(res, sim, geom, reinjector)
         res.energy = _energy_balance(energy0, sim) if cfg.output.energy_books else {
             "reason": "not kept: output.energy_books = false (no dissipation books, so no balance)"}

@@ -22,6 +22,9 @@ def _run(tmp_path, books: str):
     cfg = load_config("configs/hopper2d_ci.toml", [
         f'output.dir="{out}"', "run.discharge_max_s=0.3", "output.quiet=true", f"output.energy_books={books}",
         'numerics.device="cpu"',  # (CUDA's packed scatter pass adds by float atomics: not the same to the bit)
+        # (the same pass either way: "auto" would take the lane pass for the run without books, whose force sums
+        # are in another order; tests/integration/test_lanes_run.py)
+        'numerics.force_pass="scatter"',
     ])
     assert cfg.output.energy_books is (books == "true")
     run(cfg)

@@ -104,6 +104,8 @@ _SCRATCH = frozenset(
         "block_dim", "_bd", "_bd_forces",
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)
         "_synced",
+        # the lane pass's particle records (change 102: made from the state before each of its force passes)
+        "_lrec_a", "_lrec_b",
     }
 )
 

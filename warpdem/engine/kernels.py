@@ -3706,6 +3706,18 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             guard[0] = 2
             n_dev[0] = 0
 
+    lane_fns: dict = {}
+
+    def lane_kernel(name: str):
+        """The lane pass's kernels (force_pass "lanes", :mod:`warpdem.engine.lanes`: 2D, float32), made on first use."""
+        if not lane_fns:
+            from warpdem.engine import lanes as lane_mod
+
+            if dim != 2 or feat.precision != "float32":
+                raise ValueError("the lane pass is 2D float32")
+            lane_fns.update(lane_mod.make_lane_kernels(friction, damped, tdamp, feat.clip_normal, per[:2]))
+        return _kernel(lane_fns[name], name)
+
     full_cap = FULL_MAXREG_3D if dim == 3 else 0
     return Kernels(
         dict(
@@ -3754,6 +3766,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             pair_owner=lambda: _kernel(pair_owner, "pair_owner"),
             pair_forces=lambda: _kernel(pair_forces, "pair_forces"),
             forces_walls=lambda: _kernel(make_forces(False, False, True), "forces_walls"),
+            pack_lanes=lambda: lane_kernel("pack_lanes"),
+            forces_lanes=lambda: lane_kernel("forces_lanes"),
             particle_energy=lambda: _kernel(particle_energy, "particle_energy"),
             reduce_rows=lambda: _kernel(reduce_rows, "reduce_rows"),
             first_nonfinite=lambda: _kernel(first_nonfinite, "first_nonfinite"),

@@ -107,7 +107,7 @@ def _cpu_cores() -> int:
 
 
 #: the force passes ``Simulation(force_pass=...)`` accepts (see its docstring)
-FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full")
+FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full", "lanes")
 
 
 def _keep(cache: dict, key: Any, entry: Any, limit: int) -> Any:
@@ -160,6 +160,35 @@ class Gauge:
                 raise ValueError(f"Gauge.radius must be a finite length >= 0 m, got {self.radius!r}")
             if self.center is None:
                 raise ValueError("Gauge.radius needs Gauge.center")
+
+
+def lanes_refusals(scene, precision: str, track_energy: bool, cpu_threads, list_lanes) -> list[str]:
+    """What of a scene and run the lane pass (force_pass "lanes") does not cover (empty: it covers them)."""
+    from warpdem.engine.scene import LinearContact
+
+    why = []
+    if scene.dim != 2:
+        why.append(f"dim = {scene.dim} (2D only)")
+    if precision != "float32":
+        why.append(f"precision = {precision!r} (float32 only)")
+    if not isinstance(scene.contact, LinearContact):
+        why.append(f"contact = {type(scene.contact).__name__} (the linear law only)")
+    if scene.rolling:
+        why.append("rolling resistance")
+    if track_energy:
+        why.append("track_energy = True (the energy books: use output.energy_books = false)")
+    if cpu_threads != 1:
+        why.append(f"cpu_threads = {cpu_threads!r} (one thread)")
+    if list_lanes not in (None, 8):
+        why.append(f"list_lanes = {list_lanes!r} (it takes a sliced list of 8 lanes)")
+    return why
+
+
+def _check_lanes(scene, precision: str, track_energy: bool, cpu_threads, list_lanes) -> None:
+    """Refuse a scene the lane pass does not cover, naming what it asks for."""
+    why = lanes_refusals(scene, precision, track_energy, cpu_threads, list_lanes)
+    if why:
+        raise SceneError("force_pass 'lanes' does not cover: " + "; ".join(why))
 
 
 def _refuse_coincident(x: np.ndarray, ids, what: str, exc: type[Exception] = SceneError) -> None:
@@ -248,6 +277,12 @@ class Simulation:
         from the owner's side, as the gather pass does, and writes only its own row: no float
         atomics, no records, no reverse rows; twice the pair arithmetic and list (docs/performance.md,
         change 19). ``contacts()``, the stores and the pair count see the owned slots only.
+        ``"lanes"`` (2D, float32, the linear law without rolling resistance, no energy books, one CPU
+        thread): the scatter pass's pair terms for eight rows at once, a row a lane of 256-bit vectors
+        (:mod:`warpdem.engine.lanes`), over a sliced list of 8 lanes, then the wall contacts per
+        particle (``forces_walls``); output steps take the scatter pass. The same law operation for
+        operation, the sums in another order (tests/verification/test_lanes.py); for the CPU, where
+        Warp's kernels are scalar loops (docs/performance.md, change 102).
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
@@ -397,6 +432,9 @@ class Simulation:
         if force_pass not in FORCE_PASSES:
             raise SceneError(f"force_pass must be one of {', '.join(map(repr, FORCE_PASSES))}, got {force_pass!r}")
         self.books = books
+        if force_pass == "lanes":
+            _check_lanes(scene, precision, track_energy, cpu_threads, list_lanes)
+            list_lanes = 8
         if list_lanes is None:
             env = os.environ.get("WARPDEM_LIST_LANES", "")
             sliced = d == 3 and wp.get_device(device).is_cuda and force_pass in ("scatter", "records", "full")
@@ -2347,6 +2385,11 @@ class Simulation:
             if self.pj.shape[0]:  # over the list's capacity (the kernel reads the pair count on the device)
                 self._launch_hot("pair_forces", self._pair_inputs, dim=self.pj.shape[0])
             name = "forces_walls"
+        if self.force_pass == "lanes" and not store:  # eight rows a thread, then the wall contacts per particle
+            self._forces_lanes()
+            if not self.walls:
+                return
+            name = "forces_walls"
         threaded = self._chunks is not None and not store and self.force_pass == "scatter" and not self._capturing
         rows = self._graph_rows()
         if self._capturing:
@@ -2472,6 +2515,28 @@ class Simulation:
             self._hist_parity ^= 1
         if store:
             self._stored_step = self.step_count
+
+    def _forces_lanes(self) -> None:
+        """The lane pass's pairs (force_pass "lanes"): the particles' lane records, then the sliced list's
+        pairs a slice of eight rows a thread (:mod:`warpdem.engine.lanes`)."""
+        k = self.k
+        kn, kt, zn, zt, mu = self._pair_params
+        cap = self.x.shape[0]
+        if getattr(self, "_lrec_a", None) is None or self._lrec_a.shape[0] < cap:
+            from warpdem.engine.lanes import lane_t
+
+            self._lrec_a = wp.zeros(cap, dtype=lane_t, device=self.device)
+            self._lrec_b = wp.zeros(cap if self.features.damping else 0, dtype=lane_t, device=self.device)
+            self._hot.pop("pack_lanes", None)
+            self._hot.pop("forces_lanes", None)
+        rows = self._graph_rows()
+        self._launch_hot("pack_lanes", lambda: [
+            rows, self._n_dev, self.x, self.v, self.w, self.rad, self.inv_m, self.vd, self.wd, self._lrec_a,
+            self._lrec_b], dim=rows)
+        self._launch_hot("forces_lanes", lambda: [
+            rows, self._n_dev, self.pair_start, self.pair_cnt, self.pj, self.hist, self._lrec_a, self._lrec_b,
+            self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt), k.scalar(mu),
+            k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row], dim=(rows + 7) // 8)
 
     def _pair_inputs(self) -> list:
         """Arguments of ``pair_forces`` (the pair-parallel pass)."""

@@ -1,0 +1,63 @@
+"""numerics.force_pass: "auto" runs the lane pass (change 102) on the CPU where it covers the scene, the scatter
+pass elsewhere, and results.json says which ran. The CI hopper without the energy books, on one CPU thread, is such
+a scene: its lane run discharges as the scatter run does. The two runs differ only in the order of the float32
+force sums, so the grains' paths part by rounding that the flow amplifies (a dense flow is chaotic); what must
+agree is the flow: the discharged mass within the counting noise of the run's own batches."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from warpdem.config import ConfigError, load_config
+from warpdem.run import build_simulation, run
+
+pytestmark = pytest.mark.filterwarnings("ignore:max overlap")
+
+CI = "configs/hopper2d_ci.toml"
+
+
+def _cfg(*sets: str):
+    return load_config(CI, ['numerics.device="cpu"', "output.quiet=true", *sets])
+
+
+@pytest.mark.parametrize(
+    "sets, want",
+    [
+        (["output.energy_books=false"], "lanes"),
+        ([], "scatter"),  # (the energy books: the lane pass keeps none)
+        (["output.energy_books=false", "numerics.cpu_threads=2"], "scatter"),
+        (["output.energy_books=false", 'numerics.precision="float64"'], "scatter"),
+        (["output.energy_books=false", 'numerics.force_pass="scatter"'], "scatter"),
+        (['numerics.force_pass="pairs"'], "pairs"),
+    ],
+)
+def test_auto_takes_the_lane_pass_where_it_covers_the_scene(sets, want):
+    sim, _ = build_simulation(_cfg(*sets), device="cpu")
+    assert sim.force_pass == want
+
+
+def test_force_pass_asked_for_where_it_does_not_apply_is_refused():
+    from warpdem.engine import SceneError
+
+    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: track_energy = True"):
+        build_simulation(_cfg('numerics.force_pass="lanes"'), device="cpu")
+    with pytest.raises(ConfigError, match="numerics.force_pass") as e:
+        _cfg('numerics.force_pass="fast"')
+    assert "lanes" in str(e.value)
+
+
+def test_lane_run_discharges_as_the_scatter_run(tmp_path):
+    res = {}
+    for fp in ("lanes", "scatter"):
+        out = tmp_path / fp
+        run(_cfg(f'output.dir="{out}"', "run.discharge_max_s=0.3", "output.energy_books=false",
+                 f'numerics.force_pass="{fp}"'))
+        res[fp] = json.loads((out / "results.json").read_text())
+        assert res[fp]["perf"]["force_pass"] == fp
+    a, b = res["lanes"]["flow"], res["scatter"]["flow"]
+    assert a["events"] > 50 and b["events"] > 50
+    # the discharged count: the two runs' difference within 4 of its Poisson-like noise sqrt(events) (the grains
+    # leave one by one; a run's count over a window is noisy by about its square root)
+    assert abs(a["events"] - b["events"]) <= 4 * (0.5 * (a["events"] + b["events"])) ** 0.5

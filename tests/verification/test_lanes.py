@@ -1,0 +1,145 @@
+"""Issue 8, change 102: the lane pass (``force_pass="lanes"``) is the scatter pass's law over eight
+contacts at once.
+
+Each lane does the scatter pass's arithmetic for its contact, operation for operation, so from one state
+the two passes give every contact the same terms: the tangential springs, which are per contact and
+summed nowhere, come out equal to the bit. The forces are summed in another order (a slice's k-th
+contacts together, the walls after the pairs), so velocities agree to float32 rounding of those sums.
+The scenes cover what the pass compiles: walls (a gate that opens), grains that leave the domain (their
+radius at -1e30 for their last step), friction, the normal and tangential dashpots at the estimates with
+their kick window, the unclipped normal force, periodic sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.verification.helpers import EPS32, Scene, Simulation, by_id, domain, lattice_polydisperse, silo_2d
+from warpdem.engine import LinearContact, SceneError
+from warpdem.engine import checkpoint as ckpt
+from warpdem.walls import Segment
+
+
+def _silo():
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4)
+    sc, x, v, gauge = silo_2d(law)
+    return sc, x, v, gauge
+
+
+def _periodic():
+    """A periodic strip of 300 mixed discs on a floor, falling and colliding at 0.3 m/s, the normal force
+    unclipped (dashpot ratio 0.3), no tangential dashpot."""
+    lo, hi = np.zeros(2), np.array([0.03, 0.06])
+    x, r = lattice_polydisperse(2, 300, lo, hi, 0.4e-3, 0.6e-3, seed=2)
+    law = LinearContact(kn=2e4, kt=2e4, damping_ratio=0.3, friction=0.5)
+    sc = Scene(dim=2, radius=r, density=2500.0, contact=law, clip_normal=False,
+               walls=(Segment((-1.0, 0.0), (1.0, 0.0), name="floor"),),
+               domain=domain(lo - np.array([0.0, 0.01]), hi + 0.01, periodic=(True, False)))
+    v = np.random.default_rng(3).normal(size=x.shape) * 0.3
+    return sc, x, v, None
+
+
+SCENES = {"silo_2d": _silo, "periodic_unclipped": _periodic}
+
+
+def _scatter8(make, device):
+    sc, x, v, gauge = make()
+    return Simulation(sc, x, v, device=device, precision="float32", dt_fraction=0.2, gauge=gauge,
+                      track_energy=False, list_lanes=8)
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, tmp_path):
+    """From the same state (a scatter run on the same 8-lane list, checkpointed every 150 steps), one step
+    of each pass: the springs equal (to the bit on the CPU; on CUDA, where each lane op is a scalar loop
+    compiled by NVRTC, to float32 rounding), the velocities to the rounding of the contact sums: a
+    particle's force is a sum of <= ~8 float32 terms (relative error <= 8 eps each), so a velocity moves
+    by <= 8 eps |F| dt / m, far below 1e-5 of the largest speed (the margin is ~100x)."""
+    a = _scatter8(SCENES[name], device)
+    removed_seen = 0
+    for k in range(7):
+        a.advance(150)
+        path = a.checkpoint(tmp_path / f"{k}.npz")
+        b = ckpt.load(path, device=device, force_pass="lanes")
+        assert b.force_pass == "lanes" and b.list_lanes == 8
+        before = b.launched["forces"]  # (the counts travel in the checkpoint)
+        b.advance(1)
+        a.advance(1)
+        assert b.launched["forces_lanes"] == 1 and b.launched["forces"] == before
+        assert a.n == b.n and a.n_pairs == b.n_pairs > 0
+        ha, hb = a.hist.numpy(), b.hist.numpy()
+        assert np.abs(ha).max() > 0  # (springs to compare: friction is on and contacts stick)
+        if device == "cpu":
+            np.testing.assert_array_equal(hb, ha)
+        else:
+            np.testing.assert_allclose(hb, ha, rtol=0, atol=64 * EPS32 * np.abs(ha).max())
+        xa, va = by_id(a, a.positions(), a.velocities())
+        xb, vb = by_id(b, b.positions(), b.velocities())
+        vmax = np.abs(va).max()
+        assert np.abs(vb - va).max() <= 1e-5 * vmax
+        assert np.abs(xb - xa).max() <= 1e-5 * vmax * a.dt + 4 * EPS32 * np.abs(xa).max()
+        removed_seen = max(removed_seen, a.removed_count)
+    if name == "silo_2d":
+        assert removed_seen > 0  # (the grains that left were in the last steps compared)
+
+
+def test_lane_run_restarts_bit_identical(tmp_path):
+    """A lane run checkpointed mid-flow and restored continues bit for bit (the lane records are made from
+    the state every step; nothing of theirs is state)."""
+    sc, x, v, gauge = _silo()
+    run = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=False,
+                     force_pass="lanes")
+    run.advance(600)
+    path = run.checkpoint(tmp_path / "l.npz")
+    run.advance(400)
+    back = Simulation.from_checkpoint(path)
+    assert back.force_pass == "lanes"
+    back.advance(400)
+    assert run.removed_count == back.removed_count > 0
+    for get in ("ids", "positions", "velocities", "spins"):
+        assert getattr(run, get)().tobytes() == getattr(back, get)().tobytes(), get
+    assert run.hist.numpy().tobytes() == back.hist.numpy().tobytes()
+
+
+def test_lane_run_output_steps_take_the_scatter_pass():
+    """A step that stores the contacts (an output step) runs the scatter pass, for its per-contact records and
+    diagnostics; every other step the lanes."""
+    sc, x, v, gauge = _silo()
+    run = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=False,
+                     force_pass="lanes")
+    s0, l0 = run.launched["forces_store"], run.launched["forces_lanes"]
+    run.advance(300, store=True)
+    assert run.launched["forces_store"] - s0 == 1 and run.launched["forces_lanes"] - l0 == 299
+    assert run.launched["forces"] == 0
+    assert run.diagnostics()["contacts"] > 0
+
+
+@pytest.mark.parametrize(
+    "change, why",
+    [
+        ({"dim": 3}, "dim = 3"),
+        ({"precision": "float64"}, "precision = 'float64'"),
+        ({"contact": "rolling"}, "rolling resistance"),
+        ({"track_energy": True}, "track_energy = True"),
+        ({"cpu_threads": 2}, "cpu_threads = 2"),
+        ({"list_lanes": 32}, "list_lanes = 32"),
+    ],
+)
+def test_lane_pass_refuses_what_it_does_not_cover(change, why):
+    sc, x, v, gauge = _silo()
+    kw = {"precision": "float32", "track_energy": False}
+    if change.get("dim") == 3:
+        from tests.verification.test_force_pass import _linear_dashpot3
+
+        sc, x, v, gauge = _linear_dashpot3()
+        kw["precision"] = "float32"
+    elif change.get("contact") == "rolling":
+        from dataclasses import replace
+
+        sc = replace(sc, contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4,
+                                               rolling_friction=0.05))
+    else:
+        kw.update({k: w for k, w in change.items() if k != "dim"})
+    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: .*" + why.replace("(", r"\(")):
+        Simulation(sc, x, v, gauge=gauge, force_pass="lanes", **kw)
