@@ -25,6 +25,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -152,6 +153,8 @@ def _force_pass(n, scene, device, energy_books: bool) -> str | None:
     the linear law, no rolling resistance, no energy books, one thread), else the Simulation's default (None)."""
     if n.force_pass != "auto":
         return n.force_pass
+    if os.environ.get("WARPDEM_FORCE_PASS"):  # (the measurement switch picks the pass: docs/switches.md)
+        return None
     from warpdem.engine.simulation import lanes_refusals
 
     if str(device) == "cpu" and not lanes_refusals(scene, n.precision, energy_books, n.cpu_threads, None):

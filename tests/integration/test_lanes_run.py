@@ -33,9 +33,16 @@ def _cfg(*sets: str):
         (['numerics.force_pass="pairs"'], "pairs"),
     ],
 )
-def test_auto_takes_the_lane_pass_where_it_covers_the_scene(sets, want):
+def test_auto_takes_the_lane_pass_where_it_covers_the_scene(sets, want, monkeypatch):
+    monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
     sim, _ = build_simulation(_cfg(*sets), device="cpu")
     assert sim.force_pass == want
+
+
+def test_auto_leaves_the_measurement_switch_its_choice(monkeypatch):
+    monkeypatch.setenv("WARPDEM_FORCE_PASS", "pairs")  # (docs/switches.md: the switch picks the pass)
+    sim, _ = build_simulation(_cfg("output.energy_books=false"), device="cpu")
+    assert sim.force_pass == "pairs"
 
 
 def test_force_pass_asked_for_where_it_does_not_apply_is_refused():

@@ -19,8 +19,9 @@ partner's force and torque scattered to it (two lanes may share a partner) and t
 
 The particle state a lane needs is read through records of eight float32 a particle
 (:func:`gather8`: eight records loaded and transposed in registers by shuffles, one vector a field),
-not field by field: a lane's scalar loads and inserts cost more than the law (``tools/lanes_probe.py``:
-10.4 against 15.1 ns a pair over the bench's packing).
+not field by field: a lane's scalar loads and inserts cost more than the law (``tools/lanes_probe.py``, the
+bench's packing at 12,000 discs on this 2-core VM: a minimal law 9.8 ns a pair with records, 15.0 field by field,
+21.7 in the scalar kernel; warpdem's own passes 10.6 (lanes) against 21.3 (scatter), books off).
 """
 
 
