@@ -1,8 +1,8 @@
 """numerics.force_pass: "auto" runs the lane pass (change 102) on the CPU where it covers the scene, the scatter
-pass elsewhere, and results.json says which ran. The CI hopper without the energy books, on one CPU thread, is such
-a scene: its lane run discharges as the scatter run does. The two runs differ only in the order of the float32
-force sums, so the grains' paths part by rounding that the flow amplifies (a dense flow is chaotic); what must
-agree is the flow: the discharged mass within the counting noise of the run's own batches."""
+pass elsewhere, and results.json says which ran. The CI hopper on one CPU thread is such a scene, with the energy
+books and without: its lane run discharges as the scatter run does and its energy balance closes as well. The two
+runs differ only in the order of the float32 force sums, so the grains' paths part by rounding that the flow
+amplifies (a dense flow is chaotic); what must agree is the flow: the discharged count within the counting noise."""
 
 from __future__ import annotations
 
@@ -26,7 +26,8 @@ def _cfg(*sets: str):
     "sets, want",
     [
         (["output.energy_books=false"], "lanes"),
-        ([], "scatter"),  # (the energy books: the lane pass keeps none)
+        ([], "lanes"),  # (with the energy books too: booked in integrate)
+        (["geometry.vibration_amplitude_m=1e-4", "geometry.vibration_frequency_Hz=50.0"], "scatter"),
         (["output.energy_books=false", "numerics.cpu_threads=2"], "scatter"),
         (["output.energy_books=false", 'numerics.precision="float64"'], "scatter"),
         (["output.energy_books=false", 'numerics.force_pass="scatter"'], "scatter"),
@@ -48,18 +49,20 @@ def test_auto_leaves_the_measurement_switch_its_choice(monkeypatch):
 def test_force_pass_asked_for_where_it_does_not_apply_is_refused():
     from warpdem.engine import SceneError
 
-    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: track_energy = True"):
-        build_simulation(_cfg('numerics.force_pass="lanes"'), device="cpu")
+    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: the energy books with moving"):
+        build_simulation(_cfg('numerics.force_pass="lanes"', "geometry.vibration_amplitude_m=1e-4",
+                              "geometry.vibration_frequency_Hz=50.0"), device="cpu")
     with pytest.raises(ConfigError, match="numerics.force_pass") as e:
         _cfg('numerics.force_pass="fast"')
     assert "lanes" in str(e.value)
 
 
-def test_lane_run_discharges_as_the_scatter_run(tmp_path):
+@pytest.mark.parametrize("books", ["false", "true"])
+def test_lane_run_discharges_as_the_scatter_run(tmp_path, books):
     res = {}
     for fp in ("lanes", "scatter"):
         out = tmp_path / fp
-        run(_cfg(f'output.dir="{out}"', "run.discharge_max_s=0.3", "output.energy_books=false",
+        run(_cfg(f'output.dir="{out}"', "run.discharge_max_s=0.3", f"output.energy_books={books}",
                  f'numerics.force_pass="{fp}"'))
         res[fp] = json.loads((out / "results.json").read_text())
         assert res[fp]["perf"]["force_pass"] == fp
@@ -68,3 +71,7 @@ def test_lane_run_discharges_as_the_scatter_run(tmp_path):
     # the discharged count: the two runs' difference within 4 of its Poisson-like noise sqrt(events) (the grains
     # leave one by one; a run's count over a window is noisy by about its square root)
     assert abs(a["events"] - b["events"]) <= 4 * (0.5 * (a["events"] + b["events"])) ** 0.5
+    if books == "true":  # the balance: each run's own energy error against what it dissipated (docs/results.md)
+        ea, eb = res["lanes"]["energy"], res["scatter"]["energy"]
+        assert ea["dissipated_J"] > 0
+        assert abs(ea["residual_relative"]) <= max(2 * abs(eb["residual_relative"]), 1e-3)

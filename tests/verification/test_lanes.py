@@ -43,20 +43,25 @@ def _periodic():
 SCENES = {"silo_2d": _silo, "periodic_unclipped": _periodic}
 
 
-def _scatter8(make, device):
+def _scatter8(make, device, books: bool):
     sc, x, v, gauge = make()
     return Simulation(sc, x, v, device=device, precision="float32", dt_fraction=0.2, gauge=gauge,
-                      track_energy=False, list_lanes=8)
+                      track_energy=books, list_lanes=8)
 
 
+@pytest.mark.parametrize("books", [False, True])
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, tmp_path):
+def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books, tmp_path):
     """From the same state (a scatter run on the same 8-lane list, checkpointed every 150 steps), one step
     of each pass: the springs equal (to the bit on the CPU; on CUDA, where each lane op is a scalar loop
     compiled by NVRTC, to float32 rounding), the velocities to the rounding of the contact sums: a
     particle's force is a sum of <= ~8 float32 terms (relative error <= 8 eps each), so a velocity moves
-    by <= 8 eps |F| dt / m, far below 1e-5 of the largest speed (the margin is ~100x)."""
-    a = _scatter8(SCENES[name], device)
+    by <= 8 eps |F| dt / m, far below 1e-5 of the largest speed (the margin is ~100x). With the energy books
+    (booked in integrate, change 64) the books after the step agree to 1e-9 relative: float64 sums of float32
+    terms, the same terms (each contact's, to the bit on the CPU) summed in another order, and the dissipative
+    forces in another order feed integrate's work terms: float32 rounding of one step's share (read after one
+    more step, stored, in which integrate books the lane step's forces)."""
+    a = _scatter8(SCENES[name], device, books)
     removed_seen = 0
     for k in range(7):
         a.advance(150)
@@ -79,6 +84,13 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, tmp_p
         vmax = np.abs(va).max()
         assert np.abs(vb - va).max() <= 1e-5 * vmax
         assert np.abs(xb - xa).max() <= 1e-5 * vmax * a.dt + 4 * EPS32 * np.abs(xa).max()
+        if books:  # (one more step, stored: its integrate books the lane step's dissipative forces)
+            a.advance(1, store=True)
+            b.advance(1, store=True)
+            da, db = a.diagnostics(), b.diagnostics()
+            assert da["friction_dissipated_J"] > 0 and da["damping_dissipated_J"] > 0
+            for key in ("friction_dissipated_J", "damping_dissipated_J", "energy_total_J"):
+                assert db[key] == pytest.approx(da[key], rel=1e-9), key
         removed_seen = max(removed_seen, a.removed_count)
     if name == "silo_2d":
         assert removed_seen > 0  # (the grains that left were in the last steps compared)
@@ -121,7 +133,7 @@ def test_lane_run_output_steps_take_the_scatter_pass():
         ({"dim": 3}, "dim = 3"),
         ({"precision": "float64"}, "precision = 'float64'"),
         ({"contact": "rolling"}, "rolling resistance"),
-        ({"track_energy": True}, "track_energy = True"),
+        ({"walls": "moving"}, "the energy books with moving or rotating walls"),
         ({"cpu_threads": 2}, "cpu_threads = 2"),
         ({"list_lanes": 32}, "list_lanes = 32"),
     ],
@@ -139,7 +151,33 @@ def test_lane_pass_refuses_what_it_does_not_cover(change, why):
 
         sc = replace(sc, contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4,
                                                rolling_friction=0.05))
+    elif change.get("walls") == "moving":
+        from dataclasses import replace
+
+        from warpdem.walls import Motion
+
+        w = list(sc.walls)
+        w[0] = replace(w[0], motion=Motion((0.0, 0.0), (0.0, 1e-4), 50.0))
+        sc = replace(sc, walls=tuple(w))
+        kw["track_energy"] = True
     else:
         kw.update({k: w for k, w in change.items() if k != "dim"})
     with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: .*" + why.replace("(", r"\(")):
         Simulation(sc, x, v, gauge=gauge, force_pass="lanes", **kw)
+
+
+@pytest.mark.parametrize("one_advance", [True, False], ids=["force_pass", "rebuild"])
+@pytest.mark.parametrize("contact", ["pair", "wall"])
+def test_the_lane_pass_books_a_contact_cut_by_a_leaving_particle(device, contact, one_advance):
+    """The energy books close across a contact cut as a grain leaves (tests/verification/test_cut_contacts.py's
+    scenes, float32): a pair contact's elastic energy booked by the lane pass (kernels.pair_cut_energy through the
+    force accumulator of the one that left), a wall contact's by the walls-only pass after it, which runs with the
+    books in integrate here. Tolerance 1e-2 E_c, as for the scatter pass in float32 (float32 positions move the
+    contact's energy by ~4e-4 E_c a step)."""
+    from tests.verification.test_cut_contacts import _pair_scene, _run, _wall_scene
+
+    sc, x, v, w = (_pair_scene if contact == "pair" else _wall_scene)(2, "linear")
+    e0, e1, e_el, left = _run(sc, x, v, w, device, one_advance, 250 if contact == "pair" else 100,
+                              precision="float32", force_pass="lanes")
+    assert left == 1 and e_el > 1e-7
+    assert abs(e1 - e0) < 1e-2 * e_el, (e1 - e0, e_el)

@@ -2589,8 +2589,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # the scatter pass on packed accumulators: a pair's partner terms and the owner's sums by vector reductions
         red4 = packed > 0 and not (gather or walls_only or records or full)
         wmerge = red4 and feat.warp_merge  # the partner terms of rows a few on in the warp handed over (change 88)
-        if ib and (gather or walls_only or records or full or cbooks):  # (Simulation launches only the scatter pass)
-            raise ValueError("the books in integrate (change 64) need the scatter pass")
+        # (Simulation launches only the scatter pass with them, and the walls-only pass after the lane pass's pairs:
+        # its wall terms under ib are the scatter pass's)
+        if ib and (gather or records or full or cbooks):
+            raise ValueError("the books in integrate (change 64) need the scatter or the lane pass")
         def forces(
             n: int,
             i0: int,
@@ -3715,7 +3717,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
             if dim != 2 or feat.precision != "float32":
                 raise ValueError("the lane pass is 2D float32")
-            lane_fns.update(lane_mod.make_lane_kernels(friction, damped, tdamp, feat.clip_normal, per[:2]))
+            if energy and not ib:
+                raise ValueError("the lane pass's energy books are those booked in integrate (change 64)")
+            lane_fns.update(lane_mod.make_lane_kernels(
+                friction, damped, tdamp, feat.clip_normal, per[:2], energy=energy, cut_energy=pair_cut_energy,
+                min_image=min_image, gone_radius=GONE_RADIUS))
         return _kernel(lane_fns[name], name)
 
     full_cap = FULL_MAXREG_3D if dim == 3 else 0

@@ -183,14 +183,28 @@ def gather8(rec: wp.array(dtype=lane_t), idx: lane_i) -> lane_rec:
     ...
 
 
-def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bool, periodic: tuple[bool, ...]):
-    """The lane pass's two kernel functions for a 2D float32 scene with the linear law and no energy books
-    (Simulation's force_pass "lanes"): ``pack_lanes`` (the records of :data:`REC_A`, :data:`REC_B`) and
-    ``forces_lanes`` (the pairs of the sliced list, a slice of eight rows a thread). The switches are the
-    scene's (``Features``): friction, damping (the dashpots at the estimates v~), tangential damping,
-    the clipped normal force, and the periodic axes."""
+def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bool, periodic: tuple[bool, ...],
+                      energy: bool = False, cut_energy=None, min_image=None, gone_radius: float = -1.0e30):
+    """The lane pass's two kernel functions for a 2D float32 scene with the linear law (Simulation's force_pass
+    "lanes"): ``pack_lanes`` (the records of :data:`REC_A`, :data:`REC_B`) and ``forces_lanes`` (the pairs of the
+    sliced list, a slice of eight rows a thread). The switches are the scene's (``Features``): friction, damping
+    (the dashpots at the estimates v~), tangential damping, the clipped normal force, the periodic axes and the
+    energy books. The books are those of the scatter pass with the dissipative work booked in integrate
+    (``Features.books_in_integrate``, change 64): per contact the springs' energy changes and releases (the
+    friction book, float64), the dissipative forces fd, fdt of both particles, and for a contact a grain cut as it
+    left its elastic energy (``cut_energy``: kernels' pair_cut_energy, on the kernels' ``min_image`` separation)
+    into that grain's force accumulator."""
     vec = wp.vec2f
     per = tuple(periodic) + (False,) * (2 - len(periodic))
+    half_gone = wp.float32(0.5 * gone_radius)
+    if energy and (cut_energy is None or min_image is None):
+        raise ValueError("the lane pass's energy books need the kernels' pair_cut_energy and min_image")
+    zero_f64 = wp.types.vector(length=LANES, dtype=wp.float64)
+
+    @wp.func
+    def left_now(r: lane_t):
+        """kernels.left_now over lanes: a radius negated at the last step (not yet GONE_RADIUS)."""
+        return lmul(llt(r, lane_t()), llt(lane_t(half_gone), r))
 
     @wp.func
     def splat(s: wp.float32):
@@ -224,8 +238,10 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         hx: lane_t, hy: lane_t, box: vec, dt: wp.float32, kn: wp.float32, kt: wp.float32, zn: wp.float32,
         zt: wp.float32, mu: wp.float32, lim2: wp.float32,
     ):
-        """The scatter pass's pair terms (kernels.make_forces, no energy books) for eight pairs: the force on
-        the owner, the torques on owner and partner, the new tangential spring and the overlap guard's mask.
+        """The scatter pass's pair terms (kernels.make_forces) for eight pairs: the force on the owner, the
+        torques on owner and partner, the new tangential spring, the overlap guard's mask, and for the books the
+        dissipative normal and the tangential force on the owner, the friction book's term [J] (float32, as the
+        scalar pass computes it before its conversion) and the mask of the contacts cut as a grain left.
         A touching pair (both radii >= 0, 0 < |d|^2 < (r_i + r_j)^2) gets laws.linear_response; a separated
         one with damping its kick-window dashpot (laws.linear_window) and a released spring; every other lane
         zeros. Each lane's arithmetic is the scalar pass's, operation for operation."""
@@ -280,10 +296,19 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         fn = clip(lsub(lmul(splat(kn), delta), lmul(cn, vn_d)))
         fx = lmul(fn, nx)
         fy = lmul(fn, ny)
+        fnd = lsub(fn, lmul(splat(kn), delta))  # (the books: dashpot and clipped spring)
+        fdx = lsel(touch, lmul(fnd, nx), zero)
+        fdy = lsel(touch, lmul(fnd, ny), zero)
+        ftx = zero
+        fty = zero
+        efc = zero
         ti = zero
         tj = zero
         gx = zero
         gy = zero
+        cut = zero
+        if wp.static(energy):  # kernels.cut_pair: one of the two left at the last step, neither earlier
+            cut = lmul(lmax(left_now(ri), left_now(rj)), llt(lane_t(half_gone), lmin(ri, rj)))
         if wp.static(friction):
             vtx = lsub(vrx, lmul(vn, nx))
             vty = lsub(vry, lmul(vn, ny))
@@ -318,10 +343,19 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             fy = ladd(fy, fty)
             ti = lsub(lmul(cix, fty), lmul(ciy, ftx))
             tj = lsub(lmul(cjx, lneg(fty)), lmul(cjy, lneg(ftx)))
+            if wp.static(energy):
+                # the spring's energy change (laws.linear_response, work in integrate); a separated pair's spring
+                # released (kernels.spring_release), not where its contact was cut (pair_cut_energy books it)
+                de = lmul(lmul(splat(wp.float32(-0.5)), splat(kt)),
+                          lsub(ladd(lmul(gx, gx), lmul(gy, gy)), ladd(lmul(hx, hx), lmul(hy, hy))))
+                rel = lmul(lmul(splat(wp.float32(0.5)), splat(kt)), ladd(lmul(hx, hx), lmul(hy, hy)))
+                efc = lsel(touch, de, lsel(cut, zero, rel))
             gx = lsel(touch, gx, zero)
             gy = lsel(touch, gy, zero)
             ti = lsel(touch, ti, zero)
             tj = lsel(touch, tj, zero)
+            ftx = lsel(touch, ftx, zero)
+            fty = lsel(touch, fty, zero)
         fx = lsel(touch, fx, zero)
         fy = lsel(touch, fy, zero)
         if wp.static(damped):  # a separated pair's kick-window dashpot (laws.window_possible, linear_window)
@@ -336,9 +370,12 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             fw = clip(lsub(lmul(splat(kn), zero), lmul(lmul(frac_w, c0), vnd_w)))
             fw = lsel(llt(zero, frac_w), fw, zero)
             win = lmul(lmul(lsub(one, touch), llt(zero, dist2)), lmul(poss, lne(fw, zero)))
+            win = lsel(cut, zero, win)
             fx = lsel(win, lmul(fw, nx), fx)
             fy = lsel(win, lmul(fw, ny), fy)
-        return fx, fy, ti, tj, gx, gy, guard
+            fdx = lsel(win, fx, fdx)
+            fdy = lsel(win, fy, fdy)
+        return fx, fy, ti, tj, gx, gy, guard, fdx, fdy, ftx, fty, efc, cut
 
     def pack_lanes(
         n: int,
@@ -393,6 +430,9 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         f: wp.array(dtype=vec),
         tq: wp.array(dtype=wp.float32),
         overlap_row: wp.array(dtype=wp.int32),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
+        e_fric: wp.array(dtype=wp.float64),
     ):
         """The pairs of slice g (rows 8 g .. 8 g + 7 of the sliced list, ``list_lanes`` = 8), a row a lane:
         the k-th contacts of the eight rows through :func:`lane_law` together. The owners' sums are added
@@ -428,6 +468,11 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         sfx = lane_t()
         sfy = lane_t()
         sti = lane_t()
+        sdx = lane_t()  # (the books: the owners' dissipative forces and friction books)
+        sdy = lane_t()
+        stx = lane_t()
+        sty = lane_t()
+        sef = zero_f64()
         for k in range(width):
             s = s0 + LANES * k
             jj = lane_i()
@@ -451,7 +496,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                 djx = qb[0]
                 djy = qb[1]
                 wdj = qb[2]
-            fx, fy, ti, tj, gx, gy, guard = lane_law(
+            fx, fy, ti, tj, gx, gy, guard, fdx, fdy, ftx, fty, efc, cut = lane_law(
                 ra[0], ra[1], ra[2], ra[3], ra[4], ra[5], ra[6], dix, diy, wdi,
                 qa[0], qa[1], qa[2], qa[3], qa[4], qa[5], qa[6], djx, djy, wdj,
                 hx, hy, box, dt, kn, kt, zn, zt, mu, lim2,
@@ -460,13 +505,34 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             sfy = ladd(sfy, fy)
             if wp.static(friction):
                 sti = ladd(sti, ti)
+            if wp.static(energy):
+                sdx = ladd(sdx, fdx)
+                sdy = ladd(sdy, fdy)
+                if wp.static(friction):
+                    stx = ladd(stx, ftx)
+                    sty = ladd(sty, fty)
             for l in range(LANES):
                 if k < cl[l]:
                     j = jj[l]
+                    if wp.static(energy):
+                        if cut[l] != wp.float32(0.0):  # its elastic energy, into the accumulator of the one that left
+                            d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l]), box)
+                            e_cut = wp.float32(cut_energy(vec(hx[l], hy[l]), wp.float32(0.0), kn, kt,
+                                                          wp.float32(0.0), ra[5, l], qa[5, l], d,
+                                                          vec(ra[2, l] - qa[2, l], ra[3, l] - qa[3, l]), dt))
+                            if ra[5, l] < wp.float32(0.0):
+                                sfx[l] = sfx[l] + e_cut
+                            else:
+                                f[j] = f[j] + vec(e_cut, wp.float32(0.0))
                     f[j] = f[j] - vec(fx[l], fy[l])
                     if wp.static(friction):
                         hist[s + l] = vec(gx[l], gy[l])
                         tq[j] = tq[j] + tj[l]
+                    if wp.static(energy):
+                        fd[j] = fd[j] - vec(fdx[l], fdy[l])
+                        if wp.static(friction):
+                            fdt[j] = fdt[j] - vec(ftx[l], fty[l])
+                            sef[l] = sef[l] + wp.float64(efc[l])
                     if guard[l] != wp.float32(0.0):
                         overlap_row[0] = ii[l] + 1
         for l in range(LANES):
@@ -475,5 +541,10 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                 f[i] = f[i] + vec(sfx[l], sfy[l])
                 if wp.static(friction):
                     tq[i] = tq[i] + sti[l]
+                if wp.static(energy):
+                    fd[i] = fd[i] + vec(sdx[l], sdy[l])
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + sef[l]
+                        fdt[i] = fdt[i] + vec(stx[l], sty[l])
 
     return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes}

@@ -175,8 +175,8 @@ def lanes_refusals(scene, precision: str, track_energy: bool, cpu_threads, list_
         why.append(f"contact = {type(scene.contact).__name__} (the linear law only)")
     if scene.rolling:
         why.append("rolling resistance")
-    if track_energy:
-        why.append("track_energy = True (the energy books: use output.energy_books = false)")
+    if track_energy and any(w.motion is not None or w.rotation is not None for w in scene.walls):
+        why.append("the energy books with moving or rotating walls (their work is not booked in integrate)")
     if cpu_threads != 1:
         why.append(f"cpu_threads = {cpu_threads!r} (one thread)")
     if list_lanes not in (None, 8):
@@ -277,10 +277,10 @@ class Simulation:
         from the owner's side, as the gather pass does, and writes only its own row: no float
         atomics, no records, no reverse rows; twice the pair arithmetic and list (docs/performance.md,
         change 19). ``contacts()``, the stores and the pair count see the owned slots only.
-        ``"lanes"`` (2D, float32, the linear law without rolling resistance, no energy books, one CPU
-        thread): the scatter pass's pair terms for eight rows at once, a row a lane of 256-bit vectors
-        (:mod:`warpdem.engine.lanes`), over a sliced list of 8 lanes, then the wall contacts per
-        particle (``forces_walls``); output steps take the scatter pass. The same law operation for
+        ``"lanes"`` (2D, float32, the linear law without rolling resistance, one CPU thread; with the
+        energy books, walls at rest): the scatter pass's pair terms for eight rows at once, a row a
+        lane of 256-bit vectors (:mod:`warpdem.engine.lanes`), over a sliced list of 8 lanes, then the
+        wall contacts per particle (``forces_walls``); output steps take the scatter pass. The same law operation for
         operation, the sums in another order (tests/verification/test_lanes.py); for the CPU, where
         Warp's kernels are scalar loops (docs/performance.md, change 102).
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
@@ -481,7 +481,7 @@ class Simulation:
             first_partner=force_pass != "gather",
             # (the scatter pass alone; WARPDEM_BOOKS_IN_INTEGRATE=0: the force pass books the first half of the
             # work per contact, as before change 64)
-            books_in_integrate=force_pass == "scatter"
+            books_in_integrate=force_pass == "lanes" or force_pass == "scatter"
             and os.environ.get("WARPDEM_BOOKS_IN_INTEGRATE", "1") != "0",
             # (change 88: on CUDA by default; WARPDEM_WARP_MERGE=0 off, =1 also on the CPU, where it is the plain
             # packed pass, bit for bit)
@@ -2536,7 +2536,8 @@ class Simulation:
         self._launch_hot("forces_lanes", lambda: [
             rows, self._n_dev, self.pair_start, self.pair_cnt, self.pj, self.hist, self._lrec_a, self._lrec_b,
             self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt), k.scalar(mu),
-            k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row], dim=(rows + 7) // 8)
+            k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row, self.fd, self.fdt, self.e_fric],
+            dim=(rows + 7) // 8)
 
     def _pair_inputs(self) -> list:
         """Arguments of ``pair_forces`` (the pair-parallel pass)."""
