@@ -19,7 +19,8 @@ def test_lane_ops_are_the_scalar_ops(device):
 
     @wp.kernel(module="unique")
     def k(a: wp.array(dtype=lt), b: wp.array(dtype=lt), m: wp.array(dtype=lt), out: wp.array(dtype=lt),
-          rec: wp.array(dtype=lt), idx: wp.array(dtype=L.lane_i), g: wp.array(dtype=lt)):
+          rec: wp.array(dtype=lt), idx: wp.array(dtype=L.lane_i), g: wp.array(dtype=lt),
+          acc: wp.array(dtype=L.lane_d)):
         i = wp.tid()
         x = a[i]
         y = b[i]
@@ -37,6 +38,7 @@ def test_lane_ops_are_the_scalar_ops(device):
         out[o + 10] = L.lle(x, y)
         out[o + 11] = L.lne(x, y)
         out[o + 12] = L.lsel(m[i], x, y)
+        acc[i] = L.lacc64(acc[i], x)
         rows = L.gather8(rec, idx[i])
         for q in range(8):
             g[i * 8 + q] = rows[q]
@@ -56,9 +58,11 @@ def test_lane_ops_are_the_scalar_ops(device):
     idx = rng.integers(0, 100, (n, 8)).astype(np.int32)
     out = wp.zeros(n * ops, dtype=lt, device=device)
     got = wp.zeros(n * 8, dtype=lt, device=device)
+    acc0 = rng.normal(size=(n, 8)) * 1e3
+    acc = wp.array(acc0, dtype=L.lane_d, device=device)
     wp.launch(k, dim=n, inputs=[wp.array(a, dtype=lt, device=device), wp.array(b, dtype=lt, device=device),
                                 wp.array(mask, dtype=lt, device=device), out, wp.array(rec, dtype=lt, device=device),
-                                wp.array(idx, dtype=L.lane_i, device=device), got], device=device)
+                                wp.array(idx, dtype=L.lane_i, device=device), got, acc], device=device)
     o = out.numpy().reshape(n, ops, 8)
 
     def wmin(p, q):
@@ -76,3 +80,4 @@ def test_lane_ops_are_the_scalar_ops(device):
         np.testing.assert_array_equal(o[:, q], w.astype(np.float32), err_msg=name)
     assert np.isnan(o[:, 3]).sum() == 1 + 1 + 1 and np.isinf(o[3, 3, 4])  # (the NaN lanes and 1/0 were there)
     np.testing.assert_array_equal(got.numpy().reshape(n, 8, 8), np.transpose(rec[idx], (0, 2, 1)))
+    np.testing.assert_array_equal(acc.numpy(), acc0 + a.astype(np.float64))  # (float64 sums of exact conversions)

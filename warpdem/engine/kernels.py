@@ -499,6 +499,18 @@ _WARP_BOOK = "\n#if defined(__CUDA_ARCH__)" + _WARP_BOOK_CUDA + r"""#else
 def warp_book(a: wp.array(dtype=wp.float64), i: int, limit: int, v: wp.float64): ...
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return 0;
+#else
+    return 1;
+#endif
+""")
+def on_cpu() -> int:
+    """1 in a CPU kernel, 0 in a CUDA one (a branch the compiler folds)."""
+    ...
+
+
 #: the displacement bound (``Features.disp_bound``, change 97), layout 4 (session 44): one slot of float32 bits
 #: (uint32; non-negative floats order as their bits) per warp of rows on CUDA (slot i >> 5: warp w's rows are rows
 #: 32w .. 32w+31 at every step between two rebuilds) and per row on the CPU (slot i), each a bound on its rows'
@@ -2762,6 +2774,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             lim = wp.min(n, n_dev[0])  # (rows below it reach the books' warp_book at the end: no return before)
             if i >= lim:
                 return
+            if wp.static(walls_only and has_walls):
+                # (the walls-only pass after the pairs, on the CPU: a row without wall candidates adds nothing, and
+                # warp_book is a plain add there; on CUDA every thread of a warp must reach it)
+                if on_cpu() != 0 and wstart[i] == wstart[i + 1]:
+                    return
             wmb = int(0)  # (wmerge: the hand-over slots this row filled, merge_rec)
             vdi = vec()  # (the dashpot estimate v~_{n+1}: damping)
             if wp.static(pstate):  # (change 89: one record; with damping v, v~ in another)

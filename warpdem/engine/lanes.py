@@ -128,6 +128,29 @@ def lsel(m: lane_t, a: lane_t, b: lane_t) -> lane_t:
     ...
 
 
+#: eight float64 (the energy books' per-lane sums)
+lane_d = wp.types.vector(length=LANES, dtype=wp.float64)
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__) || !defined(__clang__)
+wp::vec_t<8, double> o;
+for (int l = 0; l < 8; ++l) o.c[l] = acc.c[l] + (double)x.c[l];
+return o;
+#else
+typedef float wd_f8 __attribute__((vector_size(32)));
+typedef double wd_d8 __attribute__((vector_size(64)));
+wd_f8 x_; __builtin_memcpy(&x_, x.c, 32);
+wd_d8 a_; __builtin_memcpy(&a_, acc.c, 64);
+wd_d8 r = a_ + __builtin_convertvector(x_, wd_d8);
+wp::vec_t<8, double> o; __builtin_memcpy(o.c, &r, 64); return o;
+#endif
+""")
+def lacc64(acc: lane_d, x: lane_t) -> lane_d:
+    """acc + x lane by lane in float64 (each x converted exactly): a book's running sum per lane."""
+    ...
+
+
 def _shuffle(out: str, a: str, b: str, idx: tuple[int, ...]) -> str:
     return f"wd_f8 {out} = __builtin_shufflevector({a}, {b}, {', '.join(map(str, idx))});\n"
 
@@ -199,7 +222,6 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
     half_gone = wp.float32(0.5 * gone_radius)
     if energy and (cut_energy is None or min_image is None):
         raise ValueError("the lane pass's energy books need the kernels' pair_cut_energy and min_image")
-    zero_f64 = wp.types.vector(length=LANES, dtype=wp.float64)
 
     @wp.func
     def left_now(r: lane_t):
@@ -472,7 +494,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         sdy = lane_t()
         stx = lane_t()
         sty = lane_t()
-        sef = zero_f64()
+        sef = lane_d()
         for k in range(width):
             s = s0 + LANES * k
             jj = lane_i()
@@ -511,6 +533,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                 if wp.static(friction):
                     stx = ladd(stx, ftx)
                     sty = ladd(sty, fty)
+                    sef = lacc64(sef, efc)  # (a lane past its row's end adds 0: its spring is zero, not loaded)
             for l in range(LANES):
                 if k < cl[l]:
                     j = jj[l]
@@ -532,7 +555,6 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                         fd[j] = fd[j] - vec(fdx[l], fdy[l])
                         if wp.static(friction):
                             fdt[j] = fdt[j] - vec(ftx[l], fty[l])
-                            sef[l] = sef[l] + wp.float64(efc[l])
                     if guard[l] != wp.float32(0.0):
                         overlap_row[0] = ii[l] + 1
         for l in range(LANES):
