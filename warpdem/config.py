@@ -320,7 +320,8 @@ class NumericsConfig:
     # (the seed hopper on an H100: 98.7 s against 112.0 s stepping one by one), 1 on CPU (a sync costs nothing there)
     sync_every: int = 0
     # the force pass: "auto" (the lane pass on the CPU where it applies, else the scatter pass; measured: the seed
-    # hopper on one thread, books off, 1.45-1.74x the scatter pass, docs/performance.md change 102) or one by name
+    # hopper on one thread, 1.46-1.55x the scatter pass with the books, 1.20-1.74x without, docs/performance.md
+    # change 102) or one by name
     force_pass: str = "auto"
 
 
