@@ -399,6 +399,15 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             fdy = lsel(win, fy, fdy)
         return fx, fy, ti, tj, gx, gy, guard, fdx, fdy, ftx, fty, efc, cut
 
+    @wp.func
+    def estimates(rec_b: wp.array(dtype=lane_t), idx: lane_i):
+        """The dashpot estimates v~_x, v~_y, omega~ of eight particles from their records B (zeros without
+        damping, where the scene has no records B)."""
+        if wp.static(damped):
+            rb = gather8(rec_b, idx)
+            return rb[0], rb[1], rb[2]
+        return lane_t(), lane_t(), lane_t()
+
     def pack_lanes(
         n: int,
         n_dev: wp.array(dtype=wp.int32),
@@ -477,14 +486,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             cl[l] = c
             width = wp.max(width, c)
         ra = gather8(rec_a, ii)
-        dix = lane_t()
-        diy = lane_t()
-        wdi = lane_t()
-        if wp.static(damped):
-            rb = gather8(rec_b, ii)
-            dix = rb[0]
-            diy = rb[1]
-            wdi = rb[2]
+        dix, diy, wdi = estimates(rec_b, ii)
         lim2 = overlap_lim * wp.float32(2.0)
         s0 = start[i0]  # (the slice's start: row i0 is its lane 0)
         sfx = lane_t()
@@ -510,14 +512,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                         hy[l] = h[1]
                 jj[l] = j
             qa = gather8(rec_a, jj)
-            djx = lane_t()
-            djy = lane_t()
-            wdj = lane_t()
-            if wp.static(damped):
-                qb = gather8(rec_b, jj)
-                djx = qb[0]
-                djy = qb[1]
-                wdj = qb[2]
+            djx, djy, wdj = estimates(rec_b, jj)
             fx, fy, ti, tj, gx, gy, guard, fdx, fdy, ftx, fty, efc, cut = lane_law(
                 ra[0], ra[1], ra[2], ra[3], ra[4], ra[5], ra[6], dix, diy, wdi,
                 qa[0], qa[1], qa[2], qa[3], qa[4], qa[5], qa[6], djx, djy, wdj,
