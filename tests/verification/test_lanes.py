@@ -181,3 +181,55 @@ def test_the_lane_pass_books_a_contact_cut_by_a_leaving_particle(device, contact
                               precision="float32", force_pass="lanes")
     assert left == 1 and e_el > 1e-7
     assert abs(e1 - e0) < 1e-2 * e_el, (e1 - e0, e_el)
+
+
+def _two_discs(kn: float):
+    from warpdem.walls import Domain
+
+    r = 2e-3
+    sc = Scene(dim=2, radius=np.full(2, r), density=2500.0, contact=LinearContact(kn=kn, damping_ratio=0.0),
+               domain=Domain([-1.0, -1.0], [1.0, 1.0]), gravity=np.zeros(2))
+    return sc, r
+
+
+def test_the_lane_pass_guard_stops_a_pair_pushed_through(tmp_path):
+    """The overlap guard in the lanes: two discs meeting head-on at 2 x 10 m/s with kn = 1e5 N/m (v / omega0 > r:
+    the contact is too soft for the speed) stop the run at the step their overlap passes 0.4 d, naming one of
+    them, as the scatter pass does (tests/stability/test_stability_impacts.py: a disc on a wall)."""
+    from warpdem.engine import SimulationError
+
+    sc, r = _two_discs(1e5)
+    x, v = [[-1.001 * r, 0.0], [1.001 * r, 0.0]], [[10.0, 0.0], [-10.0, 0.0]]
+    stopped = {}
+    for fp in ("lanes", "scatter"):
+        sim = Simulation(sc, x, v, precision="float32", track_energy=False, force_pass=fp, state_dir=tmp_path / fp)
+        with pytest.raises(SimulationError, match="overlaps a neighbour or a wall by more than 0.4"):
+            sim.advance(2000)
+        assert sim.launched["forces_lanes" if fp == "lanes" else "forces"] >= 1  # (the pass that ran found it)
+        assert abs(sim.positions()[:, 0]).max() < r  # (stopped in the collision, not after it)
+        stopped[fp] = sim.step_count
+    assert stopped["lanes"] == stopped["scatter"]  # (the same contact: the same step)
+
+
+def test_an_overlapping_pair_relaxes_with_the_books_closed_in_lanes():
+    """Two discs created 0.2 d into each other, no damping (tests/stability/test_stability_impacts.py's case, in
+    float32 with the lane pass): they fly apart with the elastic energy 0.5 kn delta^2 as kinetic energy, the total
+    kept to 1e-3 (the leapfrog's own error: 4e-4 measured in float64) and the momentum zero to float32 rounding."""
+    import math
+
+    kn = 1e5
+    sc, r = _two_discs(kn)
+    x0 = 0.8 * r
+    sim = Simulation(sc, [[-x0, 0.0], [x0, 0.0]], precision="float32", max_overlap_error=None, force_pass="lanes",
+                     max_overlap_warn=1.0)
+    d0 = sim.diagnostics()
+    m = 2500.0 * math.pi * r * r
+    sim.run_until(20 * math.pi / math.sqrt(kn / (0.5 * m)), store=True)
+    assert sim.launched["forces_lanes"] > 100
+    d = sim.diagnostics()
+    xs, vs = by_id(sim, sim.positions(), sim.velocities())
+    assert xs[0, 0] < -r and xs[1, 0] > r and d["contacts"] == 0
+    assert abs(d["energy_total_J"] / d0["energy_total_J"] - 1.0) < 1e-3
+    delta = 0.4 * r
+    assert vs[1, 0] == pytest.approx(math.sqrt(0.5 * kn * delta**2 / m), rel=1e-3)
+    assert abs(vs[0, 0] + vs[1, 0]) <= 16 * EPS32 * abs(vs[1, 0])
