@@ -88,6 +88,29 @@ def law8(xix: L.lane_t, xiy: L.lane_t, vix: L.lane_t, viy: L.lane_t, wi: L.lane_
     return fx, fy, ti, tj, L.lmul(touch, hnx), L.lmul(touch, hny)
 
 
+@wp.func
+def scatter8(k: int, s: int, ci: L.lane_i, jj: L.lane_i, fx: L.lane_t, fy: L.lane_t, tj: L.lane_t, gx: L.lane_t,
+             gy: L.lane_t, hist: wp.array(dtype=wp.vec2), f: wp.array(dtype=wp.vec2), tq: wp.array(dtype=float)):
+    """The k-th contacts' partner terms and springs, lane by lane (two lanes may share a partner)."""
+    for l in range(8):
+        if k < ci[l]:
+            hist[s + l] = wp.vec2(gx[l], gy[l])
+            j = jj[l]
+            f[j] = f[j] - wp.vec2(fx[l], fy[l])
+            tq[j] = tq[j] + tj[l]
+
+
+@wp.func
+def add_rows(i0: int, n: int, sfx: L.lane_t, sfy: L.lane_t, sti: L.lane_t, f: wp.array(dtype=wp.vec2),
+             tq: wp.array(dtype=float)):
+    """The 8 rows' own sums, once a row."""
+    for l in range(8):
+        i = i0 + l
+        if i < n:
+            f[i] = f[i] + wp.vec2(sfx[l], sfy[l])
+            tq[i] = tq[i] + sti[l]
+
+
 @wp.kernel
 def lanes_fields(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=wp.int32), pj: wp.array(dtype=wp.int32),
                x: wp.array(dtype=wp.vec2), v: wp.array(dtype=wp.vec2), w: wp.array(dtype=float),
@@ -159,17 +182,8 @@ def lanes_fields(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=wp
         sfx = L.ladd(sfx, fx)
         sfy = L.ladd(sfy, fy)
         sti = L.ladd(sti, ti)
-        for l in range(8):
-            if k < ci[l]:
-                hist[s + l] = wp.vec2(gx[l], gy[l])
-                j = jj[l]
-                f[j] = f[j] - wp.vec2(fx[l], fy[l])
-                tq[j] = tq[j] + tj[l]
-    for l in range(8):
-        i = i0 + l
-        if i < n:
-            f[i] = f[i] + wp.vec2(sfx[l], sfy[l])
-            tq[i] = tq[i] + sti[l]
+        scatter8(k, s, ci, jj, fx, fy, tj, gx, gy, hist, f, tq)
+    add_rows(i0, n, sfx, sfy, sti, f, tq)
 
 
 @wp.kernel
@@ -179,7 +193,7 @@ def lanes_records(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=w
     g = wp.tid()
     i0 = g * 8
     ii = L.lane_i()
-    ci = L.lane_t()
+    ci = L.lane_i()
     width = int(0)
     for l in range(8):
         i = wp.min(i0 + l, n - 1)
@@ -187,7 +201,7 @@ def lanes_records(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=w
         c = int(0)
         if i0 + l < n:
             c = cnt[i]
-        ci[l] = float(c)
+        ci[l] = c
         width = wp.max(width, c)
     A = L.gather8(rec, ii)
     s0 = start[i0]
@@ -201,7 +215,7 @@ def lanes_records(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=w
         hy = L.lane_t()
         for l in range(8):
             j = ii[l]
-            if float(k) < ci[l]:
+            if k < ci[l]:
                 j = pj[s + l]
             jj[l] = j
             h = hist[s + l]
@@ -213,17 +227,8 @@ def lanes_records(n: int, start: wp.array(dtype=wp.int32), cnt: wp.array(dtype=w
         sfx = L.ladd(sfx, fx)
         sfy = L.ladd(sfy, fy)
         sti = L.ladd(sti, ti)
-        for l in range(8):
-            if float(k) < ci[l]:
-                hist[s + l] = wp.vec2(gx[l], gy[l])
-                j = jj[l]
-                f[j] = f[j] - wp.vec2(fx[l], fy[l])
-                tq[j] = tq[j] + tj[l]
-    for l in range(8):
-        i = i0 + l
-        if i < n:
-            f[i] = f[i] + wp.vec2(sfx[l], sfy[l])
-            tq[i] = tq[i] + sti[l]
+        scatter8(k, s, ci, jj, fx, fy, tj, gx, gy, hist, f, tq)
+    add_rows(i0, n, sfx, sfy, sti, f, tq)
 
 @wp.func
 def pair_s(xi: wp.vec2, vi: wp.vec2, wi: float, ri: float, mi: float, xj: wp.vec2, vj: wp.vec2, wj: float, rj: float,
