@@ -404,7 +404,7 @@ def main_hopper(a) -> int:
     for k in range(a.rounds):  # each round: LAMMPS first, then every warpdem variant, under the same load
         rnd = [run_lammps_hopper(st, a.steps, r) for r in sorted(set(a.lammps_ranks) | {1})]
         rnd += [run_warpdem_hopper(st, a.steps, t, b == "on", force_pass=fp) for b in a.books for t in a.threads
-                for fp in a.force_pass if fp != "lanes" or t == 1]
+                for fp in a.force_pass]
         base = rnd[0]["particle_steps_per_s"]
         for r in rnd:
             r["round"] = k + 1
@@ -442,8 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
     p.add_argument(
         "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full", "lanes"),
-        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter; the lane pass "
-             "runs one thread)",
+        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter or lanes)",
     )
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--scene", choices=("bed", "hopper"), default="bed",

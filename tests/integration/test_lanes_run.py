@@ -28,7 +28,7 @@ def _cfg(*sets: str):
         (["output.energy_books=false"], "lanes"),
         ([], "lanes"),  # (with the energy books too: booked in integrate)
         (["geometry.vibration_amplitude_m=1e-4", "geometry.vibration_frequency_Hz=50.0"], "scatter"),
-        (["output.energy_books=false", "numerics.cpu_threads=2"], "scatter"),
+        (["output.energy_books=false", "numerics.cpu_threads=2"], "lanes"),
         (["output.energy_books=false", 'numerics.precision="float64"'], "scatter"),
         (["output.energy_books=false", 'numerics.force_pass="scatter"'], "scatter"),
         (['numerics.force_pass="pairs"'], "pairs"),

@@ -134,7 +134,6 @@ def test_lane_run_output_steps_take_the_scatter_pass():
         ({"precision": "float64"}, "precision = 'float64'"),
         ({"contact": "rolling"}, "rolling resistance"),
         ({"walls": "moving"}, "the energy books with moving or rotating walls"),
-        ({"cpu_threads": 2}, "cpu_threads = 2"),
         ({"list_lanes": 32}, "list_lanes = 32"),
     ],
 )
@@ -233,3 +232,30 @@ def test_an_overlapping_pair_relaxes_with_the_books_closed_in_lanes():
     delta = 0.4 * r
     assert vs[1, 0] == pytest.approx(math.sqrt(0.5 * kn * delta**2 / m), rel=1e-3)
     assert abs(vs[0, 0] + vs[1, 0]) <= 16 * EPS32 * abs(vs[1, 0])
+
+
+def test_the_lane_pass_on_two_threads(tmp_path):
+    """The CPU threads run the lane pass over slice-aligned blocks of rows (Simulation._plan_chunks: a block's
+    first and last rows apart from the rest, so that no two threads write one particle at once). Two runs on two
+    threads are the same to the bit; from one state a step on two threads gives every contact the springs of a
+    step on one (to the bit: the same per-contact terms), the force sums in another order (velocities to float32
+    rounding, as against the scatter pass)."""
+    from warpdem import bench
+
+    runs = [bench.build(2, 3000, "cpu", "float32", track_energy=True, force_pass="lanes", cpu_threads=t)
+            for t in (2, 2)]
+    for r in runs:
+        r.advance(120)
+    assert runs[0]._chunks is not None and len(runs[0]._chunks) == 2  # (threaded: a plan of two programs)
+    assert all(step[1] % 8 == 0 for prog in runs[0]._chunks for step in prog if step[0] == "rows")
+    assert runs[0].x.numpy().tobytes() == runs[1].x.numpy().tobytes()
+    assert runs[0].hist.numpy().tobytes() == runs[1].hist.numpy().tobytes()
+    path = runs[0].checkpoint(tmp_path / "t.npz")
+    one = ckpt.load(path, cpu_threads=1)
+    two = ckpt.load(path, cpu_threads=2)
+    one.advance(1)
+    two.advance(1)
+    assert two._chunks is not None and one._chunks is None
+    np.testing.assert_array_equal(two.hist.numpy(), one.hist.numpy())
+    v1, v2 = by_id(one, one.velocities())[0], by_id(two, two.velocities())[0]
+    assert np.abs(v2 - v1).max() <= 1e-5 * np.abs(v1).max()

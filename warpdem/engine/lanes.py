@@ -443,6 +443,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
 
     def forces_lanes(
         n: int,
+        i0: int,
         n_dev: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
         cnt: wp.array(dtype=wp.int32),
@@ -465,12 +466,11 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         fdt: wp.array(dtype=vec),
         e_fric: wp.array(dtype=wp.float64),
     ):
-        """The pairs of slice g (rows 8 g .. 8 g + 7 of the sliced list, ``list_lanes`` = 8), a row a lane:
+        """The pairs of one slice (rows i0 .. i0 + 7 of the sliced list, ``list_lanes`` = 8), a row a lane:
         the k-th contacts of the eight rows through :func:`lane_law` together. The owners' sums are added
         to f, tq once a row (after its contacts, in slot order, as the scatter pass sums them); the partner
         terms and the springs are scattered lane by lane, in lane order. The walls are ``forces_walls``'."""
-        g = wp.tid()
-        i0 = g * LANES
+        i0 = i0 + wp.tid() * LANES  # rows i0 .. n-1 of a slice-aligned chunk (the CPU threads; i0 = 0 otherwise)
         lim = wp.min(n, n_dev[0])
         if i0 >= lim:
             return

@@ -177,8 +177,6 @@ def lanes_refusals(scene, precision: str, track_energy: bool, cpu_threads, list_
         why.append("rolling resistance")
     if track_energy and any(w.motion is not None or w.rotation is not None for w in scene.walls):
         why.append("the energy books with moving or rotating walls (their work is not booked in integrate)")
-    if cpu_threads != 1:
-        why.append(f"cpu_threads = {cpu_threads!r} (one thread)")
     if list_lanes not in (None, 8):
         why.append(f"list_lanes = {list_lanes!r} (it takes a sliced list of 8 lanes)")
     return why
@@ -277,12 +275,13 @@ class Simulation:
         from the owner's side, as the gather pass does, and writes only its own row: no float
         atomics, no records, no reverse rows; twice the pair arithmetic and list (docs/performance.md,
         change 19). ``contacts()``, the stores and the pair count see the owned slots only.
-        ``"lanes"`` (2D, float32, the linear law without rolling resistance, one CPU thread; with the
-        energy books, walls at rest): the scatter pass's pair terms for eight rows at once, a row a
-        lane of 256-bit vectors (:mod:`warpdem.engine.lanes`), over a sliced list of 8 lanes, then the
-        wall contacts per particle (``forces_walls``); output steps take the scatter pass. The same law operation for
-        operation, the sums in another order (tests/verification/test_lanes.py); for the CPU, where
-        Warp's kernels are scalar loops (docs/performance.md, change 102).
+        ``"lanes"`` (2D, float32, the linear law without rolling resistance; with the energy books, walls
+        at rest; on the CPU threads over slice-aligned blocks): the scatter pass's pair terms for eight
+        rows at once, a row a lane of 256-bit vectors (:mod:`warpdem.engine.lanes`), over a sliced list
+        of 8 lanes, then the wall contacts per particle (``forces_walls``); output steps take the
+        scatter pass. The same law operation for operation, the sums in another order
+        (tests/verification/test_lanes.py); for the CPU, where Warp's kernels are scalar loops
+        (docs/performance.md, change 102).
     cpu_threads: threads for the CPU backend's per-step force pass (default 1; 0: one per core
         this process may use); ignored on CUDA. Blocks of rows in cell order, in two phases so
         no two threads write the same particle; bit-reproducible for a given count (see
@@ -449,7 +448,7 @@ class Simulation:
         if force_pass == "full" and cpu_threads != 1:  # (its search adds the owned pairs with a plain add on CPU)
             raise SceneError(f"force_pass 'full' needs cpu_threads = 1 (the full pass has no CPU-thread plan and is "
                              f"slower than 'scatter' on the CPU), got {cpu_threads!r}")
-        if list_lanes > 1 and cpu_threads != 1:
+        if list_lanes > 1 and cpu_threads != 1 and force_pass != "lanes":
             raise SceneError(
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
             )
@@ -1363,13 +1362,27 @@ class Simulation:
         if n < 2:
             return None
         start = self.pair_start.numpy()[: n + 1].astype(np.int64)
-        counts = np.diff(start)
-        pj = self.pj.numpy()[: self.n_pairs]
-        span = int(np.abs(pj - np.repeat(np.arange(n), counts)).max()) if self.n_pairs else 0
+        lanes = self.force_pass == "lanes"  # (a slice of 8 rows a thread: every cut on a slice's edge)
+        if self.list_lanes > 1:  # sliced list: row i's slot k at start[i] + L k
+            counts = self.pair_cnt.numpy()[:n].astype(np.int64)
+            rows = np.repeat(np.arange(n), counts)
+            slots = start[rows] + self.list_lanes * (np.arange(rows.size) - np.repeat(np.cumsum(counts) - counts,
+                                                                                     counts))
+            pj = self.pj.numpy()[slots]
+        else:
+            counts = np.diff(start)
+            rows = np.repeat(np.arange(n), counts)
+            pj = self.pj.numpy()[: self.n_pairs]
+        span = int(np.abs(pj - rows).max()) if pj.size else 0
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
+        q = 8 if lanes else 1
+
+        def up(r: int) -> int:
+            return min(n, -(-r // q) * q)
+
         for t in range(self.cpu_threads, 1, -1):
             cuts = np.searchsorted(cum, cum[-1] * np.arange(1, t) / t)
-            bounds = [0, *(int(c) for c in cuts), n]
+            bounds = [0, *(up(int(c)) for c in cuts), n]
             # a block holds its near rows (all but the first) and its zone (all but the last), 2 span each, apart:
             # the end blocks need only one of the two (with two threads 3D 12k spheres now split; change 67)
             need = [2 * span * ((k > 0) + (k < t - 1)) + 1 for k in range(t)]
@@ -1377,14 +1390,16 @@ class Simulation:
                 programs = []
                 for k in range(t):
                     lo, hi = bounds[k], bounds[k + 1]
-                    near = lo + 2 * span if k > 0 else lo
-                    zone = hi - 2 * span if k < t - 1 else hi
+                    near = up(lo + 2 * span) if k > 0 else lo  # (the lane pass: slice edges, the margins wider)
+                    zone = (hi - 2 * span) // q * q if k < t - 1 else hi
+                    if near > zone:
+                        break
                     prog = [("rows", lo, near), ("signal", k)] if k > 0 else []
                     prog.append(("rows", near, zone))
                     if k < t - 1:
                         prog += [("wait", k + 1), ("rows", zone, hi)]
                     programs.append([p for p in prog if p[0] != "rows" or p[2] > p[1]])
-                if self._plan_speedup(programs, cum) >= self.FORCES_MIN_SPEEDUP:
+                if len(programs) == t and self._plan_speedup(programs, cum) >= self.FORCES_MIN_SPEEDUP:
                     return programs
         return None
 
@@ -1455,22 +1470,24 @@ class Simulation:
         return [(cuts[k], cuts[k + 1]) for k in range(t)]
 
     def _range_launch(self, name: str, ckey: str, a: int, b: int, make_inputs, fixed: dict | None = None,
-                      has_params: bool = False):
+                      has_params: bool = False, per_thread: int = 1):
         """The recorded launch of kernel ``name`` (signature (n, i0, ...)) over rows [a, b),
         cached under ``ckey`` until the next rebuild and kept in the launch pool across rebuilds
         (:meth:`_pooled_launch`: the rows a, b are integers, set on the pooled launch; recording the
         force kernel's ~90 arguments again cost ~0.9 ms of host time per block and rebuild, ~5 % of a
         12k step on two threads, while the other thread waits); ``fixed`` parameters are set once
         here, ``has_params``: the caller sets parameters every launch (not pooled). The caller adds
-        the direct call, :func:`_cpu_call`, where no parameter changes afterwards."""
+        the direct call, :func:`_cpu_call`, where no parameter changes afterwards. ``per_thread``: rows a
+        thread takes (the lane pass: 8)."""
         cmd = self._hot.get(ckey)
         if cmd is None:
             inputs = make_inputs()
             inputs[0], inputs[1] = b, a
+            dim = -(-(b - a) // per_thread)
             if has_params:
-                cmd = wp.launch(getattr(self.k, name), dim=b - a, inputs=inputs, device=self.device, record_cmd=True)
+                cmd = wp.launch(getattr(self.k, name), dim=dim, inputs=inputs, device=self.device, record_cmd=True)
             else:
-                cmd = self._pooled_launch(name, ckey, inputs, b - a, False)
+                cmd = self._pooled_launch(name, ckey, inputs, dim, False)
             if fixed:
                 for pname, value in fixed.items():
                     cmd.set_param_by_name(pname, value)
@@ -1497,9 +1514,10 @@ class Simulation:
         self._pool.run_section(sec)
         self.launched[name] += 1
 
-    def _launch_chunked(self, name: str, make_inputs, key: str | None = None, **params) -> None:
+    def _launch_chunked(self, name: str, make_inputs, key: str | None = None, per_thread: int = 1, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the programs of :attr:`_chunks`, one
-        per thread (program 0 on this thread); ``params`` are set by name every step."""
+        per thread (program 0 on this thread); ``params`` are set by name every step; ``per_thread``: rows a
+        kernel thread takes."""
         sec = None if params else self._hot.get(f"{name}@sec")
         if sec is not None:
             self._pool.run_section(sec)
@@ -1513,7 +1531,8 @@ class Simulation:
                     prog.append(step)
                     continue
                 cmd = self._range_launch(
-                    name, f"{name}@{t}.{i}", step[1], step[2], make_inputs, has_params=bool(params)
+                    name, f"{name}@{t}.{i}", step[1], step[2], make_inputs, has_params=bool(params),
+                    per_thread=per_thread,
                 )
                 for pname, value in params.items():
                     cmd.set_param_by_name(pname, value)
@@ -2533,11 +2552,16 @@ class Simulation:
         self._launch_hot("pack_lanes", lambda: [
             rows, self._n_dev, self.x, self.v, self.w, self.rad, self.inv_m, self.vd, self.wd, self._lrec_a,
             self._lrec_b], dim=rows)
-        self._launch_hot("forces_lanes", lambda: [
-            rows, self._n_dev, self.pair_start, self.pair_cnt, self.pj, self.hist, self._lrec_a, self._lrec_b,
-            self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt), k.scalar(mu),
-            k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row, self.fd, self.fdt, self.e_fric],
-            dim=(rows + 7) // 8)
+        def inputs():
+            return [
+                rows, 0, self._n_dev, self.pair_start, self.pair_cnt, self.pj, self.hist, self._lrec_a, self._lrec_b,
+                self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt), k.scalar(mu),
+                k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row, self.fd, self.fdt, self.e_fric]
+
+        if self._chunks is not None and not self._capturing:  # the CPU threads: slice-aligned blocks of rows
+            self._launch_chunked("forces_lanes", inputs, per_thread=8)
+        else:
+            self._launch_hot("forces_lanes", inputs, dim=(rows + 7) // 8)
 
     def _pair_inputs(self) -> list:
         """Arguments of ``pair_forces`` (the pair-parallel pass)."""
