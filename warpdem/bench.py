@@ -134,8 +134,10 @@ def min_bytes_per_particle_step(
     the slot index 4 and 2 (d + q) s (228 B per disc, 620 B per sphere; the books' records come on
     top, as the books do everywhere here). The full list (``"full"``) holds each pair twice, index and
     springs' copy in both rows, and the owned count per row: 4 + per contact 2 (4 + 2 d s) (204 B per
-    disc, 476 B per sphere). The lane pass (``"lanes"``, 2D) writes each particle's two records of eight
-    floats (the second for the dashpots) and reads them back: 4 x 8 s more per particle (268 B per disc)."""
+    disc, 476 B per sphere). The lane pass (``"lanes"``) writes each particle's two records of eight
+    floats (2D: the second for the dashpots; 3D: the second for the spins and the dashpots, a third for the
+    tangential dashpot, which the bench has not) and reads them back: 4 x 8 s more per particle (268 B per disc,
+    432 B per sphere)."""
     s = 8 if precision == "float64" else 4
     q = 1 if dim == 2 else 3
     per_particle = 2 * (2 * dim + q) * s + 3 * s + 2 * (dim + q) * s + 4

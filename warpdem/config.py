@@ -62,7 +62,7 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  max_overlap_error [0.4: stop when a contact overlaps more than this fraction of
                  the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"], force_pass ["auto": the lane pass
-                 (eight contacts a vector) on the CPU for a 2D float32 scene with the linear law,
+                 (eight contacts a vector) on the CPU for a float32 scene with the linear law,
                  no rolling resistance (with the energy books: no moving walls), else the
                  scatter pass; or "scatter" | "lanes" | "gather" | "pairs" | "records" | "full",
                  see Simulation's force_pass]

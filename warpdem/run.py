@@ -149,8 +149,8 @@ def build_simulation(cfg: Config, *, device: str | None = None):
 
 
 def _force_pass(n, scene, device, energy_books: bool) -> str | None:
-    """numerics.force_pass resolved: "auto" is the lane pass on the CPU where it covers the scene (2D float32,
-    the linear law, no rolling resistance; with the energy books, walls at rest), else the Simulation's
+    """numerics.force_pass resolved: "auto" is the lane pass on the CPU where it covers the scene (2D or 3D
+    float32, the linear law, no rolling resistance; with the energy books, walls at rest), else the Simulation's
     default (None)."""
     if n.force_pass != "auto":
         return n.force_pass

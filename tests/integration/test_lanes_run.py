@@ -40,6 +40,16 @@ def test_auto_takes_the_lane_pass_where_it_covers_the_scene(sets, want, monkeypa
     assert sim.force_pass == want
 
 
+def test_auto_takes_the_lane_pass_in_3d(monkeypatch):
+    """The 3D orifice silo (spheres, the linear law, walls at rest, the books on) on the CPU: the lane pass."""
+    monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
+    cfg = load_config("configs/hopper3d_orifice.toml", [
+        'numerics.device="cpu"', "output.quiet=true", "geometry.width_m=0.03", "geometry.depth_m=0.03",
+        "geometry.fill_height_m=0.014"])
+    sim, _ = build_simulation(cfg, device="cpu")
+    assert sim.dim == 3 and sim.force_pass == "lanes" and sim.list_lanes == 8
+
+
 def test_auto_leaves_the_measurement_switch_its_choice(monkeypatch):
     monkeypatch.setenv("WARPDEM_FORCE_PASS", "pairs")  # (docs/switches.md: the switch picks the pass)
     sim, _ = build_simulation(_cfg("output.energy_books=false"), device="cpu")

@@ -81,3 +81,26 @@ def test_lane_ops_are_the_scalar_ops(device):
     assert np.isnan(o[:, 3]).sum() == 1 + 1 + 1 and np.isinf(o[3, 3, 4])  # (the NaN lanes and 1/0 were there)
     np.testing.assert_array_equal(got.numpy().reshape(n, 8, 8), np.transpose(rec[idx], (0, 2, 1)))
     np.testing.assert_array_equal(acc.numpy(), acc0 + a.astype(np.float64))  # (float64 sums of exact conversions)
+
+
+def test_lany_is_any_lane_set(device):
+    """lany (change 103: the pass skips a slice's k-th contacts where no lane needs the law): 1 where any lane of
+    the mask is non-zero (-0.0 counts as unset, NaN as set: the mask ops give only 0 and 1), else 0."""
+    import warp as wp
+
+    from warpdem.engine import lanes as L
+
+    @wp.kernel(module="unique")
+    def k(m: wp.array(dtype=L.lane_t), out: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        out[i] = L.lany(m[i])
+
+    masks = np.zeros((11, 8), np.float32)
+    for lane in range(8):
+        masks[lane, lane] = 1.0  # one lane set, in each position
+    masks[8, 3] = -0.0
+    masks[9, 5] = np.nan
+    masks[10] = 1.0
+    out = wp.zeros(len(masks), dtype=wp.int32, device=device)
+    wp.launch(k, dim=len(masks), inputs=[wp.array(masks, dtype=L.lane_t, device=device), out], device=device)
+    np.testing.assert_array_equal(out.numpy(), [1] * 8 + [0, 1, 1])

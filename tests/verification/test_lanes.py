@@ -7,7 +7,8 @@ summed nowhere, come out equal to the bit. The forces are summed in another orde
 contacts together, the walls after the pairs), so velocities agree to float32 rounding of those sums.
 The scenes cover what the pass compiles: walls (a gate that opens), grains that leave the domain (their
 radius at -1e30 for their last step), friction, the normal and tangential dashpots at the estimates with
-their kick window, the unclipped normal force, periodic sides.
+their kick window, the unclipped normal force, periodic sides; in 2D (discs) and in 3D (spheres: three
+records, the spins' cross products, the spring's projection onto the contact plane).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pytest
 from tests.verification.helpers import EPS32, Scene, Simulation, by_id, domain, lattice_polydisperse, silo_2d
 from warpdem.engine import LinearContact, SceneError
 from warpdem.engine import checkpoint as ckpt
+from warpdem.engine.simulation import LANE_SORT
 from warpdem.walls import Segment
 
 
@@ -40,13 +42,49 @@ def _periodic():
     return sc, x, v, None
 
 
-SCENES = {"silo_2d": _silo, "periodic_unclipped": _periodic}
+def _silo3():
+    """A small 3D silo: 300 spheres of 0.8-1.1 mm falling at 0.8 m/s onto a floor with a circular hole
+    (HoledPlane, hole radius 3.2 mm) between four side planes; the tangential dashpot on, so the lanes get
+    all three records; the grains leave 1.2 mm under the floor."""
+    from warpdem.walls import HoledPlane, Plane
+
+    lo, hi = np.array([-0.008, -0.008, 0.0]), np.array([0.008, 0.008, 0.03])
+    x, r = lattice_polydisperse(3, 300, lo, hi, 0.8e-3, 1.1e-3, seed=4)
+    x[:, 2] += 0.3e-3
+    law = LinearContact(kn=4e4, kt=4e4, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4)
+    walls = (HoledPlane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 3.2e-3, name="floor"),
+             Plane((lo[0], 0, 0), (1, 0, 0)), Plane((hi[0], 0, 0), (-1, 0, 0)),
+             Plane((0, lo[1], 0), (0, 1, 0)), Plane((0, hi[1], 0), (0, -1, 0)))
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, walls=walls,
+               domain=domain(lo - np.array([0.002, 0.002, 1.2e-3]), hi + 0.01))
+    v = np.random.default_rng(3).normal(0.0, 0.05, x.shape) + np.array([0.0, 0.0, -0.8])
+    return sc, x, v, None
+
+
+def _periodic3():
+    """A 3D box periodic in x and y: 400 mixed spheres over a floor plane, colliding at 0.3 m/s, the normal force
+    unclipped, no tangential dashpot (records A and B only)."""
+    from warpdem.walls import Plane
+
+    lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+    x, r = lattice_polydisperse(3, 400, lo, hi, 0.5e-3, 0.7e-3, seed=2)
+    law = LinearContact(kn=2e4, kt=2e4, damping_ratio=0.3, friction=0.5)
+    sc = Scene(dim=3, radius=r, density=2500.0, contact=law, clip_normal=False,
+               walls=(Plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), name="floor"),),
+               domain=domain(lo - np.array([0.0, 0.0, 0.01]), hi + 0.01, periodic=(True, True, False)))
+    v = np.random.default_rng(3).normal(size=x.shape) * 0.3
+    return sc, x, v, None
+
+
+SCENES = {"silo_2d": _silo, "periodic_unclipped": _periodic, "silo_3d": _silo3, "periodic3_unclipped": _periodic3}
+#: steps between the compared states (the 3D silo's grains take longer to reach the hole and leave)
+EVERY = {"silo_3d": 600}
 
 
 def _scatter8(make, device, books: bool):
     sc, x, v, gauge = make()
     return Simulation(sc, x, v, device=device, precision="float32", dt_fraction=0.2, gauge=gauge,
-                      track_energy=books, list_lanes=8)
+                      track_energy=books, list_lanes=8, list_sort=LANE_SORT)
 
 
 @pytest.mark.parametrize("books", [False, True])
@@ -64,7 +102,7 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
     a = _scatter8(SCENES[name], device, books)
     removed_seen = 0
     for k in range(7):
-        a.advance(150)
+        a.advance(EVERY.get(name, 150))
         path = a.checkpoint(tmp_path / f"{k}.npz")
         b = ckpt.load(path, device=device, force_pass="lanes")
         assert b.force_pass == "lanes" and b.list_lanes == 8
@@ -79,10 +117,11 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
             np.testing.assert_array_equal(hb, ha)
         else:
             np.testing.assert_allclose(hb, ha, rtol=0, atol=64 * EPS32 * np.abs(ha).max())
-        xa, va = by_id(a, a.positions(), a.velocities())
-        xb, vb = by_id(b, b.positions(), b.velocities())
+        xa, va, wa = by_id(a, a.positions(), a.velocities(), a.spins())
+        xb, vb, wb = by_id(b, b.positions(), b.velocities(), b.spins())
         vmax = np.abs(va).max()
         assert np.abs(vb - va).max() <= 1e-5 * vmax
+        assert np.abs(wb - wa).max() <= 1e-5 * np.abs(wa).max()  # (the torque sums: as the forces')
         assert np.abs(xb - xa).max() <= 1e-5 * vmax * a.dt + 4 * EPS32 * np.abs(xa).max()
         if books:  # (one more step, stored: its integrate books the lane step's dissipative forces)
             a.advance(1, store=True)
@@ -92,7 +131,7 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
             for key in ("friction_dissipated_J", "damping_dissipated_J", "energy_total_J"):
                 assert db[key] == pytest.approx(da[key], rel=1e-9), key
         removed_seen = max(removed_seen, a.removed_count)
-    if name == "silo_2d":
+    if name.startswith("silo"):
         assert removed_seen > 0  # (the grains that left were in the last steps compared)
 
 
@@ -130,7 +169,6 @@ def test_lane_run_output_steps_take_the_scatter_pass():
 @pytest.mark.parametrize(
     "change, why",
     [
-        ({"dim": 3}, "dim = 3"),
         ({"precision": "float64"}, "precision = 'float64'"),
         ({"contact": "rolling"}, "rolling resistance"),
         ({"walls": "moving"}, "the energy books with moving or rotating walls"),
@@ -140,12 +178,7 @@ def test_lane_run_output_steps_take_the_scatter_pass():
 def test_lane_pass_refuses_what_it_does_not_cover(change, why):
     sc, x, v, gauge = _silo()
     kw = {"precision": "float32", "track_energy": False}
-    if change.get("dim") == 3:
-        from tests.verification.test_force_pass import _linear_dashpot3
-
-        sc, x, v, gauge = _linear_dashpot3()
-        kw["precision"] = "float32"
-    elif change.get("contact") == "rolling":
+    if change.get("contact") == "rolling":
         from dataclasses import replace
 
         sc = replace(sc, contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4,
@@ -160,7 +193,7 @@ def test_lane_pass_refuses_what_it_does_not_cover(change, why):
         sc = replace(sc, walls=tuple(w))
         kw["track_energy"] = True
     else:
-        kw.update({k: w for k, w in change.items() if k != "dim"})
+        kw.update(change)
     with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: .*" + why.replace("(", r"\(")):
         Simulation(sc, x, v, gauge=gauge, force_pass="lanes", **kw)
 
@@ -259,3 +292,42 @@ def test_the_lane_pass_on_two_threads(tmp_path):
     np.testing.assert_array_equal(two.hist.numpy(), one.hist.numpy())
     v1, v2 = by_id(one, one.velocities())[0], by_id(two, two.velocities())[0]
     assert np.abs(v2 - v1).max() <= 1e-5 * np.abs(v1).max()
+
+
+def test_the_lane_list_orders_its_rows_by_count():
+    """The lane pass's list (change 103) orders the rows of each window of LANE_SORT rows by their pair counts,
+    largest first, rows of one count in index order, and lays a slice out over the rows so ordered: each window's
+    positions hold exactly its rows, start[row] is its slice's start plus its lane, every row's slots are where
+    the scatter pass reads them (the comparisons above), and the slices carry little padding: the 3D silo's half
+    list (the larger sphere owns a pair, so counts run from 0 to ~17) padded less than 1.3x, against more than 1.5x
+    with the rows as they come."""
+    sc, x, v, _ = _silo3()
+    lists = {}
+    for srt in (LANE_SORT, 0):
+        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, track_energy=False, list_lanes=8,
+                         list_sort=srt)
+        sim.advance(1500)
+        n = sim.n
+        cnt = sim.pair_cnt.numpy()[:n].astype(np.int64)
+        start = sim.pair_start.numpy()[: n + 1].astype(np.int64)
+        lists[srt] = start[n] / cnt.sum()
+        if srt:
+            rows = sim.pair_rows.numpy()[:n]
+            for w0 in range(0, n, LANE_SORT):
+                win = np.arange(w0, min(w0 + LANE_SORT, n))
+                want = win[np.lexsort((win, -cnt[win]))]  # (count descending, then index)
+                np.testing.assert_array_equal(rows[win], want)
+            pos = np.arange(n)
+            slice_start = {}
+            for p in range(0, n, 8):  # a slice's start: its lane 0's row's start
+                slice_start[p // 8] = start[rows[p]]
+            np.testing.assert_array_equal(start[rows], [slice_start[p // 8] + p % 8 for p in pos])
+    assert lists[LANE_SORT] < 1.3 < 1.5 < lists[0], lists
+
+
+@pytest.mark.parametrize("kw", [{"list_lanes": 8, "list_sort": 12}, {"list_sort": 64}, {"list_sort": -8},
+                                {"list_lanes": 8, "list_sort": True}])
+def test_list_sort_refuses_what_is_not_a_window_of_slices(kw):
+    sc, x, v, gauge = _silo()
+    with pytest.raises(SceneError, match="list_sort must be 0 or, with a sliced list"):
+        Simulation(sc, x, v, gauge=gauge, precision="float32", **kw)

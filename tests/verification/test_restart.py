@@ -233,6 +233,10 @@ def test_scene_mismatch_is_refused(tmp_path):
     finer = Simulation(scene, pos, vel, dt=0.5 * DT, gauge=gauge)  # same scene, another dt
     with pytest.raises(ckpt.CheckpointError, match=r"run differ.*dt = 1e-05 s.*dt = 5e-06 s"):
         ckpt.restore(finer, path)
+    # a compiled feature the checkpoint's state depends on (the pair list's layout): named, with both values
+    sliced = Simulation(scene, pos, vel, dt=DT, gauge=gauge, list_lanes=8)
+    with pytest.raises(ckpt.CheckpointError, match=r"features \(list_lanes: 1 in the checkpoint, 8 here\) differ"):
+        ckpt.restore(sliced, path)
     # the matching scene passed explicitly is accepted
     again = Simulation.from_checkpoint(path, scene=_silo_scene()[0])
     assert again.step_count == 50 and again.n == sim.n

@@ -67,9 +67,9 @@ _STATIC = frozenset(
         "sync_every", "rebuild_every",
         "dt_critical", "dt_damped_limit", "dt", "skin", "_dims", "_n_cells", "_inv_cell", "_lo", "_hi", "_box",
         "_gravity", "walls", "n_seg", "n_pl", "n_rc", "n_hp", "_pair_params", "_motions", "gauge", "_g",
-        "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "capture_rebuild", "capture_blocks",
-        "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc", "_count_every",
-        "_remove_now", "cell_sort", "queue_output",
+        "max_overlap_warn", "deterministic", "force_pass", "books", "list_lanes", "list_sort", "capture_rebuild",
+        "capture_blocks", "queue_blocks", "defer_rebuild", "capture_tail", "speculate_rebuild", "packed_acc",
+        "_count_every", "_remove_now", "cell_sort", "queue_output",
     }
 )
 # Scratch and per-process objects: rebuilt or cleared on restore, never saved.
@@ -105,7 +105,7 @@ _SCRATCH = frozenset(
         # the synchronised velocities and diagnostics are of the current state (Simulation._sync)
         "_synced",
         # the lane pass's particle records (change 102: made from the state before each of its force passes)
-        "_lrec_a", "_lrec_b",
+        "_lrec_a", "_lrec_b", "_lrec_c",
     }
 )
 
@@ -196,14 +196,19 @@ _LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap
                               "forces_cap"})
 
 
+def _feature_values(sim) -> dict[str, Any]:
+    """The compiled feature set that the fingerprint's "features" hashes, field by field (canonical, JSON-able):
+    kept in the metadata so that a refusal can name the fields that differ."""
+    feat = sim.features
+    return {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat) if f.name not in _LAYOUT_FEATURES}
+
+
 def fingerprint(sim) -> dict[str, str]:
     """Hashes of everything a checkpoint's state is only valid for: each Scene field, the
     compiled feature set (but :data:`_LAYOUT_FEATURES`), and the run parameters (dt, skin, precision, gauge,
     energy books)."""
     out = {f"scene.{f.name}": _digest(getattr(sim.scene, f.name)) for f in dataclasses.fields(Scene)}
-    feat = sim.features
-    out["features"] = _digest(["Features", {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat)
-                                            if f.name not in _LAYOUT_FEATURES}])
+    out["features"] = _digest(["Features", _feature_values(sim)])
     out["run"] = _digest([sim.dt, sim.skin, sim.precision, sim.gauge, sim.features.track_energy])
     return out
 
@@ -301,6 +306,7 @@ def save(sim, path: str | os.PathLike, *, extra: dict[str, Any] | None = None) -
         "step": int(sim.step_count),
         "time_s": float(sim.time),
         "fingerprint": fingerprint(sim),
+        "features": _feature_values(sim),
         "run": _run_params(sim),
         "deterministic": str(getattr(sim, "deterministic", None)),
         "host_kinds": kinds,
@@ -375,6 +381,12 @@ def _check_compatible(sim, ck: _Checkpoint) -> None:
     differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
     if differ:
         run = ck.meta.get("run", {})
+        saved = ck.meta.get("features")
+        if "features" in differ and isinstance(saved, dict):  # (name the compiled features that differ)
+            now = _feature_values(sim)
+            fields = [f"{k}: {saved.get(k)!r} in the checkpoint, {now.get(k)!r} here"
+                      for k in sorted(set(now) | set(saved)) if now.get(k) != saved.get(k)]
+            differ[differ.index("features")] = "features (" + "; ".join(fields) + ")"
         raise CheckpointError(
             f"checkpoint {ck.path} was written for a different scene or run: {', '.join(differ)} differ "
             f"(checkpoint: dt = {run.get('dt_s')!r} s, skin = {run.get('skin_m')!r} m, precision "

@@ -1587,28 +1587,56 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             if k == n - 1:
                 alive[0] = n
 
+    srt = feat.list_sort  # (sliced ELL: rows per window ordered by count, 0 none; change 103)
+
+    def sell_order(n: int, counts: wp.array(dtype=wp.int32), rows_of: wp.array(dtype=wp.int32)):
+        """Sliced ELL with ``list_sort`` = S: the rows of window w (rows w S .. w S + S - 1 below n) in the order
+        of their counts, largest first, rows of one count in index order (a stable counting sort):
+        rows_of[w S + q] = the q-th. A row past the live count has count 0 and a higher index than every live
+        row, so the live rows of a window stay its first positions."""
+        w = wp.tid()
+        a = w * wp.static(max(srt, 1))
+        b = wp.min(a + wp.static(max(srt, 1)), n)
+        top = int(0)
+        for i in range(a, b):
+            top = wp.max(top, counts[i])
+        q = a
+        c = top
+        while c >= 0:
+            for i in range(a, b):
+                if counts[i] == c:
+                    rows_of[q] = i
+                    q += 1
+            c -= 1
+
     def sell_widths(n: int, lanes_n: int, counts: wp.array(dtype=wp.int32), widths: wp.array(dtype=wp.int32),
-                    pairs: wp.array(dtype=wp.int32)):
-        """Sliced ELL: slice b (rows b L .. b L + L - 1) gets L x its longest row's count slots;
-        the pair total is summed into pairs[0] (integer atomics: exact)."""
+                    pairs: wp.array(dtype=wp.int32), rows_of: wp.array(dtype=wp.int32)):
+        """Sliced ELL: slice b (rows b L .. b L + L - 1; with ``list_sort`` the rows rows_of[b L + l]) gets
+        L x its longest row's count slots; the pair total is summed into pairs[0] (integer atomics: exact)."""
         b = wp.tid()
         w = int(0)
         tot = int(0)
         for r in range(lanes_n):
             i = b * lanes_n + r
             if i < n:
+                if wp.static(srt > 0):
+                    i = rows_of[i]
                 w = wp.max(w, counts[i])
                 tot += counts[i]
         widths[b] = lanes_n * w
         wp.atomic_add(pairs, 0, tot)
 
-    def sell_starts(n: int, lanes_n: int, slice_start: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32)):
-        """Sliced ELL: start[i] = the first slot of row i (its slice's start + its lane); start[n] =
-        the slot total."""
-        i = wp.tid()
-        if i < n:
-            start[i] = slice_start[i / lanes_n] + i % lanes_n
-        if i == n:
+    def sell_starts(n: int, lanes_n: int, slice_start: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
+                    rows_of: wp.array(dtype=wp.int32)):
+        """Sliced ELL: start[i] = the first slot of row i (its slice's start + its lane; with ``list_sort`` row
+        rows_of[q] takes position q's); start[n] = the slot total."""
+        q = wp.tid()
+        if q < n:
+            i = q
+            if wp.static(srt > 0):
+                i = rows_of[q]
+            start[i] = slice_start[q / lanes_n] + q % lanes_n
+        if q == n:
             start[n] = slice_start[(n + lanes_n - 1) / lanes_n]
 
     def reorder(
@@ -3728,17 +3756,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     lane_fns: dict = {}
 
     def lane_kernel(name: str):
-        """The lane pass's kernels (force_pass "lanes", :mod:`warpdem.engine.lanes`: 2D, float32), made on first use."""
+        """The lane pass's kernels (force_pass "lanes", :mod:`warpdem.engine.lanes`: float32), made on first use."""
         if not lane_fns:
             from warpdem.engine import lanes as lane_mod
 
-            if dim != 2 or feat.precision != "float32":
-                raise ValueError("the lane pass is 2D float32")
+            if feat.precision != "float32":
+                raise ValueError("the lane pass is float32")
             if energy and not ib:
                 raise ValueError("the lane pass's energy books are those booked in integrate (change 64)")
             lane_fns.update(lane_mod.make_lane_kernels(
-                friction, damped, tdamp, feat.clip_normal, per[:2], energy=energy, cut_energy=pair_cut_energy,
-                min_image=min_image, gone_radius=GONE_RADIUS))
+                friction, damped, tdamp, feat.clip_normal, per[:dim], energy=energy, cut_energy=pair_cut_energy,
+                min_image=min_image, gone_radius=GONE_RADIUS, dim=dim, sorted_rows=srt > 0))
         return _kernel(lane_fns[name], name)
 
     full_cap = FULL_MAXREG_3D if dim == 3 else 0
@@ -3762,6 +3790,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             cell_scatter=lambda: _kernel(cell_scatter, "cell_scatter"),
             cell_order=lambda: _kernel(cell_order, "cell_order"),
             reorder=lambda: _kernel(reorder, "reorder"),
+            sell_order=lambda: _kernel(sell_order, "sell_order"),
             sell_widths=lambda: _kernel(sell_widths, "sell_widths"),
             sell_starts=lambda: _kernel(sell_starts, "sell_starts"),
             pair_search=lambda: _kernel(make_pair_search(1 if split else -1), "pair_search"),

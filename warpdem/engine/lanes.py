@@ -128,6 +128,16 @@ def lsel(m: lane_t, a: lane_t, b: lane_t) -> lane_t:
     ...
 
 
+@wp.func_native("""
+int any = 0;
+for (int l = 0; l < 8; ++l) any |= (m.c[l] != 0.0f);
+return any;
+""")
+def lany(m: lane_t) -> int:
+    """1 where any lane of the mask m is set (non-zero), else 0."""
+    ...
+
+
 #: eight float64 (the energy books' per-lane sums)
 lane_d = wp.types.vector(length=LANES, dtype=wp.float64)
 
@@ -207,7 +217,8 @@ def gather8(rec: wp.array(dtype=lane_t), idx: lane_i) -> lane_rec:
 
 
 def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bool, periodic: tuple[bool, ...],
-                      energy: bool = False, cut_energy=None, min_image=None, gone_radius: float = -1.0e30):
+                      energy: bool = False, cut_energy=None, min_image=None, gone_radius: float = -1.0e30,
+                      dim: int = 2, sorted_rows: bool = False):
     """The lane pass's two kernel functions for a 2D float32 scene with the linear law (Simulation's force_pass
     "lanes"): ``pack_lanes`` (the records of :data:`REC_A`, :data:`REC_B`) and ``forces_lanes`` (the pairs of the
     sliced list, a slice of eight rows a thread). The switches are the scene's (``Features``): friction, damping
@@ -217,8 +228,10 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
     friction book, float64), the dissipative forces fd, fdt of both particles, and for a contact a grain cut as it
     left its elastic energy (``cut_energy``: kernels' pair_cut_energy, on the kernels' ``min_image`` separation)
     into that grain's force accumulator."""
-    vec = wp.vec2f
-    per = tuple(periodic) + (False,) * (2 - len(periodic))
+    if dim not in (2, 3):
+        raise ValueError(f"the lane pass is 2D or 3D, got dim = {dim!r}")
+    vec = wp.vec2f if dim == 2 else wp.vec3f
+    per = tuple(periodic) + (False,) * (3 - len(periodic))
     half_gone = wp.float32(0.5 * gone_radius)
     if energy and (cut_energy is None or min_image is None):
         raise ValueError("the lane pass's energy books need the kernels' pair_cut_energy and min_image")
@@ -251,13 +264,55 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             return lmax(fn, lane_t())
         return fn
 
+    if dim == 3:
+        return _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, half_gone,
+                              left_now, splat, nearest_image, window_fraction, clip, sorted_rows)
+
+    @wp.func
+    def lane_geom(
+        xix: lane_t, xiy: lane_t, ri: lane_t, dix: lane_t, diy: lane_t,
+        xjx: lane_t, xjy: lane_t, rj: lane_t, djx: lane_t, djy: lane_t,
+        hx: lane_t, hy: lane_t, box: vec, dt: wp.float32,
+    ):
+        """The law's first terms for eight pairs: the separation d (minimum image), r_i + r_j, |d|^2, the touch
+        mask and the window's pre-test (laws.window_possible), and the mask of the lanes whose pair the rest of
+        the law may give anything: touching, holding a spring, cut, or in reach of the window's dashpot. A k-th
+        contact of eight rows with no such lane adds nothing (its forces are zero, its springs are zero and stay
+        so), and the pass skips the rest of the law there: most pairs of a list with a wide skin are apart."""
+        zero = lane_t()
+        dx = lsub(xix, xjx)
+        dy = lsub(xiy, xjy)
+        if wp.static(per[0]):
+            dx = nearest_image(dx, box[0])
+        if wp.static(per[1]):
+            dy = nearest_image(dy, box[1])
+        rsum = ladd(ri, rj)
+        dist2 = ladd(lmul(dx, dx), lmul(dy, dy))
+        touch = lmul(lle(zero, lmin(ri, rj)), lmul(llt(dist2, lmul(rsum, rsum)), lne(dist2, zero)))
+        need = touch
+        poss = zero
+        if wp.static(friction):
+            need = lmax(need, lmax(lne(hx, zero), lne(hy, zero)))
+        if wp.static(energy):
+            need = lmax(need, lmul(lmax(left_now(ri), left_now(rj)), llt(lane_t(half_gone), lmin(ri, rj))))
+        if wp.static(damped):
+            gap = lsub(lsqrt(dist2), rsum)
+            dvx = lsub(dix, djx)
+            dvy = lsub(diy, djy)
+            reach = lmul(lmul(ladd(lmul(dvx, dvx), lmul(dvy, dvy)), splat(dt)), splat(dt))
+            poss = lmax(lle(gap, zero), llt(lmul(lmul(splat(wp.float32(4.0)), gap), gap),
+                                            lmul(reach, splat(wp.float32(1.0001)))))
+            need = lmax(need, lmul(poss, llt(zero, dist2)))
+        return dx, dy, rsum, dist2, touch, poss, need
+
     @wp.func
     def lane_law(
         xix: lane_t, xiy: lane_t, vix: lane_t, viy: lane_t, wi: lane_t, ri: lane_t, mi: lane_t,
         dix: lane_t, diy: lane_t, wdi: lane_t,
         xjx: lane_t, xjy: lane_t, vjx: lane_t, vjy: lane_t, wj: lane_t, rj: lane_t, mj: lane_t,
         djx: lane_t, djy: lane_t, wdj: lane_t,
-        hx: lane_t, hy: lane_t, box: vec, dt: wp.float32, kn: wp.float32, kt: wp.float32, zn: wp.float32,
+        hx: lane_t, hy: lane_t, dx: lane_t, dy: lane_t, rsum: lane_t, dist2: lane_t, touch: lane_t, poss: lane_t,
+        dt: wp.float32, kn: wp.float32, kt: wp.float32, zn: wp.float32,
         zt: wp.float32, mu: wp.float32, lim2: wp.float32,
     ):
         """The scatter pass's pair terms (kernels.make_forces) for eight pairs: the force on the owner, the
@@ -270,15 +325,6 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         zero = lane_t()
         one = splat(wp.float32(1.0))
         half = splat(wp.float32(0.5))
-        dx = lsub(xix, xjx)
-        dy = lsub(xiy, xjy)
-        if wp.static(per[0]):
-            dx = nearest_image(dx, box[0])
-        if wp.static(per[1]):
-            dy = nearest_image(dy, box[1])
-        rsum = ladd(ri, rj)
-        dist2 = ladd(lmul(dx, dx), lmul(dy, dy))
-        touch = lmul(lle(zero, lmin(ri, rj)), lmul(llt(dist2, lmul(rsum, rsum)), lne(dist2, zero)))
         dist = lsqrt(dist2)
         inv = ldiv(one, dist)
         nx = lmul(dx, inv)
@@ -381,12 +427,8 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         fx = lsel(touch, fx, zero)
         fy = lsel(touch, fy, zero)
         if wp.static(damped):  # a separated pair's kick-window dashpot (laws.window_possible, linear_window)
-            gap = lsub(dist, rsum)
             dvx = lsub(dix, djx)
             dvy = lsub(diy, djy)
-            reach = lmul(lmul(ladd(lmul(dvx, dvx), lmul(dvy, dvy)), splat(dt)), splat(dt))
-            poss = lmax(lle(gap, zero), llt(lmul(lmul(splat(wp.float32(4.0)), gap), gap),
-                                            lmul(reach, splat(wp.float32(1.0001)))))
             vnd_w = ladd(lmul(dvx, nx), lmul(dvy, ny))
             frac_w = window_fraction(delta, vnd_w, dt)
             fw = clip(lsub(lmul(splat(kn), zero), lmul(lmul(frac_w, c0), vnd_w)))
@@ -420,10 +462,11 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         wd: wp.array(dtype=wp.float32),
         rec_a: wp.array(dtype=lane_t),
         rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
     ):
         """Each live particle's lane records: A = [x, y, v_x, v_y, omega, r, 1/m, 0] and, with damping,
         B = [v~_x, v~_y, omega~, 0, ...] (what the scatter pass reads of a particle; zeros for what the
-        scene has not)."""
+        scene has not; rec_c is 3D's)."""
         i = wp.tid()
         if i >= wp.min(n, n_dev[0]):
             return
@@ -447,10 +490,12 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         n_dev: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
         cnt: wp.array(dtype=wp.int32),
+        rows_of: wp.array(dtype=wp.int32),
         pj: wp.array(dtype=wp.int32),
         hist: wp.array(dtype=vec),
         rec_a: wp.array(dtype=lane_t),
         rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
         box: vec,
         dt: wp.float32,
         kn: wp.float32,
@@ -466,7 +511,8 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         fdt: wp.array(dtype=vec),
         e_fric: wp.array(dtype=wp.float64),
     ):
-        """The pairs of one slice (rows i0 .. i0 + 7 of the sliced list, ``list_lanes`` = 8), a row a lane:
+        """The pairs of one slice (positions i0 .. i0 + 7 of the sliced list, ``list_lanes`` = 8: rows i0 .. i0 + 7,
+        or with the list's rows sorted by count, ``list_sort``, the rows rows_of[i0 + l]), a row a lane:
         the k-th contacts of the eight rows through :func:`lane_law` together. The owners' sums are added
         to f, tq once a row (after its contacts, in slot order, as the scatter pass sums them); the partner
         terms and the springs are scattered lane by lane, in lane order. The walls are ``forces_walls``'."""
@@ -477,8 +523,10 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         ii = lane_i()
         cl = lane_i()
         width = int(0)
-        for l in range(LANES):
+        for l in range(LANES):  # (position i0 + l's row: itself, or with the sorted list rows_of's)
             i = wp.min(i0 + l, lim - 1)
+            if wp.static(sorted_rows):
+                i = rows_of[i]
             ii[l] = i
             c = int(0)
             if i0 + l < lim:
@@ -488,7 +536,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         ra = gather8(rec_a, ii)
         dix, diy, wdi = estimates(rec_b, ii)
         lim2 = overlap_lim * wp.float32(2.0)
-        s0 = start[i0]  # (the slice's start: row i0 is its lane 0)
+        s0 = start[ii[0]]  # (the slice's start: its lane 0's row)
         sfx = lane_t()
         sfy = lane_t()
         sti = lane_t()
@@ -513,10 +561,14 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                 jj[l] = j
             qa = gather8(rec_a, jj)
             djx, djy, wdj = estimates(rec_b, jj)
+            dx, dy, rsum, dist2, touch, poss, need = lane_geom(ra[0], ra[1], ra[5], dix, diy, qa[0], qa[1], qa[5],
+                                                               djx, djy, hx, hy, box, dt)
+            if lany(need) == 0:
+                continue  # (no lane touches, holds a spring, is cut or may get the window's dashpot: all zeros)
             fx, fy, ti, tj, gx, gy, guard, fdx, fdy, ftx, fty, efc, cut = lane_law(
                 ra[0], ra[1], ra[2], ra[3], ra[4], ra[5], ra[6], dix, diy, wdi,
                 qa[0], qa[1], qa[2], qa[3], qa[4], qa[5], qa[6], djx, djy, wdj,
-                hx, hy, box, dt, kn, kt, zn, zt, mu, lim2,
+                hx, hy, dx, dy, rsum, dist2, touch, poss, dt, kn, kt, zn, zt, mu, lim2,
             )
             sfx = ladd(sfx, fx)
             sfy = ladd(sfy, fy)
@@ -530,7 +582,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                     sty = ladd(sty, fty)
                     sef = lacc64(sef, efc)  # (a lane past its row's end adds 0: its spring is zero, not loaded)
             for l in range(LANES):
-                if k < cl[l]:
+                if k < cl[l] and need[l] != wp.float32(0.0):  # (a lane not needed: zeros, and its spring is 0)
                     j = jj[l]
                     if wp.static(energy):
                         if cut[l] != wp.float32(0.0):  # its elastic energy, into the accumulator of the one that left
@@ -553,8 +605,8 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                     if guard[l] != wp.float32(0.0):
                         overlap_row[0] = ii[l] + 1
         for l in range(LANES):
-            i = i0 + l
-            if i < lim:
+            if i0 + l < lim:
+                i = ii[l]
                 f[i] = f[i] + vec(sfx[l], sfy[l])
                 if wp.static(friction):
                     tq[i] = tq[i] + sti[l]
@@ -563,5 +615,434 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + sef[l]
                         fdt[i] = fdt[i] + vec(stx[l], sty[l])
+
+    return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes}
+
+
+#: fields of a 3D particle's lane records (:func:`make_lane_kernels` with dim = 3): record A; record B with friction
+#: or damping (the spin and the velocity estimate); record C with the tangential dashpot (the spin estimate)
+REC3_A = ("x", "y", "z", "vx", "vy", "vz", "r", "inv_m")
+REC3_B = ("wx", "wy", "wz", "vdx", "vdy", "vdz", "-", "-")
+REC3_C = ("wdx", "wdy", "wdz", "-", "-", "-", "-", "-")
+
+
+@wp.func
+def ldot3(ax: lane_t, ay: lane_t, az: lane_t, bx: lane_t, by: lane_t, bz: lane_t):
+    """wp.dot of two 3-vectors over lanes, in its order: (a_x b_x + a_y b_y) + a_z b_z."""
+    return ladd(ladd(lmul(ax, bx), lmul(ay, by)), lmul(az, bz))
+
+
+@wp.func
+def lcross3(ax: lane_t, ay: lane_t, az: lane_t, bx: lane_t, by: lane_t, bz: lane_t):
+    """wp.cross of two 3-vectors over lanes, operation for operation: (a_y b_z - a_z b_y, a_z b_x - a_x b_z,
+    a_x b_y - a_y b_x)."""
+    return (lsub(lmul(ay, bz), lmul(az, by)), lsub(lmul(az, bx), lmul(ax, bz)), lsub(lmul(ax, by), lmul(ay, bx)))
+
+
+def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, half_gone, left_now, splat,
+                   nearest_image, window_fraction, clip, sorted_rows):
+    """make_lane_kernels for dim = 3 (spheres): the same pass with vec3 positions, spins, springs and torques.
+    The records: :data:`REC3_A`, and with friction or damping :data:`REC3_B`, with the tangential dashpot
+    :data:`REC3_C`. The law is the scatter pass's 3D one operation for operation (laws.rotate_history's
+    projection restored to the spring's length, the spins' cross products as wp.cross, dot products as wp.dot)."""
+    vec = wp.vec3f
+    need_b = friction or damped
+
+    @wp.func
+    def lane_geom3(a: lane_rec, b: lane_rec, qa: lane_rec, qb: lane_rec, hx: lane_t, hy: lane_t, hz: lane_t,
+                   box: vec, dt: wp.float32):
+        """The law's first terms for eight pairs: the separation d (minimum image), r_i + r_j, |d|^2, the touch
+        mask and the window's pre-test (laws.window_possible), and the mask of the lanes whose pair the rest of the
+        law may give anything: touching, holding a spring, cut, or in reach of the window's dashpot. A k-th
+        contact of eight rows with no such lane adds nothing (its forces are zero, its springs are zero and stay
+        so), and the pass skips the rest of the law there: most pairs of a list with a wide skin are apart."""
+        zero = lane_t()
+        dx = lsub(a[0], qa[0])
+        dy = lsub(a[1], qa[1])
+        dz = lsub(a[2], qa[2])
+        if wp.static(per[0]):
+            dx = nearest_image(dx, box[0])
+        if wp.static(per[1]):
+            dy = nearest_image(dy, box[1])
+        if wp.static(per[2]):
+            dz = nearest_image(dz, box[2])
+        ri = a[6]
+        rj = qa[6]
+        rsum = ladd(ri, rj)
+        dist2 = ldot3(dx, dy, dz, dx, dy, dz)
+        touch = lmul(lle(zero, lmin(ri, rj)), lmul(llt(dist2, lmul(rsum, rsum)), lne(dist2, zero)))
+        need = touch
+        poss = zero
+        if wp.static(friction):
+            need = lmax(need, lmax(lne(hx, zero), lmax(lne(hy, zero), lne(hz, zero))))
+        if wp.static(energy):
+            need = lmax(need, lmul(lmax(left_now(ri), left_now(rj)), llt(lane_t(half_gone), lmin(ri, rj))))
+        if wp.static(damped):
+            gap = lsub(lsqrt(dist2), rsum)
+            dvx = lsub(b[3], qb[3])
+            dvy = lsub(b[4], qb[4])
+            dvz = lsub(b[5], qb[5])
+            reach = lmul(lmul(ldot3(dvx, dvy, dvz, dvx, dvy, dvz), splat(dt)), splat(dt))
+            poss = lmax(lle(gap, zero), llt(lmul(lmul(splat(wp.float32(4.0)), gap), gap),
+                                            lmul(reach, splat(wp.float32(1.0001)))))
+            need = lmax(need, lmul(poss, llt(zero, dist2)))
+        return dx, dy, dz, rsum, dist2, touch, poss, need
+
+    @wp.func
+    def lane_law3(
+        a: lane_rec, b: lane_rec, c: lane_rec, qa: lane_rec, qb: lane_rec, qc: lane_rec,
+        hx: lane_t, hy: lane_t, hz: lane_t, dx: lane_t, dy: lane_t, dz: lane_t, rsum: lane_t, dist2: lane_t,
+        touch: lane_t, poss: lane_t, dt: wp.float32, kn: wp.float32, kt: wp.float32,
+        zn: wp.float32, zt: wp.float32, mu: wp.float32, lim2: wp.float32,
+    ):
+        """The 3D pair terms of eight pairs (the owners' records a, b, c, the partners' qa, qb, qc): as
+        lane_law in 2D, each lane's arithmetic the scatter pass's. Returns the force on the owner (3), the
+        torques on owner (3) and partner (3), the new spring (3), the guard's mask, the dissipative normal
+        force (3) and the tangential force (3) on the owner, the friction book's term and the cut mask."""
+        zero = lane_t()
+        one = splat(wp.float32(1.0))
+        half = splat(wp.float32(0.5))
+        ri = a[6]
+        rj = qa[6]
+        dist = lsqrt(dist2)
+        inv = ldiv(one, dist)
+        nx = lmul(dx, inv)
+        ny = lmul(dy, inv)
+        nz = lmul(dz, inv)
+        delta = lsub(rsum, dist)
+        guard = lmul(touch, llt(lmul(splat(lim2), lmin(ri, rj)), delta))
+        m_eff = ldiv(one, ladd(a[7], qa[7]))
+        vrx = lsub(a[3], qa[3])
+        vry = lsub(a[4], qa[4])
+        vrz = lsub(a[5], qa[5])
+        ai = lneg(lsub(ri, lmul(half, delta)))
+        cix = lmul(ai, nx)
+        ciy = lmul(ai, ny)
+        ciz = lmul(ai, nz)
+        bj = lsub(rj, lmul(half, delta))
+        cjx = lmul(bj, nx)
+        cjy = lmul(bj, ny)
+        cjz = lmul(bj, nz)
+        if wp.static(friction):  # + omega_i x c_i - omega_j x c_j
+            six, siy, siz = lcross3(b[0], b[1], b[2], cix, ciy, ciz)
+            sjx, sjy, sjz = lcross3(qb[0], qb[1], qb[2], cjx, cjy, cjz)
+            vrx = lsub(ladd(vrx, six), sjx)
+            vry = lsub(ladd(vry, siy), sjy)
+            vrz = lsub(ladd(vrz, siz), sjz)
+        vdx = vrx
+        vdy = vry
+        vdz = vrz
+        if wp.static(damped):
+            vdx = lsub(b[3], qb[3])
+            vdy = lsub(b[4], qb[4])
+            vdz = lsub(b[5], qb[5])
+            if wp.static(tdamp):
+                six, siy, siz = lcross3(c[0], c[1], c[2], cix, ciy, ciz)
+                sjx, sjy, sjz = lcross3(qc[0], qc[1], qc[2], cjx, cjy, cjz)
+                vdx = lsub(ladd(vdx, six), sjx)
+                vdy = lsub(ladd(vdy, siy), sjy)
+                vdz = lsub(ladd(vdz, siz), sjz)
+        # laws.linear_response
+        vn = ldot3(vrx, vry, vrz, nx, ny, nz)
+        c0 = lmul(splat(wp.float32(2.0) * zn), lsqrt(lmul(splat(kn), m_eff)))
+        cn = c0
+        vn_d = vn
+        frac = one
+        if wp.static(damped):
+            vn_d = ldot3(vdx, vdy, vdz, nx, ny, nz)
+            frac = window_fraction(delta, vn_d, dt)
+            cn = lmul(frac, cn)
+        fn = clip(lsub(lmul(splat(kn), delta), lmul(cn, vn_d)))
+        fx = lmul(fn, nx)
+        fy = lmul(fn, ny)
+        fz = lmul(fn, nz)
+        fnd = lsub(fn, lmul(splat(kn), delta))
+        fdx = lsel(touch, lmul(fnd, nx), zero)
+        fdy = lsel(touch, lmul(fnd, ny), zero)
+        fdz = lsel(touch, lmul(fnd, nz), zero)
+        ftx = zero
+        fty = zero
+        ftz = zero
+        efc = zero
+        tix = zero
+        tiy = zero
+        tiz = zero
+        tjx = zero
+        tjy = zero
+        tjz = zero
+        gx = zero
+        gy = zero
+        gz = zero
+        cut = zero
+        if wp.static(energy):
+            cut = lmul(lmax(left_now(ri), left_now(rj)), llt(lane_t(half_gone), lmin(ri, rj)))
+        if wp.static(friction):
+            vtx = lsub(vrx, lmul(vn, nx))
+            vty = lsub(vry, lmul(vn, ny))
+            vtz = lsub(vrz, lmul(vn, nz))
+            # laws.rotate_history (3D): proj = h - (h . n) n, restored to |h| where |proj| > 0
+            hn = ldot3(hx, hy, hz, nx, ny, nz)
+            px = lsub(hx, lmul(hn, nx))
+            py = lsub(hy, lmul(hn, ny))
+            pz = lsub(hz, lmul(hn, nz))
+            lp = lsqrt(ldot3(px, py, pz, px, py, pz))
+            sc_p = ldiv(lsqrt(ldot3(hx, hy, hz, hx, hy, hz)), lp)
+            pos = llt(zero, lp)
+            hnx = ladd(lsel(pos, lmul(px, sc_p), px), lmul(vtx, splat(dt)))
+            hny = ladd(lsel(pos, lmul(py, sc_p), py), lmul(vty, splat(dt)))
+            hnz = ladd(lsel(pos, lmul(pz, sc_p), pz), lmul(vtz, splat(dt)))
+            ct = zero
+            vtdx = vtx
+            vtdy = vty
+            vtdz = vtz
+            if wp.static(tdamp):
+                ct = lmul(frac, lmul(splat(wp.float32(2.0) * zt), lsqrt(lmul(splat(kt), m_eff))))
+                vtdx = lsub(vdx, lmul(vn_d, nx))
+                vtdy = lsub(vdy, lmul(vn_d, ny))
+                vtdz = lsub(vdz, lmul(vn_d, nz))
+            # laws.linear_tangential
+            ftx = lsub(lmul(splat(-kt), hnx), lmul(ct, vtdx))
+            fty = lsub(lmul(splat(-kt), hny), lmul(ct, vtdy))
+            ftz = lsub(lmul(splat(-kt), hnz), lmul(ct, vtdz))
+            cap = lmul(splat(mu), labs(fn))
+            lft2 = ldot3(ftx, fty, ftz, ftx, fty, ftz)
+            slip = llt(lmul(cap, cap), lft2)
+            lft = lsqrt(lft2)
+            sc = lmul(slip, llt(zero, lft))
+            ftx = lsel(sc, lmul(ftx, ldiv(cap, lft)), ftx)
+            fty = lsel(sc, lmul(fty, ldiv(cap, lft)), fty)
+            ftz = lsel(sc, lmul(ftz, ldiv(cap, lft)), ftz)
+            gx = lsel(slip, ldiv(lneg(ladd(ftx, lmul(ct, vtdx))), splat(kt)), hnx)
+            gy = lsel(slip, ldiv(lneg(ladd(fty, lmul(ct, vtdy))), splat(kt)), hny)
+            gz = lsel(slip, ldiv(lneg(ladd(ftz, lmul(ct, vtdz))), splat(kt)), hnz)
+            fx = ladd(fx, ftx)
+            fy = ladd(fy, fty)
+            fz = ladd(fz, ftz)
+            tix, tiy, tiz = lcross3(cix, ciy, ciz, ftx, fty, ftz)
+            tjx, tjy, tjz = lcross3(cjx, cjy, cjz, lneg(ftx), lneg(fty), lneg(ftz))
+            if wp.static(energy):
+                hh = ldot3(hx, hy, hz, hx, hy, hz)
+                de = lmul(lmul(splat(wp.float32(-0.5)), splat(kt)), lsub(ldot3(gx, gy, gz, gx, gy, gz), hh))
+                rel = lmul(lmul(splat(wp.float32(0.5)), splat(kt)), hh)
+                efc = lsel(touch, de, lsel(cut, zero, rel))
+            gx = lsel(touch, gx, zero)
+            gy = lsel(touch, gy, zero)
+            gz = lsel(touch, gz, zero)
+            tix = lsel(touch, tix, zero)
+            tiy = lsel(touch, tiy, zero)
+            tiz = lsel(touch, tiz, zero)
+            tjx = lsel(touch, tjx, zero)
+            tjy = lsel(touch, tjy, zero)
+            tjz = lsel(touch, tjz, zero)
+            ftx = lsel(touch, ftx, zero)
+            fty = lsel(touch, fty, zero)
+            ftz = lsel(touch, ftz, zero)
+        fx = lsel(touch, fx, zero)
+        fy = lsel(touch, fy, zero)
+        fz = lsel(touch, fz, zero)
+        if wp.static(damped):  # a separated pair's kick-window dashpot (laws.window_possible, linear_window)
+            dvx = lsub(b[3], qb[3])
+            dvy = lsub(b[4], qb[4])
+            dvz = lsub(b[5], qb[5])
+            vnd_w = ldot3(dvx, dvy, dvz, nx, ny, nz)
+            frac_w = window_fraction(delta, vnd_w, dt)
+            fw = clip(lsub(lmul(splat(kn), zero), lmul(lmul(frac_w, c0), vnd_w)))
+            fw = lsel(llt(zero, frac_w), fw, zero)
+            win = lmul(lmul(lsub(one, touch), llt(zero, dist2)), lmul(poss, lne(fw, zero)))
+            win = lsel(cut, zero, win)
+            fx = lsel(win, lmul(fw, nx), fx)
+            fy = lsel(win, lmul(fw, ny), fy)
+            fz = lsel(win, lmul(fw, nz), fz)
+            fdx = lsel(win, fx, fdx)
+            fdy = lsel(win, fy, fdy)
+            fdz = lsel(win, fz, fdz)
+        return (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, gx, gy, gz, guard, fdx, fdy, fdz, ftx, fty, ftz, efc,
+                cut)
+
+    def pack_lanes(
+        n: int,
+        n_dev: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=vec),
+        rad: wp.array(dtype=wp.float32),
+        inv_m: wp.array(dtype=wp.float32),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=vec),
+        rec_a: wp.array(dtype=lane_t),
+        rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
+    ):
+        """Each live sphere's lane records: A = [x, y, z, v_x, v_y, v_z, r, 1/m]; with friction or damping
+        B = [omega_x, omega_y, omega_z, v~_x, v~_y, v~_z, 0, 0]; with the tangential dashpot C = [omega~, 0, ...]
+        (zeros for what the scene has not)."""
+        i = wp.tid()
+        if i >= wp.min(n, n_dev[0]):
+            return
+        p = x[i]
+        q = v[i]
+        rec_a[i] = lane_t(p[0], p[1], p[2], q[0], q[1], q[2], rad[i], inv_m[i])
+        if wp.static(need_b):
+            s = vec()
+            if wp.static(friction):
+                s = w[i]
+            u = vec()
+            if wp.static(damped):
+                u = vd[i]
+            rec_b[i] = lane_t(s[0], s[1], s[2], u[0], u[1], u[2], wp.float32(0.0), wp.float32(0.0))
+        if wp.static(tdamp):
+            e = wd[i]
+            rec_c[i] = lane_t(e[0], e[1], e[2], wp.float32(0.0), wp.float32(0.0), wp.float32(0.0), wp.float32(0.0),
+                              wp.float32(0.0))
+
+    def forces_lanes(
+        n: int,
+        i0: int,
+        n_dev: wp.array(dtype=wp.int32),
+        start: wp.array(dtype=wp.int32),
+        cnt: wp.array(dtype=wp.int32),
+        rows_of: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        hist: wp.array(dtype=vec),
+        rec_a: wp.array(dtype=lane_t),
+        rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
+        box: vec,
+        dt: wp.float32,
+        kn: wp.float32,
+        kt: wp.float32,
+        zn: wp.float32,
+        zt: wp.float32,
+        mu: wp.float32,
+        overlap_lim: wp.float32,
+        f: wp.array(dtype=vec),
+        tq: wp.array(dtype=vec),
+        overlap_row: wp.array(dtype=wp.int32),
+        fd: wp.array(dtype=vec),
+        fdt: wp.array(dtype=vec),
+        e_fric: wp.array(dtype=wp.float64),
+    ):
+        """The 3D pass over one slice of eight rows (as the 2D forces_lanes): the owners' sums added once a
+        row, the partners' terms and the springs scattered lane by lane, in lane order."""
+        i0 = i0 + wp.tid() * LANES
+        lim = wp.min(n, n_dev[0])
+        if i0 >= lim:
+            return
+        ii = lane_i()
+        cl = lane_i()
+        width = int(0)
+        for l in range(LANES):  # (position i0 + l's row: itself, or with the sorted list rows_of's)
+            i = wp.min(i0 + l, lim - 1)
+            if wp.static(sorted_rows):
+                i = rows_of[i]
+            ii[l] = i
+            c = int(0)
+            if i0 + l < lim:
+                c = cnt[i]
+            cl[l] = c
+            width = wp.max(width, c)
+        ra = gather8(rec_a, ii)
+        rb = lane_rec()
+        rc = lane_rec()
+        if wp.static(need_b):
+            rb = gather8(rec_b, ii)
+        if wp.static(tdamp):
+            rc = gather8(rec_c, ii)
+        lim2 = overlap_lim * wp.float32(2.0)
+        s0 = start[ii[0]]
+        sfx = lane_t()
+        sfy = lane_t()
+        sfz = lane_t()
+        stix = lane_t()
+        stiy = lane_t()
+        stiz = lane_t()
+        sdx = lane_t()
+        sdy = lane_t()
+        sdz = lane_t()
+        stx = lane_t()
+        sty = lane_t()
+        stz = lane_t()
+        sef = lane_d()
+        for k in range(width):
+            s = s0 + LANES * k
+            jj = lane_i()
+            hx = lane_t()
+            hy = lane_t()
+            hz = lane_t()
+            for l in range(LANES):
+                j = ii[l]  # (a padding lane: itself, at distance 0, which the law leaves at zero)
+                if k < cl[l]:
+                    j = pj[s + l]
+                    if wp.static(friction):
+                        h = hist[s + l]
+                        hx[l] = h[0]
+                        hy[l] = h[1]
+                        hz[l] = h[2]
+                jj[l] = j
+            qa = gather8(rec_a, jj)
+            qb = lane_rec()
+            qc = lane_rec()
+            if wp.static(damped):
+                qb = gather8(rec_b, jj)
+            dx, dy, dz, rsum, dist2, touch, poss, need = lane_geom3(ra, rb, qa, qb, hx, hy, hz, box, dt)
+            if lany(need) == 0:
+                continue  # (no lane touches, holds a spring, is cut or may get the window's dashpot: all zeros)
+            if wp.static(friction and not damped):
+                qb = gather8(rec_b, jj)
+            if wp.static(tdamp):
+                qc = gather8(rec_c, jj)
+            (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, gx, gy, gz, guard, fdx, fdy, fdz, ftx, fty, ftz, efc,
+             cut) = lane_law3(ra, rb, rc, qa, qb, qc, hx, hy, hz, dx, dy, dz, rsum, dist2, touch, poss, dt, kn, kt, zn,
+                              zt, mu, lim2)
+            sfx = ladd(sfx, fx)
+            sfy = ladd(sfy, fy)
+            sfz = ladd(sfz, fz)
+            if wp.static(friction):
+                stix = ladd(stix, tix)
+                stiy = ladd(stiy, tiy)
+                stiz = ladd(stiz, tiz)
+            if wp.static(energy):
+                sdx = ladd(sdx, fdx)
+                sdy = ladd(sdy, fdy)
+                sdz = ladd(sdz, fdz)
+                if wp.static(friction):
+                    stx = ladd(stx, ftx)
+                    sty = ladd(sty, fty)
+                    stz = ladd(stz, ftz)
+                    sef = lacc64(sef, efc)
+            for l in range(LANES):
+                if k < cl[l] and need[l] != wp.float32(0.0):  # (a lane not needed: zeros, and its spring is 0)
+                    j = jj[l]
+                    if wp.static(energy):
+                        if cut[l] != wp.float32(0.0):  # its elastic energy, into the accumulator of the one that left
+                            d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l], ra[2, l] - qa[2, l]), box)
+                            e_cut = wp.float32(cut_energy(
+                                vec(hx[l], hy[l], hz[l]), vec(), kn, kt, wp.float32(0.0), ra[6, l], qa[6, l], d,
+                                vec(ra[3, l] - qa[3, l], ra[4, l] - qa[4, l], ra[5, l] - qa[5, l]), dt))
+                            if ra[6, l] < wp.float32(0.0):
+                                sfx[l] = sfx[l] + e_cut
+                            else:
+                                f[j] = f[j] + vec(e_cut, wp.float32(0.0), wp.float32(0.0))
+                    f[j] = f[j] - vec(fx[l], fy[l], fz[l])
+                    if wp.static(friction):
+                        hist[s + l] = vec(gx[l], gy[l], gz[l])
+                        tq[j] = tq[j] + vec(tjx[l], tjy[l], tjz[l])
+                    if wp.static(energy):
+                        fd[j] = fd[j] - vec(fdx[l], fdy[l], fdz[l])
+                        if wp.static(friction):
+                            fdt[j] = fdt[j] - vec(ftx[l], fty[l], ftz[l])
+                    if guard[l] != wp.float32(0.0):
+                        overlap_row[0] = ii[l] + 1
+        for l in range(LANES):
+            if i0 + l < lim:
+                i = ii[l]
+                f[i] = f[i] + vec(sfx[l], sfy[l], sfz[l])
+                if wp.static(friction):
+                    tq[i] = tq[i] + vec(stix[l], stiy[l], stiz[l])
+                if wp.static(energy):
+                    fd[i] = fd[i] + vec(sdx[l], sdy[l], sdz[l])
+                    if wp.static(friction):
+                        e_fric[i] = e_fric[i] + sef[l]
+                        fdt[i] = fdt[i] + vec(stx[l], sty[l], stz[l])
 
     return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes}

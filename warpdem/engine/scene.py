@@ -544,6 +544,11 @@ class Features:
     # rows per slice of the pair list (1: CSR; L > 1: sliced ELL, slot k of row i at start[i] + L k, so a
     # warp's k-th slots are contiguous on the GPU)
     list_lanes: int = 1
+    # sliced ELL only: rows per window whose rows the list orders by their counts (largest first; 0: none), so that
+    # the rows of a slice are of about one length and the slices carry little padding (the lane pass on the CPU,
+    # change 103: row i's slots at start[i] + L k still, but row i sits in lane l of slice s where
+    # pair_rows[s L + l] = i)
+    list_sort: int = 0
     # full pair list (force_pass "full"): each pair in both rows, the owner's slots first in a row and the
     # partner's copy after them, each with its own copy of the pair's springs (no partner writes in the pass)
     full_list: bool = False
@@ -600,7 +605,7 @@ class Features:
     @staticmethod
     def of(
         scene: Scene, precision: str, *, gauge: bool = False, track_energy: bool = True, contact_books: bool = False,
-        list_lanes: int = 1, full_list: bool = False, packed: int = 0, first_partner: bool = False,
+        list_lanes: int = 1, list_sort: int = 0, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
         disp_bound: bool = False, remap_break: bool = False, split_search: bool = False, forces_cap: int = 0,
     ) -> Features:
@@ -630,6 +635,7 @@ class Features:
             rotating_walls=any(w.rotation is not None for w in scene.walls),
             contact_books=bool(contact_books and track_energy),
             list_lanes=int(list_lanes),
+            list_sort=int(list_sort),
             full_list=bool(full_list),
             packed=int(packed),
             first_partner=bool(first_partner),

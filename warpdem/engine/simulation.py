@@ -108,6 +108,9 @@ def _cpu_cores() -> int:
 
 #: the force passes ``Simulation(force_pass=...)`` accepts (see its docstring)
 FORCE_PASSES = ("scatter", "gather", "pairs", "records", "full", "lanes")
+#: the lane pass's list_sort: rows per window of the sliced list ordered by their pair counts (change 103: the 3D
+#: orifice silo's half list, its rows 5.8 +- 4.2 pairs, padded x2.09 in slices of 8 rows as they come, x1.16 so)
+LANE_SORT = 64
 
 
 def _keep(cache: dict, key: Any, entry: Any, limit: int) -> Any:
@@ -167,8 +170,6 @@ def lanes_refusals(scene, precision: str, track_energy: bool, cpu_threads, list_
     from warpdem.engine.scene import LinearContact
 
     why = []
-    if scene.dim != 2:
-        why.append(f"dim = {scene.dim} (2D only)")
     if precision != "float32":
         why.append(f"precision = {precision!r} (float32 only)")
     if not isinstance(scene.contact, LinearContact):
@@ -275,10 +276,12 @@ class Simulation:
         from the owner's side, as the gather pass does, and writes only its own row: no float
         atomics, no records, no reverse rows; twice the pair arithmetic and list (docs/performance.md,
         change 19). ``contacts()``, the stores and the pair count see the owned slots only.
-        ``"lanes"`` (2D, float32, the linear law without rolling resistance; with the energy books, walls
-        at rest; on the CPU threads over slice-aligned blocks): the scatter pass's pair terms for eight
+        ``"lanes"`` (2D or 3D, float32, the linear law without rolling resistance; with the energy books,
+        walls at rest; on the CPU threads over window-aligned blocks): the scatter pass's pair terms for eight
         rows at once, a row a lane of 256-bit vectors (:mod:`warpdem.engine.lanes`), over a sliced list
-        of 8 lanes, then the wall contacts per particle (``forces_walls``); output steps take the
+        of 8 lanes (its rows ordered by count in windows of ``list_sort`` = 64), a slice's k-th contacts
+        skipped where none of the eight touches, holds a spring or may get the kick window's dashpot, then
+        the wall contacts per particle (``forces_walls``); output steps take the
         scatter pass. The same law operation for operation, the sums in another order
         (tests/verification/test_lanes.py); for the CPU, where Warp's kernels are scalar loops
         (docs/performance.md, change 102).
@@ -304,6 +307,12 @@ class Simulation:
         32 for 3D scenes on CUDA with the scatter, records or full pass (H100, 1e6 spheres: force pass
         1054 -> 910 µs, bench 1.10x), else 1 (2D on the H100: 0.98x; the CPU gains nothing from
         coalescing). Needs cpu_threads = 1 and the scatter, records or full pass.
+    list_sort: a sliced list's rows ordered by their pair counts in windows of this many rows (a multiple
+        of list_lanes; 0 = as they come), so the rows of a slice are of about one length and the slices
+        carry little padding: row i's slots stay at start[i] + L k, and ``pair_rows[s L + l]`` is the row in
+        lane l of slice s. Default (``None``): :data:`LANE_SORT` (64) with the lane pass, whose cost is the
+        slots (the 3D orifice silo's half list: padding x2.09 -> x1.16), else 0 (env ``WARPDEM_LIST_SORT``
+        for a sliced list); the scatter pass reads any order.
     capture_rebuild: run the neighbour rebuild up to its one host sync (finite check, sort, reorder,
         the lists' count passes and scans) as a captured graph over the capacity, one per set of
         double buffers, replayed by one launch (see :meth:`_rebuild_captured`). Default (``None``;
@@ -406,6 +415,7 @@ class Simulation:
         cpu_threads: int = 1,
         books: str | None = None,
         list_lanes: int | None = None,
+        list_sort: int | None = None,
         capture_rebuild: bool | None = None,
         capture_blocks: bool | None = None,
         queue_blocks: bool | None = None,
@@ -453,6 +463,17 @@ class Simulation:
                 f"list_lanes = {list_lanes} (sliced ELL pair list) needs cpu_threads = 1, got {cpu_threads!r}"
             )
         self.list_lanes = int(list_lanes)
+        if list_sort is None:  # (the lane pass: windows of 64 rows, change 103; WARPDEM_LIST_SORT for the others)
+            env = os.environ.get("WARPDEM_LIST_SORT", "")
+            list_sort = LANE_SORT if force_pass == "lanes" else (int(env) if env and list_lanes > 1 else 0)
+        if isinstance(list_sort, bool) or not isinstance(list_sort, (int, np.integer)) or list_sort < 0 or (
+            list_sort > 0 and (list_lanes == 1 or list_sort % list_lanes != 0)
+        ):
+            raise SceneError(
+                f"list_sort must be 0 or, with a sliced list (list_lanes = {list_lanes} here, > 1 needed), a multiple "
+                f"of list_lanes (rows per window ordered by their pair counts), got {list_sort!r}"
+            )
+        self.list_sort = int(list_sort)
         asked = packed_acc is not None
         if packed_acc is None:  # (default on CUDA: measured in docs/performance.md, change 45)
             env = os.environ.get("WARPDEM_PACKED_ACC", "")
@@ -475,6 +496,7 @@ class Simulation:
             track_energy=track_energy,
             contact_books=books == "contact" and force_pass == "scatter",
             list_lanes=self.list_lanes,
+            list_sort=self.list_sort,
             full_list=force_pass == "full",
             packed=packed,
             first_partner=force_pass != "gather",
@@ -1116,6 +1138,8 @@ class Simulation:
         n_sl = cap // self.list_lanes + 2
         self._sell_w = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
         self._sell_start = wp.zeros(n_sl, dtype=wp.int32) if sl else self._empty(wp.int32)
+        # (list_sort: per position of the sliced list its row, the rows of each window ordered by count; change 103)
+        self.pair_rows = wp.zeros(cap, dtype=wp.int32) if self.list_sort else self._empty(wp.int32)
         # full list (force_pass "full"): the owned slots per row (the first ones) of the list and the old one
         fl = self.features.full_list
         self.pair_ocnt = wp.zeros(cap, dtype=wp.int32) if fl else self._empty(wp.int32)
@@ -1375,7 +1399,7 @@ class Simulation:
             pj = self.pj.numpy()[: self.n_pairs]
         span = int(np.abs(pj - rows).max()) if pj.size else 0
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
-        q = 8 if lanes else 1
+        q = max(8, self.list_sort) if lanes else 1  # (a sorted list: every cut on a window's edge too)
 
         def up(r: int) -> int:
             return min(n, -(-r // q) * q)
@@ -2200,9 +2224,12 @@ class Simulation:
             total = self._sell_total if full else self._rb_pairs  # (full: the slots, not the pairs)
             total.zero_()
             self._sell_w.zero_()  # (the scan runs over the whole array: the slices from n_sl on count 0)
-            self._launch("sell_widths", [rows, lanes, counts, self._sell_w, total], dim=n_sl)
+            if self.list_sort:  # (the rows of each window by count: slices of rows of about one length)
+                self._launch("sell_order", [rows, counts, self.pair_rows], dim=-(-rows // self.list_sort))
+            self._launch("sell_widths", [rows, lanes, counts, self._sell_w, total, self.pair_rows], dim=n_sl)
             self._exclusive_scan(self._sell_w, self._sell_start)
-            self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start)], dim=rows + 1)
+            self._launch("sell_starts", [rows, lanes, self._sell_start, getattr(self, start), self.pair_rows],
+                         dim=rows + 1)
             wp.copy(self._rb_status, getattr(self, start), dest_offset=slot, src_offset=rows, count=1)
         elif rows > 0:
             # the whole arrays when they are as long (the counts from row `rows` on are zero, so
@@ -2544,19 +2571,25 @@ class Simulation:
         if getattr(self, "_lrec_a", None) is None or self._lrec_a.shape[0] < cap:
             from warpdem.engine.lanes import lane_t
 
+            f = self.features  # (record B: 2D with damping, 3D with friction or damping; C: 3D's spin estimates)
+            need_b = f.damping or (self.dim == 3 and f.friction)
+            need_c = self.dim == 3 and f.tangential_damping
             self._lrec_a = wp.zeros(cap, dtype=lane_t, device=self.device)
-            self._lrec_b = wp.zeros(cap if self.features.damping else 0, dtype=lane_t, device=self.device)
+            self._lrec_b = wp.zeros(cap if need_b else 0, dtype=lane_t, device=self.device)
+            self._lrec_c = wp.zeros(cap if need_c else 0, dtype=lane_t, device=self.device)
             self._hot.pop("pack_lanes", None)
             self._hot.pop("forces_lanes", None)
         rows = self._graph_rows()
         self._launch_hot("pack_lanes", lambda: [
             rows, self._n_dev, self.x, self.v, self.w, self.rad, self.inv_m, self.vd, self.wd, self._lrec_a,
-            self._lrec_b], dim=rows)
+            self._lrec_b, self._lrec_c], dim=rows)
         def inputs():
             return [
-                rows, 0, self._n_dev, self.pair_start, self.pair_cnt, self.pj, self.hist, self._lrec_a, self._lrec_b,
-                self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt), k.scalar(mu),
-                k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row, self.fd, self.fdt, self.e_fric]
+                rows, 0, self._n_dev, self.pair_start, self.pair_cnt, self.pair_rows, self.pj, self.hist, self._lrec_a,
+                self._lrec_b,
+                self._lrec_c, self._box, k.scalar(self.dt), k.scalar(kn), k.scalar(kt), k.scalar(zn), k.scalar(zt),
+                k.scalar(mu), k.scalar(self._overlap_lim), self.f, self.tq, self._overlap_row, self.fd, self.fdt,
+                self.e_fric]
 
         if self._chunks is not None and not self._capturing:  # the CPU threads: slice-aligned blocks of rows
             self._launch_chunked("forces_lanes", inputs, per_thread=8)
