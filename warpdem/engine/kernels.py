@@ -1589,25 +1589,32 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     srt = feat.list_sort  # (sliced ELL: rows per window ordered by count, 0 none; change 103)
 
+    sort_bins = 32  # (sell_order's counts: 0 .. 30 apart, 31 and more together)
+    bins_t = wp.types.vector(length=sort_bins, dtype=wp.int32)
+
     def sell_order(n: int, counts: wp.array(dtype=wp.int32), rows_of: wp.array(dtype=wp.int32)):
         """Sliced ELL with ``list_sort`` = S: the rows of window w (rows w S .. w S + S - 1 below n) in the order
-        of their counts, largest first, rows of one count in index order (a stable counting sort):
-        rows_of[w S + q] = the q-th. A row past the live count has count 0 and a higher index than every live
-        row, so the live rows of a window stay its first positions."""
+        of their counts, largest first (counts of 31 and more as one), rows of one count in index order (a stable
+        counting sort: a histogram, its prefix sums, the rows placed): rows_of[w S + q] = the q-th. A row past
+        the live count has count 0 and a higher index than every live row, so the live rows of a window stay its
+        first positions."""
         w = wp.tid()
         a = w * wp.static(max(srt, 1))
         b = wp.min(a + wp.static(max(srt, 1)), n)
-        top = int(0)
+        top = wp.static(sort_bins - 1)
+        h = bins_t()
         for i in range(a, b):
-            top = wp.max(top, counts[i])
+            k = top - wp.min(counts[i], top)
+            h[k] = h[k] + 1
+        pos = bins_t()
         q = a
-        c = top
-        while c >= 0:
-            for i in range(a, b):
-                if counts[i] == c:
-                    rows_of[q] = i
-                    q += 1
-            c -= 1
+        for k in range(wp.static(sort_bins)):
+            pos[k] = q
+            q += h[k]
+        for i in range(a, b):
+            k = top - wp.min(counts[i], top)
+            rows_of[pos[k]] = i
+            pos[k] = pos[k] + 1
 
     def sell_widths(n: int, lanes_n: int, counts: wp.array(dtype=wp.int32), widths: wp.array(dtype=wp.int32),
                     pairs: wp.array(dtype=wp.int32), rows_of: wp.array(dtype=wp.int32)):
