@@ -43,9 +43,7 @@ def test_auto_takes_the_lane_pass_where_it_covers_the_scene(sets, want, monkeypa
 def test_auto_takes_the_lane_pass_in_3d(monkeypatch):
     """The 3D orifice silo (spheres, the linear law, walls at rest, the books on) on the CPU: the lane pass."""
     monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
-    cfg = load_config("configs/hopper3d_orifice.toml", [
-        'numerics.device="cpu"', "output.quiet=true", "geometry.width_m=0.03", "geometry.depth_m=0.03",
-        "geometry.fill_height_m=0.014"])
+    cfg = load_config("configs/hopper3d_orifice.toml", ['numerics.device="cpu"', "output.quiet=true", *ORIFICE3D])
     sim, _ = build_simulation(cfg, device="cpu")
     assert sim.dim == 3 and sim.force_pass == "lanes" and sim.list_lanes == 8
 
@@ -85,3 +83,28 @@ def test_lane_run_discharges_as_the_scatter_run(tmp_path, books):
         ea, eb = res["lanes"]["energy"], res["scatter"]["energy"]
         assert ea["dissipated_J"] > 0
         assert abs(ea["residual_relative"]) <= max(2 * abs(eb["residual_relative"]), 1e-3)
+
+
+ORIFICE3D = ["geometry.width_m=0.03", "geometry.depth_m=0.03", "geometry.fill_height_m=0.014", "contact.kn_N_m=1e3",
+             "contact.kt_N_m=1e3", "numerics.dt_fraction=0.1", "run.settle_max_s=0.2", "run.settle_ke_ratio=1e-3",
+             "run.discharge_max_s=0.3", "run.steady_skip_start_s=0.05", "run.clog_timeout_s=0.2"]
+
+
+def test_lane_run_discharges_as_the_scatter_run_in_3d(tmp_path):
+    """The 3D orifice silo (test_orifice3d_run's small one: a few hundred spheres over a 5 d hole) on the lane pass
+    and on the scatter pass: the discharged count within the counting noise, and each run's energy balance
+    closing as well as the other's (as the 2D runs above)."""
+    res = {}
+    for fp in ("lanes", "scatter"):
+        out = tmp_path / fp
+        run(load_config("configs/hopper3d_orifice.toml", [
+            'numerics.device="cpu"', "output.quiet=true", f'output.dir="{out}"', f'numerics.force_pass="{fp}"',
+            *ORIFICE3D]))
+        res[fp] = json.loads((out / "results.json").read_text())
+        assert res[fp]["perf"]["force_pass"] == fp
+    a, b = res["lanes"]["flow"], res["scatter"]["flow"]
+    assert a["events"] > 30 and b["events"] > 30
+    assert abs(a["events"] - b["events"]) <= 4 * (0.5 * (a["events"] + b["events"])) ** 0.5
+    ea, eb = res["lanes"]["energy"], res["scatter"]["energy"]
+    assert ea["dissipated_J"] > 0
+    assert abs(ea["residual_relative"]) <= max(2 * abs(eb["residual_relative"]), 1e-3)

@@ -267,20 +267,22 @@ def test_an_overlapping_pair_relaxes_with_the_books_closed_in_lanes():
     assert abs(vs[0, 0] + vs[1, 0]) <= 16 * EPS32 * abs(vs[1, 0])
 
 
-def test_the_lane_pass_on_two_threads(tmp_path):
-    """The CPU threads run the lane pass over slice-aligned blocks of rows (Simulation._plan_chunks: a block's
-    first and last rows apart from the rest, so that no two threads write one particle at once). Two runs on two
-    threads are the same to the bit; from one state a step on two threads gives every contact the springs of a
-    step on one (to the bit: the same per-contact terms), the force sums in another order (velocities to float32
-    rounding, as against the scatter pass)."""
+@pytest.mark.parametrize("dim, n", [(2, 3000), (3, 6000)])
+def test_the_lane_pass_on_two_threads(tmp_path, dim, n):
+    """The CPU threads run the lane pass over window-aligned blocks of rows (Simulation._plan_chunks: a block's
+    first and last rows apart from the rest, so that no two threads write one particle at once; every cut on an
+    edge of the sorted list's windows, so a block's slices hold its own rows). Two runs on two threads are the
+    same to the bit; from one state a step on two threads gives every contact the springs of a step on one (to
+    the bit: the same per-contact terms), the force sums in another order (velocities to float32 rounding, as
+    against the scatter pass)."""
     from warpdem import bench
 
-    runs = [bench.build(2, 3000, "cpu", "float32", track_energy=True, force_pass="lanes", cpu_threads=t)
+    runs = [bench.build(dim, n, "cpu", "float32", track_energy=True, force_pass="lanes", cpu_threads=t)
             for t in (2, 2)]
     for r in runs:
         r.advance(120)
     assert runs[0]._chunks is not None and len(runs[0]._chunks) == 2  # (threaded: a plan of two programs)
-    assert all(step[1] % 8 == 0 for prog in runs[0]._chunks for step in prog if step[0] == "rows")
+    assert all(step[1] % LANE_SORT == 0 for prog in runs[0]._chunks for step in prog if step[0] == "rows")
     assert runs[0].x.numpy().tobytes() == runs[1].x.numpy().tobytes()
     assert runs[0].hist.numpy().tobytes() == runs[1].hist.numpy().tobytes()
     path = runs[0].checkpoint(tmp_path / "t.npz")
