@@ -135,18 +135,19 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
         assert removed_seen > 0  # (the grains that left were in the last steps compared)
 
 
-def test_lane_run_restarts_bit_identical(tmp_path):
+@pytest.mark.parametrize("name, steps", [("silo_2d", 400), ("silo_3d", 2000)])
+def test_lane_run_restarts_bit_identical(tmp_path, name, steps):
     """A lane run checkpointed mid-flow and restored continues bit for bit (the lane records are made from
-    the state every step; nothing of theirs is state)."""
-    sc, x, v, gauge = _silo()
+    the state every step; nothing of theirs is state; the sorted list's row order, pair_rows, is)."""
+    sc, x, v, gauge = SCENES[name]()
     run = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=False,
                      force_pass="lanes")
-    run.advance(600)
+    run.advance(600 if name == "silo_2d" else 2000)
     path = run.checkpoint(tmp_path / "l.npz")
-    run.advance(400)
+    run.advance(steps)
     back = Simulation.from_checkpoint(path)
-    assert back.force_pass == "lanes"
-    back.advance(400)
+    assert back.force_pass == "lanes" and back.list_sort == LANE_SORT
+    back.advance(steps)
     assert run.removed_count == back.removed_count > 0
     for get in ("ids", "positions", "velocities", "spins"):
         assert getattr(run, get)().tobytes() == getattr(back, get)().tobytes(), get
