@@ -264,9 +264,28 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
             return lmax(fn, lane_t())
         return fn
 
+    @wp.func
+    def slice_rows(i0: int, lim: int, cnt: wp.array(dtype=wp.int32), rows_of: wp.array(dtype=wp.int32)):
+        """The rows of the slice at positions i0 .. i0 + 7 (themselves, or with the sorted list rows_of's), their
+        pair counts (0 for a position past the limit, whose lane repeats the last row) and the longest count."""
+        ii = lane_i()
+        cl = lane_i()
+        width = int(0)
+        for l in range(LANES):
+            i = wp.min(i0 + l, lim - 1)
+            if wp.static(sorted_rows):
+                i = rows_of[i]
+            ii[l] = i
+            c = int(0)
+            if i0 + l < lim:
+                c = cnt[i]
+            cl[l] = c
+            width = wp.max(width, c)
+        return ii, cl, width
+
     if dim == 3:
         return _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, half_gone,
-                              left_now, splat, nearest_image, window_fraction, clip, sorted_rows)
+                              left_now, splat, nearest_image, window_fraction, clip, slice_rows)
 
     @wp.func
     def lane_geom(
@@ -520,19 +539,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         lim = wp.min(n, n_dev[0])
         if i0 >= lim:
             return
-        ii = lane_i()
-        cl = lane_i()
-        width = int(0)
-        for l in range(LANES):  # (position i0 + l's row: itself, or with the sorted list rows_of's)
-            i = wp.min(i0 + l, lim - 1)
-            if wp.static(sorted_rows):
-                i = rows_of[i]
-            ii[l] = i
-            c = int(0)
-            if i0 + l < lim:
-                c = cnt[i]
-            cl[l] = c
-            width = wp.max(width, c)
+        ii, cl, width = slice_rows(i0, lim, cnt, rows_of)
         ra = gather8(rec_a, ii)
         dix, diy, wdi = estimates(rec_b, ii)
         lim2 = overlap_lim * wp.float32(2.0)
@@ -640,7 +647,7 @@ def lcross3(ax: lane_t, ay: lane_t, az: lane_t, bx: lane_t, by: lane_t, bz: lane
 
 
 def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, half_gone, left_now, splat,
-                   nearest_image, window_fraction, clip, sorted_rows):
+                   nearest_image, window_fraction, clip, slice_rows):
     """make_lane_kernels for dim = 3 (spheres): the same pass with vec3 positions, spins, springs and torques.
     The records: :data:`REC3_A`, and with friction or damping :data:`REC3_B`, with the tangential dashpot
     :data:`REC3_C`. The law is the scatter pass's 3D one operation for operation (laws.rotate_history's
@@ -928,19 +935,7 @@ def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, 
         lim = wp.min(n, n_dev[0])
         if i0 >= lim:
             return
-        ii = lane_i()
-        cl = lane_i()
-        width = int(0)
-        for l in range(LANES):  # (position i0 + l's row: itself, or with the sorted list rows_of's)
-            i = wp.min(i0 + l, lim - 1)
-            if wp.static(sorted_rows):
-                i = rows_of[i]
-            ii[l] = i
-            c = int(0)
-            if i0 + l < lim:
-                c = cnt[i]
-            cl[l] = c
-            width = wp.max(width, c)
+        ii, cl, width = slice_rows(i0, lim, cnt, rows_of)
         ra = gather8(rec_a, ii)
         rb = lane_rec()
         rc = lane_rec()
