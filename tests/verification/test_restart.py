@@ -319,3 +319,27 @@ def test_forced_rebuild_interval_survives_a_restart(tmp_path):
         s.advance(140, store=True)
     assert ref.rebuild_count - r0 >= 140 // 7
     _assert_same(_state(sim, tmp_path / "a.npz"), _state(ref, tmp_path / "b.npz"), "after 140 steps")
+
+
+def test_a_checkpoint_of_an_earlier_version_loads():
+    """A checkpoint written by the tree of session 47 (ad63729: the 2D test silo, float32, scatter pass, step 100)
+    loads into this version, which added compiled features (list_sort) and arrays (pair_rows, empty here) since:
+    a feature at the value the older checkpoints had is left out of the fingerprint, and an empty array holds no
+    state. Restored, it is the state a run of this version reaches at step 100 (the same scatter pass: to the
+    bit), and it continues to the same state 100 steps on."""
+    from pathlib import Path
+
+    from tests.verification.helpers import silo_2d
+    from warpdem.engine import LinearContact
+
+    path = Path(__file__).parent / "data" / "checkpoint_ad63729.npz"
+    old = Simulation.from_checkpoint(path)
+    assert old.step_count == 100 and old.list_sort == 0
+    sc, x, v, g = silo_2d(LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4))
+    now = Simulation(sc, x, v, gauge=g, precision="float32", dt_fraction=0.2)
+    now.advance(100)
+    assert old.positions().tobytes() == now.positions().tobytes()
+    old.advance(100)
+    now.advance(100)
+    assert old.positions().tobytes() == now.positions().tobytes()
+    assert old.velocities().tobytes() == now.velocities().tobytes()

@@ -196,11 +196,17 @@ _LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap
                               "forces_cap"})
 
 
+#: compiled features added after checkpoints of this schema were first written, with the value those checkpoints
+#: had: a feature at that value is left out of the fingerprint, so they still load (list_sort: change 103)
+_LATER_FEATURES = {"list_sort": 0}
+
+
 def _feature_values(sim) -> dict[str, Any]:
     """The compiled feature set that the fingerprint's "features" hashes, field by field (canonical, JSON-able):
     kept in the metadata so that a refusal can name the fields that differ."""
     feat = sim.features
-    return {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat) if f.name not in _LAYOUT_FEATURES}
+    return {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat) if f.name not in _LAYOUT_FEATURES
+            and not (f.name in _LATER_FEATURES and getattr(feat, f.name) == _LATER_FEATURES[f.name])}
 
 
 def fingerprint(sim) -> dict[str, str]:
@@ -394,7 +400,9 @@ def _check_compatible(sim, ck: _Checkpoint) -> None:
             f"skin = {sim.skin!r} m, precision {sim.precision!r}, {sim.scene.count} particles)"
         )
     saved = {k[4:] for k in ck.arrays if k.startswith("dev/")}
-    have = set(_device_arrays(sim))
+    arrays = _device_arrays(sim)
+    # (an empty array holds no state: one a later version added, absent from an older checkpoint, is left as it is)
+    have = {name for name, a in arrays.items() if name in saved or a.size > 0}
     if saved != have:
         raise CheckpointError(
             f"checkpoint {ck.path} holds a different set of engine arrays (written by another warpdem version?): "
@@ -419,6 +427,8 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     current = _device_arrays(sim)
     packed = set(sim._state_fields())  # (views of the packed state: their records keep their place)
     for name, like in current.items():
+        if f"dev/{name}" not in ck.arrays:  # (empty here and absent there: _check_compatible)
+            continue
         if name in packed:
             like.assign(ck.arrays[f"dev/{name}"].astype(np.float32))
         else:
