@@ -63,7 +63,7 @@ Schema (defaults in brackets; "one of A | B" = exactly one may be given)::
                  the smaller diameter, checked every step; a two-sided wall saturates at 0.5],
                  device ["auto" | "cpu" | "cuda" | "cuda:N"], force_pass ["auto": the lane pass
                  (eight contacts a vector) on the CPU for a float32 scene with the linear law,
-                 no rolling resistance (with the energy books: no moving walls), else the
+                 no rolling resistance, else the
                  scatter pass; or "scatter" | "lanes" | "gather" | "pairs" | "records" | "full",
                  see Simulation's force_pass]
     [run]        one of settle_ke_ratio [1e-4] | settle_ke_J: settling ends when the kinetic

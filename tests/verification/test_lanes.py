@@ -29,6 +29,18 @@ def _silo():
     return sc, x, v, gauge
 
 
+def _vibrated_silo():
+    """The 2D silo with its whole container (gate, floor, sides) vibrating vertically, 0.1 mm at 50 Hz: the wall
+    contacts' relative velocities, and with the books the walls' work and the books' share of it (change 104)."""
+    from dataclasses import replace
+
+    from warpdem.walls import Motion
+
+    sc, x, v, gauge = _silo()
+    shake = Motion((0.0, 0.0), (0.0, 1e-4), 50.0)
+    return replace(sc, walls=tuple(replace(w, motion=shake) for w in sc.walls)), x, v, gauge
+
+
 def _periodic():
     """A periodic strip of 300 mixed discs on a floor, falling and colliding at 0.3 m/s, the normal force
     unclipped (dashpot ratio 0.3), no tangential dashpot."""
@@ -76,7 +88,8 @@ def _periodic3():
     return sc, x, v, None
 
 
-SCENES = {"silo_2d": _silo, "periodic_unclipped": _periodic, "silo_3d": _silo3, "periodic3_unclipped": _periodic3}
+SCENES = {"silo_2d": _silo, "vibrated_silo_2d": _vibrated_silo, "periodic_unclipped": _periodic,
+          "silo_3d": _silo3, "periodic3_unclipped": _periodic3}
 #: steps between the compared states (the 3D silo's grains take longer to reach the hole and leave)
 EVERY = {"silo_3d": 600}
 
@@ -128,10 +141,12 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
             b.advance(1, store=True)
             da, db = a.diagnostics(), b.diagnostics()
             assert da["friction_dissipated_J"] > 0 and da["damping_dissipated_J"] > 0
-            for key in ("friction_dissipated_J", "damping_dissipated_J", "energy_total_J"):
+            keys = ("friction_dissipated_J", "damping_dissipated_J", "energy_total_J")
+            assert not a.features.wall_work or da["wall_work_J"] != 0.0  # (the walls moved grains in contact)
+            for key in keys + (("wall_work_J",) if a.features.wall_work else ()):
                 assert db[key] == pytest.approx(da[key], rel=1e-9), key
         removed_seen = max(removed_seen, a.removed_count)
-    if name.startswith("silo"):
+    if "silo" in name:
         assert removed_seen > 0  # (the grains that left were in the last steps compared)
 
 
@@ -172,7 +187,6 @@ def test_lane_run_output_steps_take_the_scatter_pass():
     [
         ({"precision": "float64"}, "precision = 'float64'"),
         ({"contact": "rolling"}, "rolling resistance"),
-        ({"walls": "moving"}, "the energy books with moving or rotating walls"),
         ({"list_lanes": 32}, "list_lanes = 32"),
     ],
 )
@@ -184,15 +198,6 @@ def test_lane_pass_refuses_what_it_does_not_cover(change, why):
 
         sc = replace(sc, contact=LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4,
                                                rolling_friction=0.05))
-    elif change.get("walls") == "moving":
-        from dataclasses import replace
-
-        from warpdem.walls import Motion
-
-        w = list(sc.walls)
-        w[0] = replace(w[0], motion=Motion((0.0, 0.0), (0.0, 1e-4), 50.0))
-        sc = replace(sc, walls=tuple(w))
-        kw["track_energy"] = True
     else:
         kw.update(change)
     with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: .*" + why.replace("(", r"\(")):

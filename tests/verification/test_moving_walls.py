@@ -11,7 +11,11 @@ and the work the wall does on the particles is booked (``wall_work_J``), so the 
    with c' = I/(m R'^2) (R' = R - delta/2, the rolling radius) the friction force is
    F = m a_f c'/(1 + c'), so the centre moves at v = v_f c'/(1 + c') (2/3 v_f for a disc, 2/7 for a
    sphere), as long as |F| <= mu m g, i.e. A w^2 c'/(1 + c') <= mu g. Above that it slips.
-3. Vertically vibrating floor (A w^2 > g: the particles take off) under a frictional pile: the
+3. A conveyor: a particle at rest dropped onto a floor translating at v_w slides, friction mu m g driving it
+   and spinning it up, until its contact point moves with the floor, at t* = v_w / (mu g (1 + 1/c')); then it
+   rolls at v = v_w c'/(1 + c') with no force. Up to t* the floor did the work W = mu m g v_w t* =
+   m v_w^2 c'/(1 + c'), half of it now kinetic energy and half dissipated by friction (the classic belt result).
+4. Vertically vibrating floor (A w^2 > g: the particles take off) under a frictional pile: the
    energy books, with the wall work, close (1 % of the dissipated energy).
 """
 
@@ -29,7 +33,7 @@ from warpdem.walls import Motion, Plane, Segment
 R, RHO, G, MU = 5e-3, 2500.0, 9.81, 0.5
 
 
-def _on_floor(device, dim: int, motion: Motion, v0: float = 0.0, mu: float = MU, spin=None):
+def _on_floor(device, dim: int, motion: Motion, v0: float = 0.0, mu: float = MU, spin=None, **kw):
     kn = 1e5 if dim == 2 else 1e3
     floor = (Segment((-0.5, 0.0), (0.5, 0.0), motion=motion) if dim == 2
              else Plane((0, 0, 0), (0, 0, 1), motion=motion))
@@ -43,7 +47,7 @@ def _on_floor(device, dim: int, motion: Motion, v0: float = 0.0, mu: float = MU,
     x[0, -1] = R - delta
     v = np.zeros((1, dim))
     v[0, 0] = v0
-    sim = Simulation(sc, x, v, spin, device=device, precision="float64")
+    sim = Simulation(sc, x, v, spin, device=device, **({"precision": "float64"} | kw))
     c = 0.5 if dim == 2 else 0.4
     rp = R - 0.5 * delta
     return sim, c * R * R / (rp * rp)
@@ -107,6 +111,34 @@ def test_rolling_follows_a_vibrating_floor_without_slip(device, dim):
 def _rolling_radius(dim: int) -> float:
     m = RHO * (math.pi * R * R if dim == 2 else 4 / 3 * math.pi * R**3)
     return R - 0.5 * m * G / (1e5 if dim == 2 else 1e3)
+
+
+@pytest.mark.parametrize("books", ["integrate", "split", "lanes"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_a_conveyor_does_m_v2_c_over_1_plus_c_of_work_half_dissipated(device, dim, books, monkeypatch):
+    """Section 3 in the books: the wall-work book holds the floor's whole work W, the dissipation books W/2 and the
+    particle's kinetic energy W/2, with the dissipative work booked in integrate (float64 scatter pass; "lanes":
+    float32, the lane pass) or split by halves between the force pass and integrate (WARPDEM_BOOKS_IN_INTEGRATE=0).
+    The slip phase ends within a step, so the books are off by at most one step of it, mu m g v_w dt = W dt/t*
+    (dt/t* = 2.8e-3 in 2D, 2.5e-3 in 3D; measured: the wall's work 1.0014 W, 1.0012 W; dissipated 1.0028 W/2,
+    1.0025 W/2), plus the tangential spring's energy at the stick, (mu m g)^2 / (2 kt) < 2e-3 W, which its dashpot
+    then dissipates: tolerance 1 % of W. (Before change 104 the books gave the wall W/2 and friction 0.)"""
+    if books == "split":
+        monkeypatch.setenv("WARPDEM_BOOKS_IN_INTEGRATE", "0")
+    vw = 0.3
+    sim, cp = _on_floor(device, dim, Motion(velocity_m_s=(vw,) + (0.0,) * (dim - 1)),
+                        **({"precision": "float32", "force_pass": "lanes"} if books == "lanes" else {}))
+    assert sim.features.books_in_integrate == (books != "split")
+    m = float(sim.scene.mass[0])
+    t_star = vw / (MU * G * (1.0 + 1.0 / cp))
+    sim.run_until(3.0 * t_star, store=True)
+    d = sim.diagnostics()
+    work = m * vw * vw * cp / (1.0 + cp)
+    assert sim.dt < 0.01 * t_star
+    assert sim.velocities()[0, 0] == pytest.approx(vw * cp / (1.0 + cp), rel=1e-2)  # (rolling with the floor)
+    assert d["wall_work_J"] == pytest.approx(work, rel=1e-2)
+    assert d["friction_dissipated_J"] + d["damping_dissipated_J"] == pytest.approx(0.5 * work, rel=1e-2)
+    assert d["kinetic_energy_J"] + d["rotational_energy_J"] == pytest.approx(0.5 * work, rel=1e-2)
 
 
 def test_vibrating_floor_books_close(device):

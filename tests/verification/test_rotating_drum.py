@@ -276,7 +276,7 @@ def test_friction_opposes_the_velocity_relative_to_the_turning_surface(device, d
 
 
 # ----------------------------------------------------------------------------- books and omega = 0
-def _tumbler(dim: int, omega: float | None, rolling_model: str = "constant"):
+def _tumbler(dim: int, omega: float | None, rolling_model: str = "constant", rolling_friction: float = 0.05):
     """30 (2D) or 40 (3D) polydisperse particles (r 0.8-1.2 mm) dropped from a lattice into a drum of radius 12 mm
     (3D: 12 mm long between turning end caps), damped, frictional, rolling resistance."""
     rd = 0.012
@@ -295,7 +295,7 @@ def _tumbler(dim: int, omega: float | None, rolling_model: str = "constant"):
         kn = 333.0
         dom = domain((-0.02, -0.01, -0.02), (0.02, 0.022, 0.02))
     x, r = lattice_polydisperse(dim, 30 if dim == 2 else 40, lo, hi, 0.8e-3, 1.2e-3, seed=5)
-    contact = LinearContact(kn=kn, damping_ratio=0.3, friction=0.5, rolling_friction=0.05)
+    contact = LinearContact(kn=kn, damping_ratio=0.3, friction=0.5, rolling_friction=rolling_friction)
     sc = Scene(dim=dim, radius=r, density=RHO, contact=contact, walls=walls, domain=dom,
                rolling_model=rolling_model)
     return sc, x
@@ -306,6 +306,25 @@ def test_tumbling_drum_books_close(device, dim, rolling_model):
     """Section 3: the balance with the wall-work book closes within 1 % of the dissipated energy."""
     sc, x = _tumbler(dim, 6.0, rolling_model)
     sim = Simulation(sc, x, device=device, precision="float64", dt_fraction=0.2)
+    samples = books(sim, 12, 500)
+    last = samples[-1]
+    assert sim.removed_count == 0
+    assert last["wall_work_J"] > 0.03 * dissipated(last), "the drum should do real work on the bed"
+    assert_balance_closes(samples)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tumbling_drum_books_close_with_the_books_in_integrate(device, dim, precision):
+    """Without rolling resistance the dissipative work is booked in integrate from absolute velocities
+    (Features.books_in_integrate, change 104), so the force pass gives the damping and friction books back a
+    turning wall's share, F_d . v_s dt, and books the wall's whole work F . v_s dt: the balance closes within 1 %
+    of the dissipated energy as in section 3 (float32: the lane pass). Without the friction book's share the
+    balance is off by 16 % (2D) to 61 % (3D) of the dissipated energy, so the tolerance tells the two apart."""
+    sc, x = _tumbler(dim, 6.0, rolling_friction=0.0)
+    sim = Simulation(sc, x, device=device, precision=precision, dt_fraction=0.2,
+                     force_pass="lanes" if precision == "float32" else "scatter")
+    assert sim.features.books_in_integrate
     samples = books(sim, 12, 500)
     last = samples[-1]
     assert sim.removed_count == 0

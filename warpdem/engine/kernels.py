@@ -575,11 +575,17 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     moving = feat.moving_walls
     epsd = feat.epsd
     # the dissipative forces' whole work booked in integrate (change 64; Features.books_in_integrate: the scatter
-    # pass, walls at rest, no rolling resistance, no contact books). The pair sum of F_d . (v_i - v_j) dt/2 is
-    # the particle sum of F_d,i . v_i dt/2, so integrate takes both halves of the step's work from the summed
-    # fd, fdt, tq and v_{n-1/2}, v_{n+1/2}; the force pass books only the springs' energy changes, and it keeps
-    # no per-thread damping book (2D packed scatter pass, sm_90: 112 -> 96 registers)
+    # and lane passes, no rolling resistance, no contact books; a moving wall's contacts: change 104, below). The
+    # pair sum of F_d . (v_i - v_j) dt/2 is the particle sum of F_d,i . v_i dt/2, so integrate takes both halves of
+    # the step's work from the summed fd, fdt, tq and v_{n-1/2}, v_{n+1/2}; the force pass books only the springs'
+    # energy changes, and it keeps no per-thread damping book (2D packed scatter pass, sm_90: 112 -> 96 registers)
     ib = feat.books_in_integrate
+    # a moving or rotating wall's contact: integrate books the share wshare of the dissipative forces' work F_d . v
+    # dt with the particle's absolute velocity (all of it under ib, else the second half), so the force pass gives
+    # the damping and friction books wshare F_d . v_wall dt back (their work is F_d . (v - v_wall) dt) and books
+    # the wall's whole work F . v_wall dt (change 104)
+    wshare = 1.0 if ib else 0.5
+    ibw = ib and feat.wall_work
     laws = make_laws(
         dim, scalar, feat.clip_normal, feat.friction, feat.tangential_damping, damped, hertz, local, rolling, epsd,
         work_books=not ib,
@@ -3256,10 +3262,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                         if wp.static(not ib):
                                             ed += ed_c
                                         fdi += force
+                                        # (the window's force is all dissipative: the wall's whole work, and
+                                        # the damping book's share of it back, see wshare)
                                         if wp.static(moving):
-                                            ww += wp.float64(scalar(0.5) * dt * wp.dot(vw_t, force))
+                                            ww += wp.float64(dt * wp.dot(vw_t, force))
+                                            ed += wp.float64(scalar(wshare) * dt * wp.dot(vw_t, force))
                                         if wp.static(rotating):
-                                            ww += wp.float64(scalar(0.5) * dt * wp.dot(v_s, force))
+                                            ww += wp.float64(dt * wp.dot(v_s, force))
+                                            ed += wp.float64(scalar(wshare) * dt * wp.dot(v_s, force))
                                     if wp.static(store):
                                         wp.atomic_sub(wall_force, code, force)
                         continue
@@ -3334,17 +3344,23 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                             if wp.static(cbooks):
                                 tdti += mr
                             if wp.static(rotating):
-                                # the wall's work through the rolling torque, mr . omega dt, less the half the
-                                # friction book takes with the absolute spin in integrate
-                                ww += wp.float64(scalar(0.5) * dt * spin_dot(mr, w_wall))
+                                # the wall's work through the rolling torque, mr . omega dt, and the friction
+                                # book's share back (integrate books its half with the absolute spin)
+                                ww += wp.float64(dt * spin_dot(mr, w_wall))
+                                ef += wp.float64(scalar(wshare) * dt * spin_dot(mr, w_wall))
                     fi += force
                     if wp.static(moving and energy):
-                        # work of the wall on the particle, less the part the dissipation books take
-                        # with absolute velocities in integrate (their true share is relative)
-                        ww += wp.float64(dt * wp.dot(vw_t, force - scalar(0.5) * (fnd * nrm + ft)))
+                        # the wall's work on the particle, and the books' share of it back (see wshare)
+                        ww += wp.float64(dt * wp.dot(vw_t, force))
+                        ed += wp.float64(scalar(wshare) * dt * fnd * wp.dot(vw_t, nrm))
+                        if wp.static(friction):
+                            ef += wp.float64(scalar(wshare) * dt * wp.dot(vw_t, ft))
                     if wp.static(rotating and energy):
                         # the same for a rotating wall, at its surface velocity v_s at the contact point
-                        ww += wp.float64(dt * wp.dot(v_s, force - scalar(0.5) * (fnd * nrm + ft)))
+                        ww += wp.float64(dt * wp.dot(v_s, force))
+                        ed += wp.float64(scalar(wshare) * dt * fnd * wp.dot(v_s, nrm))
+                        if wp.static(friction):
+                            ef += wp.float64(scalar(wshare) * dt * wp.dot(v_s, ft))
                     if wp.static(store):
                         cw_delta[c] = delta
                         cw_fn[c] = fn
@@ -3388,7 +3404,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 else:
                     red_rec(acc, i, fi, fdi, fdti, ti)
                 if wp.static(energy):
-                    if wp.static(not ib):  # (ib: integrate books the damping work whole)
+                    if wp.static(not ib or ibw):  # (ib: integrate books the damping work whole but a wall's share)
                         warp_book(e_damp, i, lim, ed)
                     if wp.static(friction):
                         warp_book(e_fric, i, lim, ef)
@@ -3402,7 +3418,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                 if wp.static(friction):
                     wp.atomic_add(tq, i, ti)
                 if wp.static(energy):
-                    if wp.static(not ib):  # (ib: integrate books the damping work whole)
+                    if wp.static(not ib or ibw):  # (ib: integrate books the damping work whole but a wall's share)
                         warp_book(e_damp, i, lim, ed)
                     if wp.static(cbooks):  # no other thread adds to i's books: plain stores
                         fd[i] = fdi

@@ -559,10 +559,11 @@ class Features:
     # per row the first slot's partner kept beside the list (every force pass but the gather one: the pass
     # loads it with the particle's own state, not after the row's start; docs/performance.md, change 54)
     first_partner: bool = False
-    # the dissipative forces' whole work booked in integrate (issue 8, change 64; the scatter pass, energy books
-    # on, no contact books, rolling resistance or moving walls): from each particle's summed fd, fdt, tq and its
+    # the dissipative forces' whole work booked in integrate (issue 8, change 64; the scatter and lane passes,
+    # energy books on, no contact books or rolling resistance): from each particle's summed fd, fdt, tq and its
     # v_{n-1/2}, v_{n+1/2}, as the pair sum F_d . (v_i - v_j) is the particle sum F_d,i . v_i; the force pass
-    # books only the springs' energy changes
+    # books only the springs' energy changes, and a moving or rotating wall's contact F_d . v_wall in the
+    # wall-work book (change 104)
     books_in_integrate: bool = False
     # the warp hand-over (issue 8, change 88; packed scatter pass, CUDA by default): a pair's partner terms for a
     # row of the same warp 1-3 rows on go through shared memory into that row's own record reductions instead of
@@ -641,7 +642,6 @@ class Features:
             first_partner=bool(first_partner),
             books_in_integrate=bool(
                 books_in_integrate and track_energy and not contact_books and not scene.rolling
-                and not any(w.motion is not None or w.rotation is not None for w in scene.walls)
             ),
             warp_merge=bool(warp_merge and packed),
             packed_state=bool(packed_state and scene.dim == 2 and precision == "float32"),

@@ -176,8 +176,6 @@ def lanes_refusals(scene, precision: str, track_energy: bool, cpu_threads, list_
         why.append(f"contact = {type(scene.contact).__name__} (the linear law only)")
     if scene.rolling:
         why.append("rolling resistance")
-    if track_energy and any(w.motion is not None or w.rotation is not None for w in scene.walls):
-        why.append("the energy books with moving or rotating walls (their work is not booked in integrate)")
     if list_lanes not in (None, 8):
         why.append(f"list_lanes = {list_lanes!r} (it takes a sliced list of 8 lanes)")
     return why
