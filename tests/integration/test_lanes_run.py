@@ -27,7 +27,9 @@ def _cfg(*sets: str):
     [
         (["output.energy_books=false"], "lanes"),
         ([], "lanes"),  # (with the energy books too: booked in integrate)
-        (["geometry.vibration_amplitude_m=1e-4", "geometry.vibration_frequency_Hz=50.0"], "scatter"),
+        # (moving walls with the books: the wall's share given back to them in the force pass, change 104)
+        (["geometry.vibration_amplitude_m=1e-4", "geometry.vibration_frequency_Hz=50.0"], "lanes"),
+        (["contact.rolling_friction=0.05"], "scatter"),
         (["output.energy_books=false", "numerics.cpu_threads=2"], "lanes"),
         (["output.energy_books=false", 'numerics.precision="float64"'], "scatter"),
         (["output.energy_books=false", 'numerics.force_pass="scatter"'], "scatter"),
