@@ -59,9 +59,8 @@ def test_auto_leaves_the_measurement_switch_its_choice(monkeypatch):
 def test_force_pass_asked_for_where_it_does_not_apply_is_refused():
     from warpdem.engine import SceneError
 
-    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: the energy books with moving"):
-        build_simulation(_cfg('numerics.force_pass="lanes"', "geometry.vibration_amplitude_m=1e-4",
-                              "geometry.vibration_frequency_Hz=50.0"), device="cpu")
+    with pytest.raises(SceneError, match="force_pass 'lanes' does not cover: rolling resistance"):
+        build_simulation(_cfg('numerics.force_pass="lanes"', "contact.rolling_friction=0.05"), device="cpu")
     with pytest.raises(ConfigError, match="numerics.force_pass") as e:
         _cfg('numerics.force_pass="fast"')
     assert "lanes" in str(e.value)
