@@ -339,3 +339,55 @@ def test_list_sort_refuses_what_is_not_a_window_of_slices(kw):
     sc, x, v, gauge = _silo()
     with pytest.raises(SceneError, match="list_sort must be 0 or, with a sliced list"):
         Simulation(sc, x, v, gauge=gauge, precision="float32", **kw)
+
+
+@pytest.mark.parametrize("force_pass", ["lanes", "scatter"])
+def test_moving_walls_on_two_threads(force_pass, tmp_path):
+    """The CPU threads with moving walls and the books (change 104): thread t >= 1 books its rows' wall work into
+    a slot of its own, folded into the wall-work book after each force pass in thread order, so no two threads add
+    to one word (the scatter pass's walls are in its blocks; the lane pass's walls-only pass after its threaded
+    pairs runs on one thread). 5,000 discs thrown at 0.3 m/s in a box whose floor and sides vibrate (0.2 mm at
+    50 Hz): two runs on two threads are the same to the bit, wall work included, and (scatter) thread 1's rows
+    book wall work in their slot (the sides reach every height). From one state, a step on two threads books the wall work of a step on one to the rounding of
+    the float64 sums in another order (rel 1e-12; the velocities to float32 rounding of the force sums, as
+    above)."""
+    from dataclasses import replace
+
+    from tests.verification.helpers import box_2d
+    from warpdem.walls import Motion
+
+    lo, hi = np.zeros(2), np.array([0.06, 0.16])
+    x, r = lattice_polydisperse(2, 5000, lo, hi, 0.4e-3, 0.6e-3, seed=7)
+    v = np.random.default_rng(3).normal(size=x.shape) * 0.3
+    shake = Motion((0.0, 0.0), (0.0, 2e-4), 50.0)
+    walls = tuple(replace(w, motion=shake) for k, w in enumerate(box_2d(lo, hi)) if k != 2)  # (no lid)
+    law = LinearContact(kn=2e4, kt=2e4, damping_ratio=0.2, friction=0.4)
+    sc = Scene(dim=2, radius=r, density=2500.0, contact=law, walls=walls, domain=domain(lo - 0.01, hi + 0.01))
+    runs = [Simulation(sc, x, v, device="cpu", precision="float32", dt_fraction=0.2, force_pass=force_pass,
+                       cpu_threads=2) for _ in range(2)]
+    for r_ in runs:
+        assert r_._ww_slots is not None
+        r_.advance(400)
+    assert runs[0]._chunks is not None and len(runs[0]._chunks) == 2 and runs[0]._rows is not None
+    assert runs[0].x.numpy().tobytes() == runs[1].x.numpy().tobytes()
+    assert runs[0].wall_work.numpy()[0] == runs[1].wall_work.numpy()[0] != 0.0
+    path = runs[0].checkpoint(tmp_path / "w.npz")
+    one = ckpt.load(path, cpu_threads=1)
+    two = ckpt.load(path, cpu_threads=2)
+    w0 = float(two.wall_work.numpy()[0])
+    seen = []
+    fold = two._fold_wall_work
+
+    def spy():
+        seen.append(float(two._ww_np[0, 0]))
+        fold()
+
+    two._fold_wall_work = spy
+    one.advance(1)
+    two.advance(1)
+    assert one._chunks is None and seen
+    assert (seen[-1] != 0.0) == (force_pass == "scatter")  # (thread 1's rows booked wall work in their slot)
+    d1, d2 = float(one.wall_work.numpy()[0]) - w0, float(two.wall_work.numpy()[0]) - w0
+    assert d1 != 0.0 and d2 == pytest.approx(d1, rel=1e-12, abs=1e-12 * abs(w0))
+    v1, v2 = by_id(one, one.velocities())[0], by_id(two, two.velocities())[0]
+    assert np.abs(v2 - v1).max() <= 1e-5 * np.abs(v1).max()

@@ -1345,9 +1345,10 @@ class Simulation:
         bit-reproducible for a given thread count (it differs from one thread only in the order
         of some force sums, at rounding level).
         Used for the per-step scatter pass; output-step passes (the wall reactions sum over
-        particles), the gather pass, moving or rotating walls (the wall-work book) and captured
-        blocks run serially, as does a list whose span leaves no room for the blocks (a scene
-        periodic along the cell order's slowest axis, or too few rows). ``integrate`` runs in
+        particles), the gather pass and captured blocks run serially, as does a list whose span leaves
+        no room for the blocks (a scene periodic along the cell order's slowest axis, or too few rows).
+        With moving or rotating walls thread t >= 1 books its wall work into a slot of its own, folded into
+        the wall-work book after each threaded pass in thread order (change 105). ``integrate`` runs in
         T equal row blocks (it writes only its own rows; the gauge's events go to one buffer
         segment per block, drained in row order, so the crossings are the serial ones). In the
         neighbour rebuild the pair and wall searches (count and fill) run in T equal row blocks
@@ -1360,8 +1361,17 @@ class Simulation:
         self._pool = None
         self._chunks: list[list[tuple]] | None = None  # the force pass's programs, one per thread (_plan_chunks)
         self._rows: list[tuple[int, int]] | None = None  # integrate's blocks (no shared writes)
-        if self.cpu_threads > 1 and not self.features.wall_work:
+        # the wall-work book on the threads: thread 0 adds to wall_work, thread t >= 1 to its slot t - 1 of
+        # _ww_slots (one float64 a thread, a 64-byte line apart), folded into wall_work after each threaded force
+        # pass in thread order (_fold_wall_work): the same sums for a given thread count, and no two threads add
+        # to one word
+        self._ww_slots = None
+        if self.cpu_threads > 1:
             from warpdem.engine.cpu_team import CpuTeam
+
+            if self.features.wall_work:
+                self._ww_slots = wp.zeros(8 * (self.cpu_threads - 1), dtype=wp.float64, device=self.device)
+                self._ww_np = self._ww_slots.numpy().reshape(-1, 8)
 
             self._pool = CpuTeam(self.cpu_threads - 1)
 
@@ -1536,6 +1546,18 @@ class Simulation:
         self._pool.run_section(sec)
         self.launched[name] += 1
 
+    def _thread_inputs(self, make_inputs, t: int):
+        """``make_inputs`` for CPU thread ``t``: thread t >= 1 books its wall work into its own slot of
+        :attr:`_ww_slots` (see _init_threads)."""
+        if t == 0 or self._ww_slots is None:
+            return make_inputs
+
+        def inputs():
+            slot = self._ww_slots[8 * (t - 1):8 * (t - 1) + 1]
+            return [slot if a is self.wall_work else a for a in make_inputs()]
+
+        return inputs
+
     def _launch_chunked(self, name: str, make_inputs, key: str | None = None, per_thread: int = 1, **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the programs of :attr:`_chunks`, one
         per thread (program 0 on this thread); ``params`` are set by name every step; ``per_thread``: rows a
@@ -1543,17 +1565,19 @@ class Simulation:
         sec = None if params else self._hot.get(f"{name}@sec")
         if sec is not None:
             self._pool.run_section(sec)
+            self._fold_wall_work()
             self.launched[name] += 1
             return
         programs = []
         for t, plan in enumerate(self._chunks):
             prog = []
+            inputs_t = self._thread_inputs(make_inputs, t)
             for i, step in enumerate(plan):
                 if step[0] != "rows":
                     prog.append(step)
                     continue
                 cmd = self._range_launch(
-                    name, f"{name}@{t}.{i}", step[1], step[2], make_inputs, has_params=bool(params),
+                    name, f"{name}@{t}.{i}", step[1], step[2], inputs_t, has_params=bool(params),
                     per_thread=per_thread,
                 )
                 for pname, value in params.items():
@@ -1566,7 +1590,22 @@ class Simulation:
         if not params:  # (kept with the recorded launches: dropped with them)
             self._hot[f"{name}@sec"] = sec
         self._pool.run_section(sec)
+        self._fold_wall_work()
         self.launched[name] += 1
+
+    def _fold_wall_work(self) -> None:
+        """The threads' wall-work slots added to wall_work in thread order and zeroed (a threaded force pass's
+        end; nothing without moving or rotating walls or threads). On the CPU the arrays are host memory: numpy
+        views, no copies."""
+        if self._ww_slots is not None:
+            ww = self._ww_np
+            if ww[:, 0].any():
+                if getattr(self, "_wwt", (None,))[0] is not self.wall_work:  # (a numpy view made once an array)
+                    self._wwt = (self.wall_work, self.wall_work.numpy())
+                tot = self._wwt[1]
+                for t in range(ww.shape[0]):
+                    tot[0] += ww[t, 0]
+                ww[:, 0] = 0.0
 
     def _status_views(self) -> None:
         """_step_dev, _flags and _overlap_row as views of _status_dev (made again after a restore,
