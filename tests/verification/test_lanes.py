@@ -343,14 +343,14 @@ def test_list_sort_refuses_what_is_not_a_window_of_slices(kw):
 
 @pytest.mark.parametrize("force_pass", ["lanes", "scatter"])
 def test_moving_walls_on_two_threads(force_pass, tmp_path):
-    """The CPU threads with moving walls and the books (change 104): thread t >= 1 books its rows' wall work into
+    """The CPU threads with moving walls and the books (change 105): thread t >= 1 books its rows' wall work into
     a slot of its own, folded into the wall-work book after each force pass in thread order, so no two threads add
     to one word (the scatter pass's walls are in its blocks; the lane pass's walls-only pass after its threaded
     pairs runs on one thread). 5,000 discs thrown at 0.3 m/s in a box whose floor and sides vibrate (0.2 mm at
     50 Hz): two runs on two threads are the same to the bit, wall work included, and (scatter) thread 1's rows
-    book wall work in their slot (the sides reach every height). From one state, a step on two threads books the wall work of a step on one to the rounding of
-    the float64 sums in another order (rel 1e-12; the velocities to float32 rounding of the force sums, as
-    above)."""
+    book wall work in their slot (the sides reach every height). From one state, a step on two threads books the
+    wall work of a step on one to the rounding of the float64 sums in another order (rel 1e-12; the velocities to
+    float32 rounding of the force sums, as above)."""
     from dataclasses import replace
 
     from tests.verification.helpers import box_2d
