@@ -73,6 +73,26 @@ def _span(sim) -> int:
     return int(np.abs(sim.pj.numpy()[: sim.n_pairs] - np.repeat(np.arange(sim.n), np.diff(start))).max())
 
 
+def _span_sliced(sim) -> int:
+    """The span of a sliced list (row i's slot k at start[i] + L k, k < pair_cnt[i])."""
+    n, lanes = sim.n, sim.list_lanes
+    start, cnt = sim.pair_start.numpy()[:n].astype(np.int64), sim.pair_cnt.numpy()[:n].astype(np.int64)
+    rows = np.repeat(np.arange(n), cnt)
+    k = np.arange(rows.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    return int(np.abs(sim.pj.numpy()[start[rows] + lanes * k] - rows).max())
+
+
+@pytest.mark.parametrize("force_pass", ["scatter", "lanes"])
+def test_plan_span_is_the_lists_largest_partner_distance(force_pass):
+    """The plan's span (the ``list_span`` kernel, session 50) is max |j - i| over the list just built, read as
+    the force pass reads it: a CSR list (scatter) or a sliced one (lanes, slots L apart). Exact integers."""
+    sim = build(2, 3000, "cpu", "float32", track_energy=True, cpu_threads=2, rebuild_every=20, force_pass=force_pass)
+    _run(sim, 45)  # (the last rebuild at step 40: the list the plan saw)
+    assert sim._chunks is not None and sim.list_lanes == (8 if force_pass == "lanes" else 1)
+    want = _span_sliced(sim) if sim.list_lanes > 1 else _span(sim)
+    assert want > 0 and int(sim._span.numpy()[0]) == want
+
+
 @pytest.mark.parametrize(("threads", "n"), [(2, 4000), (3, 4000), (2, 700)])
 def test_chunk_plan_is_race_free(threads, n):
     """Every row once; two steps of different threads that may run at once (no signal raised after

@@ -78,7 +78,7 @@ _SCRATCH = frozenset(
         "_status_dev", "_status_np", "_status_host", "_status_host_np", "_graphs", "_capturing", "graph_captures",
         "_hot", "_reduce_bufs",
         # the threads' wall-work slots (zero between steps: folded into wall_work after each force pass) and views
-        "_ww_slots", "_ww_np", "_wwt",
+        "_ww_slots", "_ww_np", "_wwt", "_span",
         "_no_store", "_launch_pool", "_pool_specs", "_pool_scalars", "_deferred",
         # the rebuild's read-back buffer and its views (written and read within one rebuild)
         "_rb_status", "_rb_bad", "_rb_alive", "_rb_pairs", "_rb_host", "_removed_rows", "_sell_w", "_sell_start",

@@ -3728,6 +3728,33 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             return
         row_check(i, x[i], v[i], vmax2, out)
 
+    def list_span(
+        n: int,
+        start: wp.array(dtype=wp.int32),
+        cnt: wp.array(dtype=wp.int32),
+        pj: wp.array(dtype=wp.int32),
+        lanes_l: int,
+        out: wp.array(dtype=wp.int32),
+    ):
+        """out[0] = max(out[0], |j - i|) over the partners j of rows i < n: the reach of the scatter pass's
+        writes that the CPU threads' plan keeps apart (``Simulation._plan_chunks``). Row i's slot k is at
+        start[i] + lanes_l k, k < cnt[i] (a sliced list, ``lanes_l`` > 1) or start[i] + k, k < start[i + 1] -
+        start[i] (``lanes_l`` = 1, CSR; ``cnt`` is not read)."""
+        i = wp.tid()
+        if i >= n:
+            return
+        s = start[i]
+        m = int(0)
+        if lanes_l > 1:
+            m = cnt[i]
+        else:
+            m = start[i + 1] - s
+        span = int(0)
+        for k in range(m):
+            span = wp.max(span, wp.abs(pj[s + lanes_l * k] - i))
+        if span > 0:
+            wp.atomic_max(out, 0, span)
+
     def keep_good(
         n: int,
         rows: wp.array(dtype=wp.int32),
@@ -3847,6 +3874,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             reduce_rows=lambda: _kernel(reduce_rows, "reduce_rows"),
             first_nonfinite=lambda: _kernel(first_nonfinite, "first_nonfinite"),
             keep_good=lambda: _kernel(keep_good, "keep_good"),
+            list_span=lambda: _kernel(list_span, "list_span"),
             guard_lists=lambda: _kernel(guard_lists, "guard_lists"),
         ),
     )

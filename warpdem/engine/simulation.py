@@ -1366,8 +1366,11 @@ class Simulation:
         # pass in thread order (_fold_wall_work): the same sums for a given thread count, and no two threads add
         # to one word
         self._ww_slots = None
+        self._span = None  # (threads) the list's largest |j - i|, by ``list_span`` at each plan
         if self.cpu_threads > 1:
             from warpdem.engine.cpu_team import CpuTeam
+
+            self._span = wp.zeros(1, dtype=wp.int32, device=self.device)
 
             if self.features.wall_work:
                 self._ww_slots = wp.zeros(8 * (self.cpu_threads - 1), dtype=wp.float64, device=self.device)
@@ -1393,19 +1396,16 @@ class Simulation:
         n = self.n
         if n < 2:
             return None
-        start = self.pair_start.numpy()[: n + 1].astype(np.int64)
         lanes = self.force_pass == "lanes"  # (a slice of 8 rows a thread: every cut on a slice's edge)
         if self.list_lanes > 1:  # sliced list: row i's slot k at start[i] + L k
             counts = self.pair_cnt.numpy()[:n].astype(np.int64)
-            rows = np.repeat(np.arange(n), counts)
-            slots = start[rows] + self.list_lanes * (np.arange(rows.size) - np.repeat(np.cumsum(counts) - counts,
-                                                                                     counts))
-            pj = self.pj.numpy()[slots]
         else:
-            counts = np.diff(start)
-            rows = np.repeat(np.arange(n), counts)
-            pj = self.pj.numpy()[: self.n_pairs]
-        span = int(np.abs(pj - rows).max()) if pj.size else 0
+            counts = np.diff(self.pair_start.numpy()[: n + 1].astype(np.int64))
+        # the largest |j - i| over the list, by a kernel (numpy over every pair took ~0.35-0.6 ms a rebuild of the
+        # 12k-disc hopper, ~1.5 % of its run; session 50)
+        self._span.zero_()
+        self._launch("list_span", [n, self.pair_start, self.pair_cnt, self.pj, self.list_lanes, self._span], dim=n)
+        span = int(self._span.numpy()[0])
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
         q = max(8, self.list_sort) if lanes else 1  # (a sorted list: every cut on a window's edge too)
 
