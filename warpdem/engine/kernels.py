@@ -2050,6 +2050,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             base = int(0)
             if fl != 0:
                 base = start[i]
+                if start[i + 1] == base:  # no wall in reach (the count pass's finding, most rows): no search again
+                    return
             for code in range(n_walls):
                 if active[code] == 0:
                     continue
