@@ -121,3 +121,26 @@ def test_bench_times_no_first_capture(tmp_path, device):
     assert main(["--dim", "2", "--n", "400", "--steps", "200", "--device", device, "--json", str(out)]) == 0
     row = json.loads(out.read_text())["results"][0]
     assert row["captures_timed"] == 0 and row["warmup_steps"] >= 100
+
+
+@pytest.mark.parametrize(
+    ("args", "name", "said"),
+    [
+        (["--n", "0"], "--n", "0 is out of range (allowed: an integer >= 1)"),
+        (["--n", "-5"], "--n", "-5 is out of range"),
+        (["--steps", "0"], "--steps", "0 is out of range (allowed: an integer >= 1)"),
+        (["--steps", "x"], "--steps", "'x' is not an integer"),
+        (["--output-every", "0"], "--output-every", "allowed: an integer >= 1"),
+        (["--rebuild-every", "-1"], "--rebuild-every", "allowed: an integer >= 0"),
+        (["--threads", "-2"], "--threads", "allowed: an integer >= 0"),
+    ],
+)
+def test_bench_refuses_bad_counts_naming_the_option(capsys, args, name, said):
+    """A count out of range is refused before anything is built (argparse's exit 2), the message naming the
+    option, the value and what is allowed (before: --n 0 reported a reach of 4 m, --n -5 a math domain error,
+    --steps 0 a rate of 0)."""
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {name}: " in err and said in err
