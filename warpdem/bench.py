@@ -325,37 +325,23 @@ def bench_one(
     }
 
 
-def _int_at_least(low: int):
-    """An argparse type: an integer >= ``low`` (the message names the bound and the value)."""
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: an integer >= {low})") from None
-        if v < low:
-            raise argparse.ArgumentTypeError(f"{v} is out of range (allowed: an integer >= {low})")
-        return v
-
-    parse.__name__ = f"integer >= {low}"
-    return parse
-
-
 def _options(p: argparse.ArgumentParser) -> None:
+    from warpdem.cli import int_at_least
+
     p.add_argument("--dim", type=int, choices=(2, 3), nargs="+", default=[2])
-    p.add_argument("--n", type=_int_at_least(1), nargs="+", default=[1000, 10000, 100000], help="particles")
+    p.add_argument("--n", type=int_at_least(1), nargs="+", default=[1000, 10000, 100000], help="particles")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--steps", type=_int_at_least(1), default=200, help="steps timed")
+    p.add_argument("--steps", type=int_at_least(1), default=200, help="steps timed")
     p.add_argument(
-        "--rebuild-every", type=_int_at_least(0), default=20,
+        "--rebuild-every", type=int_at_least(0), default=20,
         help="force a neighbour rebuild at every K-th step, on the device (0: only when needed)",
     )
-    p.add_argument("--output-every", type=_int_at_least(1), default=100, help="steps between diagnostics")
+    p.add_argument("--output-every", type=int_at_least(1), default=100, help="steps between diagnostics")
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
     p.add_argument(
         "--graphs", choices=("auto", "on", "off"), default="auto", help="captured step blocks (auto: on for CUDA)"
     )
-    p.add_argument("--graph-block", type=_int_at_least(1), default=32, help="steps per captured block")
+    p.add_argument("--graph-block", type=int_at_least(1), default=32, help="steps per captured block")
     p.add_argument(
         "--energy", choices=("on", "off"), default="on", help="energy books (dissipation by damping and friction)"
     )
@@ -368,7 +354,7 @@ def _options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--threads",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         nargs="+",
         default=[1],
         help="CPU threads of the force pass (numerics.cpu_threads; 0: one per core); several: side by side",
@@ -383,13 +369,13 @@ def _options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--sync-every",
-        type=_int_at_least(0),
+        type=int_at_least(0),
         nargs="+",
         default=[0],
         help="steps per host sync without graphs (numerics.sync_every: the rebuild test read back once per "
         "block of K steps; 0, the default: as a run does, 16 on CUDA and 1 on the CPU); several: side by side",
     )
-    p.add_argument("--repeat", type=_int_at_least(1), default=1,
+    p.add_argument("--repeat", type=int_at_least(1), default=1,
                    help="time each case K times, interleaved, and keep the fastest")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON to FILE")
 

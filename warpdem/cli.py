@@ -23,6 +23,34 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
+def int_at_least(low: int):
+    """An argparse ``type``: an integer >= ``low``; a value out of range or not an integer is refused with a
+    message that names the value and what is allowed (argparse adds the option's name)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer (allowed: an integer >= {low})") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"{v} is out of range (allowed: an integer >= {low})")
+        return v
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: a number > 0)") from None
+    if not (0.0 < v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{v:g} is out of range (allowed: a finite number > 0)")
+    return v
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="warpdem",

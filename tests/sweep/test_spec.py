@@ -173,6 +173,30 @@ def test_cli_refuses_a_bad_file_before_anything_is_made(tmp_path, capsys):
     assert not out.exists()  # validation happens before any directory, cluster or task
 
 
+@pytest.mark.parametrize(
+    ("option", "value", "said"),
+    [
+        ("--workers", "0", "0 is out of range (allowed: an integer >= 1)"),
+        ("--workers-per-gpu", "-1", "-1 is out of range (allowed: an integer >= 1)"),
+        ("--time-limit-s", "-5", "-5 is out of range (allowed: a finite number > 0)"),
+        ("--time-limit-s", "nan", "nan is out of range"),
+        ("--time-limit-s", "soon", "'soon' is not a number"),
+    ],
+)
+def test_cli_refuses_bad_counts_naming_the_option(tmp_path, capsys, option, value, said):
+    """A worker count or time limit out of range is refused before anything is made (before: --workers 0
+    quietly took one worker per core)."""
+    from warpdem.cli import main
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as e:
+        main(["sweep", str(ROOT / "configs" / "sweeps" / "ci_sweep.toml"), "--out", str(out), option, value])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}: " in err and said in err
+    assert not out.exists()
+
+
 def test_cli_dry_run_lists_every_run(capsys):
     from warpdem.cli import main
 

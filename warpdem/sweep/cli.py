@@ -15,16 +15,19 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    from warpdem.cli import int_at_least, positive_float
+
     p = sub.add_parser("sweep", help="run a parameter sweep of a scene on Dask", description=__doc__.split("\n\n")[0])
     p.add_argument("sweep", help="sweep TOML (see warpdem/sweep/spec.py and docs/sweeps.md)")
     p.add_argument("--out", help="sweep directory (default: runs/sweeps/<sweep name>)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="use this running Dask cluster, unchanged")
     p.add_argument(
-        "--workers", type=int, help="embedded CPU cluster: worker processes (default: one per CPU core available)"
+        "--workers", type=int_at_least(1),
+        help="embedded CPU cluster: worker processes (default: one per CPU core available)",
     )
     p.add_argument(
         "--workers-per-gpu",
-        type=int,
+        type=int_at_least(1),
         default=1,
         metavar="K",
         help="embedded GPU cluster: workers sharing each GPU (small scenes leave a GPU mostly idle) [1]",
@@ -32,7 +35,7 @@ def add_parser(sub) -> None:
     p.add_argument("--device", help="cpu | cuda:N | auto: the device of every run (default: per worker / scene)")
     p.add_argument(
         "--time-limit-s",
-        type=float,
+        type=positive_float,
         metavar="S",
         help="stop cleanly after S seconds (finished runs kept, table written; rerun to resume)",
     )
