@@ -477,6 +477,8 @@ def main(args: argparse.Namespace) -> int:
         try:
             if args.every < 1:
                 raise _Fail(f"--every must be >= 1, got {args.every}")
+            if args.dpi < 1:
+                raise _Fail(f"--dpi must be >= 1, got {args.dpi}")
             run = McapRun(path)
             orifice = _orifice(args, run)
             params = _params(args, run)

@@ -134,6 +134,7 @@ def test_info_and_error_paths(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     fails([str(p), "--stats", "--frames", "a:b"], "A:B")
     fails([str(p), "--stats", "--orifice", "1,2"], "--orifice must be X0,Y0,D")
     fails([str(p), "--stats", "--every", "0"], "--every must be >= 1")
+    fails([str(p), "--png", str(tmp_path / "png"), "--dpi", "0"], "--dpi must be >= 1")
     only_scalars = tmp_path / "scalars.mcap"
     ws = make_writers(mcap=McapOptions(path=str(only_scalars), streams=("scalars",), every_steps=1))
     ws.open({}, 1e-3, 2)
