@@ -40,15 +40,25 @@ def int_at_least(low: int):
     return parse
 
 
-def positive_float(text: str) -> float:
-    """An argparse ``type``: a finite number > 0."""
+def _finite_float(text: str, zero_ok: bool) -> float:
+    allowed = "a finite number >= 0" if zero_ok else "a finite number > 0"
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: a number > 0)") from None
-    if not (0.0 < v < float("inf")):
-        raise argparse.ArgumentTypeError(f"{v:g} is out of range (allowed: a finite number > 0)")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (allowed: {allowed})") from None
+    if not ((0.0 <= v if zero_ok else 0.0 < v) and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{v:g} is out of range (allowed: {allowed})")
     return v
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type``: a finite number > 0."""
+    return _finite_float(text, zero_ok=False)
+
+
+def nonnegative_float(text: str) -> float:
+    """An argparse ``type``: a finite number >= 0."""
+    return _finite_float(text, zero_ok=True)
 
 
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:

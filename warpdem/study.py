@@ -138,7 +138,7 @@ class Grid:
 
     def validate(self) -> None:
         def bad(key: str, value: Any, allowed: str) -> None:
-            raise ConfigError("bad study axis", source="warpdem study accuracy", key=key, value=value, allowed=allowed)
+            raise ConfigError("bad study axis", source="command line", key=key, value=value, allowed=allowed)
 
         for f in self.dt_fraction:
             if not (0.0 < f <= 1.0):
@@ -1030,6 +1030,8 @@ def _progress(show: bool, total: int):
 
 # ------------------------------------------------------------------ CLI
 def add_parser(sub) -> None:
+    from warpdem.cli import nonnegative_float
+
     p = sub.add_parser(
         "study", help="studies over many runs (accuracy: error against run time)", description=__doc__.split("\n\n")[0]
     )
@@ -1060,7 +1062,8 @@ def add_parser(sub) -> None:
     )
     a.add_argument("--out", help="study directory (results.jsonl, runs/) [runs/study_accuracy/<scene>]")
     a.add_argument("--report-dir", help="where report.md, accuracy.png and a copy of results.jsonl go [--out]")
-    a.add_argument("--budget-s", type=float, help="start no new run after this many seconds (rerun to continue)")
+    a.add_argument("--budget-s", type=nonnegative_float,
+                   help="start no new run after this many seconds (rerun to continue)")
     a.add_argument("--report-only", action="store_true", help="re-render the report from results.jsonl, run nothing")
     a.add_argument("--experiment-q", type=float, help="measured Q [m^2/s] to compare the models with (seed: 6.22e-3)")
     a.add_argument(

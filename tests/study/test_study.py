@@ -64,6 +64,22 @@ def test_bad_axis_values_are_refused_naming_the_flag(cfg):
             st.make_plan(cfg, grid)
 
 
+def test_cli_refuses_bad_axes_and_budgets_once_and_makes_nothing(tmp_path, capsys):
+    """On the command line: a bad axis value is one line naming the flag, the value and what is allowed, with the
+    command's name once (it was printed twice); a negative budget is refused by the parser. Nothing is written."""
+    from warpdem.cli import main
+
+    out = tmp_path / "study"
+    assert main(["study", "accuracy", str(CI), "--dt-fraction", "-1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("warpdem study accuracy: command line: --dt-fraction = -1.0: bad study axis "
+                   "(allowed: numbers in (0, 1])")
+    with pytest.raises(SystemExit) as e:
+        main(["study", "accuracy", str(CI), "--budget-s", "-3", "--out", str(out)])
+    assert e.value.code == 2 and "argument --budget-s: -3 is out of range" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_stiffness_scale_reaches_particles_and_every_wall_material(cfg):
     s = st.Setting(0.05, 0.01, "float64", 0.4, "cpu")
     c = load_config(CI, s.overrides(cfg))
