@@ -261,12 +261,14 @@ def test_deferred_rebuild_packs_the_removed_rows_on_the_device(device, monkeypat
     _assert_same(a, b)
 
 
-def test_deferred_rebuild_reports_a_non_finite_particle(device):
+def test_deferred_rebuild_reports_a_non_finite_particle(device, tmp_path):
     """A NaN put into a live row is found by the deferred rebuild's finite check: ``guard_lists``
-    stops the device at that rebuild, and the host names the particle and the rebuild's step."""
+    stops the device at that rebuild, and the host names the particle and the rebuild's step (the last
+    good state goes to ``state_dir``, not the working directory)."""
     from warpdem.engine import SimulationError
 
     sim = _silo(device, queue=True, captured=True, sync_every=8, defer=True)
+    sim.state_dir = tmp_path
     row = 3
     pid = int(sim.ids()[row])
     x = sim.x.numpy()

@@ -76,10 +76,12 @@ def test_captured_deferred_blocks_are_the_launched_blocks(device):
     assert a.graph_captures == 0
 
 
-def test_captured_rebuild_reports_a_non_finite_particle(device):
+def test_captured_rebuild_reports_a_non_finite_particle(device, tmp_path):
     """The finite check is part of the captured graph: a NaN put into a live row after the graphs
-    are made is found at the next rebuild and named."""
+    are made is found at the next rebuild and named (the last good state goes to ``state_dir``, not the
+    working directory)."""
     sim = _run(device, "scatter", capture=True, reinject=False)
+    sim.state_dir = tmp_path
     assert sim.rebuild_captures >= 2
     x = sim.x.numpy()
     x[3] = np.nan

@@ -25,7 +25,15 @@ bench's packing at 12,000 discs on this 2-core VM: a minimal law 9.8 ns a pair w
 """
 
 
+import os
+
 import warp as wp
+
+#: the lane ops' branch: CUDA (and any compiler but clang) takes the loops over the lanes, the CPU's clang the
+#: vector types. ``WARPDEM_LANES_LOOP=1`` (read once, at import) makes the CPU take the loops too, so that CUDA's
+#: code is checked on the CPU against numpy and the scatter pass (tests/unit/test_lanes_ops.py, a verification
+#: test): a switch for tests, not for runs (the loops are slower)
+_LOOP = "1" if os.environ.get("WARPDEM_LANES_LOOP", "0") == "1" else "defined(__CUDA_ARCH__) || !defined(__clang__)"
 
 #: contacts evaluated together: one 256-bit vector of float32 (AVX; the CPUs this runs on have AVX2)
 LANES = 8
@@ -49,7 +57,7 @@ _V = "typedef float wd_f8 __attribute__((vector_size(32)));\n"
 
 def _native(cpu: str, loop: str) -> str:
     return f"""
-#if defined(__CUDA_ARCH__) || !defined(__clang__)
+#if {_LOOP}
 wp::vec_t<8, float> o;
 for (int l = 0; l < 8; ++l) {{ {loop} }}
 return o;
@@ -142,8 +150,8 @@ def lany(m: lane_t) -> int:
 lane_d = wp.types.vector(length=LANES, dtype=wp.float64)
 
 
-@wp.func_native("""
-#if defined(__CUDA_ARCH__) || !defined(__clang__)
+@wp.func_native(f"""
+#if {_LOOP}
 wp::vec_t<8, double> o;
 for (int l = 0; l < 8; ++l) o.c[l] = acc.c[l] + (double)x.c[l];
 return o;
@@ -186,7 +194,7 @@ def _transpose8() -> str:
 
 
 _GATHER8 = f"""
-#if defined(__CUDA_ARCH__) || !defined(__clang__)
+#if {_LOOP}
 wp::mat_t<8, 8, float> o;
 for (int l = 0; l < 8; ++l)
     for (int q = 0; q < 8; ++q)
