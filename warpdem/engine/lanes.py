@@ -31,8 +31,8 @@ import warp as wp
 
 #: the lane ops' branch: CUDA (and any compiler but clang) takes the loops over the lanes, the CPU's clang the
 #: vector types. ``WARPDEM_LANES_LOOP=1`` (read once, at import) makes the CPU take the loops too, so that CUDA's
-#: code is checked on the CPU against numpy and the scatter pass (tests/unit/test_lanes_ops.py, a verification
-#: test): a switch for tests, not for runs (the loops are slower)
+#: code is checked on the CPU against numpy and the scatter pass (tests/verification/test_lanes_loop.py): a
+#: switch for tests, not for runs (the loops are slower)
 _LOOP = "1" if os.environ.get("WARPDEM_LANES_LOOP", "0") == "1" else "defined(__CUDA_ARCH__) || !defined(__clang__)"
 
 #: contacts evaluated together: one 256-bit vector of float32 (AVX; the CPUs this runs on have AVX2)
