@@ -265,6 +265,8 @@ def hopper_state(path: str, flow_s: float) -> dict:
 
     with open(SEED_CONFIG, "rb") as fh:
         sha = hashlib.sha256(fh.read()).hexdigest()
+    # (made first: a missing folder would otherwise lose the minutes of filling and settling at the save)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     if os.path.exists(path):
         st = dict(np.load(path))
         if str(st.get("config_sha256", "")) == sha and float(st.get("flow_s", -1.0)) == flow_s:
@@ -347,13 +349,16 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
                        force_pass: str | None = None) -> dict:
     """warpdem on the state's silo (the state's config, the seed's if it names none: its scene without the gate,
     its gauge) for 2 untimed steps and ``steps`` timed ones; the grain count every ``every`` steps in
-    ``counts`` ([step, grains] rows, counting the untimed two)."""
+    ``counts`` ([step, grains] rows, counting the untimed two). ``force_pass`` None: the pass ``warpdem run``
+    picks for the config (``numerics.force_pass = "auto"``: the lane pass on the CPU where it covers the scene),
+    so the default compares the discharge as a seed run steps it (before session 50 it took the Simulation's
+    default, the scatter pass: 1.34-1.42x LAMMPS where the run's lane pass gives 2.2-2.4x)."""
     import dataclasses
 
     import warp as wp
 
     from warpdem.config import load_config
-    from warpdem.run import build_simulation
+    from warpdem.run import _force_pass, build_simulation
 
     wp.config.log_level = wp.LOG_WARNING
     cfg = load_config(str(st.get("config", SEED_CONFIG)), ["output.progress=false", "output.dir=" + tempfile.mkdtemp(),
@@ -363,6 +368,9 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
                                 walls=tuple(w for w in proto.scene.walls if w.name != "gate"))
     from warpdem.engine import Simulation
 
+    if force_pass is None:  # (the run's rule, with this variant's books, threads and the state's precision)
+        num = dataclasses.replace(cfg.numerics, cpu_threads=threads, precision=str(st["precision"]))
+        force_pass = _force_pass(num, scene, "cpu", books)
     sim = Simulation(scene, st["position"], st["velocity"], np.ravel(st["spin"]), device="cpu",
                      precision=str(st["precision"]), dt=float(st["dt_s"]), skin=float(st["skin_m"]),
                      gauge=proto.gauge, track_energy=books, cpu_threads=threads, force_pass=force_pass)
@@ -378,7 +386,7 @@ def run_warpdem_hopper(st: dict, steps: int, threads: int, books: bool, every: i
         counts.append([2 + s + k, sim.n])
     loop = time.perf_counter() - t0
     return {"code": "warpdem", "label": f"warpdem {st['precision']} {threads} thread{'s' if threads > 1 else ''}"
-            f", books {'on' if books else 'off'}" + ("" if force_pass is None else f", {force_pass}"),
+            f", books {'on' if books else 'off'}, {sim.force_pass}",
             "threads": threads, "books": books, "force_pass": sim.force_pass, "version": wp.__version__,
             "n_start": len(st["radius"]), "n_end": sim.n, "steps": steps, "loop_s": loop, "particle_steps": ps,
             "particle_steps_per_s": ps / loop, "rebuilds": sim.rebuild_count, "counts": counts}
@@ -442,7 +450,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
     p.add_argument(
         "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full", "lanes"),
-        help="warpdem force pass(es), each timed (default: the Simulation's; CPU threads need scatter or lanes)",
+        help="warpdem force pass(es), each timed (default: --scene hopper the pass a run picks, the lane pass where "
+             "it covers the scene; --scene bed the Simulation's; CPU threads need scatter or lanes)",
     )
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--scene", choices=("bed", "hopper"), default="bed",

@@ -54,11 +54,25 @@ def test_lammps_silo_holds_the_floor_grains_and_drains_the_slot():
     assert 2 * STEPS < r["particle_steps"] < 3 * STEPS
 
 
-def test_warpdem_silo_holds_the_floor_grains_and_drains_the_slot():
+@pytest.mark.parametrize(("precision", "picked"), [("float64", "scatter"), ("float32", "lanes")])
+def test_warpdem_silo_holds_the_floor_grains_and_drains_the_slot(precision, picked):
+    """Without --force-pass the pass is the one ``warpdem run`` picks for the config: the lane pass where it covers
+    the scene (float32), the scatter pass where not (float64)."""
     tool = load_tool("compare_lammps")
-    r = tool.run_warpdem_hopper(_state(tool), STEPS, threads=1, books=False)
+    r = tool.run_warpdem_hopper({**_state(tool), "precision": np.str_(precision)}, STEPS, threads=1, books=False)
     assert (r["n_start"], r["n_end"]) == (3, 2)
     assert 2 * STEPS < r["particle_steps"] < 3 * STEPS
+    assert r["force_pass"] == picked and r["label"].endswith(", " + picked)
+
+
+def test_the_state_folder_is_made_before_the_state(tmp_path, monkeypatch):
+    """A --state path in a folder not yet made: made before the minutes of filling and settling, so the state is
+    saved (session 50 lost one to it)."""
+    tool = load_tool("compare_lammps")
+    monkeypatch.setattr(tool, "flowing_state", lambda config, overrides, flow_s: {**_state(tool), "t_s": 1.0})
+    path = tmp_path / "not" / "yet" / "state.npz"
+    st = tool.hopper_state(str(path), 1.0)
+    assert path.is_file() and len(np.load(path)["radius"]) == len(st["radius"]) == 3
 
 
 def test_round_summary_groups_by_label():
