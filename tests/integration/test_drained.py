@@ -101,8 +101,11 @@ def test_monitor_never_drains_on_the_repose_rule_before_a_full_window():
 @pytest.mark.validation
 def test_seed_silo_that_empties_ends_drained(tmp_path):
     """The seed silo (0.2 m, D = 25 mm, d = 2.27 mm) with 2,000 discs instead of 12,000 (a ~24 mm
-    bed): it empties in ~2 s and then trickles off the shoulders at 2-5 % of the peak rate; with
-    the repose rule it ends drained, before the 8 s limit, with the steady window closed first."""
+    bed): it empties in ~2 s and then trickles off the shoulders at 1-5 % of the peak rate; with
+    the repose rule it ends drained, before the time limit, with the steady window closed first.
+    How long the trickle lasts is chaotic: a change of summation order moves it by seconds (session 51, one
+    thread: drained 6.40 s after opening with the scatter pass, 7.62 s with the lane pass, the CPU's default;
+    4.96 s in session 22). So the limit is 12 s, well past those, and the rule (not the limit) must end it."""
     from warpdem.measure.flow import trickle_rates as tr
 
     # the trickle rule at the engine's default 1 % of the peak (the seed config stops at 10 %, which the
@@ -110,7 +113,8 @@ def test_seed_silo_that_empties_ends_drained(tmp_path):
     # One CPU thread: the seed config asks for one per core since session 21, and the discharge is chaotic, so
     # another thread count sums some forces in another order and follows another path (on this 2-core VM, two
     # threads: still trickling at the 8 s limit, session 22; one thread: drained 4.96 s after opening, as recorded)
-    res = run_point("configs/hopper2d_seed.toml", ["particles.count=2000", "run.discharge_max_s=8",
+    t_max = 12.0  # [s] the discharge's limit (run.discharge_max_s)
+    res = run_point("configs/hopper2d_seed.toml", ["particles.count=2000", f"run.discharge_max_s={t_max}",
                                                    "run.drained_rate_fraction=0.01",
                                                    'numerics.device="cpu"', "numerics.cpu_threads=1"], tmp_path, "cpu")
     d = json.loads((tmp_path / "results.json").read_text())
@@ -124,7 +128,7 @@ def test_seed_silo_that_empties_ends_drained(tmp_path):
                                 "window_s": d["flow_rate"]["window_s"], "reaching_mean_last_window": np.mean(last),
                                 "wall_s": res.wall_s})
     assert res.status == "drained"
-    assert t_end - res.t_open_s < 8.0 - 0.5
+    assert t_end - res.t_open_s < t_max - 0.5  # (the rule ended it, not the limit)
     assert recent > res.config.run.drained_rate_fraction * peak  # the trickle rule would have gone on
     assert np.mean(last) < 1.0
     assert d["flow_rate"]["window_s"][1] < t_end  # the steady window had closed before the stop
