@@ -164,6 +164,10 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1, 
         domain=Domain(lo=lo, hi=hi, periodic=(True, False)),
         walls=(Segment([lo[0] - 1.0, 0.0], [hi[0] + 1.0, 0.0], name="floor"),),
     )
+    if force_pass is None:  # the pass a run takes for this scene (the lane pass in float32)
+        from warpdem.run import auto_force_pass
+
+        force_pass = auto_force_pass(scene, "cpu", precision, False, threads)
     sim = Simulation(
         scene, pos, device="cpu", precision=precision, dt=dt, skin=skin, track_energy=False, cpu_threads=threads,
         force_pass=force_pass,
@@ -174,8 +178,7 @@ def run_warpdem(pos, lo, hi, dt, steps, skin, precision: str, threads: int = 1, 
     loop = time.perf_counter() - t0
     return {
         "code": "warpdem",
-        "label": f"warpdem {precision} {threads} thread{'s' if threads > 1 else ''}"
-        + ("" if force_pass is None else f" {force_pass}"),
+        "label": f"warpdem {precision} {threads} thread{'s' if threads > 1 else ''} {sim.force_pass}",
         "threads": threads,
         "force_pass": sim.force_pass,
         "version": wp.__version__,
@@ -450,8 +453,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lammps-ranks", type=int, nargs="+", default=[1], help="LAMMPS MPI ranks, each timed")
     p.add_argument(
         "--force-pass", nargs="+", default=[None], choices=("scatter", "pairs", "full", "lanes"),
-        help="warpdem force pass(es), each timed (default: --scene hopper the pass a run picks, the lane pass where "
-             "it covers the scene; --scene bed the Simulation's; CPU threads need scatter or lanes)",
+        help="warpdem force pass(es), each timed (default: the pass a run picks, the lane pass where it covers the "
+             "scene; CPU threads need scatter or lanes)",
     )
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--scene", choices=("bed", "hopper"), default="bed",
@@ -491,7 +494,7 @@ def main(argv: list[str] | None = None) -> int:
         # interleaved, LAMMPS first: every code sees the same machine load
         runs = [run_lammps(pos, lo, hi, dt, a.steps, skin, r) for r in sorted(set(a.lammps_ranks) | {1})]
         runs += [run_warpdem(pos, lo, hi, dt, a.steps, skin, a.precision, t, fp)
-                 for fp in a.force_pass for t in a.threads if t == 1 or fp in (None, "scatter")]
+                 for fp in a.force_pass for t in a.threads if t == 1 or fp in (None, "scatter", "lanes")]
         base = runs[0]["particle_steps_per_s"]
         for r in runs:
             r["ratio_over_lammps_1_rank"] = r["particle_steps_per_s"] / base

@@ -98,6 +98,11 @@ def build(
     vel = rng.normal(0, 1e-3, pos.shape)
     from warpdem.config import NumericsConfig
 
+    if force_pass == "auto":  # the pass a run takes (None: the Simulation's default, scatter)
+        from warpdem.run import auto_force_pass
+
+        force_pass = auto_force_pass(scene, device, precision, track_energy, cpu_threads)
+
     return Simulation(
         scene,
         pos,
@@ -348,9 +353,10 @@ def _options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--force-pass",
         nargs="+",
-        choices=("scatter", "gather", "pairs", "records", "full", "lanes"),
-        default=[None],
-        help="force pass(es) to time (default: the Simulation's, scatter; several: side by side)",
+        choices=("auto", "scatter", "gather", "pairs", "records", "full", "lanes"),
+        default=["auto"],
+        help="force pass(es) to time (default auto: the pass a run takes, numerics.force_pass = \"auto\": the lane "
+        "pass on the CPU, the scatter pass on CUDA; several: side by side)",
     )
     p.add_argument(
         "--threads",

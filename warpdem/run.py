@@ -149,16 +149,21 @@ def build_simulation(cfg: Config, *, device: str | None = None):
 
 
 def _force_pass(n, scene, device, energy_books: bool) -> str | None:
-    """numerics.force_pass resolved: "auto" is the lane pass on the CPU where it covers the scene (2D or 3D
-    float32, the linear law, no rolling resistance; with the energy books, walls at rest), else the Simulation's
-    default (None)."""
+    """numerics.force_pass resolved (``n``: the NumericsConfig): "auto" is :func:`auto_force_pass`."""
     if n.force_pass != "auto":
         return n.force_pass
+    return auto_force_pass(scene, device, n.precision, energy_books, n.cpu_threads)
+
+
+def auto_force_pass(scene, device, precision: str, energy_books: bool, cpu_threads: int) -> str | None:
+    """The force pass a run takes for ``numerics.force_pass = "auto"``: the lane pass on the CPU where it covers the
+    scene (2D or 3D float32, the linear law, no rolling resistance), else the Simulation's default (None). Also
+    ``warpdem bench``'s and ``tools/compare_lammps.py``'s default, so that they time the pass a run uses."""
     if os.environ.get("WARPDEM_FORCE_PASS"):  # (the measurement switch picks the pass: docs/switches.md)
         return None
     from warpdem.engine.simulation import lanes_refusals
 
-    if str(device) == "cpu" and not lanes_refusals(scene, n.precision, energy_books, n.cpu_threads, None):
+    if str(device) == "cpu" and not lanes_refusals(scene, precision, energy_books, cpu_threads, None):
         return "lanes"
     return None
 

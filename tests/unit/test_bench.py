@@ -34,6 +34,19 @@ def test_bench_force_passes_side_by_side(tmp_path):
     assert rows[1]["bytes_per_particle_step"] > rows[0]["bytes_per_particle_step"]
 
 
+@pytest.mark.parametrize(("precision", "picked"), [("float32", "lanes"), ("float64", "scatter")])
+def test_bench_times_the_pass_a_run_takes(tmp_path, monkeypatch, precision, picked):
+    """Without --force-pass the bench times the pass numerics.force_pass = "auto" gives a run on the CPU: the lane
+    pass in float32, the scatter pass in float64 (the lane pass is float32 only). Until session 51 it timed the
+    Simulation's default, the scatter pass, which a float32 run on the CPU does not take."""
+    monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
+    out = tmp_path / "b.json"
+    argv = ["--dim", "2", "--n", "300", "--steps", "10", "--device", "cpu", "--precision", precision,
+            "--json", str(out)]
+    assert main(argv) == 0
+    assert [r["force_pass"] for r in json.loads(out.read_text())["results"]] == [picked]
+
+
 def test_bench_skips_a_refused_combination_and_times_the_rest(tmp_path, capsys):
     """The full pass refuses CPU threads: the bench says so and keeps the other three cases."""
     out = tmp_path / "b.json"

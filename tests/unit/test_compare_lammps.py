@@ -118,3 +118,16 @@ def test_the_json_folder_is_made_before_the_rounds(tmp_path, monkeypatch):
     monkeypatch.setattr(tool, "main_hopper", lambda a: seen.append(out.parent.is_dir()) or 0)
     assert tool.main(["--scene", "hopper", "--json", str(out)]) == 0
     assert seen == [True]
+
+
+@pytest.mark.parametrize(("precision", "picked"), [("float64", "scatter"), ("float32", "lanes")])
+def test_the_bed_comparison_steps_the_pass_a_run_picks(precision, picked, monkeypatch):
+    """The settled-bed comparison (``--n``) also takes the run's pass without --force-pass (until session 51 it took
+    the Simulation's default, the scatter pass, which a float32 run on the CPU does not use); the label names it."""
+    from warpdem.bench import lattice
+
+    monkeypatch.delenv("WARPDEM_FORCE_PASS", raising=False)
+    tool = load_tool("compare_lammps")
+    pos, lo, hi = lattice(2, 200, tool.D / 2)
+    r = tool.run_warpdem(pos, lo, hi, 2e-5, 4, 0.2 * tool.D, precision, threads=1)
+    assert r["force_pass"] == picked and r["label"].endswith(" " + picked)
