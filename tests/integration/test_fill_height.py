@@ -79,6 +79,7 @@ def test_the_rate_levels_off_once_the_walls_carry_the_extra_fill(device, tmp_pat
     assert rise_err < 0.04, (rows, zs)  # the errors tell a levelled rate (~+3 %) from walls that carry nothing
     assert rise < 0.14, (rows, zs)  # (~+25 %): the bound midway between them (the docstring)
 
+
 @pytest.mark.validation
 @pytest.mark.skipif(shutil.which("lmp") is None and shutil.which("lmp_serial") is None, reason="needs LAMMPS (lmp)")
 def test_the_rate_follows_the_fill_as_in_lammps(tmp_path):
