@@ -13,8 +13,15 @@ path, the value and what is allowed. SI units in the key names. Schema (defaults
     [drum]       radius_m, length_m, omega_rad_s (about +y; > 0 turns the bottom towards -x),
                  end_caps [true: planes at y = 0 and y = length_m turning with the drum;
                  false: periodic along y]
-    [numerics]   dt_fraction [0.2, of the critical step], precision ["float64" | "float32"]
+    [numerics]   dt_fraction [0.2, of the critical step], precision ["float64" | "float32"],
+                 device ["auto": cuda:0 where there is a GPU, else cpu | "cpu" | "cuda" | "cuda:N"],
+                 cpu_threads [1; 0: one per core]
     [run]        duration_s, sample_every_s [0.05]
+
+``warpdem run DRUM.toml`` (:func:`run_drum_cli`) writes the run directory: ``config.toml`` (the resolved
+scene, loads back), ``results.json`` (status, the dynamic angle of repose with its standard error, the
+energy books), ``series.csv`` (a row per sample) and ``drum.png``; all of them also when the run is
+interrupted (SIGINT/SIGTERM: the samples so far) or fails.
 
 :func:`build_drum` gives the engine's Scene and the initial positions (lowest lattice sites inside
 the drum, jittered, no overlap); :func:`run_drum` runs it and returns the energy books per sample
@@ -42,7 +49,7 @@ _KEYS = {
     "contact": ("kn_N_m", "kt_N_m", "damping_ratio", "tangential_damping_ratio", "friction", "rolling_friction",
                 "rolling_model"),
     "drum": ("radius_m", "length_m", "omega_rad_s", "end_caps"),
-    "numerics": ("dt_fraction", "precision"),
+    "numerics": ("dt_fraction", "precision", "device", "cpu_threads"),
     "run": ("duration_s", "sample_every_s"),
 }
 
@@ -73,6 +80,8 @@ class DrumConfig:
     precision: str
     duration_s: float
     sample_every_s: float
+    device: str = "auto"
+    cpu_threads: int = 1
     source: str = "<dict>"
 
 
@@ -125,6 +134,8 @@ def drum_from_dict(data: dict[str, Any], *, source: str = "<dict>") -> DrumConfi
         precision=nu.str("precision", "float64", choices=("float64", "float32")),
         duration_s=ru.float("duration_s", gt=0.0),
         sample_every_s=ru.float("sample_every_s", 0.05, gt=0.0),
+        device=nu.str("device", "auto", pattern=r"auto|cpu|cuda(:\d+)?", allowed='"auto" | "cpu" | "cuda" | "cuda:N"'),
+        cpu_threads=nu.int("cpu_threads", 1, ge=0),
         source=source,
     )
     if cfg.rolling_friction > 0 and cfg.friction == 0:
@@ -254,77 +265,201 @@ def _apply_drum_overrides(data: dict[str, Any], overrides: list[str], source: st
     return data
 
 
+def drum_to_toml(cfg: DrumConfig) -> str:
+    """The resolved drum scene as TOML text (the run directory's ``config.toml``); loads back to an equal
+    DrumConfig (:func:`load_drum`), but for ``source``."""
+    from warpdem.config import _toml_table
+
+    vals = {f: getattr(cfg, f) for f in DrumConfig.__dataclass_fields__}
+    tables = {t: {k: vals[k if (t, k) not in _FIELD else _FIELD[t, k]] for k in keys}
+              for t, keys in _KEYS.items() if t}
+    lines = [f"# resolved warpdem drum scene (from {cfg.source})", ""]
+    _toml_table(lines, "", tables)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+#: a table key whose DrumConfig field has another name
+_FIELD = {("scene", "name"): "name", ("scene", "seed"): "seed", ("scene", "gravity_m_s2"): "gravity_m_s2"}
+
+
+def angle_stats(angles_deg: np.ndarray) -> dict[str, float]:
+    """Mean of a series of angle samples [deg] and its standard error, corrected for the samples'
+    correlation: the series is taken as AR(1) with the lag-1 autocorrelation rho estimated from it, so
+    the effective sample count is n (1 - rho) / (1 + rho) (rho < 0 taken as 0, rho capped at 0.95:
+    fewer than ~20 samples estimate rho poorly). Keys: ``mean``, ``stderr``, ``n``, ``rho``, ``n_eff``
+    (NaN where n < 2)."""
+    a = np.asarray(angles_deg, dtype=float)
+    a = a[np.isfinite(a)]
+    n = int(a.size)
+    nan = float("nan")
+    if n < 2:
+        return {"mean": float(a.mean()) if n else nan, "stderr": nan, "n": n, "rho": nan, "n_eff": nan}
+    dev = a - a.mean()
+    var = float(np.dot(dev, dev))
+    rho = float(np.dot(dev[1:], dev[:-1]) / var) if var > 0 and n > 2 else 0.0
+    rho = min(max(rho, 0.0), 0.95)
+    n_eff = n * (1.0 - rho) / (1.0 + rho)
+    se = float(np.std(a, ddof=1) / math.sqrt(n_eff))
+    return {"mean": float(a.mean()), "stderr": se, "n": n, "rho": rho, "n_eff": n_eff}
+
+
+def _plot_drum(rows: list[dict[str, float]], stats: dict[str, float], t_from_s: float, omega: float,
+               path: Path) -> None:
+    """``drum.png``: the dynamic angle of repose against time, its mean and standard error over the window the
+    results take (from ``t_from_s``), and the energy books (kinetic energy, energy dissipated, the drum's work
+    and the balance's residual) against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["t_s"] for r in rows])
+    ang = np.array([r["angle_deg"] for r in rows])
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
+    ax.plot(t, ang, "o-", ms=3, label="free-surface slope")
+    if math.isfinite(stats["mean"]):
+        m, se = stats["mean"], stats["stderr"]
+        ax.axvspan(t_from_s, t[-1], color="0.92", zorder=0, label="averaging window")
+        ax.axhline(m, color="r", ls="--", label=f"mean {m:.1f} ± {se:.1f} deg")
+        if math.isfinite(se):
+            ax.axhspan(m - se, m + se, color="r", alpha=0.15, lw=0)
+    ax.set_ylabel("dynamic angle of repose [deg]")
+    ax.set_title(f"rotating drum, omega = {omega:g} rad/s")
+    ax.legend(loc="best", fontsize=8)
+    e0 = rows[0].get("energy_total_J", float("nan"))
+    for key, label in (("kinetic_energy_J", "kinetic"), ("dissipated_J", "dissipated (damping + friction)"),
+                       ("wall_work_J", "work done by the drum")):
+        y = np.array([r.get(key, float("nan")) for r in rows])
+        if np.isfinite(y).any():
+            bx.plot(t, y, label=label)
+    res = np.array([r.get("energy_total_J", float("nan")) for r in rows]) - e0
+    if np.isfinite(res).any():
+        bx.plot(t, res, "k:", label="balance residual")
+    bx.set_xlabel("time [s]")
+    bx.set_ylabel("energy [J]")
+    bx.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+#: the energy keys of a drum sample (Simulation.diagnostics), in series.csv
+_ENERGY_KEYS = ("kinetic_energy_J", "rotational_energy_J", "gravity_energy_J", "elastic_energy_J",
+                "damping_dissipated_J", "friction_dissipated_J", "wall_work_J", "energy_total_J")
+
+
 def run_drum_cli(path: str | Path, overrides: list[str], *, device: str | None, out: str | None,
                  quiet: bool) -> int:
-    """``warpdem run DRUM.toml``: validate, run, write ``OUT/results.json`` (energy balance with
-    the drum's work, dynamic angle of repose with its standard error over the second half of
-    the run) and ``OUT/series.csv`` (one row per sample). Exit status 0 (done), 2 (bad input)."""
+    """``warpdem run DRUM.toml``: validate, run, and write the run directory: ``config.toml`` (the resolved
+    scene), ``results.json`` (status; the dynamic angle of repose over the second half of the run with its
+    correlation-corrected standard error, :func:`angle_stats`; the energy balance with the drum's work),
+    ``series.csv`` (one row per sample) and ``drum.png`` (:func:`_plot_drum`). SIGINT or SIGTERM ends the run
+    at the next sample, and an error in the run ends it: the files then hold the samples so far and
+    ``status`` says which ("interrupted", "failed"). ``device`` (the command line's ``--device``) overrides
+    ``numerics.device``. Exit status 0 (done), 1 (interrupted or failed), 2 (bad input)."""
     import csv
     import json
+    import signal
     import sys
     import time
 
     from warpdem.engine import Simulation
+    from warpdem.run import _main_thread, resolve_device
 
     p = Path(path)
     try:
         data = tomllib.loads(p.read_text())
         cfg = drum_from_dict(_apply_drum_overrides(data, list(overrides), str(p)), source=str(p))
+        dev = resolve_device(device or cfg.device)
     except tomllib.TOMLDecodeError as e:
         print(f"warpdem run: {p}: not valid TOML: {e}", file=sys.stderr)
         return 2
     except ConfigError as e:
         print(f"warpdem run: {e}", file=sys.stderr)
         return 2
-    dev = device or "cpu"
     out_dir = Path(out or f"runs/{cfg.name}")
     out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.toml").write_text(drum_to_toml(cfg))
     scene, x0 = build_drum(cfg)
     t0 = time.perf_counter()
     sim = Simulation(scene, x0, device=dev, precision=cfg.precision, dt_fraction=cfg.dt_fraction,
-                     state_dir=out_dir)
-    rows = []
+                     cpu_threads=cfg.cpu_threads, state_dir=out_dir)
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):  # finish the current sample, then write everything
+        stop["flag"] = True
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)} if _main_thread() else {}
+    rows: list[dict[str, float]] = []
+    status, note, failure = "done", "", None
     k = 0
-    while True:
-        d = sim.diagnostics()
-        rows.append({"t_s": sim.time, "angle_deg": surface_angle_deg(sim.positions(), sim.radii(), cfg.radius_m),
-                     **{key: d[key] for key in ("kinetic_energy_J", "rotational_energy_J", "gravity_energy_J",
-                                                "elastic_energy_J", "damping_dissipated_J", "friction_dissipated_J",
-                                                "wall_work_J", "energy_total_J") if key in d}})
-        if not quiet:
-            print(f"\rdrum: t = {sim.time:.3f} / {cfg.duration_s:g} s, angle {rows[-1]['angle_deg']:.1f} deg",
-                  end="", file=sys.stderr)
-        if sim.time >= cfg.duration_s - 1e-12:
-            break
-        k += 1
-        sim.run_until(min(k * cfg.sample_every_s, cfg.duration_s), store=True)
+    last = [0, t0]  # step count and wall clock at the last sample
+    try:
+        while True:
+            d = sim.diagnostics()
+            row = {"t_s": sim.time, "angle_deg": surface_angle_deg(sim.positions(), sim.radii(), cfg.radius_m),
+                   **{key: d[key] for key in _ENERGY_KEYS if key in d}}
+            row["dissipated_J"] = row.get("damping_dissipated_J", 0.0) + row.get("friction_dissipated_J", 0.0)
+            rows.append(row)
+            if not quiet:  # (steps/s over the last sample: the first one's includes the kernels' compile)
+                now = time.perf_counter()
+                rate = (sim.step_count - last[0]) / max(now - last[1], 1e-9)
+                last[:] = [sim.step_count, now]
+                print(f"\rdrum: t = {sim.time:.3f} / {cfg.duration_s:g} s, angle {row['angle_deg']:5.1f} deg, "
+                      f"{rate:.3g} steps/s ", end="", file=sys.stderr)
+            if sim.time >= cfg.duration_s - 1e-12:
+                break
+            if stop["flag"]:
+                status, note = "interrupted", f"interrupted (SIGINT/SIGTERM) at t = {sim.time:.4g} s"
+                break
+            k += 1
+            sim.run_until(min(k * cfg.sample_every_s, cfg.duration_s), store=True)
+    except Exception as exc:  # written below with the samples so far, then reported
+        status, note, failure = "failed", f"{type(exc).__name__}: {exc}", exc
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
     wall = time.perf_counter() - t0
     if not quiet:
         print(file=sys.stderr)
-    second = [r["angle_deg"] for r in rows if r["t_s"] >= 0.5 * cfg.duration_s and math.isfinite(r["angle_deg"])]
-    mean = float(np.mean(second)) if second else float("nan")
-    se = float(np.std(second, ddof=1) / math.sqrt(len(second))) if len(second) > 1 else float("nan")
+    t_from = 0.5 * cfg.duration_s
+    st = angle_stats(np.array([r["angle_deg"] for r in rows if r["t_s"] >= t_from]))
     e0, e1 = rows[0]["energy_total_J"], rows[-1]["energy_total_J"]
-    diss = rows[-1]["damping_dissipated_J"] + rows[-1]["friction_dissipated_J"]
+    diss = rows[-1]["dissipated_J"]
     res = {
-        "scene": cfg.name, "source": str(p), "device": dev, "particles": int(sim.n), "steps": int(sim.step_count),
+        "status": status, "note": note,
+        "scene": cfg.name, "source": str(p), "device": dev, "cpu_threads": int(sim.cpu_threads),
+        "particles": int(sim.n), "steps": int(sim.step_count),
         "dt_s": float(sim.dt), "wall_s": wall, "t_end_s": float(sim.time), "omega_rad_s": cfg.omega_rad_s,
-        "repose_angle_deg": mean, "repose_angle_stderr_deg": se, "repose_angle_samples": len(second),
-        "repose_angle_note": "free-surface slope over the central 70 % of the diameter, samples in the "
-                             "second half of the run; stderr assumes independent samples",
+        "repose_angle_deg": st["mean"], "repose_angle_stderr_deg": st["stderr"], "repose_angle_samples": st["n"],
+        "repose_angle_rho": st["rho"], "repose_angle_n_eff": st["n_eff"],
+        "repose_angle_note": f"free-surface slope over the central {_SURFACE_SPAN:.0%} of the diameter, samples "
+                             f"from t = {t_from:g} s (the second half of the run); stderr from the effective "
+                             "sample count of an AR(1) series (lag-1 autocorrelation rho; angle_stats)",
         "energy": {"total_initial_J": e0, "total_final_J": e1, "residual_J": e1 - e0, "dissipated_J": diss,
                    "wall_work_J": rows[-1].get("wall_work_J", 0.0),
                    "residual_relative": (e1 - e0) / diss if diss > 0 else None},
+        "plots": {},
         "units": "SI; angles in degrees",
     }
-    (out_dir / "results.json").write_text(json.dumps(res, indent=2))
     with open(out_dir / "series.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    try:
+        _plot_drum(rows, st, t_from, cfg.omega_rad_s, out_dir / "drum.png")
+        res["plots"]["drum.png"] = "written"
+    except ImportError as exc:
+        res["plots"]["drum.png"] = f"skipped: {exc}"
+    (out_dir / "results.json").write_text(json.dumps(res, indent=2))
+    if failure is not None:
+        print(f"warpdem run: {cfg.name} failed at t = {sim.time:.4g} s: {note} (the samples so far are in "
+              f"{out_dir})", file=sys.stderr)
+        return 1
     if not quiet:
-        print(f"{cfg.name}: {sim.n} spheres, {sim.step_count} steps in {wall:.1f} s on {dev}; dynamic angle of "
-              f"repose {mean:.1f} +- {se:.1f} deg (omega {cfg.omega_rad_s:g} rad/s); energy residual "
-              f"{res['energy']['residual_relative']:.2g} of the dissipated {diss:.3g} J, drum work "
+        rr = res["energy"]["residual_relative"]
+        print(f"{cfg.name}: {status}; {sim.n} spheres, {sim.step_count} steps in {wall:.1f} s on {dev}; dynamic "
+              f"angle of repose {st['mean']:.1f} +- {st['stderr']:.1f} deg (omega {cfg.omega_rad_s:g} rad/s); "
+              f"energy residual {rr if rr is None else f'{rr:.2g}'} of the dissipated {diss:.3g} J, drum work "
               f"{res['energy']['wall_work_J']:.3g} J\n  results in {out_dir / 'results.json'}")
-    return 0
+    return 0 if status == "done" else 1
