@@ -233,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             import mcap  # noqa: F401
         except ImportError:
-            ap.error("the mcap package is not importable (stage it: tools/stage-recording-deps.sh)")
+            ap.error("the mcap package is not importable (stage it: tools/gpu/stage-recording-deps.sh)")
     if "mcap+rerun" in args.modes:
         try:
             import rerun  # noqa: F401

@@ -1,5 +1,5 @@
 """2D Beverloo scaling and the arch height against the aperture (``validation``; the GPU runs it:
-``tools/gpu_validation.sh``).
+``tools/gpu/gpu_validation.sh``).
 
 Four flat-bottomed 2D silos with slots D/d = 6, 9, 13 and 19 (d = 4 mm, the CI scene's grains and
 contacts), each W = 3 D + 10 d wide and held at a fill of 1.2 W by reinjection, so every point is

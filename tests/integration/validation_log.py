@@ -1,4 +1,4 @@
-"""Measured numbers of the validation tests, for the GPU script (tools/gpu_validation.sh).
+"""Measured numbers of the validation tests, for the GPU script (tools/gpu/gpu_validation.sh).
 
 ``record(name, data)`` adds ``data`` under ``name`` to the JSON file named by the environment
 variable ``WARPDEM_VALIDATION_OUT`` (nothing when it is unset), and the same as a Markdown
