@@ -169,6 +169,44 @@ def test_lane_run_restarts_bit_identical(tmp_path, name, steps):
     assert run.hist.numpy().tobytes() == back.hist.numpy().tobytes()
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("name", ["silo_2d", "vibrated_silo_2d", "periodic_unclipped", "silo_3d"])
+def test_integrate_writes_the_records_the_packing_pass_would(name, threads, monkeypatch, tmp_path):
+    """Change 108: integrate writes the lane records of the state it leaves (Features.lane_pack, the CPU's
+    default), so the lane pass packs them itself only where the rows changed since: after a rebuild (reordered,
+    grains removed) and after a restore. The records are the packing pass's to the bit, so the run is too: the
+    same positions, velocities, spins, springs and books with and without it (WARPDEM_LANE_PACK=0), through
+    rebuilds, grains that leave, walls that move, periodic sides and a restore in place mid-run, on one and two
+    threads. The packing pass then runs at most once a rebuild (and once at the start and at the restore)."""
+    steps = 2400 if name == "silo_3d" else 900
+    runs = {}
+    for lp in ("0", "1"):
+        monkeypatch.setenv("WARPDEM_LANE_PACK", lp)
+        sc, x, v, gauge = SCENES[name]()
+        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=True,
+                         force_pass="lanes", cpu_threads=threads)
+        assert sim.features.lane_pack == (lp == "1")
+        sim.advance(steps // 2)
+        path = sim.checkpoint(tmp_path / f"{lp}.npz")
+        sim.advance(steps // 4)
+        ckpt.restore(sim, path)  # (in place: the records the last step wrote are of another state)
+        sim.advance(steps // 2, store=True)
+        runs[lp] = sim
+    a, b = runs["0"], runs["1"]
+    assert a.rebuild_count == b.rebuild_count > 2
+    if "silo" in name:
+        assert a.removed_count == b.removed_count > 0
+    for get in ("ids", "positions", "velocities", "spins"):
+        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
+    assert a.hist.numpy().tobytes() == b.hist.numpy().tobytes()
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J"):
+        assert da[key] == db[key], key
+    lanes_b = b.launched["forces_lanes"]
+    assert a.launched["pack_lanes"] == a.launched["forces_lanes"] == lanes_b == steps - 1  # (restored; 1 store)
+    assert b.launched["pack_lanes"] <= b.rebuild_count + 2 < lanes_b
+
+
 def test_lane_run_output_steps_take_the_scatter_pass():
     """A step that stores the contacts (an output step) runs the scatter pass, for its per-contact records and
     diagnostics; every other step the lanes."""

@@ -81,6 +81,10 @@ template <typename T> inline CUDA_CALLABLE T atomic_sub(const array_t<T>& buf, i
 #: reads the radii anyway; issue 8, change 80)
 GONE_RADIUS = -1.0e30
 
+#: eight float32: a lane record of the CPU's lane pass (warpdem.engine.lanes.lane_t; integrate writes them with
+#: Features.lane_pack)
+vec8f = wp.types.vector(length=8, dtype=wp.float32)
+
 #: Warp's CPU task loop (``warp._src.codegen.cpu_module_template_forward``, Warp 1.19) calls the kernel once a row with
 #: the launch's argument struct by pointer. The row's stores through the arrays' pointers may alias that struct as far
 #: as the compiler can tell, so it loads every argument again at every row: ~45 loads a row in ``integrate``, ~90 in
@@ -1101,6 +1105,27 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         for g in range(wp.static(groups)):
             acc[wp.static(groups) * i + g] = wp.vec4f()
 
+    lane_fns: dict = {}
+
+    def lane_funcs() -> dict:
+        """The lane pass's kernels and funcs (force_pass "lanes", :mod:`warpdem.engine.lanes`: float32), made on
+        first use."""
+        if not lane_fns:
+            from warpdem.engine import lanes as lane_mod
+
+            if feat.precision != "float32":
+                raise ValueError("the lane pass is float32")
+            if energy and not ib:
+                raise ValueError("the lane pass's energy books are those booked in integrate (change 64)")
+            lane_fns.update(lane_mod.make_lane_kernels(
+                friction, damped, tdamp, feat.clip_normal, per[:dim], energy=energy, cut_energy=pair_cut_energy,
+                min_image=min_image, gone_radius=GONE_RADIUS, dim=dim, sorted_rows=feat.list_sort > 0))
+        return lane_fns
+
+    # the lane records written by integrate (change 108), the lane pass's own packing of a row
+    lane_pack = feat.lane_pack
+    lane_pack_row = lane_funcs()["pack_row"] if lane_pack else None
+
     # ------------------------------------------------------------------ integration
     @wp.func
     def book_add(book: wp.array(dtype=wp.float64), i: int, e: wp.float64):
@@ -1164,6 +1189,11 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         # CPU: disp_load) and the bound above which a row tests its displacement: (1 - 1e-5) skin/2 [m]
         dslots: wp.array(dtype=wp.uint32),
         disp_thr: wp.float32,
+        # the lane pass's records of the rows (``lane_pack``, change 108: written last, from the state the step
+        # leaves, as its packing pass would; empty otherwise)
+        rec_a: wp.array(dtype=vec8f),
+        rec_b: wp.array(dtype=vec8f),
+        rec_c: wp.array(dtype=vec8f),
     ):
         """Leapfrog (velocity Verlet with fused kicks): v_{n+1/2} = v_{n-1/2} + dt a_n,
         x_{n+1} = x_n + dt v_{n+1/2}; second order in dt. With damping it also writes the
@@ -1361,6 +1391,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             warp_book(e_damp, i, wp.min(n, n_dev[0]), b_damp)
             if wp.static(friction):
                 warp_book(e_fric, i, wp.min(n, n_dev[0]), b_fric)
+        if wp.static(lane_pack):  # (every row below the live count, its radius as left above: the packing pass's)
+            lane_pack_row(i, x, v, w, rad, inv_m, vd, wd, rec_a, rec_b, rec_c)
 
     @wp.func
     def forced_rebuild(step: int, every: int) -> bool:
@@ -3805,21 +3837,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             guard[0] = 2
             n_dev[0] = 0
 
-    lane_fns: dict = {}
-
     def lane_kernel(name: str):
-        """The lane pass's kernels (force_pass "lanes", :mod:`warpdem.engine.lanes`: float32), made on first use."""
-        if not lane_fns:
-            from warpdem.engine import lanes as lane_mod
-
-            if feat.precision != "float32":
-                raise ValueError("the lane pass is float32")
-            if energy and not ib:
-                raise ValueError("the lane pass's energy books are those booked in integrate (change 64)")
-            lane_fns.update(lane_mod.make_lane_kernels(
-                friction, damped, tdamp, feat.clip_normal, per[:dim], energy=energy, cut_energy=pair_cut_energy,
-                min_image=min_image, gone_radius=GONE_RADIUS, dim=dim, sorted_rows=srt > 0))
-        return _kernel(lane_fns[name], name)
+        """A kernel of the lane pass (:func:`lane_funcs`)."""
+        return _kernel(lane_funcs()[name], name)
 
     full_cap = FULL_MAXREG_3D if dim == 3 else 0
     return Kernels(

@@ -29,6 +29,8 @@ import os
 
 import warp as wp
 
+from warpdem.engine.kernels import vec8f
+
 #: the lane ops' branch: CUDA (and any compiler but clang) takes the loops over the lanes, the CPU's clang the
 #: vector types. ``WARPDEM_LANES_LOOP=1`` (read once, at import) makes the CPU take the loops too, so that CUDA's
 #: code is checked on the CPU against numpy and the scatter pass (tests/verification/test_lanes_loop.py): a
@@ -39,7 +41,7 @@ _LOOP = "1" if os.environ.get("WARPDEM_LANES_LOOP", "0") == "1" else "defined(__
 LANES = 8
 
 #: eight float32, one a lane
-lane_t = wp.types.vector(length=LANES, dtype=wp.float32)
+lane_t = vec8f  # (kernels' type: integrate writes the records too, Features.lane_pack)
 #: eight int32 (row and partner indices)
 lane_i = wp.types.vector(length=LANES, dtype=wp.int32)
 #: eight records of eight fields, transposed: row q holds field q of the eight records
@@ -491,12 +493,30 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
         rec_b: wp.array(dtype=lane_t),
         rec_c: wp.array(dtype=lane_t),
     ):
-        """Each live particle's lane records: A = [x, y, v_x, v_y, omega, r, 1/m, 0] and, with damping,
-        B = [v~_x, v~_y, omega~, 0, ...] (what the scatter pass reads of a particle; zeros for what the
-        scene has not; rec_c is 3D's)."""
+        """Each live particle's lane records (:func:`pack_row`; integrate writes them instead with
+        ``Features.lane_pack``, change 108)."""
         i = wp.tid()
         if i >= wp.min(n, n_dev[0]):
             return
+        pack_row(i, x, v, w, rad, inv_m, vd, wd, rec_a, rec_b, rec_c)
+
+    @wp.func
+    def pack_row(
+        i: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=wp.float32),
+        rad: wp.array(dtype=wp.float32),
+        inv_m: wp.array(dtype=wp.float32),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=wp.float32),
+        rec_a: wp.array(dtype=lane_t),
+        rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
+    ):
+        """Particle i's lane records: A = [x, y, v_x, v_y, omega, r, 1/m, 0] and, with damping,
+        B = [v~_x, v~_y, omega~, 0, ...] (what the scatter pass reads of a particle; zeros for what the
+        scene has not; rec_c is 3D's)."""
         p = x[i]
         q = v[i]
         wi = wp.float32(0.0)
@@ -631,7 +651,7 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                         e_fric[i] = e_fric[i] + sef[l]
                         fdt[i] = fdt[i] + vec(stx[l], sty[l])
 
-    return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes}
+    return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes, "pack_row": pack_row}
 
 
 #: fields of a 3D particle's lane records (:func:`make_lane_kernels` with dim = 3): record A; record B with friction
@@ -888,12 +908,30 @@ def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, 
         rec_b: wp.array(dtype=lane_t),
         rec_c: wp.array(dtype=lane_t),
     ):
-        """Each live sphere's lane records: A = [x, y, z, v_x, v_y, v_z, r, 1/m]; with friction or damping
-        B = [omega_x, omega_y, omega_z, v~_x, v~_y, v~_z, 0, 0]; with the tangential dashpot C = [omega~, 0, ...]
-        (zeros for what the scene has not)."""
+        """Each live sphere's lane records (:func:`pack_row`; integrate writes them instead with
+        ``Features.lane_pack``, change 108)."""
         i = wp.tid()
         if i >= wp.min(n, n_dev[0]):
             return
+        pack_row(i, x, v, w, rad, inv_m, vd, wd, rec_a, rec_b, rec_c)
+
+    @wp.func
+    def pack_row(
+        i: int,
+        x: wp.array(dtype=vec),
+        v: wp.array(dtype=vec),
+        w: wp.array(dtype=vec),
+        rad: wp.array(dtype=wp.float32),
+        inv_m: wp.array(dtype=wp.float32),
+        vd: wp.array(dtype=vec),
+        wd: wp.array(dtype=vec),
+        rec_a: wp.array(dtype=lane_t),
+        rec_b: wp.array(dtype=lane_t),
+        rec_c: wp.array(dtype=lane_t),
+    ):
+        """Sphere i's lane records: A = [x, y, z, v_x, v_y, v_z, r, 1/m]; with friction or damping
+        B = [omega_x, omega_y, omega_z, v~_x, v~_y, v~_z, 0, 0]; with the tangential dashpot C = [omega~, 0, ...]
+        (zeros for what the scene has not)."""
         p = x[i]
         q = v[i]
         rec_a[i] = lane_t(p[0], p[1], p[2], q[0], q[1], q[2], rad[i], inv_m[i])
@@ -1048,4 +1086,4 @@ def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, 
                         e_fric[i] = e_fric[i] + sef[l]
                         fdt[i] = fdt[i] + vec(stx[l], sty[l], stz[l])
 
-    return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes}
+    return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes, "pack_row": pack_row}

@@ -589,6 +589,10 @@ class Features:
     # the compiler's choice): where the rows fill the SMs' last wave only in part, a cap that fits more blocks an
     # SM runs them in fewer waves (kernels.wave_fit_cap). The same arithmetic: only the registers differ
     forces_cap: int = 0
+    # integrate writes the lane pass's particle records (issue 8, change 108; the CPU's lane pass, on by default,
+    # WARPDEM_LANE_PACK=0 off): the rows' records A, B, C of the state it leaves, which the next lane pass reads, so
+    # that pass needs no packing pass of its own (one serial pass less a step; after a rebuild it packs as before)
+    lane_pack: bool = False
 
     @property
     def walls(self) -> bool:
@@ -609,6 +613,7 @@ class Features:
         list_lanes: int = 1, list_sort: int = 0, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
         disp_bound: bool = False, remap_break: bool = False, split_search: bool = False, forces_cap: int = 0,
+        lane_pack: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -649,4 +654,5 @@ class Features:
             remap_break=bool(remap_break),
             split_search=bool(split_search),
             forces_cap=int(forces_cap),
+            lane_pack=bool(lane_pack),
         )

@@ -519,7 +519,12 @@ class Simulation:
             split_search=os.environ.get("WARPDEM_SPLIT_SEARCH", "") == "1",
             # (change 101: asked for by WARPDEM_WAVE_FIT=1; the register cap that runs the rows in fewer waves)
             forces_cap=_wave_fit(wp.get_device(device), d, n, packed, track_energy, force_pass),
+            # (change 108: integrate writes the lane pass's records on the CPU; WARPDEM_LANE_PACK=0 leaves them to
+            # the lane pass's own packing pass, as before)
+            lane_pack=force_pass == "lanes" and not wp.get_device(device).is_cuda
+            and os.environ.get("WARPDEM_LANE_PACK", "1") != "0",
         )
+        self._lanes_fresh = None  # x.ptr of the state integrate packed into the lane records (change 108)
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
         self.precision = precision
@@ -1662,6 +1667,7 @@ class Simulation:
         each read-back idles the GPU while the host catches up). With :attr:`capture_rebuild` the part
         before the sync is a captured graph (:meth:`_rebuild_captured`)."""
         n = self.n
+        self._lanes_fresh = None  # (the rows are reordered: the lane pass packs its records again, change 108)
         if self._walls_off.size:
             self._book_walls_off()
         if n > 0 and self.capture_rebuild:
@@ -2599,11 +2605,9 @@ class Simulation:
         if store:
             self._stored_step = self.step_count
 
-    def _forces_lanes(self) -> None:
-        """The lane pass's pairs (force_pass "lanes"): the particles' lane records, then the sliced list's
-        pairs a slice of eight rows a thread (:mod:`warpdem.engine.lanes`)."""
-        k = self.k
-        kn, kt, zn, zt, mu = self._pair_params
+    def _lane_records(self) -> tuple:
+        """The lane pass's particle records A, B, C (float32 x 8 a row, :mod:`warpdem.engine.lanes`), made or
+        grown to the particle capacity here; a new set re-records the launches that take them."""
         cap = self.x.shape[0]
         if getattr(self, "_lrec_a", None) is None or self._lrec_a.shape[0] < cap:
             from warpdem.engine.lanes import lane_t
@@ -2614,12 +2618,31 @@ class Simulation:
             self._lrec_a = wp.zeros(cap, dtype=lane_t, device=self.device)
             self._lrec_b = wp.zeros(cap if need_b else 0, dtype=lane_t, device=self.device)
             self._lrec_c = wp.zeros(cap if need_c else 0, dtype=lane_t, device=self.device)
-            self._hot.pop("pack_lanes", None)
-            self._hot.pop("forces_lanes", None)
+            self._lanes_fresh = None
+            for key in [key for key in self._hot if key.split("@")[0] in ("pack_lanes", "forces_lanes", "integrate")]:
+                del self._hot[key]
+        return self._lrec_a, self._lrec_b, self._lrec_c
+
+    def _no_records(self) -> tuple:
+        """Empty lane-record arrays: integrate's records where it writes none (Features.lane_pack off)."""
+        if getattr(self, "_no_rec", None) is None:
+            from warpdem.engine.kernels import vec8f
+
+            self._no_rec = self._empty(vec8f)
+        return (self._no_rec,) * 3
+
+    def _forces_lanes(self) -> None:
+        """The lane pass's pairs (force_pass "lanes"): the particles' lane records, then the sliced list's
+        pairs a slice of eight rows a thread (:mod:`warpdem.engine.lanes`)."""
+        k = self.k
+        kn, kt, zn, zt, mu = self._pair_params
+        self._lane_records()
         rows = self._graph_rows()
-        self._launch_hot("pack_lanes", lambda: [
-            rows, self._n_dev, self.x, self.v, self.w, self.rad, self.inv_m, self.vd, self.wd, self._lrec_a,
-            self._lrec_b, self._lrec_c], dim=rows)
+        if self._lanes_fresh != self.x.ptr:  # (integrate packed them unless a rebuild reordered the rows since)
+            self._launch_hot("pack_lanes", lambda: [
+                rows, self._n_dev, self.x, self.v, self.w, self.rad, self.inv_m, self.vd, self.wd, self._lrec_a,
+                self._lrec_b, self._lrec_c], dim=rows)
+        self._lanes_fresh = None
         def inputs():
             return [
                 rows, 0, self._n_dev, self.pair_start, self.pair_cnt, self.pair_rows, self.pj, self.hist, self._lrec_a,
@@ -2861,6 +2884,7 @@ class Simulation:
             self._step_dev_at = -1
         threaded = self._rows is not None and not self._capturing
         rows = self._graph_rows()
+        recs = self._lane_records() if self.features.lane_pack else self._no_records()
         inputs = lambda: [  # noqa: E731  (recorded once per rebuild)
             rows,
             0,
@@ -2908,12 +2932,15 @@ class Simulation:
             self._remove_now,
             self._dslots,
             wp.float32(0.5 * self.skin * self._disp_frac),
+            *recs,
         ]
         if threaded:
             self._launch_rows("integrate", inputs)
         else:
             key = ("integrate@cap" if self._capturing else "integrate") + ("@tick" if tick else "")
             self._launch_hot("integrate", inputs, dim=rows, key=key)
+        if self.features.lane_pack:
+            self._lanes_fresh = self.x.ptr  # (the next lane pass reads them unless a rebuild swapped x since)
 
     def _inverse_masses(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """1/m [1/kg] and 1/I [1/(kg m^2)] of radii ``r`` [m] (float64, shape (n,)) in the run's precision, for
@@ -3332,6 +3359,7 @@ class Simulation:
         self.n = n + m
         self._n_dev.fill_(self.n)
         self._hot.clear()
+        self._lanes_fresh = None  # (the lane records of the new rows: packed before the next lane pass)
         self._chunks = self._rows = None  # planned again at the rebuild the flag asks for
         self._flags.fill_(1)
 
