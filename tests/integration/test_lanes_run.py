@@ -6,6 +6,7 @@ amplifies (a dense flow is chaotic); what must agree is the flow: the discharged
 
 from __future__ import annotations
 
+import csv
 import json
 
 import pytest
@@ -109,3 +110,23 @@ def test_lane_run_discharges_as_the_scatter_run_in_3d(tmp_path):
     ea, eb = res["lanes"]["energy"], res["scatter"]["energy"]
     assert ea["dissipated_J"] > 0
     assert abs(ea["residual_relative"]) <= max(2 * abs(eb["residual_relative"]), 1e-3)
+
+
+def test_a_reinjecting_lane_run_is_the_same_with_integrate_packing(tmp_path, monkeypatch):
+    """Change 108 through a run's own schedule: the CI hopper on two threads with run.reinject (grains put back at
+    the top as they leave: Simulation.add_particles between advances, then a rebuild), output steps and the gate
+    opening; the run with integrate writing the lane records and the one with the packing pass before every lane
+    pass (WARPDEM_LANE_PACK=0) give the same crossings and the same series, to the bit."""
+    out = {}
+    for lp in ("0", "1"):
+        monkeypatch.setenv("WARPDEM_LANE_PACK", lp)
+        out[lp] = tmp_path / lp
+        run(_cfg(f'output.dir="{out[lp]}"', "run.reinject=true", "run.discharge_max_s=0.6", "numerics.cpu_threads=2"))
+    res = json.loads((out["1"] / "results.json").read_text())
+    assert res["perf"]["force_pass"] == "lanes" and res["perf"]["cpu_threads"] == 2
+    with open(out["1"] / "series.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert float(rows[-1]["injected"]) > 20  # (grains were put back, so add_particles ran mid-run)
+    for name in ("crossings.csv", "series.csv"):
+        assert (out["0"] / name).read_bytes() == (out["1"] / name).read_bytes(), name
+    assert res["flow"]["events"] > 30
