@@ -28,5 +28,6 @@ for r in range(12):
         s.advance(400)
         t[lp].append((time.perf_counter() - t0) / 400 * 1e6)
 a, b = np.array(t["0"]), np.array(t["1"])
-print(f"dim {dim} n={n} threads={thr} books={books}: unfused median {np.median(a):.1f} us, fused {np.median(b):.1f} us, "
+print(f"dim {dim} n={n} threads={thr} books={books}: unfused median {np.median(a):.1f} us, "
+      f"fused {np.median(b):.1f} us, "
       f"ratio (unfused/fused) median {np.median(a / b):.3f} [{np.min(a / b):.3f}, {np.max(a / b):.3f}]")
