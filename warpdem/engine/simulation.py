@@ -38,7 +38,7 @@ import numpy as np
 import warp as wp
 
 from warpdem.engine import kernels as _kernels
-from warpdem.engine.kernels import build_kernels
+from warpdem.engine.kernels import build_kernels, vec8f
 from warpdem.engine.scene import Features, Scene, SceneError, acc_layout
 from warpdem.frame import Frame
 from warpdem.walls import Cylinder, HoledPlane, Plane, Rect, Segment
@@ -873,6 +873,7 @@ class Simulation:
             self.wd = self.wd2 = self._empty(k.spin_t)
         self._acc = wp.zeros(cap * f.packed // 4, dtype=wp.vec4f)  # (0 rows when not packed)
         self._acc_views()
+        self._no_rec = self._empty(vec8f)  # (integrate's lane records where it writes none: _no_records)
         self.v_sync = wp.zeros(cap, dtype=k.vec)
         self.cell_sort = self._pick_cell_sort(cap)
         if self.cell_sort == "count":  # (see _pick_cell_sort; the cell bounds are views of the offsets)
@@ -2624,11 +2625,8 @@ class Simulation:
         return self._lrec_a, self._lrec_b, self._lrec_c
 
     def _no_records(self) -> tuple:
-        """Empty lane-record arrays: integrate's records where it writes none (Features.lane_pack off)."""
-        if getattr(self, "_no_rec", None) is None:
-            from warpdem.engine.kernels import vec8f
-
-            self._no_rec = self._empty(vec8f)
+        """Empty lane-record arrays: integrate's records where it writes none (Features.lane_pack off; made with
+        the particles' arrays, so that the arrays' identity key of the captured graphs holds it from the start)."""
         return (self._no_rec,) * 3
 
     def _forces_lanes(self) -> None:
