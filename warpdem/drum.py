@@ -270,16 +270,10 @@ def drum_to_toml(cfg: DrumConfig) -> str:
     DrumConfig (:func:`load_drum`), but for ``source``."""
     from warpdem.config import _toml_table
 
-    vals = {f: getattr(cfg, f) for f in DrumConfig.__dataclass_fields__}
-    tables = {t: {k: vals[k if (t, k) not in _FIELD else _FIELD[t, k]] for k in keys}
-              for t, keys in _KEYS.items() if t}
+    tables = {t: {k: getattr(cfg, k) for k in keys} for t, keys in _KEYS.items() if t}  # (a key is its field's name)
     lines = [f"# resolved warpdem drum scene (from {cfg.source})", ""]
     _toml_table(lines, "", tables)
     return "\n".join(lines).rstrip() + "\n"
-
-
-#: a table key whose DrumConfig field has another name
-_FIELD = {("scene", "name"): "name", ("scene", "seed"): "seed", ("scene", "gravity_m_s2"): "gravity_m_s2"}
 
 
 def angle_stats(angles_deg: np.ndarray) -> dict[str, float]:
