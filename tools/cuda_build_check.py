@@ -10,7 +10,7 @@ compile (session 43: change 97's ``__builtin_huge_valf``, which NVRTC lacks). It
     python tools/cuda_build_check.py [--dim 2 3] [--arch 90] [--disp-bound] [--kernels integrate forces ...]
         [--config configs/hopper2d_seed.toml ...] [--json FILE]
 
-``--config``: the feature sets of those hopper configs too (their walls, gauge, contact law, precision), made
+``--config``: the feature sets of those hopper (or drum) configs too (their walls, gauge, contact law, precision), made
 as on CUDA the same way.
 
 Prints a table (kernel, feature set, result, seconds) and exits 1 if any kernel failed to compile.
@@ -56,11 +56,23 @@ def cuda_features(dim: int, disp_bound: bool):
 
 
 def config_features(path: str, disp_bound: bool):
-    """A hopper config's Features as a CUDA Simulation makes them (the scene built on the CPU)."""
-    from warpdem.config import load_config
-    from warpdem.run import build_simulation
+    """A hopper (or drum) config's Features as a CUDA Simulation makes them (the scene built on the CPU)."""
+    import tomllib
 
-    sim, _ = build_simulation(load_config(path), device="cpu")
+    with open(path, "rb") as fh:
+        is_drum = "drum" in tomllib.load(fh)
+    if is_drum:  # (a drum config: warpdem.drum builds its Simulation)
+        from warpdem.drum import build_drum, load_drum
+        from warpdem.engine import Simulation
+
+        cfg = load_drum(path)
+        scene, x = build_drum(cfg)
+        sim = Simulation(scene, x, device="cpu", precision=cfg.precision, dt_fraction=cfg.dt_fraction)
+    else:
+        from warpdem.config import load_config
+        from warpdem.run import build_simulation
+
+        sim, _ = build_simulation(load_config(path), device="cpu")
     return as_on_cuda(sim.features, disp_bound)
 
 
@@ -99,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100, H200)")
     p.add_argument("--disp-bound", action="store_true", help="with change 97's displacement bound")
     p.add_argument("--kernels", nargs="+", default=list(KERNELS))
-    p.add_argument("--config", nargs="+", default=[], help="hopper configs whose feature sets to check too")
+    p.add_argument("--config", nargs="+", default=[], help="hopper or drum configs whose feature sets to check too")
     p.add_argument("--json", help="write the rows as JSON to FILE")
     a = p.parse_args(argv)
     rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config)

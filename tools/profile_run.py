@@ -31,7 +31,7 @@ _FACTORY = re.compile(r"build_kernels__locals__|make_\w+?__locals__")
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scene", nargs="?", default=None, help="config file (default: the seed hopper)")
-    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--device", default="auto", help="cpu, cuda:0 or auto (CUDA where present; default)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="run directory (default: a temporary one)")
     p.add_argument("--no-gpu-timer", action="store_true", help="host timers only (the activity timer costs a little)")
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from warpdem.config import default_config_path, load_config
     from warpdem.engine.simulation import Simulation
-    from warpdem.run import run
+    from warpdem.run import resolve_device, run
 
     wp.config.log_level = wp.LOG_WARNING
     wp.init()
@@ -76,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     sort = wp.utils.radix_sort_pairs
     wp.utils.radix_sort_pairs = lambda *args, **kw: timed("radix_sort", lambda self: sort(*args, **kw))(None)
 
+    if a.device == "auto":
+        a.device = resolve_device("auto")
     out = a.out or tempfile.mkdtemp(prefix="warpdem_prof_")
     overrides = [
         *a.overrides,
