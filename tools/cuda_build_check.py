@@ -38,13 +38,14 @@ KERNELS = ("integrate", "forces", "forces_store", "pair_search", "pair_count", "
 def as_on_cuda(f, disp_bound: bool):
     """CPU-built Features ``f`` as a CUDA Simulation of the same scene makes them: the packed accumulators and the
     warp hand-over where the scatter pass takes them (float32, no rolling resistance, no contact books), 3D's
-    32-lane sliced list, and the displacement bound as asked."""
+    32-lane sliced list, the displacement bound as asked, and none of the CPU lane pass's features."""
     from warpdem.engine.scene import acc_layout
 
     packs = f.precision == "float32" and not f.rolling and not f.contact_books and not f.full_list
     return dataclasses.replace(
         f, packed=acc_layout(f.dim, f.track_energy and not f.contact_books, f.friction)[1] if packs else 0,
         warp_merge=packs, list_lanes=32 if f.dim == 3 and not f.full_list else 1, disp_bound=disp_bound,
+        list_sort=0, lane_pack=False, wall_rows=False,  # (the CPU lane pass's: off on CUDA, changes 103, 108-109)
     )
 
 

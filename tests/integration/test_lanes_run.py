@@ -112,14 +112,16 @@ def test_lane_run_discharges_as_the_scatter_run_in_3d(tmp_path):
     assert abs(ea["residual_relative"]) <= max(2 * abs(eb["residual_relative"]), 1e-3)
 
 
-def test_a_reinjecting_lane_run_is_the_same_with_integrate_packing(tmp_path, monkeypatch):
-    """Change 108 through a run's own schedule: the CI hopper on two threads with run.reinject (grains put back at
-    the top as they leave: Simulation.add_particles between advances, then a rebuild), output steps and the gate
-    opening; the run with integrate writing the lane records and the one with the packing pass before every lane
-    pass (WARPDEM_LANE_PACK=0) give the same crossings and the same series, to the bit."""
+@pytest.mark.parametrize("switch", ["WARPDEM_LANE_PACK", "WARPDEM_WALL_ROWS"])
+def test_a_reinjecting_lane_run_is_the_same_with_integrate_packing(tmp_path, monkeypatch, switch):
+    """Changes 108 and 109 through a run's own schedule: the CI hopper on two threads with run.reinject (grains put
+    back at the top as they leave: Simulation.add_particles between advances, then a rebuild), output steps and the
+    gate opening; the run with integrate writing the lane records and the one with the packing pass before every
+    lane pass (WARPDEM_LANE_PACK=0), and the run with the walls-only pass over its row list and the one over every
+    row (WARPDEM_WALL_ROWS=0), give the same crossings and the same series, to the bit."""
     out = {}
     for lp in ("0", "1"):
-        monkeypatch.setenv("WARPDEM_LANE_PACK", lp)
+        monkeypatch.setenv(switch, lp)
         out[lp] = tmp_path / lp
         run(_cfg(f'output.dir="{out[lp]}"', "run.reinject=true", "run.discharge_max_s=0.6", "numerics.cpu_threads=2"))
     res = json.loads((out["1"] / "results.json").read_text())

@@ -207,6 +207,47 @@ def test_integrate_writes_the_records_the_packing_pass_would(name, threads, monk
     assert b.launched["pack_lanes"] <= b.rebuild_count + 2 < lanes_b
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("name", ["silo_2d", "vibrated_silo_2d", "periodic_unclipped", "silo_3d"])
+def test_the_walls_only_pass_over_its_rows_is_the_pass_over_every_row(name, threads, monkeypatch, tmp_path):
+    """Change 109: the lane pass's walls-only pass runs over the rows that have wall candidates alone
+    (Features.wall_rows, the CPU's default; a list made from the wall list after each rebuild, added grain and
+    restore), not a thread a row that returns where a row has none. Each row's wall terms are the same code, so
+    the run is the same to the bit with and without it (WARPDEM_WALL_ROWS=0): positions, velocities, spins,
+    springs, wall springs and books, through rebuilds, grains that leave, moving walls, periodic sides and a
+    restore in place mid-run, on one and two threads. The list is every row with a candidate and no other."""
+    steps = 2400 if name == "silo_3d" else 900
+    runs = {}
+    for wr in ("0", "1"):
+        monkeypatch.setenv("WARPDEM_WALL_ROWS", wr)
+        sc, x, v, gauge = SCENES[name]()
+        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=True,
+                         force_pass="lanes", cpu_threads=threads)
+        assert sim.features.wall_rows == (wr == "1")
+        sim.advance(steps // 2)
+        path = sim.checkpoint(tmp_path / f"{wr}.npz")
+        sim.advance(steps // 4)
+        ckpt.restore(sim, path)  # (in place: the list the last pass used is of another wall list)
+        sim.advance(steps // 2, store=True)
+        runs[wr] = sim
+    a, b = runs["0"], runs["1"]
+    assert a.rebuild_count == b.rebuild_count > 2
+    if "silo" in name:
+        assert a.removed_count == b.removed_count > 0
+    for get in ("ids", "positions", "velocities", "spins"):
+        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
+    for arr in ("hist", "whist"):
+        assert getattr(a, arr).numpy().tobytes() == getattr(b, arr).numpy().tobytes(), arr
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J") + (
+            ("wall_work_J",) if a.features.wall_work else ()):
+        assert da[key] == db[key], key
+    ws = b.wall_start.numpy()[: b.n + 1]
+    rows = np.flatnonzero(np.diff(ws))
+    assert 0 < rows.size < b.n // 2  # (most rows touch no wall: the pass the list saves)
+    assert b._wrows_m == rows.size and (b._wrows.numpy()[: b._wrows_m] == rows).all()
+
+
 def test_lane_run_output_steps_take_the_scatter_pass():
     """A step that stores the contacts (an output step) runs the scatter pass, for its per-contact records and
     diagnostics; every other step the lanes."""

@@ -109,6 +109,9 @@ _SCRATCH = frozenset(
         # the lane pass's particle records (change 102: made from the state before each of its force passes; change
         # 108: by integrate, and then by the packing pass after a rebuild or a restore), and integrate's empty ones
         "_lrec_a", "_lrec_b", "_lrec_c", "_no_rec", "_lanes_fresh",
+        # the walls-only pass's rows (change 109: made from the wall list at its first pass after a rebuild or a
+        # restore)
+        "_wrows", "_wrows_m", "_no_rows",
     }
 )
 
@@ -194,10 +197,11 @@ def _digest(value: Any) -> str:
 #: features that change how the kernels move the state, not what it means (changes 88-89; 97, the displacement
 #: bound, which decides the same rebuilds; 99, the fill pass's lookup that stops at the match, the same springs;
 #: 100, the count pass its own kernel; 101, the force pass's register cap; 108, the lane records written by
-#: integrate, the same records): left out of the fingerprint, so a checkpoint restores across them (a CUDA run's on
-#: the CPU) and those written before them keep their fingerprint
+#: integrate, the same records; 109, the walls-only pass over a row list, the same sums): left out of the
+#: fingerprint, so a checkpoint restores across them (a CUDA run's on the CPU) and those written before them keep
+#: their fingerprint
 _LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap_break", "split_search",
-                              "forces_cap", "lane_pack"})
+                              "forces_cap", "lane_pack", "wall_rows"})
 
 
 #: compiled features added after checkpoints of this schema were first written, with the value those checkpoints
@@ -444,6 +448,7 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     sim._acc_views()
     sim._disp_unknown()  # (x_ref as saved, the displacement bound not: every row tested until the next rebuild)
     sim._lanes_fresh = None  # (the lane records: packed from the restored state by the next lane pass, change 108)
+    sim._wrows_m = None  # (the walls-only pass's rows: from the restored wall list, change 109)
     if ck.meta["has_store"]:
         k, old = sim.k, sim._store or {}
         sim._store = {}

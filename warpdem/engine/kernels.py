@@ -605,6 +605,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     has_seg, has_pl, has_rc, has_hp = feat.segments, feat.planes, feat.rects, feat.holed
     has_cy = feat.cylinders
     has_walls = feat.walls
+    wall_rows = feat.wall_rows and has_walls  # (the CPU's walls-only pass over a list of rows, change 109)
     rotating = feat.rotating_walls
     wwork = feat.wall_work  # the wall-work book (moving or rotating walls)
     gauge = feat.gauge
@@ -2804,6 +2805,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             flags: wp.array(dtype=wp.int32),
             step_dev: wp.array(dtype=wp.int32),
             tick: int,
+            # (``wall_rows``, the walls-only pass: the rows that have wall candidates, one a thread; change 109;
+            # empty otherwise)
+            wrows: wp.array(dtype=wp.int32),
         ):
             """Contact forces of the pairs particle i owns and of its wall contacts.
 
@@ -2826,6 +2830,8 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             the same sum, in another order; fd, fdt, tdt then hold i's own side only (plain stores).
             """
             i = wp.tid() + i0  # rows i0 .. n-1 (a chunk of the CPU threads; i0 = 0 otherwise)
+            if wp.static(walls_only and wall_rows):  # (launched over the rows with wall candidates alone, no tick)
+                i = wrows[wp.tid()]
             if tick != 0:
                 # tick_stop's work, here instead of a launch of its own (change 74): a step that integrate took
                 # (the live count not 0) is counted, and when it flagged a rebuild the live count goes to 0 (the

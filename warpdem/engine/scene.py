@@ -593,6 +593,10 @@ class Features:
     # WARPDEM_LANE_PACK=0 off): the rows' records A, B, C of the state it leaves, which the next lane pass reads, so
     # that pass needs no packing pass of its own (one serial pass less a step; after a rebuild it packs as before)
     lane_pack: bool = False
+    # the walls-only pass over the rows with wall candidates alone (issue 8, change 109; the CPU's lane pass, on by
+    # default, WARPDEM_WALL_ROWS=0 off): a list of those rows, made at each rebuild, one a thread, instead of a
+    # thread a row that returns where the row has none (the seed hopper: ~360 of 12,000 rows)
+    wall_rows: bool = False
 
     @property
     def walls(self) -> bool:
@@ -613,7 +617,7 @@ class Features:
         list_lanes: int = 1, list_sort: int = 0, full_list: bool = False, packed: int = 0, first_partner: bool = False,
         books_in_integrate: bool = False, warp_merge: bool = False, packed_state: bool = False,
         disp_bound: bool = False, remap_break: bool = False, split_search: bool = False, forces_cap: int = 0,
-        lane_pack: bool = False,
+        lane_pack: bool = False, wall_rows: bool = False,
     ) -> Features:
         if precision not in ("float32", "float64"):
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
@@ -655,4 +659,5 @@ class Features:
             split_search=bool(split_search),
             forces_cap=int(forces_cap),
             lane_pack=bool(lane_pack),
+            wall_rows=bool(wall_rows),
         )

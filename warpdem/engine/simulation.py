@@ -523,8 +523,13 @@ class Simulation:
             # the lane pass's own packing pass, as before)
             lane_pack=force_pass == "lanes" and not wp.get_device(device).is_cuda
             and os.environ.get("WARPDEM_LANE_PACK", "1") != "0",
+            # (change 109: the CPU lane pass's walls-only pass over the rows with wall candidates; WARPDEM_WALL_ROWS=0
+            # launches it over every row, as before)
+            wall_rows=force_pass == "lanes" and not wp.get_device(device).is_cuda
+            and os.environ.get("WARPDEM_WALL_ROWS", "1") != "0",
         )
         self._lanes_fresh = None  # x.ptr of the state integrate packed into the lane records (change 108)
+        self._wrows_m = None  # rows in _wrows, the walls-only pass's (change 109); None: made at its next pass
         self.deterministic, self.k = self._select_kernels(deterministic)  # mode: None (off) or Warp's
         self.device = wp.get_device(device)
         self.precision = precision
@@ -874,6 +879,8 @@ class Simulation:
         self._acc = wp.zeros(cap * f.packed // 4, dtype=wp.vec4f)  # (0 rows when not packed)
         self._acc_views()
         self._no_rec = self._empty(vec8f)  # (integrate's lane records where it writes none: _no_records)
+        self._no_rows = self._empty(wp.int32)  # (the force pass's row list where it takes none, change 109)
+        self._wrows = self._empty(wp.int32)  # (the walls-only pass's rows, grown by _wall_rows)
         self.v_sync = wp.zeros(cap, dtype=k.vec)
         self.cell_sort = self._pick_cell_sort(cap)
         if self.cell_sort == "count":  # (see _pick_cell_sort; the cell bounds are views of the offsets)
@@ -1669,6 +1676,7 @@ class Simulation:
         before the sync is a captured graph (:meth:`_rebuild_captured`)."""
         n = self.n
         self._lanes_fresh = None  # (the rows are reordered: the lane pass packs its records again, change 108)
+        self._wrows_m = None  # (a new wall list: the walls-only pass's rows made again, change 109)
         if self._walls_off.size:
             self._book_walls_off()
         if n > 0 and self.capture_rebuild:
@@ -2475,11 +2483,16 @@ class Simulation:
             if self.pj.shape[0]:  # over the list's capacity (the kernel reads the pair count on the device)
                 self._launch_hot("pair_forces", self._pair_inputs, dim=self.pj.shape[0])
             name = "forces_walls"
+        wrows = self._no_rows
         if self.force_pass == "lanes" and not store:  # eight rows a thread, then the wall contacts per particle
             self._forces_lanes()
             if not self.walls:
                 return
             name = "forces_walls"
+            if self.features.wall_rows:  # (change 109: over the rows with wall candidates alone)
+                wrows, m = self._wall_rows()
+                if m == 0:
+                    return
         threaded = self._chunks is not None and not store and self.force_pass == "scatter" and not self._capturing
         rows = self._graph_rows()
         if self._capturing:
@@ -2586,9 +2599,10 @@ class Simulation:
                 self._flags,
                 self._step_dev,
                 int(tick),
+                wrows,
             ],
             key=key if gather or records or self._capturing or tick else None,
-            **({"dim": rows} if not threaded else {}),
+            **({"dim": self._wrows_m if wrows is not self._no_rows else rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
         )
         if records:  # the partners' terms, summed per particle over its reverse row
@@ -2605,6 +2619,20 @@ class Simulation:
             self._hist_parity ^= 1
         if store:
             self._stored_step = self.step_count
+
+    def _wall_rows(self) -> tuple[wp.array, int]:
+        """The rows with wall candidates, in row order, and their count (``wall_rows``, change 109): the walls-only
+        pass's rows, one a thread. Made from the wall list (the CPU: its numpy view, ~20 us at 12k rows) at the
+        first pass after a rebuild, an added particle or a restore; the array grows, never shrinks."""
+        if self._wrows_m is None:
+            ws = self.wall_start.numpy()[: self.n + 1]
+            rows = np.flatnonzero(ws[1:] != ws[:-1]).astype(np.int32)
+            m = rows.size
+            if self._wrows.shape[0] < m:
+                self._wrows = wp.zeros(max(m, 2 * self._wrows.shape[0]), dtype=wp.int32, device=self.device)
+            self._wrows.numpy()[:m] = rows
+            self._wrows_m = m
+        return self._wrows, self._wrows_m
 
     def _lane_records(self) -> tuple:
         """The lane pass's particle records A, B, C (float32 x 8 a row, :mod:`warpdem.engine.lanes`), made or
@@ -3358,6 +3386,7 @@ class Simulation:
         self._n_dev.fill_(self.n)
         self._hot.clear()
         self._lanes_fresh = None  # (the lane records of the new rows: packed before the next lane pass)
+        self._wrows_m = None
         self._chunks = self._rows = None  # planned again at the rebuild the flag asks for
         self._flags.fill_(1)
 

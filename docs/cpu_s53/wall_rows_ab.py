@@ -1,0 +1,50 @@
+"""Change 109's A/B (session 53): the lane pass's walls-only pass over its row list (WARPDEM_WALL_ROWS=1) against
+the pass over every row (0), on the quick start's seed hopper (12,000 discs, its five walls; the config's threads),
+both Simulations in one process from the same state, STEPS steps each in turn, ROUNDS rounds (order alternating).
+The state: the fill settled for SETTLE steps with the gate shut, then the gate open for OPEN steps (discharge).
+
+    python3 docs/cpu_s53/wall_rows_ab.py [THREADS] [ROUNDS] [STEPS]
+"""
+
+import os
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+from warpdem.config import default_config_path, load_config
+from warpdem.engine import checkpoint as ckpt
+from warpdem.run import build_simulation
+
+wp.config.quiet = True
+thr = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+rounds = int(sys.argv[2]) if len(sys.argv) > 2 else 12
+steps = int(sys.argv[3]) if len(sys.argv) > 3 else 1000
+cfg = load_config(default_config_path(), ['numerics.device="cpu"', f"numerics.cpu_threads={thr}"])
+os.environ["WARPDEM_WALL_ROWS"] = "1"
+sim, geom = build_simulation(cfg, device="cpu")
+sim.advance(20000)  # (the fill falls and packs)
+sim.set_wall_active("gate", False)  # (as warpdem.run opens it)
+sim.advance(5000)  # (the discharge under way)
+path = sim.checkpoint("/tmp/wall_rows_ab.npz")
+sims = {}
+for wr in ("0", "1"):
+    os.environ["WARPDEM_WALL_ROWS"] = wr
+    sims[wr] = s = build_simulation(cfg, device="cpu")[0]
+    ckpt.restore(s, path)
+    assert s.features.wall_rows == (wr == "1")
+    s.advance(200)
+t = {"0": [], "1": []}
+for r in range(rounds):
+    for wr in ("0", "1") if r % 2 == 0 else ("1", "0"):
+        s = sims[wr]
+        t0 = time.perf_counter()
+        s.advance(steps)
+        t[wr].append((time.perf_counter() - t0) / steps * 1e6)
+a, b = np.array(t["0"]), np.array(t["1"])
+print(f"seed hopper n={sims['1'].n} threads={thr} wall rows {sims['1']._wrows_m}: every row median "
+      f"{np.median(a):.1f} us a step, row list {np.median(b):.1f} us; ratio (every row / row list) median "
+      f"{np.median(a / b):.3f} "
+      f"[{np.min(a / b):.3f}, {np.max(a / b):.3f}] over {rounds} rounds of {steps} steps")
+assert sims["0"].positions().tobytes() == sims["1"].positions().tobytes()  # (the same run)
