@@ -3,7 +3,9 @@ the pass over every row (0), on the quick start's seed hopper (12,000 discs, its
 both Simulations in one process from the same state, STEPS steps each in turn, ROUNDS rounds (order alternating).
 The state: the fill settled for SETTLE steps with the gate shut, then the gate open for OPEN steps (discharge).
 
-    python3 docs/cpu_s53/wall_rows_ab.py [THREADS] [ROUNDS] [STEPS]
+    python3 docs/cpu_s53/wall_rows_ab.py [THREADS] [ROUNDS] [STEPS] [CONFIG]
+
+CONFIG (default: the seed hopper) is any hopper config with a gate.
 """
 
 import os
@@ -21,7 +23,8 @@ wp.config.quiet = True
 thr = int(sys.argv[1]) if len(sys.argv) > 1 else 2
 rounds = int(sys.argv[2]) if len(sys.argv) > 2 else 12
 steps = int(sys.argv[3]) if len(sys.argv) > 3 else 1000
-cfg = load_config(default_config_path(), ['numerics.device="cpu"', f"numerics.cpu_threads={thr}"])
+scene = sys.argv[4] if len(sys.argv) > 4 else default_config_path()
+cfg = load_config(scene, ['numerics.device="cpu"', f"numerics.cpu_threads={thr}"])
 os.environ["WARPDEM_WALL_ROWS"] = "1"
 sim, geom = build_simulation(cfg, device="cpu")
 sim.advance(20000)  # (the fill falls and packs)
@@ -43,7 +46,7 @@ for r in range(rounds):
         s.advance(steps)
         t[wr].append((time.perf_counter() - t0) / steps * 1e6)
 a, b = np.array(t["0"]), np.array(t["1"])
-print(f"seed hopper n={sims['1'].n} threads={thr} wall rows {sims['1']._wrows_m}: every row median "
+print(f"{cfg.scene.name} n={sims['1'].n} threads={thr} wall rows {sims['1']._wrows_m}: every row median "
       f"{np.median(a):.1f} us a step, row list {np.median(b):.1f} us; ratio (every row / row list) median "
       f"{np.median(a / b):.3f} "
       f"[{np.min(a / b):.3f}, {np.max(a / b):.3f}] over {rounds} rounds of {steps} steps")
