@@ -169,6 +169,41 @@ def test_lane_run_restarts_bit_identical(tmp_path, name, steps):
     assert run.hist.numpy().tobytes() == back.hist.numpy().tobytes()
 
 
+def _switched_pair(name, threads, switch, flag, monkeypatch, tmp_path):
+    """Two lane runs of scene ``name`` on ``threads`` threads with env ``switch`` = 0 and 1 (Features ``flag`` off and
+    on), each through a checkpoint mid-run, a quarter run on and a restore in place (what the switch keeps from the
+    last steps is then of another state), then the half run again, stored at its last step. Returns (off, on) after
+    checking that they are the same run to the bit: rebuilds, removals, ids, positions, velocities, spins, pair and
+    wall springs and the books."""
+    steps = 2400 if name == "silo_3d" else 900
+    runs = {}
+    for val in ("0", "1"):
+        monkeypatch.setenv(switch, val)
+        sc, x, v, gauge = SCENES[name]()
+        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=True,
+                         force_pass="lanes", cpu_threads=threads)
+        assert getattr(sim.features, flag) == (val == "1")
+        sim.advance(steps // 2)
+        path = sim.checkpoint(tmp_path / f"{val}.npz")
+        sim.advance(steps // 4)
+        ckpt.restore(sim, path)
+        sim.advance(steps // 2, store=True)
+        runs[val] = sim
+    a, b = runs["0"], runs["1"]
+    assert a.rebuild_count == b.rebuild_count > 2
+    if "silo" in name:
+        assert a.removed_count == b.removed_count > 0
+    for get in ("ids", "positions", "velocities", "spins"):
+        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
+    for arr in ("hist", "whist"):
+        assert getattr(a, arr).numpy().tobytes() == getattr(b, arr).numpy().tobytes(), arr
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J") + (
+            ("wall_work_J",) if a.features.wall_work else ()):
+        assert da[key] == db[key], key
+    return a, b, steps
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("name", ["silo_2d", "vibrated_silo_2d", "periodic_unclipped", "silo_3d"])
 def test_integrate_writes_the_records_the_packing_pass_would(name, threads, monkeypatch, tmp_path):
@@ -178,30 +213,7 @@ def test_integrate_writes_the_records_the_packing_pass_would(name, threads, monk
     same positions, velocities, spins, springs and books with and without it (WARPDEM_LANE_PACK=0), through
     rebuilds, grains that leave, walls that move, periodic sides and a restore in place mid-run, on one and two
     threads. The packing pass then runs at most once a rebuild (and once at the start and at the restore)."""
-    steps = 2400 if name == "silo_3d" else 900
-    runs = {}
-    for lp in ("0", "1"):
-        monkeypatch.setenv("WARPDEM_LANE_PACK", lp)
-        sc, x, v, gauge = SCENES[name]()
-        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=True,
-                         force_pass="lanes", cpu_threads=threads)
-        assert sim.features.lane_pack == (lp == "1")
-        sim.advance(steps // 2)
-        path = sim.checkpoint(tmp_path / f"{lp}.npz")
-        sim.advance(steps // 4)
-        ckpt.restore(sim, path)  # (in place: the records the last step wrote are of another state)
-        sim.advance(steps // 2, store=True)
-        runs[lp] = sim
-    a, b = runs["0"], runs["1"]
-    assert a.rebuild_count == b.rebuild_count > 2
-    if "silo" in name:
-        assert a.removed_count == b.removed_count > 0
-    for get in ("ids", "positions", "velocities", "spins"):
-        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
-    assert a.hist.numpy().tobytes() == b.hist.numpy().tobytes()
-    da, db = a.diagnostics(), b.diagnostics()
-    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J"):
-        assert da[key] == db[key], key
+    a, b, steps = _switched_pair(name, threads, "WARPDEM_LANE_PACK", "lane_pack", monkeypatch, tmp_path)
     lanes_b = b.launched["forces_lanes"]
     assert a.launched["pack_lanes"] == a.launched["forces_lanes"] == lanes_b == steps - 1  # (restored; 1 store)
     assert b.launched["pack_lanes"] <= b.rebuild_count + 2 < lanes_b
@@ -216,32 +228,7 @@ def test_the_walls_only_pass_over_its_rows_is_the_pass_over_every_row(name, thre
     the run is the same to the bit with and without it (WARPDEM_WALL_ROWS=0): positions, velocities, spins,
     springs, wall springs and books, through rebuilds, grains that leave, moving walls, periodic sides and a
     restore in place mid-run, on one and two threads. The list is every row with a candidate and no other."""
-    steps = 2400 if name == "silo_3d" else 900
-    runs = {}
-    for wr in ("0", "1"):
-        monkeypatch.setenv("WARPDEM_WALL_ROWS", wr)
-        sc, x, v, gauge = SCENES[name]()
-        sim = Simulation(sc, x, v, precision="float32", dt_fraction=0.2, gauge=gauge, track_energy=True,
-                         force_pass="lanes", cpu_threads=threads)
-        assert sim.features.wall_rows == (wr == "1")
-        sim.advance(steps // 2)
-        path = sim.checkpoint(tmp_path / f"{wr}.npz")
-        sim.advance(steps // 4)
-        ckpt.restore(sim, path)  # (in place: the list the last pass used is of another wall list)
-        sim.advance(steps // 2, store=True)
-        runs[wr] = sim
-    a, b = runs["0"], runs["1"]
-    assert a.rebuild_count == b.rebuild_count > 2
-    if "silo" in name:
-        assert a.removed_count == b.removed_count > 0
-    for get in ("ids", "positions", "velocities", "spins"):
-        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
-    for arr in ("hist", "whist"):
-        assert getattr(a, arr).numpy().tobytes() == getattr(b, arr).numpy().tobytes(), arr
-    da, db = a.diagnostics(), b.diagnostics()
-    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J") + (
-            ("wall_work_J",) if a.features.wall_work else ()):
-        assert da[key] == db[key], key
+    _, b, _ = _switched_pair(name, threads, "WARPDEM_WALL_ROWS", "wall_rows", monkeypatch, tmp_path)
     ws = b.wall_start.numpy()[: b.n + 1]
     rows = np.flatnonzero(np.diff(ws))
     assert 0 < rows.size < b.n // 2  # (most rows touch no wall: the pass the list saves)
