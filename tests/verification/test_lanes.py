@@ -235,6 +235,44 @@ def test_the_walls_only_pass_over_its_rows_is_the_pass_over_every_row(name, thre
     assert b._wrows_m == rows.size and (b._wrows.numpy()[: b._wrows_m] == rows).all()
 
 
+def test_the_lane_threads_run_the_walls_too(monkeypatch, tmp_path):
+    """Change 110: on two threads the walls-only pass's rows (change 109) run in the lane pass's section, each
+    thread's wall rows after its pairs and, for thread 1, after thread 0's last pairs (the only ones that write
+    its first rows). Each row still gets its pairs' terms, then its walls', so the run is the one with the walls
+    after the section on the host's thread (Simulation.FUSED_WALLS off), to the bit: the seed hopper at 3,000
+    discs filling, a restore in place, the gate open, grains leaving. Both threads have wall rows (the side
+    walls run through every block)."""
+    from warpdem.config import default_config_path, load_config
+    from warpdem.run import build_simulation
+
+    runs = {}
+    for fused in (False, True):
+        monkeypatch.setattr(Simulation, "FUSED_WALLS", fused)
+        cfg = load_config(default_config_path(), ['numerics.device="cpu"', "numerics.cpu_threads=2",
+                                                  "particles.count=3000"])
+        sim = build_simulation(cfg, device="cpu")[0]
+        sim.advance(2000)
+        path = sim.checkpoint(tmp_path / f"{fused}.npz")
+        sim.advance(500)
+        ckpt.restore(sim, path)
+        sim.advance(1500)
+        sim.set_wall_active("gate", False)
+        sim.advance(9000, store=True)
+        runs[fused] = sim
+    a, b = runs[False], runs[True]
+    assert b._chunks is not None and len(b._wrows_t) == 2 and all(w.shape[0] > 0 for w in b._wrows_t)
+    assert a._wrows_t == [] and a.rebuild_count == b.rebuild_count > 20
+    assert a.removed_count == b.removed_count > 0
+    for get in ("ids", "positions", "velocities", "spins"):
+        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
+    for arr in ("hist", "whist"):
+        assert getattr(a, arr).numpy().tobytes() == getattr(b, arr).numpy().tobytes(), arr
+    da, db = a.diagnostics(), b.diagnostics()
+    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J"):
+        assert da[key] == db[key], key
+    assert a.launched["forces_walls"] == b.launched["forces_walls"] > 0
+
+
 def test_lane_run_output_steps_take_the_scatter_pass():
     """A step that stores the contacts (an output step) runs the scatter pass, for its per-contact records and
     diagnostics; every other step the lanes."""

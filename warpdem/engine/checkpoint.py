@@ -111,7 +111,7 @@ _SCRATCH = frozenset(
         "_lrec_a", "_lrec_b", "_lrec_c", "_no_rec", "_lanes_fresh",
         # the walls-only pass's rows (change 109: made from the wall list at its first pass after a rebuild or a
         # restore)
-        "_wrows", "_wrows_m", "_no_rows",
+        "_wrows", "_wrows_m", "_no_rows", "_wrows_t",
     }
 )
 

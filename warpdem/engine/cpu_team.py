@@ -166,7 +166,7 @@ class _Shared:
     team is collected and its finalizer stops them)."""
 
     def __init__(self, workers: int, park_s: float):
-        lines = 2 * workers + workers + 1  # go and done per worker, then one signal line per thread
+        lines = 2 * workers + 2 * (workers + 1)  # go and done per worker, then two signal lines per thread
         self.flags = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
         self.want = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
         self.ok = wp.zeros(lines * _LINE, dtype=wp.int32, device="cpu")
@@ -257,7 +257,7 @@ class CpuTeam:
         self.workers = workers
         self.park_s = park_s
         self._sh = sh = _Shared(workers, park_s)
-        self._raised = [0] * (workers + 1)  # times each signal was raised
+        self._raised = [0] * (2 * (workers + 1))  # times each signal was raised
         self._pid = os.getpid()
         self._threads = [
             threading.Thread(target=_worker, args=(sh, k), name=f"warpdem-cpu-{k}", daemon=True) for k in range(workers)
@@ -276,7 +276,7 @@ class CpuTeam:
     def run_ops(self, programs: list[list[tuple]]) -> None:
         """One program per thread (``programs[0]`` on this thread, the others on workers 0, 1, ...),
         each a list of ops run in order: ``("call", c)`` a direct kernel call, ``("signal", s)``
-        raise signal ``s`` (0 <= s <= workers), ``("wait", s)`` wait until signal ``s`` is raised
+        raise signal ``s`` (0 <= s <= 2 workers + 1), ``("wait", s)`` wait until signal ``s`` is raised
         in this section (by another program). A wait needs its signal in the same section, once.
         Returns when every program is done. Where a worker's call is not a direct kernel call,
         all programs run here, in an order their waits allow (:func:`_run_here`)."""

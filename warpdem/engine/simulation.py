@@ -881,6 +881,7 @@ class Simulation:
         self._no_rec = self._empty(vec8f)  # (integrate's lane records where it writes none: _no_records)
         self._no_rows = self._empty(wp.int32)  # (the force pass's row list where it takes none, change 109)
         self._wrows = self._empty(wp.int32)  # (the walls-only pass's rows, grown by _wall_rows)
+        self._wrows_t: list = []  # (their split over the CPU threads, change 110: _walls_tail)
         self.v_sync = wp.zeros(cap, dtype=k.vec)
         self.cell_sort = self._pick_cell_sort(cap)
         if self.cell_sort == "count":  # (see _pick_cell_sort; the cell bounds are views of the offsets)
@@ -1571,15 +1572,19 @@ class Simulation:
 
         return inputs
 
-    def _launch_chunked(self, name: str, make_inputs, key: str | None = None, per_thread: int = 1, **params) -> None:
+    def _launch_chunked(self, name: str, make_inputs, key: str | None = None, per_thread: int = 1, tail=None,
+                        **params) -> None:
         """A per-step kernel with signature (n, i0, ...) over the programs of :attr:`_chunks`, one
         per thread (program 0 on this thread); ``params`` are set by name every step; ``per_thread``: rows a
-        kernel thread takes."""
+        kernel thread takes. ``tail``: (kernel name, a function of the thread t giving the ops thread t runs after
+        its rows), run in the same section (the lane pass's walls, change 110)."""
         sec = None if params else self._hot.get(f"{name}@sec")
         if sec is not None:
             self._pool.run_section(sec)
             self._fold_wall_work()
             self.launched[name] += 1
+            if tail is not None:
+                self.launched[tail[0]] += 1
             return
         programs = []
         for t, plan in enumerate(self._chunks):
@@ -1598,6 +1603,8 @@ class Simulation:
                 if not params and not hasattr(cmd, "call"):
                     cmd.call = _cpu_call(cmd)
                 prog.append(("call", getattr(cmd, "call", cmd.launch)))
+            if tail is not None:
+                prog += tail[1](t)
             programs.append(prog)
         sec = self._pool.section(programs)
         if not params:  # (kept with the recorded launches: dropped with them)
@@ -1605,6 +1612,8 @@ class Simulation:
         self._pool.run_section(sec)
         self._fold_wall_work()
         self.launched[name] += 1
+        if tail is not None:
+            self.launched[tail[0]] += 1
 
     def _fold_wall_work(self) -> None:
         """The threads' wall-work slots added to wall_work in thread order and zeroed (a threaded force pass's
@@ -2484,14 +2493,19 @@ class Simulation:
                 self._launch_hot("pair_forces", self._pair_inputs, dim=self.pj.shape[0])
             name = "forces_walls"
         wrows = self._no_rows
+        fused = False  # (the lane pass's threads run the walls too, change 110)
         if self.force_pass == "lanes" and not store:  # eight rows a thread, then the wall contacts per particle
-            self._forces_lanes()
-            if not self.walls:
-                return
             name = "forces_walls"
-            if self.features.wall_rows:  # (change 109: over the rows with wall candidates alone)
+            if self.walls and self.features.wall_rows:  # (change 109: over the rows with wall candidates alone)
                 wrows, m = self._wall_rows()
+                fused = (m > 0 and self._chunks is not None and not self._capturing and self.FUSED_WALLS
+                         and not self.features.moving_walls)  # (a moving wall's time is set every pass)
                 if m == 0:
+                    self._forces_lanes()
+                    return
+            if not fused:
+                self._forces_lanes()
+                if not self.walls:
                     return
         threaded = self._chunks is not None and not store and self.force_pass == "scatter" and not self._capturing
         rows = self._graph_rows()
@@ -2499,9 +2513,9 @@ class Simulation:
             key = name + "@cap"
         if tick:
             key += "@tick" if tick == 1 else "@tick2"
-        (self._launch_chunked if threaded else self._launch_hot)(
-            name,
-            lambda: [
+
+        def inputs():
+            return [
                 rows,
                 0,
                 self.x,
@@ -2600,7 +2614,14 @@ class Simulation:
                 self._step_dev,
                 int(tick),
                 wrows,
-            ],
+            ]
+
+        if fused:  # (the lane pass's section, each thread's wall rows after its pairs)
+            self._forces_lanes(walls=inputs)
+            return
+        (self._launch_chunked if threaded else self._launch_hot)(
+            name,
+            inputs,
             key=key if gather or records or self._capturing or tick else None,
             **({"dim": self._wrows_m if wrows is not self._no_rows else rows} if not threaded else {}),
             **({"t_now": k.scalar(self.time)} if self.features.moving_walls else {}),
@@ -2632,6 +2653,7 @@ class Simulation:
                 self._wrows = wp.zeros(max(m, 2 * self._wrows.shape[0]), dtype=wp.int32, device=self.device)
             self._wrows.numpy()[:m] = rows
             self._wrows_m = m
+            self._hot.pop("forces_lanes@sec", None)  # (its threads' wall rows, change 110)
         return self._wrows, self._wrows_m
 
     def _lane_records(self) -> tuple:
@@ -2657,9 +2679,48 @@ class Simulation:
         the particles' arrays, so that the arrays' identity key of the captured graphs holds it from the start)."""
         return (self._no_rec,) * 3
 
-    def _forces_lanes(self) -> None:
+    #: the lane pass's wall contacts on its threads, in its section (change 110; ``WARPDEM_FUSED_WALLS=0``: after it,
+    #: on this thread)
+    FUSED_WALLS = os.environ.get("WARPDEM_FUSED_WALLS", "1") != "0"
+
+    def _walls_tail(self, make_inputs):
+        """For the lane pass's section (change 110): the ops thread t runs after its pairs, the walls-only pass over
+        the wall rows of its own block [lo_t, hi_t). Thread t's pairs write rows of blocks t - 1 and t + 1 only
+        within 2 span of the cuts (:meth:`_plan_chunks`), and before it has waited for thread t + 1's near rows
+        and signalled its own; what is left is thread t - 1's zone, which writes the first rows of block t. So
+        thread t < T - 1 raises signal T + t once its pairs are done, and thread t > 0 waits for T + t - 1 before
+        its walls: each row gets its pairs' terms, then its walls', as on one thread (the same sums to the bit).
+        Each thread's rows are in an array of its own (kept across rebuilds, so its recorded launch is pooled)."""
+        plans = self._chunks
+        n_t = len(plans)
+        rows = self._wrows.numpy()[: self._wrows_m]
+        bufs = self._wrows_t
+
+        def tail(t: int) -> list:
+            spans = [(a, b) for op, *ab in plans[t] if op == "rows" for a, b in [ab]]
+            lo, hi = min(a for a, _ in spans), max(b for _, b in spans)
+            i, j = (int(c) for c in np.searchsorted(rows, [lo, hi]))
+            ops = [("signal", n_t + t)] if t < n_t - 1 else []
+            if t > 0:
+                ops.append(("wait", n_t + t - 1))
+            if j > i:
+                while len(bufs) <= t:
+                    bufs.append(self._empty(wp.int32))
+                if bufs[t].shape[0] < j - i:
+                    bufs[t] = wp.zeros(max(j - i, 2 * bufs[t].shape[0]), dtype=wp.int32, device=self.device)
+                bufs[t].numpy()[: j - i] = rows[i:j]
+                inputs = self._thread_inputs(make_inputs, t)()
+                inputs[-1] = bufs[t]
+                cmd = self._pooled_launch("forces_walls", f"forces_walls@{t}", inputs, j - i, False)
+                ops.append(("call", cmd.call))
+            return ops
+
+        return tail
+
+    def _forces_lanes(self, walls=None) -> None:
         """The lane pass's pairs (force_pass "lanes"): the particles' lane records, then the sliced list's
-        pairs a slice of eight rows a thread (:mod:`warpdem.engine.lanes`)."""
+        pairs a slice of eight rows a thread (:mod:`warpdem.engine.lanes`); ``walls``: the walls-only pass's
+        inputs, for its rows on the same threads (change 110, :meth:`_walls_tail`)."""
         k = self.k
         kn, kt, zn, zt, mu = self._pair_params
         self._lane_records()
@@ -2678,7 +2739,12 @@ class Simulation:
                 self.e_fric]
 
         if self._chunks is not None and not self._capturing:  # the CPU threads: slice-aligned blocks of rows
-            self._launch_chunked("forces_lanes", inputs, per_thread=8)
+            tail = None
+            if walls is not None and "forces_lanes@sec" not in self._hot:
+                tail = ("forces_walls", self._walls_tail(walls))
+            elif walls is not None:
+                tail = ("forces_walls", None)  # (the section holds them)
+            self._launch_chunked("forces_lanes", inputs, per_thread=8, tail=tail)
         else:
             self._launch_hot("forces_lanes", inputs, dim=(rows + 7) // 8)
 
