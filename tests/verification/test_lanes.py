@@ -193,6 +193,12 @@ def _switched_pair(name, threads, switch, flag, monkeypatch, tmp_path):
     assert a.rebuild_count == b.rebuild_count > 2
     if "silo" in name:
         assert a.removed_count == b.removed_count > 0
+    _assert_same_run(a, b)
+    return a, b, steps
+
+
+def _assert_same_run(a, b):
+    """Two runs' states the same to the bit: ids, positions, velocities, spins, pair and wall springs, the books."""
     for get in ("ids", "positions", "velocities", "spins"):
         assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
     for arr in ("hist", "whist"):
@@ -201,7 +207,6 @@ def _switched_pair(name, threads, switch, flag, monkeypatch, tmp_path):
     for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J") + (
             ("wall_work_J",) if a.features.wall_work else ()):
         assert da[key] == db[key], key
-    return a, b, steps
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -263,13 +268,7 @@ def test_the_lane_threads_run_the_walls_too(monkeypatch, tmp_path):
     assert b._chunks is not None and len(b._wrows_t) == 2 and all(w.shape[0] > 0 for w in b._wrows_t)
     assert a._wrows_t == [] and a.rebuild_count == b.rebuild_count > 20
     assert a.removed_count == b.removed_count > 0
-    for get in ("ids", "positions", "velocities", "spins"):
-        assert getattr(a, get)().tobytes() == getattr(b, get)().tobytes(), get
-    for arr in ("hist", "whist"):
-        assert getattr(a, arr).numpy().tobytes() == getattr(b, arr).numpy().tobytes(), arr
-    da, db = a.diagnostics(), b.diagnostics()
-    for key in ("damping_dissipated_J", "friction_dissipated_J", "energy_total_J"):
-        assert da[key] == db[key], key
+    _assert_same_run(a, b)
     assert a.launched["forces_walls"] == b.launched["forces_walls"] > 0
 
 
