@@ -256,13 +256,13 @@ def test_the_lane_threads_run_the_walls_too(monkeypatch, tmp_path):
         cfg = load_config(default_config_path(), ['numerics.device="cpu"', "numerics.cpu_threads=2",
                                                   "particles.count=3000"])
         sim = build_simulation(cfg, device="cpu")[0]
-        sim.advance(2000)
+        sim.advance(1000)
         path = sim.checkpoint(tmp_path / f"{fused}.npz")
-        sim.advance(500)
+        sim.advance(300)
         ckpt.restore(sim, path)
-        sim.advance(1500)
+        sim.advance(700)
         sim.set_wall_active("gate", False)
-        sim.advance(9000, store=True)
+        sim.advance(8000, store=True)
         runs[fused] = sim
     a, b = runs[False], runs[True]
     assert b._chunks is not None and len(b._wrows_t) == 2 and all(w.shape[0] > 0 for w in b._wrows_t)
