@@ -45,7 +45,6 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
     """Per-kernel host time [us per rebuild] of ``repeat`` rebuilds of the bench packing on the CPU."""
     import warp as wp
 
-    import warpdem.engine.simulation as S
     from warpdem.bench import build, step_loop
 
     sim = build(dim, n, "cpu", "float32", rebuild_every=20, cpu_threads=cpu_threads)
@@ -73,10 +72,12 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
 
         return wrapper
 
-    saved = (S.wp.launch, wp.utils.radix_sort_pairs, wp.utils.array_scan)
-    S.wp.launch = timed(saved[0])
-    wp.utils.radix_sort_pairs = timed(saved[1], "radix_sort")
-    wp.utils.array_scan = timed(saved[2], "scan")
+    # (every kernel of the rebuild goes through Simulation._launch, named by its first argument: a plain wp.launch or,
+    # since change 113, a pooled direct call on the CPU too; the threads' blocks run in _run_parallel, untimed)
+    saved = (wp.utils.radix_sort_pairs, wp.utils.array_scan)
+    sim._launch = timed(sim._launch)
+    wp.utils.radix_sort_pairs = timed(saved[0], "radix_sort")
+    wp.utils.array_scan = timed(saved[1], "scan")
     try:
         walls = []
         for _ in range(repeat):
@@ -85,7 +86,8 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
             walls.append(time.perf_counter() - t0)
         total = sum(walls) / repeat
     finally:
-        S.wp.launch, wp.utils.radix_sort_pairs, wp.utils.array_scan = saved
+        wp.utils.radix_sort_pairs, wp.utils.array_scan = saved
+        del sim._launch
     parts = {k: acc[k] / repeat * 1e6 for k in sorted(acc, key=lambda k: -acc[k])}
     parts["other"] = total * 1e6 - sum(parts.values())
     return {"dim": dim, "n": n, "cpu_threads": cpu_threads, "repeat": repeat, "rebuild_us": total * 1e6,

@@ -90,7 +90,7 @@ def test_plan_span_is_the_lists_largest_partner_distance(force_pass):
     _run(sim, 45)  # (the last rebuild at step 40: the list the plan saw)
     assert sim._chunks is not None and sim.list_lanes == (8 if force_pass == "lanes" else 1)
     want = _span_sliced(sim) if sim.list_lanes > 1 else _span(sim)
-    assert want > 0 and int(sim._span.numpy()[0]) == want
+    assert want > 0 and int(sim._span.numpy().max()) == want
 
 
 @pytest.mark.parametrize(("threads", "n"), [(2, 4000), (3, 4000), (2, 700)])
@@ -283,3 +283,81 @@ def test_small_tight_scene_stays_serial():
     _run(sim, 40)
     assert 2 * _span(sim) + 1 < sim.n / 2 < 4 * _span(sim) + 1  # a plan is race-free here ...
     assert sim._chunks is None  # ... but not worth its waits
+
+
+def test_the_rebuild_gather_on_the_threads_is_the_serial_gather(monkeypatch):
+    """Change 111: the rebuild's gather into cell order (``reorder``) and ``list_span`` run in row blocks on the
+    threads (each row writes only its own outputs; list_span a slot a block): a threaded run with them split is the
+    run with them on one thread, to the bit, through rebuilds (forced every 20 steps) and output steps. Fails if a
+    block gathers the wrong rows (a dropped ``i0``) or a block's span is lost (the plan then cuts too close)."""
+    runs = []
+    for split in (False, True):
+        monkeypatch.setattr(Simulation, "SPLIT_REBUILD", split)  # (from the first rebuild, in build)
+        sim = _bed(2)
+        _run(sim, 200)
+        runs.append(sim)
+    one, split = runs
+    assert ("reorder@split.1" in split._launch_pool) and ("reorder@split.1" not in one._launch_pool)
+    assert "list_span@split.1" in split._launch_pool
+    assert int(split._span.numpy().max()) == _span(split) > 0
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(one, f)().tobytes() == getattr(split, f)().tobytes(), f
+    assert one.diagnostics() == split.diagnostics()
+
+
+def test_a_pooled_cpu_call_set_in_place_is_a_fresh_launch():
+    """Change 112: a pooled CPU launch whose row count and launch size change keeps its direct call, its struct
+    and bounds set in place (_retarget_call): each call gives what a fresh wp.launch of those inputs gives, growing
+    and shrinking, and the call object stays the same. Fails if the bounds are not set (the old row count runs)."""
+    import warp as wp
+
+    sim = _bed(2)
+    n = 1000  # a CSR list where row i's one partner is row 0: the span of rows 0 .. m-1 is m - 1
+    start, pj = wp.array(np.arange(n + 1, dtype=np.int32), device="cpu"), wp.zeros(n, dtype=wp.int32, device="cpu")
+    calls = set()
+    for m in (n // 7, n, 3, n // 2, n):
+        inputs = [m, 0, start, start, pj, 1, sim._span, 0]
+        sim._span.zero_()
+        call = sim._search_call("list_span", "list_span@test", inputs, m)
+        call()
+        calls.add(id(call))
+        assert int(sim._span.numpy()[0]) == m - 1, m
+        sim._span.zero_()
+        wp.launch(sim.k.list_span, dim=m, inputs=inputs, device="cpu")
+        assert int(sim._span.numpy()[0]) == m - 1, m
+    assert len(calls) == 1  # (set in place: never packed again)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_draining_silo_is_the_same_with_pooled_calls_set_in_place(monkeypatch, threads):
+    """Changes 112-113: with the rebuild's serial launches from the launch pool on the CPU (POOL_ONCE) and the pooled
+    calls whose row count changed set in place (RETARGET), a silo that drains (the live count falls at rebuilds) runs
+    bit for bit as with both off (the calls packed afresh, the plain launches), and the crossings are the same."""
+    import warpdem.engine.simulation as simulation
+
+    seen = []
+    real = simulation._retarget_call
+
+    def counted(cmd, changed, dim):
+        ok = real(cmd, changed, dim)
+        seen.append(ok)
+        return ok
+
+    monkeypatch.setattr(simulation, "_retarget_call", counted)
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, friction=0.4)
+    runs = []
+    for on in (False, True):
+        monkeypatch.setattr(Simulation, "RETARGET", on)
+        monkeypatch.setattr(Simulation, "POOL_ONCE", on)
+        sc, x, v, gauge = silo_2d(law)
+        sim = Simulation(sc, x, v, device="cpu", precision="float64", dt_fraction=0.2, gauge=gauge,
+                         cpu_threads=threads)
+        sim.advance(2500)
+        runs.append(sim)
+    off, on = runs
+    assert on.removed_count == off.removed_count > 10  # grains left: the row counts changed
+    assert sum(seen) > 10  # calls were set in place
+    for f in ("positions", "velocities", "spins"):
+        assert getattr(off, f)().tobytes() == getattr(on, f)().tobytes(), f
+    for a, b in zip(off.crossings(), on.crossings(), strict=True):
+        assert np.array_equal(a, b)

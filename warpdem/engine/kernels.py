@@ -1687,6 +1687,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     def reorder(
         n: int,
+        i0: int,
         perm: wp.array(dtype=wp.int32),
         x: wp.array(dtype=vec),
         v: wp.array(dtype=vec),
@@ -1715,8 +1716,9 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         ap: wp.array(dtype=vec),
         ap2: wp.array(dtype=vec),
     ):
-        """Gather every per-particle array into cell order (new k <- old perm[k])."""
-        k = wp.tid()
+        """Gather every per-particle array into cell order (new k <- old perm[k]), rows i0 .. n-1 (a block of the
+        CPU threads, each row written by its own thread only; i0 = 0 otherwise)."""
+        k = wp.tid() + i0
         if k >= n:
             return
         o = perm[k]
@@ -3770,17 +3772,20 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
 
     def list_span(
         n: int,
+        i0: int,
         start: wp.array(dtype=wp.int32),
         cnt: wp.array(dtype=wp.int32),
         pj: wp.array(dtype=wp.int32),
         lanes_l: int,
         out: wp.array(dtype=wp.int32),
+        slot: int,
     ):
-        """out[0] = max(out[0], |j - i|) over the partners j of rows i < n: the reach of the scatter pass's
-        writes that the CPU threads' plan keeps apart (``Simulation._plan_chunks``). Row i's slot k is at
+        """out[slot] = max(out[slot], |j - i|) over the partners j of rows i0 <= i < n: the reach of the scatter
+        pass's writes that the CPU threads' plan keeps apart (``Simulation._plan_chunks``). Row i's slot k is at
         start[i] + lanes_l k, k < cnt[i] (a sliced list, ``lanes_l`` > 1) or start[i] + k, k < start[i + 1] -
-        start[i] (``lanes_l`` = 1, CSR; ``cnt`` is not read)."""
-        i = wp.tid()
+        start[i] (``lanes_l`` = 1, CSR; ``cnt`` is not read). A block of the CPU threads has a ``slot`` of its own
+        (an atomic is a plain load and store on the CPU; change 111)."""
+        i = wp.tid() + i0
         if i >= n:
             return
         s = start[i]
@@ -3793,7 +3798,7 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
         for k in range(m):
             span = wp.max(span, wp.abs(pj[s + lanes_l * k] - i))
         if span > 0:
-            wp.atomic_max(out, 0, span)
+            wp.atomic_max(out, slot, span)
 
     def keep_good(
         n: int,

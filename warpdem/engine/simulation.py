@@ -78,9 +78,35 @@ def _cpu_call(cmd: wp.Launch):
 
     call.launch = cmd  # keeps the module and the arrays the struct points to alive
     call.args = packed  # (and the struct itself)
+    call.labels, call.bounds = labels, params[0]  # (for _retarget_call)
     # the entry point and its two arguments as addresses, for a call from native code (cpu_team)
     call.native = (ctypes.cast(fwd, ctypes.c_void_p).value, ctypes.addressof(params[0]), ctypes.addressof(packed))
     return call
+
+
+def _retarget_call(cmd: wp.Launch, changed: list[int], dim: int | None) -> bool:
+    """Set the parameters at the indices ``changed`` (from ``cmd.params``, set there already) and the launch size
+    ``dim`` (None: unchanged) on ``cmd``'s direct call (:func:`_cpu_call`) in place: its struct and its bounds are
+    the objects the call (and a CPU team's section, by address) holds, so they stay. Packing the call again took
+    ~15 us of a pooled rebuild launch whose row count changed, most of its cost (change 112). False where ``cmd``
+    has no direct call of that kind (the caller drops it)."""
+    call = cmd.__dict__.get("call")
+    if not hasattr(call, "labels"):
+        return False
+    for i in changed:
+        setattr(call.args, call.labels[i], cmd.params[i + 1])
+    if dim is not None:
+        bounds = call.bounds
+        if len(bounds.shape) == 1 and bounds.coord_mult == 1 and cmd.params[0] is bounds and 0 <= dim < 2**31:
+            bounds.shape[0] = bounds.size = dim  # (a 1D launch: what set_dim would make, ~5 us less)
+            return True
+        cmd.set_dim(dim)
+        new = cmd.params[0]
+        if type(new) is not type(bounds):
+            return False
+        ctypes.memmove(ctypes.addressof(bounds), ctypes.addressof(new), ctypes.sizeof(bounds))
+        cmd.params[0] = cmd.bounds = bounds
+    return True
 
 
 def _arg_key(a: Any) -> Any:
@@ -1226,15 +1252,17 @@ class Simulation:
         return forced or (256 if var == "WARPDEM_BLOCK_DIM" else 0)
 
     def _launch(self, name: str, inputs: list, dim: int | None = None) -> None:
-        """Launch a kernel of the rebuild or an output step. On CUDA from the launch pool (the same
-        arrays and values recorded before: no argument packing, which costs the rebuild's ~10
-        launches much of its host time there), else recorded now. On CPU a plain launch: there a
-        pooled launch whose row count changed needs a new direct call (:func:`_cpu_call`), which
-        made the CI scene's rebuild slower (955 / 886 µs against 815 / 789 µs per rebuild)."""
+        """Launch a kernel of the rebuild or an output step from the launch pool (the same arrays and
+        values recorded before: no argument packing, which costs the rebuild's ~10 launches much of
+        its host time), else recorded now. On the CPU the pooled launch is a direct call
+        (:func:`_cpu_call`), set in place where its row count changed (:attr:`RETARGET`): packed again
+        instead, it made the CI scene's rebuild slower than plain launches (955 / 886 us against 815 /
+        789 us per rebuild), so with RETARGET off the CPU launches plainly, as before change 113. With it,
+        the seed hopper's rebuild took 3.6 ms against 4.4 ms on two threads (session 54)."""
         n = self.n if dim is None else dim
         if n <= 0:
             return
-        pool = self.device.is_cuda if self.POOL_ONCE is None else self.POOL_ONCE
+        pool = (self.device.is_cuda or self.RETARGET) if self.POOL_ONCE is None else self.POOL_ONCE
         if self.LAUNCH_POOL > 0 and pool and not self._capturing:
             cmd = self._pooled_launch(name, name + "@once", inputs, n, False)
             getattr(cmd, "call", cmd.launch)()
@@ -1260,8 +1288,13 @@ class Simulation:
         (cmd.launch if self._capturing else getattr(cmd, "call", cmd.launch))()
         self.launched[name] += 1
 
-    #: the rebuild's and output steps' launches from the pool too: None = on CUDA only (see _launch)
+    #: the rebuild's and output steps' launches from the pool too: None = on CUDA, and on the CPU with
+    #: :attr:`RETARGET` (change 113; see _launch)
     POOL_ONCE: bool | None = None
+
+    #: a pooled CPU launch whose integers or size changed keeps its direct call, set in place (change 112;
+    #: WARPDEM_RETARGET=0: packed again, as before)
+    RETARGET = os.environ.get("WARPDEM_RETARGET", "1") != "0"
 
     #: recorded launches kept per kernel across neighbour rebuilds (0: off, re-record after each)
     LAUNCH_POOL = int(os.environ.get("WARPDEM_LAUNCH_POOL", "4"))
@@ -1301,13 +1334,14 @@ class Simulation:
                     pool.pop(next(iter(pool)))
         elif cmd.ints_dim != (ivals, dim):
             old_ivals, old_dim = cmd.ints_dim
-            for i, v, v0 in zip(sets, ivals, old_ivals, strict=True):
-                if v != v0:
-                    cmd.set_param_at_index(i, inputs[i])
-            if dim != old_dim:
-                cmd.set_dim(dim)
+            changed = [i for i, v, v0 in zip(sets, ivals, old_ivals, strict=True) if v != v0]
+            for i in changed:
+                cmd.set_param_at_index(i, inputs[i])
             cmd.ints_dim = (ivals, dim)
-            cmd.__dict__.pop("call", None)
+            if not (self.RETARGET and _retarget_call(cmd, changed, dim if dim != old_dim else None)):
+                if dim != old_dim:
+                    cmd.set_dim(dim)
+                cmd.__dict__.pop("call", None)
         if self.device.is_cpu and not has_params and not hasattr(cmd, "call"):
             cmd.call = _cpu_call(cmd)
         return cmd
@@ -1384,7 +1418,8 @@ class Simulation:
         if self.cpu_threads > 1:
             from warpdem.engine.cpu_team import CpuTeam
 
-            self._span = wp.zeros(1, dtype=wp.int32, device=self.device)
+            # (a slot a block of the threads, 64 bytes apart: list_span runs on them, change 111)
+            self._span = wp.zeros(self.SPAN_STRIDE * self.cpu_threads, dtype=wp.int32, device=self.device)
 
             if self.features.wall_work:
                 self._ww_slots = wp.zeros(8 * (self.cpu_threads - 1), dtype=wp.float64, device=self.device)
@@ -1418,8 +1453,9 @@ class Simulation:
         # the largest |j - i| over the list, by a kernel (numpy over every pair took ~0.35-0.6 ms a rebuild of the
         # 12k-disc hopper, ~1.5 % of its run; session 50)
         self._span.zero_()
-        self._launch("list_span", [n, self.pair_start, self.pair_cnt, self.pj, self.list_lanes, self._span], dim=n)
-        span = int(self._span.numpy()[0])
+        self._launch_split("list_span", [n, 0, self.pair_start, self.pair_cnt, self.pj, self.list_lanes, self._span, 0],
+                           n, lambda k, inputs: inputs[:-1] + [self.SPAN_STRIDE * k])
+        span = int(self._span.numpy().max())
         cum = np.cumsum(counts + 1)  # work per row: its pairs and its own terms
         q = max(8, self.list_sort) if lanes else 1  # (a sorted list: every cut on a window's edge too)
 
@@ -1540,6 +1576,34 @@ class Simulation:
                 cmd.__dict__.pop("call", None)  # (packed before they were set)
             self._hot[ckey] = cmd
         return cmd
+
+    #: list_span's slots (int32) a thread's block apart: one 64-byte line each
+    SPAN_STRIDE = 16
+
+    def _launch_split(self, name: str, inputs: list, rows: int, block_inputs=None) -> None:
+        """A rebuild kernel of signature (n, i0, ...) whose rows write only their own outputs (``inputs``: n = rows,
+        i0 = 0), over equal row blocks on the CPU threads (change 111: the gather into cell order and list_span ran
+        on one thread, ~6 % of a rebuild of the seed hopper on two); as one launch on CUDA, in a capture, without the
+        threads or below :attr:`INTEGRATE_ROWS_PER_THREAD` rows a thread. ``block_inputs(k, inputs)``: block k's
+        inputs, made from the shared ones (an output slot of its own)."""
+        t = self.cpu_threads
+        if self._pool is None or self._capturing or rows < max(1, self.INTEGRATE_ROWS_PER_THREAD) * t \
+                or not self.SPLIT_REBUILD:
+            self._launch(name, inputs if block_inputs is None else block_inputs(0, inputs), dim=rows)
+            return
+        cuts = [k * rows // t for k in range(t + 1)]
+        calls = []
+        for k in range(t):
+            a, b = cuts[k], cuts[k + 1]
+            inp = [b, a] + inputs[2:]
+            if block_inputs is not None:
+                inp = block_inputs(k, inp)
+            calls.append(self._search_call(name, f"{name}@split.{k}", inp, b - a))
+        self._run_parallel(calls)
+        self.launched[name] += 1
+
+    #: change 111 on (the rebuild's gather and list_span on the CPU threads); WARPDEM_SPLIT_REBUILD=0: one thread
+    SPLIT_REBUILD = os.environ.get("WARPDEM_SPLIT_REBUILD", "1") != "0"
 
     def _run_parallel(self, calls: list) -> None:
         """``calls[1:]`` on the team's workers and ``calls[0]`` on this thread; returns when all are done."""
@@ -1753,10 +1817,11 @@ class Simulation:
             self._launch("cell_bounds", [rows, self._keys, self._n_cells, self._cell_start, self._cell_end,
                                          self._rb_alive], dim=rows)
         # reorder into cell order (the removed last)
-        self._launch(
+        self._launch_split(
             "reorder",
             [
                 rows,
+                0,
                 self._vals,
                 self.x,
                 self.v,
@@ -1785,7 +1850,7 @@ class Simulation:
                 self.ap,
                 self.ap2,
             ],
-            dim=rows,
+            rows,
         )
         for a in ("x", "v", "w", "rad", "inv_m", "inv_i", "pid", "e_damp", "e_fric", "vd", "wd", "ap") + tuple(
             sorted({e[2] for e in self._state_spec() if not e[2].endswith("2")})  # (the records: _xs, _vs)
