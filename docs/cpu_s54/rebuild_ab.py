@@ -5,7 +5,8 @@ comma-separated NAME=0|1 switches of Simulation:
 
 - SPLIT_REBUILD (change 111): the rebuild's gather into cell order (``reorder``) and ``list_span`` on the CPU threads;
 - RETARGET (change 112): a pooled CPU launch whose integers or size changed keeps its direct call, set in place;
-- POOL_ONCE (change 113): the rebuild's serial launches from the launch pool on the CPU too.
+- POOL_ONCE (change 113): the rebuild's serial launches from the launch pool on the CPU too;
+- SEARCH_RUNS (change 114): the pair search visits a run of cells along x as one range of rows.
 
     python3 docs/cpu_s54/rebuild_ab.py ARM_A ARM_B [THREADS] [ROUNDS] [STEPS] [CONFIG]
 
@@ -31,8 +32,8 @@ def switches(text: str) -> dict:
     out = {}
     for item in filter(None, text.split(",")):
         name, value = item.split("=")
-        if name not in ("SPLIT_REBUILD", "RETARGET", "POOL_ONCE"):
-            raise SystemExit(f"unknown switch {name!r}: SPLIT_REBUILD, RETARGET or POOL_ONCE")
+        if name not in ("SPLIT_REBUILD", "RETARGET", "POOL_ONCE", "SEARCH_RUNS"):
+            raise SystemExit(f"unknown switch {name!r}: SPLIT_REBUILD, RETARGET, POOL_ONCE or SEARCH_RUNS")
         out[name] = value == "1"
     return out
 

@@ -1879,6 +1879,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             # count by the distance test, so no branch depends on the test (change 79); 0 (CUDA): only the partners
             # are written, which keeps a warp's memo stores to the rows that have a partner
             count_every: int,
+            # nonzero: cell c's rows are cell_start[c] .. cell_end[c] - 1 for every cell, empty ones included (the
+            # counting sort's offsets), so a run of cells along x is one range of rows, and a row of the smallest
+            # radius starts its ranges past itself (change 114); 0: cell by cell, every row of each cell read
+            runs: int,
         ):
             """Count (fill == 0) or write (fill == 1) the pairs particle i owns within
             r_i + r_j + skin. The rows are in cell order, so every row of a cell before i's own (by
@@ -1958,6 +1962,16 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                                 n_own += 1
                             else:
                                 n_oth += 1
+            # (change 114) along a non-periodic x the cells c0 - kx .. c0 + kx of a row of cells are consecutive, and
+            # with ``runs`` so are their rows: one range a row of cells, the same candidates in the same order as
+            # cell by cell (3 ranges a row in 2D instead of 9 cells, 9 in 3D instead of 27)
+            one_run = int(0)
+            if wp.static(not per[0]):
+                if runs != 0:
+                    one_run = int(1)
+            n_runs = nx
+            if one_run != 0:
+                n_runs = int(1)
             for dz in range(-kz, -kz + nz):
                 cz = wrap_cell(c[2] + dz, dims[2], int(wp.static(per[2])))
                 if cz < 0:
@@ -1966,17 +1980,30 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     cy = wrap_cell(c[1] + dy, dims[1], int(wp.static(per[1])))
                     if cy < 0:
                         continue
-                    for dx in range(-kx, -kx + nx):
-                        cx = wrap_cell(c[0] + dx, dims[0], int(wp.static(per[0])))
-                        if cx < 0:
-                            continue
-                        cell = cx + dims[0] * (cy + dims[1] * cz)
-                        if cell < below:
-                            continue
-                        s = cell_start[cell]
-                        if s < 0:
-                            continue
-                        e = cell_end[cell]
+                    row0 = dims[0] * (cy + dims[1] * cz)  # the linear index of cell (0, cy, cz)
+                    for q in range(n_runs):
+                        s = int(0)
+                        e = int(0)
+                        if one_run != 0:
+                            xa = wp.max(wp.max(c[0] - kx, 0), below - row0)  # (cells below i's own skipped)
+                            xb = wp.min(c[0] + kx, dims[0] - 1)
+                            if xa > xb:
+                                continue
+                            s = cell_start[row0 + xa]
+                            e = cell_end[row0 + xb]
+                        else:
+                            cx = wrap_cell(c[0] - kx + q, dims[0], int(wp.static(per[0])))
+                            if cx < 0:
+                                continue
+                            cell = cx + row0
+                            if cell < below:
+                                continue
+                            s = cell_start[cell]
+                            if s < 0:
+                                continue
+                            e = cell_end[cell]
+                        if runs != 0 and below >= 0:  # (a row of the smallest radius owns no row below its own:
+                            s = wp.max(s, i + 1)  # none read; with the runs, change 114)
                         for j in range(s, e):
                             if j == i:
                                 continue

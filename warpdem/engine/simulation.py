@@ -1577,6 +1577,10 @@ class Simulation:
             self._hot[ckey] = cmd
         return cmd
 
+    #: change 114 on (the pair search visits a run of cells along x as one range of rows where the counting sort
+    #: made the cell bounds); WARPDEM_SEARCH_RUNS=0: cell by cell, as before
+    SEARCH_RUNS = os.environ.get("WARPDEM_SEARCH_RUNS", "1") != "0"
+
     #: list_span's slots (int32) a thread's block apart: one 64-byte line each
     SPAN_STRIDE = 16
 
@@ -1702,6 +1706,14 @@ class Simulation:
         # on the CPU the host reads the status through one numpy view, made here: making it again at every
         # step's read (wp.array.numpy) took ~14 us of the seed hopper's ~1 ms step (session 36, change 82)
         self._status_np = None if self.device.is_cuda else self._status_dev.numpy()
+
+    def _set_step_dev(self, step: int) -> None:
+        """The step counter on the device (``_step_dev``) = ``step``: on the CPU a store through the status's numpy
+        view (~0.3 us; ``fill_`` took ~5.5 us, 0.6-1 % of the seed hopper's step with its gauge, session 54)."""
+        if self._status_np is not None:
+            self._status_np[0] = step
+        else:
+            self._step_dev.fill_(step)
 
     def _read_status(self, events: bool = False) -> np.ndarray:
         """_status_dev on the host (a view on the CPU; on CUDA one copy into pinned memory and a sync);
@@ -2326,7 +2338,9 @@ class Simulation:
                            self.k.scalar(self._r_max), *memo]
             inputs.append(self._guard)
             if pair_list:
-                inputs += [self.pair_first, self._r_min_dev, self._count_every]
+                # (change 114: the counting sort's cell bounds hold every cell, so runs of cells are ranges of rows)
+                inputs += [self.pair_first, self._r_min_dev, self._count_every,
+                           int(self.SEARCH_RUNS and self.cell_sort == "count")]
             if blocks is None:
                 self._launch(name, inputs, dim=args[0])
                 return
@@ -2893,7 +2907,7 @@ class Simulation:
         if self._rb_pending is not None:
             self._rebuild_finish()
         if self._step_dev_at != self.step_count:
-            self._step_dev.fill_(self.step_count)
+            self._set_step_dev(self.step_count)
         self._step_dev_at = -1
         self._deferred = True
         try:
@@ -3037,7 +3051,7 @@ class Simulation:
         k = self.k
         g_axis, g_level, g_lo, g_hi, g_c, g_r2 = self._g
         if self.features.gauge and not (self._capturing or self._deferred):
-            self._step_dev.fill_(self.step_count)  # the gauge stamps events with step_dev + 1
+            self._set_step_dev(self.step_count)  # the gauge stamps events with step_dev + 1
             self._step_dev_at = -1
         threaded = self._rows is not None and not self._capturing
         rows = self._graph_rows()
@@ -3197,7 +3211,7 @@ class Simulation:
         if self.graphs:
             self._launch_graph(block)
         else:
-            self._step_dev.fill_(self.step_count)
+            self._set_step_dev(self.step_count)
             self._step_dev_at = -1
             self._launch_block(block)
         st = self._read_status(events=True)
@@ -3259,7 +3273,7 @@ class Simulation:
         start = self.step_count
         end = start + budget
         if self._step_dev_at != self.step_count:
-            self._step_dev.fill_(self.step_count)
+            self._set_step_dev(self.step_count)
         self._step_dev_at = -1  # (counted on by the device from here)
         sched, slot, pending = start, 0, None
         while self.n > 0:
@@ -3398,7 +3412,7 @@ class Simulation:
             if len(self._graphs) >= 4:
                 self._graphs.pop(next(iter(self._graphs)))
             self._graphs[key] = graph
-        self._step_dev.fill_(self.step_count)
+        self._set_step_dev(self.step_count)
         self._step_dev_at = -1  # (tick counts on the device)
         self._go.fill_(1)
         wp.capture_launch(graph)
