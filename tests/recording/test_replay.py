@@ -168,7 +168,7 @@ def test_replay_runs_without_warp(tmp_path: Path) -> None:
         f"rc = main(['replay', {str(p)!r}, '--stats', '--json'])\n"
         "assert rc == 0 and 'warp' not in sys.modules, sorted(m for m in sys.modules if 'warp' in m)\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["summary"]["arch_frames"] == 1

@@ -18,7 +18,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_the_cuda_lane_loops_pass_the_lane_tests_on_the_cpu():
-    env = {**os.environ, "WARPDEM_LANES_LOOP": "1", "PYTHONPATH": str(ROOT)}
+    # (ROOT ahead of the caller's path, which may hold warp itself: the GPU machine's /tmp/site)
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    env = {**os.environ, "WARPDEM_LANES_LOOP": "1", "PYTHONPATH": path}
     code = "import warpdem.engine.lanes as L; assert L._LOOP == '1' and '#if 1' in L._GATHER8; print('loops')"
     probe = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True)
     assert probe.returncode == 0 and probe.stdout.strip() == "loops", probe.stderr  # (the switch took: no vectors)
