@@ -343,3 +343,44 @@ def test_a_checkpoint_of_an_earlier_version_loads():
     now.advance(100)
     assert old.positions().tobytes() == now.positions().tobytes()
     assert old.velocities().tobytes() == now.velocities().tobytes()
+
+
+@pytest.mark.parametrize("packed_first", [True, False])
+def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_path, packed_first):
+    """The accumulators (the last force pass's f, fd, fdt, tq, which the next step's integrate reads) are packed
+    into one record on CUDA's scatter pass and kept apart elsewhere (the CPU, the lane pass, the deterministic
+    mode): a checkpoint of one layout restores into the other (the silo with energy books and friction: all four
+    fields), and the runs go on as one. On the CPU both layouts sum the same terms in the same order, so the state
+    is the same to the bit 300 steps on; on CUDA (float atomics) one step on, the velocities agree to 1e-5 of the
+    largest (a particle's force is a sum of <= ~8 float32 terms), where a lost force would be off by its whole
+    dt f / m."""
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4)
+    scene, pos, vel, gauge = silo_2d(law)
+
+    def make(packed):
+        return Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, precision="float32",
+                          track_energy=True, packed_acc=packed)
+
+    a = make(packed_first)
+    assert a.packed_acc == packed_first
+    a.advance(2500)  # (the gate open, grains flowing and leaving)
+    path = a.checkpoint(tmp_path / "a.npz")
+    b = make(not packed_first)
+    ckpt.restore(b, path)
+    assert b.packed_acc != packed_first and b.step_count == a.step_count
+    f_a = a.f.numpy()
+    assert np.abs(f_a).max() > 0 and np.array_equal(b.f.numpy(), f_a)  # (the forces a step reads, moved)
+    assert np.array_equal(b.tq.numpy(), a.tq.numpy()) and np.array_equal(b.fd.numpy(), a.fd.numpy())
+    if device == "cpu":
+        a.advance(300, store=True)
+        b.advance(300, store=True)
+        assert a.removed_count > 0
+        for key in ("positions", "velocities", "spins"):
+            np.testing.assert_array_equal(getattr(b, key)(), getattr(a, key)())
+        da, db = a.diagnostics(), b.diagnostics()
+        assert db["energy_total_J"] == da["energy_total_J"] and db["friction_dissipated_J"] == da["friction_dissipated_J"]
+    else:
+        a.advance(1)
+        b.advance(1)
+        va, vb = a.velocities(), b.velocities()
+        assert np.abs(vb - va).max() <= 1e-5 * np.abs(va).max()

@@ -209,20 +209,31 @@ _LAYOUT_FEATURES = frozenset({"warp_merge", "packed_state", "disp_bound", "remap
 _LATER_FEATURES = {"list_sort": 0}
 
 
-def _feature_values(sim) -> dict[str, Any]:
+#: the accumulators' layout (``Features.packed``: the packed record ``_acc``, or f, fd, fdt and tq as arrays of their
+#: own; on CUDA packed by default for the scatter pass, not for the others nor in the deterministic mode): hashed
+#: into the fingerprint as the checkpoint has it, since a restore converts between the layouts (_restore_acc)
+_ACC_FEATURE = "packed"
+_ACC_ARRAYS = frozenset({"_acc", "f", "fd", "fdt", "tq"})
+
+
+def _feature_values(sim, packed: Any = None) -> dict[str, Any]:
     """The compiled feature set that the fingerprint's "features" hashes, field by field (canonical, JSON-able):
-    kept in the metadata so that a refusal can name the fields that differ."""
+    kept in the metadata so that a refusal can name the fields that differ. ``packed``: the value taken for the
+    accumulators' layout (a checkpoint's, to compare the rest with it; default: the Simulation's own)."""
     feat = sim.features
-    return {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat) if f.name not in _LAYOUT_FEATURES
-            and not (f.name in _LATER_FEATURES and getattr(feat, f.name) == _LATER_FEATURES[f.name])}
+    out = {f.name: _canon(getattr(feat, f.name)) for f in dataclasses.fields(feat) if f.name not in _LAYOUT_FEATURES
+           and not (f.name in _LATER_FEATURES and getattr(feat, f.name) == _LATER_FEATURES[f.name])}
+    if packed is not None and _ACC_FEATURE in out:
+        out[_ACC_FEATURE] = packed
+    return out
 
 
-def fingerprint(sim) -> dict[str, str]:
+def fingerprint(sim, packed: Any = None) -> dict[str, str]:
     """Hashes of everything a checkpoint's state is only valid for: each Scene field, the
     compiled feature set (but :data:`_LAYOUT_FEATURES`), and the run parameters (dt, skin, precision, gauge,
-    energy books)."""
+    energy books). ``packed``: see :func:`_feature_values`."""
     out = {f"scene.{f.name}": _digest(getattr(sim.scene, f.name)) for f in dataclasses.fields(Scene)}
-    out["features"] = _digest(["Features", _feature_values(sim)])
+    out["features"] = _digest(["Features", _feature_values(sim, packed)])
     out["run"] = _digest([sim.dt, sim.skin, sim.precision, sim.gauge, sim.features.track_energy])
     return out
 
@@ -390,14 +401,21 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
 
 
 # ====================================================================== restore
+def _saved_packed(ck: _Checkpoint) -> Any:
+    """The accumulators' layout the checkpoint was written with (``Features.packed``; None if it does not say)."""
+    saved = ck.meta.get("features")
+    return saved.get(_ACC_FEATURE) if isinstance(saved, dict) else None
+
+
 def _check_compatible(sim, ck: _Checkpoint) -> None:
-    mine, theirs = fingerprint(sim), ck.meta["fingerprint"]
+    packed = _saved_packed(ck)  # (a restore converts the accumulators' layout: _restore_acc)
+    mine, theirs = fingerprint(sim, packed), ck.meta["fingerprint"]
     differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
     if differ:
         run = ck.meta.get("run", {})
         saved = ck.meta.get("features")
         if "features" in differ and isinstance(saved, dict):  # (name the compiled features that differ)
-            now = _feature_values(sim)
+            now = _feature_values(sim, packed)
             fields = [f"{k}: {saved.get(k)!r} in the checkpoint, {now.get(k)!r} here"
                       for k in sorted(set(now) | set(saved)) if now.get(k) != saved.get(k)]
             differ[differ.index("features")] = "features (" + "; ".join(fields) + ")"
@@ -411,6 +429,8 @@ def _check_compatible(sim, ck: _Checkpoint) -> None:
     arrays = _device_arrays(sim)
     # (an empty array holds no state: one a later version added, absent from an older checkpoint, is left as it is)
     have = {name for name, a in arrays.items() if name in saved or a.size > 0}
+    if packed is not None and packed != sim.features.packed:  # (the accumulators: converted, _restore_acc)
+        saved, have = saved - _ACC_ARRAYS, have - _ACC_ARRAYS
     if saved != have:
         raise CheckpointError(
             f"checkpoint {ck.path} holds a different set of engine arrays (written by another warpdem version?): "
@@ -425,6 +445,33 @@ def _to_warp(data: np.ndarray, like: wp.array, device) -> wp.array:
     return wp.array(np.ascontiguousarray(data), dtype=like.dtype, device=device)
 
 
+def _restore_acc(sim, ck: _Checkpoint) -> None:
+    """Put the checkpoint's accumulators (the last force pass's f, fd, fdt, tq: integrate's next input) into
+    ``sim``'s layout where the two differ: the packed record ``_acc`` (``Features.packed`` floats a row, each field
+    at its offset, :func:`warpdem.engine.scene.acc_layout`) or an array a field. Packing is float32 only, so the
+    values move unchanged. The fields are those of the Simulation's features, which the fingerprint has shown to be
+    the checkpoint's (energy books, contact books, friction)."""
+    from warpdem.engine.scene import acc_layout
+
+    feat, cap = sim.features, sim.x.shape[0]
+    lay, _ = acc_layout(sim.dim, feat.track_energy and not feat.contact_books, feat.friction)
+    saved = int(_saved_packed(ck))
+    if saved:
+        rec = ck.arrays["dev/_acc"].reshape(cap, saved)
+        vals = {name: rec[:, off:off + w] for name, (off, w) in lay.items()}
+    else:
+        vals = {name: ck.arrays[f"dev/{name}"].reshape(cap, -1) for name in lay}
+    if feat.packed:
+        rec = np.zeros((cap, feat.packed), dtype=np.float32)
+        for name, (off, w) in lay.items():
+            rec[:, off:off + w] = vals[name]
+        sim._acc.assign(rec.reshape(-1, 4))
+    else:
+        for name in lay:
+            arr = getattr(sim, name)
+            arr.assign(np.ascontiguousarray(vals[name].reshape(arr.numpy().shape)).astype(sim._np))
+
+
 def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     """Put the state saved in ``path`` into ``sim``, a Simulation of the same scene and run
     parameters (refused otherwise, naming what differs): every array as saved (contact lists
@@ -434,8 +481,11 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     dev = sim.device
     current = _device_arrays(sim)
     packed = set(sim._state_fields())  # (views of the packed state: their records keep their place)
+    acc_other = _saved_packed(ck) not in (None, sim.features.packed)  # (another accumulator layout: _restore_acc)
     for name, like in current.items():
         if f"dev/{name}" not in ck.arrays:  # (empty here and absent there: _check_compatible)
+            continue
+        if acc_other and name in _ACC_ARRAYS:
             continue
         if name in packed:
             like.assign(ck.arrays[f"dev/{name}"].astype(np.float32))
@@ -445,6 +495,8 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     status = np.concatenate([ck.arrays[f"dev/{name}"] for name in ("_step_dev", "_flags", "_overlap_row")])
     sim._status_dev.assign(status.astype(np.int32))
     sim._status_views()
+    if acc_other:
+        _restore_acc(sim, ck)
     sim._acc_views()
     sim._disp_unknown()  # (x_ref as saved, the displacement bound not: every row tested until the next rebuild)
     sim._lanes_fresh = None  # (the lane records: packed from the restored state by the next lane pass, change 108)
