@@ -378,7 +378,8 @@ def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_pat
         for key in ("positions", "velocities", "spins"):
             np.testing.assert_array_equal(getattr(b, key)(), getattr(a, key)())
         da, db = a.diagnostics(), b.diagnostics()
-        assert db["energy_total_J"] == da["energy_total_J"] and db["friction_dissipated_J"] == da["friction_dissipated_J"]
+        for key in ("energy_total_J", "friction_dissipated_J", "damping_dissipated_J"):
+            assert db[key] == da[key], key
     else:
         a.advance(1)
         b.advance(1)
