@@ -345,12 +345,13 @@ def test_a_checkpoint_of_an_earlier_version_loads():
     assert old.velocities().tobytes() == now.velocities().tobytes()
 
 
+@pytest.mark.parametrize("books", ["atomic", "contact"])
 @pytest.mark.parametrize("packed_first", [True, False])
-def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_path, packed_first):
+def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_path, packed_first, books):
     """The accumulators (the last force pass's f, fd, fdt, tq, which the next step's integrate reads) are packed
     into one record on CUDA's scatter pass and kept apart elsewhere (the CPU, the lane pass, the deterministic
     mode): a checkpoint of one layout restores into the other (the silo with energy books and friction: all four
-    fields), and the runs go on as one. On the CPU both layouts sum the same terms in the same order, so the state
+    fields; with the contact books fd and fdt stay apart in both), and the runs go on as one. On the CPU both layouts sum the same terms in the same order, so the state
     is the same to the bit 300 steps on; on CUDA (float atomics) one step on, the velocities agree to 1e-5 of the
     largest (a particle's force is a sum of <= ~8 float32 terms), where a lost force would be off by its whole
     dt f / m."""
@@ -359,7 +360,7 @@ def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_pat
 
     def make(packed):
         return Simulation(scene, pos, vel, device=device, dt=DT, gauge=gauge, precision="float32",
-                          track_energy=True, packed_acc=packed)
+                          track_energy=True, packed_acc=packed, books=books)
 
     a = make(packed_first)
     assert a.packed_acc == packed_first

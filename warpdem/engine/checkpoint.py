@@ -213,7 +213,19 @@ _LATER_FEATURES = {"list_sort": 0}
 #: own; on CUDA packed by default for the scatter pass, not for the others nor in the deterministic mode): hashed
 #: into the fingerprint as the checkpoint has it, since a restore converts between the layouts (_restore_acc)
 _ACC_FEATURE = "packed"
-_ACC_ARRAYS = frozenset({"_acc", "f", "fd", "fdt", "tq"})
+
+
+def _acc_arrays(sim) -> frozenset[str]:
+    """The arrays of the accumulators that one layout packs and the other keeps apart: ``_acc`` and the fields of
+    :func:`warpdem.engine.scene.acc_layout` for ``sim``'s features (with the contact books fd and fdt stay apart)."""
+    return frozenset({"_acc", *_acc_lay(sim)})
+
+
+def _acc_lay(sim) -> dict[str, tuple[int, int]]:
+    from warpdem.engine.scene import acc_layout
+
+    feat = sim.features
+    return acc_layout(sim.dim, feat.track_energy and not feat.contact_books, feat.friction)[0]
 
 
 def _feature_values(sim, packed: Any = None) -> dict[str, Any]:
@@ -430,7 +442,7 @@ def _check_compatible(sim, ck: _Checkpoint) -> None:
     # (an empty array holds no state: one a later version added, absent from an older checkpoint, is left as it is)
     have = {name for name, a in arrays.items() if name in saved or a.size > 0}
     if packed is not None and packed != sim.features.packed:  # (the accumulators: converted, _restore_acc)
-        saved, have = saved - _ACC_ARRAYS, have - _ACC_ARRAYS
+        saved, have = saved - _acc_arrays(sim), have - _acc_arrays(sim)
     if saved != have:
         raise CheckpointError(
             f"checkpoint {ck.path} holds a different set of engine arrays (written by another warpdem version?): "
@@ -451,10 +463,7 @@ def _restore_acc(sim, ck: _Checkpoint) -> None:
     at its offset, :func:`warpdem.engine.scene.acc_layout`) or an array a field. Packing is float32 only, so the
     values move unchanged. The fields are those of the Simulation's features, which the fingerprint has shown to be
     the checkpoint's (energy books, contact books, friction)."""
-    from warpdem.engine.scene import acc_layout
-
-    feat, cap = sim.features, sim.x.shape[0]
-    lay, _ = acc_layout(sim.dim, feat.track_energy and not feat.contact_books, feat.friction)
+    feat, cap, lay = sim.features, sim.x.shape[0], _acc_lay(sim)
     saved = int(_saved_packed(ck))
     if saved:
         rec = ck.arrays["dev/_acc"].reshape(cap, saved)
@@ -482,10 +491,11 @@ def restore(sim, path: str | os.PathLike | _Checkpoint) -> None:
     current = _device_arrays(sim)
     packed = set(sim._state_fields())  # (views of the packed state: their records keep their place)
     acc_other = _saved_packed(ck) not in (None, sim.features.packed)  # (another accumulator layout: _restore_acc)
+    acc_arrays = _acc_arrays(sim)
     for name, like in current.items():
         if f"dev/{name}" not in ck.arrays:  # (empty here and absent there: _check_compatible)
             continue
-        if acc_other and name in _ACC_ARRAYS:
+        if acc_other and name in acc_arrays:
             continue
         if name in packed:
             like.assign(ck.arrays[f"dev/{name}"].astype(np.float32))
