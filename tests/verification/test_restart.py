@@ -351,10 +351,10 @@ def test_a_checkpoint_restores_into_the_other_accumulator_layout(device, tmp_pat
     """The accumulators (the last force pass's f, fd, fdt, tq, which the next step's integrate reads) are packed
     into one record on CUDA's scatter pass and kept apart elsewhere (the CPU, the lane pass, the deterministic
     mode): a checkpoint of one layout restores into the other (the silo with energy books and friction: all four
-    fields; with the contact books fd and fdt stay apart in both), and the runs go on as one. On the CPU both layouts sum the same terms in the same order, so the state
-    is the same to the bit 300 steps on; on CUDA (float atomics) one step on, the velocities agree to 1e-5 of the
-    largest (a particle's force is a sum of <= ~8 float32 terms), where a lost force would be off by its whole
-    dt f / m."""
+    fields; with the contact books fd and fdt stay apart in both), and the runs go on as one. On the CPU both
+    layouts sum the same terms in the same order, so the state is the same to the bit 300 steps on; on CUDA (float
+    atomics) one step on, the velocities agree to 1e-5 of the largest (a particle's force is a sum of <= ~8 float32
+    terms), where a lost force would be off by its whole dt f / m."""
     law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4)
     scene, pos, vel, gauge = silo_2d(law)
 
