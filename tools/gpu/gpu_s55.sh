@@ -5,7 +5,7 @@
 #              in 1 s there while it passes on this CPU): the first failing case of each, with its traceback  (~40 s)
 #   PART=seed: the seed hopper to drained on cuda:0, twice (warm kernel cache), one summary line each        (~1 min)
 #   PART=kc:   every CUDA case of the suite (pytest -k cuda; the lane tests of PART=lf left out), the failures with
-#              short tracebacks; SIGINT at 400 s (pytest then prints its summary)                         (~5-7 min)
+#              short tracebacks; SIGINT at 400 s (pytest then prints its summary); KC_PATHS: the folders                         (~5-7 min)
 #   other parts: tools/gpu/gpu_s52.sh (dr, lt, q, q1) and the scripts it hands on to (wft, mr, mrq, sst, ss, rb, ...)
 set -u
 export PYTHONUNBUFFERED=1 PYTHONPATH=/tmp/site:$PWD
@@ -17,7 +17,8 @@ lf) timeout 120 python3 -m pytest -x -q -p no:cacheprovider --tb=long \
       > "$OUT/${TAG}_lf_loop.txt" 2>&1; tail -5 "$OUT/${TAG}_lf_loop.txt" ;;
 kc) timeout -s INT 400 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda --tb=short -rf \
       --deselect "tests/verification/test_lanes.py::test_lane_pass_gives_each_contact_the_scatter_pass_terms" \
-      --durations=15 tests > "$OUT/${TAG:?}_kc.txt" 2>&1; tail -25 "$OUT/${TAG}_kc.txt" ;;
+      --durations=15 ${KC_PATHS:-tests/verification tests/stability tests/integration tests/unit} \
+      > "$OUT/${TAG:?}_kc.txt" 2>&1; tail -25 "$OUT/${TAG}_kc.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
