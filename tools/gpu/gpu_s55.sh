@@ -14,7 +14,9 @@ lf) timeout 120 python3 -m pytest -x -q -p no:cacheprovider --tb=long \
       "tests/verification/test_lanes.py::test_lane_pass_gives_each_contact_the_scatter_pass_terms" -k cuda \
       > "$OUT/${TAG:?}_lf_lanes.txt" 2>&1; tail -5 "$OUT/${TAG}_lf_lanes.txt"
     timeout 120 python3 -m pytest -x -q -p no:cacheprovider --tb=long tests/verification/test_lanes_loop.py \
-      > "$OUT/${TAG}_lf_loop.txt" 2>&1; tail -5 "$OUT/${TAG}_lf_loop.txt" ;;
+      > "$OUT/${TAG}_lf_loop.txt" 2>&1; tail -5 "$OUT/${TAG}_lf_loop.txt"
+    timeout 60 python3 -m pytest -q -p no:cacheprovider --tb=short tests/verification/test_restart.py \
+      -k "other_accumulator and cuda" > "$OUT/${TAG}_lf_restart.txt" 2>&1; tail -3 "$OUT/${TAG}_lf_restart.txt" ;;
 kc) timeout -s INT 400 python3 -m pytest -q -p no:cacheprovider -W ignore::RuntimeWarning -k cuda --tb=short -rf \
       --deselect "tests/verification/test_lanes.py::test_lane_pass_gives_each_contact_the_scatter_pass_terms" \
       --durations=15 ${KC_PATHS:-tests/verification tests/stability tests/integration tests/unit} \
