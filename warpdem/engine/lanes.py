@@ -628,28 +628,28 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                             if ra[5, l] < wp.float32(0.0):
                                 sfx[l] = sfx[l] + e_cut
                             else:
-                                f[j] = f[j] + vec(e_cut, wp.float32(0.0))
-                    f[j] = f[j] - vec(fx[l], fy[l])
+                                wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0)))
+                    wp.atomic_sub(f, j, vec(fx[l], fy[l]))
                     if wp.static(friction):
                         hist[s + l] = vec(gx[l], gy[l])
-                        tq[j] = tq[j] + tj[l]
+                        wp.atomic_add(tq, j, tj[l])
                     if wp.static(energy):
-                        fd[j] = fd[j] - vec(fdx[l], fdy[l])
+                        wp.atomic_sub(fd, j, vec(fdx[l], fdy[l]))
                         if wp.static(friction):
-                            fdt[j] = fdt[j] - vec(ftx[l], fty[l])
+                            wp.atomic_sub(fdt, j, vec(ftx[l], fty[l]))
                     if guard[l] != wp.float32(0.0):
                         overlap_row[0] = ii[l] + 1
         for l in range(LANES):
             if i0 + l < lim:
                 i = ii[l]
-                f[i] = f[i] + vec(sfx[l], sfy[l])
+                wp.atomic_add(f, i, vec(sfx[l], sfy[l]))
                 if wp.static(friction):
-                    tq[i] = tq[i] + sti[l]
+                    wp.atomic_add(tq, i, sti[l])
                 if wp.static(energy):
-                    fd[i] = fd[i] + vec(sdx[l], sdy[l])
+                    wp.atomic_add(fd, i, vec(sdx[l], sdy[l]))
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + sef[l]
-                        fdt[i] = fdt[i] + vec(stx[l], sty[l])
+                        wp.atomic_add(fdt, i, vec(stx[l], sty[l]))
 
     return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes, "pack_row": pack_row}
 
@@ -1063,27 +1063,27 @@ def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, 
                             if ra[6, l] < wp.float32(0.0):
                                 sfx[l] = sfx[l] + e_cut
                             else:
-                                f[j] = f[j] + vec(e_cut, wp.float32(0.0), wp.float32(0.0))
-                    f[j] = f[j] - vec(fx[l], fy[l], fz[l])
+                                wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0), wp.float32(0.0)))
+                    wp.atomic_sub(f, j, vec(fx[l], fy[l], fz[l]))
                     if wp.static(friction):
                         hist[s + l] = vec(gx[l], gy[l], gz[l])
-                        tq[j] = tq[j] + vec(tjx[l], tjy[l], tjz[l])
+                        wp.atomic_add(tq, j, vec(tjx[l], tjy[l], tjz[l]))
                     if wp.static(energy):
-                        fd[j] = fd[j] - vec(fdx[l], fdy[l], fdz[l])
+                        wp.atomic_sub(fd, j, vec(fdx[l], fdy[l], fdz[l]))
                         if wp.static(friction):
-                            fdt[j] = fdt[j] - vec(ftx[l], fty[l], ftz[l])
+                            wp.atomic_sub(fdt, j, vec(ftx[l], fty[l], ftz[l]))
                     if guard[l] != wp.float32(0.0):
                         overlap_row[0] = ii[l] + 1
         for l in range(LANES):
             if i0 + l < lim:
                 i = ii[l]
-                f[i] = f[i] + vec(sfx[l], sfy[l], sfz[l])
+                wp.atomic_add(f, i, vec(sfx[l], sfy[l], sfz[l]))
                 if wp.static(friction):
-                    tq[i] = tq[i] + vec(stix[l], stiy[l], stiz[l])
+                    wp.atomic_add(tq, i, vec(stix[l], stiy[l], stiz[l]))
                 if wp.static(energy):
-                    fd[i] = fd[i] + vec(sdx[l], sdy[l], sdz[l])
+                    wp.atomic_add(fd, i, vec(sdx[l], sdy[l], sdz[l]))
                     if wp.static(friction):
                         e_fric[i] = e_fric[i] + sef[l]
-                        fdt[i] = fdt[i] + vec(stx[l], sty[l], stz[l])
+                        wp.atomic_add(fdt, i, vec(stx[l], sty[l], stz[l]))
 
     return {"pack_lanes": pack_lanes, "forces_lanes": forces_lanes, "pack_row": pack_row}
