@@ -561,14 +561,19 @@ def _pooled_equal_fresh(monkeypatch, force_pass, pool_once):
     assert all(len(p) <= 4 for p in pooled._launch_pool.values())
 
 
-def test_sync_runs_once_per_state(device):
+@pytest.mark.parametrize("queued", [False, True])
+def test_sync_runs_once_per_state(device, queued):
     """A sample reads the synchronised velocities, then the diagnostics, of one state: the sync
     (``particle_energy`` and the reduction) runs once for both, and again after an advance; the memo
-    gives the values a fresh sync gives."""
+    gives the values a fresh sync gives. (Counted from before the advance: where the advance's last step and its
+    output are queued, ``queue_output``, change 91, on CUDA, the sync runs inside the advance, not at the first
+    read; ``queued``: asked for here, on the CPU too.)"""
     sc, x = _pile(2, 40, 0.4, True)
-    sim = Simulation(sc, x, device=device, precision="float64")
-    sim.advance(50, store=True)
+    kw = dict(queue_blocks=True, sync_every=8, queue_output=True) if queued else {}
+    sim = Simulation(sc, x, device=device, precision="float64", **kw)
+    assert not queued or sim.queue_output
     before = sim.launched["particle_energy"]
+    sim.advance(50, store=True)
     v1, d1 = sim.velocities(), sim.diagnostics()
     assert sim.launched["particle_energy"] == before + 1
     np.testing.assert_array_equal(sim.velocities(), v1)
