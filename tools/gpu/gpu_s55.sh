@@ -3,6 +3,8 @@
 # PART takes several parts, run in order:
 #   PART=lf:   why the lane tests fail on CUDA (session 55's PART=lt: 10 of 66 failed, and test_lanes_loop.py failed
 #              in 1 s there while it passes on this CPU): the first failing case of each, with its traceback  (~40 s)
+#   PART=db:   change 97's CUDA failure (session 55: the bound 2x the test's path a step after a rebuild): the probe,
+#              step by step, and the test itself with its traceback                                    (~40 s)
 #   PART=seed: the seed hopper to drained on cuda:0, twice (warm kernel cache), one summary line each        (~1 min)
 #   PART=kc:   every CUDA case of the suite (pytest -k cuda; the lane tests of PART=lf left out), the failures with
 #              short tracebacks; SIGINT at 400 s (pytest then prints its summary); KC_PATHS: the folders                         (~5-7 min)
@@ -21,6 +23,10 @@ kc) timeout -s INT 400 python3 -m pytest -q -p no:cacheprovider -W ignore::Runti
       --deselect "tests/verification/test_lanes.py::test_lane_pass_gives_each_contact_the_scatter_pass_terms" \
       --durations=15 ${KC_PATHS:-tests/verification tests/stability tests/integration tests/unit} \
       > "$OUT/${TAG:?}_kc.txt" 2>&1; tail -25 "$OUT/${TAG}_kc.txt" ;;
+db) WARPDEM_DISP_BOUND=1 timeout 120 python3 tools/gpu/disp_bound_probe.py --device cuda:0 --steps 60 2>&1 \
+      | grep -v "^Module" > "$OUT/${TAG:?}_db.txt"; tail -20 "$OUT/${TAG}_db.txt"
+    timeout 120 python3 -m pytest -q -p no:cacheprovider --tb=short tests/verification/test_disp_bound.py -k cuda \
+      >> "$OUT/${TAG}_db.txt" 2>&1; tail -3 "$OUT/${TAG}_db.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
