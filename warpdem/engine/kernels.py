@@ -538,7 +538,10 @@ def disp_load(slots: wp.array(dtype=wp.uint32), i: int) -> wp.float32: ...
 
 #: note row i's bound ``ub`` >= 0 in its slot, as a maximum: on CUDA the warp's largest (``__reduce_max_sync`` over
 #: the lanes here) by a reduction of its first lane (``red.global.max``: lanes that reach this apart, diverged, each
-#: raise it, never lower it); on the CPU the row's own slot. A bound that is not finite notes +inf
+#: raise it, never lower it); on the CPU the row's own slot. A bound that is not finite notes +inf. In Warp's
+#: deterministic mode on CUDA, integrate with the gauge (whose event slots use atomic_add's return value) runs twice a
+#: step, a counting phase and the real one; Warp keeps the first phase's array stores from landing, not this native
+#: reduction, so the slot takes the step's displacement twice: a bound still, up to 2x the path (session 55, H200)
 _DISP_NOTE = """
 #if defined(__CUDA_ARCH__)
     unsigned bits = ub <= 3.4028234e38f ? __float_as_uint(ub) : 0x7f800000u;
