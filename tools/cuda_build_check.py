@@ -7,8 +7,11 @@ displacement bound), builds them on the CPU and compiles the named kernels' CUDA
 the H100 and H200). It catches what only a GPU session found before: a native CUDA snippet that does not
 compile (session 43: change 97's ``__builtin_huge_valf``, which NVRTC lacks). It does not run anything.
 
-    python tools/cuda_build_check.py [--dim 2 3] [--arch 90] [--disp-bound] [--kernels integrate forces ...]
+    python tools/cuda_build_check.py [--dim 2 3] [--arch 90] [--disp-bound] [--deterministic] [--kernels ...]
         [--config configs/hopper2d_seed.toml ...] [--json FILE]
+
+``--deterministic``: the kernels as Warp's deterministic mode builds them (``Simulation(deterministic=True)``: no
+packed accumulators; a kernel that uses an atomic's return runs in two phases there).
 
 ``--config``: the feature sets of those hopper (or drum) configs too (their walls, gauge, contact law, precision), made
 as on CUDA the same way.
@@ -77,9 +80,10 @@ def config_features(path: str, disp_bound: bool):
     return as_on_cuda(sim.features, disp_bound)
 
 
-def check(dims, arch: int, disp_bound: bool, kernels, configs=()) -> list[dict]:
+def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic: bool = False) -> list[dict]:
     import warp as wp
 
+    from warpdem.engine.checkpoint import deterministic_kernels, deterministic_max_records
     from warpdem.engine.kernels import build_kernels
 
     wp.config.quiet = True
@@ -91,7 +95,12 @@ def check(dims, arch: int, disp_bound: bool, kernels, configs=()) -> list[dict]:
         for label, make in sets:
             feat = make()
             dim = feat.dim
-            k = build_kernels(feat)
+            if deterministic:  # (as Simulation(deterministic=True) on CUDA: no packed accumulators)
+                feat = dataclasses.replace(feat, packed=0, warp_merge=False)
+                k = deterministic_kernels(feat, wp.DeterministicMode.RUN_TO_RUN, deterministic_max_records(dim))
+                label += " det"
+            else:
+                k = build_kernels(feat)
             for name in kernels:
                 t0 = time.perf_counter()
                 try:
@@ -111,11 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dim", type=int, nargs="+", choices=(2, 3), default=[2, 3])
     p.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100, H200)")
     p.add_argument("--disp-bound", action="store_true", help="with change 97's displacement bound")
+    p.add_argument("--deterministic", action="store_true", help="as Warp's deterministic mode builds them")
     p.add_argument("--kernels", nargs="+", default=list(KERNELS))
     p.add_argument("--config", nargs="+", default=[], help="hopper or drum configs whose feature sets to check too")
     p.add_argument("--json", help="write the rows as JSON to FILE")
     a = p.parse_args(argv)
-    rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config)
+    rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config, a.deterministic)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)

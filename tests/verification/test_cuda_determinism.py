@@ -144,3 +144,23 @@ def test_bench_tool_writes_json(tmp_path, monkeypatch):
     for r in rows:
         assert r["bit_identical_rerun"] is True and r["steps"] == 40 and r["ms_per_step"] > 0
     assert "cost_vs_off" in rows[1] and doc["meta"]["warp"]
+
+
+@pytest.mark.parametrize("deterministic", [False, True], ids=["default", "deterministic"])
+def test_the_energy_books_close_in_the_deterministic_mode(device, deterministic):
+    """A gauge makes integrate take its event slots from atomic_add's return, and in Warp's deterministic mode on
+    CUDA such a kernel runs twice a step (a counting phase, whose stores Warp holds back, then the real one):
+    integrate's books, a native reduction before session 55, landed in both, so the damping and friction books
+    would hold twice the work (kernels.build_kernels' two_phase). The 60-disc silo with its gauge, the dashpots,
+    friction and the books in integrate (no rolling resistance): the balance closes to 1 % of the energy
+    dissipated (energy_books' tolerance; a doubled share of the books is an error of ~100 %), in both modes."""
+    from tests.verification.energy_books import assert_balance_closes, books
+
+    law = LinearContact(kn=1e5, kt=1e5, damping_ratio=0.2, tangential_damping_ratio=0.1, friction=0.4)
+    scene, pos, vel, gauge = silo_2d(law)
+    sim = Simulation(scene, pos, vel, device=device, dt=1e-5, gauge=gauge, precision="float64", track_energy=True,
+                     deterministic=deterministic)
+    assert sim.features.books_in_integrate and sim.features.gauge
+    samples = books(sim, 6, 500)
+    assert_balance_closes(samples)
+    assert samples[-1]["friction_dissipated_J"] > 0 and samples[-1]["damping_dissipated_J"] > 0

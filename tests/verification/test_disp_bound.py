@@ -66,11 +66,11 @@ def test_the_bound_bounds_every_displacement(device, monkeypatch):
     it could trip), and <= the sum over the steps since the last rebuild of its slot's rows' largest displacement
     (+1e-5 a step: it is not a bound that only ever says "test"). On CUDA this silo runs in Warp's deterministic
     mode, where integrate (its gauge takes event slots from atomic_add's return) runs twice a step, a counting
-    phase and the real one, and the slot's native reduction lands in both (kernels._DISP_NOTE): there each step
-    adds its displacement twice, so the bound is <= 2x the path (2.000x measured on an H200, session 55)."""
+    phase and the real one: with the native reduction the slot took each step's displacement twice (2.000x the
+    path on an H200, session 55), so there integrate notes by Warp's atomic_max (kernels.build_kernels' two_phase),
+    which the counting phase holds back."""
     monkeypatch.setenv("WARPDEM_DISP_BOUND", "1")
     sim, _ = _silo(device, queue_output=False, store=False)
-    twice = 2.0 if sim.device.is_cuda and sim.deterministic is not None else 1.0  # (the two phases: docstring)
     path, checked, below = None, 0, 0  # (path: per slot, from the first rebuild seen on)
     for _ in range(300):
         x0, rebuilds = sim.positions(), sim.rebuild_count
@@ -91,7 +91,7 @@ def test_the_bound_bounds_every_displacement(device, monkeypatch):
         step = np.zeros_like(path)
         np.maximum.at(step, g, np.sqrt(((x - x0) ** 2).sum(1)))
         path = (path + step) * (1 + 1e-5)
-        assert np.all(b <= twice * path[g] * (1 + 1e-5) + 1e-12), (b - twice * path[g]).max()
+        assert np.all(b <= path[g] * (1 + 1e-5) + 1e-12), (b - path[g]).max()
         checked += 1
         below += np.mean(b < 0.5 * sim.skin) > 0.5
     assert checked > 100 and below > 20  # (steps where the bound spared most rows the test)

@@ -538,10 +538,8 @@ def disp_load(slots: wp.array(dtype=wp.uint32), i: int) -> wp.float32: ...
 
 #: note row i's bound ``ub`` >= 0 in its slot, as a maximum: on CUDA the warp's largest (``__reduce_max_sync`` over
 #: the lanes here) by a reduction of its first lane (``red.global.max``: lanes that reach this apart, diverged, each
-#: raise it, never lower it); on the CPU the row's own slot. A bound that is not finite notes +inf. In Warp's
-#: deterministic mode on CUDA, integrate with the gauge (whose event slots use atomic_add's return value) runs twice a
-#: step, a counting phase and the real one; Warp keeps the first phase's array stores from landing, not this native
-#: reduction, so the slot takes the step's displacement twice: a bound still, up to 2x the path (session 55, H200)
+#: raise it, never lower it); on the CPU the row's own slot. A bound that is not finite notes +inf. Not in Warp's
+#: deterministic mode, whose counting phase would land it too (build_kernels' two_phase: there wp.atomic_max)
 _DISP_NOTE = """
 #if defined(__CUDA_ARCH__)
     unsigned bits = ub <= 3.4028234e38f ? __float_as_uint(ub) : 0x7f800000u;
@@ -568,6 +566,34 @@ _DISP_NOTE = """
 
 @wp.func_native(_DISP_NOTE)
 def disp_note(slots: wp.array(dtype=wp.uint32), i: int, ub: wp.float32): ...
+
+
+#: the bits of a bound ``ub`` >= 0 as an unsigned integer (+inf's where it is not finite): for non-negative floats the
+#: order of the bits is the order of the values, so an integer maximum is the floats' maximum
+_FLOAT_BITS = """
+    float u = ub;
+    unsigned bits;
+    memcpy(&bits, &u, sizeof(bits));
+    return (u <= 3.4028234e38f) ? bits : 0x7f800000u;
+"""
+
+
+@wp.func_native(_FLOAT_BITS)
+def bound_bits(ub: wp.float32) -> wp.uint32: ...
+
+
+#: row i's slot of the displacement bound: its warp's on CUDA, its own on the CPU (as disp_load and disp_note)
+_DISP_SLOT = """
+#if defined(__CUDA_ARCH__)
+    return i >> 5;
+#else
+    return i;
+#endif
+"""
+
+
+@wp.func_native(_DISP_SLOT)
+def disp_slot(i: int) -> int: ...
 
 
 @functools.cache
@@ -619,6 +645,12 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
     first = feat.first_partner  # per row the first slot's partner beside the list (pfirst; put_pair)
     pstate = feat.packed_state  # x, rad, inv_m: views of one record [x, r, 1/m] a particle (load_xr; change 89)
     disp_bound = feat.disp_bound  # integrate reads x_ref only where the displacement bound says (change 97)
+    # built in Warp's deterministic mode (checkpoint.deterministic_kernels sets the config around this factory and
+    # each kernel's making): on CUDA a kernel that uses an atomic's return (integrate's gauge events) runs twice, a
+    # counting phase whose array stores and integer atomics Warp holds back, then the real one; a native reduction
+    # (warp_book's and disp_note's red.global) would land in both, so there integrate books and notes by Warp's own
+    # stores and atomics (session 55: the displacement bound 2.000x its path on an H200 in this mode)
+    two_phase = wp.config.deterministic != wp.DeterministicMode.NOT_GUARANTEED
     zero_sep = packed == 0 and not full  # integrate zeroes the separate accumulators f, tq, fd, fdt one by one
     rbreak = feat.remap_break  # the fill pass's history lookup stops at the match (change 99)
     split = feat.split_search  # the pair search's count pass its own kernel (pair_count; change 100)
@@ -1353,7 +1385,10 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
                     d = xi - x_ref[i]
                     if wp.dot(d, d) > half_skin_sq:
                         flags[0] = 1
-                disp_note(dslots, i, ub)
+                if wp.static(two_phase):  # (held back in the counting phase: see two_phase)
+                    wp.atomic_max(dslots, disp_slot(i), bound_bits(ub))
+                else:
+                    disp_note(dslots, i, ub)
             else:
                 d = xi - x_ref[i]
                 if wp.dot(d, d) > half_skin_sq:
@@ -1392,9 +1427,14 @@ def build_kernels(feat: Features) -> Kernels:  # noqa: C901  (one factory, read 
             dead[i] = 2
             rad[i] = scalar(GONE_RADIUS)
         if wp.static(energy):  # (after the body: every row below the live count reaches these, see warp_book)
-            warp_book(e_damp, i, wp.min(n, n_dev[0]), b_damp)
-            if wp.static(friction):
-                warp_book(e_fric, i, wp.min(n, n_dev[0]), b_fric)
+            if wp.static(two_phase):  # (each row its own entry, by a store Warp holds back in the counting phase)
+                e_damp[i] = e_damp[i] + b_damp
+                if wp.static(friction):
+                    e_fric[i] = e_fric[i] + b_fric
+            else:
+                warp_book(e_damp, i, wp.min(n, n_dev[0]), b_damp)
+                if wp.static(friction):
+                    warp_book(e_fric, i, wp.min(n, n_dev[0]), b_fric)
         if wp.static(lane_pack):  # (every row below the live count, its radius as left above: the packing pass's)
             lane_pack_row(i, x, v, w, rad, inv_m, vd, wd, rec_a, rec_b, rec_c)
 
