@@ -11,7 +11,8 @@ compile (session 43: change 97's ``__builtin_huge_valf``, which NVRTC lacks). It
         [--config configs/hopper2d_seed.toml ...] [--json FILE]
 
 ``--deterministic``: the kernels as Warp's deterministic mode builds them (``Simulation(deterministic=True)``: no
-packed accumulators; a kernel that uses an atomic's return runs in two phases there).
+packed accumulators; a kernel that uses an atomic's return runs in two phases there; the counting sort's kernels are
+left out, as that mode sorts by radix).
 
 ``--config``: the feature sets of those hopper (or drum) configs too (their walls, gauge, contact law, precision), made
 as on CUDA the same way.
@@ -36,6 +37,10 @@ KERNELS = ("integrate", "forces", "forces_store", "pair_search", "pair_count", "
            "reorder",
            "cell_keys_count", "cell_scatter", "cell_order", "particle_energy", "reduce_rows", "first_nonfinite",
            "keep_good", "guard_lists", "cut_books", "kick")
+
+
+#: the counting sort's kernels, which the deterministic mode does not run (it sorts the cells by radix)
+_COUNT_SORT = ("cell_keys_count", "cell_scatter", "cell_order")
 
 
 def as_on_cuda(f, disp_bound: bool):
@@ -102,6 +107,8 @@ def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic:
             else:
                 k = build_kernels(feat)
             for name in kernels:
+                if deterministic and name in _COUNT_SORT:
+                    continue  # (that mode sorts by radix: Simulation._pick_cell_sort)
                 t0 = time.perf_counter()
                 try:
                     wp.compile_aot_module(getattr(k, name).module, arch=arch, module_dir=os.path.join(out, name))
