@@ -61,7 +61,7 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
             out = fn(*a, **k)
             dt = time.perf_counter() - t0
             name = label or _FACTORY.sub("", getattr(a[0], "key", str(a[0])))
-            if "_search" in name:  # count, then fill
+            if "_search" in name and label is None:  # count, then fill
                 k = seen[name]
                 seen[name] = k + 1
                 name = f"{name}#{k % 2}"
@@ -72,12 +72,40 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
 
         return wrapper
 
-    # (every kernel of the rebuild goes through Simulation._launch, named by its first argument: a plain wp.launch or,
-    # since change 113, a pooled direct call on the CPU too; the threads' blocks run in _run_parallel, untimed)
+    # (every serial kernel of the rebuild goes through Simulation._launch, named by its first argument: a plain
+    # wp.launch or, since change 113, a pooled direct call on the CPU too. On the CPU threads the searches' blocks
+    # run in _run_parallel, named here by the search whose blocks _search_call made (count #0, fill #1), and the
+    # gather and list_span in _launch_split (change 111), named by their kernel)
     saved = (wp.utils.radix_sort_pairs, wp.utils.array_scan)
     sim._launch = timed(sim._launch)
     wp.utils.radix_sort_pairs = timed(saved[0], "radix_sort")
     wp.utils.array_scan = timed(saved[1], "scan")
+    made: list[str] = []  # the searches whose blocks were made since the last parallel run
+    search_call, run_parallel, launch_split = sim._search_call, sim._run_parallel, sim._launch_split
+    split = [False]  # (inside _launch_split: its own parallel run is its time)
+
+    def on_search_call(name, key, inputs, dim):
+        kernel, _, rest = key.partition("@")
+        made.append(f"{_FACTORY.sub('', kernel)}#{rest.split('.')[0]} (threads)")
+        return search_call(name, key, inputs, dim)
+
+    def on_run_parallel(calls):
+        label = made[-1] if made and not split[0] else None
+        made.clear()
+        return (timed(run_parallel, label) if label else run_parallel)(calls)
+
+    def on_launch_split(name, *a, **k):
+        if sim._pool is None:  # (one thread: a plain launch, which _launch times)
+            return launch_split(name, *a, **k)
+        split[0] = True
+        try:
+            return timed(launch_split, f"{name} (threads)")(name, *a, **k)
+        finally:
+            split[0] = False
+
+    sim._search_call = on_search_call
+    sim._run_parallel = on_run_parallel
+    sim._launch_split = on_launch_split
     try:
         walls = []
         for _ in range(repeat):
@@ -87,7 +115,7 @@ def time_rebuild(dim: int, n: int, repeat: int = 30, cpu_threads: int = 1) -> di
         total = sum(walls) / repeat
     finally:
         wp.utils.radix_sort_pairs, wp.utils.array_scan = saved
-        del sim._launch
+        del sim._launch, sim._search_call, sim._run_parallel, sim._launch_split
     parts = {k: acc[k] / repeat * 1e6 for k in sorted(acc, key=lambda k: -acc[k])}
     parts["other"] = total * 1e6 - sum(parts.values())
     return {"dim": dim, "n": n, "cpu_threads": cpu_threads, "repeat": repeat, "rebuild_us": total * 1e6,
