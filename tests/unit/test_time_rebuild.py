@@ -32,3 +32,18 @@ def test_repeat_must_be_positive(capsys):
     with pytest.raises(SystemExit):
         tool.main(["--repeat", "0"])
     assert "--repeat must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_the_threads_parts_are_named_and_inside_the_rebuild():
+    """On two CPU threads the searches' blocks run in parallel calls and the gather and list_span in split
+    launches: each is timed under its name (``(threads)``), once a rebuild, and the parts stay inside the whole (a
+    nested launch timed twice would break the sum)."""
+    tool = load_tool("time_rebuild")
+    r = tool.time_rebuild(2, 6000, repeat=3, cpu_threads=2)
+    calls, parts = r["calls_per_rebuild"], r["parts_us"]
+    for name in ("pair_search#0 (threads)", "pair_search#1 (threads)", "wall_search#0 (threads)",
+                 "wall_search#1 (threads)", "reorder (threads)", "list_span (threads)"):
+        assert calls.get(name) == 1.0, (name, calls)
+    assert "pair_search#0" not in calls and "reorder" not in calls  # (not also under the serial names)
+    assert parts["other"] >= 0.0
+    assert sum(parts.values()) == pytest.approx(r["rebuild_us"], rel=1e-9)
