@@ -5,6 +5,7 @@
 #              in 1 s there while it passes on this CPU): the first failing case of each, with its traceback  (~40 s)
 #   PART=db:   change 97's CUDA failure (session 55: the bound 2x the test's path a step after a rebuild): the probe,
 #              step by step, and the test itself with its traceback                                    (~40 s)
+#   PART=dt:   tests/verification/test_cuda_determinism.py (session 55's two-phase fix of the books and the bound) (~1 min)
 #   PART=seed: the seed hopper to drained on cuda:0, twice (warm kernel cache), one summary line each        (~1 min)
 #   PART=kc:   every CUDA case of the suite (pytest -k cuda; the lane tests of PART=lf left out), the failures with
 #              short tracebacks; SIGINT at 400 s (pytest then prints its summary); KC_PATHS: the folders                         (~5-7 min)
@@ -27,6 +28,8 @@ db) WARPDEM_DISP_BOUND=1 timeout 120 python3 tools/gpu/disp_bound_probe.py --dev
       | grep -v "^Module" > "$OUT/${TAG:?}_db.txt"; tail -20 "$OUT/${TAG}_db.txt"
     timeout 120 python3 -m pytest -q -p no:cacheprovider --tb=short tests/verification/test_disp_bound.py -k cuda \
       >> "$OUT/${TAG}_db.txt" 2>&1; tail -3 "$OUT/${TAG}_db.txt" ;;
+dt) timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf tests/verification/test_cuda_determinism.py \
+      > "$OUT/${TAG:?}_dt.txt" 2>&1; tail -8 "$OUT/${TAG}_dt.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
