@@ -6,8 +6,8 @@
 #   PART=db:   change 97's CUDA failure (session 55: the bound 2x the test's path a step after a rebuild): the probe,
 #              step by step, and the test itself with its traceback                                    (~40 s)
 #   PART=dt:   tests/verification/test_cuda_determinism.py (session 55's two-phase fix of the books and the bound) (~1 min)
-#   PART=fp5:  the flat-cost question at 1e5: the 2D bench's force passes side by side (scatter, lanes, full) at
-#              1e5 and 1e6, and 1e5 with the natural rebuilds against none (--rebuild-every 0 means natural)   (~2 min)
+#   PART=fp5:  the flat-cost question at 1e5: the 2D bench's force passes side by side at 1e5 (scatter, full, and
+#              pairs: a thread a pair, the most threads at small N; the lane pass is a CPU pass)             (~1 min)
 #   PART=seed: the seed hopper to drained on cuda:0, twice (warm kernel cache), one summary line each        (~1 min)
 #   PART=kc:   every CUDA case of the suite (pytest -k cuda; the lane tests of PART=lf left out), the failures with
 #              short tracebacks; SIGINT at 400 s (pytest then prints its summary); KC_PATHS: the folders                         (~5-7 min)
@@ -32,10 +32,9 @@ db) WARPDEM_DISP_BOUND=1 timeout 120 python3 tools/gpu/disp_bound_probe.py --dev
       >> "$OUT/${TAG}_db.txt" 2>&1; tail -3 "$OUT/${TAG}_db.txt" ;;
 dt) timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf tests/verification/test_cuda_determinism.py \
       > "$OUT/${TAG:?}_dt.txt" 2>&1; tail -8 "$OUT/${TAG}_dt.txt" ;;
-fp5) for n in 100000 1000000; do
-      timeout 200 python3 -m warpdem bench --device cuda:0 --dim 2 --n $n --steps 1000 --repeat 2 \
-        --force-pass scatter lanes full --json "$OUT/${TAG:?}_fp5_$n.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"" \
-        | tee -a "$OUT/${TAG}_fp5.txt"; done ;;
+fp5) timeout 200 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 --steps 1000 --repeat 2 \
+      --force-pass scatter full pairs --json "$OUT/${TAG:?}_fp5.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"" \
+      | tee -a "$OUT/${TAG}_fp5.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
