@@ -7,7 +7,9 @@ One line per (dimension, force pass, device), N on a log axis; where a case ran 
 ``--repeat``) the best rate is drawn. ``--target DIM=RATE`` draws issue 8's target for that dimension as a dashed
 line. The right panel is ``bound_fraction``: the rate over the bandwidth bound of the bytes the kernels must move
 (the bench's own model, ``bytes_per_particle_step``). The flat-cost target (cost per particle-step within 20 % from
-1e5 to 1e7) reads off the left panel as a horizontal line.
+1e5 to 1e7) reads off the left panel as a horizontal line; ``--flat`` draws it: for each line, a dotted line at
+0.8 of its rate at its largest N, over the N below (a point under it misses the target; :func:`flat_misses`
+prints which).
 """
 
 from __future__ import annotations
@@ -52,6 +54,20 @@ def parse_targets(items: list[str]) -> dict[int, float]:
     return out
 
 
+#: the flat-cost target: a cost per particle-step within 20 % of the largest N's, i.e. a rate at least 0.8 of it
+FLAT = 0.8
+
+
+def flat_misses(best: dict[tuple[int, str, str], dict[int, dict]]) -> list[tuple[tuple[int, str, str], int, float]]:
+    """The (line, N, rate over the line's rate at its largest N) of each point under :data:`FLAT`."""
+    out = []
+    for key, by_n in sorted(best.items()):
+        top = by_n[max(by_n)]["particle_steps_per_s"]
+        out += [(key, n, r["particle_steps_per_s"] / top) for n, r in sorted(by_n.items())
+                if r["particle_steps_per_s"] < FLAT * top]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("files", nargs="+", help="warpdem bench --json outputs")
@@ -59,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target", action="append", default=[], metavar="DIM=RATE",
                    help="a target rate [particle-steps/s] for one dimension, drawn dashed (repeatable)")
     p.add_argument("--title", default="warpdem bench")
+    p.add_argument("--flat", action="store_true",
+                   help="draw the flat-cost target per line (0.8 x its rate at its largest N), name the points under")
     a = p.parse_args(argv)
     best = load(a.files)
     targets = parse_targets(a.target)
@@ -79,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
                  "label": f"{dim}D {fp} ({dev})"}
         ax.plot(ns, rate, **style)
         bx.plot(ns, frac, **style)
+        if a.flat and len(ns) > 1:
+            ax.plot([ns[0], ns[-1]], [FLAT * rate[-1]] * 2, color=style["color"], ls=":", lw=1,
+                    label=f"{dim}D {fp}: {FLAT:g} x its N = {ns[-1]:.0e} rate")
     for dim, val in sorted(targets.items()):
         ax.axhline(val, color=colors.get(dim, "k"), ls="--", lw=1, label=f"{dim}D target {val:.3g}")
     ax.set(xscale="log", yscale="log", xlabel="particles N", ylabel="particle-steps / s", title=a.title)
@@ -89,6 +110,10 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     fig.savefig(a.out, dpi=120)
     print(f"wrote {a.out} ({sum(len(v) for v in best.values())} points, {len(best)} lines)")
+    if a.flat:
+        for (dim, fp, dev), n, ratio in flat_misses(best):
+            print(f"flat cost: {dim}D {fp} ({dev}) at N = {n:.0e} runs at {ratio:.3f} of its largest N's rate "
+                  f"(target >= {FLAT:g})")
     return 0
 
 

@@ -45,3 +45,19 @@ def test_not_a_bench_file(tmp_path):
     p.write_text("[1, 2]")
     with pytest.raises(SystemExit, match="no 'results' list"):
         tool.load([str(p)])
+
+
+def test_flat_cost_names_the_points_under_it(tmp_path, capsys):
+    """A point misses the flat-cost target where its rate is under 0.8 of its line's rate at the largest N: 0.5 of
+    it misses, 0.85 does not, and a line of one point has nothing to miss."""
+    tool = load_tool("plot_bench")
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps({"meta": {}, "results": [_row(10**5, 2.5e9), _row(10**6, 4.25e9), _row(10**7, 5e9),
+                                                      _row(10**6, 2e9, dim=3)]}))
+    best = tool.load([str(a)])
+    misses = tool.flat_misses(best)
+    assert [(k, n) for k, n, _ in misses] == [((2, "scatter", "cpu"), 10**5)]
+    assert misses[0][2] == pytest.approx(0.5)
+    out = tmp_path / "p.png"
+    assert tool.main([str(a), "--out", str(out), "--flat"]) == 0
+    assert "N = 1e+05 runs at 0.500 of its largest N's rate" in capsys.readouterr().out
