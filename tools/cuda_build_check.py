@@ -8,11 +8,16 @@ the H100 and H200). It catches what only a GPU session found before: a native CU
 compile (session 43: change 97's ``__builtin_huge_valf``, which NVRTC lacks). It does not run anything.
 
     python tools/cuda_build_check.py [--dim 2 3] [--arch 90] [--disp-bound] [--deterministic] [--kernels ...]
-        [--config configs/hopper2d_seed.toml ...] [--json FILE]
+        [--lanes] [--config configs/hopper2d_seed.toml ...] [--json FILE]
 
 ``--deterministic``: the kernels as Warp's deterministic mode builds them (``Simulation(deterministic=True)``: no
 packed accumulators; a kernel that uses an atomic's return runs in two phases there; the counting sort's kernels are
 left out, as that mode sorts by radix).
+
+``--lanes``: the lane pass's kernels too (``forces_lanes``, ``pack_lanes`` and ``integrate``), in the feature set a CUDA
+Simulation with ``force_pass="lanes"`` makes: the sliced list of 8 lanes with its rows sorted by count, no packed
+accumulators, none of the CPU's lane records or wall rows. The CUDA branch of its lane ops (loops over the lanes,
+not clang's vector types) and its partner sums by atomics (session 55) are compiled for ``--arch``.
 
 ``--config``: the feature sets of those hopper (or drum) configs too (their walls, gauge, contact law, precision), made
 as on CUDA the same way.
@@ -39,6 +44,9 @@ KERNELS = ("integrate", "forces", "forces_store", "pair_search", "pair_count", "
            "keep_good", "guard_lists", "cut_books", "kick")
 
 
+#: the lane pass's kernels (``--lanes``)
+LANE_KERNELS = ("forces_lanes", "pack_lanes", "integrate")
+
 #: the counting sort's kernels, which the deterministic mode does not run (it sorts the cells by radix)
 _COUNT_SORT = ("cell_keys_count", "cell_scatter", "cell_order")
 
@@ -64,6 +72,15 @@ def cuda_features(dim: int, disp_bound: bool):
     return as_on_cuda(build(dim, 500, "cpu", "float32").features, disp_bound)
 
 
+def lane_features(dim: int, disp_bound: bool):
+    """The bench scene's Features as a CUDA Simulation with ``force_pass="lanes"`` makes them: the CPU-built set
+    (8 lanes, rows sorted by count) less the CPU's lane records and wall rows (changes 108-109), unpacked."""
+    from warpdem.bench import build
+
+    f = build(dim, 500, "cpu", "float32", force_pass="lanes").features
+    return dataclasses.replace(f, packed=0, warp_merge=False, lane_pack=False, wall_rows=False, disp_bound=disp_bound)
+
+
 def config_features(path: str, disp_bound: bool):
     """A hopper (or drum) config's Features as a CUDA Simulation makes them (the scene built on the CPU)."""
     import tomllib
@@ -85,7 +102,8 @@ def config_features(path: str, disp_bound: bool):
     return as_on_cuda(sim.features, disp_bound)
 
 
-def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic: bool = False) -> list[dict]:
+def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic: bool = False,
+          lanes: bool = False) -> list[dict]:
     import warp as wp
 
     from warpdem.engine.checkpoint import deterministic_kernels, deterministic_max_records
@@ -94,10 +112,12 @@ def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic:
     wp.config.quiet = True
     wp.init()
     rows = []
-    sets = [(f"bench {d}D", lambda d=d: cuda_features(d, disp_bound)) for d in dims]
-    sets += [(os.path.basename(c), lambda c=c: config_features(c, disp_bound)) for c in configs]
+    sets = [(f"bench {d}D", lambda d=d: cuda_features(d, disp_bound), kernels) for d in dims]
+    sets += [(os.path.basename(c), lambda c=c: config_features(c, disp_bound), kernels) for c in configs]
+    if lanes:
+        sets += [(f"bench {d}D lanes", lambda d=d: lane_features(d, disp_bound), LANE_KERNELS) for d in dims]
     with tempfile.TemporaryDirectory() as out:
-        for label, make in sets:
+        for label, make, names in sets:
             feat = make()
             dim = feat.dim
             if deterministic:  # (as Simulation(deterministic=True) on CUDA: no packed accumulators)
@@ -106,7 +126,7 @@ def check(dims, arch: int, disp_bound: bool, kernels, configs=(), deterministic:
                 label += " det"
             else:
                 k = build_kernels(feat)
-            for name in kernels:
+            for name in names:
                 if deterministic and name in _COUNT_SORT:
                     continue  # (that mode sorts by radix: Simulation._pick_cell_sort)
                 t0 = time.perf_counter()
@@ -129,10 +149,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--disp-bound", action="store_true", help="with change 97's displacement bound")
     p.add_argument("--deterministic", action="store_true", help="as Warp's deterministic mode builds them")
     p.add_argument("--kernels", nargs="+", default=list(KERNELS))
+    p.add_argument("--lanes", action="store_true", help="the lane pass's kernels too, as on CUDA")
     p.add_argument("--config", nargs="+", default=[], help="hopper or drum configs whose feature sets to check too")
     p.add_argument("--json", help="write the rows as JSON to FILE")
     a = p.parse_args(argv)
-    rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config, a.deterministic)
+    rows = check(a.dim, a.arch, a.disp_bound, a.kernels, a.config, a.deterministic, a.lanes)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)

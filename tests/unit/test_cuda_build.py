@@ -21,6 +21,19 @@ def test_the_step_kernels_compile_for_sm90(disp_bound):
     assert all(r["ok"] for r in rows), [r["error"] for r in rows if not r["ok"]]
 
 
+def test_the_lane_pass_kernels_compile_for_sm90():
+    """The lane pass as a CUDA Simulation builds it (8 lanes, rows sorted by count, unpacked): its lane ops' CUDA
+    branch (loops, not clang's vector types; tests/verification/test_lanes_loop.py runs those loops on the CPU) and
+    its partner sums by atomics compile for sm_90, in 2D and 3D."""
+    tool = load_tool("cuda_build_check")
+    f = tool.lane_features(2, False)
+    assert (f.list_lanes, f.packed, f.lane_pack, f.wall_rows) == (8, 0, False, False) and f.list_sort > 0
+    rows = tool.check([2, 3], 90, False, (), lanes=True)
+    assert sorted((r["kernel"], r["dim"]) for r in rows) == sorted(
+        (k, d) for k in tool.LANE_KERNELS for d in (2, 3))
+    assert all(r["ok"] for r in rows), [r["error"] for r in rows if not r["ok"]]
+
+
 def test_a_snippet_that_does_not_compile_fails():
     """The check can fail: change 97's first snippet, with an identifier NVRTC lacks, is caught (run in a fresh
     interpreter, so that no other test builds a kernel from the patched snippet)."""
