@@ -9,7 +9,9 @@ line. The right panel is ``bound_fraction``: the rate over the bandwidth bound o
 (the bench's own model, ``bytes_per_particle_step``). The flat-cost target (cost per particle-step within 20 % from
 1e5 to 1e7) reads off the left panel as a horizontal line; ``--flat`` draws it: for each line, a dotted line at
 0.8 of its rate at its largest N, over the N below (a point under it misses the target; :func:`flat_misses`
-prints which).
+prints which). With three or more N a line's cost per step is fitted as t(N) = a + b N (:func:`fixed_cost_fit`:
+a fixed cost a [s a step] and a cost b [s a particle-step]), and the fixed cost the target allows at the smallest N,
+given b, is printed beside a: the gap between them is what no per-particle saving closes.
 """
 
 from __future__ import annotations
@@ -68,6 +70,26 @@ def flat_misses(best: dict[tuple[int, str, str], dict[int, dict]]) -> list[tuple
     return out
 
 
+def fixed_cost_fit(by_n: dict[int, dict]) -> tuple[float, float, float] | None:
+    """Fit a line's cost per step t(N) = N / rate = a + b N (least squares on the relative residuals, so each N
+    counts alike) and return ``(a, b, a_max)``: the fixed cost a [s a step], the cost b [s a particle-step], and
+    the largest fixed cost with which the smallest N N0 still runs at :data:`FLAT` of the largest N1's rate given b:
+    N0 / (a + b N0) >= FLAT N1 / (a + b N1)  <=>  a <= (1 - FLAT) b N0 N1 / (FLAT N1 - N0).
+    None for fewer than three N (two points fit any line exactly) or where N0 >= FLAT N1 (any a will do)."""
+    import numpy as np
+
+    if len(by_n) < 3:
+        return None
+    n = np.array(sorted(by_n), dtype=float)
+    t = n / np.array([by_n[int(k)]["particle_steps_per_s"] for k in n])
+    w = 1.0 / t  # (relative residuals: (a + b N - t) / t)
+    (a, b), *_ = np.linalg.lstsq(np.stack([w, n * w], axis=1), np.ones_like(t), rcond=None)
+    n0, n1 = n[0], n[-1]
+    if n0 >= FLAT * n1:
+        return None
+    return float(a), float(b), float((1.0 - FLAT) * b * n0 * n1 / (FLAT * n1 - n0))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("files", nargs="+", help="warpdem bench --json outputs")
@@ -114,6 +136,12 @@ def main(argv: list[str] | None = None) -> int:
         for (dim, fp, dev), n, ratio in flat_misses(best):
             print(f"flat cost: {dim}D {fp} ({dev}) at N = {n:.0e} runs at {ratio:.3f} of its largest N's rate "
                   f"(target >= {FLAT:g})")
+        for (dim, fp, dev), by_n in sorted(best.items()):
+            fit = fixed_cost_fit(by_n)
+            if fit is not None:
+                fa, fb, fmax = fit
+                print(f"flat cost: {dim}D {fp} ({dev}) fits t(N) = {fa * 1e6:.1f} us + {fb * 1e9:.3f} ns x N a step; "
+                      f"the target at N = {min(by_n):.0e} allows a fixed cost up to {fmax * 1e6:.1f} us")
     return 0
 
 

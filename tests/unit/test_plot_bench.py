@@ -61,3 +61,21 @@ def test_flat_cost_names_the_points_under_it(tmp_path, capsys):
     out = tmp_path / "p.png"
     assert tool.main([str(a), "--out", str(out), "--flat"]) == 0
     assert "N = 1e+05 runs at 0.500 of its largest N's rate" in capsys.readouterr().out
+
+
+def test_fixed_cost_fit_recovers_a_line_and_the_target_s_allowance(capsys, tmp_path):
+    """Rates made from t(N) = a + b N exactly give a and b back (to rounding), and the allowance a_max is the fixed
+    cost at which the smallest N runs at exactly 0.8 of the largest N's rate: at a = a_max the ratio is 0.8."""
+    tool = load_tool("plot_bench")
+    a, b = 17.6e-6, 0.18e-9  # [s a step], [s a particle-step]: about the H100's 2D line (session 55)
+    rows = [_row(n, n / (a + b * n)) for n in (10**5, 10**6, 10**7)]
+    p = tmp_path / "a.json"
+    p.write_text(json.dumps({"meta": {}, "results": rows}))
+    best = tool.load([str(p)])
+    fa, fb, fmax = tool.fixed_cost_fit(best[(2, "scatter", "cpu")])
+    assert fa == pytest.approx(a, rel=1e-9) and fb == pytest.approx(b, rel=1e-9)
+    rate = [n / (fmax + b * n) for n in (10**5, 10**7)]
+    assert rate[0] / rate[1] == pytest.approx(tool.FLAT, rel=1e-12)
+    assert tool.fixed_cost_fit({n: best[(2, "scatter", "cpu")][n] for n in (10**5, 10**7)}) is None  # two points
+    assert tool.main([str(p), "--out", str(tmp_path / "p.png"), "--flat"]) == 0
+    assert "fits t(N) = 17.6 us + 0.180 ns x N a step" in capsys.readouterr().out
