@@ -8,6 +8,9 @@
 #   PART=dt:   tests/verification/test_cuda_determinism.py (session 55's two-phase fix of the books and the bound) (~1 min)
 #   PART=fp5:  the flat-cost question at 1e5: the 2D bench's force passes side by side at 1e5 (scatter, full, and
 #              pairs: a thread a pair, the most threads at small N; the lane pass is a CPU pass)             (~1 min)
+#   PART=fx:   the flat-cost gap as a fixed cost a step (tools/plot_bench.py --flat fits t(N) = a + b N): the 2D
+#              bench at 1e5, 3e5, 1e6, 3e6, 1e7 on the defaults, then 1e5, 3e5, 1e6 with no forced rebuild, so that
+#              a with and without the rebuilds says how much of the fixed cost the rebuilds are       (~2 min)
 #   PART=seed: the seed hopper to drained on cuda:0, twice (warm kernel cache), one summary line each        (~1 min)
 #   PART=kc:   every CUDA case of the suite (pytest -k cuda; the lane tests of PART=lf left out), the failures with
 #              short tracebacks; SIGINT at 400 s (pytest then prints its summary); KC_PATHS: the folders                         (~5-7 min)
@@ -35,6 +38,17 @@ dt) timeout 150 python3 -m pytest -q -p no:cacheprovider --tb=short -rf tests/ve
 fp5) timeout 200 python3 -m warpdem bench --device cuda:0 --dim 2 --n 100000 --steps 1000 --repeat 2 \
       --force-pass scatter full pairs --json "$OUT/${TAG:?}_fp5.json" 2>&1 | grep -vE "^Module|^Warp|^ +\"" \
       | tee -a "$OUT/${TAG}_fp5.txt" ;;
+fx) B="python3 -m warpdem bench --device cuda:0 --dim 2"
+    timeout 150 $B --n 100000 300000 --steps 2000 --json "$OUT/${TAG:?}_fx_small.json" 2>&1 \
+      | grep -vE "^Module|^Warp|^ +\"" | tee -a "$OUT/${TAG}_fx.txt"
+    timeout 200 $B --n 1000000 3000000 10000000 --steps 400 --json "$OUT/${TAG}_fx_large.json" 2>&1 \
+      | grep -vE "^Module|^Warp|^ +\"" | tee -a "$OUT/${TAG}_fx.txt"
+    timeout 150 $B --n 100000 300000 1000000 --steps 1000 --rebuild-every 0 --json "$OUT/${TAG}_fx_norb.json" 2>&1 \
+      | grep -vE "^Module|^Warp|^ +\"" | tee -a "$OUT/${TAG}_fx.txt"
+    python3 tools/plot_bench.py "$OUT/${TAG}_fx_small.json" "$OUT/${TAG}_fx_large.json" --out "$OUT/${TAG}_fx.png" \
+      --flat | tee -a "$OUT/${TAG}_fx.txt"
+    python3 tools/plot_bench.py "$OUT/${TAG}_fx_norb.json" --out "$OUT/${TAG}_fx_norb.png" --flat \
+      | tee -a "$OUT/${TAG}_fx.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
     seed "$W" warm_a "" | tee -a "$OUT/${TAG}_seed.txt"; seed "$W" warm_b "" | tee -a "$OUT/${TAG}_seed.txt"
     cp "$W"/*_results.json "$OUT/" ;;
