@@ -60,3 +60,13 @@ def test_line_fit_recovers_a_line():
     lf = load_tool("launch_floor")
     x = np.array([0, 1, 2, 4, 8, 16])
     assert lf.line_fit(x, 2.5 + 0.75 * x) == pytest.approx((2.5, 0.75), rel=1e-12)
+
+
+def test_the_chain_compiles_for_sm90(tmp_path):
+    """The kernel the GPU session times builds for the H100's architecture (NVRTC, no driver needed), so a GPU
+    call is not lost on a compile error."""
+    import warp as wp
+
+    lf = load_tool("launch_floor")
+    wp.compile_aot_module(lf.chain.module, arch=90, module_dir=str(tmp_path))
+    assert any(p.name.endswith(".sm90.cubin") for p in tmp_path.iterdir())
