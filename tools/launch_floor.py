@@ -13,9 +13,9 @@ k = 0 is a kernel that stores one int a thread (the launch floor); each further 
   random  a uniform random map over all N rows: each load a cache miss while the array is larger than L2
 
 Each (N, map, k) is timed as R launches captured in one CUDA graph (what the bench's captured blocks do), the graph
-launched G times between device syncs, best of three; on the CPU as R plain launches (the host's launch cost: the
-CPU rows say what the tool does, not what a GPU floor is). Per (N, map) it fits t(k) = t0 + k lat (the launch floor
-t0 [us], the latency of a dependent load lat [ns]) and, over N at k = 0, t(N) = a + b N. Then, against the allowed
+launched G times between device syncs, best of three; on the CPU as R launches of one recorded launch (the host's
+launch cost and Warp's per-thread loop: the CPU's own floor, not a GPU's). Per (N, map) it fits t(k) = t0 + k lat
+(the launch floor t0 [us], the latency of a dependent load lat [ns]) and, over N at k = 0, t(N) = a + b N. Against the
 fixed cost (``--allowed-us``), it prints how many near-empty kernels a step could launch, and how many dependent
 loads one kernel a step could chain, at N = 1e5 (``--at``). lat is what one more dependent load a thread adds to
 the kernel: the latency of a load where the threads fit in one wave (1e5 on an H100, which holds 270,336), a
@@ -77,7 +77,8 @@ def line_fit(x, y) -> tuple[float, float]:
 
 def time_kernel(device, jmap, k: int, out, reps: int, graphs: int) -> float:
     """Seconds a launch of ``chain`` (best of three): R launches in one captured graph, launched G times between
-    syncs, on CUDA; R plain launches between syncs on the CPU."""
+    syncs, on CUDA; R launches of one recorded launch (``record_cmd``, as the engine's hot launches) between syncs
+    on the CPU."""
     n = jmap.shape[0]
     launch = lambda: wp.launch(chain, dim=n, inputs=[jmap, k, out], device=device)  # noqa: E731
     launch()  # (compiles and loads the module outside the timing)
@@ -96,11 +97,12 @@ def time_kernel(device, jmap, k: int, out, reps: int, graphs: int) -> float:
             wp.synchronize_device(device)
             best = min(best, (time.perf_counter() - t) / (graphs * reps))
         return best
+    cmd = wp.launch(chain, dim=n, inputs=[jmap, k, out], device=device, record_cmd=True)  # (as the engine's)
     best = np.inf
     for _ in range(3):
         t = time.perf_counter()
         for _ in range(reps):
-            launch()
+            cmd.launch()
         wp.synchronize_device(device)
         best = min(best, (time.perf_counter() - t) / reps)
     return best
@@ -178,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     res["budget"] = budget(res, ns, a.allowed_us, int(a.at))
     res["device"] = f"{device.alias} ({device.name})"
     res["graphs"] = bool(device.is_cuda)
-    print(f"# {res['device']}: us a launch of `chain` ({'in a captured graph' if device.is_cuda else 'plain'})")
+    print(f"# {res['device']}: us a launch of `chain` ({'in a captured graph' if device.is_cuda else 'recorded'})")
     print(f"{'N':>10} {'map':>7} " + " ".join(f"{'k=' + str(k):>9}" for k in sorted(set(a.k))))
     for n in ns:
         for m in a.maps:
