@@ -15,11 +15,11 @@ k = 0 is a kernel that stores one int a thread (the launch floor); each further 
 Each (N, map, k) is timed as R launches captured in one CUDA graph (what the bench's captured blocks do), the graph
 launched G times between device syncs, best of three; on the CPU as R launches of one recorded launch (the host's
 launch cost and Warp's per-thread loop: the CPU's own floor, not a GPU's). Per (N, map) it fits t(k) = t0 + k lat
-(the launch floor t0 [us], the latency of a dependent load lat [ns]) and, over N at k = 0, t(N) = a + b N. Against the
-fixed cost (``--allowed-us``), it prints how many near-empty kernels a step could launch, and how many dependent
-loads one kernel a step could chain, at N = 1e5 (``--at``). lat is what one more dependent load a thread adds to
-the kernel: the latency of a load where the threads fit in one wave (1e5 on an H100, which holds 270,336), a
-throughput cost where they do not. Run:
+(the launch floor t0 [us], the latency of a dependent load lat [ns]) and, over N at k = 0, t(N) = a + b N. Against
+the allowed fixed cost (``--allowed-us``) it prints how many near-empty kernels a step could launch and how many
+dependent loads one kernel a step could chain, at N = 1e5 (``--at``). lat is what one more dependent load a thread
+adds to the kernel: the latency of a load where the threads fit in one wave (1e5 on an H100, which holds 270,336),
+a throughput cost where they do not. Run:
 
     python tools/launch_floor.py --device cuda:0 --n 1000 100000 1000000 10000000 --json floor.json
 """
