@@ -3,10 +3,11 @@
 The packing is a lattice (hexagonal in 2D, FCC in 3D) with 0.1 % overlap, resting on a
 floor wall under gravity, periodic in the horizontal axes, with the seed scene's contact
 law (linear, kn = kt = 1e5 N/m, zeta = 0.1, mu = 0.5, tangential history). Neighbour
-rebuilds are forced at every ``--rebuild-every``-th step (a discharging hopper rebuilds about
-that often; the test runs on the device, so a deferred-sync block stops there as a run's does)
-and diagnostics are stored every ``--output-every`` steps, as a hopper run does. Prints a
-table; ``--json FILE`` writes one object per N.
+rebuilds are forced at every ``--rebuild-every``-th step, 20 by default: more often than the seed hopper,
+which with the 0.4 d skin rebuilds every ~34 steps in steady discharge and every ~42 over a whole run
+(session 59, docs/performance.md; the test runs on the device, so a deferred-sync block stops there as a
+run's does). Diagnostics are stored every ``--output-every`` steps, as a hopper run does. Prints a table;
+``--json FILE`` writes one object per N.
 
 Bandwidth bound: ``bytes_per_particle_step`` is the traffic a fully fused step cannot avoid
 (:func:`min_bytes_per_particle_step`: each particle's state read and written once, its
