@@ -11,6 +11,8 @@
 #   PART=fx:   the flat-cost gap as a fixed cost a step (tools/plot_bench.py --flat fits t(N) = a + b N): the 2D
 #              bench at 1e5, 3e5, 1e6, 3e6, 1e7 on the defaults, then 1e5, 3e5, 1e6 with no forced rebuild, so that
 #              a with and without the rebuilds says how much of the fixed cost the rebuilds are       (~2 min)
+#   PART=fx34: the flat-cost ratio with rebuilds forced at the seed hopper's own interval in discharge (every 34
+#              steps, session 59) instead of 20: the 2D bench at 1e5 and 1e7                          (~1 min)
 #   PART=lat:  the floor under the fixed cost (tools/launch_floor.py): a near-empty kernel's cost in a captured graph
 #              and what each dependent load adds, at 1e3-1e7 threads; how many kernels / chained loads a step
 #              can afford within the 4.6 us the flat-cost target allows at 1e5                        (~30 s)
@@ -52,6 +54,11 @@ fx) B="python3 -m warpdem bench --device cuda:0 --dim 2"
       --flat | tee -a "$OUT/${TAG}_fx.txt"
     python3 tools/plot_bench.py "$OUT/${TAG}_fx_norb.json" --out "$OUT/${TAG}_fx_norb.png" --flat \
       | tee -a "$OUT/${TAG}_fx.txt" ;;
+fx34) B="python3 -m warpdem bench --device cuda:0 --dim 2 --rebuild-every 34"
+    timeout 100 $B --n 100000 --steps 2040 --json "$OUT/${TAG:?}_fx34_small.json" 2>&1 \
+      | grep -vE "^Module|^Warp|^ +\"" | tee -a "$OUT/${TAG}_fx34.txt"
+    timeout 150 $B --n 10000000 --steps 408 --json "$OUT/${TAG}_fx34_large.json" 2>&1 \
+      | grep -vE "^Module|^Warp|^ +\"" | tee -a "$OUT/${TAG}_fx34.txt" ;;
 lat) timeout 150 python3 tools/launch_floor.py --device cuda:0 --n 1000 100000 300000 1000000 10000000 --reps 100 \
       --graphs 3 --json "$OUT/${TAG:?}_lat.json" 2>&1 | grep -vE "^Module|^Warp" | tee "$OUT/${TAG}_lat.txt" ;;
 seed) source "$(dirname "$0")/gpu_parts.sh"; W=/tmp/${TAG:?}_seed; mkdir -p "$W"
