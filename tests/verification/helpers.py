@@ -58,6 +58,19 @@ def by_id(sim: Simulation, *arrays: np.ndarray) -> list[np.ndarray]:
     return [a[order] for a in arrays]
 
 
+def list_slots(sim: Simulation) -> np.ndarray:
+    """The slots of the pair list that hold a pair (each live row's first ``pair_cnt`` slots: start + L k in the
+    sliced list of L lanes, start + k in CSR), sorted. The rest is padding, whose springs no pass reads: the scatter
+    pass leaves there what an earlier list put, the lane pass stores zeros (change 116)."""
+    n, lanes = sim.n, max(1, int(sim.list_lanes))
+    start = sim.pair_start.numpy()[: n + 1].astype(np.int64)
+    cnt = sim.pair_cnt.numpy()[:n].astype(np.int64) if lanes > 1 else np.diff(start)
+    start = start[:n]
+    k = np.arange(int(cnt.max()) if n else 0)
+    slots = start[:, None] + lanes * k[None, :]
+    return np.sort(slots[k[None, :] < cnt[:, None]])
+
+
 def assert_same_run_up_to_rounding(a: Simulation, b: Simulation, x_tol: float = 1e-12, rel: float = 1e-9) -> None:
     """Two float64 runs of one scene that differ only in the order of some float sums: positions
     within ``x_tol`` [m] (round-off grown over the run), velocities within 1e-8 of the largest,

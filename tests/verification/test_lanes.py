@@ -16,7 +16,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.verification.helpers import EPS32, Scene, Simulation, by_id, domain, lattice_polydisperse, silo_2d
+from tests.verification.helpers import (
+    EPS32,
+    Scene,
+    Simulation,
+    by_id,
+    domain,
+    lattice_polydisperse,
+    list_slots,
+    silo_2d,
+)
 from warpdem.engine import LinearContact, SceneError
 from warpdem.engine import checkpoint as ckpt
 from warpdem.engine.simulation import LANE_SORT
@@ -124,7 +133,10 @@ def test_lane_pass_gives_each_contact_the_scatter_pass_terms(device, name, books
         a.advance(1)
         assert b.launched["forces_lanes"] == 1 and b.launched["forces"] == before
         assert a.n == b.n and a.n_pairs == b.n_pairs > 0
-        ha, hb = a.hist.numpy(), b.hist.numpy()
+        # (the pairs' slots: the padding's springs are the last list's in the scatter run, zeros in the lane run)
+        slots = list_slots(a)
+        np.testing.assert_array_equal(list_slots(b), slots)
+        ha, hb = a.hist.numpy()[slots], b.hist.numpy()[slots]
         assert np.abs(ha).max() > 0  # (springs to compare: friction is on and contacts stick)
         if device == "cpu":
             np.testing.assert_array_equal(hb, ha)

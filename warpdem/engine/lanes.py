@@ -617,28 +617,34 @@ def make_lane_kernels(friction: bool, damped: bool, tdamp: bool, clip_normal: bo
                     sty = ladd(sty, fty)
                     sef = lacc64(sef, efc)  # (a lane past its row's end adds 0: its spring is zero, not loaded)
             for l in range(LANES):
-                if k < cl[l] and need[l] != wp.float32(0.0):  # (a lane not needed: zeros, and its spring is 0)
-                    j = jj[l]
-                    if wp.static(energy):
-                        if cut[l] != wp.float32(0.0):  # its elastic energy, into the accumulator of the one that left
-                            d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l]), box)
-                            e_cut = wp.float32(cut_energy(vec(hx[l], hy[l]), wp.float32(0.0), kn, kt,
-                                                          wp.float32(0.0), ra[5, l], qa[5, l], d,
-                                                          vec(ra[2, l] - qa[2, l], ra[3, l] - qa[3, l]), dt))
-                            if ra[5, l] < wp.float32(0.0):
-                                sfx[l] = sfx[l] + e_cut
-                            else:
-                                wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0)))
-                    wp.atomic_sub(f, j, vec(fx[l], fy[l]))
+                # every lane scatters, with no branch on the data (change 116): a lane the law left at zero (not
+                # needed, or past its row's end, where j is the row itself) adds zeros and stores its zero spring.
+                # x - 0 is x to the bit, and those writes fall on the list's partners and the slice's own rows,
+                # which the CPU threads' zones cover already (Simulation._plan_chunks). The branch it replaces
+                # (k < cl[l] and need[l] != 0: about half the slots of a dense packing touch) cost the 12k bench's
+                # force pass ~50 us (docs/performance.md, change 116).
+                j = jj[l]
+                if wp.static(energy):
+                    if cut[l] != wp.float32(0.0) and k < cl[l]:  # its elastic energy, into the accumulator of the
+                        # one that left (not a lane past its row's end, whose j is the row itself)
+                        d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l]), box)
+                        e_cut = wp.float32(cut_energy(vec(hx[l], hy[l]), wp.float32(0.0), kn, kt,
+                                                      wp.float32(0.0), ra[5, l], qa[5, l], d,
+                                                      vec(ra[2, l] - qa[2, l], ra[3, l] - qa[3, l]), dt))
+                        if ra[5, l] < wp.float32(0.0):
+                            sfx[l] = sfx[l] + e_cut
+                        else:
+                            wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0)))
+                wp.atomic_sub(f, j, vec(fx[l], fy[l]))
+                if wp.static(friction):
+                    hist[s + l] = vec(gx[l], gy[l])
+                    wp.atomic_add(tq, j, tj[l])
+                if wp.static(energy):
+                    wp.atomic_sub(fd, j, vec(fdx[l], fdy[l]))
                     if wp.static(friction):
-                        hist[s + l] = vec(gx[l], gy[l])
-                        wp.atomic_add(tq, j, tj[l])
-                    if wp.static(energy):
-                        wp.atomic_sub(fd, j, vec(fdx[l], fdy[l]))
-                        if wp.static(friction):
-                            wp.atomic_sub(fdt, j, vec(ftx[l], fty[l]))
-                    if guard[l] != wp.float32(0.0):
-                        overlap_row[0] = ii[l] + 1
+                        wp.atomic_sub(fdt, j, vec(ftx[l], fty[l]))
+                if guard[l] != wp.float32(0.0):
+                    overlap_row[0] = ii[l] + 1
         for l in range(LANES):
             if i0 + l < lim:
                 i = ii[l]
@@ -1052,28 +1058,34 @@ def _make_lanes_3d(friction, damped, tdamp, per, energy, cut_energy, min_image, 
                     stz = ladd(stz, ftz)
                     sef = lacc64(sef, efc)
             for l in range(LANES):
-                if k < cl[l] and need[l] != wp.float32(0.0):  # (a lane not needed: zeros, and its spring is 0)
-                    j = jj[l]
-                    if wp.static(energy):
-                        if cut[l] != wp.float32(0.0):  # its elastic energy, into the accumulator of the one that left
-                            d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l], ra[2, l] - qa[2, l]), box)
-                            e_cut = wp.float32(cut_energy(
-                                vec(hx[l], hy[l], hz[l]), vec(), kn, kt, wp.float32(0.0), ra[6, l], qa[6, l], d,
-                                vec(ra[3, l] - qa[3, l], ra[4, l] - qa[4, l], ra[5, l] - qa[5, l]), dt))
-                            if ra[6, l] < wp.float32(0.0):
-                                sfx[l] = sfx[l] + e_cut
-                            else:
-                                wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0), wp.float32(0.0)))
-                    wp.atomic_sub(f, j, vec(fx[l], fy[l], fz[l]))
+                # every lane scatters, with no branch on the data (change 116): a lane the law left at zero (not
+                # needed, or past its row's end, where j is the row itself) adds zeros and stores its zero spring.
+                # x - 0 is x to the bit, and those writes fall on the list's partners and the slice's own rows,
+                # which the CPU threads' zones cover already (Simulation._plan_chunks). The branch it replaces
+                # (k < cl[l] and need[l] != 0: about half the slots of a dense packing touch) cost the 12k bench's
+                # force pass ~50 us (docs/performance.md, change 116).
+                j = jj[l]
+                if wp.static(energy):
+                    if cut[l] != wp.float32(0.0) and k < cl[l]:  # its elastic energy, into the accumulator of the
+                        # one that left (not a lane past its row's end, whose j is the row itself)
+                        d = min_image(vec(ra[0, l] - qa[0, l], ra[1, l] - qa[1, l], ra[2, l] - qa[2, l]), box)
+                        e_cut = wp.float32(cut_energy(
+                            vec(hx[l], hy[l], hz[l]), vec(), kn, kt, wp.float32(0.0), ra[6, l], qa[6, l], d,
+                            vec(ra[3, l] - qa[3, l], ra[4, l] - qa[4, l], ra[5, l] - qa[5, l]), dt))
+                        if ra[6, l] < wp.float32(0.0):
+                            sfx[l] = sfx[l] + e_cut
+                        else:
+                            wp.atomic_add(f, j, vec(e_cut, wp.float32(0.0), wp.float32(0.0)))
+                wp.atomic_sub(f, j, vec(fx[l], fy[l], fz[l]))
+                if wp.static(friction):
+                    hist[s + l] = vec(gx[l], gy[l], gz[l])
+                    wp.atomic_add(tq, j, vec(tjx[l], tjy[l], tjz[l]))
+                if wp.static(energy):
+                    wp.atomic_sub(fd, j, vec(fdx[l], fdy[l], fdz[l]))
                     if wp.static(friction):
-                        hist[s + l] = vec(gx[l], gy[l], gz[l])
-                        wp.atomic_add(tq, j, vec(tjx[l], tjy[l], tjz[l]))
-                    if wp.static(energy):
-                        wp.atomic_sub(fd, j, vec(fdx[l], fdy[l], fdz[l]))
-                        if wp.static(friction):
-                            wp.atomic_sub(fdt, j, vec(ftx[l], fty[l], ftz[l]))
-                    if guard[l] != wp.float32(0.0):
-                        overlap_row[0] = ii[l] + 1
+                        wp.atomic_sub(fdt, j, vec(ftx[l], fty[l], ftz[l]))
+                if guard[l] != wp.float32(0.0):
+                    overlap_row[0] = ii[l] + 1
         for l in range(LANES):
             if i0 + l < lim:
                 i = ii[l]
